@@ -1,0 +1,43 @@
+# Two commands do everything on a fresh machine:  make run   and   make test
+# Each target creates .venv and installs the pinned requirements when they are missing.
+PY      ?= python3
+VENV    := .venv
+PYTHON  := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed-requirements
+PYTEST_ARGS ?=
+
+.PHONY: all venv fmus test run bench clean
+
+all: fmus
+
+$(STAMP): requirements.txt
+	@test -x $(PYTHON) || $(PY) -m venv $(VENV)
+	$(PYTHON) -m pip install --disable-pip-version-check -q -r requirements.txt
+	@touch $(STAMP)
+
+venv: $(STAMP)
+
+fmus/HumanMotion.fmu: $(STAMP) tools/build_fmus.py $(wildcard human_fmu/*.py)
+	$(PYTHON) tools/build_fmus.py HumanMotion
+
+fmus/ExoPlant.fmu: $(STAMP) tools/build_fmus.py $(wildcard plant_fmu/*.py plant_fmu/*.c)
+	$(PYTHON) tools/build_fmus.py ExoPlant
+
+fmus/FuzzyPDController.fmu: $(STAMP) tools/build_fmus.py $(wildcard controller_fmu/*.py controller_fmu/*.toml)
+	$(PYTHON) tools/build_fmus.py FuzzyPDController
+
+FMUS := fmus/HumanMotion.fmu fmus/ExoPlant.fmu $(if $(wildcard controller_fmu/fmu_spec.py),fmus/FuzzyPDController.fmu)
+
+fmus: $(FMUS)
+
+test: fmus
+	$(PYTHON) -m pytest $(PYTEST_ARGS) tests
+
+run: fmus
+	$(PYTHON) tools/run_main.py
+
+bench: fmus
+	$(PYTHON) benchmarks/run_all.py
+
+clean:
+	rm -rf fmus/*.fmu fmus/*.ssp plant_fmu/libexoplant_core.so out .pytest_cache

@@ -1,0 +1,73 @@
+/*
+ * Compiled twin of exoplant_model.make_stepper's Python stepper: one communication step of
+ * the exoskeleton plant (README Eqs. P1-P9) by classic RK4 with n equal sub-steps.
+ *
+ * The arithmetic is written operation for operation as in exoplant_model.py (same order of
+ * evaluation, no fused multiply-add: build with -ffp-contract=off), so that the two agree to
+ * rounding; tests/test_plant_model.py checks it. Plain C, no Python headers: it is loaded
+ * with ctypes and does not depend on the Python version.
+ *
+ * par  folded constants, in the order of exoplant_model.CORE_CONSTANTS
+ * x    state q1, q2, dq1, dq2, i1, i2 (in/out)
+ * in   u1, u2, qh1, qh2, dqh1, dqh2
+ * Returns 0, or 1 when the state is no longer finite.
+ */
+#include <math.h>
+
+enum { L1, L2, KFX, KFY, KFZ, A11, B11, A12, B12, A22, HH, GA, GC, KT, BB, INV_LA, RA_LA, KE_LA, NPAR };
+
+static void f(const double *p, const double *s, double u1, double u2, double qh1, double qh2,
+              double *d)
+{
+    const double q1 = s[0], q2 = s[1], dq1 = s[2], dq2 = s[3], i1 = s[4], i2 = s[5];
+    const double l1 = p[L1], l2 = p[L2];
+    const double s1 = sin(q1), c1 = cos(q1);
+    const double q12 = q1 + q2;
+    const double s12 = sin(q12), c12 = cos(q12);
+    const double s2 = sin(q2), c2 = cos(q2);
+    const double qh12 = qh1 + qh2;
+    const double Jx2 = l2 * c12, Jy2 = l2 * s12;
+    const double Jx1 = l1 * c1 + Jx2, Jy1 = l1 * s1 + Jy2;
+    const double Fx = p[KFX] * (l1 * sin(qh1) + l2 * sin(qh12) - l1 * s1 - l2 * s12);
+    const double Fy = p[KFY] * (l1 * (c1 - cos(qh1)) + l2 * (c12 - cos(qh12)));
+    const double Tz = p[KFZ] * (qh12 - q12);
+    const double hs = p[HH] * s2;
+    const double gs = p[GC] * s12;
+    const double r1 = p[KT] * i1 + Jx1 * Fx + Jy1 * Fy + Tz + hs * (2.0 * dq1 + dq2) * dq2
+                      - p[GA] * s1 - gs - p[BB] * dq1;
+    const double r2 = p[KT] * i2 + Jx2 * Fx + Jy2 * Fy + Tz - hs * dq1 * dq1 - gs - p[BB] * dq2;
+    const double M11 = p[A11] + p[B11] * c2;
+    const double M12 = p[A12] + p[B12] * c2;
+    const double inv_det = 1.0 / (M11 * p[A22] - M12 * M12);
+    d[0] = dq1;
+    d[1] = dq2;
+    d[2] = (p[A22] * r1 - M12 * r2) * inv_det;
+    d[3] = (M11 * r2 - M12 * r1) * inv_det;
+    d[4] = u1 * p[INV_LA] - p[RA_LA] * i1 - p[KE_LA] * dq1;
+    d[5] = u2 * p[INV_LA] - p[RA_LA] * i2 - p[KE_LA] * dq2;
+}
+
+int exoplant_step(const double *p, double *x, const double *in, double h, int n)
+{
+    const double u1 = in[0], u2 = in[1], qh1 = in[2], qh2 = in[3], dqh1 = in[4], dqh2 = in[5];
+    const double dt = h / n, half = 0.5 * dt, sixth = dt / 6.0;
+    double k1[6], k2[6], k3[6], k4[6], y[6];
+    int k, j;
+    for (k = 0; k < n; ++k) {
+        const double t0 = k * dt;
+        const double a1 = qh1 + dqh1 * t0, a2 = qh2 + dqh2 * t0;
+        const double m1 = a1 + dqh1 * half, m2 = a2 + dqh2 * half;
+        const double e1 = a1 + dqh1 * dt, e2 = a2 + dqh2 * dt;
+        f(p, x, u1, u2, a1, a2, k1);
+        for (j = 0; j < 6; ++j) y[j] = x[j] + half * k1[j];
+        f(p, y, u1, u2, m1, m2, k2);
+        for (j = 0; j < 6; ++j) y[j] = x[j] + half * k2[j];
+        f(p, y, u1, u2, m1, m2, k3);
+        for (j = 0; j < 6; ++j) y[j] = x[j] + dt * k3[j];
+        f(p, y, u1, u2, e1, e2, k4);
+        for (j = 0; j < 6; ++j) x[j] += sixth * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
+    }
+    for (j = 0; j < 6; ++j)
+        if (!isfinite(x[j])) return 1;
+    return 0;
+}

@@ -1,0 +1,356 @@
+"""Pure physics of the 2-DOF upper-limb exoskeleton with DC motors and the wearer's spring.
+
+No FMI in here: the ``ExoPlant`` slave (``ExoPlant.py``) only registers variables and calls
+this module. Equation numbers are those of ``plant_fmu/README.md`` (which follows
+``shared/design/MODEL.md`` section 1 and the paper's Eqs. 1-8).
+
+State ``x = (q1, q2, dq1, dq2, i1, i2)``: joint angles [rad], joint rates [rad/s] and armature
+currents [A]; joint 1 is the shoulder, joint 2 the elbow, ``q1`` from the downward vertical,
+``q2`` relative to link 1, counter-clockwise positive.
+
+Within one communication step the inputs are: voltages ``U`` held constant, human pose moving
+linearly, ``q_H(t_k + s) = q_H(t_k) + dq_H(t_k) s`` (README Eq. P9).
+
+The module is written in scalar Python floats (no numpy in the hot path): for a 6-state ODE
+that is several times faster than numpy arrays, whose per-call overhead dominates.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Callable, Dict, Tuple
+
+__all__ = [
+    "PlantParameters", "ParameterError", "DivergenceError", "PARAMETER_INFO",
+    "end_pose", "jacobian_transpose", "interaction", "mass_matrix", "coriolis",
+    "gravity", "derivatives", "energy", "holding_current", "core_constants",
+    "python_step", "Stepper", "load_core", "substeps", "SUBSTEPS_PER_MS", "CORE_CONSTANTS",
+]
+
+
+class ParameterError(ValueError):
+    """A plant parameter is outside its physical range."""
+
+
+class DivergenceError(ArithmeticError):
+    """The integrated state left the range where the model is meaningful."""
+
+
+def _p(default: float, unit: str, description: str, minimum: float | None = None,
+       strict: bool = False, maximum: float | None = None):
+    """One parameter: default, unit, meaning and physical bound (one home per parameter)."""
+    return field(default=default, metadata=dict(
+        unit=unit, description=description, min=minimum, strict=strict, max=maximum))
+
+
+@dataclass(frozen=True)
+class PlantParameters:
+    """Parameters of MODEL.md section 1 (defaults: a plausible adult arm, 48 V drive)."""
+
+    l1: float = _p(0.30, "m", "length of link 1 (upper arm)", 0.0, True)
+    l2: float = _p(0.28, "m", "length of link 2 (forearm), load point at its end", 0.0, True)
+    m1: float = _p(2.0, "kg", "mass of link 1", 0.0)
+    m2: float = _p(1.5, "kg", "mass of link 2", 0.0)
+    lc1: float = _p(0.15, "m", "shoulder to centre of mass of link 1", 0.0)
+    lc2: float = _p(0.14, "m", "elbow to centre of mass of link 2", 0.0)
+    I1: float = _p(0.015, "kg.m2", "inertia of link 1 about its centre of mass", 0.0)
+    I2: float = _p(0.0098, "kg.m2", "inertia of link 2 about its centre of mass", 0.0)
+    g: float = _p(9.81, "m/s2", "gravitational acceleration", 0.0)
+    m_load: float = _p(0.0, "kg", "external point load at the end of link 2", 0.0)
+    Kt: float = _p(6.0, "N.m/A", "motor torque constant, joint side", 0.0)
+    Ke: float = _p(6.0, "V.s/rad", "motor back-EMF constant, joint side", 0.0)
+    RA: float = _p(1.0, "Ohm", "armature resistance", 0.0, True)
+    LA: float = _p(1.0e-3, "H", "armature inductance", 0.0, True)
+    Jr: float = _p(0.0, "kg.m2", "reflected rotor inertia per joint", 0.0)
+    b: float = _p(0.0, "N.m.s/rad", "viscous joint friction", 0.0)
+    Kf_x: float = _p(4000.0, "N/m", "interaction stiffness along x", 0.0)
+    Kf_y: float = _p(8000.0, "N/m", "interaction stiffness along y", 0.0)
+    Kf_z: float = _p(500.0, "N.m/rad", "interaction stiffness about z (orientation)", 0.0)
+
+    def validate(self) -> None:
+        """Raise :class:`ParameterError` naming the first non-physical parameter and its bound."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            meta = f.metadata
+            if not math.isfinite(value):
+                raise ParameterError(f"parameter {f.name} = {value!r} is not finite; "
+                                     f"give a finite value in {meta['unit']}")
+            lo = meta["min"]
+            if lo is not None and (value <= lo if meta["strict"] else value < lo):
+                rel = ">" if meta["strict"] else ">="
+                raise ParameterError(f"parameter {f.name} = {value!r} {meta['unit']} is not "
+                                     f"physical: it must be {rel} {lo:g} ({meta['description']})")
+        for name in ("lc1", "lc2"):
+            link = "l1" if name == "lc1" else "l2"
+            if getattr(self, name) > getattr(self, link):
+                raise ParameterError(
+                    f"parameter {name} = {getattr(self, name)!r} m is not physical: the centre "
+                    f"of mass must lie on the link, {name} <= {link} = {getattr(self, link)!r} m")
+
+    def with_(self, **changes: float) -> "PlantParameters":
+        return replace(self, **changes)
+
+
+#: name -> (unit, description, min, strict) for every parameter, for FMU registration and docs.
+PARAMETER_INFO: Dict[str, dict] = {
+    f.name: dict(default=f.default, **f.metadata) for f in fields(PlantParameters)
+}
+
+#: Internal RK4 sub-steps per millisecond of communication step (README, "Integrator").
+SUBSTEPS_PER_MS = 10
+
+
+# --------------------------------------------------------------------------------------
+# Reference (readable) form of each equation. The stepper below inlines the same algebra.
+# --------------------------------------------------------------------------------------
+
+def end_pose(p: PlantParameters, q1: float, q2: float) -> Tuple[float, float, float]:
+    """Eq. P4/P5: end pose ``[x, y, phi]`` of a 2-link chain at joint angles ``q``."""
+    return (p.l1 * math.sin(q1) + p.l2 * math.sin(q1 + q2),
+            -p.l1 * math.cos(q1) - p.l2 * math.cos(q1 + q2),
+            q1 + q2)
+
+
+def jacobian_transpose(p: PlantParameters, q1: float, q2: float):
+    """Eq. P7 (paper Eq. 7): ``J^T(q)``, 2x3, rows = joints, columns = (x, y, phi)."""
+    c1, s1 = math.cos(q1), math.sin(q1)
+    c12, s12 = math.cos(q1 + q2), math.sin(q1 + q2)
+    return ((p.l1 * c1 + p.l2 * c12, p.l1 * s1 + p.l2 * s12, 1.0),
+            (p.l2 * c12, p.l2 * s12, 1.0))
+
+
+def interaction(p: PlantParameters, qM: Tuple[float, float], qH: Tuple[float, float]):
+    """Eqs. P3 and P6: ``F_HM = K_f (p_H - p_M)`` and ``T_HM = J^T(q_M) F_HM``.
+
+    Returns ``(F_HM, T_HM)`` with ``F_HM = (Fx, Fy, Tz)`` and ``T_HM = (T_HM1, T_HM2)``.
+    """
+    xM, yM, phiM = end_pose(p, *qM)
+    xH, yH, phiH = end_pose(p, *qH)
+    F = (p.Kf_x * (xH - xM), p.Kf_y * (yH - yM), p.Kf_z * (phiH - phiM))
+    JT = jacobian_transpose(p, *qM)
+    T = tuple(sum(JT[j][k] * F[k] for k in range(3)) for j in range(2))
+    return F, T
+
+
+def mass_matrix(p: PlantParameters, q2: float):
+    """Eq. P1a: inertia matrix ``M(q)`` with the point load at the end of link 2."""
+    c2 = math.cos(q2)
+    mL = p.m_load
+    M11 = (p.I1 + p.I2 + p.m1 * p.lc1 ** 2
+           + p.m2 * (p.l1 ** 2 + p.lc2 ** 2 + 2 * p.l1 * p.lc2 * c2)
+           + mL * (p.l1 ** 2 + p.l2 ** 2 + 2 * p.l1 * p.l2 * c2) + p.Jr)
+    M12 = p.I2 + p.m2 * (p.lc2 ** 2 + p.l1 * p.lc2 * c2) + mL * (p.l2 ** 2 + p.l1 * p.l2 * c2)
+    M22 = p.I2 + p.m2 * p.lc2 ** 2 + mL * p.l2 ** 2 + p.Jr
+    return ((M11, M12), (M12, M22))
+
+
+def coriolis(p: PlantParameters, q2: float, dq1: float, dq2: float):
+    """Eq. P1b: centripetal and Coriolis torques ``C(q, dq)``."""
+    h = (p.m2 * p.l1 * p.lc2 + p.m_load * p.l1 * p.l2) * math.sin(q2)
+    return (-h * (2 * dq1 * dq2 + dq2 ** 2), h * dq1 ** 2)
+
+
+def gravity(p: PlantParameters, q1: float, q2: float):
+    """Eq. P1c: gravity torques ``G(q)``."""
+    a = (p.m1 * p.lc1 + (p.m2 + p.m_load) * p.l1) * p.g
+    c = (p.m2 * p.lc2 + p.m_load * p.l2) * p.g
+    return (a * math.sin(q1) + c * math.sin(q1 + q2), c * math.sin(q1 + q2))
+
+
+def derivatives(p: PlantParameters, x, U, qH):
+    """Right-hand side ``dx/dt`` (Eqs. P1, P2, P8) at state ``x``, voltages ``U``, human ``qH``."""
+    q1, q2, dq1, dq2, i1, i2 = x
+    _, (T1, T2) = interaction(p, (q1, q2), qH)
+    (M11, M12), (_, M22) = mass_matrix(p, q2)
+    C1, C2 = coriolis(p, q2, dq1, dq2)
+    G1, G2 = gravity(p, q1, q2)
+    r1 = p.Kt * i1 + T1 - C1 - G1 - p.b * dq1
+    r2 = p.Kt * i2 + T2 - C2 - G2 - p.b * dq2
+    det = M11 * M22 - M12 * M12
+    ddq1 = (M22 * r1 - M12 * r2) / det
+    ddq2 = (M11 * r2 - M12 * r1) / det
+    di1 = (U[0] - p.RA * i1 - p.Ke * dq1) / p.LA
+    di2 = (U[1] - p.RA * i2 - p.Ke * dq2) / p.LA
+    return (dq1, dq2, ddq1, ddq2, di1, di2)
+
+
+def energy(p: PlantParameters, x) -> float:
+    """Mechanical energy ``1/2 dq^T M dq + V(q)`` (V = 0 with the arm horizontal at q1 = pi/2)."""
+    q1, q2, dq1, dq2 = x[:4]
+    (M11, M12), (_, M22) = mass_matrix(p, q2)
+    kinetic = 0.5 * (M11 * dq1 * dq1 + 2 * M12 * dq1 * dq2 + M22 * dq2 * dq2)
+    a = (p.m1 * p.lc1 + (p.m2 + p.m_load) * p.l1) * p.g
+    c = (p.m2 * p.lc2 + p.m_load * p.l2) * p.g
+    return kinetic - a * math.cos(q1) - c * math.cos(q1 + q2)
+
+
+def holding_current(p: PlantParameters, q1: float, q2: float) -> Tuple[float, float]:
+    """Currents whose motor torque ``Kt i`` balances gravity at pose ``q`` (no wearer force)."""
+    G1, G2 = gravity(p, q1, q2)
+    return (G1 / p.Kt, G2 / p.Kt)
+
+
+# --------------------------------------------------------------------------------------
+# Fast stepper: the same equations with constants folded and everything in locals.
+# --------------------------------------------------------------------------------------
+
+#: Order of the folded constants shared with the compiled core (exoplant_core.c, enum).
+CORE_CONSTANTS = ("l1", "l2", "Kf_x", "Kf_y", "Kf_z", "A11", "B11", "A12", "B12", "A22",
+                  "H", "Ga", "Gc", "Kt", "b", "inv_LA", "RA_LA", "Ke_LA")
+
+
+def core_constants(p: PlantParameters) -> Tuple[float, ...]:
+    """Fold Eqs. P1a-c and P8 into the constants of :data:`CORE_CONSTANTS`.
+
+    ``M11 = A11 + B11 cos q2``, ``M12 = A12 + B12 cos q2``, ``M22 = A22``, ``h = H sin q2``,
+    ``G1 = Ga sin q1 + Gc sin(q1+q2)``, ``G2 = Gc sin(q1+q2)``.
+    """
+    l1, l2, mL = p.l1, p.l2, p.m_load
+    A11 = (p.I1 + p.I2 + p.m1 * p.lc1 ** 2 + p.m2 * (l1 ** 2 + p.lc2 ** 2)
+           + mL * (l1 ** 2 + l2 ** 2) + p.Jr)
+    B11 = 2.0 * (p.m2 * l1 * p.lc2 + mL * l1 * l2)
+    A12 = p.I2 + p.m2 * p.lc2 ** 2 + mL * l2 ** 2
+    A22 = A12 + p.Jr
+    inv_LA = 1.0 / p.LA
+    return (l1, l2, p.Kf_x, p.Kf_y, p.Kf_z, A11, B11, A12, 0.5 * B11, A22, 0.5 * B11,
+            (p.m1 * p.lc1 + (p.m2 + mL) * l1) * p.g, (p.m2 * p.lc2 + mL * l2) * p.g,
+            p.Kt, p.b, inv_LA, p.RA * inv_LA, p.Ke * inv_LA)
+
+
+def substeps(h: float) -> int:
+    """Number of RK4 sub-steps for a communication step ``h`` [s]."""
+    return max(1, math.ceil(h * 1000.0 * SUBSTEPS_PER_MS - 1e-9))
+
+
+def python_step(c: Tuple[float, ...], x, inputs, h: float, n: int):
+    """One communication step ``h`` by RK4 with ``n`` sub-steps, in Python floats.
+
+    ``c`` from :func:`core_constants`, ``x`` the state, ``inputs = (u1, u2, qh1, qh2, dqh1,
+    dqh2)``; ``U`` is held and ``q_H`` moves linearly over the step (Eq. P9).
+    """
+    sin, cos = math.sin, math.cos
+    l1, l2, Kfx, Kfy, Kfz, A11, B11, A12, B12, A22, H, Ga, Gc, Kt, b, inv_LA, RA_LA, Ke_LA = c
+    u1, u2, qh1, qh2, dqh1, dqh2 = inputs
+
+    def f(q1, q2, dq1, dq2, i1, i2, qh1, qh2):
+        s1, c1 = sin(q1), cos(q1)
+        q12 = q1 + q2
+        s12, c12 = sin(q12), cos(q12)
+        s2, c2 = sin(q2), cos(q2)
+        qh12 = qh1 + qh2
+        # Eqs. P3-P5: F_HM = K_f (p_H - p_M)
+        Jx2, Jy2 = l2 * c12, l2 * s12
+        Jx1, Jy1 = l1 * c1 + Jx2, l1 * s1 + Jy2
+        Fx = Kfx * (l1 * sin(qh1) + l2 * sin(qh12) - l1 * s1 - l2 * s12)
+        Fy = Kfy * (l1 * (c1 - cos(qh1)) + l2 * (c12 - cos(qh12)))
+        Tz = Kfz * (qh12 - q12)
+        # Eqs. P6-P7: T_HM = J^T F_HM;  Eqs. P1-P2: M ddq = Kt i + T_HM - C - G - b dq
+        hs = H * s2
+        gs = Gc * s12
+        r1 = (Kt * i1 + Jx1 * Fx + Jy1 * Fy + Tz + hs * (2.0 * dq1 + dq2) * dq2
+              - Ga * s1 - gs - b * dq1)
+        r2 = Kt * i2 + Jx2 * Fx + Jy2 * Fy + Tz - hs * dq1 * dq1 - gs - b * dq2
+        M11 = A11 + B11 * c2
+        M12 = A12 + B12 * c2
+        inv_det = 1.0 / (M11 * A22 - M12 * M12)
+        return (dq1, dq2,
+                (A22 * r1 - M12 * r2) * inv_det,
+                (M11 * r2 - M12 * r1) * inv_det,
+                u1 * inv_LA - RA_LA * i1 - Ke_LA * dq1,   # Eq. P8
+                u2 * inv_LA - RA_LA * i2 - Ke_LA * dq2)
+
+    dt = h / n
+    half = 0.5 * dt
+    sixth = dt / 6.0
+    q1, q2, w1, w2, i1, i2 = x
+    for k in range(n):
+        t0 = k * dt
+        a1, a2 = qh1 + dqh1 * t0, qh2 + dqh2 * t0
+        m1, m2 = a1 + dqh1 * half, a2 + dqh2 * half
+        e1, e2 = a1 + dqh1 * dt, a2 + dqh2 * dt
+        k1 = f(q1, q2, w1, w2, i1, i2, a1, a2)
+        k2 = f(q1 + half * k1[0], q2 + half * k1[1], w1 + half * k1[2], w2 + half * k1[3],
+               i1 + half * k1[4], i2 + half * k1[5], m1, m2)
+        k3 = f(q1 + half * k2[0], q2 + half * k2[1], w1 + half * k2[2], w2 + half * k2[3],
+               i1 + half * k2[4], i2 + half * k2[5], m1, m2)
+        k4 = f(q1 + dt * k3[0], q2 + dt * k3[1], w1 + dt * k3[2], w2 + dt * k3[3],
+               i1 + dt * k3[4], i2 + dt * k3[5], e1, e2)
+        q1 += sixth * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0])
+        q2 += sixth * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1])
+        w1 += sixth * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2])
+        w2 += sixth * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3])
+        i1 += sixth * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4])
+        i2 += sixth * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5])
+    return (q1, q2, w1, w2, i1, i2)
+
+
+#: File name of the compiled core next to this module (built by ``make fmus``).
+CORE_LIBRARY = "libexoplant_core.so"
+
+
+def load_core(folder: str | None = None):
+    """Load the compiled core from ``folder`` (default: this module's folder) or return None.
+
+    The library is a plain C shared object (no Python ABI), built by ``tools/build_fmus.py``
+    for the build machine's platform; elsewhere the Python twin runs instead.
+    """
+    import ctypes
+    import os
+    path = os.path.join(folder or os.path.dirname(os.path.abspath(__file__)), CORE_LIBRARY)
+    if not os.path.exists(path):
+        return None
+    try:
+        lib = ctypes.CDLL(path)
+    except OSError:
+        return None
+    fn = lib.exoplant_step
+    dptr = ctypes.POINTER(ctypes.c_double)
+    fn.argtypes = [dptr, dptr, dptr, ctypes.c_double, ctypes.c_int]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+class Stepper:
+    """Advance the plant state over one communication step, compiled core when available.
+
+    ``Stepper(p).step(x, inputs, h)`` returns the new state tuple; both back ends run the
+    same RK4 with :func:`substeps` sub-steps (README "Integrator").
+    Raises :class:`DivergenceError` when the state is no longer finite or leaves its range.
+    """
+
+    #: beyond these the model is meaningless (rad, rad/s, A): the run is an error.
+    LIMITS = (1.0e3, 1.0e3, 1.0e5, 1.0e5, 1.0e6, 1.0e6)
+
+    def __init__(self, p: PlantParameters, use_core: bool | None = None, folder: str | None = None):
+        import ctypes
+        p.validate()
+        self.params = p
+        self.constants = core_constants(p)
+        fn = load_core(folder) if use_core in (None, True) else None
+        if use_core and fn is None:
+            raise RuntimeError(f"compiled core {CORE_LIBRARY} not found or not loadable; "
+                               "run 'make fmus' to build it")
+        self._fn = fn
+        self.compiled = fn is not None
+        if fn is not None:
+            self._c = (ctypes.c_double * len(self.constants))(*self.constants)
+            self._x = (ctypes.c_double * 6)()
+            self._in = (ctypes.c_double * 6)()
+
+    def step(self, x, inputs, h: float):
+        n = substeps(h)
+        if self._fn is not None:
+            self._x[:] = x
+            self._in[:] = inputs
+            bad = self._fn(self._c, self._x, self._in, h, n)
+            new = tuple(self._x)
+        else:
+            new = python_step(self.constants, x, inputs, h, n)
+            bad = not all(map(math.isfinite, new))
+        if bad or any(abs(v) > lim for v, lim in zip(new, self.LIMITS)):
+            names = ("q1", "q2", "dq1", "dq2", "i1", "i2")
+            worst = ", ".join(f"{n_}={v:.6g}" for n_, v in zip(names, new))
+            raise DivergenceError(f"the plant state diverged ({worst}); the step was "
+                                  "rejected. Check the controller's gains and U_max, "
+                                  "or the step size")
+        return new

@@ -1,0 +1,203 @@
+"""Build the project's FMUs into ``fmus/`` with pythonfmu, then complete their model descriptions.
+
+    python tools/build_fmus.py [--dest fmus] [NAME ...]
+
+pythonfmu 0.7 writes no units, no min/max and no ModelStructure/InitialUnknowns. Each slave
+therefore keeps, next to its registrations, a ``meta`` dict ``{name: {unit, min, max,
+depends}}``; this tool reads it from a build-time instance and rewrites modelDescription.xml:
+
+* ``UnitDefinitions`` with the SI base-unit exponents of every unit used, and ``unit`` (and
+  ``min``/``max`` where physical) on each ``Real``;
+* ``ModelStructure/Outputs`` with the inputs each output depends on directly
+  (``dependencies=""`` for outputs that depend on the state only);
+* ``ModelStructure/InitialUnknowns`` for the outputs with ``initial="calculated"``.
+
+A C core named in the spec is compiled first (``cc -O2 -ffp-contract=off``, plain C, loaded
+with ctypes) into the FMU's folder and shipped in ``resources/``.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import io
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.dom.minidom import parseString
+from xml.etree import ElementTree as ET
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: name -> script, helper files, optional C core (source, library)
+FMUS = {
+    "HumanMotion": dict(script="human_fmu/HumanMotion.py",
+                        files=["human_fmu/humanmotion_model.py"]),
+    "ExoPlant": dict(script="plant_fmu/ExoPlant.py",
+                     files=["plant_fmu/exoplant_model.py"],
+                     core=("plant_fmu/exoplant_core.c", "plant_fmu/libexoplant_core.so")),
+}
+
+CONTROLLER_SPEC = ROOT / "controller_fmu" / "fmu_spec.py"
+
+#: unit -> exponents of the SI base units (kg, m, s, A, rad); "1" is dimensionless.
+UNITS = {
+    "1": {},
+    "s": dict(s=1),
+    "Hz": dict(s=-1),
+    "m": dict(m=1),
+    "kg": dict(kg=1),
+    "rad": dict(rad=1),
+    "rad/s": dict(rad=1, s=-1),
+    "m/s2": dict(m=1, s=-2),
+    "kg.m2": dict(kg=1, m=2),
+    "A": dict(A=1),
+    "V": dict(kg=1, m=2, s=-3, A=-1),
+    "Ohm": dict(kg=1, m=2, s=-3, A=-2),
+    "H": dict(kg=1, m=2, s=-2, A=-2),
+    "N": dict(kg=1, m=1, s=-2),
+    "N.m": dict(kg=1, m=2, s=-2),
+    "N/m": dict(kg=1, s=-2),
+    "N.m/rad": dict(kg=1, m=2, s=-2, rad=-1),
+    "N.m.s/rad": dict(kg=1, m=2, s=-1, rad=-1),
+    "N.m/A": dict(kg=1, m=2, s=-2, A=-1),
+    "V.s/rad": dict(kg=1, m=2, s=-2, A=-1, rad=-1),
+    "V/(N.m)": dict(s=-1, A=-1),
+    "V/(N.m.s)": dict(s=-2, A=-1),
+    "N.m/s": dict(kg=1, m=2, s=-3),
+}
+
+
+def fmu_specs() -> dict:
+    specs = dict(FMUS)
+    if CONTROLLER_SPEC.exists():   # the controller registers itself (controller_fmu/fmu_spec.py)
+        spec = importlib.util.spec_from_file_location("controller_fmu_spec", CONTROLLER_SPEC)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        specs.update(module.FMUS)
+    return specs
+
+
+def compile_core(source: Path, library: Path) -> None:
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        raise SystemExit(f"build_fmus: no C compiler (cc/gcc) found to build {library.name}; "
+                         "install gcc (apt-get install gcc)")
+    if library.exists() and library.stat().st_mtime >= source.stat().st_mtime:
+        return
+    subprocess.run([cc, "-O2", "-fPIC", "-shared", "-ffp-contract=off", "-o", str(library),
+                    str(source), "-lm"], check=True)
+
+
+def build_time_meta(script: Path, class_name: str) -> dict:
+    """Instantiate the slave as pythonfmu does at build time and return its ``meta``."""
+    sys.path.insert(0, str(script.parent))
+    try:
+        spec = importlib.util.spec_from_file_location(f"_meta_{class_name}", script)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        instance = getattr(module, class_name)(instance_name="build", resources=str(script.parent))
+    finally:
+        sys.path.remove(str(script.parent))
+    return instance.meta
+
+
+def complete_model_description(xml: bytes, meta: dict) -> bytes:
+    root = ET.fromstring(xml)
+    for element in root.iter():     # drop pythonfmu's pretty-printing before printing anew
+        element.tail = None
+        if element.text is not None and not element.text.strip():
+            element.text = None
+    variables = root.find("ModelVariables")
+    scalars = list(variables)
+    index = {sv.get("name"): k + 1 for k, sv in enumerate(scalars)}
+    used = set()
+    for sv in scalars:
+        info = meta.get(sv.get("name"), {})
+        real = sv.find("Real")
+        if real is None or not info:
+            continue
+        unit = info.get("unit")
+        if unit is not None:
+            if unit not in UNITS:
+                raise SystemExit(f"build_fmus: unit {unit!r} of {sv.get('name')} is not in "
+                                 "tools/build_fmus.py UNITS; add its base-unit exponents")
+            real.set("unit", unit)
+            used.add(unit)
+        for bound in ("min", "max"):
+            if info.get(bound) is not None:
+                real.set(bound, f"{info[bound]:.16g}")
+    # UnitDefinitions go right after CoSimulation (FMI 2.0 schema order)
+    units = ET.Element("UnitDefinitions")
+    for unit in sorted(used):
+        u = ET.SubElement(units, "Unit", name=unit)
+        ET.SubElement(u, "BaseUnit", {k: str(v) for k, v in UNITS[unit].items()})
+    cs_pos = list(root).index(root.find("CoSimulation"))
+    root.insert(cs_pos + 1, units)
+
+    structure = root.find("ModelStructure")
+    for child in list(structure):
+        structure.remove(child)
+    outputs = [sv for sv in scalars if sv.get("causality") == "output"]
+    if outputs:
+        out_node = ET.SubElement(structure, "Outputs")
+        for sv in outputs:
+            attrib = {"index": str(index[sv.get("name")])}
+            depends = meta.get(sv.get("name"), {}).get("depends")
+            if depends is not None:
+                attrib["dependencies"] = " ".join(str(index[d]) for d in depends)
+            ET.SubElement(out_node, "Unknown", attrib)
+        calculated = [sv for sv in outputs if sv.get("initial", "calculated") != "exact"]
+        if calculated:
+            init_node = ET.SubElement(structure, "InitialUnknowns")
+            for sv in calculated:
+                ET.SubElement(init_node, "Unknown", index=str(index[sv.get("name")]))
+    return parseString(ET.tostring(root, encoding="UTF-8")).toprettyxml(
+        indent="  ", encoding="UTF-8")
+
+
+def build(name: str, spec: dict, dest: Path) -> Path:
+    from pythonfmu.builder import FmuBuilder
+
+    script = ROOT / spec["script"]
+    files = [ROOT / f for f in spec.get("files", [])]
+    if "core" in spec:
+        source, library = (ROOT / f for f in spec["core"])
+        compile_core(source, library)
+        files.append(library)
+    meta = build_time_meta(script, name)
+    dest.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="exo_fmu_") as tmp:
+        raw = FmuBuilder.build_FMU(script, dest=Path(tmp) / f"{name}.fmu", project_files=files,
+                                   canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+        target = dest / f"{name}.fmu"
+        with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as zout:
+            for item in zin.infolist():
+                data = zin.read(item.filename)
+                if item.filename == "modelDescription.xml":
+                    data = complete_model_description(data, meta)
+                zout.writestr(item.filename, data)
+    return target
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("names", nargs="*", help="FMUs to build (default: all)")
+    parser.add_argument("--dest", default=str(ROOT / "fmus"), help="output folder")
+    args = parser.parse_args(argv)
+    specs = fmu_specs()
+    unknown = [n for n in args.names if n not in specs]
+    if unknown:
+        print(f"build_fmus: unknown FMU {', '.join(unknown)}; known: {', '.join(specs)}",
+              file=sys.stderr)
+        return 2
+    for name in args.names or specs:
+        path = build(name, specs[name], Path(args.dest))
+        print(f"built {path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
