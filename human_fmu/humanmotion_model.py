@@ -4,7 +4,9 @@ Two sources of the joint angles ``q_H`` and velocities ``dq_H``:
 
 * the paper's test motion (Eq. H1):  ``q_H1 = A sin(2 pi f t)``, ``q_H2 = A |sin(2 pi f t)|``,
   with the velocities as exact derivatives (Eq. H2). At the kinks of ``|sin|`` (``sin = 0``)
-  the right-hand derivative is taken: the elbow starts every half period moving up;
+  the right-hand derivative is taken: the elbow starts every half period moving up. The kink
+  is found from ``2 f t`` being whole (to 1e-9), not from the sign of a rounded ``sin``, whose
+  ``sin(pi) = 1.2e-16`` would otherwise send the elbow the wrong way for a whole step;
 * a recording (Eq. H3): a CSV with columns ``time``, ``shoulder.qH``, ``elbow.qH`` [s, rad],
   interpolated linearly; the velocity is the slope of the segment that starts at ``t``, so a
   plant that moves ``q_H`` linearly over a step that matches the samples lands exactly on the
@@ -31,12 +33,13 @@ def sinusoid(amplitude: float, frequency: float, t: float) -> Tuple[float, float
     w = 2.0 * math.pi * frequency
     s, c = math.sin(w * t), math.cos(w * t)
     dq1 = amplitude * w * c
-    if s > 0.0:
+    u = 2.0 * frequency * t              # |sin| has a kink where u is a whole number
+    if abs(u - round(u)) <= 1e-9 * max(1.0, abs(u)):
+        dq2 = abs(dq1)                   # at a kink (decided on u, not on a rounded sin)
+    elif s > 0.0:
         dq2 = dq1
-    elif s < 0.0:
-        dq2 = -dq1
     else:
-        dq2 = abs(dq1)
+        dq2 = -dq1
     return amplitude * s, amplitude * abs(s), dq1, dq2
 
 

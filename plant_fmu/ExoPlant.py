@@ -203,8 +203,11 @@ class ExoPlant(Fmi2Slave):
         else:   # initialization mode: the state the arm will start from (at the wearer's pose)
             q1, q2, dq1, dq2, i1, i2 = v[self._in_vr[2]], v[self._in_vr[3]], 0.0, 0.0, 0.0, 0.0
         p = self._params or self._read_parameters_unchecked()
-        (Fx, Fy, Tz), (T1, T2) = model.interaction(p, (q1, q2),
-                                                   (v[self._in_vr[2]], v[self._in_vr[3]]))
+        qH = (v[self._in_vr[2]], v[self._in_vr[3]])
+        if math.isfinite(qH[0]) and math.isfinite(qH[1]) and math.isfinite(q1 + q2):
+            (Fx, Fy, Tz), (T1, T2) = model.interaction(p, (q1, q2), qH)
+        else:   # a non-finite wearer pose has no interaction force: say so, do not crash
+            Fx = Fy = Tz = T1 = T2 = math.nan
         v[self._out_vr0:self._out_vr0 + 13] = [q1, q2, dq1, dq2, i1, i2, p.Kt * i1, p.Kt * i2,
                                                 T1, T2, Fx, Fy, Tz]
         self._stale = False

@@ -1,5 +1,5 @@
 /*
- * Compiled twin of exoplant_model.make_stepper's Python stepper: one communication step of
+ * Compiled twin of exoplant_model.python_step: one communication step of
  * the exoskeleton plant (README Eqs. P1-P9) by classic RK4 with n equal sub-steps.
  *
  * The arithmetic is written operation for operation as in exoplant_model.py (same order of

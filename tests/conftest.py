@@ -1,0 +1,30 @@
+"""Shared test set-up: import paths of the pure model modules, FMU paths, the `fmu` marker.
+
+Three tiers (STYLE.md 7): pure functions, slaves instantiated in-process, built FMUs driven
+through FMPy (marked ``fmu``; ``make test`` builds the FMUs first).
+"""
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+FMU_DIR = ROOT / "fmus"
+for folder in ("plant_fmu", "human_fmu", "controller_fmu"):
+    if str(ROOT / folder) not in sys.path:
+        sys.path.insert(0, str(ROOT / folder))
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "fmu: drives a built FMU through FMPy (make fmus first)")
+    config.addinivalue_line("markers", "slow: takes more than a few seconds")
+
+
+def built_fmu(name: str) -> Path:
+    """Path of ``fmus/<name>.fmu``; skip with the fix when it has not been built."""
+    path = FMU_DIR / f"{name}.fmu"
+    if not path.exists():
+        pytest.skip(f"{path.relative_to(ROOT)} is not built: run 'make fmus'")
+    return path

@@ -1,0 +1,55 @@
+"""Drive built FMUs through FMPy exactly as users do, with the FMU's log captured."""
+from __future__ import annotations
+
+import shutil
+from ctypes import byref
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, calloc, free, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
+    fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
+from fmpy.logging import addLoggerProxy
+
+
+class FmiLog:
+    """Collects what FMUs log through the FMI logger callback: (instance, status, message)."""
+
+    def __init__(self):
+        self.messages = []
+
+    def __call__(self, component_environment, instance_name, status, category, message):
+        self.messages.append((instance_name.decode(), int(status), message.decode()))
+
+    def text(self) -> str:
+        return "\n".join(m for _, _, m in self.messages)
+
+
+def callbacks_for(log: FmiLog) -> fmi2CallbackFunctions:
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(log)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(byref(cb))
+    cb._log = log      # keep the Python callable alive as long as the structure
+    return cb
+
+
+class Fmu:
+    """An extracted FMU with its model description: instantiate as many slaves as needed."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.md = read_model_description(str(self.path))
+        self.dir = extract(str(self.path))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.vars = {v.name: v for v in self.md.modelVariables}
+
+    def slave(self, instance_name: str, log: FmiLog | None = None) -> FMU2Slave:
+        s = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                      modelIdentifier=self.md.coSimulation.modelIdentifier,
+                      instanceName=instance_name)
+        s.instantiate(callbacks=callbacks_for(log or FmiLog()), loggingOn=True)
+        return s
+
+    def cleanup(self):
+        shutil.rmtree(self.dir, ignore_errors=True)

@@ -1,0 +1,125 @@
+"""The wearer's motion: pure model (Eq. 9 and recordings) and the HumanMotion FMU through FMPy."""
+import math
+
+import numpy as np
+import pytest
+
+import humanmotion_model as hm
+from conftest import built_fmu
+from fmi_helpers import FmiLog, Fmu
+
+
+def test_sinusoid_is_eq9_with_exact_derivatives():
+    A, f = math.pi / 3, 1 / 3
+    for t in np.linspace(0.01, 3, 97):
+        q1, q2, d1, d2 = hm.sinusoid(A, f, t)
+        assert q1 == pytest.approx(A * math.sin(2 * math.pi * f * t), abs=1e-15)
+        assert q2 == pytest.approx(A * abs(math.sin(2 * math.pi * f * t)), abs=1e-15)
+        eps = 1e-7
+        a, b = hm.sinusoid(A, f, t + eps), hm.sinusoid(A, f, t - eps)
+        assert d1 == pytest.approx((a[0] - b[0]) / (2 * eps), rel=1e-6, abs=1e-7)
+        if abs(math.sin(2 * math.pi * f * t)) > 1e-3:     # away from the kinks of |sin|
+            assert d2 == pytest.approx((a[1] - b[1]) / (2 * eps), rel=1e-6, abs=1e-7)
+
+
+def test_elbow_velocity_at_a_kink_is_the_right_hand_derivative():
+    A, f = 1.0, 0.5
+    t = 1.0                                                # sin(2 pi 0.5 1) = 0
+    _, _, d1, d2 = hm.sinusoid(A, f, t)
+    assert d1 < 0 and d2 == pytest.approx(-d1)
+    eps = 1e-6
+    right = (hm.sinusoid(A, f, t + eps)[1] - hm.sinusoid(A, f, t)[1]) / eps
+    assert d2 == pytest.approx(right, rel=1e-5)
+
+
+def write_csv(path, rows, header="time,shoulder.qH,elbow.qH"):
+    path.write_text(header + "\n" + "\n".join(",".join(map(str, r)) for r in rows) + "\n")
+    return str(path)
+
+
+def test_recording_interpolates_and_holds_outside(tmp_path):
+    rec = hm.load_recording(write_csv(tmp_path / "m.csv", [(0, 0, 0), (1, 1, 2), (3, 0, 2)]))
+    assert rec.sample(0.5) == (0.5, 1.0, 1.0, 2.0)
+    assert rec.sample(2.0) == (0.5, 2.0, -0.5, 0.0)
+    assert rec.sample(-1.0) == (0.0, 0.0, 0.0, 0.0)
+    assert rec.sample(5.0) == (0.0, 2.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("content, match", [
+    ("", r"the file is empty"),
+    ("t,a,b\n0,0,0\n", r"missing column\(s\) time, shoulder.qH, elbow.qH"),
+    ("time,shoulder.qH,elbow.qH\n0,0,0\n", r"needs at least 2 samples, has 1"),
+    ("time,shoulder.qH,elbow.qH\n0,0,0\n1,x,0\n", r"line 3: expected numbers"),
+    ("time,shoulder.qH,elbow.qH\n0,0,0\n0,1,0\n", r"time must increase strictly"),
+    ("time,shoulder.qH,elbow.qH\n0,0,0\n1,nan,0\n", r"not finite"),
+])
+def test_bad_recordings_are_refused_with_the_reason(tmp_path, content, match):
+    path = tmp_path / "bad.csv"
+    path.write_text(content)
+    with pytest.raises(hm.MotionError, match=match):
+        hm.load_recording(str(path))
+
+
+def test_missing_recording_names_the_path():
+    with pytest.raises(hm.MotionError, match=r"cannot read the motion recording '/nope.csv'"):
+        hm.load_recording("/nope.csv")
+
+
+# ------------------------------------------------------------------ through FMPy
+@pytest.fixture(scope="module")
+def human():
+    fmu = Fmu(built_fmu("HumanMotion"))
+    yield fmu
+    fmu.cleanup()
+
+
+OUT = ("shoulder.qH", "elbow.qH", "shoulder.dqH", "elbow.dqH")
+
+
+def run(fmu, params=None, strings=None, steps=100, h=1e-3, log=None):
+    s = fmu.slave("human", log)
+    try:
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        for name, value in (params or {}).items():
+            s.setReal([fmu.vr[name]], [value])
+        for name, value in (strings or {}).items():
+            s.setString([fmu.vr[name]], [value])
+        s.exitInitializationMode()
+        vrs = [fmu.vr[n] for n in OUT]
+        rows = [s.getReal(vrs)]
+        for k in range(steps):
+            s.doStep(k * h, h)
+            rows.append(s.getReal(vrs))
+        s.terminate()
+        return np.array(rows)
+    finally:
+        s.freeInstance()
+
+
+@pytest.mark.fmu
+def test_human_fmu_gives_eq9(human):
+    rows = run(human, dict(amplitude=0.5, frequency=0.5), steps=300)
+    expect = np.array([hm.sinusoid(0.5, 0.5, k * 1e-3) for k in range(301)])
+    np.testing.assert_allclose(rows, expect, atol=1e-13)
+
+
+@pytest.mark.fmu
+def test_human_fmu_replays_a_recording(human, tmp_path):
+    t = np.arange(0, 0.2001, 0.01)
+    path = write_csv(tmp_path / "rec.csv", [(ti, math.sin(ti), 0.5 * ti) for ti in t])
+    rows = run(human, strings={"recording": path}, steps=200)
+    for k in (0, 37, 150, 200):
+        expect = hm.load_recording(path).sample(k * 1e-3)
+        np.testing.assert_allclose(rows[k], expect, atol=1e-13, err_msg=f"step {k}")
+
+
+@pytest.mark.fmu
+def test_human_fmu_refuses_a_bad_recording_when_initialization_ends(human, tmp_path):
+    from fmpy.fmi1 import FMICallException
+    path = tmp_path / "bad.csv"
+    path.write_text("time,shoulder.qH\n0,0\n1,1\n")
+    log = FmiLog()
+    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
+        run(human, strings={"recording": str(path)}, log=log)
+    assert "missing column(s) elbow.qH" in log.text()
