@@ -26,7 +26,14 @@ fmus/ExoPlant.fmu: $(STAMP) tools/build_fmus.py $(wildcard plant_fmu/*.py plant_
 fmus/FuzzyPDController.fmu: $(STAMP) tools/build_fmus.py $(wildcard controller_fmu/*.py controller_fmu/*.toml)
 	$(PYTHON) tools/build_fmus.py FuzzyPDController
 
-FMUS := fmus/HumanMotion.fmu fmus/ExoPlant.fmu $(if $(wildcard controller_fmu/fmu_spec.py),fmus/FuzzyPDController.fmu)
+fmus/UdpBridge.fmu: $(STAMP) tools/build_fmus.py $(wildcard hil/bridge_fmu/*.py)
+	$(PYTHON) tools/build_fmus.py UdpBridge
+
+fmus/VoltageReplay.fmu: $(STAMP) tools/build_fmus.py $(wildcard hil/replay_fmu/*.py)
+	$(PYTHON) tools/build_fmus.py VoltageReplay
+
+FMUS := fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/UdpBridge.fmu fmus/VoltageReplay.fmu \
+        $(if $(wildcard controller_fmu/fmu_spec.py),fmus/FuzzyPDController.fmu)
 
 fmus: $(FMUS)
 

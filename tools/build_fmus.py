@@ -31,13 +31,19 @@ from xml.etree import ElementTree as ET
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: name -> script, helper files, optional C core (source, library)
+#: name -> script, helper files, optional C core (source, library), FMU state support
 FMUS = {
     "HumanMotion": dict(script="human_fmu/HumanMotion.py",
                         files=["human_fmu/humanmotion_model.py"]),
     "ExoPlant": dict(script="plant_fmu/ExoPlant.py",
                      files=["plant_fmu/exoplant_model.py"],
                      core=("plant_fmu/exoplant_core.c", "plant_fmu/libexoplant_core.so")),
+    # hardware-in-the-loop stand-ins for the controller (hil/PROTOCOL.md)
+    "UdpBridge": dict(script="hil/bridge_fmu/UdpBridge.py",
+                      files=["hil/bridge_fmu/exobridge_protocol.py"],
+                      state=False),        # cannot roll back an external controller
+    "VoltageReplay": dict(script="hil/replay_fmu/VoltageReplay.py",
+                          files=["hil/replay_fmu/voltagereplay_model.py"]),
 }
 
 CONTROLLER_SPEC = ROOT / "controller_fmu" / "fmu_spec.py"
@@ -116,10 +122,11 @@ def complete_model_description(xml: bytes, meta: dict) -> bytes:
     used = set()
     for sv in scalars:
         info = meta.get(sv.get("name"), {})
-        real = sv.find("Real")
-        if real is None or not info:
+        typed = sv[0] if len(sv) else None
+        if typed is None or not info or typed.tag not in ("Real", "Integer"):
             continue
-        unit = info.get("unit")
+        real = typed
+        unit = info.get("unit") if typed.tag == "Real" else None
         if unit is not None:
             if unit not in UNITS:
                 raise SystemExit(f"build_fmus: unit {unit!r} of {sv.get('name')} is not in "
@@ -128,7 +135,8 @@ def complete_model_description(xml: bytes, meta: dict) -> bytes:
             used.add(unit)
         for bound in ("min", "max"):
             if info.get(bound) is not None:
-                real.set(bound, f"{info[bound]:.16g}")
+                value = info[bound]
+                real.set(bound, f"{value:.16g}" if typed.tag == "Real" else str(int(value)))
     # UnitDefinitions go right after CoSimulation (FMI 2.0 schema order)
     units = ET.Element("UnitDefinitions")
     for unit in sorted(used):
@@ -170,8 +178,9 @@ def build(name: str, spec: dict, dest: Path) -> Path:
     meta = build_time_meta(script, name)
     dest.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="exo_fmu_") as tmp:
+        state = spec.get("state", True)
         raw = FmuBuilder.build_FMU(script, dest=Path(tmp) / f"{name}.fmu", project_files=files,
-                                   canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+                                   canGetAndSetFMUstate=state, canSerializeFMUstate=state)
         target = dest / f"{name}.fmu"
         with zipfile.ZipFile(raw) as zin, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as zout:
             for item in zin.infolist():

@@ -1,0 +1,323 @@
+"""Hardware-in-the-loop path: the wire protocol, the board stand-in and the UdpBridge FMU.
+
+The bridge is driven through FMPy against (a) the real peer program (hil/peer.py) in its own
+process and (b) a scripted fake board in a thread that misbehaves on purpose.
+"""
+import math
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from conftest import ROOT, built_fmu
+from fmi_helpers import FmiLog, Fmu
+
+sys.path[:0] = [str(ROOT / "hil"), str(ROOT / "hil" / "bridge_fmu")]
+import exobridge_protocol as proto  # noqa: E402
+import fuzzypd_model as law  # noqa: E402
+import peer as peer_program  # noqa: E402
+from fmpy.fmi1 import FMICallException  # noqa: E402
+
+H = 1e-3
+INPUTS = ("shoulder.THM", "elbow.THM", "shoulder.TL", "elbow.TL")
+
+
+def free_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def torque_sequence(n):
+    """A plausible sequence of measured torques (N.m) for open-loop drives of the bridge."""
+    return [(2.0 * math.sin(7.0 * k * H), 0.7 * math.cos(5.0 * k * H),
+             1.5 * math.sin(3.0 * k * H), -0.4 * math.sin(11.0 * k * H)) for k in range(n)]
+
+
+# ------------------------------------------------------------------ protocol and board
+def test_protocol_round_trip_and_layout():
+    data = proto.pack_request(7, 0.25, 1e-3, 1.0, -2.0, 3.0, -4.0, flags=proto.FLAG_RESET)
+    assert len(data) == 64 and data[:4] == b"EXO1"
+    assert proto.unpack_request(data) == (proto.REQUEST, 1, 7, 0.25, 1e-3, (1.0, -2.0, 3.0, -4.0))
+    reply = proto.pack_reply(7, 12.5, -3.0, (1, 2, 3, 4), status=proto.STATUS_SATURATED)
+    assert proto.unpack_reply(reply) == (proto.REPLY, 1, 7, (12.5, -3.0), (1.0, 2.0, 3.0, 4.0))
+
+
+@pytest.mark.parametrize("mangle, match", [
+    (lambda d: d[:40], r"40 bytes, expected 64"),
+    (lambda d: d[:10] + bytes([d[10] ^ 1]) + d[11:], r"CRC mismatch"),
+    (lambda d: proto._seal(b"EXO2" + d[4:-4]), r"bad magic"),
+    (lambda d: proto._seal(d[:4] + bytes([9]) + d[5:-4]), r"protocol version 9"),
+    (lambda d: proto._seal(d[:5] + bytes([proto.REPLY]) + d[6:-4]), r"type 2 is not a request"),
+])
+def test_protocol_rejects_malformed_datagrams(mangle, match):
+    data = proto.pack_request(1, 0.0, 1e-3, 0, 0, 0, 0)
+    with pytest.raises(proto.ProtocolError, match=match):
+        proto.unpack_request(mangle(data))
+
+
+def test_board_commits_each_point_once_and_answers_duplicates_from_cache():
+    params = law.ControllerParameters()
+    board = peer_program.BoardController(params)
+    state = law.initial_state()
+    seq = 0
+    for k, (a, b, c, d) in enumerate(torque_sequence(50)):
+        seq += 1
+        reply = board.handle(proto.pack_request(seq, k * H, H, a, b, c, d,
+                                                flags=proto.FLAG_RESET if k == 0 else 0))
+        ev = law.output(params, state, (a, b), (c, d))
+        assert proto.unpack_reply(reply)[3] == ev.U
+        assert board.handle(proto.pack_request(seq, k * H, H, a, b, c, d)) == reply  # duplicate
+        if k % 10 == 3:   # inputs set again at the same point: answered, not committed twice
+            seq += 1
+            again = board.handle(proto.pack_request(seq, k * H, H, a, b, c, d))
+            assert proto.unpack_reply(again)[3] == ev.U
+        state = law.advance(params, state, (a, b), (c, d), H)
+    assert board.counters["duplicates"] == 50
+
+
+# ------------------------------------------------------------------ the bridge FMU
+@pytest.fixture(scope="module")
+def bridge():
+    fmu = Fmu(built_fmu("UdpBridge"))
+    yield fmu
+    fmu.cleanup()
+
+
+class BridgeRun:
+    def __init__(self, fmu, port, log=None, **params):
+        self.fmu, self.log = fmu, log or FmiLog()
+        self.s = fmu.slave("controller", self.log)
+        self.k = 0
+        self.s.setupExperiment(startTime=0.0)
+        self.s.enterInitializationMode()
+        self.s.setInteger([fmu.vr["port"]], [port])
+        for name, value in params.items():
+            if isinstance(value, bool):
+                self.s.setBoolean([fmu.vr[name]], [value])
+            elif isinstance(value, int):
+                self.s.setInteger([fmu.vr[name]], [value])
+            else:
+                self.s.setReal([fmu.vr[name]], [value])
+        self.s.exitInitializationMode()
+        self.vin = [fmu.vr[n] for n in INPUTS]
+        self.vU = [fmu.vr["shoulder.U"], fmu.vr["elbow.U"]]
+
+    def step(self, inputs):
+        self.s.setReal(self.vin, list(inputs))
+        U = self.s.getReal(self.vU)
+        self.s.doStep(self.k * H, H)
+        self.k += 1
+        return U
+
+    def counters(self):
+        names = ("missed_deadlines", "stale_packets", "malformed_packets")
+        return dict(zip(names, self.s.getInteger([self.fmu.vr[n] for n in names])))
+
+    def close(self):
+        try:
+            self.s.terminate()
+        except FMICallException:
+            pass
+        self.s.freeInstance()
+
+
+@pytest.fixture
+def peer_process():
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, str(ROOT / "hil" / "peer.py"), "--port", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert "serving" in proc.stdout.readline()
+    yield port, proc
+    proc.kill()
+    proc.wait()
+
+
+@pytest.mark.fmu
+def test_bridge_against_the_peer_equals_the_in_process_law(bridge, peer_process):
+    port, _ = peer_process
+    run = BridgeRun(bridge, port, deadline=0.5)
+    params, state = law.ControllerParameters(), law.initial_state()
+    try:
+        for THM1, THM2, TL1, TL2 in torque_sequence(400):
+            U = run.step((THM1, THM2, TL1, TL2))
+            ev = law.output(params, state, (THM1, THM2), (TL1, TL2))
+            assert tuple(U) == ev.U, f"step {run.k}: bridge {U} != law {ev.U}"
+            state = law.advance(params, state, (THM1, THM2), (TL1, TL2), H)
+        assert run.counters() == dict(missed_deadlines=0, stale_packets=0, malformed_packets=0)
+    finally:
+        run.close()
+
+
+@pytest.mark.fmu
+def test_a_peer_that_dies_is_detected_within_one_deadline(bridge, peer_process):
+    port, proc = peer_process
+    log = FmiLog()
+    run = BridgeRun(bridge, port, log=log, deadline=0.2)
+    try:
+        for inputs in torque_sequence(20):
+            run.step(inputs)
+        proc.kill()
+        proc.wait()
+        t0 = time.perf_counter()
+        with pytest.raises(FMICallException, match="fmi2DoStep"):
+            run.step((0.1, 0.1, 0.0, 0.0))
+        assert time.perf_counter() - t0 < 0.2 + 0.1
+        assert "is gone at t = 0.02 s" in log.text() and "connection refused" in log.text()
+    finally:
+        run.close()
+
+
+@pytest.mark.fmu
+def test_an_unreachable_peer_fails_initialization_in_bounded_time(bridge):
+    log = FmiLog()
+    s = bridge.slave("controller", log)
+    try:
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.setInteger([bridge.vr["port"]], [free_port()])
+        s.setReal([bridge.vr["connect_timeout"]], [0.3])
+        t0 = time.perf_counter()
+        with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
+            s.exitInitializationMode()
+        assert time.perf_counter() - t0 < 1.0
+        assert "no answer from the external controller at 127.0.0.1:" in log.text()
+        assert "within connect_timeout = 0.3 s" in log.text()
+    finally:
+        s.freeInstance()
+
+
+class FakeBoard(threading.Thread):
+    """A board that answers pings, then follows a script: seq -> list of (delay, datagram)."""
+
+    def __init__(self, script):
+        super().__init__(daemon=True)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.port = self.sock.getsockname()[1]
+        self.script = script
+        self.running = True
+
+    def run(self):
+        while self.running:
+            try:
+                data, addr = self.sock.recvfrom(256)
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+            kind, _, seq, _, _, _ = proto.unpack_request(data)
+            if kind == proto.PING:
+                self.sock.sendto(proto.pack_reply(seq, 0, 0, kind=proto.PONG), addr)
+                continue
+            for delay, datagram in self.script(seq):
+                if delay:     # late answers go out on their own timer: the board keeps serving
+                    threading.Timer(delay, self.sock.sendto, (datagram, addr)).start()
+                else:
+                    self.sock.sendto(datagram, addr)
+
+    def stop(self):
+        self.running = False
+        self.join(1.0)
+        self.sock.close()
+
+
+def good(seq, U=(1.0, -1.0)):
+    return proto.pack_reply(seq, U[0], U[1])
+
+
+def misbehaving(seq):
+    """Step 1 good, then one fault kind per step; the good answer after the fault if any."""
+    if seq == 1:
+        return [(0, good(1, (5.0, -5.0)))]
+    fault = (seq - 2) % 7
+    if fault == 0:            # short datagram, then the real answer
+        return [(0, good(seq)[:30]), (0, good(seq, (2.0, 2.0)))]
+    if fault == 1:            # bad CRC
+        bad = bytearray(good(seq))
+        bad[20] ^= 0xFF
+        return [(0, bytes(bad)), (0, good(seq, (3.0, 3.0)))]
+    if fault == 2:            # duplicated answer
+        return [(0, good(seq, (4.0, 4.0))), (0, good(seq, (4.0, 4.0)))]
+    if fault == 3:            # reordered: an old answer first
+        return [(0, good(seq - 1, (99.0, 99.0))), (0, good(seq, (6.0, 6.0)))]
+    if fault == 4:            # late: after the deadline -> a miss (and a stale packet later)
+        return [(0.03, good(seq, (7.0, 7.0)))]
+    if fault == 5:            # out-of-range voltage
+        return [(0, good(seq, (1e6, 0.0))), (0, good(seq, (8.0, 8.0)))]
+    return []                 # silence: a miss
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("hold_last", [True, False])
+def test_bad_packets_are_rejected_and_counted_while_the_plant_stays_safe(bridge, hold_last):
+    board = FakeBoard(misbehaving)
+    board.start()
+    run = BridgeRun(bridge, board.port, deadline=0.01, hold_last=hold_last)
+    try:
+        U = [run.step((0.0, 0.0, 0.0, 0.0)) for _ in range(15)]     # seq 1..15: two rounds
+    finally:
+        run.close()
+        board.stop()
+    assert U[0] == [5.0, -5.0]
+    assert U[1] == [2.0, 2.0] and U[2] == [3.0, 3.0] and U[3] == [4.0, 4.0]
+    assert U[4] == [6.0, 6.0], "the reordered old answer must not be applied"
+    assert U[5] == ([6.0, 6.0] if hold_last else [0.0, 0.0]), "late: hold or zero"
+    assert U[6] == [8.0, 8.0], "the out-of-range answer must be dropped"
+    assert U[7] == ([8.0, 8.0] if hold_last else [0.0, 0.0]), "silence: hold or zero"
+    assert all(abs(u) <= 48.0 for pair in U for u in pair), "a voltage beyond U_max was applied"
+
+
+@pytest.mark.fmu
+def test_counters_of_rejected_packets(bridge):
+    board = FakeBoard(misbehaving)
+    board.start()
+    run = BridgeRun(bridge, board.port, deadline=0.01)
+    try:
+        for _ in range(8):                 # seq 1..8: one of each fault kind
+            run.step((0.0, 0.0, 0.0, 0.0))
+        time.sleep(0.05)                   # let the late answer of seq 6 arrive
+        run.step((0.0, 0.0, 0.0, 0.0))     # seq 9: short datagram + good
+        counters = run.counters()
+    finally:
+        run.close()
+        board.stop()
+    # malformed: short (seq 2), bad CRC (seq 3), out of range (seq 7), short (seq 9)
+    # stale: duplicate (seq 4), reordered (seq 5), late answer of seq 6 read at seq 9
+    # missed: late (seq 6), silence (seq 8)
+    assert counters == dict(missed_deadlines=2, stale_packets=3, malformed_packets=4)
+
+
+@pytest.mark.fmu
+def test_a_silent_peer_ends_the_run_after_max_consecutive_misses(bridge):
+    board = FakeBoard(lambda seq: [(0, good(seq))] if seq < 5 else [])
+    board.start()
+    log = FmiLog()
+    run = BridgeRun(bridge, board.port, log=log, deadline=0.005, max_consecutive_misses=3)
+    try:
+        with pytest.raises(FMICallException):
+            for _ in range(20):
+                run.step((0.0, 0.0, 0.0, 0.0))
+        assert run.k == 6      # steps 5, 6, 7 missed; the third fails its doStep
+        assert "for 3 steps in a row" in log.text()
+    finally:
+        run.close()
+        board.stop()
+
+
+@pytest.mark.fmu
+def test_non_finite_input_is_not_sent_and_fails_the_step(bridge, peer_process):
+    port, _ = peer_process
+    log = FmiLog()
+    run = BridgeRun(bridge, port, log=log, deadline=0.5)
+    try:
+        run.step((0.1, 0.1, 0, 0))
+        with pytest.raises(FMICallException):
+            run.step((math.nan, 0.1, 0, 0))
+        assert "input shoulder.THM = nan N.m is not finite" in log.text()
+    finally:
+        run.close()
