@@ -61,6 +61,7 @@ class HumanMotion(Fmi2Slave):
             self.meta[name] = dict(unit=unit, depends=())
         self._time = 0.0
         self._source = None
+        self._failed = None
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._time = float(start_time)
@@ -69,15 +70,27 @@ class HumanMotion(Fmi2Slave):
         self._evaluate()
 
     def exit_initialization_mode(self):
-        if not math.isfinite(self.amplitude):
-            raise model.MotionError(f"parameter amplitude = {self.amplitude!r} rad is not finite")
-        if not (math.isfinite(self.frequency) and self.frequency >= 0.0):
-            raise model.MotionError(f"parameter frequency = {self.frequency!r} Hz is not "
-                                    "physical: it must be finite and >= 0")
-        self._source = model.load_recording(self.recording) if self.recording else None
+        # refusals are logged at fmi2Error and fail every doStep (see ExoPlant: raising here
+        # would be fmi2Fatal, which aborts some hosts)
+        try:
+            if not math.isfinite(self.amplitude):
+                raise model.MotionError(f"parameter amplitude = {self.amplitude!r} rad is not "
+                                        "finite")
+            if not (math.isfinite(self.frequency) and self.frequency >= 0.0):
+                raise model.MotionError(f"parameter frequency = {self.frequency!r} Hz is not "
+                                        "physical: it must be finite and >= 0")
+            self._source = model.load_recording(self.recording) if self.recording else None
+        except model.MotionError as err:
+            self._failed = f"refused when initialization ended: {err}"
+            self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
+            return
         self._evaluate()
 
     def do_step(self, current_time, step_size):
+        if self._failed is not None:
+            self.log(f"{self.instance_name}: the instance stays failed ({self._failed})",
+                     Fmi2Status.error)
+            return False
         if not step_size > 0.0:
             self.log(f"communicationStepSize = {step_size!r} s must be > 0", Fmi2Status.error)
             return False
@@ -98,7 +111,7 @@ class HumanMotion(Fmi2Slave):
     def _get_fmu_state(self):
         return dict(amplitude=self.amplitude, frequency=self.frequency,
                     recording=self.recording, time=self._time, out=list(self._out),
-                    loaded=self._source is not None)
+                    loaded=self._source is not None, failed=self._failed)
 
     def _set_fmu_state(self, state):
         self.amplitude = float(state["amplitude"])
@@ -108,3 +121,4 @@ class HumanMotion(Fmi2Slave):
             self._source = model.load_recording(self.recording) if state["loaded"] else None
         self._time = float(state["time"])
         self._out[:] = [float(v) for v in state["out"]]
+        self._failed = state["failed"]

@@ -6,8 +6,10 @@ Eqs. P1-P9). Variable names, causalities and units follow MODEL.md section 4.
 Bad input never becomes garbage: a NaN or infinite input, a diverging state or a refused
 tunable parameter makes ``doStep`` fail (pythonfmu maps a False return to fmi2Discard) with a
 message at fmi2Error status naming the variable; the instance then stays failed. A
-non-physical parameter is refused when initialization ends (pythonfmu reports the raised
-error as fmi2Fatal, naming the parameter and its bound).
+non-physical parameter is refused when initialization ends: logged at fmi2Error status,
+naming the parameter and its bound, and every ``doStep`` then fails (pythonfmu 0.7 can only
+return fmi2Fatal from exitInitializationMode, by an exception, which aborts some hosts and
+makes pythonfmu release the slave twice when it is freed; so nothing is raised).
 """
 import math
 
@@ -111,19 +113,26 @@ class ExoPlant(Fmi2Slave):
         self._time = float(start_time)
 
     def exit_initialization_mode(self):
-        self._params = self._read_parameters()       # raises ParameterError: refused
+        # A refusal is logged at fmi2Error here and fails every doStep (see _refuse): raising
+        # would make pythonfmu return fmi2Fatal, which aborts some hosts (libcosim) and after
+        # which pythonfmu 0.7 releases the slave twice on fmi2FreeInstance.
+        q1, q2 = self._v[self._in_vr[2]], self._v[self._in_vr[3]]
+        self._initialized = True
+        self._stale = True
+        self._x = (q1, q2, 0.0, 0.0, 0.0, 0.0)
+        try:
+            self._params = self._read_parameters()
+        except model.ParameterError as err:
+            return self._refuse(str(err))
         self._stepper = model.Stepper(self._params, folder=self.resources)
         if not self._stepper.compiled:
             self.log("compiled core not available for this platform: running the Python "
                      "twin of the integrator (same results, slower)", Fmi2Status.warning)
-        q1, q2 = self._v[self._in_vr[2]], self._v[self._in_vr[3]]
         if not (math.isfinite(q1) and math.isfinite(q2)):
-            raise ValueError("the initial human pose (shoulder.qH, elbow.qH) is not finite; "
-                             "set finite angles in rad before initialization ends")
+            return self._refuse("the initial human pose (shoulder.qH, elbow.qH) = "
+                                f"({q1!r}, {q2!r}) rad is not finite; set finite angles "
+                                "before initialization ends")
         # MODEL.md section 1: the exoskeleton starts at the wearer's pose, at rest, no current.
-        self._x = (q1, q2, 0.0, 0.0, 0.0, 0.0)
-        self._initialized = True
-        self._stale = True
 
     def do_step(self, current_time, step_size):
         if self._failed is not None:
@@ -185,7 +194,7 @@ class ExoPlant(Fmi2Slave):
         self._failed = state["failed"]
         self._initialized = bool(state["initialized"])
         self._params_changed = bool(state["params_changed"])
-        if self._initialized:
+        if self._initialized and self._failed is None:
             self._params = self._read_parameters()
             self._stepper = model.Stepper(self._params, folder=self.resources)
         self._stale = True
@@ -214,6 +223,11 @@ class ExoPlant(Fmi2Slave):
 
     def _read_parameters_unchecked(self):
         return model.PlantParameters(**{n: self._v[r] for n, r in self._param_vr.items()})
+
+    def _refuse(self, message):
+        """Refuse to run: logged now at fmi2Error, and every doStep fails with it."""
+        self._failed = f"refused when initialization ended: {message}"
+        self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
 
     def _fail(self, message):
         if self._failed is None:

@@ -1,6 +1,7 @@
 """Tiers 2 and 3: the ExoPlant slave in-process and the built FMU driven through FMPy."""
 import json
 import math
+import re
 import zipfile
 
 import numpy as np
@@ -318,9 +319,13 @@ def test_non_physical_parameter_is_refused_when_initialization_ends(plant, name,
         s.setupExperiment(startTime=0.0)
         s.enterInitializationMode()
         s.setReal([plant.vr[name]], [value])
-        with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
-            s.exitInitializationMode()
-        assert __import__("re").search(match, log.text()), log.text()
+        s.exitInitializationMode()          # refused: logged at fmi2Error (see ExoPlant.py)
+        assert [(st, m) for _, st, m in log.messages if re.search(match, m)][0][0] == 3
+        assert "refused when initialization ended" in log.text()
+        with pytest.raises(FMICallException, match="fmi2DoStep failed with status 2"):
+            s.doStep(0.0, H)
+        assert re.search(match, log.messages[-1][2]), "doStep must repeat the reason"
+        s.terminate()
     finally:
         s.freeInstance()
 

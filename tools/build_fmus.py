@@ -10,7 +10,9 @@ depends}}``; this tool reads it from a build-time instance and rewrites modelDes
   ``min``/``max`` where physical) on each ``Real``;
 * ``ModelStructure/Outputs`` with the inputs each output depends on directly
   (``dependencies=""`` for outputs that depend on the state only);
-* ``ModelStructure/InitialUnknowns`` for the outputs with ``initial="calculated"``.
+* ``ModelStructure/InitialUnknowns`` for the outputs with ``initial="calculated"``;
+* ``start`` of every Real parameter and input rewritten exactly (``repr``: pythonfmu prints
+  16 significant digits, which moves e.g. pi/3 by one ulp).
 
 A C core named in the spec is compiled first (``cc -O2 -ffp-contract=off``, plain C, loaded
 with ctypes) into the FMU's folder and shipped in ``resources/``.
@@ -107,7 +109,12 @@ def build_time_meta(script: Path, class_name: str) -> dict:
         instance = getattr(module, class_name)(instance_name="build", resources=str(script.parent))
     finally:
         sys.path.remove(str(script.parent))
-    return instance.meta
+    meta = {name: dict(info) for name, info in instance.meta.items()}
+    for var in instance.vars.values():       # exact start values (pythonfmu prints 16 digits)
+        if type(var).__name__ == "Real" and var.getter is not None and var.causality is not None \
+                and var.causality.name in ("parameter", "input"):
+            meta.setdefault(var.name, {})["start"] = float(var.getter())
+    return meta
 
 
 def complete_model_description(xml: bytes, meta: dict) -> bytes:
@@ -125,6 +132,8 @@ def complete_model_description(xml: bytes, meta: dict) -> bytes:
         typed = sv[0] if len(sv) else None
         if typed is None or not info or typed.tag not in ("Real", "Integer"):
             continue
+        if typed.tag == "Real" and "start" in info and typed.get("start") is not None:
+            typed.set("start", repr(info["start"]))     # shortest exact round-trip
         real = typed
         unit = info.get("unit") if typed.tag == "Real" else None
         if unit is not None:

@@ -16,8 +16,9 @@ wall-clock time for the answer with the same sequence number:
 * a controller whose port is closed (ICMP port unreachable on loopback: the process died) is
   detected at once: the step fails, naming the peer, the time and the reason.
 
-When initialization ends the bridge pings the controller and refuses to start if no answer
-comes within ``connect_timeout`` seconds: an unreachable peer fails in bounded time.
+When initialization ends the bridge pings the controller and refuses to run if no answer
+comes within ``connect_timeout`` seconds (logged at fmi2Error; every doStep then fails): an
+unreachable peer fails in bounded time.
 
 Like the in-process controller, ``U`` has direct feedthrough: it is fetched when first read
 after the inputs of a communication point are set (or at ``doStep`` when it was not read).
@@ -131,6 +132,15 @@ class UdpBridge(Fmi2Slave):
         self._time = float(start_time)
 
     def exit_initialization_mode(self):
+        # refusals are logged at fmi2Error and fail every doStep (raising would be fmi2Fatal,
+        # which aborts some hosts)
+        try:
+            self._connect()
+        except (ValueError, ConnectionError) as err:
+            self._failed = f"refused when initialization ended: {err}"
+            self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
+
+    def _connect(self):
         for name in ("deadline", "connect_timeout", "U_max"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):

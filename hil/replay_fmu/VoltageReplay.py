@@ -55,18 +55,29 @@ class VoltageReplay(Fmi2Slave):
             self.meta[f"{joint}.U"] = dict(unit="V", depends=())
         self._time = 0.0
         self._rec = None
+        self._failed = None
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._time = float(start_time)
 
     def exit_initialization_mode(self):
-        if not self.file:
-            raise model.ReplayError("parameter file is empty: give the CSV of recorded "
-                                    "voltages (columns time, shoulder.U, elbow.U)")
-        self._rec = model.load(self.file, self.U_max)
+        # refusals are logged at fmi2Error and fail every doStep (raising would be fmi2Fatal)
+        try:
+            if not self.file:
+                raise model.ReplayError("parameter file is empty: give the CSV of recorded "
+                                        "voltages (columns time, shoulder.U, elbow.U)")
+            self._rec = model.load(self.file, self.U_max)
+        except model.ReplayError as err:
+            self._failed = f"refused when initialization ended: {err}"
+            self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
+            return
         self._U[:] = self._rec.sample(self._time)
 
     def do_step(self, current_time, step_size):
+        if self._failed is not None:
+            self.log(f"{self.instance_name}: the instance stays failed ({self._failed})",
+                     Fmi2Status.error)
+            return False
         if not step_size > 0.0:
             self.log(f"communicationStepSize = {step_size!r} s must be > 0", Fmi2Status.error)
             return False
