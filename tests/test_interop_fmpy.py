@@ -25,10 +25,7 @@ for k in range(2):
 """
 
 #: FMU file -> the fix, for FMUs known to fail (strict: the test fails once they are fixed)
-KNOWN = {
-    "FuzzyPDController.fmu": "fuzzypd_model reads tuned_gains.toml next to its module "
-                             "(Path(__file__)); it must use the instance's resources folder",
-}
+KNOWN = {}
 
 CONTRACT = ("HumanMotion.fmu", "ExoPlant.fmu", "FuzzyPDController.fmu")
 PARAMS = [pytest.param(n, marks=[pytest.mark.xfail(strict=True, reason=KNOWN[n])]

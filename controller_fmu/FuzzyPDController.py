@@ -1,0 +1,246 @@
+"""FuzzyPDController: FMI 2.0 co-simulation slave around ``fuzzypd_model`` (pythonfmu).
+
+Only registration and bookkeeping live here; the law is ``fuzzypd_model`` (README Eqs. 1-7)
+and the fuzzy scheduler ``fuzzypd_rules`` (README Eqs. F1-F9). Names, causalities and units
+follow MODEL.md section 4.
+
+Timing (README "Timing"): ``U``, ``Kp``, ``Kd`` have direct feedthrough. After ``fmi2SetReal``
+of the inputs at ``t_k``, ``fmi2GetReal`` returns ``law(inputs_k, state_k)``; ``doStep(t_k, h)``
+commits the step (PI integral with anti-windup, previous ``T_HM`` for the backward difference,
+saturation counters). The ``saturation_count`` outputs count committed steps.
+
+Bad input never becomes garbage: a NaN or infinite input turns the drive off (``U = 0``, the
+gains NaN) and makes ``doStep`` fail (pythonfmu maps a False return to fmi2Discard) with a message at fmi2Error status naming
+the variable; the instance then stays failed. A fixed parameter set after initialization, or
+an inadmissible tunable one, fails the next ``doStep`` the same way. An inadmissible parameter
+is refused when initialization ends, as the plant does: logged at fmi2Error status, naming it
+and its bound, and every ``doStep`` then fails (nothing is raised: pythonfmu 0.7 would return
+fmi2Fatal, which aborts some hosts and releases the slave twice when it is freed).
+"""
+import math
+
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Status
+
+import fuzzypd_model as model
+
+JOINTS = model.JOINTS
+
+#: Outputs when the law cannot be evaluated (non-finite input, refused parameters): the drive
+#: off (U = 0 V, so that whatever is stepped next fails for its own reason, not ours) and the
+#: gains NaN; the next doStep fails and says why.
+_NO_LAW = (0.0, 0.0, math.nan, math.nan, math.nan, math.nan)
+
+
+class FuzzyPDController(Fmi2Slave):
+    """Direct force control per joint: fuzzy-PD outer loop on T_HM, PI inner loop on T_L."""
+
+    author = "exo-cosim testbed"
+    description = ("Direct force controller of a 2-DOF upper-limb exoskeleton: fuzzy adaptive PD "
+                   "on the interaction torque, PI on the motor torque with anti-windup "
+                   "(Zhang et al., JVE 2018, Eqs. 10-15)")
+    version = "0.1.0"
+    license = "MIT"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=1e-3)
+        #: unit, min, max and dependencies per variable, read by tools/build_fmus.py
+        self.meta = {}
+        self._v = []              # value of every variable, by value reference
+        self._param_vr = {}       # Real parameter name -> value reference
+        defaults = model.ControllerParameters().flat()
+        for name, info in model.PARAMETER_INFO.items():
+            if name == "fuzzy":
+                continue
+            variability = (Fmi2Variability.tunable if info["variability"] == "tunable"
+                           else Fmi2Variability.fixed)
+            self._param_vr[name] = self._add_real(
+                name, defaults[name], info["unit"], info["description"], Fmi2Causality.parameter,
+                variability, minimum=info["min"])
+        self._in_vr = [self._add_real(n, 0.0, u, d, Fmi2Causality.input,
+                                      Fmi2Variability.continuous) for n, u, d in model.INPUTS]
+        self._out_vr0 = len(self._v)
+        for n, u, d, deps in model.OUTPUTS:
+            self._add_real(n, 0.0, u, d, Fmi2Causality.output, Fmi2Variability.continuous,
+                           depends=deps)
+        # Integer outputs: committed steps with a fuzzy input outside its universe (clipped)
+        for k, joint in enumerate(JOINTS):
+            name = f"{joint}.saturation_count"
+            self._v.append(None)
+            self.register_variable(Integer(
+                name, causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
+                description=(f"{joint}: committed steps at which T_e or dT_e/dt lay outside its "
+                             "universe and was clipped to it (Eq. F1); 0 when fuzzy = false"),
+                getter=(lambda k=k: self._state.saturation_count[k])), nested=False)
+            self.meta[name] = dict(unit=None, depends=())
+        info = model.PARAMETER_INFO["fuzzy"]
+        self._fuzzy = bool(defaults["fuzzy"])
+        self._v.append(None)
+        self._fuzzy_vr = len(self._v) - 1
+        self.register_variable(Boolean(
+            "fuzzy", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+            start=self._fuzzy, description=info["description"],
+            getter=lambda: self._fuzzy, setter=self._set_fuzzy), nested=False)
+        self.meta["fuzzy"] = dict(unit=None)
+        self._par_set = frozenset(self._param_vr.values())
+        self._tunable_vr = {r for n, r in self._param_vr.items()
+                            if model.PARAMETER_INFO[n]["variability"] == "tunable"}
+        self._state = model.initial_state()
+        self._ev = None
+        self._bad_input = None
+        self._initialized = False
+        self._failed = None
+        self._stale = True
+        self._params_changed = False
+        self._law = None
+
+    # ---------------------------------------------------------------- registration
+    def _add_real(self, name, start, unit, description, causality, variability, minimum=None,
+                  depends=None):
+        vr = len(self._v)
+        self._v.append(float(start))
+        kw = dict(causality=causality, variability=variability,
+                  description=f"{description} [{unit}]",
+                  getter=lambda: self._v[vr], setter=lambda value: self._v.__setitem__(vr, value))
+        if causality != Fmi2Causality.output:
+            kw["start"] = float(start)
+        self.register_variable(Real(name, **kw), nested=False)
+        self.meta[name] = dict(unit=unit, min=minimum, depends=depends)
+        return vr
+
+    def _set_fuzzy(self, value):
+        if self._initialized:
+            self._failed = "fixed parameter fuzzy was set after initialization"
+            self.log("parameter fuzzy has variability 'fixed': it can only be set before "
+                     "initialization ends; the value was not applied and the instance is now "
+                     "failed", Fmi2Status.error)
+            return
+        self._fuzzy = bool(value)
+        self._stale = True
+
+    # ---------------------------------------------------------------- FMI callbacks
+    def exit_initialization_mode(self):
+        # A refusal is logged at fmi2Error here and fails every doStep (see _refuse), as the
+        # plant does: raising would make pythonfmu return fmi2Fatal, which aborts some hosts
+        # and after which pythonfmu 0.7 releases the slave twice on fmi2FreeInstance.
+        self._state = model.initial_state()
+        self._initialized = True
+        self._stale = True
+        try:
+            self._law = model.make_law(self._read_parameters())
+        except model.ParameterError as err:
+            self._law = None
+            self._refuse(str(err))
+
+    def do_step(self, current_time, step_size):
+        if self._failed is not None:
+            return self._fail(f"the instance failed earlier and stays failed ({self._failed}); "
+                              "reset or re-instantiate it")
+        if not (step_size > 0.0 and math.isfinite(step_size)):
+            return self._fail(f"communicationStepSize = {step_size!r} s must be > 0")
+        if self._params_changed:
+            try:
+                self._law = model.make_law(self._read_parameters())
+            except model.ParameterError as err:
+                return self._fail(f"tunable parameter refused at t = {current_time:.6g} s: {err}")
+            self._params_changed = False
+            self._stale = True
+        if self._stale:
+            self._update_outputs()
+        if self._bad_input is not None:
+            return self._fail(f"at t = {current_time:.6g} s: {self._bad_input}; the step was "
+                              "rejected")
+        v = self._v
+        THM = (v[self._in_vr[0]], v[self._in_vr[1]])
+        self._state = self._law.commit(self._state, self._ev, THM, step_size)
+        self._stale = True
+        return True
+
+    def get_real(self, vrs):
+        if self._stale:
+            self._update_outputs()
+        v = self._v
+        return [v[r] for r in vrs]
+
+    def set_real(self, vrs, values):
+        v = self._v
+        for r, value in zip(vrs, values):
+            if self._initialized and r in self._par_set:
+                if r not in self._tunable_vr:
+                    name = self.vars[r].name
+                    self._failed = f"fixed parameter {name} was set after initialization"
+                    self.log(f"parameter {name} has variability 'fixed': it can only be set "
+                             "before initialization ends; the value was not applied and the "
+                             "instance is now failed", Fmi2Status.error)
+                    continue
+                self._params_changed = True
+            v[r] = float(value)
+        self._stale = True
+
+    # ---------------------------------------------------------------- FMU state
+    def _get_fmu_state(self):
+        return dict(v=list(self._v), fuzzy=self._fuzzy, state=self._state.to_json(),
+                    failed=self._failed, initialized=self._initialized,
+                    params_changed=self._params_changed)
+
+    def _set_fmu_state(self, state):
+        self._v = [None if value is None else float(value) for value in state["v"]]
+        self._fuzzy = bool(state["fuzzy"])
+        self._state = model.ControllerState.from_json(state["state"])
+        self._failed = state["failed"]
+        self._initialized = bool(state["initialized"])
+        self._params_changed = bool(state["params_changed"])
+        self._law = None
+        if self._initialized and not self._params_changed:
+            try:
+                self._law = model.make_law(self._read_parameters())
+            except model.ParameterError:
+                pass                    # a refused instance: _failed says why
+        self._stale = True
+
+    # ---------------------------------------------------------------- helpers
+    def _read_parameters(self):
+        values = {n: self._v[r] for n, r in self._param_vr.items()}
+        values["fuzzy"] = self._fuzzy
+        p = model.ControllerParameters.from_flat(values)
+        p.validate()
+        return p
+
+    def _update_outputs(self):
+        v = self._v
+        s_THM, e_THM, s_TL, e_TL = (v[r] for r in self._in_vr)
+        law = self._law
+        self._bad_input = None
+        if law is None or self._params_changed:     # initialization mode, or pending change
+            try:
+                law = model.make_law(self._read_parameters())
+            except model.ParameterError:
+                law = None
+        try:
+            if law is None:
+                raise ValueError("parameters not admissible")
+            self._ev = ev = law.evaluate(self._state, (s_THM, e_THM), (s_TL, e_TL))
+            out = (ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1])
+        except model.NonFiniteInputError as err:
+            self._bad_input = str(err)
+            self._ev = None
+            out = _NO_LAW
+        except ValueError:
+            self._ev = None
+            out = _NO_LAW
+        o = self._out_vr0
+        v[o:o + 6] = out
+        self._stale = False
+
+    def _refuse(self, message):
+        """Refuse to run: logged now at fmi2Error, and every doStep fails with it."""
+        self._failed = f"refused when initialization ended: {message}"
+        self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
+
+    def _fail(self, message):
+        if self._failed is None:
+            self._failed = message
+        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
+        return False

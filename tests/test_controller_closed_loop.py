@@ -1,0 +1,186 @@
+"""The controller closed on the default plant, with the tuned gains of tuned_gains.toml.
+
+In-process: the plant's pure stepper and the controller's pure law in the monolithic loop of
+``tools/tune_controller.py`` (the loop the gains were tuned in). Through FMPy: ExoPlant.fmu and
+FuzzyPDController.fmu driven as the master drives them, which must give the monolithic loop.
+"""
+import math
+import sys
+
+import numpy as np
+import pytest
+
+import fuzzypd_model as ctl
+import fuzzypd_rules as rules
+import humanmotion_model as human
+from conftest import ROOT, built_fmu
+from fmi_helpers import FmiLog, Fmu
+
+sys.path.insert(0, str(ROOT / "tools"))
+import tune_controller as tune      # noqa: E402
+
+CASES = {c["name"]: c for c in tune.CASES}
+TUNED = ctl.load_tuned_gains()
+RMS_BOUND = 0.03        # rad: position RMS (Eq. 16) below 1.7 deg in every case (paper: < 0.07)
+SETTLED_BOUND = 0.02    # rad: |q_H - q_M| from 0.5 s after a direction change to the next
+
+
+def pd_for(case):
+    return ctl.conventional_pd_parameters(case["m_load"], case["frequency"])
+
+
+@pytest.fixture(scope="module")
+def runs():
+    out = {}
+    for name, case in CASES.items():
+        out[name, "fuzzy"] = tune.simulate(ctl.fuzzy_parameters(), case["m_load"],
+                                           case["frequency"])
+        out[name, "pd"] = tune.simulate(pd_for(case), case["m_load"], case["frequency"])
+    return out
+
+
+def _check_stable_and_tracking(run, case, label):
+    """Position RMS bounded; 0.5 s after each direction change of the wearer (the elbow's
+    ``|sin|`` reverses every half period, at t = k / 2f) the error is small and U is off its
+    limit: the transient has died out, no limit cycle."""
+    err = run.qH - run.qM
+    rms = run.rms_position
+    assert np.all(rms < RMS_BOUND), f"{label}: position RMS {rms} rad"
+    half = 0.5 / case["frequency"]
+    settled = np.mod(run.time, half) >= 0.5
+    assert settled.sum() > 500
+    assert np.abs(err[settled]).max() < SETTLED_BOUND, \
+        f"{label}: |q_H - q_M| = {np.abs(err[settled]).max():.4g} rad, settled phases"
+    U_max = ctl.ControllerParameters().U_max
+    assert np.abs(run.U[settled]).max() < U_max, f"{label}: U at its limit, settled phases"
+    assert np.all(np.isfinite(run.U))
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_fixed_fuzzy_gains_are_stable_and_track(runs, name):
+    run = runs[name, "fuzzy"]
+    _check_stable_and_tracking(run, CASES[name], f"fuzzy, {name}")
+    p = ctl.fuzzy_parameters()
+    for k, (joint, spec) in enumerate((("shoulder", rules.SHOULDER_FUZZY),
+                                       ("elbow", rules.ELBOW_FUZZY))):
+        g = getattr(p, joint)
+        lo, hi = g.Kp_star + g.dKp_scale * spec.dKp[0], g.Kp_star + g.dKp_scale * spec.dKp[1]
+        assert lo - 1e-12 <= run.Kp[:, k].min() and run.Kp[:, k].max() <= hi + 1e-12
+        assert np.ptp(run.Kp[:, k]) > 1.0, f"{joint}: the scheduler did not act"
+        assert g.Kd_star - 1e-15 <= run.Kd[:, k].min()
+    n = len(run.time) - 1
+    assert 0 < min(run.state.saturation_count) and max(run.state.saturation_count) < 0.5 * n
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_conventional_pd_retuned_for_the_case_is_stable_tracks_and_keeps_its_gains(runs, name):
+    run = runs[name, "pd"]
+    _check_stable_and_tracking(run, CASES[name], f"PD, {name}")
+    p = pd_for(CASES[name])
+    assert np.all(run.Kp == [p.shoulder.Kp_star, p.elbow.Kp_star])
+    assert np.all(run.Kd == [p.shoulder.Kd_star, p.elbow.Kd_star])
+    assert run.state.saturation_count == (0, 0)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_rms_figures_in_the_tuned_file_are_reproduced(runs, name):
+    entry = next(c for c in TUNED["conventional_pd"] if c["case"] == name)
+    rms = entry["rms"]
+    for kind, key in (("fuzzy", "fuzzy"), ("pd", "pd")):
+        run = runs[name, kind]
+        np.testing.assert_allclose(run.rms_position, rms[f"position_{key}"], rtol=1e-7,
+                                   err_msg=f"{name}, {kind}: position RMS vs tuned_gains.toml")
+        np.testing.assert_allclose(run.rms_torque, rms[f"torque_{key}"], rtol=1e-7,
+                                   err_msg=f"{name}, {kind}: torque RMS vs tuned_gains.toml")
+
+
+def _pi(p):
+    return (p.shoulder.Kp2, p.elbow.Kp2), (p.shoulder.Ki2, p.elbow.Ki2)
+
+
+def test_every_gain_the_scheduler_can_produce_is_robustly_stable_at_every_load():
+    p = ctl.fuzzy_parameters()
+    g = (p.shoulder.Kp_star, p.shoulder.Kd_star, p.elbow.Kp_star, p.elbow.Kd_star,
+         p.shoulder.dKp_scale, p.shoulder.dKd_scale, p.elbow.dKp_scale, p.elbow.dKd_scale)
+    Kp2, Ki2 = _pi(p)
+    for m_load in (0.0, 5.0, 10.0):
+        r = tune.robust_radius(m_load, tune.fuzzy_box(g), Kp2, Ki2)
+        assert r < 1.0, f"{m_load} kg: worst spectral radius {r:.6f}"
+
+
+def test_each_retuned_pd_is_robustly_stable_at_its_load():
+    for case in CASES.values():
+        p = pd_for(case)
+        g = (p.shoulder.Kp_star, p.shoulder.Kd_star, p.elbow.Kp_star, p.elbow.Kd_star)
+        r = tune.robust_radius(case["m_load"], [(v, v) for v in g], *_pi(p))
+        assert r < 1.0, f"{case['name']}: worst spectral radius {r:.6f}"
+
+
+def test_papers_dkd_universe_as_printed_destabilises_the_default_plant():
+    """Why dKd_scale < 1: the centre of the elbow's dKd universe (0.25 s, the answer at
+    T_e = dT_e = 0) added to any Kd* >= 0 makes the loop unstable at 0 kg."""
+    p = ctl.fuzzy_parameters()
+    Kp2, Ki2 = _pi(p)
+    kd_e = 0.0 + 0.5 * (rules.ELBOW_FUZZY.dKd[0] + rules.ELBOW_FUZZY.dKd[1])
+    kd_s = 0.0 + 0.5 * (rules.SHOULDER_FUZZY.dKd[0] + rules.SHOULDER_FUZZY.dKd[1])
+    r = tune.spectral_radius(0.0, (p.shoulder.Kp_star + 5, p.elbow.Kp_star + 5), (kd_s, kd_e),
+                             Kp2, Ki2)
+    assert r > 1.1, r
+
+
+def test_ziegler_nichols_ultimate_gain_does_not_exist_under_load():
+    """Why the PD is not tuned by Ziegler-Nichols: P-only is unstable already at Kp = 1."""
+    p = ctl.fuzzy_parameters()
+    Kp2, Ki2 = _pi(p)
+    for m_load in (5.0, 10.0):
+        assert tune.spectral_radius(m_load, (1.0, 1.0), (0.0, 0.0), Kp2, Ki2) > 1.0
+
+
+# ------------------------------------------------------------------ through FMPy
+@pytest.mark.fmu
+def test_cosimulation_of_both_fmus_equals_the_monolithic_loop():
+    """Default case (fuzzy PD, 0 kg, 1/3 Hz, 3 s): ExoPlant.fmu + FuzzyPDController.fmu."""
+    plant_fmu, ctl_fmu = Fmu(built_fmu("ExoPlant")), Fmu(built_fmu("FuzzyPDController"))
+    log = FmiLog()
+    h, n, A, f = tune.H, round(tune.STOP / tune.H), tune.AMPLITUDE, 1.0 / 3.0
+    P = plant_fmu.slave("plant", log)
+    C = ctl_fmu.slave("controller", log)
+    try:
+        pv, cv = plant_fmu.vr, ctl_fmu.vr
+        p_u = [pv["shoulder.U"], pv["elbow.U"]]
+        p_q = [pv["shoulder.qH"], pv["elbow.qH"], pv["shoulder.dqH"], pv["elbow.dqH"]]
+        p_out = [pv["shoulder.THM"], pv["elbow.THM"], pv["shoulder.TL"], pv["elbow.TL"],
+                 pv["shoulder.qM"], pv["elbow.qM"]]
+        c_in = [cv["shoulder.THM"], cv["elbow.THM"], cv["shoulder.TL"], cv["elbow.TL"]]
+        c_out = [cv["shoulder.U"], cv["elbow.U"]]
+        for s in (P, C):
+            s.setupExperiment(startTime=0.0)
+            s.enterInitializationMode()
+        P.setReal(p_q, list(human.sinusoid(A, f, 0.0)))
+        for s in (P, C):
+            s.exitInitializationMode()
+        rows = []
+        for k in range(n + 1):
+            t = k * h
+            P.setReal(p_q, list(human.sinusoid(A, f, t)))
+            THM_s, THM_e, TL_s, TL_e, qs, qe = P.getReal(p_out)
+            C.setReal(c_in, [THM_s, THM_e, TL_s, TL_e])
+            U = C.getReal(c_out)
+            rows.append((qs, qe, THM_s, THM_e, U[0], U[1]))
+            if k == n:
+                break
+            P.setReal(p_u, U)
+            P.doStep(t, h)
+            C.doStep(t, h)
+    finally:
+        for s in (P, C):
+            s.terminate()
+            s.freeInstance()
+        plant_fmu.cleanup()
+        ctl_fmu.cleanup()
+    rows = np.array(rows)
+    mono = tune.simulate(ctl.fuzzy_parameters(), 0.0, f)
+    np.testing.assert_allclose(rows[:, 0:2], mono.qM, rtol=0, atol=1e-12, err_msg="q_M [rad]")
+    np.testing.assert_allclose(rows[:, 2:4], mono.THM, rtol=0, atol=1e-8, err_msg="T_HM [N.m]")
+    np.testing.assert_allclose(rows[:, 4:6], mono.U, rtol=0, atol=1e-8, err_msg="U [V]")
+    assert not math.isnan(rows.sum())

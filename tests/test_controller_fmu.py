@@ -1,0 +1,238 @@
+"""Tier 3: the built FuzzyPDController FMU driven through FMPy, as a master drives it."""
+import math
+
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+
+import fuzzypd_model as m
+from conftest import built_fmu
+from fmi_helpers import FmiLog, Fmu
+
+H = 1e-3
+INPUTS = ("shoulder.THM", "elbow.THM", "shoulder.TL", "elbow.TL")
+OUTPUTS = ("shoulder.U", "elbow.U", "shoulder.Kp", "shoulder.Kd", "elbow.Kp", "elbow.Kd")
+COUNTS = ("shoulder.saturation_count", "elbow.saturation_count")
+
+pytestmark = pytest.mark.fmu
+
+
+@pytest.fixture(scope="module")
+def controller():
+    fmu = Fmu(built_fmu("FuzzyPDController"))
+    yield fmu
+    fmu.cleanup()
+
+
+class ControllerRun:
+    """One controller instance: set inputs and read outputs at t_k, then doStep(t_k, h)."""
+
+    def __init__(self, fmu, name="controller", params=None, log=None):
+        self.fmu, self.log = fmu, log or FmiLog()
+        self.s = fmu.slave(name, self.log)
+        self.vin = [fmu.vr[n] for n in INPUTS]
+        self.vout = [fmu.vr[n] for n in OUTPUTS]
+        self.vcount = [fmu.vr[n] for n in COUNTS]
+        self.k = 0
+        self.init(params)
+
+    def init(self, params=None):
+        self.s.setupExperiment(startTime=0.0)
+        self.s.enterInitializationMode()
+        for name, value in (params or {}).items():
+            if name == "fuzzy":
+                self.s.setBoolean([self.fmu.vr[name]], [value])
+            else:
+                self.s.setReal([self.fmu.vr[name]], [value])
+        self.s.exitInitializationMode()
+        self.k = 0
+
+    def output(self, inputs):
+        self.s.setReal(self.vin, [float(v) for v in inputs])
+        return self.s.getReal(self.vout)
+
+    def step(self):
+        self.s.doStep(self.k * H, H)
+        self.k += 1
+
+    def counts(self):
+        return self.s.getInteger(self.vcount)
+
+    def close(self):
+        self.s.terminate()
+        self.s.freeInstance()
+
+
+def inputs(n, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * H
+    THM = np.stack([3 * np.sin(7 * t) + rng.normal(0, 0.3, n),
+                    1.5 * np.cos(5 * t) + rng.normal(0, 0.1, n)], axis=1)
+    return np.concatenate([THM, rng.normal(0, 5, (n, 2))], axis=1)
+
+
+def law_trajectory(params, rows):
+    state, out = m.initial_state(), []
+    for row in rows:
+        ev = m.output(params, state, tuple(row[:2]), tuple(row[2:]))
+        out.append([ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1]])
+        state = m.commit(params, state, ev, tuple(row[:2]), H)
+    return np.array(out), state
+
+
+# ------------------------------------------------------------------ model description
+def test_fmpy_validate_finds_no_problem():
+    assert validate_fmu(str(built_fmu("FuzzyPDController"))) == []
+
+
+def test_contract_names_units_and_direct_dependencies(controller):
+    v = controller.vars
+    for name in INPUTS:
+        assert (v[name].causality, v[name].unit) == ("input", "N.m"), name
+    for name, unit in zip(OUTPUTS, ("V", "V", "1", "s", "1", "s")):
+        assert (v[name].causality, v[name].unit) == ("output", unit), name
+    for name in COUNTS:
+        assert (v[name].causality, v[name].type, v[name].variability) == \
+            ("output", "Integer", "discrete")
+    assert v["fuzzy"].type == "Boolean" and v["fuzzy"].variability == "fixed"
+    defaults = m.ControllerParameters().flat()
+    for name, info in m.PARAMETER_INFO.items():
+        assert v[name].causality == "parameter" and v[name].variability == info["variability"]
+        if name != "fuzzy":
+            assert float(v[name].start) == defaults[name], name
+            assert v[name].unit == info["unit"], name
+    deps = {o.variable.name: sorted(d.name for d in o.dependencies)
+            for o in controller.md.outputs}
+    assert deps["shoulder.U"] == ["shoulder.THM", "shoulder.TL"]
+    assert deps["elbow.U"] == ["elbow.THM", "elbow.TL"]
+    assert deps["elbow.Kp"] == ["elbow.THM"]
+    assert deps["shoulder.saturation_count"] == []
+    assert {u.variable.name for u in controller.md.initialUnknowns} >= set(OUTPUTS)
+
+
+# ------------------------------------------------------------------ behaviour through FMPy
+@pytest.mark.parametrize("fuzzy", [True, False])
+def test_fmu_equals_the_pure_law_with_direct_feedthrough(controller, fuzzy):
+    rows = inputs(400, seed=1)
+    ref, state = law_trajectory(m.ControllerParameters.from_flat({"fuzzy": fuzzy}), rows)
+    run = ControllerRun(controller, params={"fuzzy": fuzzy})
+    try:
+        got = []
+        for row in rows:
+            got.append(run.output(row))
+            run.step()
+        counts = run.counts()
+    finally:
+        run.close()
+    np.testing.assert_array_equal(np.array(got), ref, err_msg="FMU vs fuzzypd_model")
+    assert counts == list(state.saturation_count)
+
+
+def test_get_set_and_serialized_state_replay_the_same_steps(controller):
+    rows = inputs(300, seed=2)
+    run = ControllerRun(controller)
+    try:
+        for row in rows[:150]:
+            run.output(row)
+            run.step()
+        state = run.s.getFMUstate()
+        blob = run.s.serializeFMUstate(state)
+        first = []
+        for row in rows[150:]:
+            first.append(run.output(row))
+            run.step()
+        counts = run.counts()
+        for restore in ("memory", "bytes"):
+            if restore == "memory":
+                run.s.setFMUstate(state)
+            else:
+                run.s.setFMUstate(run.s.deSerializeFMUstate(blob))
+            run.k = 150
+            again = []
+            for row in rows[150:]:
+                again.append(run.output(row))
+                run.step()
+            assert again == first, restore
+            assert run.counts() == counts, restore
+        run.s.freeFMUstate(state)
+    finally:
+        run.close()
+
+
+def test_reset_returns_to_the_initial_state(controller):
+    rows = inputs(200, seed=4)
+    run = ControllerRun(controller)
+    try:
+        first = []
+        for row in rows:
+            first.append(run.output(row))
+            run.step()
+        run.s.reset()
+        run.init()
+        assert run.counts() == [0, 0]
+        again = []
+        for row in rows:
+            again.append(run.output(row))
+            run.step()
+        assert again == first
+    finally:
+        run.close()
+
+
+def test_several_instances_in_one_process_are_independent(controller):
+    rows = inputs(200, seed=5)
+    runs = [ControllerRun(controller, "c1"), ControllerRun(controller, "c2", {"fuzzy": False}),
+            ControllerRun(controller, "c3", {"shoulder.Kp_star": 3.0})]
+    try:
+        got = [[], [], []]
+        for row in rows:
+            for k, run in enumerate(runs):
+                got[k].append(run.output(row if k != 1 else row[::-1]))
+                run.step()
+    finally:
+        for run in runs:
+            run.close()
+    ref, _ = law_trajectory(m.ControllerParameters(), rows)
+    np.testing.assert_array_equal(np.array(got[0]), ref)
+    ref3, _ = law_trajectory(m.ControllerParameters.from_flat({"shoulder.Kp_star": 3.0}), rows)
+    np.testing.assert_array_equal(np.array(got[2]), ref3)
+
+
+def test_non_finite_input_fails_the_step_and_names_the_variable(controller):
+    log = FmiLog()
+    run = ControllerRun(controller, log=log)
+    try:
+        run.output((0.5, 0.1, 0.0, 0.0))
+        run.step()
+        out = run.output((0.5, 0.1, math.inf, 0.0))
+        assert out[:2] == [0.0, 0.0] and all(math.isnan(v) for v in out[2:])   # drive off
+        with pytest.raises(FMICallException, match="fmi2DoStep failed"):
+            run.step()
+        assert "at t = 0.001 s: input shoulder.TL = inf N.m is not finite" in log.text()
+        assert any(status == 3 for _, status, _ in log.messages)      # fmi2Error
+        with pytest.raises(FMICallException):
+            run.step()
+        assert "stays failed" in log.text()
+    finally:
+        run.close()
+
+
+def test_inadmissible_parameter_is_refused_at_initialization(controller):
+    """Logged at fmi2Error when initialization ends, then every doStep fails (no fmi2Fatal)."""
+    log = FmiLog()
+    s = controller.slave("bad", log)
+    try:
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.setReal([controller.vr["U_max"]], [-1.0])
+        s.exitInitializationMode()
+        refusal = [(st, msg) for _, st, msg in log.messages if "U_max = -1.0 V" in msg]
+        assert refusal and refusal[0][0] == 3, log.text()
+        assert "refused when initialization ended" in refusal[0][1]
+        with pytest.raises(FMICallException, match="fmi2DoStep failed with status 2"):
+            s.doStep(0.0, H)
+        assert "U_max = -1.0 V is not admissible" in log.messages[-1][2]
+        s.terminate()
+    finally:
+        s.freeInstance()
