@@ -32,8 +32,11 @@ fmus/UdpBridge.fmu: $(STAMP) tools/build_fmus.py $(wildcard hil/bridge_fmu/*.py)
 fmus/VoltageReplay.fmu: $(STAMP) tools/build_fmus.py $(wildcard hil/replay_fmu/*.py)
 	$(PYTHON) tools/build_fmus.py VoltageReplay
 
-FMUS := fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/UdpBridge.fmu fmus/VoltageReplay.fmu \
-        $(if $(wildcard controller_fmu/fmu_spec.py),fmus/FuzzyPDController.fmu)
+fmus/ExoSystem.ssp: fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/FuzzyPDController.fmu cosim/ssp.py
+	$(PYTHON) -m cosim.ssp build
+
+FMUS := fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/FuzzyPDController.fmu fmus/UdpBridge.fmu \
+        fmus/VoltageReplay.fmu fmus/ExoSystem.ssp
 
 fmus: $(FMUS)
 

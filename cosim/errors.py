@@ -1,0 +1,65 @@
+"""Errors of the co-simulation master: each one a specific subclass of a built-in error.
+
+The command line (``cosim/run.py``) turns every :class:`CosimError` into one line on stderr:
+exit status 2 when the run was refused before the first ``doStep`` (bad scenario, bad
+``--set``, missing FMU, bad step or stop time, a parameter an FMU refused at
+``exitInitializationMode``), exit status 1 when an FMU failed during the run (the rows computed
+until then are written).
+"""
+from __future__ import annotations
+
+__all__ = ["CosimError", "ScenarioError", "ConfigurationError", "FMUFileError",
+           "SystemStructureError", "FMUCallError", "FMUFailure"]
+
+
+class CosimError(Exception):
+    """Base class: a problem the user can fix, reported as one line without a traceback."""
+
+    exit_status = 2
+
+
+class ScenarioError(CosimError, ValueError):
+    """The scenario is unknown, or its TOML file is malformed or incomplete."""
+
+
+class ConfigurationError(CosimError, ValueError):
+    """A setting is invalid: unknown variable, value out of range, step <= 0, stop < start."""
+
+
+class FMUFileError(CosimError, FileNotFoundError):
+    """An FMU or the SSP archive is missing or unreadable."""
+
+
+class SystemStructureError(CosimError, ValueError):
+    """The SSP system structure does not fit the FMUs (unknown connector, wrong direction)."""
+
+
+class FMUCallError(CosimError, RuntimeError):
+    """An FMI call returned fmi2Discard, fmi2Error or fmi2Fatal.
+
+    Carries the instance name, the FMI function, the status, the communication point and the
+    messages the FMU logged, so that the one-line report says who failed, when and why.
+    """
+
+    STATUS = {0: "fmi2OK", 1: "fmi2Warning", 2: "fmi2Discard", 3: "fmi2Error",
+              4: "fmi2Fatal", 5: "fmi2Pending"}
+
+    def __init__(self, instance: str, function: str, status: int, time: float | None,
+                 logged: str = "", during: str = "", verb: str = "returned"):
+        self.instance = instance
+        self.function = function
+        self.status = int(status)
+        self.time = time
+        self.logged = logged
+        self.during = during
+        label = self.STATUS.get(self.status, f"status {self.status}")
+        when = f" at t = {time:.6g} s" if time is not None else ""
+        why = f": {logged}" if logged else " (the FMU logged no message)"
+        super().__init__(f"instance '{instance}' failed{when}{during}: {function} {verb} "
+                         f"{label}{why}")
+
+
+class FMUFailure(FMUCallError):
+    """An FMU failed after the first ``doStep``: the run stopped, partial results exist."""
+
+    exit_status = 1

@@ -1,0 +1,603 @@
+"""Fixed-step co-simulation master for FMI 2.0 co-simulation FMUs (FMPy's ``FMU2Slave``).
+
+Life cycle of one run (:meth:`Master.run`), every instance terminated and freed on every
+path (``try``/``finally``):
+
+1. ``fmi2Instantiate`` (``loggingOn=True``, one logger per instance), ``fmi2SetupExperiment``
+   (``startTime``, ``stopTime``);
+2. parameters set in the *instantiated* state, before ``fmi2EnterInitializationMode``
+   (FMPy's order: an FMU that evaluates its outputs on entering initialization, as
+   HumanMotion does, already sees them);
+3. ``fmi2EnterInitializationMode``; one exchange in Gauss-Seidel order so that every input
+   is settled (the plant starts at the wearer's pose, MODEL.md section 1);
+   ``fmi2ExitInitializationMode`` in the same order;
+4. for ``k = 0 .. N``: ``currentCommunicationPoint = t0 + k*h`` (never ``t += h``): the
+   exchange below, the row ``k`` recorded, then ``doStep(currentCommunicationPoint,
+   communicationStepSize)`` on every instance (not after the last point);
+5. ``fmi2Terminate`` and ``fmi2FreeInstance``.
+
+**Order of the exchange**, derived from the ``ModelStructure`` of the built model
+descriptions (an output depends directly on an input when ``dependencies`` lists it):
+
+* ``gauss-seidel`` (default): a topological order of "read the outputs of X" and "set the
+  inputs of X from Y", where reading X waits for the inputs of X its outputs depend on. For
+  this system: get human -> set plant qH, dqH -> get plant (T_HM has direct feedthrough from
+  qH) -> set controller THM, TL -> get controller U (direct feedthrough) -> set plant U ->
+  doStep human, plant, controller. Every value at ``t_k`` is consistent: this equals the
+  monolithic loop of :mod:`cosim.monolithic`.
+* ``jacobi``: every output is read at ``t_k`` before any input at ``t_k`` is set, then all
+  inputs are set, then all step. Each direct-feedthrough edge adds a delay of one
+  communication step: the plant's T_HM at ``t_k`` is computed with ``q_H(t_{k-1})``; the
+  controller's U at ``t_k`` uses T_HM from ``t_{k-1}`` (so ``q_H`` two steps late). The
+  recorded row holds the values that were exchanged. An algebraic loop (a cycle through
+  direct feedthrough) can only run with ``jacobi``.
+
+**The stepping loop** runs on raw ctypes ``fmi2GetReal`` / ``fmi2SetReal`` / ``fmi2DoStep``
+with precomputed value-reference arrays: outputs are read straight into the row of a
+preallocated numpy record and inputs are set straight from it (connections are grouped into
+runs of consecutive source columns, so no copy is made). Status codes are checked inline.
+"""
+from __future__ import annotations
+
+import ctypes
+import difflib
+import math
+import os
+import sys
+import time as _time
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+
+from .errors import ConfigurationError, FMUCallError, FMUFailure, SystemStructureError
+from .fmu import Slave
+from .ssp import SystemSpec
+
+__all__ = ["Experiment", "RunResult", "Master", "ALGORITHMS", "resolve_settings",
+           "parse_value", "run_system"]
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+
+
+# ============================================================================ settings
+@dataclass(frozen=True)
+class Experiment:
+    """Fixed-step experiment: ``currentCommunicationPoint = start_time + k * step``."""
+
+    start_time: float = 0.0
+    stop_time: float = 3.0
+    step: float = 1.0e-3
+    algorithm: str = "gauss-seidel"
+
+    def steps(self) -> int:
+        """Number of ``doStep`` calls; refuses a bad step, stop time or algorithm."""
+        t0, t1, h = self.start_time, self.stop_time, self.step
+        for name, value in (("start time", t0), ("stop time", t1), ("step", h)):
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigurationError(f"the {name} must be a finite number of seconds, "
+                                         f"got {value!r}")
+        if not h > 0.0:
+            raise ConfigurationError(f"the communication step must be > 0 s, got {h!r} s; "
+                                     "use e.g. --step 0.001")
+        if not t1 > t0:
+            raise ConfigurationError(f"the stop time {t1!r} s is not after the start time "
+                                     f"{t0!r} s; give --stop-time greater than {t0!r}")
+        if self.algorithm not in ALGORITHMS:
+            raise ConfigurationError(f"unknown algorithm {self.algorithm!r}; choose one of "
+                                     f"{', '.join(ALGORITHMS)}")
+        n = round((t1 - t0) / h)
+        if n < 1 or abs(t0 + n * h - t1) > 1e-9 * max(1.0, abs(t1)):
+            raise ConfigurationError(
+                f"the run from {t0!r} s to {t1!r} s is not a whole number of steps of {h!r} s "
+                f"({(t1 - t0) / h:.6g} steps); choose a step that divides the duration")
+        return n
+
+
+_CONSTANTS = {"pi": math.pi, "e": math.e, "inf": math.inf, "nan": math.nan}
+
+
+def parse_value(text: str):
+    """A value from the command line or a scenario: ``true``/``false``, a number or a small
+    arithmetic expression of numbers and ``pi`` (``pi/3``, ``3/pi``, ``1/3``)."""
+    if isinstance(text, (bool, int, float)):
+        return text
+    s = str(text).strip()
+    if s.lower() in ("true", "false"):
+        return s.lower() == "true"
+    import ast
+    import operator as op
+
+    ops = {ast.Add: op.add, ast.Sub: op.sub, ast.Mult: op.mul, ast.Div: op.truediv,
+           ast.Pow: op.pow, ast.USub: op.neg, ast.UAdd: op.pos}
+
+    def ev(node):
+        if isinstance(node, ast.Expression):
+            return ev(node.body)
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
+            return float(node.value)
+        if isinstance(node, ast.Name) and node.id in _CONSTANTS:
+            return _CONSTANTS[node.id]
+        if isinstance(node, ast.BinOp) and type(node.op) in ops:
+            return ops[type(node.op)](ev(node.left), ev(node.right))
+        if isinstance(node, ast.UnaryOp) and type(node.op) in ops:
+            return ops[type(node.op)](ev(node.operand))
+        raise ValueError(s)
+
+    try:
+        return ev(ast.parse(s, mode="eval"))
+    except (SyntaxError, ValueError, ZeroDivisionError, OverflowError):
+        return s          # a string parameter (checked against the variable's type later)
+
+
+def _close(word: str, candidates) -> str:
+    close = difflib.get_close_matches(word, list(candidates), n=3, cutoff=0.6)
+    return f"; did you mean {' or '.join(close)}?" if close else ""
+
+
+def resolve_settings(system: SystemSpec, settings: Dict[str, object]) -> Dict[str, Dict[str, object]]:
+    """Check ``{"instance.variable": value}`` against the model descriptions.
+
+    Returns ``{instance: {variable: typed value}}``. Refuses (ConfigurationError) an unknown
+    instance or variable (with the close matches), a variable that is not a parameter or an
+    unconnected input, a value of the wrong type, and a Real outside its ``min``/``max``.
+    """
+    connected = {(c.end_element, c.end_connector) for c in system.connections}
+    out: Dict[str, Dict[str, object]] = {inst: {} for inst in system.components}
+    settable = {}
+    for inst, archive in system.components.items():
+        for v in archive.md.modelVariables:
+            if (v.causality == "parameter" and v.variability != "constant") or (
+                    v.causality == "input" and (inst, v.name) not in connected):
+                settable[f"{inst}.{v.name}"] = v
+    for key, raw in settings.items():
+        inst, _, name = str(key).partition(".")
+        if inst not in system.components or not name:
+            raise ConfigurationError(
+                f"unknown variable {key!r}: names are INSTANCE.VARIABLE with INSTANCE one of "
+                f"{', '.join(system.components)}{_close(str(key), settable)}")
+        archive = system.components[inst]
+        v = archive.variables.get(name)
+        if v is None:
+            own = [k.split(".", 1)[1] for k in settable if k.split(".", 1)[0] == inst]
+            close = difflib.get_close_matches(name, own, n=3, cutoff=0.6)
+            hint = (f"; did you mean {' or '.join(inst + '.' + c for c in close)}?" if close
+                    else f"; its parameters are {', '.join(own)}" if len(own) <= 12 else "")
+            raise ConfigurationError(f"unknown variable {key!r}: {inst} ({archive.path.name}) "
+                                     f"has no variable {name!r}{hint}")
+        if key not in settable:
+            why = ("it is driven by a connection" if (inst, name) in connected
+                   else f"its causality is {v.causality}")
+            raise ConfigurationError(f"{key} cannot be set: {why}; set a parameter "
+                                     f"instead{_close(str(key), settable)}")
+        value = parse_value(raw)
+        unit = f" {v.unit}" if getattr(v, "unit", None) else ""
+        if v.type == "Real":
+            if isinstance(value, bool) or not isinstance(value, float | int):
+                raise ConfigurationError(f"{key} is Real{unit and ' [' + unit.strip() + ']'}; "
+                                         f"{raw!r} is not a number")
+            value = float(value)
+            if not math.isfinite(value):
+                raise ConfigurationError(f"{key} = {value!r} is not finite; give a finite "
+                                         f"value in{unit or ' its unit'}")
+            lo = float(v.min) if v.min is not None else None
+            hi = float(v.max) if v.max is not None else None
+            if (lo is not None and value < lo) or (hi is not None and value > hi):
+                bounds = f"[{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
+                raise ConfigurationError(
+                    f"{key} = {value:g}{unit} is out of range: the model description allows "
+                    f"{bounds}{unit} ({(v.description or '').strip()})")
+        elif v.type == "Boolean":
+            if isinstance(value, float) and value in (0.0, 1.0):
+                value = bool(value)
+            if not isinstance(value, bool):
+                raise ConfigurationError(f"{key} is Boolean; give true or false, not {raw!r}")
+        elif v.type in ("Integer", "Enumeration"):
+            if isinstance(value, bool) or not isinstance(value, float) or value != int(value):
+                raise ConfigurationError(f"{key} is {v.type}; {raw!r} is not a whole number")
+            value = int(value)
+        elif v.type == "String":
+            value = str(raw)
+        out[inst][name] = value
+    return out
+
+
+# ============================================================================ results
+@dataclass
+class RunResult:
+    """What one run produced. ``data`` holds the complete rows (all of them, or those before
+    the failure); ``failure`` is the :class:`FMUFailure` that stopped the run, if any."""
+
+    columns: List[str]
+    data: np.ndarray
+    experiment: Experiment
+    parameters: Dict[str, Dict[str, object]]
+    steps: int = 0
+    wall_time_s: float = 0.0
+    init_time_s: float = 0.0
+    failure: Optional[FMUFailure] = None
+    messages: Dict[str, List[Tuple[int, str, str]]] = field(default_factory=dict)
+    sources: Dict[str, str] = field(default_factory=dict)
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.data[:, 0]
+
+    def __getitem__(self, column: str) -> np.ndarray:
+        try:
+            return self.data[:, self.columns.index(column)]
+        except ValueError:
+            raise KeyError(f"no column {column!r}{_close(column, self.columns)}") from None
+
+    @property
+    def real_time_factor(self) -> float:
+        simulated = self.steps * self.experiment.step
+        return simulated / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+
+# ============================================================================ master
+_GS_ERRORS = "the Gauss-Seidel order needs an acyclic direct-feedthrough graph"
+
+
+def output_columns(system: SystemSpec) -> List[Tuple[str, str, str]]:
+    """``(instance, variable, FMI type)`` of the recorded columns after ``time``: every Real
+    output of every instance (system order, model-description order), then the Integer and
+    Boolean outputs (recorded as floats)."""
+    real = [(i, v.name, v.type) for i, a in system.components.items() for v in a.outputs
+            if v.type == "Real"]
+    other = [(i, v.name, v.type) for i, a in system.components.items() for v in a.outputs
+             if v.type in ("Integer", "Enumeration", "Boolean")]
+    return real + other
+
+
+class Master:
+    """Co-simulate an :class:`~cosim.ssp.SystemSpec` at a fixed communication step."""
+
+    #: steps per progress-bar update (the bar costs nothing inside a chunk)
+    CHUNK = 500
+
+    def __init__(self, system: SystemSpec, settings: Dict[str, object] | None = None,
+                 experiment: Experiment = Experiment(), progress: bool | None = None):
+        self.system = system
+        self.experiment = experiment
+        self.n_steps = experiment.steps()
+        self.parameters = resolve_settings(system, settings or {})
+        self.progress = _want_progress(self.n_steps) if progress is None else progress
+        self.instances = list(system.components)
+        # ---- record layout: time, then every Real output of every instance
+        self.columns = ["time"]
+        self._col: Dict[Tuple[str, str], int] = {}
+        self._out_vrs: Dict[str, List[int]] = {}
+        self._first_col: Dict[str, int] = {}
+        #: instance -> [(FMI type, [value references], [columns])] of non-Real outputs
+        self._other_outputs: Dict[str, List[Tuple[str, List[int], List[int]]]] = {}
+        for inst, archive in system.components.items():
+            vrs = []
+            self._first_col[inst] = len(self.columns)
+            for v in archive.outputs:
+                if v.type != "Real":
+                    continue
+                self._col[(inst, v.name)] = len(self.columns)
+                self.columns.append(f"{inst}.{v.name}")
+                vrs.append(v.valueReference)
+            self._out_vrs[inst] = vrs
+        for inst, archive in system.components.items():
+            by_type: Dict[str, Tuple[List[int], List[int]]] = {}
+            for v in archive.outputs:
+                if v.type in ("Integer", "Enumeration", "Boolean"):
+                    kind = "Boolean" if v.type == "Boolean" else "Integer"
+                    vrs_, cols = by_type.setdefault(kind, ([], []))
+                    vrs_.append(v.valueReference)
+                    cols.append(len(self.columns))
+                    self._col[(inst, v.name)] = len(self.columns)
+                    self.columns.append(f"{inst}.{v.name}")
+            self._other_outputs[inst] = [(k, a, b) for k, (a, b) in by_type.items()]
+        self.order = self._exchange_order(experiment.algorithm)
+
+    # ------------------------------------------------------------------ ordering
+    def _groups(self):
+        """``{(dst, src): [(dst_input, src_output), ...]}`` from the connections."""
+        groups: Dict[Tuple[str, str], List[Tuple[str, str]]] = {}
+        for c in self.system.connections:
+            groups.setdefault((c.end_element, c.start_element), []).append(
+                (c.end_connector, c.start_connector))
+        return groups
+
+    def _exchange_order(self, algorithm: str) -> List[tuple]:
+        """Nodes ``("get", X)`` and ``("set", X, Y)`` in the order of the exchange."""
+        groups = self._groups()
+        gets = [("get", x) for x in self.instances]
+        sets = [("set", dst, src) for (dst, src) in sorted(
+            groups, key=lambda g: (self.instances.index(g[0]), self.instances.index(g[1])))]
+        if algorithm == "jacobi":
+            return gets + sets
+        deps: Dict[tuple, set] = {n: set() for n in gets + sets}
+        for (dst, src), pairs in groups.items():
+            deps[("set", dst, src)].add(("get", src))
+            feed = set()
+            for names in self.system.components[dst].feedthrough.values():
+                feed.update(names)
+            if any(d in feed for d, _ in pairs):
+                deps[("get", dst)].add(("set", dst, src))
+        rank = {n: k for k, n in enumerate(gets + sets)}
+        order, done = [], set()
+        while len(order) < len(deps):
+            ready = [n for n in deps if n not in done and deps[n] <= done]
+            if not ready:
+                loop = [n for n in deps if n not in done]
+                raise SystemStructureError(
+                    f"algebraic loop through direct feedthrough ({', '.join(map(str, loop))}): "
+                    f"{_GS_ERRORS}; run with --algorithm jacobi")
+            # outputs first as soon as they can be read, then in system order
+            n = min(ready, key=lambda x: (x[0] != "get", rank[x]))
+            order.append(n)
+            done.add(n)
+        return order
+
+    def describe_order(self) -> str:
+        parts = []
+        for n in self.order:
+            parts.append(f"get {n[1]}" if n[0] == "get" else f"set {n[1]} <- {n[2]}")
+        return " -> ".join(parts + [f"doStep {', '.join(self.instances)}"])
+
+    # ------------------------------------------------------------------ run
+    def run(self, slaves: Dict[str, Slave] | None = None, keep: bool = False) -> RunResult:
+        """One run. By default every instance is instantiated here and freed at the end.
+
+        ``slaves`` -- instances to use instead (instantiated or ``fmi2Reset`` by the caller,
+        e.g. a sweep reusing them); ``keep`` -- leave them alive: terminated after a run that
+        completed, untouched after a failure (the caller frees them). Messages, the refusal
+        check and ``result.messages`` only consider what was logged during this run.
+        """
+        exp = self.experiment
+        n = self.n_steps
+        ncols = len(self.columns)
+        record = np.full((n + 1, ncols), np.nan)
+        own = slaves is None
+        slaves = {} if own else slaves
+        first: Dict[str, int] = {}
+        result = RunResult(columns=list(self.columns), data=record[:0], experiment=exp,
+                           parameters=self.parameters, sources=dict(self.system.sources))
+        t_init = _time.perf_counter()
+        try:
+            if own:
+                for inst in self.instances:
+                    slaves[inst] = Slave(inst, self.system.components[inst])
+                    slaves[inst].during = " during initialization"
+                    slaves[inst].instantiate()
+            first = {inst: len(s.messages) for inst, s in slaves.items()}
+            for s in slaves.values():
+                s.during = " during initialization"
+                s.time = exp.start_time
+                s.call("setupExperiment", startTime=exp.start_time, stopTime=exp.stop_time)
+            for inst, values in self.parameters.items():
+                if values:
+                    slaves[inst].set_values(values)
+            for s in slaves.values():
+                s.call("enterInitializationMode")
+                s.phase = "initialization"
+            ops, steps = self._compile(slaves, record, self._init_algorithm())
+            self._exchange(ops, record, 0, slaves)
+            for inst in self._init_order():
+                slaves[inst].call("exitInitializationMode")
+                slaves[inst].phase = "initialized"
+                self._refused(slaves[inst], first[inst])
+            for s in slaves.values():
+                s.during = ""
+            ops, steps = self._compile(slaves, record, exp.algorithm)
+            result.init_time_s = _time.perf_counter() - t_init
+            result.wall_time_s = self._loop(ops, steps, record, slaves, result)
+            if keep and result.failure is None:
+                for s in slaves.values():
+                    s.call("terminate")
+                    s.phase = "terminated"
+        finally:
+            if not keep:
+                for s in slaves.values():
+                    s.close()
+            result.messages = {inst: list(s.messages[first.get(inst, 0):])
+                               for inst, s in slaves.items()}
+        return result
+
+    @staticmethod
+    def _refused(slave: Slave, since: int = 0) -> None:
+        """An FMU that refuses its parameters without an exception logs at fmi2Error and
+        returns fmi2OK (the project's FMUs do: a Python exception becomes fmi2Fatal in
+        pythonfmu 0.7, see :meth:`cosim.fmu.Slave.close`); the run is refused then, before
+        the first doStep, as it would be for a failed call."""
+        bad = [m for m in slave.messages[since:] if m[0] >= 3]
+        if bad:
+            from .fmu import clean_message
+            raise FMUCallError(slave.name, "fmi2ExitInitializationMode", bad[-1][0],
+                               slave.time, clean_message(bad[-1][2]), slave.during,
+                               verb="logged")
+
+    def _init_algorithm(self) -> str:
+        """Gauss-Seidel settles the inputs in initialization; with an algebraic loop (a
+        Jacobi-only system) the Jacobi order is used there too."""
+        try:
+            self._exchange_order("gauss-seidel")
+            return "gauss-seidel"
+        except SystemStructureError:
+            return "jacobi"
+
+    def _init_order(self) -> List[str]:
+        seen = []
+        for node in self._exchange_order(self._init_algorithm()):
+            if node[0] == "get" and node[1] not in seen:
+                seen.append(node[1])
+        return seen + [i for i in self.instances if i not in seen]
+
+    # ------------------------------------------------------------------ compiled exchange
+    def _compile(self, slaves, record, algorithm):
+        """The exchange as ``(fn, component, vr address, n, byte offset in row, slave,
+        function name)`` tuples, and the ``doStep`` calls ``(fn, component, slave)``."""
+        self._keep = keep = []     # ctypes arrays must outlive the loop
+        fast = {inst: s.fast_functions() for inst, s in slaves.items()}
+        ops = []
+        groups = self._groups()
+        order = self.order if algorithm == self.experiment.algorithm else \
+            self._exchange_order(algorithm)
+        for node in order:
+            if node[0] == "get":
+                inst = node[1]
+                vrs = self._out_vrs[inst]
+                if not vrs:
+                    continue
+                comp, get, _, _ = fast[inst]
+                col0 = self._first_col[inst]
+                arr = (ctypes.c_uint * len(vrs))(*vrs)
+                keep.append(arr)
+                ops.append((get, comp, ctypes.addressof(arr), len(vrs), col0 * 8,
+                            slaves[inst], "fmi2GetReal"))
+            else:
+                _, dst, src = node
+                comp, _, set_, _ = fast[dst]
+                dvars = self.system.components[dst].variables
+                pairs = sorted(((self._col[(src, so)], dvars[di].valueReference)
+                                for di, so in groups[(dst, src)]))
+                run: List[Tuple[int, int]] = []
+                for col, vr in pairs + [(None, None)]:
+                    if run and (col is None or col != run[-1][0] + 1):
+                        arr = (ctypes.c_uint * len(run))(*[r[1] for r in run])
+                        keep.append(arr)
+                        ops.append((set_, comp, ctypes.addressof(arr), len(run), run[0][0] * 8,
+                                    slaves[dst], "fmi2SetReal"))
+                        run = []
+                    if col is not None:
+                        run.append((col, vr))
+        steps = [(fast[inst][3], fast[inst][0], slaves[inst]) for inst in self.instances]
+        # Integer/Boolean outputs (e.g. a bridge's counters): read after the exchange
+        self._others = others = []
+        for inst in self.instances:
+            for kind, vrs, cols in self._other_outputs[inst]:
+                fn, name = slaves[inst].fast_getter(kind)
+                arr = (ctypes.c_uint * len(vrs))(*vrs)
+                buf = (ctypes.c_int * len(vrs))()
+                keep += [arr, buf]
+                others.append((fn, fast[inst][0], ctypes.addressof(arr), len(vrs),
+                               ctypes.addressof(buf), buf, cols, slaves[inst], name))
+        return ops, steps
+
+    def _exchange(self, ops, record, k, slaves):
+        row = record.ctypes.data + k * record.shape[1] * 8
+        for fn, comp, vr, n, off, slave, name in ops:
+            status = fn(comp, vr, n, row + off)
+            if status:
+                self._check(status, slave, name, during=None)
+
+    @staticmethod
+    def _check(status, slave, function, during=None, cls=FMUCallError):
+        if status == 1:          # fmi2Warning: keep going, the message is in the log
+            return
+        raise slave.fail(function, status, during=during, cls=cls)
+
+    def _rows_function(self, ops, steps):
+        """The exchange and the doSteps of rows ``k0 .. k1-1`` as one generated function.
+
+        The same calls as a loop over ``ops`` would make, unrolled: the ctypes functions are
+        bound as default arguments (fast locals) with their component pointers,
+        value-reference arrays and counts as ctypes objects, the row offsets are literals,
+        and nothing but ``if status:`` is run
+        per call. Returns the number of complete rows; a failed call raises from
+        ``fail`` (the row count at failure is kept in ``self._complete``)."""
+        args, lines = [], []
+        ns = {}
+        for i, (fn, comp, vr, m, off, slave, name) in enumerate(ops):
+            # ctypes objects convert faster than Python ints (only row + off is an int)
+            ns.update({f"f{i}": fn, f"c{i}": ctypes.c_void_p(comp),
+                       f"v{i}": ctypes.c_void_p(vr), f"m{i}": ctypes.c_size_t(m)})
+            args += [f"f{i}=f{i}", f"c{i}=c{i}", f"v{i}=v{i}", f"m{i}=m{i}"]
+            lines.append(f"        st = f{i}(c{i}, v{i}, m{i}, row + {off})")
+            lines.append(f"        if st: fail(0, {i}, st, t, k)")
+        if self._others:
+            lines.append("        kc = k * ncols")
+        for i, (fn, comp, vr, m, buf_addr, buf, cols, slave, name) in enumerate(self._others):
+            ns.update({f"g{i}": fn, f"gc{i}": ctypes.c_void_p(comp),
+                       f"gv{i}": ctypes.c_void_p(vr), f"gm{i}": ctypes.c_size_t(m),
+                       f"gp{i}": ctypes.c_void_p(buf_addr), f"gb{i}": buf})
+            args += [f"g{i}=g{i}", f"gc{i}=gc{i}", f"gv{i}=gv{i}", f"gm{i}=gm{i}",
+                     f"gp{i}=gp{i}", f"gb{i}=gb{i}"]
+            lines.append(f"        st = g{i}(gc{i}, gv{i}, gm{i}, gp{i})")
+            lines.append(f"        if st: fail(2, {i}, st, t, k)")
+            for idx, col in enumerate(cols):
+                lines.append(f"        flat[kc + {col}] = gb{i}[{idx}]")
+        lines.append("        if k == n: return k + 1")
+        for j, (fn, comp, slave) in enumerate(steps):
+            ns.update({f"s{j}": fn, f"d{j}": ctypes.c_void_p(comp)})
+            args += [f"s{j}=s{j}", f"d{j}=d{j}"]
+            lines.append(f"        st = s{j}(d{j}, t, h, 1)")
+            lines.append(f"        if st: fail(1, {j}, st, t, k)")
+        head = ("def rows(k0, k1, t0, h, n, base, rowbytes, ncols, flat, fail"
+                + "".join(f", {a}" for a in args) + "):")
+        body = ["    for k in range(k0, k1):",
+                "        t = t0 + k * h",                   # currentCommunicationPoint
+                "        row = base + k * rowbytes",
+                "        flat[k * ncols] = t"] + lines + ["    return k1"]
+        exec(compile("\n".join([head] + body), "<cosim exchange>", "exec"), ns)
+        return ns["rows"]
+
+    def _loop(self, ops, steps, record, slaves, result):
+        exp = self.experiment
+        t0, h, n = exp.start_time, exp.step, self.n_steps
+        ncols = record.shape[1]
+        rowbytes = ncols * 8
+        base = record.ctypes.data
+        flat = (ctypes.c_double * record.size).from_address(base)
+        rows = self._rows_function(ops, steps)
+        check = self._check
+        others = self._others
+
+        def fail(kind, i, status, t, k):
+            if kind == 0:
+                slave, name, during = ops[i][5], ops[i][6], None
+                self._complete = k
+            elif kind == 2:
+                slave, name, during = others[i][7], others[i][8], None
+                self._complete = k
+            else:
+                slave, name = steps[i][2], "fmi2DoStep"
+                during = f" (doStep from {t:.6g} s to {t + h:.6g} s)"
+                self._complete = k + 1
+            slave.time = t
+            check(status, slave, name, during=during, cls=FMUFailure)   # warning: returns
+
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+            bar = tqdm(total=n, unit="step", desc="co-simulation", leave=False,
+                       file=sys.stderr, mininterval=0.25)
+        complete = 0
+        perf = _time.perf_counter
+        start = perf()
+        try:
+            for k0 in range(0, n + 1, self.CHUNK):
+                k1 = min(k0 + self.CHUNK, n + 1)
+                complete = rows(k0, k1, t0, h, n, base, rowbytes, ncols, flat, fail)
+                if bar is not None:
+                    bar.update(min(k1, n) - bar.n)
+            result.steps = n
+        except FMUFailure as err:
+            complete = self._complete
+            result.failure = err
+            result.steps = max(complete - 1, 0)
+        finally:
+            wall = perf() - start
+            if bar is not None:
+                bar.close()
+            result.data = record[:complete]
+        return wall
+
+
+def _want_progress(n_steps: int) -> bool:
+    """A bar on long runs in a terminal; never under CI=true or without a TTY."""
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        return False
+    return n_steps >= 5000 and sys.stderr.isatty()
+
+
+def run_system(system: SystemSpec, settings=None, experiment: Experiment = Experiment(),
+               progress: bool | None = False) -> RunResult:
+    """Convenience: build a :class:`Master` and run it."""
+    return Master(system, settings, experiment, progress).run()
+

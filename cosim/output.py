@@ -1,0 +1,177 @@
+"""What a run writes: ``results.csv``, ``metrics.json`` and the plots (MODEL.md section 4).
+
+* ``results.csv``: ``time``, then ``<instance>.<variable>`` for every output of every
+  instance, one row per communication point from start to stop (both included; on a failure,
+  the rows completed before it). Numbers in ``%.17g``, which reads back bit for bit.
+* ``metrics.json``: Eq. 16 over all rows, ``RMS = sqrt(mean((q_H - q_M)^2))`` per joint
+  [rad] and the same of ``T_HM`` [N.m]; ``steps``, ``wall_time_s`` (the stepping loop),
+  ``real_time_factor`` (simulated time / wall_time_s) and the settings of the run.
+* ``plots.png``: tracking (q_H and q_M), position error q_H - q_M and interaction torque
+  T_HM over time, shoulder and elbow, as in the paper's Figs. 7-12 (matplotlib, Agg; a line
+  of more than 4000 samples is drawn as its min/max envelope).
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Dict
+
+import numpy as np
+
+from .master import RunResult
+
+__all__ = ["JOINTS", "rms", "metrics", "write_results", "write_metrics", "plot_run", "write_all"]
+
+JOINTS = ("shoulder", "elbow")
+
+
+def rms(x: np.ndarray) -> float:
+    """Eq. 16 of the paper: ``sqrt(mean(x^2))`` over all samples."""
+    x = np.asarray(x, dtype=float)
+    return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
+
+
+def position_error(result: RunResult, joint: str) -> np.ndarray:
+    return result[f"human.{joint}.qH"] - result[f"plant.{joint}.qM"]
+
+
+def metrics(result: RunResult) -> Dict[str, object]:
+    """The metrics of one run (Eq. 16 per joint, timing, settings, failure if any)."""
+    m: Dict[str, object] = {}
+    cols = set(result.columns)
+    if all(f"human.{j}.qH" in cols and f"plant.{j}.qM" in cols for j in JOINTS):
+        m["rms_position_error"] = {j: rms(position_error(result, j)) for j in JOINTS}
+        m["max_abs_position_error"] = {j: float(np.max(np.abs(position_error(result, j))))
+                                       if len(result.data) else math.nan for j in JOINTS}
+    if all(f"plant.{j}.THM" in cols for j in JOINTS):
+        m["rms_interaction_torque"] = {j: rms(result[f"plant.{j}.THM"]) for j in JOINTS}
+        m["max_abs_interaction_torque"] = {
+            j: float(np.max(np.abs(result[f"plant.{j}.THM"]))) if len(result.data) else math.nan
+            for j in JOINTS}
+    exp = result.experiment
+    m.update(
+        status="ok" if result.failure is None else "failed",
+        steps=result.steps,
+        rows=int(len(result.data)),
+        wall_time_s=result.wall_time_s,
+        real_time_factor=result.real_time_factor,
+        init_time_s=result.init_time_s,
+        algorithm=exp.algorithm,
+        start_time=exp.start_time,
+        stop_time=exp.stop_time,
+        communication_step_size=exp.step,
+        parameters={f"{i}.{k}": v for i, vals in result.parameters.items()
+                    for k, v in vals.items()},
+        sources=result.sources,
+    )
+    if result.failure is not None:
+        f = result.failure
+        m["failure"] = dict(instance=f.instance, function=f.function,
+                            status=f.STATUS.get(f.status, f.status), time=f.time,
+                            message=f.logged, text=str(f))
+    warnings = [f"{inst}: {text}" for inst, msgs in result.messages.items()
+                for status, _, text in msgs if status == 1]
+    if warnings:
+        m["warnings"] = warnings
+    return m
+
+
+def write_results(result: RunResult, path: Path) -> Path:
+    path = Path(path)
+    np.savetxt(path, result.data, fmt="%.17g", delimiter=",", header=",".join(result.columns),
+               comments="")
+    return path
+
+
+def _json_default(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+def write_metrics(m: Dict[str, object], path: Path) -> Path:
+    path = Path(path)
+    path.write_text(json.dumps(m, indent=2, default=_json_default, allow_nan=True) + "\n")
+    return path
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+#: lines longer than this are drawn from their min/max per bucket (see :func:`envelope`)
+MAX_PLOT_POINTS = 4000
+
+
+def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_PLOT_POINTS):
+    """``(t, y)`` reduced to at most ~``max_points`` points that keep the extremes: per bucket
+    of ``k`` samples its minimum and maximum, in time order. A 1200-pixel-wide figure cannot
+    show more; the drawn envelope is the exact one, and results.csv keeps every row."""
+    n = len(y)
+    if n <= max_points:
+        return t, y
+    k = int(math.ceil(n / (max_points / 2)))
+    m = n // k * k
+    tb, yb = t[:m].reshape(-1, k), y[:m].reshape(-1, k)
+    rows = np.arange(len(yb))
+    imin, imax = yb.argmin(axis=1), yb.argmax(axis=1)
+    first, second = np.minimum(imin, imax), np.maximum(imin, imax)
+    tt = np.column_stack([tb[rows, first], tb[rows, second]]).ravel()
+    yy = np.column_stack([yb[rows, first], yb[rows, second]]).ravel()
+    return np.concatenate([tt, t[m:]]), np.concatenate([yy, y[m:]])
+
+
+def plot_runs(runs: Dict[str, RunResult], path: Path, title: str = "") -> Path:
+    """Tracking, position error and interaction torque (rows) for shoulder and elbow
+    (columns), one line per run in ``runs`` (label -> result), as in the paper's Figs. 7-12."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 2, figsize=(11, 8.5), sharex=True)
+    styles = ["-", "--", "-.", ":"]
+    first = next(iter(runs.values()))
+    for c, joint in enumerate(JOINTS):
+        ax = axes[0, c]
+        ax.plot(*envelope(first.time, first[f"human.{joint}.qH"]), color="k", lw=1.0,
+                label="human q_H")
+        for k, (label, r) in enumerate(runs.items()):
+            ax.plot(*envelope(r.time, r[f"plant.{joint}.qM"]), ls=styles[k % 4], lw=1.0,
+                    label=f"exoskeleton q_M ({label})")
+            axes[1, c].plot(*envelope(r.time, position_error(r, joint)), ls=styles[k % 4],
+                            lw=1.0, label=label)
+            axes[2, c].plot(*envelope(r.time, r[f"plant.{joint}.THM"]), ls=styles[k % 4],
+                            lw=1.0, label=label)
+        ax.set_title(f"{joint}")
+        axes[0, c].set_ylabel("angle [rad]")
+        axes[1, c].set_ylabel("q_H − q_M [rad]")
+        axes[2, c].set_ylabel("T_HM [N·m]")
+        axes[2, c].set_xlabel("time [s]")
+        for ax in axes[:, c]:
+            ax.grid(True, lw=0.3)
+        axes[0, c].legend(fontsize=7, loc="best")
+        axes[1, c].legend(fontsize=7, loc="best")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    # fixed margins: tight_layout costs as much as drawing the lines
+    fig.subplots_adjust(left=0.07, right=0.985, bottom=0.065, top=0.93, wspace=0.2, hspace=0.12)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_run(result: RunResult, path: Path, title: str = "") -> Path:
+    return plot_runs({result.experiment.algorithm: result}, path, title)
+
+
+def write_all(result: RunResult, out_dir: Path, plot: bool = True, title: str = "") -> dict:
+    """Write results.csv, metrics.json and (with ``plot``) plots.png into ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = {"results": write_results(result, out_dir / "results.csv")}
+    m = metrics(result)
+    files["metrics"] = write_metrics(m, out_dir / "metrics.json")
+    if plot and len(result.data) > 1 and "rms_position_error" in m:
+        files["plots"] = plot_run(result, out_dir / "plots.png", title)
+    return dict(files=files, metrics=m)

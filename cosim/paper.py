@@ -1,0 +1,646 @@
+"""The paper's protocol (MODEL.md section 5) on the co-simulation, and its report.
+
+    python cosim/run.py paper [--out out/paper] [--jobs 2]
+
+Cases: loads 0, 5, 10 kg at f = 1/3 Hz (Tables 4, 5; Figs. 7-9) and f = 1/2, 1/3, 1/6 Hz at
+0 kg (Tables 7, 8; Figs. 10-12), each with
+
+* the conventional PD (``fuzzy = false``) re-tuned for the case, its gains read from the
+  controller's one tuned-values file through ``fuzzypd_model.conventional_pd_parameters``;
+* the fuzzy PD with its fixed initial gains (the controller's defaults);
+
+and both readings of the amplitude, ``A = pi/3`` and ``A = 3/pi`` (the same tuned gains for
+both: the tuned file keys them by load and frequency). Every run is 3 s at 1 ms in
+Gauss-Seidel order; the pi/3 runs are repeated in Jacobi order to quantify its delay, and the
+default case is checked against the monolithic loop. The cases run in a pool of ``jobs``
+processes (spawned; each extracts the SSP's FMUs once).
+
+The report (``report.md`` + PNG) puts our numbers beside the paper's and states, from the
+numbers computed here, where we agree with the paper's claim and where not.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import sys
+import time as _time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+
+from .errors import CosimError, ScenarioError
+from .master import Experiment, RunResult
+from .ssp import DEFAULT_SSP, ROOT
+
+__all__ = ["Case", "CASES", "AMPLITUDES", "PAPER_TABLES", "jobs_for", "run_jobs",
+           "analyse", "write_report", "run_protocol"]
+
+JOINTS = ("shoulder", "elbow")
+CONTROLLERS = ("pd", "fuzzy")
+EXPERIMENT = Experiment(start_time=0.0, stop_time=3.0, step=1e-3)
+
+
+@dataclass(frozen=True)
+class Case:
+    key: str
+    m_load: float      # kg
+    frequency: float   # Hz
+
+
+CASES: Tuple[Case, ...] = (
+    Case("0kg", 0.0, 1 / 3), Case("5kg", 5.0, 1 / 3), Case("10kg", 10.0, 1 / 3),
+    Case("f1/2", 0.0, 1 / 2), Case("f1/6", 0.0, 1 / 6))
+
+#: reading -> (value [rad], label)
+AMPLITUDES = {"pi3": (math.pi / 3, "A = π/3 (1.047 rad)"), "3pi": (3 / math.pi, "A = 3/π (0.955 rad)")}
+
+#: The paper's numbers (MODEL.md section 5): per row (shoulder PD, shoulder fuzzy, elbow PD,
+#: elbow fuzzy). Table 8 is not in the text.
+PAPER_TABLES = {
+    "table4": {"0kg": (0.0142, 0.0057, 0.0331, 0.0137), "5kg": (0.0195, 0.0087, 0.0444, 0.0207),
+               "10kg": (0.0269, 0.0071, 0.0604, 0.0170)},
+    "table5": {"0kg": (0.5824, 0.2003, 0.2113, 0.0607), "5kg": (0.0213, 0.0053, 0.0488, 0.0127),
+               "10kg": (1.9038, 0.5822, 0.4775, 0.2307)},
+    "table7": {"f1/2": (0.0132, 0.0034, 0.0314, 0.0081), "0kg": (0.0195, 0.0048, 0.0448, 0.0114),
+               "f1/6": (0.0276, 0.0064, 0.0634, 0.0152)},
+    "table8": None,
+}
+
+#: table -> (title, metric, unit, rows (case keys), row labels)
+TABLES = {
+    "table4": ("Table 4: RMS of q_H − q_M by load, f = 1/3 Hz", "rms_position_error", "rad",
+               ("0kg", "5kg", "10kg"), ("0 kg", "5 kg", "10 kg")),
+    "table5": ("Table 5: RMS of T_HM by load, f = 1/3 Hz", "rms_interaction_torque", "N·m",
+               ("0kg", "5kg", "10kg"), ("0 kg", "5 kg", "10 kg")),
+    "table7": ("Table 7: RMS of q_H − q_M by motion frequency, 0 kg", "rms_position_error", "rad",
+               ("f1/2", "0kg", "f1/6"), ("1/2 Hz", "1/3 Hz", "1/6 Hz")),
+    "table8": ("Table 8: RMS of T_HM by motion frequency, 0 kg", "rms_interaction_torque", "N·m",
+               ("f1/2", "0kg", "f1/6"), ("1/2 Hz", "1/3 Hz", "1/6 Hz")),
+}
+
+#: figure number -> (case, title) as in the paper
+FIGURES = {7: ("0kg", "no load"), 8: ("5kg", "5 kg load"), 9: ("10kg", "10 kg load"),
+           10: ("f1/2", "high velocity, f = 1/2 Hz"), 11: ("0kg", "medium velocity, f = 1/3 Hz"),
+           12: ("f1/6", "low velocity, f = 1/6 Hz")}
+
+#: half-width of the windows around the motion start and the direction changes [s]
+EVENT_WINDOW = 0.1
+
+
+# =============================================================================== gains
+def _controller_module():
+    from .monolithic import load_private
+    return load_private(ROOT / "controller_fmu", ["fuzzypd_rules", "fuzzypd_model"])["fuzzypd_model"]
+
+
+def tuned_pd(case: Case) -> Tuple[Optional[Dict[str, object]], str]:
+    """``(settings, note)``: the PD re-tuned for ``case`` from the controller's tuned file,
+    or ``(None, why)`` when the file has no entry for it."""
+    m = _controller_module()
+    try:
+        p = m.conventional_pd_parameters(case.m_load, case.frequency)
+    except KeyError as err:
+        return None, str(err.args[0] if err.args else err)
+    flat = p.flat()
+    settings = {"controller.fuzzy": False}
+    for j in JOINTS:
+        for g in ("Kp_star", "Kd_star"):
+            settings[f"controller.{j}.{g}"] = float(flat[f"{j}.{g}"])
+    return settings, "tuned"
+
+
+def tuned_file_status() -> Tuple[str, str]:
+    """``(path, first comment line)`` of the tuned-values file."""
+    m = _controller_module()
+    path = Path(m.TUNED_GAINS_FILE)
+    first = ""
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if line.startswith("#"):
+                first = line.lstrip("# ").strip()
+                break
+    return str(path.relative_to(ROOT) if path.is_relative_to(ROOT) else path), first
+
+
+# =============================================================================== jobs
+def jobs_for(ssp: Path = DEFAULT_SSP) -> Tuple[List[dict], Dict[str, str]]:
+    """Every run of the protocol as a job dict, and the PD tuning note per case."""
+    jobs, notes = [], {}
+    pd_settings = {}
+    for case in CASES:
+        s, note = tuned_pd(case)
+        notes[case.key] = note
+        if s is None:   # not tuned: the PD keeps the initial gains (said in the report)
+            s = {"controller.fuzzy": False}
+        pd_settings[case.key] = s
+    for amp_key, (amp, _) in AMPLITUDES.items():
+        for case in CASES:
+            for ctrl in CONTROLLERS:
+                settings = {"human.amplitude": amp, "human.frequency": case.frequency,
+                            "plant.m_load": case.m_load}
+                settings.update(pd_settings[case.key] if ctrl == "pd" else
+                                {"controller.fuzzy": True})
+                algos = ("gauss-seidel", "jacobi") if amp_key == "pi3" else ("gauss-seidel",)
+                for algo in algos:
+                    jobs.append(dict(key=(amp_key, case.key, ctrl, algo), kind="cosim",
+                                     ssp=str(ssp), settings=settings, algorithm=algo))
+                if amp_key == "pi3" and case.key == "0kg" and ctrl == "fuzzy":
+                    jobs.append(dict(key=(amp_key, case.key, ctrl, "monolithic"),
+                                     kind="monolithic", ssp=str(ssp), settings=settings,
+                                     algorithm="gauss-seidel"))
+    return jobs, notes
+
+
+def _run_job(job: dict) -> dict:
+    """Run one job (in a worker process); never raises for a failed run."""
+    from . import monolithic
+    from .master import Master
+    from .output import metrics
+    from .ssp import read
+
+    exp = Experiment(EXPERIMENT.start_time, EXPERIMENT.stop_time, EXPERIMENT.step,
+                     job["algorithm"])
+    try:
+        system = read(job["ssp"])
+        if job["kind"] == "monolithic":
+            r = monolithic.simulate(system, job["settings"], exp)
+        else:
+            r = Master(system, job["settings"], exp, progress=False).run()
+    except CosimError as err:
+        return dict(key=job["key"], error=str(err))
+    if job.get("csv"):
+        from .output import write_results
+        write_results(r, Path(job["csv"]))
+    return dict(key=job["key"], columns=r.columns, data=r.data, metrics=metrics(r),
+                failure=str(r.failure) if r.failure else None, wall_time_s=r.wall_time_s)
+
+
+def _figure_job(spec: dict) -> str:
+    """Render one comparison figure (in a worker process)."""
+    from .output import plot_runs
+    runs = {label: RunResult(columns=cols, data=data, experiment=EXPERIMENT, parameters={})
+            for label, (cols, data) in spec["runs"].items()}
+    plot_runs(runs, Path(spec["path"]), spec["title"])
+    return Path(spec["path"]).name
+
+
+def _pool(n_workers: int):
+    from .procexit import at_worker_exit
+    return ProcessPoolExecutor(max_workers=n_workers, mp_context=get_context("spawn"),
+                               initializer=at_worker_exit)
+
+
+def _map(fn, items, pool, bar=None):
+    it = pool.map(fn, items, chunksize=1) if pool is not None else map(fn, items)
+    for res in it:
+        if bar is not None:
+            bar.update(1)
+        yield res
+
+
+def _bar(total, desc, progress):
+    show = progress if progress is not None else (
+        sys.stderr.isatty() and os.environ.get("CI", "").lower() not in ("1", "true", "yes"))
+    if not show:
+        return None
+    from tqdm import tqdm
+    return tqdm(total=total, unit="run", desc=desc, file=sys.stderr)
+
+
+def run_jobs(jobs: List[dict], n_workers: int = 2, progress: bool | None = None,
+             pool=None) -> Dict[tuple, dict]:
+    """Run the jobs in ``pool`` or a new pool of ``n_workers`` spawned processes (1: in this
+    process)."""
+    bar = _bar(len(jobs), "paper runs", progress)
+    own = pool is None and n_workers > 1
+    if own:
+        pool = _pool(n_workers)
+    try:
+        return {res["key"]: res for res in _map(_run_job, jobs, pool, bar)}
+    finally:
+        if own:
+            pool.shutdown()
+        if bar is not None:
+            bar.close()
+
+
+# =============================================================================== analysis
+def _result(res: dict) -> RunResult:
+    return RunResult(columns=res["columns"], data=res["data"], experiment=EXPERIMENT,
+                     parameters={})
+
+
+def event_times(case: Case, joint: str, t_end: float) -> List[float]:
+    """Motion start and direction changes of the wearer's joint (Eq. 9): the shoulder turns
+    where ``cos(2 pi f t) = 0``; the elbow (``A |sin|``) also at every ``sin = 0``."""
+    f = case.frequency
+    times = [0.0]
+    n = 0
+    while (0.25 + 0.5 * n) / f <= t_end + 1e-12:
+        times.append((0.25 + 0.5 * n) / f)
+        n += 1
+    if joint == "elbow":
+        n = 1
+        while n * 0.5 / f <= t_end + 1e-12:
+            times.append(n * 0.5 / f)
+            n += 1
+    return sorted(times)
+
+
+def event_mask(t: np.ndarray, case: Case, joint: str) -> np.ndarray:
+    mask = np.zeros(t.shape, dtype=bool)
+    for te in event_times(case, joint, float(t[-1])):
+        mask |= np.abs(t - te) <= EVENT_WINDOW
+    return mask
+
+
+def _rms(x):
+    return float(np.sqrt(np.mean(np.square(x)))) if len(x) else math.nan
+
+
+def analyse(results: Dict[tuple, dict], notes: Dict[str, str]) -> dict:
+    """All numbers of the report, computed from the runs."""
+    cases = {c.key: c for c in CASES}
+    A: dict = dict(tables={}, claims={}, events={}, jacobi={}, failures=[], notes=notes)
+    for key, res in results.items():
+        if res.get("error") or res.get("failure"):
+            A["failures"].append(f"{'/'.join(key)}: {res.get('error') or res.get('failure')}")
+
+    def m(amp, case, ctrl, metric, joint, algo="gauss-seidel"):
+        res = results.get((amp, case, ctrl, algo))
+        if not res or res.get("error") or res.get("failure"):
+            return math.nan
+        return float(res["metrics"][metric][joint])
+
+    for amp in AMPLITUDES:
+        for tkey, (_, metric, _, rows, _) in TABLES.items():
+            table = {}
+            for case in rows:
+                table[case] = tuple(m(amp, case, ctrl, metric, j) for j in JOINTS
+                                    for ctrl in CONTROLLERS)
+            A["tables"][(amp, tkey)] = table
+            cells = [(case, j) for case in rows for j in range(2)]
+            wins = [(c, j) for c, j in cells if table[c][2 * j + 1] < table[c][2 * j]]
+            ratios = [table[c][2 * j] / table[c][2 * j + 1] for c, j in cells
+                      if table[c][2 * j + 1] > 0]
+            paper = PAPER_TABLES[tkey]
+            pratios = ([paper[c][2 * j] / paper[c][2 * j + 1] for c, j in cells]
+                       if paper else [])
+            mag = ([table[c][k] / paper[c][k] for c in rows for k in range(4)
+                    if paper and paper[c][k] > 0 and table[c][k] > 0])
+            A["claims"][(amp, tkey)] = dict(
+                cells=len(cells), fuzzy_better=len(wins),
+                exceptions=[f"{_label(cases[c])} {JOINTS[j]}" for c, j in cells
+                            if (c, j) not in wins],
+                ratio_median=float(np.median(ratios)) if ratios else math.nan,
+                paper_ratio_median=float(np.median(pratios)) if pratios else math.nan,
+                magnitude_median=float(np.median(mag)) if mag else math.nan,
+                log_distance=float(np.mean(np.abs(np.log(mag)))) if mag else math.nan)
+        # start and direction changes
+        for case in CASES:
+            pd_res, fz_res = (results.get((amp, case.key, c, "gauss-seidel")) for c in CONTROLLERS)
+            if not pd_res or not fz_res or any(r.get("error") or r.get("failure")
+                                               for r in (pd_res, fz_res)):
+                continue
+            rp, rf = _result(pd_res), _result(fz_res)
+            for joint in JOINTS:
+                mask = event_mask(rp.time, cases[case.key], joint)
+                ep = rp[f"human.{joint}.qH"] - rp[f"plant.{joint}.qM"]
+                ef = rf[f"human.{joint}.qH"] - rf[f"plant.{joint}.qM"]
+                ev = (_rms(ep[mask]), _rms(ef[mask]))
+                sm = (_rms(ep[~mask]), _rms(ef[~mask]))
+                A["events"][(amp, case.key, joint)] = dict(
+                    pd_events=ev[0], fuzzy_events=ev[1], pd_smooth=sm[0], fuzzy_smooth=sm[1],
+                    ratio_events=ev[0] / ev[1] if ev[1] > 0 else math.nan,
+                    ratio_smooth=sm[0] / sm[1] if sm[1] > 0 else math.nan,
+                    share_events=float(mask.mean()))
+    # Jacobi against Gauss-Seidel (pi/3 runs)
+    for case in CASES:
+        for ctrl in CONTROLLERS:
+            gs = results.get(("pi3", case.key, ctrl, "gauss-seidel"))
+            ja = results.get(("pi3", case.key, ctrl, "jacobi"))
+            if not gs or not ja or any(r.get("error") for r in (gs, ja)):
+                continue
+            rg, rj = _result(gs), _result(ja)
+            n = min(len(rg.data), len(rj.data))
+            entry = dict(failed=ja.get("failure"))
+            for j in JOINTS:
+                for metric, col in (("pos", f"plant.{j}.qM"), ("trq", f"plant.{j}.THM")):
+                    d = rj[col][:n] - rg[col][:n]
+                    entry[f"max_{metric}_{j}"] = float(np.max(np.abs(d))) if n else math.nan
+                entry[f"rms_pos_gs_{j}"] = gs["metrics"]["rms_position_error"][j]
+                entry[f"rms_pos_ja_{j}"] = ja["metrics"]["rms_position_error"][j]
+                entry[f"rms_trq_gs_{j}"] = gs["metrics"]["rms_interaction_torque"][j]
+                entry[f"rms_trq_ja_{j}"] = ja["metrics"]["rms_interaction_torque"][j]
+            A["jacobi"][(case.key, ctrl)] = entry
+    mono = results.get(("pi3", "0kg", "fuzzy", "monolithic"))
+    gs = results.get(("pi3", "0kg", "fuzzy", "gauss-seidel"))
+    if mono and gs and not mono.get("error") and not gs.get("error"):
+        cols = [c for c in gs["columns"] if c in mono["columns"] and c != "time"]
+        a = np.column_stack([_result(gs)[c] for c in cols])
+        b = np.column_stack([_result(mono)[c] for c in cols])
+        d = np.abs(a - b).max(axis=0)
+        k = int(np.argmax(d))
+        qcols = [i for i, c in enumerate(cols) if c.endswith(".qM")]
+        A["monolithic"] = dict(max_all=float(d[k]), worst=cols[k],
+                               max_qM=float(d[qcols].max()) if qcols else math.nan,
+                               wall_mono=mono["wall_time_s"], wall_cosim=gs["wall_time_s"])
+    rtf = [r["metrics"]["real_time_factor"] for r in results.values()
+           if not r.get("error") and r["key"][3] != "monolithic"]
+    A["rtf_median"] = float(np.median(rtf)) if rtf else math.nan
+    A["runs"] = len(results)
+    return A
+
+
+# =============================================================================== report
+def _label(case: Case) -> str:
+    f = {0.5: "1/2", 1 / 3: "1/3", 1 / 6: "1/6"}.get(case.frequency, f"{case.frequency:.3g}")
+    return f"{case.m_load:g} kg, {f} Hz"
+
+
+def _f(x, digits=4):
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "—"
+    return f"{x:.{digits}g}"
+
+
+def figure_specs(results, out: Path) -> List[dict]:
+    """The comparison figures (Figs. 7-12 per amplitude reading, Jacobi against GS)."""
+    specs = []
+    cases = {c.key: c for c in CASES}
+
+    def data(res):
+        return (res["columns"], res["data"])
+
+    for amp, (_, label) in AMPLITUDES.items():
+        for num, (case, title) in FIGURES.items():
+            runs = {}
+            for ctrl, name in (("pd", "PD (re-tuned)"), ("fuzzy", "fuzzy PD")):
+                r = results.get((amp, case, ctrl, "gauss-seidel"))
+                if r and not r.get("error") and len(r["data"]) > 1:
+                    runs[name] = data(r)
+            if not runs:
+                continue
+            c = cases[case]
+            specs.append(dict(key=(amp, num), runs=runs, path=str(out / f"fig{num:02d}_{amp}.png"),
+                              title=f"Fig. {num} (ours): {title}, m_load = {c.m_load:g} kg, "
+                                    f"f = {c.frequency:.3g} Hz, {label}"))
+    gs = results.get(("pi3", "0kg", "fuzzy", "gauss-seidel"))
+    ja = results.get(("pi3", "0kg", "fuzzy", "jacobi"))
+    if gs and ja and not gs.get("error") and not ja.get("error") and len(ja["data"]) > 1:
+        specs.append(dict(key=("pi3", "jacobi"), runs={"Gauss-Seidel": data(gs),
+                                                        "Jacobi": data(ja)},
+                          path=str(out / "jacobi_vs_gauss_seidel.png"),
+                          title="default case (fuzzy PD, 0 kg, 1/3 Hz, π/3): Jacobi against "
+                                "Gauss-Seidel"))
+    return specs
+
+
+def render_figures(specs: List[dict], pool=None, progress: bool | None = None) -> Dict[tuple, str]:
+    bar = _bar(len(specs), "paper figures", progress)
+    try:
+        names = list(_map(_figure_job, specs, pool, bar))
+    finally:
+        if bar is not None:
+            bar.close()
+    return {spec["key"]: name for spec, name in zip(specs, names)}
+
+
+def _sha(path) -> str:
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
+    except OSError:
+        return "?"
+
+
+def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Path,
+                 wall_total: float, figs: Dict[tuple, str]) -> Path:
+    out = Path(out)
+    A = analysis
+    L: List[str] = []
+    w = L.append
+    w("# The paper's protocol on the co-simulation: fuzzy PD against a re-tuned PD\n")
+    w("Zhang et al., *Direct force control of upper-limb exoskeleton based on fuzzy adaptive "
+      "algorithm*, JVE 2018 (MODEL.md section 5). Generated by `python cosim/run.py paper`; "
+      "every number below is computed from the runs of this report, the paper's numbers are "
+      "in parentheses.\n")
+    # ---------------------------------------------------------------- set-up
+    path, status = tuned_file_status()
+    w("## Set-up\n")
+    w(f"- System: `{Path(ssp).relative_to(ROOT) if Path(ssp).is_relative_to(ROOT) else ssp}` "
+      f"(sha256 {_sha(ssp)}), instances human, plant, controller; 3 s at a communication "
+      "step of 1 ms, Gauss-Seidel order; RMS as Eq. 16 over all 3001 rows.")
+    w("- Plant: the default parameters of MODEL.md section 1 (the paper's Table 2 is lost), "
+      "so the absolute numbers are ours, not the paper's plant.")
+    w(f"- Controller gains from `{path}`" + (f" — its header says: *{status}*" if status else "")
+      + ". Fuzzy PD: the controller's default (fixed) initial gains for every case. PD: "
+      "re-tuned per case where the file has the case:")
+    for case in CASES:
+        note = A["notes"].get(case.key, "")
+        if note == "tuned":
+            s, _ = tuned_pd(case)
+            gains = ", ".join(f"{j} Kp {s[f'controller.{j}.Kp_star']:g}, Kd "
+                              f"{s[f'controller.{j}.Kd_star']:g}" for j in JOINTS)
+            w(f"  - {case.m_load:g} kg, {case.frequency:.3g} Hz: {gains}")
+        else:
+            w(f"  - {case.m_load:g} kg, {case.frequency:.3g} Hz: **not tuned** — the PD runs "
+              f"with the initial gains and fuzzy off ({note})")
+    w("- Amplitude: both readings, π/3 and 3/π, with the same gains (the tuned file keys "
+      "them by load and frequency only).")
+    if A["failures"]:
+        w("\n**Runs that failed** (their rows up to the failure are used):\n")
+        for f in A["failures"]:
+            w(f"- {f}")
+    w("")
+    # ---------------------------------------------------------------- summary
+    w("## Where we agree with the paper and where not\n")
+    for amp, (_, label) in AMPLITUDES.items():
+        w(f"**{label}**\n")
+        for tkey, (title, metric, unit, rows, labels) in TABLES.items():
+            c = A["claims"][(amp, tkey)]
+            what = "position" if metric == "rms_position_error" else "interaction-torque"
+            verdict = ("agrees" if c["fuzzy_better"] == c["cells"] else
+                       "disagrees" if c["fuzzy_better"] == 0 else "agrees in part")
+            text = (f"- {title.split(':')[0]}: the fuzzy PD has the lower {what} RMS in "
+                    f"{c['fuzzy_better']} of {c['cells']} cells — the paper's claim (all "
+                    f"cells) **{verdict}**")
+            if c["exceptions"]:
+                text += f" (not in: {'; '.join(c['exceptions'])})"
+            text += f"; median PD/fuzzy ratio {_f(c['ratio_median'], 3)}"
+            if not math.isnan(c["paper_ratio_median"]):
+                text += (f" (paper {_f(c['paper_ratio_median'], 3)}); our values are "
+                         f"{_f(c['magnitude_median'], 3)}× the paper's (median)")
+            w(text + ".")
+        ev = [e for (a, _, _), e in A["events"].items() if a == amp]
+        wins = [e for e in ev if e["ratio_events"] > 1.0]
+        larger = [e for e in ev if e["ratio_events"] > e["ratio_smooth"]]
+        both = [e for e in wins if e["ratio_events"] > e["ratio_smooth"]]
+        w(f"- Start and direction changes (±{EVENT_WINDOW:g} s windows): near these events the "
+          f"fuzzy PD has the lower position RMS in {len(wins)} of {len(ev)} case-joints, and "
+          f"its ratio to the PD is more favourable there than in the rest of the run in "
+          f"{len(larger)} of {len(ev)}; both (the paper's \"better, most clearly at motion "
+          f"start and direction changes\") in {len(both)} of {len(ev)} — **"
+          + ("agrees" if ev and len(both) == len(ev) else
+             "disagrees" if not both else "agrees in part") + "**.")
+        w("")
+    dist = {amp: np.nanmean([A["claims"][(amp, t)]["log_distance"] for t in TABLES
+                             if PAPER_TABLES[t]]) for amp in AMPLITUDES}
+    closer = min(dist, key=lambda a: dist[a])
+    w(f"Closer to the paper's magnitudes: {AMPLITUDES[closer][1]} (mean |log(ours/paper)| "
+      + ", ".join(f"{AMPLITUDES[a][1].split(' (')[0]}: {_f(d, 3)}" for a, d in dist.items())
+      + "). Trends: " + _trends(A) + "\n")
+    # ---------------------------------------------------------------- tables
+    for tkey, (title, metric, unit, rows, labels) in TABLES.items():
+        w(f"## {title} [{unit}]\n")
+        paper = PAPER_TABLES[tkey]
+        if paper is None:
+            w("The paper's Table 8 is not in the text: our numbers only.\n")
+        for amp, (_, label) in AMPLITUDES.items():
+            w(f"{label}\n")
+            w("| case | shoulder PD | shoulder fuzzy | elbow PD | elbow fuzzy |")
+            w("|---|---|---|---|---|")
+            table = A["tables"][(amp, tkey)]
+            for case, lab in zip(rows, labels):
+                ours = table[case]
+                cells = [(f"{_f(v)} ({_f(paper[case][k])})" if paper else _f(v))
+                         for k, v in enumerate(ours)]
+                w(f"| {lab} | " + " | ".join(cells) + " |")
+            w("")
+    # ---------------------------------------------------------------- events
+    w("## Motion start and direction changes\n")
+    w(f"RMS of q_H − q_M inside ±{EVENT_WINDOW:g} s windows around the motion start and the "
+      "wearer's direction changes (shoulder: dq_H1 = 0; elbow: dq_H2 = 0 and the reversals at "
+      "sin = 0), and in the rest of the run [rad]; ratio = PD / fuzzy.\n")
+    for amp, (_, label) in AMPLITUDES.items():
+        w(f"{label}\n")
+        w("| case | joint | PD near events | fuzzy near events | ratio | PD elsewhere | "
+          "fuzzy elsewhere | ratio | larger near events? |")
+        w("|---|---|---|---|---|---|---|---|---|")
+        for case in CASES:
+            for j in JOINTS:
+                e = A["events"].get((amp, case.key, j))
+                if not e:
+                    continue
+                w(f"| {_label(case)} | {j} | {_f(e['pd_events'])} | {_f(e['fuzzy_events'])} | "
+                  f"{_f(e['ratio_events'], 3)} | {_f(e['pd_smooth'])} | {_f(e['fuzzy_smooth'])} "
+                  f"| {_f(e['ratio_smooth'], 3)} | "
+                  f"{'yes' if e['ratio_events'] > e['ratio_smooth'] else 'no'} |")
+        w("")
+    # ---------------------------------------------------------------- figures
+    w("## Figures 7–12 (ours)\n")
+    w("Each figure: tracking (q_H and q_M), position error q_H − q_M and interaction torque "
+      "T_HM, shoulder (left) and elbow (right), re-tuned PD against fuzzy PD.\n")
+    for num, (case, title) in FIGURES.items():
+        for amp, (_, label) in AMPLITUDES.items():
+            if (amp, num) in figs:
+                w(f"![Fig. {num}, {title}, {label}]({figs[(amp, num)]})\n")
+    # ---------------------------------------------------------------- co-simulation
+    w("## Co-simulation checks\n")
+    mono = A.get("monolithic")
+    if mono:
+        worst = ("none: bit-identical on every output" if mono["max_all"] == 0 else
+                 f"{_f(mono['max_all'], 3)} ({mono['worst']})")
+        w(f"- Gauss-Seidel against the monolithic loop over the same model code (default "
+          f"case): largest difference over all outputs {worst}; on q_M "
+          f"{_f(mono['max_qM'], 3)} rad (requirement: ≤ 1e-9 rad). "
+          f"Stepping loop: co-simulation {mono['wall_cosim']:.3f} s, monolithic "
+          f"{mono['wall_mono']:.3f} s.")
+    w(f"- Real-time factor of the stepping loop, median over the {A['runs']} runs: "
+      f"{_f(A['rtf_median'], 3)}×; the whole protocol took {wall_total:.1f} s of wall time.")
+    w("- Jacobi against Gauss-Seidel (A = π/3). Jacobi reads every output at t_k before "
+      "setting any input, so each direct-feedthrough edge adds one step of delay: the plant's "
+      "T_HM uses q_H(t_k−1), the controller's U uses T_HM(t_k−1) — q_H two steps late. "
+      "Δ = Jacobi − Gauss-Seidel.\n")
+    w("| case | controller | RMS q_H−q_M shoulder GS → Jacobi [rad] | elbow | max abs Δq_M "
+      "shoulder / elbow [rad] | RMS T_HM shoulder GS → Jacobi [N·m] | elbow | max abs ΔT_HM "
+      "shoulder / elbow [N·m] |")
+    w("|---|---|---|---|---|---|---|---|")
+    for (case, ctrl), e in A["jacobi"].items():
+        fail = " (Jacobi run failed)" if e.get("failed") else ""
+        w(f"| {_label(next(c for c in CASES if c.key == case))} | {ctrl}{fail} | {_f(e['rms_pos_gs_shoulder'])} → "
+          f"{_f(e['rms_pos_ja_shoulder'])} | {_f(e['rms_pos_gs_elbow'])} → "
+          f"{_f(e['rms_pos_ja_elbow'])} | {_f(e['max_pos_shoulder'], 3)} / "
+          f"{_f(e['max_pos_elbow'], 3)} | {_f(e['rms_trq_gs_shoulder'])} → "
+          f"{_f(e['rms_trq_ja_shoulder'])} | {_f(e['rms_trq_gs_elbow'])} → "
+          f"{_f(e['rms_trq_ja_elbow'])} | {_f(e['max_trq_shoulder'], 3)} / "
+          f"{_f(e['max_trq_elbow'], 3)} |")
+    if ("pi3", "jacobi") in figs:
+        w(f"\n![Jacobi against Gauss-Seidel]({figs[('pi3', 'jacobi')]})\n")
+    report = out / "report.md"
+    report.write_text("\n".join(L) + "\n")
+    return report
+
+
+def _trends(A) -> str:
+    parts = []
+    for amp in ("pi3",):
+        t4 = A["tables"][(amp, "table4")]
+        for k, name in ((0, "shoulder PD"), (2, "elbow PD")):
+            vals = [t4[c][k] for c in ("0kg", "5kg", "10kg")]
+            grows = all(b > a for a, b in zip(vals, vals[1:]))
+            parts.append(f"{name} position RMS {'grows' if grows else 'does not grow'} with the "
+                         f"load ({', '.join(_f(v, 3) for v in vals)} rad; paper: grows)")
+        t7 = A["tables"][(amp, "table7")]
+        for k, name in ((1, "shoulder fuzzy"),):
+            vals = [t7[c][k] for c in ("f1/2", "0kg", "f1/6")]
+            rises = all(b > a for a, b in zip(vals, vals[1:]))
+            falls = all(b < a for a, b in zip(vals, vals[1:]))
+            parts.append(f"{name} position RMS from 1/2 to 1/6 Hz "
+                         f"{'rises' if rises else 'falls' if falls else 'is not monotone'} "
+                         f"({', '.join(_f(v, 3) for v in vals)} rad; paper: rises)")
+    return "; ".join(parts) + " (A = π/3)."
+
+
+def _jsonable(A: dict) -> dict:
+    def conv(x):
+        if isinstance(x, dict):
+            return {("/".join(k) if isinstance(k, tuple) else str(k)): conv(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [conv(v) for v in x]
+        if isinstance(x, (np.floating, np.integer)):
+            return x.item()
+        return x
+    return conv(A)
+
+
+def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
+                 ssp: Path = DEFAULT_SSP) -> Path:
+    """Run every case, write report.md, the figures, paper_metrics.json and the CSVs."""
+    out = Path(out_dir)
+    if not Path(ssp).exists():
+        from .errors import FMUFileError
+        raise FMUFileError(f"system structure {ssp} not found; build it with 'python -m "
+                           "cosim.ssp build' (make fmus/ExoSystem.ssp)")
+    from .ssp import read
+    read(ssp)                       # refuse a broken SSP before spawning workers
+    job_list, notes = jobs_for(Path(ssp))
+    if not job_list:
+        raise ScenarioError("the protocol has no runs")
+    out.mkdir(parents=True, exist_ok=True)
+    runs = out / "runs"
+    runs.mkdir(exist_ok=True)
+    for job in job_list:
+        if job["algorithm"] == "gauss-seidel" and job["kind"] == "cosim":
+            job["csv"] = str(runs / ("_".join(k.replace("/", "") for k in job["key"][:3]) + ".csv"))
+    start = _time.perf_counter()
+    pool = _pool(jobs) if jobs > 1 else None
+    try:
+        results = run_jobs(job_list, jobs, progress, pool=pool)
+        A = analyse(results, notes)
+        figs = render_figures(figure_specs(results, out), pool, progress)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    wall = _time.perf_counter() - start
+    (out / "paper_metrics.json").write_text(json.dumps(dict(
+        analysis=_jsonable(A),
+        runs={"/".join(k): dict(metrics=r.get("metrics"), error=r.get("error"),
+                                failure=r.get("failure")) for k, r in results.items()}),
+        indent=1, default=float) + "\n")
+    return write_report(results, A, out, Path(ssp), wall, figs)

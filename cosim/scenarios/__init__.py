@@ -1,0 +1,195 @@
+"""Scenarios: small TOML files in this folder, each also an importable function (STYLE.md 10).
+
+A scenario file holds (every key but ``[parameters]`` optional)::
+
+    description = "..."
+    system = "fmus/ExoSystem.ssp"            # SSP, relative to the repository root
+    [experiment]
+    start_time = 0.0                          # s
+    stop_time = 3.0                           # s
+    step = 0.001                              # communicationStepSize, s
+    algorithm = "gauss-seidel"                # or "jacobi"
+    [components]
+    controller = "fmus/FuzzyPDController.fmu" # replaces the SSP's FMU of that instance
+    [parameters]
+    "plant.m_load" = 5.0                      # INSTANCE.VARIABLE = value (numbers, true/false,
+    "human.amplitude" = "pi/3"                #   or arithmetic of numbers and pi as a string)
+
+Functions: :func:`load` (name or path), :func:`run` (a loaded scenario, with command-line
+style overrides), and one function per file (``default()``, ``jacobi()``, ...), which tests
+call with ``plot=False``.
+"""
+from __future__ import annotations
+
+import difflib
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Dict, Optional
+
+from ..errors import ScenarioError
+from ..master import ALGORITHMS, Experiment, Master, RunResult
+from ..ssp import ROOT, read as read_ssp
+
+__all__ = ["Scenario", "SCENARIO_DIR", "names", "load", "prepare", "run", "default", "jacobi",
+           "load10", "pd", "long"]
+
+SCENARIO_DIR = Path(__file__).resolve().parent
+_TOP = {"description", "system", "experiment", "components", "parameters"}
+_EXPERIMENT = {"start_time", "stop_time", "step", "algorithm"}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str = ""
+    system: Path = ROOT / "fmus" / "ExoSystem.ssp"
+    experiment: Experiment = Experiment()
+    components: Dict[str, Path] = field(default_factory=dict)
+    parameters: Dict[str, object] = field(default_factory=dict)
+    path: Optional[Path] = None
+
+    def with_options(self, *, stop_time=None, step=None, algorithm=None, start_time=None,
+                     controller=None, system=None, settings=None) -> "Scenario":
+        """Command-line overrides (``--stop-time``, ``--step``, ``--set`` ...)."""
+        exp = self.experiment
+        exp = replace(exp, **{k: v for k, v in dict(stop_time=stop_time, step=step,
+                                                     algorithm=algorithm,
+                                                     start_time=start_time).items()
+                              if v is not None})
+        comps = dict(self.components)
+        if controller is not None:
+            comps["controller"] = Path(controller)
+        params = dict(self.parameters)
+        params.update(settings or {})
+        return replace(self, experiment=exp, components=comps, parameters=params,
+                       system=Path(system) if system is not None else self.system)
+
+
+def names():
+    """The scenarios in this folder (file stems)."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def _path(name_or_path) -> Path:
+    text = str(name_or_path)
+    if text.endswith(".toml") or "/" in text or "\\" in text:
+        p = Path(text)
+        if not p.is_file():
+            raise ScenarioError(f"scenario file {p} not found; give an existing .toml file or "
+                                f"a scenario name ({', '.join(names())})")
+        return p
+    candidate = SCENARIO_DIR / f"{text}.toml"
+    if candidate.is_file():
+        return candidate
+    known = names() + ["paper"]
+    close = difflib.get_close_matches(text, known, n=3, cutoff=0.5)
+    hint = f"; did you mean {' or '.join(close)}?" if close else ""
+    raise ScenarioError(f"unknown scenario {text!r}{hint} (known: {', '.join(known)}; or "
+                        "give the path of a .toml file)")
+
+
+def _check_keys(where: str, table: dict, allowed: set) -> None:
+    for key in table:
+        if key not in allowed:
+            close = difflib.get_close_matches(key, sorted(allowed), n=2, cutoff=0.6)
+            hint = f"; did you mean {' or '.join(close)}?" if close else ""
+            raise ScenarioError(f"{where}: unknown key {key!r}{hint} (allowed: "
+                                f"{', '.join(sorted(allowed))})")
+
+
+def load(name_or_path) -> Scenario:
+    """Read a scenario by name (a file of this folder) or path; refuse what is malformed."""
+    path = _path(name_or_path)
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"{path}: malformed TOML ({err}); fix the file") from None
+    except OSError as err:
+        raise ScenarioError(f"cannot read scenario {path}: {err.strerror}") from None
+    where = str(path)
+    _check_keys(where, data, _TOP)
+    exp_table = data.get("experiment", {})
+    if not isinstance(exp_table, dict):
+        raise ScenarioError(f"{where}: [experiment] must be a table")
+    _check_keys(f"{where} [experiment]", exp_table, _EXPERIMENT)
+    kw = {}
+    for key in ("start_time", "stop_time", "step"):
+        if key in exp_table:
+            value = exp_table[key]
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ScenarioError(f"{where}: experiment.{key} must be a number of seconds, "
+                                    f"got {value!r}")
+            kw[key] = float(value)
+    if "algorithm" in exp_table:
+        if exp_table["algorithm"] not in ALGORITHMS:
+            raise ScenarioError(f"{where}: experiment.algorithm = {exp_table['algorithm']!r}; "
+                                f"choose one of {', '.join(ALGORITHMS)}")
+        kw["algorithm"] = exp_table["algorithm"]
+    params = data.get("parameters", {})
+    comps = data.get("components", {})
+    for table, label in ((params, "parameters"), (comps, "components")):
+        if not isinstance(table, dict):
+            raise ScenarioError(f"{where}: [{label}] must be a table")
+    for key, value in params.items():
+        if isinstance(value, dict):
+            raise ScenarioError(f"{where}: parameter names must be quoted, e.g. "
+                                f"\"plant.m_load\" = 5.0 (found a table at {key!r})")
+    system = data.get("system")
+    return Scenario(
+        name=path.stem, description=str(data.get("description", "")),
+        system=(ROOT / system) if system else ROOT / "fmus" / "ExoSystem.ssp",
+        experiment=Experiment(**kw),
+        components={k: ROOT / str(v) for k, v in comps.items()},
+        parameters=dict(params), path=path)
+
+
+def prepare(scenario: Scenario, progress: bool | None = False) -> Master:
+    """The master for a scenario: SSP read, component replacements, settings checked."""
+    scenario.experiment.steps()            # a bad step/stop time before touching any file
+    system = read_ssp(scenario.system)
+    for inst, fmu in scenario.components.items():
+        system.replace_component(inst, fmu)
+    return Master(system, scenario.parameters, scenario.experiment, progress=progress)
+
+
+def run(scenario, out_dir=None, plot: bool = False, progress: bool | None = False,
+        **options) -> RunResult:
+    """Run a scenario (a :class:`Scenario`, name or path); ``options`` as
+    :meth:`Scenario.with_options`. With ``out_dir``, write results.csv, metrics.json and
+    (with ``plot``) plots.png there."""
+    if not isinstance(scenario, Scenario):
+        scenario = load(scenario)
+    if options:
+        scenario = scenario.with_options(**options)
+    result = prepare(scenario, progress).run()
+    if out_dir is not None:
+        from ..output import write_all
+        write_all(result, out_dir, plot=plot, title=f"{scenario.name}: {scenario.description}")
+    return result
+
+
+def default(out_dir=None, plot: bool = False, **options) -> RunResult:
+    """Fuzzy-PD, no load, f = 1/3 Hz, A = pi/3, 3 s at 1 ms (MODEL.md section 4)."""
+    return run("default", out_dir, plot, **options)
+
+
+def jacobi(out_dir=None, plot: bool = False, **options) -> RunResult:
+    """The default scenario in Jacobi order."""
+    return run("jacobi", out_dir, plot, **options)
+
+
+def load10(out_dir=None, plot: bool = False, **options) -> RunResult:
+    """Fuzzy-PD with 10 kg."""
+    return run("load10", out_dir, plot, **options)
+
+
+def pd(out_dir=None, plot: bool = False, **options) -> RunResult:
+    """Conventional PD with the initial gains."""
+    return run("pd", out_dir, plot, **options)
+
+
+def long(out_dir=None, plot: bool = False, **options) -> RunResult:
+    """The default case for 30 s."""
+    return run("long", out_dir, plot, **options)

@@ -1,0 +1,70 @@
+"""Test helpers: systems built once per process into a temporary folder.
+
+* :func:`standin_ssp` — fmus/HumanMotion.fmu, fmus/ExoPlant.fmu and the controller stand-in
+  (``cosim/standin``, built here with pythonfmu) as an SSP;
+* :func:`fmus_ssp` — the SSP of the built FMUs of ``fmus/`` with the real controller.
+
+Both return None when an FMU they need is not built (tests skip with the fix).
+"""
+from __future__ import annotations
+
+import atexit
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from . import ssp, standin
+
+_CACHE: dict = {}
+
+
+def _tmp() -> Path:
+    if "dir" not in _CACHE:
+        _CACHE["dir"] = Path(tempfile.mkdtemp(prefix="cosim_test_"))
+        atexit.register(shutil.rmtree, _CACHE["dir"], True)
+    return _CACHE["dir"]
+
+
+def _built(*names) -> bool:
+    return all((ssp.ROOT / "fmus" / n).exists() for n in names)
+
+
+def standin_fmu() -> Path:
+    """Built in a subprocess: once an FMU has run in this process, ``import pythonfmu`` may
+    resolve to the copy in that FMU's resources/ (pythonfmu puts the folder on sys.path),
+    which has no binaries to ship."""
+    if "standin" not in _CACHE:
+        dest = _tmp() / "standin"
+        subprocess.run([sys.executable, "-m", "cosim.standin", "--dest", str(dest)],
+                       check=True, capture_output=True, cwd=ssp.ROOT)
+        _CACHE["standin"] = dest / f"{standin.NAME}.fmu"
+    return _CACHE["standin"]
+
+
+def standin_ssp() -> Path | None:
+    if not _built("HumanMotion.fmu", "ExoPlant.fmu"):
+        return None
+    if "standin_ssp" not in _CACHE:
+        _CACHE["standin_ssp"] = ssp.build(_tmp() / "StandIn.ssp", controller=standin_fmu())
+    return _CACHE["standin_ssp"]
+
+
+def fmus_ssp() -> Path | None:
+    """The three FMUs of ``fmus/``; a controller not built yet is built into the temporary
+    folder with ``tools/build_fmus.py`` (in a subprocess: the build imports the slave)."""
+    if not _built("HumanMotion.fmu", "ExoPlant.fmu"):
+        return None
+    if "fmus_ssp" not in _CACHE:
+        controller = ssp.ROOT / "fmus" / ssp.COMPONENTS["controller"]
+        if not controller.exists():
+            if not (ssp.ROOT / "controller_fmu" / "fmu_spec.py").exists():
+                return None
+            dest = _tmp() / "controller"
+            subprocess.run([sys.executable, str(ssp.ROOT / "tools" / "build_fmus.py"),
+                            "--dest", str(dest), "FuzzyPDController"], check=True,
+                           capture_output=True)
+            controller = dest / ssp.COMPONENTS["controller"]
+        _CACHE["fmus_ssp"] = ssp.build(_tmp() / "ExoSystem.ssp", controller=controller)
+    return _CACHE["fmus_ssp"]

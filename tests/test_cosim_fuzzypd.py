@@ -1,0 +1,87 @@
+"""The master with the real FMUs (FuzzyPDController): the scenarios, the monolithic check, the
+paper's protocol end to end."""
+import json
+
+import numpy as np
+import pytest
+
+from cosim import monolithic, paper, scenarios, ssp, testing
+from cosim.master import Experiment, Master
+
+pytestmark = pytest.mark.fmu
+
+
+@pytest.fixture(scope="module")
+def system_path():
+    path = testing.fmus_ssp()
+    if path is None:
+        pytest.skip("the FMUs are not built: run 'make fmus'")
+    return path
+
+
+@pytest.fixture(scope="module")
+def default_run(system_path):
+    return scenarios.default(plot=False, system=system_path)
+
+
+def test_the_default_scenario_runs_as_a_function(system_path, default_run):
+    r = default_run
+    assert r.failure is None and r.data.shape[0] == 3001
+    assert r.parameters["controller"] == {"fuzzy": True}
+    assert r.parameters["plant"] == {"m_load": 0.0}
+    assert not np.isnan(r.data).any()
+    ctrl = ssp.read(system_path).components["controller"]
+    kp_star = float(ctrl.variables["shoulder.Kp_star"].start)
+    kp = r["controller.shoulder.Kp"]
+    assert np.all((kp >= kp_star - 1e-12) & (kp <= kp_star + 10 + 1e-12)), \
+        "Kp1 = Kp* + dKp with dKp in [0, 10] (MODEL.md section 2)"
+    assert np.ptp(kp) > 0, "the fuzzy PD must adapt its gain"
+
+
+@pytest.mark.parametrize("settings", [
+    {"human.amplitude": "pi/3", "human.frequency": "1/3", "plant.m_load": 0.0,
+     "controller.fuzzy": True},
+    {"human.amplitude": "3/pi", "human.frequency": "1/6", "plant.m_load": 10.0,
+     "controller.fuzzy": False},
+], ids=["default", "pd-10kg-slow"])
+def test_gauss_seidel_equals_the_monolithic_loop_to_1e_9_rad(system_path, settings):
+    system = ssp.read(system_path)
+    co = Master(system, settings, Experiment()).run()
+    mono = monolithic.simulate(system, settings, Experiment())
+    assert co.failure is None and co.columns == mono.columns
+    for col in ("plant.shoulder.qM", "plant.elbow.qM"):
+        np.testing.assert_allclose(co[col], mono[col], rtol=0, atol=1e-9, err_msg=col)
+    for col in ("plant.shoulder.THM", "plant.elbow.THM", "controller.shoulder.U",
+                "controller.elbow.U"):
+        np.testing.assert_allclose(co[col], mono[col], rtol=0, atol=1e-6, err_msg=col)
+    np.testing.assert_array_equal(co["controller.shoulder.saturation_count"],
+                                  mono["controller.shoulder.saturation_count"])
+
+
+def test_the_default_scenario_is_bit_identical_run_to_run(system_path, default_run):
+    again = scenarios.default(plot=False, system=system_path)
+    assert np.array_equal(again.data, default_run.data)
+
+
+def test_a_scenario_function_writes_its_files(system_path, tmp_path):
+    r = scenarios.run("jacobi", out_dir=tmp_path, plot=False, system=system_path, stop_time=0.5)
+    assert r.experiment.algorithm == "jacobi" and len(r.data) == 501
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["algorithm"] == "jacobi" and m["steps"] == 500
+    assert (tmp_path / "results.csv").exists() and not (tmp_path / "plots.png").exists()
+
+
+@pytest.mark.slow
+def test_the_papers_protocol_writes_its_report(system_path, tmp_path):
+    report = paper.run_protocol(tmp_path, jobs=2, progress=False, ssp=system_path)
+    text = report.read_text()
+    for title in ("Table 4", "Table 5", "Table 7", "Table 8", "Motion start",
+                  "Jacobi against Gauss-Seidel", "Where we agree"):
+        assert title in text, title
+    for num in range(7, 13):
+        for amp in paper.AMPLITUDES:
+            assert (tmp_path / f"fig{num:02d}_{amp}.png").exists(), (num, amp)
+    A = json.loads((tmp_path / "paper_metrics.json").read_text())["analysis"]
+    assert A["monolithic"]["max_qM"] <= 1e-9, "GS must equal the monolithic loop"
+    assert not A["failures"], A["failures"]
+    assert len(list((tmp_path / "runs").glob("*.csv"))) == 20

@@ -1,0 +1,170 @@
+"""Co-simulation master, tier 1: the pieces that need no FMU (STYLE.md 7).
+
+Settings and experiment checks, scenario files, the paper's event windows and claim counting,
+Eq. 16, the cleaning of pythonfmu's messages.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from cosim import paper, scenarios
+from cosim.errors import ConfigurationError, FMUCallError, ScenarioError
+from cosim.fmu import clean_message
+from cosim.master import Experiment, parse_value
+from cosim.output import rms
+
+
+# ----------------------------------------------------------------------------- values
+def test_parse_value_reads_both_amplitude_readings_exactly():
+    assert parse_value("pi/3") == math.pi / 3
+    assert parse_value("3/pi") == 3 / math.pi
+    assert parse_value("1/3") == 1 / 3
+    assert parse_value(" -2.5e-3 ") == -2.5e-3
+    assert parse_value("true") is True and parse_value("False") is False
+    assert parse_value("some/file.csv") == "some/file.csv"     # a String parameter
+    assert parse_value(5) == 5
+
+
+# ----------------------------------------------------------------------------- experiment
+def test_experiment_counts_the_steps_from_the_duration():
+    assert Experiment(0.0, 3.0, 1e-3).steps() == 3000
+    assert Experiment(1.0, 31.0, 1e-3).steps() == 30000
+    assert Experiment(0.0, 0.01, 1e-3).steps() == 10
+
+
+@pytest.mark.parametrize("exp, match", [
+    (Experiment(step=0.0), r"communication step must be > 0 s, got 0.0 s"),
+    (Experiment(step=-1e-3), r"communication step must be > 0 s, got -0.001 s"),
+    (Experiment(stop_time=-1.0), r"stop time -1.0 s is not after the start time 0.0 s"),
+    (Experiment(stop_time=0.0), r"stop time 0.0 s is not after the start time"),
+    (Experiment(step=7e-4), r"not a whole number of steps of 0.0007 s"),
+    (Experiment(algorithm="newton"), r"unknown algorithm 'newton'; choose one of gauss-seidel"),
+    (Experiment(step=math.nan), r"step must be a finite number"),
+])
+def test_experiment_refuses_bad_settings(exp, match):
+    with pytest.raises(ConfigurationError, match=match):
+        exp.steps()
+
+
+# ----------------------------------------------------------------------------- scenarios
+def test_every_shipped_scenario_loads():
+    names = scenarios.names()
+    assert {"default", "jacobi", "pd", "load10", "long"} <= set(names)
+    for name in names:
+        s = scenarios.load(name)
+        assert s.experiment.steps() > 0, name
+        assert callable(getattr(scenarios, name)), f"scenario {name} has no function"
+
+
+def test_default_scenario_is_the_one_of_model_md():
+    s = scenarios.load("default")
+    assert s.experiment == Experiment(0.0, 3.0, 1e-3, "gauss-seidel")
+    p = {k: parse_value(v) for k, v in s.parameters.items()}
+    assert p == {"human.amplitude": math.pi / 3, "human.frequency": 1 / 3,
+                 "plant.m_load": 0.0, "controller.fuzzy": True}
+    assert s.system.name == "ExoSystem.ssp"
+
+
+def test_unknown_scenario_names_the_close_match():
+    with pytest.raises(ScenarioError, match=r"unknown scenario 'defualt'; did you mean default\?"):
+        scenarios.load("defualt")
+
+
+def test_missing_scenario_file_is_refused(tmp_path):
+    with pytest.raises(ScenarioError, match=r"scenario file .*nope.toml not found"):
+        scenarios.load(tmp_path / "nope.toml")
+
+
+def test_malformed_toml_is_refused(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[experiment\nstop_time = 3\n")
+    with pytest.raises(ScenarioError, match=r"bad.toml: malformed TOML \(.*line 1"):
+        scenarios.load(bad)
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[experiment]\nstop = 3.0\n", r"unknown key 'stop'; did you mean step or stop_time\?"),
+    ("[experiment]\nstep = 'fast'\n", r"experiment.step must be a number of seconds"),
+    ("[experiment]\nalgorithm = 'jakobi'\n", r"experiment.algorithm = 'jakobi'; choose one of"),
+    ("stop_time = 3.0\n", r"unknown key 'stop_time'"),
+    ("[parameters]\nplant.m_load = 5\n", r"parameter names must be quoted"),
+])
+def test_scenario_content_is_checked(tmp_path, text, match):
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError, match=match):
+        scenarios.load(path)
+
+
+def test_command_line_options_override_the_scenario():
+    s = scenarios.load("default").with_options(stop_time=1.0, step=5e-4, algorithm="jacobi",
+                                               settings={"plant.m_load": "5"})
+    assert s.experiment == Experiment(0.0, 1.0, 5e-4, "jacobi")
+    assert s.parameters["plant.m_load"] == "5"
+    assert s.parameters["human.amplitude"] == "pi/3"
+
+
+# ----------------------------------------------------------------------------- metrics
+def test_rms_is_eq_16():
+    t = np.linspace(0.0, 1.0, 100001)
+    np.testing.assert_allclose(rms(np.sin(2 * np.pi * t)), 1 / math.sqrt(2), rtol=1e-4,
+                               err_msg="RMS of a full sine period")
+    assert rms(np.full(7, -3.0)) == 3.0
+
+
+def test_event_times_are_the_wearers_direction_changes():
+    case = paper.Case("x", 0.0, 1 / 3)
+    np.testing.assert_allclose(paper.event_times(case, "shoulder", 3.0), [0.0, 0.75, 2.25],
+                               err_msg="shoulder turns where cos(2 pi f t) = 0")
+    np.testing.assert_allclose(paper.event_times(case, "elbow", 3.0),
+                               [0.0, 0.75, 1.5, 2.25, 3.0],
+                               err_msg="elbow also reverses at sin(2 pi f t) = 0")
+
+
+def _fake(error_scale, torque_scale, case):
+    t = np.arange(3001) * 1e-3
+    qh = np.sin(2 * np.pi * case.frequency * t)
+    e = error_scale * (0.01 + 0.05 * np.exp(-t / 0.05))
+    cols = ["time", "human.shoulder.qH", "human.elbow.qH", "plant.shoulder.qM",
+            "plant.elbow.qM", "plant.shoulder.THM", "plant.elbow.THM"]
+    data = np.column_stack([t, qh, qh, qh - e, qh - e, torque_scale * e, torque_scale * e])
+    m = {"rms_position_error": {j: rms(e) for j in paper.JOINTS},
+         "rms_interaction_torque": {j: rms(torque_scale * e) for j in paper.JOINTS},
+         "real_time_factor": 20.0}
+    return dict(columns=cols, data=data, metrics=m, failure=None, wall_time_s=0.1)
+
+
+def test_analysis_counts_the_cells_where_the_fuzzy_pd_wins():
+    results = {}
+    for amp in paper.AMPLITUDES:
+        for case in paper.CASES:
+            for ctrl, scale in (("pd", 2.0), ("fuzzy", 1.0)):
+                r = _fake(scale, 10.0, case)
+                r["key"] = (amp, case.key, ctrl, "gauss-seidel")
+                results[r["key"]] = r
+    A = paper.analyse(results, {c.key: "tuned" for c in paper.CASES})
+    for amp in paper.AMPLITUDES:
+        for table in paper.TABLES:
+            c = A["claims"][(amp, table)]
+            assert (c["fuzzy_better"], c["cells"]) == (6, 6), (amp, table)
+            assert c["ratio_median"] == pytest.approx(2.0, rel=1e-12)
+    e = A["events"][("pi3", "0kg", "shoulder")]
+    assert e["ratio_events"] == pytest.approx(2.0) and e["ratio_smooth"] == pytest.approx(2.0)
+
+
+# ----------------------------------------------------------------------------- messages
+def test_pythonfmus_fatal_wrapper_is_reduced_to_one_line():
+    raw = ("Fatal py exception encountered: [exitInitializationMode] PyObject_CallMethod\n"
+           "ParameterError('parameter m_load = -1.0 kg is not physical: it must be >= 0')")
+    assert clean_message(raw) == ("ParameterError: parameter m_load = -1.0 kg is not "
+                                  "physical: it must be >= 0")
+    assert clean_message("plant: input shoulder.U = nan V is not finite") == \
+        "plant: input shoulder.U = nan V is not finite"
+
+
+def test_fmu_call_error_says_who_when_and_why():
+    err = FMUCallError("plant", "fmi2DoStep", 2, 1.5, "input shoulder.U = nan V",
+                       " (doStep from 1.5 s to 1.501 s)")
+    assert str(err) == ("instance 'plant' failed at t = 1.5 s (doStep from 1.5 s to 1.501 s): "
+                        "fmi2DoStep returned fmi2Discard: input shoulder.U = nan V")

@@ -1,0 +1,61 @@
+"""The system structure (SSP 1.0): built from the FMUs, read back, checked against them."""
+import zipfile
+
+import pytest
+
+from cosim import ssp, testing
+from cosim.errors import FMUFileError, SystemStructureError
+
+pytestmark = pytest.mark.fmu
+
+
+@pytest.fixture(scope="module")
+def standin_ssp():
+    path = testing.standin_ssp()
+    if path is None:
+        pytest.skip("fmus/HumanMotion.fmu and fmus/ExoPlant.fmu are not built: run 'make fmus'")
+    return path
+
+
+def test_the_archive_holds_the_ssd_and_the_three_fmus(standin_ssp):
+    with zipfile.ZipFile(standin_ssp) as zf:
+        names = sorted(zf.namelist())
+    assert names == ["SystemStructure.ssd", "resources/CosimStandInController.fmu",
+                     "resources/ExoPlant.fmu", "resources/HumanMotion.fmu"]
+
+
+def test_reading_gives_the_instances_and_connections_of_model_md(standin_ssp):
+    spec = ssp.read(standin_ssp)      # validated against the SSP 1.0 schema by fmpy
+    assert list(spec.components) == ["human", "plant", "controller"]
+    got = {str(c) for c in spec.connections}
+    want = {f"human.{j}.{v} -> plant.{j}.{v}" for j in ("shoulder", "elbow") for v in ("qH", "dqH")}
+    want |= {f"plant.{j}.{v} -> controller.{j}.{v}" for j in ("shoulder", "elbow")
+             for v in ("THM", "TL")}
+    want |= {f"controller.{j}.U -> plant.{j}.U" for j in ("shoulder", "elbow")}
+    assert got == want
+    assert (spec.start_time, spec.stop_time) == (0.0, 3.0)
+
+
+def test_the_build_is_reproducible(standin_ssp, tmp_path):
+    again = ssp.build(tmp_path / "again.ssp", controller=testing.standin_fmu())
+    assert again.read_bytes() == standin_ssp.read_bytes(), "same FMUs must give the same SSP"
+
+
+def test_a_component_without_the_contracts_connectors_is_refused(standin_ssp):
+    spec = ssp.read(standin_ssp)
+    with pytest.raises(SystemStructureError,
+                       match=r"connection plant.shoulder.THM -> controller.shoulder.THM: the FMU "
+                             r"of 'controller' \(.*HumanMotion.fmu\) has no input 'shoulder.THM'"):
+        spec.replace_component("controller", ssp.ROOT / "fmus" / "HumanMotion.fmu")
+
+
+def test_a_missing_archive_says_how_to_build_it(tmp_path):
+    with pytest.raises(FMUFileError, match=r"nope.ssp not found; build it with 'python -m "
+                                           r"cosim.ssp build'"):
+        ssp.read(tmp_path / "nope.ssp")
+
+
+def test_a_missing_fmu_stops_the_build(tmp_path):
+    with pytest.raises(FMUFileError, match=r"the FMU of 'controller' \(.*Nope.fmu\) does not "
+                                           r"exist; run 'make fmus' first"):
+        ssp.build(tmp_path / "x.ssp", controller=tmp_path / "Nope.fmu")

@@ -1,0 +1,63 @@
+"""What ``make run`` runs: the default scenario and the paper's protocol.
+
+    .venv/bin/python tools/run_main.py [--jobs 2] [--out out]
+
+1. ``fmus/ExoSystem.ssp`` is (re)built from ``fmus/*.fmu`` when it is missing or older than
+   one of them (``python -m cosim.ssp build``);
+2. ``python cosim/run.py default --out out/default``: results.csv, metrics.json, plots.png;
+3. ``python cosim/run.py paper --out out/paper``: report.md with Tables 4, 5, 7, 8 and our
+   Figs. 7-12, the cases in a pool of ``--jobs`` processes (both cores by default).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from cosim import ssp  # noqa: E402
+from cosim.errors import CosimError  # noqa: E402
+
+
+def ensure_ssp(path: Path = ssp.DEFAULT_SSP) -> Path:
+    """Rebuild the SSP when it is missing or older than an FMU it is built from."""
+    fmus = [ROOT / "fmus" / name for name in ssp.COMPONENTS.values()]
+    missing = [f for f in fmus if not f.exists()]
+    if missing:
+        raise CosimError(f"{', '.join(str(f.relative_to(ROOT)) for f in missing)} not built; "
+                         "run 'make fmus' first")
+    if not path.exists() or path.stat().st_mtime < max(f.stat().st_mtime for f in fmus):
+        ssp.build(path)
+        print(f"built {path.relative_to(ROOT)}")
+    return path
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", type=int, default=2, help="processes for the paper's cases")
+    parser.add_argument("--out", default=str(ROOT / "out"), help="output root")
+    args = parser.parse_args(argv)
+    from cosim import cli          # what python cosim/run.py runs
+    try:
+        ensure_ssp()
+    except CosimError as err:
+        print(f"run_main: error: {err}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    start = time.perf_counter()
+    status = cli.main(["default", "--out", str(out / "default")])
+    if status != 0:
+        return status
+    status = cli.main(["paper", "--out", str(out / "paper"), "--jobs", str(args.jobs)])
+    if status == 0:
+        print(f"make run: done in {time.perf_counter() - start:.1f} s; see "
+              f"{(out / 'paper' / 'report.md')}")
+    return status
+
+
+if __name__ == "__main__":
+    from cosim import procexit
+    procexit.exit(main())       # os._exit after the Python clean-up: see cosim/procexit.py
