@@ -2,6 +2,7 @@
 
     python cosim/run.py SCENARIO [--out DIR] [--controller FMU] [--algorithm jacobi|gauss-seidel]
                         [--stop-time S] [--step H] [--set INSTANCE.VARIABLE=VALUE ...]
+                        [--realtime [FACTOR]]
     python cosim/run.py paper [--out DIR] [--jobs 2]
     python cosim/run.py --list
 
@@ -46,6 +47,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--step", type=float, metavar="H", help="communicationStepSize [s]")
     p.add_argument("--set", action="append", default=[], metavar="INSTANCE.VARIABLE=VALUE",
                    help="set a parameter (repeatable), e.g. --set plant.m_load=5")
+    p.add_argument("--realtime", nargs="?", type=float, const=1.0, default=None,
+                   metavar="FACTOR", help="pace the steps to wall-clock time (FACTOR 1: one "
+                   "communication step per step of wall time; 2: twice as fast); metrics.json "
+                   "then holds lateness_ms and overruns")
     p.add_argument("--no-plots", action="store_true", help="skip plots.png")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: on long runs in a terminal, off when CI=true)")
@@ -76,6 +81,23 @@ def _stale(system: Path) -> str:
     return ", ".join(f"fmus/{n}" for n in newer)
 
 
+class _OverrunWarnings:
+    """A warning line on stderr for the first overruns of a real-time run (then silence:
+    printing costs frame time; metrics.json counts them all)."""
+
+    LINES = 5
+
+    def __init__(self):
+        self.count = 0
+
+    def __call__(self, k, t, over_s, frame_s):
+        self.count += 1
+        if self.count <= self.LINES:
+            more = "; further overruns are only counted" if self.count == self.LINES else ""
+            print(f"{PROG}: warning: step {k} (t = {t:.6g} s) overran its {frame_s * 1e3:g} ms "
+                  f"frame by {over_s * 1e3:.3f} ms{more}", file=sys.stderr)
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
@@ -100,7 +122,9 @@ def main(argv=None) -> int:
             stop_time=args.stop_time, step=args.step, algorithm=args.algorithm,
             start_time=args.start_time, controller=args.controller, system=args.system,
             settings=_settings(args.set))
-        master = scenarios.prepare(scenario, progress=args.progress)
+        overruns = _OverrunWarnings()
+        master = scenarios.prepare(scenario, progress=False if args.realtime else args.progress,
+                                   realtime=args.realtime, on_overrun=overruns)
         stale = _stale(scenario.system)
         result = master.run()
         from cosim.output import write_all
@@ -119,6 +143,11 @@ def main(argv=None) -> int:
         print(f"{PROG}: error: {result.failure}; the {len(result.data)} rows computed before "
               f"it are in {written['files']['results']}", file=sys.stderr)
         return result.failure.exit_status
+    if args.realtime:
+        late = m["lateness_ms"]
+        print(f"{PROG}: real time x{args.realtime:g}: lateness median {late['median']:.3f} ms, "
+              f"p99 {late['p99']:.3f} ms, max {late['max']:.3f} ms; {m['overruns']} of "
+              f"{m['steps']} steps overran their frame", file=sys.stderr)
     if stale:
         print(f"{PROG}: warning: {scenario.system.name} is older than {stale}; rebuild it "
               "with 'python -m cosim.ssp build'", file=sys.stderr)

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import ctypes
 import difflib
+import gc
 import math
 import os
 import sys
@@ -193,7 +194,7 @@ def resolve_settings(system: SystemSpec, settings: Dict[str, object]) -> Dict[st
             if not isinstance(value, bool):
                 raise ConfigurationError(f"{key} is Boolean; give true or false, not {raw!r}")
         elif v.type in ("Integer", "Enumeration"):
-            if isinstance(value, bool) or not isinstance(value, float) or value != int(value):
+            if isinstance(value, bool) or not isinstance(value, float | int) or value != int(value):
                 raise ConfigurationError(f"{key} is {v.type}; {raw!r} is not a whole number")
             value = int(value)
         elif v.type == "String":
@@ -218,6 +219,11 @@ class RunResult:
     failure: Optional[FMUFailure] = None
     messages: Dict[str, List[Tuple[int, str, str]]] = field(default_factory=dict)
     sources: Dict[str, str] = field(default_factory=dict)
+    #: real-time mode: the pacing factor, and per communication point the lateness [s] of
+    #: its exchange against its frame start ``start + k h / factor``; overrun steps
+    realtime: Optional[float] = None
+    lateness: Optional[np.ndarray] = None
+    overruns: int = 0
 
     @property
     def time(self) -> np.ndarray:
@@ -257,7 +263,15 @@ class Master:
     CHUNK = 500
 
     def __init__(self, system: SystemSpec, settings: Dict[str, object] | None = None,
-                 experiment: Experiment = Experiment(), progress: bool | None = None):
+                 experiment: Experiment = Experiment(), progress: bool | None = None,
+                 realtime: float | None = None, on_overrun=None):
+        if realtime is not None and not (isinstance(realtime, (int, float)) and
+                                         math.isfinite(realtime) and realtime > 0):
+            raise ConfigurationError(f"the real-time factor must be a number > 0, got "
+                                     f"{realtime!r} (1 = wall-clock pace, 2 = twice as fast)")
+        self.realtime = None if realtime is None else float(realtime)
+        #: called as ``on_overrun(k, t, late_s, frame_s)`` when step k overruns its frame
+        self.on_overrun = on_overrun
         self.system = system
         self.experiment = experiment
         self.n_steps = experiment.steps()
@@ -562,6 +576,8 @@ class Master:
             slave.time = t
             check(status, slave, name, during=during, cls=FMUFailure)   # warning: returns
 
+        if self.realtime is not None:
+            return self._paced_loop(rows, record, t0, h, n, fail, result)
         bar = None
         if self.progress:
             from tqdm import tqdm
@@ -586,6 +602,57 @@ class Master:
             if bar is not None:
                 bar.close()
             result.data = record[:complete]
+        return wall
+
+
+    #: sleep until this close to a frame start, then spin (time.sleep overshoots ~0.1 ms)
+    SPIN_S = 3e-4
+
+    def _paced_loop(self, rows, record, t0, h, n, fail, result):
+        """Real-time mode: communication point k is exchanged at wall time
+        ``start + k h / factor`` (sleep, then spin the last :data:`SPIN_S`). Records each
+        point's lateness; a step whose exchange and doStep end after the next frame started
+        is an overrun (``on_overrun`` is told)."""
+        ncols = record.shape[1]
+        rowbytes, base = ncols * 8, record.ctypes.data
+        flat = (ctypes.c_double * record.size).from_address(base)
+        frame = h / self.realtime
+        perf, sleep, spin = _time.perf_counter, _time.sleep, self.SPIN_S
+        late = np.zeros(n + 1)
+        overruns = 0
+        complete = 0
+        start = perf() + frame          # the first frame starts one frame from now
+        gc_was_enabled = gc.isenabled()
+        gc.disable()                    # no collector pauses inside the frames
+        try:
+            for k in range(n + 1):
+                target = start + k * frame
+                now = perf()
+                if target - now > spin:
+                    sleep(target - now - spin)
+                while perf() < target:
+                    pass
+                late[k] = perf() - target
+                complete = rows(k, k + 1, t0, h, n, base, rowbytes, ncols, flat, fail)
+                if k < n:
+                    over = perf() - (target + frame)
+                    if over > 0.0:
+                        overruns += 1
+                        if self.on_overrun is not None:
+                            self.on_overrun(k, t0 + k * h, over, frame)
+            result.steps = n
+        except FMUFailure as err:
+            complete = self._complete
+            result.failure = err
+            result.steps = max(complete - 1, 0)
+        finally:
+            wall = perf() - start
+            if gc_was_enabled:
+                gc.enable()
+            result.data = record[:complete]
+            result.realtime = self.realtime
+            result.lateness = late[:complete]
+            result.overruns = overruns
         return wall
 
 

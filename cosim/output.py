@@ -65,6 +65,14 @@ def metrics(result: RunResult) -> Dict[str, object]:
                     for k, v in vals.items()},
         sources=result.sources,
     )
+    if result.realtime is not None:
+        late_ms = np.asarray(result.lateness) * 1e3
+        m["realtime_factor_target"] = result.realtime
+        m["lateness_ms"] = (dict(median=float(np.median(late_ms)),
+                                 p99=float(np.percentile(late_ms, 99)),
+                                 max=float(np.max(late_ms))) if len(late_ms) else
+                            dict(median=math.nan, p99=math.nan, max=math.nan))
+        m["overruns"] = int(result.overruns)
     if result.failure is not None:
         f = result.failure
         m["failure"] = dict(instance=f.instance, function=f.function,

@@ -86,7 +86,11 @@ class SystemSpec:
         if instance not in self.components:
             raise SystemStructureError(f"the system has no instance '{instance}' (it has "
                                        f"{', '.join(self.components)})")
-        self.components[instance] = FmuArchive.load(fmu_path)
+        archive = FmuArchive.load(fmu_path)
+        if instance == "controller":
+            from .contract import check_controller
+            check_controller(archive, fmu_path)
+        self.components[instance] = archive
         self.sources[instance] = str(fmu_path)
         check_connections(self.components, self.connections, self.sources)
 

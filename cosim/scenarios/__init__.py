@@ -58,9 +58,12 @@ class Scenario:
                                                      start_time=start_time).items()
                               if v is not None})
         comps = dict(self.components)
-        if controller is not None:
-            comps["controller"] = Path(controller)
         params = dict(self.parameters)
+        if controller is not None:
+            # the scenario's controller settings belong to the controller it names: a swapped
+            # controller gets only what --set gives it
+            comps["controller"] = Path(controller)
+            params = {k: v for k, v in params.items() if not k.startswith("controller.")}
         params.update(settings or {})
         return replace(self, experiment=exp, components=comps, parameters=params,
                        system=Path(system) if system is not None else self.system)
@@ -145,13 +148,16 @@ def load(name_or_path) -> Scenario:
         parameters=dict(params), path=path)
 
 
-def prepare(scenario: Scenario, progress: bool | None = False) -> Master:
-    """The master for a scenario: SSP read, component replacements, settings checked."""
+def prepare(scenario: Scenario, progress: bool | None = False, realtime: float | None = None,
+            on_overrun=None) -> Master:
+    """The master for a scenario: SSP read, component replacements, settings checked;
+    ``realtime`` paces the communication steps to wall-clock time (factor 1: 1 ms per 1 ms)."""
     scenario.experiment.steps()            # a bad step/stop time before touching any file
     system = read_ssp(scenario.system)
     for inst, fmu in scenario.components.items():
         system.replace_component(inst, fmu)
-    return Master(system, scenario.parameters, scenario.experiment, progress=progress)
+    return Master(system, scenario.parameters, scenario.experiment, progress=progress,
+                  realtime=realtime, on_overrun=on_overrun)
 
 
 def run(scenario, out_dir=None, plot: bool = False, progress: bool | None = False,
