@@ -44,9 +44,18 @@ def test_the_build_is_reproducible(standin_ssp, tmp_path):
 def test_a_component_without_the_contracts_connectors_is_refused(standin_ssp):
     spec = ssp.read(standin_ssp)
     with pytest.raises(SystemStructureError,
-                       match=r"connection plant.shoulder.THM -> controller.shoulder.THM: the FMU "
-                             r"of 'controller' \(.*HumanMotion.fmu\) has no input 'shoulder.THM'"):
+                       match=r"HumanMotion.fmu does not fulfil the controller contract \(MODEL.md "
+                             r"section 4\): missing input shoulder.THM \(Real, N.m\); .*missing "
+                             r"output elbow.U \(Real, V\)"):
         spec.replace_component("controller", ssp.ROOT / "fmus" / "HumanMotion.fmu")
+
+
+def test_a_component_that_breaks_a_connection_is_refused(standin_ssp):
+    spec = ssp.read(standin_ssp)
+    with pytest.raises(SystemStructureError,
+                       match=r"connection human.shoulder.qH -> plant.shoulder.qH: the FMU of "
+                             r"'human' \(.*ExoPlant.fmu\) has no output 'shoulder.qH'"):
+        spec.replace_component("human", ssp.ROOT / "fmus" / "ExoPlant.fmu")
 
 
 def test_a_missing_archive_says_how_to_build_it(tmp_path):
