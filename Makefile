@@ -6,7 +6,7 @@ PYTHON  := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed-requirements
 PYTEST_ARGS ?=
 
-.PHONY: all venv fmus test run bench clean
+.PHONY: all venv fmus test run bench sweep clean
 
 all: fmus
 
@@ -48,6 +48,9 @@ run: fmus
 
 bench: fmus
 	$(PYTHON) benchmarks/run_all.py
+
+sweep: fmus
+	$(PYTHON) cosim/sweep.py robustness --out out/sweeps/robustness
 
 clean:
 	rm -rf fmus/*.fmu fmus/*.ssp plant_fmu/libexoplant_core.so out .pytest_cache

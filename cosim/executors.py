@@ -1,0 +1,364 @@
+"""Where the runs of a sweep or a tuning batch execute: a local process pool (default), a
+Dask distributed cluster (``--scheduler tcp://HOST:PORT``), or this process (``--workers 0``).
+
+Every executor has one method that matters, :meth:`Executor.map`: run ``fn(item, shared)``
+for every item and yield ``(index, result)`` as the results arrive (any order). ``shared`` is
+one blob every call needs (the SSP archive): a Dask cluster gets it once per worker
+(``Client.scatter(..., broadcast=True)``), the local pool reads the files itself.
+
+**A worker that dies** (killed, out of memory, a crash inside an FMU):
+
+* local pool: ``concurrent.futures.ProcessPoolExecutor`` breaks (``BrokenProcessPool``) and
+  every run in flight is lost. The pool is recreated and the lost runs are resubmitted first;
+  a run lost twice is then run alone (so a run that crashes its worker is told apart from
+  the runs that happened to share the pool with it), and a run lost
+  :attr:`LocalExecutor.max_attempts` times is recorded as failed, the sweep goes on;
+* Dask: the scheduler reschedules the tasks of a dead worker by itself (up to its
+  ``distributed.scheduler.allowed-failures``, then ``KilledWorker``, recorded as failed).
+
+Worker processes keep their FMU instances between runs (:mod:`cosim.reuse`): one worker
+thread per process (``dask worker --nthreads 1``), since the instances of one process are
+used by one run at a time.
+"""
+from __future__ import annotations
+
+import re
+import time as _time
+import uuid
+from collections import deque
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from multiprocessing import get_context
+from typing import Callable, Iterator, List, Optional, Tuple
+
+from .errors import CosimError
+
+__all__ = ["ExecutorError", "Executor", "InlineExecutor", "LocalExecutor", "DaskExecutor",
+           "make_executor", "SCHEDULER_RE"]
+
+#: what --scheduler accepts: a Dask scheduler address with its protocol
+SCHEDULER_RE = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
+
+ErrorFn = Callable[[object, str], dict]
+
+
+class ExecutorError(CosimError, ConnectionError):
+    """The executor cannot be used: a bad or unreachable scheduler, no workers, no dask."""
+
+
+def _ignore_sigint() -> None:
+    """Worker initializer: Ctrl-C stops the sweep in the main process, which then lets the
+    runs in flight finish (a worker killed by it would only print a traceback)."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _ping(delay: float = 0.0) -> int:
+    """Started in each local worker before timing: imports the run module, returns the pid."""
+    import os
+    from . import reuse  # noqa: F401  (the import is the warm-up)
+    _time.sleep(delay)
+    return os.getpid()
+
+
+class Executor:
+    """Base: ``map``, ``close``, a context manager. ``restarts`` counts pool recreations."""
+
+    name = "executor"
+    #: True when ``shared`` must be sent (the workers may not see this machine's files)
+    ships_data = False
+
+    def __init__(self):
+        self.n_workers = 1
+        self.restarts = 0
+        self.lost_runs = 0
+
+    def map(self, fn, items: List[object], shared=None,
+            on_error: Optional[ErrorFn] = None) -> Iterator[Tuple[int, dict]]:
+        raise NotImplementedError
+
+    def warm_up(self) -> None:
+        """Start the workers (so a benchmark does not time process start-up)."""
+
+    def describe(self) -> str:
+        return self.name
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _error(on_error, item, message) -> dict:
+    if on_error is None:
+        raise RuntimeError(message)
+    return on_error(item, message)
+
+
+class InlineExecutor(Executor):
+    """Everything in this process, one item after the other (debugging, tests)."""
+
+    name = "inline"
+
+    def map(self, fn, items, shared=None, on_error=None):
+        for k, item in enumerate(items):
+            try:
+                res = fn(item, shared)
+            except Exception as err:   # noqa: BLE001 - recorded, the batch goes on
+                res = _error(on_error, item, f"{type(err).__name__}: {err}")
+            yield k, res
+
+    def describe(self):
+        return "this process (--workers 0)"
+
+
+class LocalExecutor(Executor):
+    """A pool of ``n_workers`` spawned processes that survives the death of a worker."""
+
+    name = "local"
+    #: a run lost with its worker this many times is recorded as failed
+    max_attempts = 3
+    #: runs queued beyond one per worker, so that no worker waits for the main process
+    #: (writing runs.csv) between two runs
+    prefetch = 1
+
+    def __init__(self, n_workers: int = 2):
+        super().__init__()
+        if n_workers < 1:
+            raise ExecutorError(f"--workers {n_workers}: give 1 or more worker processes "
+                                "(0 runs everything in this process)")
+        self.n_workers = int(n_workers)
+        self._pool: Optional[ProcessPoolExecutor] = None
+
+    def _ensure(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(max_workers=self.n_workers,
+                                             mp_context=get_context("spawn"),
+                                             initializer=_ignore_sigint)
+        return self._pool
+
+    def _restart(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = None
+        self.restarts += 1
+
+    def pids(self) -> List[int]:
+        """The worker processes' ids (for tests and the benchmark)."""
+        procs = getattr(self._pool, "_processes", None) or {}
+        return sorted(procs)
+
+    def warm_up(self) -> None:
+        pool = self._ensure()
+        for _ in range(3):
+            pids = {f.result() for f in [pool.submit(_ping, 0.3) for _ in range(self.n_workers)]}
+            if len(pids) >= self.n_workers:
+                return
+
+    def describe(self):
+        return f"local pool of {self.n_workers} process{'es' if self.n_workers > 1 else ''}"
+
+    def _fill(self, pool, queue, inflight, lost, fn, items, shared) -> bool:
+        """Submit from ``queue`` up to the window; True if the pool turned out broken."""
+        window = self.n_workers + self.prefetch
+        while queue and len(inflight) < window:
+            if any(lost[i] >= 2 for i in inflight.values()) or (lost[queue[0]] >= 2
+                                                                 and inflight):
+                break                     # a run lost twice runs alone
+            idx = queue.popleft()
+            try:
+                inflight[pool.submit(fn, items[idx], shared)] = idx
+            except BrokenProcessPool:
+                queue.appendleft(idx)
+                return True
+        return False
+
+    def map(self, fn, items, shared=None, on_error=None):
+        n = len(items)
+        queue = deque(range(n))
+        lost = [0] * n                    # times each item was lost with its worker
+        inflight = {}                     # future -> index
+        while queue or inflight:
+            pool = self._ensure()
+            broken = self._fill(pool, queue, inflight, lost, fn, items, shared)
+            if not broken:
+                done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+                finished = []
+                for fut in done:
+                    if isinstance(fut.exception(), BrokenProcessPool):
+                        broken = True
+                        continue
+                    idx = inflight.pop(fut)
+                    finished.append((idx, self._tag(self._result(fut, items[idx], on_error),
+                                                    lost[idx])))
+                if not broken:            # the workers get their next run first
+                    broken = self._fill(pool, queue, inflight, lost, fn, items, shared)
+                yield from finished
+            if broken:
+                # every run in flight went down with the pool, except those that finished
+                wait(list(inflight), timeout=60)
+                dead = []
+                for fut, idx in list(inflight.items()):
+                    if fut.done() and not isinstance(fut.exception(), BrokenProcessPool):
+                        yield idx, self._tag(self._result(fut, items[idx], on_error), lost[idx])
+                    else:
+                        dead.append(idx)
+                inflight.clear()
+                self._restart()
+                for idx in reversed(dead):
+                    lost[idx] += 1
+                    self.lost_runs += 1
+                    if lost[idx] >= self.max_attempts:
+                        yield idx, self._tag(_error(on_error, items[idx], (
+                            f"the worker process died {lost[idx]} times while running this "
+                            "run (killed or crashed); the last time it ran alone")),
+                            lost[idx] - 1)
+                    else:
+                        queue.appendleft(idx)
+
+    @staticmethod
+    def _tag(res, lost: int):
+        if isinstance(res, dict):
+            res.setdefault("attempts", lost + 1)
+        return res
+
+    @staticmethod
+    def _result(fut, item, on_error):
+        err = fut.exception()
+        if err is None:
+            return fut.result()
+        return _error(on_error, item, f"{type(err).__name__}: {err}")
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+_PROBE = '''
+def probe():
+    import importlib, os, socket
+    for name in ("cosim.reuse", "fmpy", "numpy"):
+        try:
+            importlib.import_module(name)
+        except Exception as err:
+            return f"{socket.gethostname()}:{os.getpid()} cannot import {name} ({err})"
+    return ""
+'''
+
+
+def _probe_fn():
+    """A function pickled by value (defined in ``__main__``'s name), so that it runs on a
+    worker that cannot import cosim -- and says so."""
+    ns = {"__name__": "__main__"}
+    exec(_PROBE, ns)
+    return ns["probe"]
+
+
+class DaskExecutor(Executor):
+    """An existing Dask distributed cluster; its scheduler retries the runs of dead workers."""
+
+    name = "dask"
+    ships_data = True
+
+    def __init__(self, address: str, timeout: float = 10.0):
+        super().__init__()
+        if not SCHEDULER_RE.match(str(address)):
+            raise ExecutorError(f"--scheduler {address!r}: expected tcp://HOST:PORT (a Dask "
+                                "scheduler address, e.g. tcp://127.0.0.1:8786)")
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ExecutorError("--scheduler needs dask distributed: install the pinned "
+                                "requirements (pip install -r requirements.txt)") from None
+        self.address = address
+        try:
+            self.client = Client(address, timeout=timeout, set_as_default=False)
+        except (OSError, TimeoutError) as err:
+            text = " ".join(str(err).split())[:200]
+            raise ExecutorError(f"cannot reach a Dask scheduler at {address} within "
+                                f"{timeout:g} s ({type(err).__name__}: {text}); start one "
+                                "with 'dask scheduler' and workers with 'dask worker "
+                                f"{address} --nthreads 1', or drop --scheduler for the local "
+                                "pool") from None
+        try:
+            problem = self.client.run_on_scheduler(_probe_fn())
+            if problem:     # the scheduler unpickles the tasks: it needs cosim too
+                raise ExecutorError(f"the Dask scheduler at {problem}; start it (dask scheduler)"
+                                    " with the repository on PYTHONPATH and the pinned "
+                                    "requirements")
+            try:
+                self.client.wait_for_workers(1, timeout=timeout)
+            except (TimeoutError, OSError):
+                raise ExecutorError(f"the Dask scheduler at {address} has no workers (waited "
+                                    f"{timeout:g} s); start some with 'dask worker {address} "
+                                    "--nthreads 1'") from None
+            problems = [p for p in self.client.run(_probe_fn()).values() if p]
+            if problems:
+                raise ExecutorError(f"Dask worker {problems[0]}; start the workers with the "
+                                    "repository on PYTHONPATH and the pinned requirements")
+        except ExecutorError:
+            self.client.close()
+            raise
+        info = self.client.scheduler_info()
+        self.n_workers = sum(w.get("nthreads", 1) for w in info["workers"].values())
+        self._scattered = {}          # sha256 of a shared blob -> its future on the cluster
+
+    def _share(self, shared):
+        import hashlib
+        key = hashlib.sha256(shared).hexdigest() if isinstance(shared, bytes) else id(shared)
+        if key not in self._scattered:
+            self._scattered[key] = self.client.scatter(shared, broadcast=True, hash=False)
+        return self._scattered[key]
+
+    def describe(self):
+        return f"Dask cluster at {self.address} ({self.n_workers} worker threads)"
+
+    def map(self, fn, items, shared=None, on_error=None):
+        from distributed import as_completed
+        try:
+            from distributed.scheduler import KilledWorker
+        except ImportError:           # pragma: no cover - older layouts
+            from distributed import KilledWorker
+        blob = self._share(shared) if shared is not None else None
+        tag = uuid.uuid4().hex[:8]
+        futures = {self.client.submit(fn, item, blob, pure=False,
+                                      key=f"{getattr(fn, '__name__', 'task')}-{tag}-{k}"): k
+                   for k, item in enumerate(items)}
+        try:
+            for fut in as_completed(futures, loop=self.client.loop):
+                idx = futures[fut]
+                try:
+                    res = fut.result()
+                except KilledWorker as err:
+                    res = _error(on_error, items[idx], (
+                        f"the Dask workers running this run died too often (KilledWorker: "
+                        f"{err})"))
+                except Exception as err:   # noqa: BLE001 - recorded, the batch goes on
+                    res = _error(on_error, items[idx], f"{type(err).__name__}: {err}")
+                fut.release()
+                yield idx, res
+        finally:
+            for fut in futures:
+                if not fut.done():
+                    fut.cancel()
+
+    def close(self):
+        for fut in self._scattered.values():
+            fut.release()
+        self._scattered = {}
+        self.client.close()
+
+
+def make_executor(workers: int = 2, scheduler: str | None = None,
+                  timeout: float = 10.0) -> Executor:
+    """``--scheduler`` if given, else a local pool of ``workers`` (0: this process)."""
+    if scheduler:
+        return DaskExecutor(scheduler, timeout)
+    if workers == 0:
+        return InlineExecutor()
+    return LocalExecutor(workers)

@@ -1,0 +1,255 @@
+"""Warm runs: one system's FMU instances kept across runs, ``fmi2Reset`` between them.
+
+A sweep runs hundreds of short co-simulations of the same system. :class:`Master` (the
+issue-4 master) instantiates every FMU for each run and frees it afterwards; here the
+instances live as long as the worker process and a run is
+
+1. ``fmi2Reset`` on every instance (pythonfmu re-creates the Python slave object; the
+   instance, its shared library and its extracted files stay), skipped for the first run;
+2. ``fmi2SetupExperiment``, the run's parameters, ``fmi2EnterInitializationMode``, the
+   Gauss-Seidel initial exchange, ``fmi2ExitInitializationMode`` -- the master's order;
+3. the master's own stepping loop (``Master._loop``: the same compiled exchange, so a warm
+   run and a fresh :meth:`Master.run` give bit-identical rows; ``tests/test_sweep_reuse.py``);
+4. ``fmi2Terminate``.
+
+After any failure (a parameter refused, an FMU error or fatal, a divergence) the instances
+are freed and the next run instantiates afresh: FMI 2.0 allows only ``fmi2Reset`` or
+``fmi2FreeInstance`` after ``fmi2Error`` and only the latter after ``fmi2Fatal``, and a
+fresh instance is the unambiguous choice.
+
+This module builds on :class:`cosim.master.Master`'s compiled exchange (``_compile``,
+``_exchange``, ``_init_order``, ``_loop``) rather than copying it. The hook that would make
+that public is one keyword: ``Master.run(slaves=None, keep=False)`` -- use the given
+instances (already instantiated or reset) and leave them alive (terminated, not freed).
+
+:func:`run_task` is what an executor's worker calls: one run of a sweep, its metrics as a
+plain dict, never an exception for a failed run.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import socket
+import tempfile
+import threading
+import time as _time
+from pathlib import Path
+from typing import Dict, Optional
+
+import numpy as np
+
+from .errors import CosimError
+from .fmu import Slave
+from .master import Experiment, Master, RunResult
+from .ssp import SystemSpec
+
+__all__ = ["WarmSystem", "run_task", "failed_result", "system_for", "metrics_of", "JOINTS",
+           "METRICS"]
+
+JOINTS = ("shoulder", "elbow")
+
+#: the per-run metrics a task returns (Eq. 16 per joint), in runs.csv order
+METRICS = ("rms_pos_shoulder", "rms_pos_elbow", "rms_thm_shoulder", "rms_thm_elbow")
+
+_REQUIRED = ("_compile", "_exchange", "_init_order", "_loop")
+_MISSING = [name for name in _REQUIRED if not hasattr(Master, name)]
+
+
+class WarmSystem:
+    """The instances of one :class:`SystemSpec`, reset and re-initialised for every run."""
+
+    def __init__(self, system: SystemSpec):
+        if _MISSING:
+            raise CosimError(f"cosim.master.Master lacks {', '.join(_MISSING)}: cosim/reuse.py "
+                             "needs the master's compiled exchange (see its docstring)")
+        self.system = system
+        self.slaves: Dict[str, Slave] = {}
+        #: runs done on the current instances (0: the next run instantiates them)
+        self.runs_on_instances = 0
+        self.instantiations = 0
+
+    # ------------------------------------------------------------------ life cycle
+    def _fresh(self, master: Master) -> None:
+        self.close()
+        for inst in master.instances:
+            s = Slave(inst, self.system.components[inst])
+            self.slaves[inst] = s          # registered first: close() frees what was made
+            s.during = " during initialization"
+            s.instantiate()
+        self.instantiations += 1
+        self.runs_on_instances = 0
+
+    def _reset(self) -> None:
+        for s in self.slaves.values():
+            s.time = None
+            s.during = " during initialization"
+            s.failed_status = 0
+            s.messages.clear()            # a run's messages are its own (RunResult.messages)
+            s._seen = 0
+            s.call("reset")
+            s.phase = "instantiated"
+
+    def close(self) -> None:
+        """Free every instance (terminated first where FMI allows it)."""
+        for s in self.slaves.values():
+            s.close()
+        self.slaves = {}
+        self.runs_on_instances = 0
+
+    # ------------------------------------------------------------------ one run
+    def run(self, settings: Dict[str, object], experiment: Experiment) -> RunResult:
+        """One run; ``settings`` as :class:`Master`'s (``{"instance.variable": value}``).
+
+        Raises what :class:`Master` raises before the first ``doStep`` (ConfigurationError,
+        FMUCallError); a failure during the stepping loop is ``result.failure``. Either way
+        the instances are freed after a failure.
+        """
+        master = Master(self.system, settings, experiment, progress=False)
+        exp = master.experiment
+        record = np.full((master.n_steps + 1, len(master.columns)), np.nan)
+        result = RunResult(columns=list(master.columns), data=record[:0], experiment=exp,
+                           parameters=master.parameters, sources=dict(self.system.sources))
+        t_init = _time.perf_counter()
+        ok = False
+        first = {}
+        try:
+            if self.slaves and self.runs_on_instances > 0:
+                self._reset()
+            else:
+                self._fresh(master)
+            slaves = self.slaves
+            first = {inst: len(s.messages) for inst, s in slaves.items()}
+            for s in slaves.values():
+                s.time = exp.start_time
+                s.call("setupExperiment", startTime=exp.start_time, stopTime=exp.stop_time)
+            for inst, values in master.parameters.items():
+                if values:
+                    slaves[inst].set_values(values)
+            for s in slaves.values():
+                s.call("enterInitializationMode")
+                s.phase = "initialization"
+            ops, steps = master._compile(slaves, record, "gauss-seidel")
+            master._exchange(ops, record, 0, slaves)
+            for inst in master._init_order():
+                slaves[inst].call("exitInitializationMode")
+                slaves[inst].phase = "initialized"
+            for s in slaves.values():
+                s.during = ""
+            ops, steps = master._compile(slaves, record, exp.algorithm)
+            result.init_time_s = _time.perf_counter() - t_init
+            result.wall_time_s = master._loop(ops, steps, record, slaves, result)
+            if result.failure is None:
+                for s in slaves.values():
+                    s.call("terminate")
+                    s.phase = "terminated"
+                ok = True
+        finally:
+            result.messages = {inst: list(s.messages[first.get(inst, 0):])
+                               for inst, s in self.slaves.items()}
+            if ok:
+                self.runs_on_instances += 1
+            else:
+                self.close()
+        return result
+
+
+# ============================================================================ worker side
+_LOCAL = threading.local()          # one cache per thread: FMU instances are not shared
+_SSP_DIR: list = []
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def system_for(ref: dict, ssp_bytes: Optional[bytes] = None) -> WarmSystem:
+    """The warm system of ``ref = {"path", "sha256"}`` in this worker (made on first use).
+
+    With ``ssp_bytes`` (a Dask cluster ships the archive) the SSP is written to this
+    worker's temporary folder, so workers need no shared file system; otherwise ``path``
+    is read and must have the given sha256."""
+    from .ssp import read
+    cache = getattr(_LOCAL, "systems", None)
+    if cache is None:
+        cache = _LOCAL.systems = {}
+    sha = ref["sha256"]
+    if sha not in cache:
+        path = Path(ref["path"])
+        if ssp_bytes is not None:
+            if hashlib.sha256(ssp_bytes).hexdigest() != sha:
+                raise CosimError("the SSP archive shipped to the worker does not match its "
+                                 "sha256; resubmit the sweep")
+            if not _SSP_DIR:
+                _SSP_DIR.append(tempfile.mkdtemp(prefix="exo_sweep_ssp_"))
+            path = Path(_SSP_DIR[0]) / f"{sha[:16]}.ssp"
+            if not path.exists():
+                tmp = path.with_suffix(f".{os.getpid()}.tmp")
+                tmp.write_bytes(ssp_bytes)
+                tmp.replace(path)
+        elif not path.exists() or _sha256(path) != sha:
+            raise CosimError(f"the worker on {socket.gethostname()} cannot read {path} with "
+                             f"sha256 {sha[:12]}: run the workers on the same files, or use "
+                             "--scheduler (which ships the archive)")
+        cache[sha] = WarmSystem(read(path))
+    return cache[sha]
+
+
+def _rms(x: np.ndarray) -> float:
+    x = np.asarray(x, dtype=float)
+    return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
+
+
+def metrics_of(result: RunResult) -> Dict[str, float]:
+    """RMS position error ``q_H - q_M`` and RMS ``T_HM`` per joint (Eq. 16, all rows)."""
+    out = {}
+    for j in JOINTS:
+        out[f"rms_pos_{j}"] = _rms(result[f"human.{j}.qH"] - result[f"plant.{j}.qM"])
+        out[f"rms_thm_{j}"] = _rms(result[f"plant.{j}.THM"])
+    for j in JOINTS:
+        col = f"controller.{j}.saturation_count"
+        if col in result.columns and len(result.data):
+            out[f"saturated_{j}"] = float(result[col][-1])
+    return out
+
+
+def run_task(task: dict, ssp_bytes: Optional[bytes] = None) -> dict:
+    """One run of a sweep in a worker: ``task`` holds ``key``, ``settings``, ``experiment``
+    (start, stop, step, algorithm) and ``system`` (path, sha256). Returns ``key``,
+    ``status`` ("ok" or "failed"), ``message``, the metrics, ``steps``, ``wall_time_s`` (the
+    stepping loop), ``run_time_s`` (this whole call), ``init_time_s``, ``warm`` and
+    ``worker``. A refused parameter, an FMU error or a divergence is ``status = failed``
+    with its one-line message; only a system that cannot be loaded raises."""
+    t0 = _time.perf_counter()
+    warm = system_for(task["system"], ssp_bytes)
+    exp = Experiment(*task["experiment"])
+    reused = warm.runs_on_instances > 0
+    out = dict(key=task["key"], status="ok", message="", steps=0, wall_time_s=math.nan,
+               init_time_s=math.nan, warm=reused,
+               worker=f"{socket.gethostname()}:{os.getpid()}")
+    try:
+        result = warm.run(task["settings"], exp)
+    except CosimError as err:
+        out.update(status="failed", message=" ".join(str(err).split()))
+    else:
+        out.update(steps=result.steps, wall_time_s=result.wall_time_s,
+                   init_time_s=result.init_time_s)
+        if result.failure is not None:
+            out.update(status="failed", message=" ".join(str(result.failure).split()))
+        else:
+            m = metrics_of(result)
+            bad = [k for k in METRICS if not math.isfinite(m[k])]
+            if bad:
+                out.update(status="failed", message=f"non-finite {', '.join(bad)}")
+            out.update(m)
+    out["run_time_s"] = _time.perf_counter() - t0
+    return out
+
+
+def failed_result(task: dict, message: str, **extra) -> dict:
+    """The record of a run that never produced a result (worker died, task error)."""
+    out = dict(key=task["key"], status="failed", message=" ".join(str(message).split()),
+               steps=0, wall_time_s=math.nan, init_time_s=math.nan, run_time_s=math.nan,
+               warm=False, worker="")
+    out.update(extra)
+    return out
