@@ -11,22 +11,16 @@ repeats, with the overruns and the bridge's missed deadlines.
 """
 import argparse
 import json
-import socket
 import statistics
 import subprocess
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 from cosim import scenarios  # noqa: E402
+from fmi_helpers import free_port  # noqa: E402
 from cosim.output import metrics  # noqa: E402
-
-
-def free_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def one(controller=None, settings=None):

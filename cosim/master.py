@@ -576,20 +576,24 @@ class Master:
             slave.time = t
             check(status, slave, name, during=during, cls=FMUFailure)   # warning: returns
 
-        if self.realtime is not None:
-            return self._paced_loop(rows, record, t0, h, n, fail, result)
+        pacer = None if self.realtime is None else _Pacer(h / self.realtime, n, self.on_overrun)
         bar = None
-        if self.progress:
+        if self.progress and pacer is None:
             from tqdm import tqdm
             bar = tqdm(total=n, unit="step", desc="co-simulation", leave=False,
                        file=sys.stderr, mininterval=0.25)
         complete = 0
         perf = _time.perf_counter
-        start = perf()
+        chunk = self.CHUNK if pacer is None else 1       # real time: one point per frame
+        start = perf() if pacer is None else pacer.start()
         try:
-            for k0 in range(0, n + 1, self.CHUNK):
-                k1 = min(k0 + self.CHUNK, n + 1)
+            for k0 in range(0, n + 1, chunk):
+                k1 = min(k0 + chunk, n + 1)
+                if pacer is not None:
+                    pacer.wait(k0)
                 complete = rows(k0, k1, t0, h, n, base, rowbytes, ncols, flat, fail)
+                if pacer is not None:
+                    pacer.done(k0, t0 + k0 * h)
                 if bar is not None:
                     bar.update(min(k1, n) - bar.n)
             result.steps = n
@@ -602,58 +606,55 @@ class Master:
             if bar is not None:
                 bar.close()
             result.data = record[:complete]
+            if pacer is not None:
+                pacer.stop()
+                result.realtime = self.realtime
+                result.lateness = pacer.late[:complete]
+                result.overruns = pacer.overruns
         return wall
 
+
+class _Pacer:
+    """Real-time mode: communication point k is exchanged at wall time ``start + k frame``
+    (sleep, then spin the last :data:`SPIN_S`; garbage collection paused). Records each
+    point's lateness; a step whose exchange and doStep end after the next frame started is
+    an overrun (``on_overrun(k, t, over_s, frame_s)`` is told)."""
 
     #: sleep until this close to a frame start, then spin (time.sleep overshoots ~0.1 ms)
     SPIN_S = 3e-4
 
-    def _paced_loop(self, rows, record, t0, h, n, fail, result):
-        """Real-time mode: communication point k is exchanged at wall time
-        ``start + k h / factor`` (sleep, then spin the last :data:`SPIN_S`). Records each
-        point's lateness; a step whose exchange and doStep end after the next frame started
-        is an overrun (``on_overrun`` is told)."""
-        ncols = record.shape[1]
-        rowbytes, base = ncols * 8, record.ctypes.data
-        flat = (ctypes.c_double * record.size).from_address(base)
-        frame = h / self.realtime
-        perf, sleep, spin = _time.perf_counter, _time.sleep, self.SPIN_S
-        late = np.zeros(n + 1)
-        overruns = 0
-        complete = 0
-        start = perf() + frame          # the first frame starts one frame from now
-        gc_was_enabled = gc.isenabled()
-        gc.disable()                    # no collector pauses inside the frames
-        try:
-            for k in range(n + 1):
-                target = start + k * frame
-                now = perf()
-                if target - now > spin:
-                    sleep(target - now - spin)
-                while perf() < target:
-                    pass
-                late[k] = perf() - target
-                complete = rows(k, k + 1, t0, h, n, base, rowbytes, ncols, flat, fail)
-                if k < n:
-                    over = perf() - (target + frame)
-                    if over > 0.0:
-                        overruns += 1
-                        if self.on_overrun is not None:
-                            self.on_overrun(k, t0 + k * h, over, frame)
-            result.steps = n
-        except FMUFailure as err:
-            complete = self._complete
-            result.failure = err
-            result.steps = max(complete - 1, 0)
-        finally:
-            wall = perf() - start
-            if gc_was_enabled:
-                gc.enable()
-            result.data = record[:complete]
-            result.realtime = self.realtime
-            result.lateness = late[:complete]
-            result.overruns = overruns
-        return wall
+    def __init__(self, frame: float, n: int, on_overrun=None):
+        self.frame, self.n, self.on_overrun = frame, n, on_overrun
+        self.late = np.zeros(n + 1)
+        self.overruns = 0
+        self._gc = gc.isenabled()
+
+    def start(self) -> float:
+        gc.disable()
+        self.t_start = _time.perf_counter() + self.frame   # the first frame: one from now
+        return self.t_start
+
+    def wait(self, k: int) -> None:
+        perf = _time.perf_counter
+        self._target = target = self.t_start + k * self.frame
+        ahead = target - perf()
+        if ahead > self.SPIN_S:
+            _time.sleep(ahead - self.SPIN_S)
+        while perf() < target:
+            pass
+        self.late[k] = perf() - target
+
+    def done(self, k: int, t: float) -> None:
+        if k < self.n:
+            over = _time.perf_counter() - (self._target + self.frame)
+            if over > 0.0:
+                self.overruns += 1
+                if self.on_overrun is not None:
+                    self.on_overrun(k, t, over, self.frame)
+
+    def stop(self) -> None:
+        if self._gc:
+            gc.enable()
 
 
 def _want_progress(n_steps: int) -> bool:

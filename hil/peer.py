@@ -22,7 +22,6 @@ Stops on SIGINT/SIGTERM and prints its counters.
 from __future__ import annotations
 
 import argparse
-import math
 import signal
 import socket
 import sys

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
-from typing import Callable, Dict, Tuple
+from typing import Dict, Tuple
 
 __all__ = [
     "PlantParameters", "ParameterError", "DivergenceError", "PARAMETER_INFO",

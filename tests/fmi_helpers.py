@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import shutil
+import socket
 from ctypes import byref
 from pathlib import Path
 
@@ -53,3 +54,10 @@ class Fmu:
 
     def cleanup(self):
         shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def free_port() -> int:
+    """A UDP port on loopback that nothing listens on (for a peer, or for nobody)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

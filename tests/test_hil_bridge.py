@@ -13,7 +13,7 @@ import time
 import pytest
 
 from conftest import ROOT, built_fmu
-from fmi_helpers import FmiLog, Fmu
+from fmi_helpers import FmiLog, Fmu, free_port
 
 sys.path[:0] = [str(ROOT / "hil"), str(ROOT / "hil" / "bridge_fmu")]
 import exobridge_protocol as proto  # noqa: E402
@@ -23,12 +23,6 @@ from fmpy.fmi1 import FMICallException  # noqa: E402
 
 H = 1e-3
 INPUTS = ("shoulder.THM", "elbow.THM", "shoulder.TL", "elbow.TL")
-
-
-def free_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def torque_sequence(n):

@@ -2,7 +2,6 @@
 against the peer, the voltage replay, and real-time pacing."""
 import json
 import shutil
-import socket
 import subprocess
 import sys
 import threading
@@ -13,6 +12,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, built_fmu
+from fmi_helpers import free_port
 
 sys.path.insert(0, str(ROOT))
 from cosim import scenarios  # noqa: E402
@@ -20,12 +20,6 @@ from cosim import scenarios  # noqa: E402
 pytestmark = pytest.mark.fmu
 FOREIGN = Path(__file__).parent / "foreign_fmu"
 RUN = [sys.executable, str(ROOT / "cosim" / "run.py")]
-
-
-def free_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def make_foreign_fmu(dest: Path, edit_xml=None) -> Path:
