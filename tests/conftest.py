@@ -5,6 +5,7 @@ through FMPy (marked ``fmu``; ``make test`` builds the FMUs first).
 """
 import atexit
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -40,3 +41,16 @@ def built_fmu(name: str) -> Path:
     if not path.exists():
         pytest.skip(f"{path.relative_to(ROOT)} is not built: run 'make fmus'")
     return path
+
+
+@pytest.fixture
+def peer():
+    """hil/peer.py (the board stand-in) serving on a free loopback port: ``(port, process)``."""
+    from fmi_helpers import free_port
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, str(ROOT / "hil" / "peer.py"), "--port", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert "serving" in proc.stdout.readline()
+    yield port, proc
+    proc.kill()
+    proc.wait()

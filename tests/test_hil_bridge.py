@@ -5,7 +5,6 @@ process and (b) a scripted fake board in a thread that misbehaves on purpose.
 """
 import math
 import socket
-import subprocess
 import sys
 import threading
 import time
@@ -119,20 +118,9 @@ class BridgeRun:
         self.s.freeInstance()
 
 
-@pytest.fixture
-def peer_process():
-    port = free_port()
-    proc = subprocess.Popen([sys.executable, str(ROOT / "hil" / "peer.py"), "--port", str(port)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    assert "serving" in proc.stdout.readline()
-    yield port, proc
-    proc.kill()
-    proc.wait()
-
-
 @pytest.mark.fmu
-def test_bridge_against_the_peer_equals_the_in_process_law(bridge, peer_process):
-    port, _ = peer_process
+def test_bridge_against_the_peer_equals_the_in_process_law(bridge, peer):
+    port, _ = peer
     run = BridgeRun(bridge, port, deadline=0.5)
     params, state = law.ControllerParameters(), law.initial_state()
     try:
@@ -147,8 +135,8 @@ def test_bridge_against_the_peer_equals_the_in_process_law(bridge, peer_process)
 
 
 @pytest.mark.fmu
-def test_a_peer_that_dies_is_detected_within_one_deadline(bridge, peer_process):
-    port, proc = peer_process
+def test_a_peer_that_dies_is_detected_within_one_deadline(bridge, peer):
+    port, proc = peer
     log = FmiLog()
     run = BridgeRun(bridge, port, log=log, deadline=0.2)
     try:
@@ -307,8 +295,8 @@ def test_a_silent_peer_ends_the_run_after_max_consecutive_misses(bridge):
 
 
 @pytest.mark.fmu
-def test_non_finite_input_is_not_sent_and_fails_the_step(bridge, peer_process):
-    port, _ = peer_process
+def test_non_finite_input_is_not_sent_and_fails_the_step(bridge, peer):
+    port, _ = peer
     log = FmiLog()
     run = BridgeRun(bridge, port, log=log, deadline=0.5)
     try:

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, built_fmu
-from fmi_helpers import free_port
 
 sys.path.insert(0, str(ROOT))
 from cosim import scenarios  # noqa: E402
@@ -102,17 +101,6 @@ def test_wrong_causality_type_and_unit_are_each_named(tmp_path):
     assert "shoulder.U: unit N.m, expected V" in run.stderr
     assert "shoulder.THM: causality output, expected input" in run.stderr
     assert "elbow.U" not in run.stderr.split("A controller needs")[0].split("shoulder.U:")[1]
-
-
-@pytest.fixture
-def peer():
-    port = free_port()
-    proc = subprocess.Popen([sys.executable, str(ROOT / "hil" / "peer.py"), "--port", str(port)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    assert "serving" in proc.stdout.readline()
-    yield port, proc
-    proc.kill()
-    proc.wait()
 
 
 def test_the_bridge_against_the_peer_gives_the_in_process_trajectory(peer):
