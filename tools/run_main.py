@@ -6,7 +6,10 @@
    one of them (``python -m cosim.ssp build``);
 2. ``python cosim/run.py default --out out/default``: results.csv, metrics.json, plots.png;
 3. ``python cosim/run.py paper --out out/paper``: report.md with Tables 4, 5, 7, 8 and our
-   Figs. 7-12, the cases in a pool of ``--jobs`` processes (both cores by default).
+   Figs. 7-12, the cases in a pool of ``--jobs`` processes (both cores by default);
+4. ``python cosim/sweep.py robustness --out out/paper/robustness``: the load x frequency map
+   (PD with the tuned gains of the nearest of the paper's cases, against the fixed fuzzy PD),
+   appended to report.md with its heatmaps (``--no-map`` skips it).
 """
 from __future__ import annotations
 
@@ -35,10 +38,40 @@ def ensure_ssp(path: Path = ssp.DEFAULT_SSP) -> Path:
     return path
 
 
+def append_map(paper_dir: Path, jobs: int) -> int:
+    """Run the robustness sweep into ``paper_dir/robustness`` and append its summary to the
+    paper report (headings one level down, heatmaps linked)."""
+    from cosim import sweep
+    try:
+        report = sweep.run_sweep(sweep.load_spec("robustness"), paper_dir / "robustness",
+                                 workers=jobs, command="python cosim/sweep.py robustness "
+                                 f"--out {paper_dir / 'robustness'}")
+    except CosimError as err:
+        print(f"run_main: error: robustness map: {err}", file=sys.stderr)
+        return 2
+    summary = (paper_dir / "robustness" / "summary.md").read_text()
+    body = "\n".join(("#" + line) if line.startswith("#") else line
+                     for line in summary.splitlines())
+    images = "".join(f"\n![{name}](robustness/{name})\n" for name in
+                     ("heatmap_position.png", "heatmap_torque.png")
+                     if (paper_dir / "robustness" / name).exists())
+    with open(paper_dir / "report.md", "a") as fh:
+        fh.write("\n\n## Beyond the paper: the load x frequency map\n\n"
+                 "The paper tests three loads and three speeds; this is the whole map. The "
+                 "PD uses the gains re-tuned for the nearest of the paper's cases (its gains "
+                 "column says which), the fuzzy PD its fixed gains. Re-tuning the PD for every "
+                 "cell, and tuning the fuzzy gains over the map: see README.md, \"Robustness "
+                 "map and tuning at scale\".\n" + images + "\n" + body + "\n")
+    print(f"robustness map: {len(report.rows)} runs ({report.failed} failed) in "
+          f"{report.wall_time_s:.1f} s, appended to {paper_dir / 'report.md'}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=2, help="processes for the paper's cases")
     parser.add_argument("--out", default=str(ROOT / "out"), help="output root")
+    parser.add_argument("--no-map", action="store_true", help="skip the robustness map")
     args = parser.parse_args(argv)
     from cosim import cli          # what python cosim/run.py runs
     try:
@@ -52,6 +85,8 @@ def main(argv=None) -> int:
     if status != 0:
         return status
     status = cli.main(["paper", "--out", str(out / "paper"), "--jobs", str(args.jobs)])
+    if status == 0 and not args.no_map:
+        status = append_map(out / "paper", args.jobs)
     if status == 0:
         print(f"make run: done in {time.perf_counter() - start:.1f} s; see "
               f"{(out / 'paper' / 'report.md')}")
