@@ -39,7 +39,7 @@ class FuzzyPDController(Fmi2Slave):
     author = "exo-cosim testbed"
     description = ("Direct force controller of a 2-DOF upper-limb exoskeleton: fuzzy adaptive PD "
                    "on the interaction torque, PI on the motor torque with anti-windup "
-                   "(Zhang et al., JVE 2018, Eqs. 10-15)")
+                   "(JVE 2018, doi 10.21595/jve.2017.18610, Eqs. 10-15)")
     version = "0.1.0"
     license = "MIT"
 

@@ -60,7 +60,7 @@ class ExoPlant(Fmi2Slave):
 
     author = "exo-cosim testbed"
     description = ("2-DOF upper-limb exoskeleton (shoulder, elbow) with DC motors, a point load "
-                   "and a spring to the wearer (Zhang et al., JVE 2018, Eqs. 1-8)")
+                   "and a spring to the wearer (JVE 2018, doi 10.21595/jve.2017.18610, Eqs. 1-8)")
     version = "0.1.0"
     license = "MIT"
 
