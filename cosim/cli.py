@@ -42,6 +42,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--system", help="SSP archive (default: the scenario's, fmus/ExoSystem.ssp)")
     p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"),
                    help="order of the exchange (default: the scenario's, gauss-seidel)")
+    p.add_argument("--time-base", choices=("float", "ns"),
+                   help="communication points as t0 + k*h (float, default) or in whole "
+                        "nanoseconds as libcosim counts them (ns)")
     p.add_argument("--start-time", type=float, metavar="S")
     p.add_argument("--stop-time", type=float, metavar="S")
     p.add_argument("--step", type=float, metavar="H", help="communicationStepSize [s]")
@@ -121,7 +124,7 @@ def main(argv=None) -> int:
         scenario = scenarios.load(args.scenario).with_options(
             stop_time=args.stop_time, step=args.step, algorithm=args.algorithm,
             start_time=args.start_time, controller=args.controller, system=args.system,
-            settings=_settings(args.set))
+            settings=_settings(args.set), time_base=args.time_base)
         overruns = _OverrunWarnings()
         master = scenarios.prepare(scenario, progress=False if args.realtime else args.progress,
                                    realtime=args.realtime, on_overrun=overruns)

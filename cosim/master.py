@@ -59,17 +59,26 @@ __all__ = ["Experiment", "RunResult", "Master", "ALGORITHMS", "resolve_settings"
            "parse_value", "run_system"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+TIME_BASES = ("float", "ns")
 
 
 # ============================================================================ settings
 @dataclass(frozen=True)
 class Experiment:
-    """Fixed-step experiment: ``currentCommunicationPoint = start_time + k * step``."""
+    """Fixed-step experiment: ``currentCommunicationPoint = start_time + k * step``.
+
+    ``time_base = "ns"`` counts the communication points in whole nanoseconds instead,
+    ``t_k = (t0_ns + k h_ns) / 1e9`` and ``communicationStepSize = t_{k+1} - t_k`` (in
+    doubles), as DNV's libcosim does: the two then hand the FMUs the same times to the last
+    bit (the default float form differs from it by one ulp at some points, e.g. 399 of 3001
+    communication points at 1 ms).
+    """
 
     start_time: float = 0.0
     stop_time: float = 3.0
     step: float = 1.0e-3
     algorithm: str = "gauss-seidel"
+    time_base: str = "float"
 
     def steps(self) -> int:
         """Number of ``doStep`` calls; refuses a bad step, stop time or algorithm."""
@@ -87,6 +96,13 @@ class Experiment:
         if self.algorithm not in ALGORITHMS:
             raise ConfigurationError(f"unknown algorithm {self.algorithm!r}; choose one of "
                                      f"{', '.join(ALGORITHMS)}")
+        if self.time_base not in TIME_BASES:
+            raise ConfigurationError(f"unknown time base {self.time_base!r}; choose one of "
+                                     f"{', '.join(TIME_BASES)}")
+        if self.time_base == "ns" and (abs(h * 1e9 - round(h * 1e9)) > 1e-6 or
+                                       abs(t0 * 1e9 - round(t0 * 1e9)) > 1e-6):
+            raise ConfigurationError(f"time base ns needs a start time and a step in whole "
+                                     f"nanoseconds, got {t0!r} s and {h!r} s")
         n = round((t1 - t0) / h)
         if n < 1 or abs(t0 + n * h - t1) > 1e-9 * max(1.0, abs(t1)):
             raise ConfigurationError(
@@ -540,12 +556,16 @@ class Master:
         for j, (fn, comp, slave) in enumerate(steps):
             ns.update({f"s{j}": fn, f"d{j}": ctypes.c_void_p(comp)})
             args += [f"s{j}=s{j}", f"d{j}=d{j}"]
-            lines.append(f"        st = s{j}(d{j}, t, h, 1)")
+            lines.append(f"        st = s{j}(d{j}, t, hd, 1)")
             lines.append(f"        if st: fail(1, {j}, st, t, k)")
         head = ("def rows(k0, k1, t0, h, n, base, rowbytes, ncols, flat, fail"
                 + "".join(f", {a}" for a in args) + "):")
-        body = ["    for k in range(k0, k1):",
-                "        t = t0 + k * h",                   # currentCommunicationPoint
+        if self.experiment.time_base == "ns":     # t0, h in whole nanoseconds (libcosim's)
+            time_lines = ["        t = (t0 + k * h) / 1e9",
+                          "        hd = (t0 + (k + 1) * h) / 1e9 - t"]   # as libcosim
+        else:
+            time_lines = ["        t = t0 + k * h", "        hd = h"]
+        body = ["    for k in range(k0, k1):"] + time_lines + [   # currentCommunicationPoint
                 "        row = base + k * rowbytes",
                 "        flat[k * ncols] = t"] + lines + ["    return k1"]
         exec(compile("\n".join([head] + body), "<cosim exchange>", "exec"), ns)
@@ -585,13 +605,17 @@ class Master:
         complete = 0
         perf = _time.perf_counter
         chunk = self.CHUNK if pacer is None else 1       # real time: one point per frame
+        if exp.time_base == "ns":
+            tk0, hk = round(t0 * 1e9), round(h * 1e9)
+        else:
+            tk0, hk = t0, h
         start = perf() if pacer is None else pacer.start()
         try:
             for k0 in range(0, n + 1, chunk):
                 k1 = min(k0 + chunk, n + 1)
                 if pacer is not None:
                     pacer.wait(k0)
-                complete = rows(k0, k1, t0, h, n, base, rowbytes, ncols, flat, fail)
+                complete = rows(k0, k1, tk0, hk, n, base, rowbytes, ncols, flat, fail)
                 if pacer is not None:
                     pacer.done(k0, t0 + k0 * h)
                 if bar is not None:

@@ -90,9 +90,12 @@ def _run(cmd: List[str], what: str) -> None:
 
 def run_master(ssp: Path, scenario: str, out: Path, algorithm: str = "jacobi",
                stop_time: float | None = None, settings: List[str] = (),
-               step: float | None = None) -> Path:
+               step: float | None = None, time_base: str = "ns") -> Path:
+    """Our master on the same SSP; ``time_base="ns"`` (default) gives the FMUs the same
+    communication points as libcosim, which counts time in whole nanoseconds."""
     cmd = [PYTHON, str(ROOT / "cosim" / "run.py"), str(scenario), "--algorithm", algorithm,
-           "--system", str(ssp), "--out", str(out), "--no-plots", "--no-progress"]
+           "--system", str(ssp), "--out", str(out), "--no-plots", "--no-progress",
+           "--time-base", time_base]
     if stop_time is not None:
         cmd += ["--stop-time", repr(stop_time)]
     if step is not None:
@@ -142,7 +145,7 @@ def experiment_of(scenario: str) -> Tuple[float, float]:
 
 def compare(ssp: Path, scenario: str = "default", out: Path | None = None,
             stop_time: float | None = None, gauss_seidel: bool = False,
-            step: float | None = None) -> dict:
+            step: float | None = None, time_base: str = "ns") -> dict:
     """Run both and return ``{"jacobi": {column: max |diff|}, "gauss_seidel": ..., ...}``."""
     out = Path(out) if out else Path(tempfile.mkdtemp(prefix="compare_libcosim_"))
     stop, h = experiment_of(scenario)
@@ -152,11 +155,13 @@ def compare(ssp: Path, scenario: str = "default", out: Path | None = None,
         h = float(step)
     lc = run_libcosim(ssp, scenario_settings(scenario), out / "libcosim", stop, h)
     report = dict(ssp=str(ssp), scenario=str(scenario), stop_time=stop, step=h, out=str(out))
-    ma = run_master(ssp, scenario, out / "master-jacobi", "jacobi", stop, step=step)
+    ma = run_master(ssp, scenario, out / "master-jacobi", "jacobi", stop, step=step,
+                    time_base=time_base)
     report["jacobi"] = differences(ma, lc)
+    report["time_base"] = time_base
     if gauss_seidel:
         mg = run_master(ssp, scenario, out / "master-gauss-seidel", "gauss-seidel", stop,
-                        step=step)
+                        step=step, time_base=time_base)
         report["gauss_seidel"] = differences(mg, lc)
     meta = json.loads((out / "libcosim" / "libcosim.json").read_text())
     report["libcosim"] = meta["libcosim"]
@@ -196,6 +201,9 @@ def main(argv=None) -> int:
                    help="also compare libcosim with the master's Gauss-Seidel order")
     p.add_argument("--sensitivity", action="store_true",
                    help="also measure the joints' change for a one-ulp change of A")
+    p.add_argument("--time-base", choices=("ns", "float"), default="ns",
+                   help="our master's communication points: whole nanoseconds as libcosim "
+                        "(ns, default) or t0 + k*h (float)")
     args = p.parse_args(argv)
     ssp = Path(args.ssp)
     if not ssp.exists():
@@ -203,7 +211,8 @@ def main(argv=None) -> int:
               "fmus/ExoSystem.ssp or give --ssp", file=sys.stderr)
         return 2
     try:
-        r = compare(ssp, args.scenario, args.out, args.stop_time, args.gauss_seidel, args.step)
+        r = compare(ssp, args.scenario, args.out, args.stop_time, args.gauss_seidel, args.step,
+                    time_base=args.time_base)
     except (RunFailed, FileNotFoundError, ValueError) as err:
         print(f"compare_libcosim.py: error: {err}", file=sys.stderr)
         return 2

@@ -100,27 +100,19 @@ def test_full_system_bit_identical_on_an_exact_time_grid(tmp_path):
 
 
 def test_default_scenario_agrees_with_master_jacobi(tmp_path):
-    """Joint trajectories of libcosim and ``cosim/run.py default --algorithm jacobi`` within
-    1e-6 rad. Should they not be, the master is run again with A moved by one ulp: when that
-    alone moves the joints by more than 1e-6 rad, the closed loop amplifies round-off and no two
-    tools whose time arithmetic differs (libcosim: integer nanoseconds; our master: t0 + k*h)
-    can agree to 1e-6 rad; the test then reports an expected failure with both numbers (the
-    exchange itself is proven bit-identical by the exact-grid test)."""
+    """The default scenario (3 s at 1 ms, the whole system) in libcosim and in
+    ``cosim/run.py default --algorithm jacobi --time-base ns``: the same communication points
+    (whole nanoseconds, step = t_{k+1} - t_k, as libcosim computes them), hence the same
+    calls with the same values: every column bit-identical, joints well within 1e-6 rad."""
     _need_libcosim()
     _need_master()
     ssp = _need_ssp()
     report = cmp.compare(ssp, "default", tmp_path)
+    assert report["time_base"] == "ns"
     d = {j: report["jacobi"][j] for j in cmp.JOINTS}
-    worst = max(d.values())
-    if worst <= JOINT_TOL:
-        return
-    floor = max(cmp.sensitivity(ssp, "default", tmp_path / "sensitivity").values())
-    message = (f"libcosim vs master Jacobi: joints differ by {worst:.3e} rad; the master alone "
-               f"moves them by {floor:.3e} rad for a one-ulp change of A")
-    if floor > JOINT_TOL:
-        pytest.xfail(f"the default scenario in Jacobi order is chaotic: {message}; no two tools "
-                     f"can agree within {JOINT_TOL:g} rad (interop/README.md)")
-    pytest.fail(f"{message}: a genuine disagreement (tolerance {JOINT_TOL:g} rad): {d}")
+    assert max(d.values()) <= JOINT_TOL, f"libcosim vs master Jacobi: {d}"
+    nonzero = {c: v for c, v in report["jacobi"].items() if v != 0.0}
+    assert not nonzero, f"libcosim and master Jacobi (ns time base) differ: {nonzero}"
 
 
 def test_compare_command_prints_the_agreement(human_plant_ssp, tmp_path):

@@ -50,12 +50,14 @@ class Scenario:
     path: Optional[Path] = None
 
     def with_options(self, *, stop_time=None, step=None, algorithm=None, start_time=None,
-                     controller=None, system=None, settings=None) -> "Scenario":
+                     controller=None, system=None, settings=None,
+                     time_base=None) -> "Scenario":
         """Command-line overrides (``--stop-time``, ``--step``, ``--set`` ...)."""
         exp = self.experiment
         exp = replace(exp, **{k: v for k, v in dict(stop_time=stop_time, step=step,
                                                      algorithm=algorithm,
-                                                     start_time=start_time).items()
+                                                     start_time=start_time,
+                                                     time_base=time_base).items()
                               if v is not None})
         comps = dict(self.components)
         params = dict(self.parameters)
