@@ -2,7 +2,7 @@
 
     python cosim/run.py SCENARIO [--out DIR] [--controller FMU] [--algorithm jacobi|gauss-seidel]
                         [--stop-time S] [--step H] [--set INSTANCE.VARIABLE=VALUE ...]
-                        [--realtime [FACTOR]]
+                        [--realtime [FACTOR]] [--time-base float|ns]
     python cosim/run.py paper [--out DIR] [--jobs 2]
     python cosim/run.py --list
 

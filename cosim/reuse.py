@@ -8,8 +8,8 @@ instances live as long as the worker process and a run is
    instance, its shared library and its extracted files stay), skipped for the first run;
 2. ``fmi2SetupExperiment``, the run's parameters, ``fmi2EnterInitializationMode``, the
    Gauss-Seidel initial exchange, ``fmi2ExitInitializationMode`` -- the master's order;
-3. the master's own stepping loop (``Master._loop``: the same compiled exchange, so a warm
-   run and a fresh :meth:`Master.run` give bit-identical rows; ``tests/test_sweep_reuse.py``);
+3. the master's own stepping loop (the same compiled exchange, so a warm run and a fresh
+   :meth:`Master.run` give bit-identical rows; ``tests/test_sweep_reuse.py``);
 4. ``fmi2Terminate``.
 
 After any failure (a parameter refused, an FMU error or fatal, a divergence) the instances
@@ -17,10 +17,9 @@ are freed and the next run instantiates afresh: FMI 2.0 allows only ``fmi2Reset`
 ``fmi2FreeInstance`` after ``fmi2Error`` and only the latter after ``fmi2Fatal``, and a
 fresh instance is the unambiguous choice.
 
-This module builds on :class:`cosim.master.Master`'s compiled exchange (``_compile``,
-``_exchange``, ``_init_order``, ``_loop``) rather than copying it. The hook that would make
-that public is one keyword: ``Master.run(slaves=None, keep=False)`` -- use the given
-instances (already instantiated or reset) and leave them alive (terminated, not freed).
+Steps 2 to 4 are :meth:`cosim.master.Master.run` itself, given the instances
+(``slaves=...``) and told to leave them alive (``keep=True``): the same life cycle, the same
+refusal check at initialization, the same compiled stepping loop.
 
 :func:`run_task` is what an executor's worker calls: one run of a sweep, its metrics as a
 plain dict, never an exception for a failed run.
@@ -52,17 +51,10 @@ JOINTS = ("shoulder", "elbow")
 #: the per-run metrics a task returns (Eq. 16 per joint), in runs.csv order
 METRICS = ("rms_pos_shoulder", "rms_pos_elbow", "rms_thm_shoulder", "rms_thm_elbow")
 
-_REQUIRED = ("_compile", "_exchange", "_init_order", "_loop")
-_MISSING = [name for name in _REQUIRED if not hasattr(Master, name)]
-
-
 class WarmSystem:
     """The instances of one :class:`SystemSpec`, reset and re-initialised for every run."""
 
     def __init__(self, system: SystemSpec):
-        if _MISSING:
-            raise CosimError(f"cosim.master.Master lacks {', '.join(_MISSING)}: cosim/reuse.py "
-                             "needs the master's compiled exchange (see its docstring)")
         self.system = system
         self.slaves: Dict[str, Slave] = {}
         #: runs done on the current instances (0: the next run instantiates them)
@@ -106,47 +98,18 @@ class WarmSystem:
         the instances are freed after a failure.
         """
         master = Master(self.system, settings, experiment, progress=False)
-        exp = master.experiment
-        record = np.full((master.n_steps + 1, len(master.columns)), np.nan)
-        result = RunResult(columns=list(master.columns), data=record[:0], experiment=exp,
-                           parameters=master.parameters, sources=dict(self.system.sources))
-        t_init = _time.perf_counter()
+        t_prepare = _time.perf_counter()
         ok = False
-        first = {}
         try:
             if self.slaves and self.runs_on_instances > 0:
                 self._reset()
             else:
                 self._fresh(master)
-            slaves = self.slaves
-            first = {inst: len(s.messages) for inst, s in slaves.items()}
-            for s in slaves.values():
-                s.time = exp.start_time
-                s.call("setupExperiment", startTime=exp.start_time, stopTime=exp.stop_time)
-            for inst, values in master.parameters.items():
-                if values:
-                    slaves[inst].set_values(values)
-            for s in slaves.values():
-                s.call("enterInitializationMode")
-                s.phase = "initialization"
-            ops, steps = master._compile(slaves, record, "gauss-seidel")
-            master._exchange(ops, record, 0, slaves)
-            for inst in master._init_order():
-                slaves[inst].call("exitInitializationMode")
-                slaves[inst].phase = "initialized"
-            for s in slaves.values():
-                s.during = ""
-            ops, steps = master._compile(slaves, record, exp.algorithm)
-            result.init_time_s = _time.perf_counter() - t_init
-            result.wall_time_s = master._loop(ops, steps, record, slaves, result)
-            if result.failure is None:
-                for s in slaves.values():
-                    s.call("terminate")
-                    s.phase = "terminated"
-                ok = True
+            prepare_s = _time.perf_counter() - t_prepare
+            result = master.run(slaves=self.slaves, keep=True)
+            result.init_time_s += prepare_s        # reset or instantiation included
+            ok = result.failure is None
         finally:
-            result.messages = {inst: list(s.messages[first.get(inst, 0):])
-                               for inst, s in self.slaves.items()}
             if ok:
                 self.runs_on_instances += 1
             else:

@@ -1,17 +1,6 @@
-"""Run a scenario or the paper's protocol: ``python cosim/run.py --help`` (cosim/cli.py).
+"""Run a scenario or the paper's protocol: the command line of :mod:`cosim.cli`.
 
-    python cosim/run.py SCENARIO [--out DIR] [--controller FMU] [--algorithm jacobi|gauss-seidel]
-                        [--stop-time S] [--step H] [--set INSTANCE.VARIABLE=VALUE ...]
-    python cosim/run.py paper [--out DIR] [--jobs 2]
-    python cosim/run.py --list
-
-SCENARIO is a name in cosim/scenarios/ (default, jacobi, pd, load10, long) or a .toml path.
-Writes DIR/results.csv, DIR/metrics.json and DIR/plots.png (default DIR: out/SCENARIO).
-
-Exit status: 0 done; 2 refused before the first step (unknown scenario, malformed TOML,
-unknown variable, value out of range, missing FMU, step <= 0, stop before start, a parameter
-an FMU refused when initialization ended); 1 an FMU failed during the run (the rows computed
-until then are written). Every error is one line on stderr, without a traceback.
+    python cosim/run.py --help
 """
 from __future__ import annotations
 
