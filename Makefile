@@ -32,11 +32,14 @@ fmus/UdpBridge.fmu: $(STAMP) tools/build_fmus.py $(wildcard hil/bridge_fmu/*.py)
 fmus/VoltageReplay.fmu: $(STAMP) tools/build_fmus.py $(wildcard hil/replay_fmu/*.py)
 	$(PYTHON) tools/build_fmus.py VoltageReplay
 
+cosim/libexoexchange.so: $(STAMP) cosim/exchange.c cosim/exchange.py
+	$(PYTHON) -m cosim.exchange build
+
 fmus/ExoSystem.ssp: fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/FuzzyPDController.fmu cosim/ssp.py
 	$(PYTHON) -m cosim.ssp build
 
 FMUS := fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/FuzzyPDController.fmu fmus/UdpBridge.fmu \
-        fmus/VoltageReplay.fmu fmus/ExoSystem.ssp
+        fmus/VoltageReplay.fmu fmus/ExoSystem.ssp cosim/libexoexchange.so
 
 fmus: $(FMUS)
 
@@ -53,4 +56,5 @@ sweep: fmus
 	$(PYTHON) cosim/sweep.py robustness --out out/sweeps/robustness
 
 clean:
-	rm -rf fmus/*.fmu fmus/*.ssp plant_fmu/libexoplant_core.so out .pytest_cache
+	rm -rf fmus/*.fmu fmus/*.ssp plant_fmu/libexoplant_core.so cosim/libexoexchange.so out \
+	       .pytest_cache

@@ -7,9 +7,11 @@
    median over ``--repeats`` runs; target >= 10 (3 s in <= 0.3 s).
 2. The monolithic loop over the same model code (``cosim/monolithic.py``), run alternately
    with (1) so that both see the same machine; the ratio co-simulation / monolithic of the
-   medians; target <= 1.5.
+   medians; target <= 1.5. The co-simulation runs the compiled stepping loop
+   (``cosim/exchange.c``); the same ratio with the master's Python loop is reported beside it.
 3. Where the co-simulation's time goes: the median cost of each FMI call of the exchange
-   (instrumented run), the master's own loop with every FMI call replaced by a C no-op, and
+   (instrumented run, a Python loop with a timer around each call), the master's own loop
+   (the compiled one) with every FMI call replaced by a C no-op, and
    pythonfmu's per-call cost: ``fmi2GetReal`` of one variable through
    the FMU against the same slave method called in Python, and a ctypes call of a C no-op.
 4. The whole process for 30 simulated seconds, start-up included
@@ -31,7 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim import monolithic, scenarios, ssp  # noqa: E402
+from cosim import exchange, monolithic, scenarios, ssp  # noqa: E402
 from cosim.fmu import Slave  # noqa: E402
 from cosim.master import Master  # noqa: E402
 
@@ -42,16 +44,26 @@ def default_master(system_path):
 
 
 def side_by_side(system_path, repeats):
+    """Alternately: the co-simulation with the compiled loop, with the Python loop, and the
+    monolithic loop; wall times of the stepping loops."""
     master, sc = default_master(system_path)
     system = master.system
-    co, mono = [], []
+    co, co_python, mono = [], [], []
+    compiled = exchange.available()
     for _ in range(repeats):
         r = Master(system, sc.parameters, sc.experiment, progress=False).run()
         assert r.failure is None, r.failure
         co.append(r.wall_time_s)
+        os.environ[exchange.ENV] = "python"
+        try:
+            r = Master(system, sc.parameters, sc.experiment, progress=False).run()
+        finally:
+            del os.environ[exchange.ENV]
+        assert r.failure is None and r.exchange == "python", r.failure
+        co_python.append(r.wall_time_s)
         m = monolithic.simulate(system, sc.parameters, sc.experiment)
         mono.append(m.wall_time_s)
-    return co, mono, sc.experiment
+    return co, co_python, mono, sc.experiment, compiled
 
 
 def call_breakdown(system_path):
@@ -204,15 +216,19 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     repeats = max(5, args.repeats)
-    co, mono, exp = side_by_side(system_path, repeats)
+    co, co_python, mono, exp, compiled = side_by_side(system_path, repeats)
     sim = exp.stop_time - exp.start_time
     co_med, mono_med = statistics.median(co), statistics.median(mono)
-    res = dict(repeats=repeats, simulated_s=sim,
-               cosim_loop_s=co, monolithic_loop_s=mono,
-               cosim_loop_median_s=co_med, monolithic_loop_median_s=mono_med,
+    py_med = statistics.median(co_python)
+    res = dict(repeats=repeats, simulated_s=sim, exchange_loop="compiled" if compiled
+               else "python (cosim/libexoexchange.so not built)",
+               cosim_loop_s=co, cosim_python_loop_s=co_python, monolithic_loop_s=mono,
+               cosim_loop_median_s=co_med, cosim_python_loop_median_s=py_med,
+               monolithic_loop_median_s=mono_med,
                real_time_factor_median=sim / co_med,
                monolithic_real_time_factor_median=sim / mono_med,
                ratio_cosim_over_monolithic=co_med / mono_med,
+               ratio_cosim_python_loop_over_monolithic=py_med / mono_med,
                fmi_overhead_per_step_us=(co_med - mono_med) / exp.steps() * 1e6)
     res["call_median_us"] = call_breakdown(system_path)
     res["master_loop_overhead_per_step_us"] = master_overhead(system_path)
@@ -231,7 +247,10 @@ def main(argv=None) -> int:
     ratio = co_med / mono_med
     print(f"  co-sim/monolithic  {ratio:.2f}    (target <= 1.5: "
           f"{'met' if ratio <= 1.5 else 'NOT met'}); FMI overhead "
-          f"{res['fmi_overhead_per_step_us']:.1f} us per step")
+          f"{res['fmi_overhead_per_step_us']:.1f} us per step; stepping loop: "
+          f"{res['exchange_loop']}")
+    print(f"  the same with the master's Python loop (EXO_COSIM_EXCHANGE=python): "
+          f"{py_med:.3f} s, {py_med / mono_med:.2f} x the monolithic loop")
     print(f"  the master's own loop (FMI calls replaced by a C no-op): "
           f"{res['master_loop_overhead_per_step_us']:.2f} us per step; "
           f"{res['fmi_calls_per_step']} FMI calls per step")

@@ -61,14 +61,18 @@ class FuzzyPDController(Fmi2Slave):
                 variability, minimum=info["min"])
         self._in_vr = [self._add_real(n, 0.0, u, d, Fmi2Causality.input,
                                       Fmi2Variability.continuous) for n, u, d in model.INPUTS]
+        self._in_vr0 = self._in_vr[0]     # the inputs are contiguous: slices in the hot path
         self._out_vr0 = len(self._v)
+        self._all_outputs = list(range(self._out_vr0, self._out_vr0 + len(model.OUTPUTS)))
         for n, u, d, deps in model.OUTPUTS:
             self._add_real(n, 0.0, u, d, Fmi2Causality.output, Fmi2Variability.continuous,
                            depends=deps)
         # Integer outputs: committed steps with a fuzzy input outside its universe (clipped)
+        self._count_index = {}    # value reference -> joint of the Integer outputs
         for k, joint in enumerate(JOINTS):
             name = f"{joint}.saturation_count"
             self._v.append(None)
+            self._count_index[len(self._v) - 1] = k
             self.register_variable(Integer(
                 name, causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
                 description=(f"{joint}: committed steps at which T_e or dT_e/dt lay outside its "
@@ -152,8 +156,8 @@ class FuzzyPDController(Fmi2Slave):
         if self._bad_input is not None:
             return self._fail(f"at t = {current_time:.6g} s: {self._bad_input}; the step was "
                               "rejected")
-        v = self._v
-        THM = (v[self._in_vr[0]], v[self._in_vr[1]])
+        i0 = self._in_vr0
+        THM = (self._v[i0], self._v[i0 + 1])
         self._state = self._law.commit(self._state, self._ev, THM, step_size)
         self._stale = True
         return True
@@ -162,12 +166,27 @@ class FuzzyPDController(Fmi2Slave):
         if self._stale:
             self._update_outputs()
         v = self._v
+        if vrs == self._all_outputs:       # what a master reads every step: one slice
+            o = self._out_vr0
+            return v[o:o + len(self._all_outputs)]
         return [v[r] for r in vrs]
+
+    def get_integer(self, vrs):
+        counts, index = self._state.saturation_count, self._count_index
+        try:                       # the counters, read every step: no per-variable getter
+            return [counts[index[r]] for r in vrs]
+        except KeyError:
+            return super().get_integer(vrs)
 
     def set_real(self, vrs, values):
         v = self._v
+        self._stale = True
+        if not self._initialized or self._par_set.isdisjoint(vrs):   # inputs: the hot path
+            for r, value in zip(vrs, values):
+                v[r] = float(value)
+            return
         for r, value in zip(vrs, values):
-            if self._initialized and r in self._par_set:
+            if r in self._par_set:
                 if r not in self._tunable_vr:
                     name = self.vars[r].name
                     self._failed = f"fixed parameter {name} was set after initialization"
@@ -177,7 +196,6 @@ class FuzzyPDController(Fmi2Slave):
                     continue
                 self._params_changed = True
             v[r] = float(value)
-        self._stale = True
 
     # ---------------------------------------------------------------- FMU state
     def _get_fmu_state(self):
@@ -210,7 +228,8 @@ class FuzzyPDController(Fmi2Slave):
 
     def _update_outputs(self):
         v = self._v
-        s_THM, e_THM, s_TL, e_TL = (v[r] for r in self._in_vr)
+        i0 = self._in_vr0
+        s_THM, e_THM, s_TL, e_TL = v[i0:i0 + 4]
         law = self._law
         self._bad_input = None
         if law is None or self._params_changed:     # initialization mode, or pending change

@@ -51,6 +51,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
+from . import exchange as _exchange
 from .errors import ConfigurationError, FMUCallError, FMUFailure, SystemStructureError
 from .fmu import Slave
 from .ssp import SystemSpec
@@ -240,6 +241,8 @@ class RunResult:
     realtime: Optional[float] = None
     lateness: Optional[np.ndarray] = None
     overruns: int = 0
+    #: which stepping loop ran: "compiled" (cosim/exchange.c) or "python" (the fallback)
+    exchange: str = ""
 
     @property
     def time(self) -> np.ndarray:
@@ -578,9 +581,16 @@ class Master:
         rowbytes = ncols * 8
         base = record.ctypes.data
         flat = (ctypes.c_double * record.size).from_address(base)
-        rows = self._rows_function(ops, steps)
         check = self._check
         others = self._others
+        if _exchange.available():       # the same calls in C (cosim/exchange.c)
+            crows = _exchange.Rows(ops, others, steps, record, exp.time_base, t0, h)
+            rows = None
+            result.exchange = "compiled"
+        else:
+            crows = None
+            rows = self._rows_function(ops, steps)
+            result.exchange = "python"
 
         def fail(kind, i, status, t, k):
             if kind == 0:
@@ -615,7 +625,13 @@ class Master:
                 k1 = min(k0 + chunk, n + 1)
                 if pacer is not None:
                     pacer.wait(k0)
-                complete = rows(k0, k1, tk0, hk, n, base, rowbytes, ncols, flat, fail)
+                if crows is not None:
+                    complete = crows(k0, k1, n)
+                    if complete < 0:
+                        f = crows.failure
+                        fail(f.kind, f.index, f.status, f.t, f.k)      # raises FMUFailure
+                else:
+                    complete = rows(k0, k1, tk0, hk, n, base, rowbytes, ncols, flat, fail)
                 if pacer is not None:
                     pacer.done(k0, t0 + k0 * h)
                 if bar is not None:

@@ -5,7 +5,8 @@
   the rows completed before it). Numbers in ``%.17g``, which reads back bit for bit.
 * ``metrics.json``: Eq. 16 over all rows, ``RMS = sqrt(mean((q_H - q_M)^2))`` per joint
   [rad] and the same of ``T_HM`` [N.m]; ``steps``, ``wall_time_s`` (the stepping loop),
-  ``real_time_factor`` (simulated time / wall_time_s) and the settings of the run.
+  ``real_time_factor`` (simulated time / wall_time_s), ``exchange_loop`` (``compiled``:
+  cosim/exchange.c, or ``python``: the fallback) and the settings of the run.
 * ``plots.png``: tracking (q_H and q_M), position error q_H - q_M and interaction torque
   T_HM over time, shoulder and elbow, as in the paper's Figs. 7-12 (matplotlib, Agg; a line
   of more than 4000 samples is drawn as its min/max envelope).
@@ -56,6 +57,7 @@ def metrics(result: RunResult) -> Dict[str, object]:
         rows=int(len(result.data)),
         wall_time_s=result.wall_time_s,
         real_time_factor=result.real_time_factor,
+        exchange_loop=result.exchange,
         init_time_s=result.init_time_s,
         algorithm=exp.algorithm,
         start_time=exp.start_time,

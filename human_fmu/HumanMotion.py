@@ -12,6 +12,8 @@ from pythonfmu.default_experiment import DefaultExperiment
 
 import humanmotion_model as model
 
+_sinusoid = model.sinusoid
+
 OUTPUTS = (
     ("shoulder.qH", "rad", "wearer's shoulder angle, from the downward vertical"),
     ("elbow.qH", "rad", "wearer's elbow angle, relative to the upper arm"),
@@ -54,6 +56,7 @@ class HumanMotion(Fmi2Slave):
             description="CSV file (columns time, shoulder.qH, elbow.qH) to replay instead of "
                         "the sinusoid; empty for the sinusoid"))
         self._vr0 = len(self.vars)
+        self._all_outputs = list(range(self._vr0, self._vr0 + len(OUTPUTS)))
         for k, (name, unit, text) in enumerate(OUTPUTS):
             self.register_variable(Real(
                 name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
@@ -94,11 +97,16 @@ class HumanMotion(Fmi2Slave):
         if not step_size > 0.0:
             self.log(f"communicationStepSize = {step_size!r} s must be > 0", Fmi2Status.error)
             return False
-        self._time = current_time + step_size
-        self._evaluate()
+        self._time = t = current_time + step_size
+        if self._source is None:            # the sinusoid: _evaluate inlined (every step)
+            self._out[:] = _sinusoid(self.amplitude, self.frequency, t)
+        else:
+            self._out[:] = self._source.sample(t)
         return True
 
     def get_real(self, vrs):
+        if vrs == self._all_outputs:        # what a master reads every step
+            return self._out[:]
         out, vr0 = self._out, self._vr0
         return [out[r - vr0] if r >= vr0 else float(self.vars[r].getter()) for r in vrs]
 

@@ -19,6 +19,8 @@ from pythonfmu.default_experiment import DefaultExperiment
 
 import exoplant_model as model
 
+_isfinite = math.isfinite
+
 JOINTS = ("shoulder", "elbow")
 
 #: (name, unit, description) of the inputs, in value-reference order after the parameters.
@@ -78,7 +80,9 @@ class ExoPlant(Fmi2Slave):
                 minimum=info["min"])
         self._in_vr = [self._add(n, 0.0, u, d, Fmi2Causality.input, Fmi2Variability.continuous)
                        for n, u, d in INPUTS]
+        self._in_vr0 = self._in_vr[0]     # the inputs are contiguous: slices in the hot path
         self._out_vr0 = len(self._v)
+        self._all_outputs = list(range(self._out_vr0, self._out_vr0 + len(OUTPUTS)))
         for n, u, d, deps in OUTPUTS:
             self._add(n, 0.0, u, d, Fmi2Causality.output, Fmi2Variability.continuous,
                       depends=deps)
@@ -140,12 +144,13 @@ class ExoPlant(Fmi2Slave):
                               "reset or re-instantiate it")
         if not step_size > 0.0:
             return self._fail(f"communicationStepSize = {step_size!r} s must be > 0")
-        v = self._v
-        inputs = [v[r] for r in self._in_vr]
-        for (name, unit, _), value in zip(INPUTS, inputs):
-            if not math.isfinite(value):
-                return self._fail(f"input {name} = {value!r} {unit} is not finite at "
-                                  f"t = {current_time:.6g} s; the step was rejected")
+        i0 = self._in_vr0
+        inputs = self._v[i0:i0 + 6]
+        if not _isfinite(sum(inputs)):       # one test in the common case; which one if not
+            for (name, unit, _), value in zip(INPUTS, inputs):
+                if not _isfinite(value):
+                    return self._fail(f"input {name} = {value!r} {unit} is not finite at "
+                                      f"t = {current_time:.6g} s; the step was rejected")
         if self._params_changed:
             try:
                 self._params = self._read_parameters()
@@ -165,12 +170,20 @@ class ExoPlant(Fmi2Slave):
         if self._stale:
             self._update_outputs()
         v = self._v
+        if vrs == self._all_outputs:       # what a master reads every step: one slice
+            o = self._out_vr0
+            return v[o:o + len(self._all_outputs)]
         return [v[r] for r in vrs]
 
     def set_real(self, vrs, values):
         v = self._v
+        self._stale = True
+        if not self._initialized or self._par_set.isdisjoint(vrs):   # inputs: the hot path
+            for r, value in zip(vrs, values):
+                v[r] = float(value)
+            return
         for r, value in zip(vrs, values):
-            if self._initialized and r in self._par_set:
+            if r in self._par_set:
                 if r in self._fixed_vr:
                     name = self.vars[r].name
                     self._failed = f"fixed parameter {name} was set after initialization"
@@ -180,7 +193,6 @@ class ExoPlant(Fmi2Slave):
                     continue
                 self._params_changed = True
             v[r] = float(value)
-        self._stale = True
 
     # ---------------------------------------------------------------- FMU state
     def _get_fmu_state(self):
@@ -207,18 +219,21 @@ class ExoPlant(Fmi2Slave):
 
     def _update_outputs(self):
         v = self._v
+        j = self._in_vr0 + 2            # shoulder.qH, elbow.qH
+        qH = (v[j], v[j + 1])
         if self._initialized:
             q1, q2, dq1, dq2, i1, i2 = self._x
         else:   # initialization mode: the state the arm will start from (at the wearer's pose)
-            q1, q2, dq1, dq2, i1, i2 = v[self._in_vr[2]], v[self._in_vr[3]], 0.0, 0.0, 0.0, 0.0
+            q1, q2, dq1, dq2, i1, i2 = qH[0], qH[1], 0.0, 0.0, 0.0, 0.0
         p = self._params or self._read_parameters_unchecked()
-        qH = (v[self._in_vr[2]], v[self._in_vr[3]])
-        if math.isfinite(qH[0]) and math.isfinite(qH[1]) and math.isfinite(q1 + q2):
+        if _isfinite(qH[0] + qH[1] + q1 + q2) or (_isfinite(qH[0]) and _isfinite(qH[1]) and
+                                                  _isfinite(q1) and _isfinite(q2)):
             (Fx, Fy, Tz), (T1, T2) = model.interaction(p, (q1, q2), qH)
         else:   # a non-finite wearer pose has no interaction force: say so, do not crash
             Fx = Fy = Tz = T1 = T2 = math.nan
-        v[self._out_vr0:self._out_vr0 + 13] = [q1, q2, dq1, dq2, i1, i2, p.Kt * i1, p.Kt * i2,
-                                                T1, T2, Fx, Fy, Tz]
+        o = self._out_vr0
+        Kt = p.Kt
+        v[o:o + 13] = q1, q2, dq1, dq2, i1, i2, Kt * i1, Kt * i2, T1, T2, Fx, Fy, Tz
         self._stale = False
 
     def _read_parameters_unchecked(self):

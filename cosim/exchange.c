@@ -1,0 +1,104 @@
+/* The master's stepping loop in C: the exchange and the doSteps of rows k0 .. k1-1.
+ *
+ * The same calls, in the same order and with the same time arithmetic, as the generated
+ * Python function of cosim/master.py (Master._rows_function), which stays the fallback where
+ * this library is not built. Plain C, no Python ABI: it only calls the FMI 2.0 functions
+ * whose addresses the master took from FMPy's loaded library, and writes the record.
+ *
+ * Loaded with ctypes.PyDLL, so the GIL stays held across a chunk: a pythonfmu FMU then takes
+ * it recursively (PyGILState_Ensure on the owning thread) instead of waiting for it.
+ *
+ * Built by `python -m cosim.exchange build` (make fmus) with -ffp-contract=off, as the
+ * plant's core: t = t0 + k*h must round exactly as Python's float arithmetic does.
+ */
+#include <stddef.h>
+#include <stdint.h>
+
+typedef int (*fmi2_values_fn)(void *, const unsigned int *, size_t, void *);
+typedef int (*fmi2_do_step_fn)(void *, double, double, int);
+
+/* fmi2GetReal / fmi2SetReal on a run of the record's columns. */
+typedef struct {
+    fmi2_values_fn fn;
+    void *component;
+    const unsigned int *vr;
+    size_t n;
+    size_t offset;              /* first column of the run, in doubles from the row start */
+} exo_real_op;
+
+/* fmi2GetInteger / fmi2GetBoolean (both fill int arrays), copied to columns as doubles. */
+typedef struct {
+    fmi2_values_fn fn;
+    void *component;
+    const unsigned int *vr;
+    size_t n;
+    int *buffer;
+    const size_t *columns;
+} exo_int_op;
+
+typedef struct {
+    fmi2_do_step_fn fn;
+    void *component;
+} exo_step;
+
+/* Where a call failed: kind 0 = real op, 2 = integer op, 1 = doStep (cosim/master.py). */
+typedef struct {
+    int kind;
+    int index;
+    int status;
+    int pad;
+    double t;
+    int64_t k;
+} exo_failure;
+
+/* Returns k1 when every row is complete, n + 1 after the last row, or -1 after a call
+ * returned a status other than fmi2OK (0) and fmi2Warning (1); *failure says which. */
+int64_t exo_rows(const exo_real_op *ops, int n_ops, const exo_int_op *others, int n_others,
+                 const exo_step *steps, int n_steps, int64_t k0, int64_t k1, int64_t n,
+                 double *record, size_t ncols, int ns_time_base, double t0, double h,
+                 int64_t t0_ns, int64_t h_ns, exo_failure *failure)
+{
+    for (int64_t k = k0; k < k1; ++k) {
+        double t, hd;
+        if (ns_time_base) {         /* whole nanoseconds, steps t_{k+1} - t_k (libcosim's) */
+            t = (double)(t0_ns + k * h_ns) / 1e9;
+            hd = (double)(t0_ns + (k + 1) * h_ns) / 1e9 - t;
+        } else {
+            t = t0 + (double)k * h;
+            hd = h;
+        }
+        double *row = record + (size_t)k * ncols;
+        row[0] = t;
+        for (int i = 0; i < n_ops; ++i) {
+            const exo_real_op *op = &ops[i];
+            int st = op->fn(op->component, op->vr, op->n, row + op->offset);
+            if (st > 1) {
+                failure->kind = 0; failure->index = i; failure->status = st;
+                failure->t = t; failure->k = k;
+                return -1;
+            }
+        }
+        for (int i = 0; i < n_others; ++i) {
+            const exo_int_op *op = &others[i];
+            int st = op->fn(op->component, op->vr, op->n, op->buffer);
+            if (st > 1) {
+                failure->kind = 2; failure->index = i; failure->status = st;
+                failure->t = t; failure->k = k;
+                return -1;
+            }
+            for (size_t j = 0; j < op->n; ++j)
+                row[op->columns[j]] = (double)op->buffer[j];
+        }
+        if (k == n)
+            return k + 1;
+        for (int j = 0; j < n_steps; ++j) {
+            int st = steps[j].fn(steps[j].component, t, hd, 1);
+            if (st > 1) {
+                failure->kind = 1; failure->index = j; failure->status = st;
+                failure->t = t; failure->k = k;
+                return -1;
+            }
+        }
+    }
+    return k1;
+}
