@@ -776,4 +776,5 @@ def _main(args, command) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from cosim import procexit
+    procexit.exit(main() or 0)  # os._exit after the clean-up: see cosim/procexit.py

@@ -22,6 +22,8 @@ from fmpy import simulate_fmu
 for k in range(2):
     r = simulate_fmu(sys.argv[1], stop_time=0.01, step_size=1e-3, fmi_type="CoSimulation")
     print(f"run {k + 1}: {len(r)} rows")
+# pythonfmu 0.7 may abort the interpreter's exit after all is done (cosim/procexit.py)
+import os; sys.stdout.flush(); os._exit(0)
 """
 
 #: FMU file -> the fix, for FMUs known to fail (strict: the test fails once they are fixed)
@@ -70,6 +72,8 @@ for k in range(5):
     validate_fmu(sys.argv[1])
     gc.collect()
 print("interpreter intact")
+# pythonfmu 0.7 may abort the interpreter's exit after all is done (cosim/procexit.py)
+import os; sys.stdout.flush(); os._exit(0)
 """
 
 

@@ -256,6 +256,8 @@ s = fmu.slave("start_values")
 reals = [v for v in fmu.md.modelVariables if v.type == "Real" and v.start is not None]
 values = s.getReal([v.valueReference for v in reals])
 print(json.dumps({v.name: x for v, x in zip(reals, values)}))
+# pythonfmu 0.7 may abort the interpreter's exit after all is done (cosim/procexit.py)
+import os; sys.stdout.flush(); os._exit(0)
 """
 
 
