@@ -2,7 +2,7 @@
 
     python cosim/run.py SCENARIO [--out DIR] [--controller FMU] [--algorithm jacobi|gauss-seidel]
                         [--stop-time S] [--step H] [--set INSTANCE.VARIABLE=VALUE ...]
-                        [--realtime [FACTOR]] [--time-base float|ns]
+                        [--realtime [FACTOR]] [--time-base float|ns] [--time-limit S]
     python cosim/run.py paper [--out DIR] [--jobs 2]
     python cosim/run.py --list
 
@@ -12,7 +12,9 @@ Writes DIR/results.csv, DIR/metrics.json and DIR/plots.png (default DIR: out/SCE
 Exit status: 0 done; 2 refused before the first step (unknown scenario, malformed TOML,
 unknown variable, value out of range, missing FMU, step <= 0, stop before start, a parameter
 an FMU refused when initialization ended); 1 an FMU failed during the run (the rows computed
-until then are written). Every error is one line on stderr, without a traceback.
+until then are written), or the run took longer than --time-limit S of wall-clock time
+(stopped between two chunks of 500 steps, the rows kept). Every error is one line on stderr,
+without a traceback.
 """
 from __future__ import annotations
 
@@ -54,6 +56,8 @@ def _parser() -> argparse.ArgumentParser:
                    metavar="FACTOR", help="pace the steps to wall-clock time (FACTOR 1: one "
                    "communication step per step of wall time; 2: twice as fast); metrics.json "
                    "then holds lateness_ms and overruns")
+    p.add_argument("--time-limit", type=float, metavar="S",
+                   help="stop the run after S seconds of wall-clock time (rows kept, exit 1)")
     p.add_argument("--no-plots", action="store_true", help="skip plots.png")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: on long runs in a terminal, off when CI=true)")
@@ -127,7 +131,8 @@ def main(argv=None) -> int:
             settings=_settings(args.set), time_base=args.time_base)
         overruns = _OverrunWarnings()
         master = scenarios.prepare(scenario, progress=False if args.realtime else args.progress,
-                                   realtime=args.realtime, on_overrun=overruns)
+                                   realtime=args.realtime, on_overrun=overruns,
+                                   time_limit=args.time_limit)
         stale = _stale(scenario.system)
         result = master.run()
         from cosim.output import write_all

@@ -9,7 +9,7 @@ until then are written).
 from __future__ import annotations
 
 __all__ = ["CosimError", "ScenarioError", "ConfigurationError", "FMUFileError",
-           "SystemStructureError", "FMUCallError", "FMUFailure"]
+           "SystemStructureError", "FMUCallError", "FMUFailure", "TimeLimitExceeded"]
 
 
 class CosimError(Exception):
@@ -63,3 +63,20 @@ class FMUFailure(FMUCallError):
     """An FMU failed after the first ``doStep``: the run stopped, partial results exist."""
 
     exit_status = 1
+
+
+class TimeLimitExceeded(CosimError, TimeoutError):
+    """The run took longer than its wall-clock limit (``--time-limit``, a sweep's
+    ``--run-timeout``) and was stopped between two chunks of steps; partial results exist.
+
+    Has the attributes of :class:`FMUCallError` that a report reads (no instance failed)."""
+
+    exit_status = 1
+    STATUS = FMUCallError.STATUS
+
+    def __init__(self, limit: float, time: float, steps: int, n_steps: int):
+        self.instance = self.function = self.status = None
+        self.time, self.limit, self.steps, self.logged = time, limit, steps, ""
+        super().__init__(f"the run exceeded its wall-clock limit of {limit:g} s at t = "
+                         f"{time:.6g} s ({steps} of {n_steps} steps done) and was stopped; "
+                         "give a larger limit, or look for the FMU that is slow")

@@ -16,13 +16,24 @@ one blob every call needs (the SSP archive): a Dask cluster gets it once per wor
 * Dask: the scheduler reschedules the tasks of a dead worker by itself (up to its
   ``distributed.scheduler.allowed-failures``, then ``KilledWorker``, recorded as failed).
 
+**A run that hangs** (an FMU call that never returns): with ``run_timeout`` the local pool
+arms a watchdog in the worker for each run (``faulthandler.dump_traceback_later(...,
+exit=True)``, a C thread that needs no GIL) at the run's limit plus a grace; it writes the
+worker's Python stack to a file and ends the worker. The run is then recorded as failed with
+the frame it was stuck in, and not retried (the runs that shared the pool are). The master's
+own limit (``task["time_limit"]``) stops a run that is merely slow between two chunks of
+steps, before the watchdog fires. On Dask only the master's limit applies.
+
 Worker processes keep their FMU instances between runs (:mod:`cosim.reuse`): one worker
 thread per process (``dask worker --nthreads 1``), since the instances of one process are
 used by one run at a time.
 """
 from __future__ import annotations
 
+import os
 import re
+import shutil
+import tempfile
 import time as _time
 import uuid
 from collections import deque
@@ -59,6 +70,30 @@ def _ping(delay: float = 0.0) -> int:
     from . import reuse  # noqa: F401  (the import is the warm-up)
     _time.sleep(delay)
     return os.getpid()
+
+
+def _guarded(fn, item, shared, limit: float, dump: str):
+    """In a worker: ``fn(item, shared)`` under a watchdog that, after ``limit`` seconds,
+    writes every thread's Python stack to ``dump`` and ends the process (status 1)."""
+    import faulthandler
+    with open(dump, "w") as fh:
+        faulthandler.dump_traceback_later(limit, exit=True, file=fh)
+        try:
+            return fn(item, shared)
+        finally:
+            faulthandler.cancel_dump_traceback_later()
+            fh.close()
+            os.remove(dump)
+
+
+def hang_frame(dump_text: str) -> str:
+    """The innermost frame of a faulthandler dump: ``file.py:LINE in function``."""
+    for line in dump_text.splitlines():
+        line = line.strip()
+        m = re.match(r'File "(.+)", line (\d+) in (\S+)', line)
+        if m:
+            return f"{os.path.basename(m.group(1))}:{m.group(2)} in {m.group(3)}"
+    return "an unknown place (no Python frame in the dump)"
 
 
 class Executor:
@@ -126,13 +161,46 @@ class LocalExecutor(Executor):
     #: (writing runs.csv) between two runs
     prefetch = 1
 
-    def __init__(self, n_workers: int = 2):
+    def __init__(self, n_workers: int = 2, run_timeout: Optional[float] = None):
         super().__init__()
         if n_workers < 1:
             raise ExecutorError(f"--workers {n_workers}: give 1 or more worker processes "
                                 "(0 runs everything in this process)")
         self.n_workers = int(n_workers)
         self._pool: Optional[ProcessPoolExecutor] = None
+        #: wall-clock seconds a run may take; its worker is stopped after a grace beyond it
+        self.run_timeout = run_timeout
+        self._dumps: Optional[str] = None       # folder of the watchdogs' stack dumps
+        self._token = ""
+
+    def watchdog_after(self) -> Optional[float]:
+        """Seconds after which a run's worker is stopped: the limit and a grace, so that the
+        master's own check (between chunks of steps) stops a slow run first."""
+        if self.run_timeout is None:
+            return None
+        return self.run_timeout + max(2.0, 0.25 * self.run_timeout)
+
+    def _dump(self, idx: int) -> str:
+        if self._dumps is None:
+            self._dumps = tempfile.mkdtemp(prefix="exo_sweep_watchdog_")
+        return os.path.join(self._dumps, f"{self._token}-{idx}.txt")
+
+    def _hung(self, idx: int) -> Optional[str]:
+        """The message for run ``idx`` if its watchdog fired, else None."""
+        if self.run_timeout is None:
+            return None
+        path = self._dump(idx)
+        try:
+            with open(path) as fh:
+                text = fh.read()
+            os.remove(path)
+        except OSError:
+            return None
+        if not text.strip():
+            return None
+        return (f"the run did not finish within its time limit of {self.run_timeout:g} s "
+                f"(--run-timeout): its worker was stopped after "
+                f"{self.watchdog_after():g} s while in {hang_frame(text)}")
 
     def _ensure(self) -> ProcessPoolExecutor:
         if self._pool is None:
@@ -171,7 +239,12 @@ class LocalExecutor(Executor):
                 break                     # a run lost twice runs alone
             idx = queue.popleft()
             try:
-                inflight[pool.submit(fn, items[idx], shared)] = idx
+                if self.run_timeout is None:
+                    fut = pool.submit(fn, items[idx], shared)
+                else:
+                    fut = pool.submit(_guarded, fn, items[idx], shared, self.watchdog_after(),
+                                      self._dump(idx))
+                inflight[fut] = idx
             except BrokenProcessPool:
                 queue.appendleft(idx)
                 return True
@@ -179,6 +252,7 @@ class LocalExecutor(Executor):
 
     def map(self, fn, items, shared=None, on_error=None):
         n = len(items)
+        self._token = uuid.uuid4().hex[:8]
         queue = deque(range(n))
         lost = [0] * n                    # times each item was lost with its worker
         inflight = {}                     # future -> index
@@ -212,7 +286,10 @@ class LocalExecutor(Executor):
                 for idx in reversed(dead):
                     lost[idx] += 1
                     self.lost_runs += 1
-                    if lost[idx] >= self.max_attempts:
+                    hung = self._hung(idx)
+                    if hung is not None:         # it would hang again: recorded, not retried
+                        yield idx, self._tag(_error(on_error, items[idx], hung), lost[idx] - 1)
+                    elif lost[idx] >= self.max_attempts:
                         yield idx, self._tag(_error(on_error, items[idx], (
                             f"the worker process died {lost[idx]} times while running this "
                             "run (killed or crashed); the last time it ran alone")),
@@ -237,6 +314,9 @@ class LocalExecutor(Executor):
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+        if self._dumps is not None:
+            shutil.rmtree(self._dumps, ignore_errors=True)
+            self._dumps = None
 
 
 _PROBE = '''
@@ -355,10 +435,11 @@ class DaskExecutor(Executor):
 
 
 def make_executor(workers: int = 2, scheduler: str | None = None,
-                  timeout: float = 10.0) -> Executor:
-    """``--scheduler`` if given, else a local pool of ``workers`` (0: this process)."""
+                  timeout: float = 10.0, run_timeout: float | None = None) -> Executor:
+    """``--scheduler`` if given, else a local pool of ``workers`` (0: this process);
+    ``run_timeout`` arms the local pool's watchdog (see the module docstring)."""
     if scheduler:
         return DaskExecutor(scheduler, timeout)
     if workers == 0:
         return InlineExecutor()
-    return LocalExecutor(workers)
+    return LocalExecutor(workers, run_timeout=run_timeout)

@@ -52,7 +52,9 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from . import exchange as _exchange
-from .errors import ConfigurationError, FMUCallError, FMUFailure, SystemStructureError
+from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure,
+                     SystemStructureError,
+                     TimeLimitExceeded)
 from .fmu import Slave
 from .ssp import SystemSpec
 
@@ -233,7 +235,7 @@ class RunResult:
     steps: int = 0
     wall_time_s: float = 0.0
     init_time_s: float = 0.0
-    failure: Optional[FMUFailure] = None
+    failure: Optional[CosimError] = None      # FMUFailure or TimeLimitExceeded
     messages: Dict[str, List[Tuple[int, str, str]]] = field(default_factory=dict)
     sources: Dict[str, str] = field(default_factory=dict)
     #: real-time mode: the pacing factor, and per communication point the lateness [s] of
@@ -283,12 +285,19 @@ class Master:
 
     def __init__(self, system: SystemSpec, settings: Dict[str, object] | None = None,
                  experiment: Experiment = Experiment(), progress: bool | None = None,
-                 realtime: float | None = None, on_overrun=None):
+                 realtime: float | None = None, on_overrun=None,
+                 time_limit: float | None = None):
         if realtime is not None and not (isinstance(realtime, (int, float)) and
                                          math.isfinite(realtime) and realtime > 0):
             raise ConfigurationError(f"the real-time factor must be a number > 0, got "
                                      f"{realtime!r} (1 = wall-clock pace, 2 = twice as fast)")
         self.realtime = None if realtime is None else float(realtime)
+        if time_limit is not None and not (isinstance(time_limit, (int, float)) and
+                                           math.isfinite(time_limit) and time_limit > 0):
+            raise ConfigurationError(f"the time limit must be a number of seconds > 0, got "
+                                     f"{time_limit!r}")
+        #: wall-clock seconds the stepping loop may take; checked between chunks of steps
+        self.time_limit = None if time_limit is None else float(time_limit)
         #: called as ``on_overrun(k, t, late_s, frame_s)`` when step k overruns its frame
         self.on_overrun = on_overrun
         self.system = system
@@ -615,6 +624,7 @@ class Master:
         complete = 0
         perf = _time.perf_counter
         chunk = self.CHUNK if pacer is None else 1       # real time: one point per frame
+        limit = self.time_limit
         if exp.time_base == "ns":
             tk0, hk = round(t0 * 1e9), round(h * 1e9)
         else:
@@ -636,8 +646,11 @@ class Master:
                     pacer.done(k0, t0 + k0 * h)
                 if bar is not None:
                     bar.update(min(k1, n) - bar.n)
+                if limit is not None and k1 <= n and perf() - start > limit:
+                    self._complete = complete
+                    raise TimeLimitExceeded(limit, t0 + (k1 - 1) * h, k1 - 1, n)
             result.steps = n
-        except FMUFailure as err:
+        except (FMUFailure, TimeLimitExceeded) as err:
             complete = self._complete
             result.failure = err
             result.steps = max(complete - 1, 0)

@@ -90,14 +90,16 @@ class WarmSystem:
         self.runs_on_instances = 0
 
     # ------------------------------------------------------------------ one run
-    def run(self, settings: Dict[str, object], experiment: Experiment) -> RunResult:
+    def run(self, settings: Dict[str, object], experiment: Experiment,
+            time_limit: Optional[float] = None) -> RunResult:
         """One run; ``settings`` as :class:`Master`'s (``{"instance.variable": value}``).
 
         Raises what :class:`Master` raises before the first ``doStep`` (ConfigurationError,
         FMUCallError); a failure during the stepping loop is ``result.failure``. Either way
         the instances are freed after a failure.
         """
-        master = Master(self.system, settings, experiment, progress=False)
+        master = Master(self.system, settings, experiment, progress=False,
+                        time_limit=time_limit)
         t_prepare = _time.perf_counter()
         ok = False
         try:
@@ -178,7 +180,8 @@ def metrics_of(result: RunResult) -> Dict[str, float]:
 
 def run_task(task: dict, ssp_bytes: Optional[bytes] = None) -> dict:
     """One run of a sweep in a worker: ``task`` holds ``key``, ``settings``, ``experiment``
-    (start, stop, step, algorithm) and ``system`` (path, sha256). Returns ``key``,
+    (start, stop, step, algorithm), ``system`` (path, sha256) and optionally ``time_limit``
+    (wall-clock seconds for the stepping loop: the run stops between chunks). Returns ``key``,
     ``status`` ("ok" or "failed"), ``message``, the metrics, ``steps``, ``wall_time_s`` (the
     stepping loop), ``run_time_s`` (this whole call), ``init_time_s``, ``warm`` and
     ``worker``. A refused parameter, an FMU error or a divergence is ``status = failed``
@@ -191,7 +194,7 @@ def run_task(task: dict, ssp_bytes: Optional[bytes] = None) -> dict:
                init_time_s=math.nan, warm=reused,
                worker=f"{socket.gethostname()}:{os.getpid()}")
     try:
-        result = warm.run(task["settings"], exp)
+        result = warm.run(task["settings"], exp, task.get("time_limit"))
     except CosimError as err:
         out.update(status="failed", message=" ".join(str(err).split()))
     else:

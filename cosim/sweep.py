@@ -3,7 +3,7 @@
     python cosim/sweep.py [SPEC] [--grid INSTANCE.VARIABLE=V1,V2,... ...] [--set NAME=V ...]
                           [--controllers pd,fuzzy] [--stop-time S] [--step H] [--gains FILE]
                           [--workers N | --scheduler tcp://HOST:PORT] [--retry-failed]
-                          [--no-plots] [--progress | --no-progress] --out DIR
+                          [--run-timeout S] [--no-plots] [--progress | --no-progress] --out DIR
 
 SPEC is a name in cosim/sweeps/ (robustness, smoke, ...) or a .toml path (format below);
 without SPEC and --grid, ``robustness``. Every run is one full co-simulation of the system
@@ -27,7 +27,11 @@ Writes into DIR:
 
 A rerun with the same DIR resumes: runs whose key is already in runs.csv are not redone
 (``--retry-failed`` redoes the failed ones). A run that fails (a parameter refused, an FMU
-error, a divergence) is a row with ``status = failed``; the sweep goes on.
+error, a divergence) is a row with ``status = failed``; the sweep goes on. So is a run over
+``--run-timeout`` (default 300 s of wall-clock time; 0: none): a slow one is stopped between
+chunks of steps by the master; one stuck inside an FMU call has its worker process stopped by
+a watchdog (local pool; cosim/executors.py), and its message names the frame it was stuck in;
+it is not retried.
 
 **Controllers.** ``fuzzy``: the fuzzy PD with the fixed gains of the gains file
 (``[fuzzy_pd]``: Kp*, Kd*, the universes' scale factors) for every case. ``pd``: the
@@ -104,6 +108,8 @@ DEFAULT_GAINS = ROOT / "controller_fmu" / "tuned_gains.toml"
 PROG = "sweep.py"
 #: local worker processes by default: both cores of the project's machines
 DEFAULT_WORKERS = max(1, min(2, os.cpu_count() or 1))
+#: wall-clock seconds a run may take (a run of the map takes well under one)
+DEFAULT_RUN_TIMEOUT = 300.0
 
 _TOP = {"description", "system", "controllers", "gains", "experiment", "fixed", "grid", "sample",
         "tune"}
@@ -359,10 +365,11 @@ class Run:
     gains_note: str
     experiment: Experiment
 
-    def task(self, system_ref: dict) -> dict:
+    def task(self, system_ref: dict, time_limit: float | None = None) -> dict:
         e = self.experiment
         return dict(key=self.key, settings=self.settings, system=system_ref,
-                    experiment=(e.start_time, e.stop_time, e.step, e.algorithm))
+                    experiment=(e.start_time, e.stop_time, e.step, e.algorithm),
+                    time_limit=time_limit)
 
 
 def _canon(v):
@@ -534,7 +541,8 @@ class SweepReport:
 
 def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = None,
               progress: bool | None = False, plots: bool = True, retry_failed: bool = False,
-              executor=None, command: str | None = None, timeout: float = 10.0) -> SweepReport:
+              executor=None, command: str | None = None, timeout: float = 10.0,
+              run_timeout: float | None = DEFAULT_RUN_TIMEOUT) -> SweepReport:
     """Run (or resume) a sweep into ``out``; see the module docstring."""
     from cosim import ssp as ssp_mod
     from cosim.executors import make_executor
@@ -583,7 +591,7 @@ def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = No
     new_rows: Dict[str, dict] = {}
     if todo:
         if own:
-            executor = make_executor(workers, scheduler, timeout)
+            executor = make_executor(workers, scheduler, timeout, run_timeout=run_timeout)
         desc = executor.describe()
         bar = None
         if _progress(progress):
@@ -596,7 +604,7 @@ def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = No
                 if new_file:
                     writer.writeheader()
                     fh.flush()
-                tasks = [r.task(ref) for r in todo]
+                tasks = [r.task(ref, run_timeout) for r in todo]
                 shared = blob if executor.ships_data else None
                 failed = 0
                 from cosim.reuse import run_task
@@ -662,6 +670,10 @@ def parser() -> argparse.ArgumentParser:
                    help="run on this Dask distributed scheduler instead of the local pool")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the Dask scheduler and its workers (default 10)")
+    p.add_argument("--run-timeout", type=float, default=DEFAULT_RUN_TIMEOUT, metavar="S",
+                   help="wall-clock seconds a run may take (default %(default)g; 0: no limit): "
+                        "a slow run stops between chunks of steps, a run stuck inside an FMU "
+                        "call has its worker stopped; either is recorded as failed")
     p.add_argument("--retry-failed", action="store_true",
                    help="redo the runs runs.csv records as failed")
     p.add_argument("--no-plots", action="store_true", help="skip the heatmaps")
@@ -706,6 +718,12 @@ def spec_from_args(args) -> SweepSpec:
     return replace(spec, grid=grid, fixed=fixed, experiment=exp, controllers=ctrls, gains=gains)
 
 
+def _run_timeout(value: float) -> float | None:
+    if not (math.isfinite(value) and value >= 0):
+        raise SweepError(f"--run-timeout {value!r}: give seconds >= 0 (0: no limit)")
+    return None if value == 0 else float(value)
+
+
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -719,7 +737,7 @@ def main(argv=None) -> int:
         report = run_sweep(spec, out, workers=workers, scheduler=args.scheduler,
                            progress=args.progress, plots=not args.no_plots,
                            retry_failed=args.retry_failed, command=command,
-                           timeout=args.timeout)
+                           timeout=args.timeout, run_timeout=_run_timeout(args.run_timeout))
     except CosimError as err:
         print(f"{PROG}: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2

@@ -68,3 +68,13 @@ def fmus_ssp() -> Path | None:
             controller = dest / ssp.COMPONENTS["controller"]
         _CACHE["fmus_ssp"] = ssp.build(_tmp() / "ExoSystem.ssp", controller=controller)
     return _CACHE["fmus_ssp"]
+
+
+def stuck_task(item, shared=None):
+    """A task for the executors' tests: ``{"key": k, "hang": True}`` blocks for an hour (as a
+    call into an FMU that never returns would), any other item returns at once."""
+    import os
+    import time
+    if item.get("hang"):
+        time.sleep(3600)
+    return dict(key=item["key"], status="ok", worker=str(os.getpid()))
