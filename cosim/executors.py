@@ -331,6 +331,13 @@ def probe():
 '''
 
 
+def _suspicious(dask_scheduler=None, keys=()):
+    """On the Dask scheduler: how many worker deaths each task was involved in
+    (``TaskState.suspicious``), for the ``attempts`` column."""
+    tasks = dask_scheduler.tasks
+    return {k: int(getattr(tasks.get(k), "suspicious", 0) or 0) for k in keys}
+
+
 def _probe_fn():
     """A function pickled by value (defined in ``__main__``'s name), so that it runs on a
     worker that cannot import cosim -- and says so."""
@@ -398,6 +405,14 @@ class DaskExecutor(Executor):
     def describe(self):
         return f"Dask cluster at {self.address} ({self.n_workers} worker threads)"
 
+    def _attempts(self, key) -> object:
+        """1 + the worker deaths the task went through (asked while our future still holds
+        the task on the scheduler); empty when the scheduler cannot tell."""
+        try:
+            return 1 + self.client.run_on_scheduler(_suspicious, keys=[key])[key]
+        except Exception:          # noqa: BLE001 - the column is informative only
+            return ""
+
     def map(self, fn, items, shared=None, on_error=None):
         from distributed import as_completed
         try:
@@ -414,6 +429,8 @@ class DaskExecutor(Executor):
                 idx = futures[fut]
                 try:
                     res = fut.result()
+                    if isinstance(res, dict):
+                        res.setdefault("attempts", self._attempts(fut.key))
                 except KilledWorker as err:
                     res = _error(on_error, items[idx], (
                         f"the Dask workers running this run died too often (KilledWorker: "

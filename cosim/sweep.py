@@ -17,7 +17,9 @@ Writes into DIR:
   RMS interaction torque ``T_HM`` per joint (Eq. 16 over all rows), ``steps``,
   ``wall_time_s`` (the stepping loop), ``run_time_s`` (the whole run in its worker),
   ``overhead_frac`` = (run_time_s - wall_time_s) / wall_time_s, ``warm`` (FMU instances reused
-  via fmi2Reset), ``attempts``, ``worker``, and the outer-loop gains with where they came
+  via fmi2Reset), ``attempts`` (local pool: the times the run was started; Dask: 1 + the
+  worker deaths the scheduler counts for the task, which includes a death while the task
+  was only queued on that worker), ``worker``, and the outer-loop gains with where they came
   from (``gains``);
 * ``heatmap_position.png``, ``heatmap_torque.png``: RMS over load x frequency, PD, fuzzy PD
   and their ratio, shoulder and elbow (when the sweep has ``plant.m_load`` and

@@ -64,6 +64,7 @@ def test_dask_sweep_gives_the_local_pools_numbers(tmp_path, ssp_path, cluster):
         for m in METRICS:
             assert a[key][m] == b[key][m], f"{m} of run {key}: Dask {a[key][m]}, local {b[key][m]}"
     assert sum(r["warm"] == "true" for r in a.values()) >= 6, "workers reuse their instances"
+    assert all(r["attempts"] == "1" for r in a.values())
 
 
 def test_a_dask_worker_killed_mid_sweep_is_retried_by_the_scheduler(tmp_path, ssp_path, cluster):
@@ -100,6 +101,10 @@ def test_a_dask_worker_killed_mid_sweep_is_retried_by_the_scheduler(tmp_path, ss
     assert report.ran == 12 and report.failed == 0
     rows = rows_of(out)
     assert len(rows) == 12 and all(r["status"] == "ok" for r in rows.values())
+    # the scheduler's count of worker deaths per task: the runs assigned to the killed
+    # worker (running or queued there) count two attempts, every other one
+    attempts = sorted(int(r["attempts"]) for r in rows.values())
+    assert attempts[0] == 1 and 2 in attempts and attempts[-1] <= 2, attempts
     # the cluster's nanny restarts the killed worker: both workers serve the next sweep
     cluster.scale(2)
     with Client(cluster.scheduler_address, set_as_default=False) as client:
