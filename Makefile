@@ -33,7 +33,7 @@ fmus/VoltageReplay.fmu: $(STAMP) tools/build_fmus.py $(wildcard hil/replay_fmu/*
 	$(PYTHON) tools/build_fmus.py VoltageReplay
 
 cosim/libexoexchange.so: $(STAMP) cosim/exchange.c cosim/exchange.py
-	$(PYTHON) -m cosim.exchange build
+	$(PYTHON) -m cosim.exchange build --force
 
 fmus/ExoSystem.ssp: fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/FuzzyPDController.fmu cosim/ssp.py
 	$(PYTHON) -m cosim.ssp build

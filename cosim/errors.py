@@ -77,6 +77,7 @@ class TimeLimitExceeded(CosimError, TimeoutError):
     def __init__(self, limit: float, time: float, steps: int, n_steps: int):
         self.instance = self.function = self.status = None
         self.time, self.limit, self.steps, self.logged = time, limit, steps, ""
-        super().__init__(f"the run exceeded its wall-clock limit of {limit:g} s at t = "
-                         f"{time:.6g} s ({steps} of {n_steps} steps done) and was stopped; "
-                         "give a larger limit, or look for the FMU that is slow")
+        super().__init__(f"the run exceeded its wall-clock limit of {limit:g} s and was "
+                         f"stopped after the row at t = {time:.6g} s ({steps} of {n_steps} "
+                         "steps recorded); give a larger limit, or look for the FMU that is "
+                         "slow")

@@ -5,8 +5,9 @@
  * this library is not built. Plain C, no Python ABI: it only calls the FMI 2.0 functions
  * whose addresses the master took from FMPy's loaded library, and writes the record.
  *
- * Loaded with ctypes.PyDLL, so the GIL stays held across a chunk: a pythonfmu FMU then takes
- * it recursively (PyGILState_Ensure on the owning thread) instead of waiting for it.
+ * Called through ctypes.PyDLL when every instance is a pythonfmu FMU, so the GIL stays held
+ * across a chunk and each FMU takes it recursively (PyGILState_Ensure on the owning thread);
+ * through ctypes.CDLL otherwise, so that a C FMU runs with the GIL released.
  *
  * Built by `python -m cosim.exchange build` (make fmus) with -ffp-contract=off, as the
  * plant's core: t = t0 + k*h must round exactly as Python's float arithmetic does.
@@ -52,7 +53,8 @@ typedef struct {
 } exo_failure;
 
 /* Returns k1 when every row is complete, n + 1 after the last row, or -1 after a call
- * returned a status other than fmi2OK (0) and fmi2Warning (1); *failure says which. */
+ * returned a status other than fmi2OK (0) and fmi2Warning (1) -- a negative one too, as the
+ * Python loop's `if st:` -- ; *failure says which. */
 int64_t exo_rows(const exo_real_op *ops, int n_ops, const exo_int_op *others, int n_others,
                  const exo_step *steps, int n_steps, int64_t k0, int64_t k1, int64_t n,
                  double *record, size_t ncols, int ns_time_base, double t0, double h,
@@ -72,7 +74,7 @@ int64_t exo_rows(const exo_real_op *ops, int n_ops, const exo_int_op *others, in
         for (int i = 0; i < n_ops; ++i) {
             const exo_real_op *op = &ops[i];
             int st = op->fn(op->component, op->vr, op->n, row + op->offset);
-            if (st > 1) {
+            if (st != 0 && st != 1) {
                 failure->kind = 0; failure->index = i; failure->status = st;
                 failure->t = t; failure->k = k;
                 return -1;
@@ -81,7 +83,7 @@ int64_t exo_rows(const exo_real_op *ops, int n_ops, const exo_int_op *others, in
         for (int i = 0; i < n_others; ++i) {
             const exo_int_op *op = &others[i];
             int st = op->fn(op->component, op->vr, op->n, op->buffer);
-            if (st > 1) {
+            if (st != 0 && st != 1) {
                 failure->kind = 2; failure->index = i; failure->status = st;
                 failure->t = t; failure->k = k;
                 return -1;
@@ -93,7 +95,7 @@ int64_t exo_rows(const exo_real_op *ops, int n_ops, const exo_int_op *others, in
             return k + 1;
         for (int j = 0; j < n_steps; ++j) {
             int st = steps[j].fn(steps[j].component, t, hd, 1);
-            if (st > 1) {
+            if (st != 0 && st != 1) {
                 failure->kind = 1; failure->index = j; failure->status = st;
                 failure->t = t; failure->k = k;
                 return -1;

@@ -4,12 +4,15 @@
 in one call of :func:`Rows.__call__` when the library is built (``make fmus`` runs
 ``python -m cosim.exchange build``), and in the generated Python function
 (``Master._rows_function``) otherwise. Both make the same FMI calls in the same order with
-the same time arithmetic: results are bit-identical (tests/test_exchange.py).
+the same time arithmetic: results are bit-identical (tests/test_cosim_exchange.py).
 
 Why: per communication point the Python loop spends ~5 us on its own (ten ctypes calls,
 argument conversion, the bytecode around them) and releases and retakes the GIL around each
-call into a pythonfmu FMU; the compiled loop spends well under 1 us and holds the GIL
-(``ctypes.PyDLL``), which pythonfmu then takes recursively (``benchmarks/bench_cosim.py``).
+call into a pythonfmu FMU; the compiled loop spends well under 1 us. When every instance
+is a pythonfmu FMU it holds the GIL (``ctypes.PyDLL``), which pythonfmu then takes
+recursively (``benchmarks/bench_cosim.py``); with any other FMU in the system it releases the
+GIL for the chunk (``ctypes.CDLL``), so that a C FMU never blocks the process's other threads
+(a Dask worker's heartbeat, a progress bar).
 
     python -m cosim.exchange build      # cc -O2 -ffp-contract=off -> cosim/libexoexchange.so
 """
@@ -52,18 +55,20 @@ class _Failure(ctypes.Structure):
                 ("t", c_double), ("k", c_int64)]
 
 
-_FN = []
+_FN: dict = {}
 
 
-def _function():
-    """``exo_rows`` from the built library, or None (not built, not loadable, or disabled)."""
+def _function(hold_gil: bool = True):
+    """``exo_rows`` from the built library, or None (not built, not loadable, or disabled);
+    ``hold_gil``: through ``ctypes.PyDLL`` (the GIL stays held), else ``ctypes.CDLL``."""
     if os.environ.get(ENV, "").lower() == "python":
         return None
-    if not _FN:
+    if hold_gil not in _FN:
         fn = None
         if LIBRARY.exists():
             try:
-                fn = ctypes.PyDLL(str(LIBRARY)).exo_rows     # PyDLL: the GIL stays held
+                dll = ctypes.PyDLL if hold_gil else ctypes.CDLL
+                fn = dll(str(LIBRARY)).exo_rows
             except OSError:
                 fn = None
         if fn is not None:
@@ -71,8 +76,8 @@ def _function():
                            c_int64, c_void_p, c_size_t, c_int, c_double, c_double, c_int64,
                            c_int64, POINTER(_Failure)]
             fn.restype = c_int64
-        _FN.append(fn)
-    return _FN[0]
+        _FN[hold_gil] = fn
+    return _FN[hold_gil]
 
 
 def available() -> bool:
@@ -89,11 +94,14 @@ class Rows:
 
     ``ops``: ``(fn, component, vr address, n, byte offset in row, ...)`` as
     ``Master._compile`` makes them; ``others``: ``(fn, component, vr address, n, buffer
-    address, buffer, columns, ...)``; ``steps``: ``(fn, component, ...)``.
+    address, buffer, columns, ...)``; ``steps``: ``(fn, component, ...)``. ``hold_gil``:
+    only when every FMU called is a pythonfmu FMU (see the module docstring).
     """
 
-    def __init__(self, ops, others, steps, record, time_base: str, t0: float, h: float):
-        self._fn = _function()
+    def __init__(self, ops, others, steps, record, time_base: str, t0: float, h: float,
+                 hold_gil: bool = True):
+        self._fn = _function(hold_gil)
+        self.holds_gil = hold_gil
         if self._fn is None:
             raise RuntimeError(f"{LIBRARY.name} is not built; run 'python -m cosim.exchange "
                                "build' (make fmus does)")

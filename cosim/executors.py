@@ -20,9 +20,12 @@ one blob every call needs (the SSP archive): a Dask cluster gets it once per wor
 arms a watchdog in the worker for each run (``faulthandler.dump_traceback_later(...,
 exit=True)``, a C thread that needs no GIL) at the run's limit plus a grace; it writes the
 worker's Python stack to a file and ends the worker. The run is then recorded as failed with
-the frame it was stuck in, and not retried (the runs that shared the pool are). The master's
-own limit (``task["time_limit"]``) stops a run that is merely slow between two chunks of
-steps, before the watchdog fires. On Dask only the master's limit applies.
+the frame it was stuck in, and not retried; so is a run that had been running longer than
+its limit when another one's watchdog ended the pool. The runs that merely shared the pool
+are retried (a run still queued, never started, is not counted as lost). The master's own
+limit (``task["time_limit"]``, counted from the task's start) stops a run that is merely slow
+between two chunks of steps, before the watchdog fires. On Dask and in this process
+(``--workers 0``) only the master's limit applies: a call that never returns hangs there.
 
 Worker processes keep their FMU instances between runs (:mod:`cosim.reuse`): one worker
 thread per process (``dask worker --nthreads 1``), since the instances of one process are
@@ -74,9 +77,13 @@ def _ping(delay: float = 0.0) -> int:
 
 def _guarded(fn, item, shared, limit: float, dump: str):
     """In a worker: ``fn(item, shared)`` under a watchdog that, after ``limit`` seconds,
-    writes every thread's Python stack to ``dump`` and ends the process (status 1)."""
+    writes every thread's Python stack to ``dump`` and ends the process (status 1). The file
+    starts with the wall-clock time the run started (the pool tells a run that was stuck
+    apart from one that only went down with the pool by it)."""
     import faulthandler
     with open(dump, "w") as fh:
+        fh.write(f"started {_time.time()!r}\n")
+        fh.flush()
         faulthandler.dump_traceback_later(limit, exit=True, file=fh)
         try:
             return fn(item, shared)
@@ -171,7 +178,6 @@ class LocalExecutor(Executor):
         #: wall-clock seconds a run may take; its worker is stopped after a grace beyond it
         self.run_timeout = run_timeout
         self._dumps: Optional[str] = None       # folder of the watchdogs' stack dumps
-        self._token = ""
 
     def watchdog_after(self) -> Optional[float]:
         """Seconds after which a run's worker is stopped: the limit and a grace, so that the
@@ -180,27 +186,35 @@ class LocalExecutor(Executor):
             return None
         return self.run_timeout + max(2.0, 0.25 * self.run_timeout)
 
-    def _dump(self, idx: int) -> str:
+    def _dump(self, token: str, idx: int) -> str:
         if self._dumps is None:
             self._dumps = tempfile.mkdtemp(prefix="exo_sweep_watchdog_")
-        return os.path.join(self._dumps, f"{self._token}-{idx}.txt")
+        return os.path.join(self._dumps, f"{token}-{idx}.txt")
 
-    def _hung(self, idx: int) -> Optional[str]:
-        """The message for run ``idx`` if its watchdog fired, else None."""
+    def _lost_how(self, token: str, idx: int, broke_at: float) -> Tuple[str, str]:
+        """What became of run ``idx`` when the pool broke at ``broke_at`` (wall clock):
+        ``("hung", message)`` (its watchdog fired, or it had run past its limit and went down
+        with the pool), ``("queued", "")`` (it never started), ``("lost", "")`` otherwise.
+        Without ``run_timeout`` there is no dump file and every run in flight is "lost"."""
         if self.run_timeout is None:
-            return None
-        path = self._dump(idx)
+            return "lost", ""
+        path = self._dump(token, idx)
         try:
             with open(path) as fh:
                 text = fh.read()
             os.remove(path)
         except OSError:
-            return None
-        if not text.strip():
-            return None
-        return (f"the run did not finish within its time limit of {self.run_timeout:g} s "
-                f"(--run-timeout): its worker was stopped after "
-                f"{self.watchdog_after():g} s while in {hang_frame(text)}")
+            return "queued", ""
+        m = re.match(r"started (\S+)\n", text)
+        started = float(m.group(1)) if m else broke_at
+        limit = f"the run did not finish within its time limit of {self.run_timeout:g} s " \
+                "(--run-timeout): its worker was stopped"
+        if 'File "' in text[m.end() if m else 0:]:
+            return "hung", f"{limit} after {self.watchdog_after():g} s while in {hang_frame(text)}"
+        if broke_at - started >= self.run_timeout:
+            return "hung", (f"{limit} after {broke_at - started:.3g} s, when the watchdog of "
+                            "another stuck run ended the pool")
+        return "lost", ""
 
     def _ensure(self) -> ProcessPoolExecutor:
         if self._pool is None:
@@ -230,7 +244,7 @@ class LocalExecutor(Executor):
     def describe(self):
         return f"local pool of {self.n_workers} process{'es' if self.n_workers > 1 else ''}"
 
-    def _fill(self, pool, queue, inflight, lost, fn, items, shared) -> bool:
+    def _fill(self, pool, queue, inflight, lost, fn, items, shared, token="") -> bool:
         """Submit from ``queue`` up to the window; True if the pool turned out broken."""
         window = self.n_workers + self.prefetch
         while queue and len(inflight) < window:
@@ -243,7 +257,7 @@ class LocalExecutor(Executor):
                     fut = pool.submit(fn, items[idx], shared)
                 else:
                     fut = pool.submit(_guarded, fn, items[idx], shared, self.watchdog_after(),
-                                      self._dump(idx))
+                                      self._dump(token, idx))
                 inflight[fut] = idx
             except BrokenProcessPool:
                 queue.appendleft(idx)
@@ -252,13 +266,13 @@ class LocalExecutor(Executor):
 
     def map(self, fn, items, shared=None, on_error=None):
         n = len(items)
-        self._token = uuid.uuid4().hex[:8]
+        token = uuid.uuid4().hex[:8]      # this map's dump files
         queue = deque(range(n))
         lost = [0] * n                    # times each item was lost with its worker
         inflight = {}                     # future -> index
         while queue or inflight:
             pool = self._ensure()
-            broken = self._fill(pool, queue, inflight, lost, fn, items, shared)
+            broken = self._fill(pool, queue, inflight, lost, fn, items, shared, token)
             if not broken:
                 done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
                 finished = []
@@ -270,10 +284,11 @@ class LocalExecutor(Executor):
                     finished.append((idx, self._tag(self._result(fut, items[idx], on_error),
                                                     lost[idx])))
                 if not broken:            # the workers get their next run first
-                    broken = self._fill(pool, queue, inflight, lost, fn, items, shared)
+                    broken = self._fill(pool, queue, inflight, lost, fn, items, shared, token)
                 yield from finished
             if broken:
                 # every run in flight went down with the pool, except those that finished
+                broke_at = _time.time()
                 wait(list(inflight), timeout=60)
                 dead = []
                 for fut, idx in list(inflight.items()):
@@ -284,10 +299,13 @@ class LocalExecutor(Executor):
                 inflight.clear()
                 self._restart()
                 for idx in reversed(dead):
+                    how, hung = self._lost_how(token, idx, broke_at)
+                    if how == "queued":          # never started: nothing was lost
+                        queue.appendleft(idx)
+                        continue
                     lost[idx] += 1
                     self.lost_runs += 1
-                    hung = self._hung(idx)
-                    if hung is not None:         # it would hang again: recorded, not retried
+                    if how == "hung":            # it would hang again: recorded, not retried
                         yield idx, self._tag(_error(on_error, items[idx], hung), lost[idx] - 1)
                     elif lost[idx] >= self.max_attempts:
                         yield idx, self._tag(_error(on_error, items[idx], (

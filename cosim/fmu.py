@@ -62,6 +62,8 @@ class FmuArchive:
         self.model_identifier = md.coSimulation.modelIdentifier
         self.outputs = [v for v in md.modelVariables if v.causality == "output"]
         self.inputs = [v for v in md.modelVariables if v.causality == "input"]
+        #: built by pythonfmu: its binary runs Python and takes the GIL itself on every call
+        self.is_pythonfmu = (Path(unzip_dir) / "resources" / "slavemodule.txt").exists()
         deps = {u.variable.name: u.dependencies for u in md.outputs}
         #: output name -> names of the inputs it depends on directly (ModelStructure/Outputs;
         #: a missing ``dependencies`` attribute means "all inputs", FMI 2.0 section 2.2.8)

@@ -243,7 +243,8 @@ class RunResult:
     realtime: Optional[float] = None
     lateness: Optional[np.ndarray] = None
     overruns: int = 0
-    #: which stepping loop ran: "compiled" (cosim/exchange.c) or "python" (the fallback)
+    #: which stepping loop ran: "compiled" (cosim/exchange.c; "compiled, GIL released" when
+    #: an FMU is not a pythonfmu FMU) or "python" (the fallback)
     exchange: str = ""
 
     @property
@@ -298,6 +299,8 @@ class Master:
                                      f"{time_limit!r}")
         #: wall-clock seconds the stepping loop may take; checked between chunks of steps
         self.time_limit = None if time_limit is None else float(time_limit)
+        #: ``time.perf_counter()`` value the limit counts from (None: the loop's start)
+        self.time_limit_since: Optional[float] = None
         #: called as ``on_overrun(k, t, late_s, frame_s)`` when step k overruns its frame
         self.on_overrun = on_overrun
         self.system = system
@@ -593,9 +596,11 @@ class Master:
         check = self._check
         others = self._others
         if _exchange.available():       # the same calls in C (cosim/exchange.c)
-            crows = _exchange.Rows(ops, others, steps, record, exp.time_base, t0, h)
+            hold = all(s.archive.is_pythonfmu for s in slaves.values())
+            crows = _exchange.Rows(ops, others, steps, record, exp.time_base, t0, h,
+                                   hold_gil=hold)
             rows = None
-            result.exchange = "compiled"
+            result.exchange = "compiled" if hold else "compiled, GIL released"
         else:
             crows = None
             rows = self._rows_function(ops, steps)
@@ -630,6 +635,7 @@ class Master:
         else:
             tk0, hk = t0, h
         start = perf() if pacer is None else pacer.start()
+        since = start if self.time_limit_since is None else self.time_limit_since
         try:
             for k0 in range(0, n + 1, chunk):
                 k1 = min(k0 + chunk, n + 1)
@@ -646,8 +652,8 @@ class Master:
                     pacer.done(k0, t0 + k0 * h)
                 if bar is not None:
                     bar.update(min(k1, n) - bar.n)
-                if limit is not None and k1 <= n and perf() - start > limit:
-                    self._complete = complete
+                if limit is not None and k1 < n and perf() - since > limit:
+                    self._complete = complete     # rows 0 .. k1-1: k1-1 steps between them
                     raise TimeLimitExceeded(limit, t0 + (k1 - 1) * h, k1 - 1, n)
             result.steps = n
         except (FMUFailure, TimeLimitExceeded) as err:

@@ -6,7 +6,8 @@
 * ``metrics.json``: Eq. 16 over all rows, ``RMS = sqrt(mean((q_H - q_M)^2))`` per joint
   [rad] and the same of ``T_HM`` [N.m]; ``steps``, ``wall_time_s`` (the stepping loop),
   ``real_time_factor`` (simulated time / wall_time_s), ``exchange_loop`` (``compiled``:
-  cosim/exchange.c, or ``python``: the fallback) and the settings of the run.
+  cosim/exchange.c, ``compiled, GIL released`` with an FMU that is not a pythonfmu FMU, or
+  ``python``: the fallback) and the settings of the run.
 * ``plots.png``: tracking (q_H and q_M), position error q_H - q_M and interaction torque
   T_HM over time, shoulder and elbow, as in the paper's Figs. 7-12 (matplotlib, Agg; a line
   of more than 4000 samples is drawn as its min/max envelope).

@@ -91,7 +91,7 @@ class WarmSystem:
 
     # ------------------------------------------------------------------ one run
     def run(self, settings: Dict[str, object], experiment: Experiment,
-            time_limit: Optional[float] = None) -> RunResult:
+            time_limit: Optional[float] = None, since: Optional[float] = None) -> RunResult:
         """One run; ``settings`` as :class:`Master`'s (``{"instance.variable": value}``).
 
         Raises what :class:`Master` raises before the first ``doStep`` (ConfigurationError,
@@ -100,6 +100,7 @@ class WarmSystem:
         """
         master = Master(self.system, settings, experiment, progress=False,
                         time_limit=time_limit)
+        master.time_limit_since = since
         t_prepare = _time.perf_counter()
         ok = False
         try:
@@ -194,7 +195,8 @@ def run_task(task: dict, ssp_bytes: Optional[bytes] = None) -> dict:
                init_time_s=math.nan, warm=reused,
                worker=f"{socket.gethostname()}:{os.getpid()}")
     try:
-        result = warm.run(task["settings"], exp, task.get("time_limit"))
+        # the limit counts from the task's start, as the pool's watchdog does
+        result = warm.run(task["settings"], exp, task.get("time_limit"), since=t0)
     except CosimError as err:
         out.update(status="failed", message=" ".join(str(err).split()))
     else:

@@ -32,8 +32,8 @@ A rerun with the same DIR resumes: runs whose key is already in runs.csv are not
 error, a divergence) is a row with ``status = failed``; the sweep goes on. So is a run over
 ``--run-timeout`` (default 300 s of wall-clock time; 0: none): a slow one is stopped between
 chunks of steps by the master; one stuck inside an FMU call has its worker process stopped by
-a watchdog (local pool; cosim/executors.py), and its message names the frame it was stuck in;
-it is not retried.
+a watchdog (local pool only; on Dask or with --workers 0 such a call still hangs; see
+cosim/executors.py), and its message names the frame it was stuck in; it is not retried.
 
 **Controllers.** ``fuzzy``: the fuzzy PD with the fixed gains of the gains file
 (``[fuzzy_pd]``: Kp*, Kd*, the universes' scale factors) for every case. ``pd``: the

@@ -226,8 +226,7 @@ class ExoPlant(Fmi2Slave):
         else:   # initialization mode: the state the arm will start from (at the wearer's pose)
             q1, q2, dq1, dq2, i1, i2 = qH[0], qH[1], 0.0, 0.0, 0.0, 0.0
         p = self._params or self._read_parameters_unchecked()
-        if _isfinite(qH[0] + qH[1] + q1 + q2) or (_isfinite(qH[0]) and _isfinite(qH[1]) and
-                                                  _isfinite(q1) and _isfinite(q2)):
+        if _isfinite(qH[0] + qH[1]) and _isfinite(q1 + q2):   # also no sin(inf) of a sum
             (Fx, Fy, Tz), (T1, T2) = model.interaction(p, (q1, q2), qH)
         else:   # a non-finite wearer pose has no interaction force: say so, do not crash
             Fx = Fy = Tz = T1 = T2 = math.nan

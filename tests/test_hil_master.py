@@ -59,6 +59,8 @@ def test_a_foreign_controller_fmu_runs_and_matches_our_conventional_pd(tmp_path)
         gains[f"controller.{j}.Ki2"] = getattr(p, j).Ki2
     foreign = make_foreign_fmu(tmp_path)
     theirs = scenarios.run("default", controller=foreign, settings=gains, stop_time=1.0)
+    # a C FMU in the system: the compiled loop runs it with the GIL released
+    assert theirs.exchange == "compiled, GIL released"
     ours = scenarios.run("default", settings={**gains, "controller.fuzzy": False},
                          stop_time=1.0)
     assert theirs.failure is None and theirs.steps == 1000

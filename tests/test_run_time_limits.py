@@ -31,12 +31,17 @@ def test_the_master_stops_a_run_over_its_time_limit_and_keeps_the_rows():
     assert len(r.data) == rows and r.steps == rows - 1
     assert r.data[-1, 0] == pytest.approx((rows - 1) * 1e-3)
     assert not np.isnan(r.data).any()
-    assert str(r.failure) == (f"the run exceeded its wall-clock limit of 1e-06 s at t = "
-                              f"{(rows - 1) * 1e-3:.6g} s ({rows - 1} of 30000 steps done) and "
-                              "was stopped; give a larger limit, or look for the FMU that is slow")
+    assert str(r.failure) == (f"the run exceeded its wall-clock limit of 1e-06 s and was "
+                              f"stopped after the row at t = {(rows - 1) * 1e-3:.6g} s "
+                              f"({rows - 1} of 30000 steps recorded); give a larger limit, or "
+                              "look for the FMU that is slow")
     ok = Master(system, sc.parameters, sc.experiment.__class__(stop_time=0.5),
                 progress=False, time_limit=60.0).run()
     assert ok.failure is None and len(ok.data) == 501
+    # a run whose last doStep is done is not stopped before its last row (500 = one chunk)
+    last = Master(system, sc.parameters, sc.experiment.__class__(stop_time=0.5),
+                  progress=False, time_limit=1e-6).run()
+    assert last.failure is None and len(last.data) == 501 and last.steps == 500
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), "5"])
@@ -86,6 +91,32 @@ def test_a_stuck_run_is_stopped_recorded_with_its_frame_and_not_retried():
     assert [k for k, _ in errors] == ["stuck"], "only the stuck run fails, once"
     assert ex.restarts == 1
     assert elapsed < 30
+
+
+def test_runs_stuck_at_once_are_all_recorded_and_queued_runs_are_not_counted_lost():
+    """Two stuck runs on the two workers: the first watchdog ends the pool; the other stuck
+    run (past its limit) is recorded too, not retried; the queued runs start once, later."""
+    items = [dict(key="h1", hang=True), dict(key="h2", hang=True), dict(key="b"),
+             dict(key="c")]
+    t0 = time.monotonic()
+    with LocalExecutor(2, run_timeout=0.5) as ex:
+        got = dict(ex.map(testing.stuck_task, items,
+                          on_error=lambda item, m: dict(key=item["key"], status="failed",
+                                                        message=m)))
+    assert time.monotonic() - t0 < 30
+    assert [got[i]["status"] for i in range(4)] == ["failed", "failed", "ok", "ok"]
+    for i in (0, 1):
+        assert got[i]["message"].startswith("the run did not finish within its time limit of "
+                                            "0.5 s (--run-timeout): its worker was stopped")
+    assert [got[i]["attempts"] for i in range(4)] == [1, 1, 1, 1]
+    assert ex.restarts == 1
+
+
+def test_the_watchdog_spares_a_run_that_finishes_in_time():
+    with LocalExecutor(1, run_timeout=5.0) as ex:
+        got = dict(ex.map(testing.stuck_task, [dict(key="a"), dict(key="b")]))
+        assert ex.restarts == 0 and os.listdir(ex._dumps) == []
+    assert [got[i]["status"] for i in (0, 1)] == ["ok", "ok"]
 
 
 def test_hang_frame_reads_the_innermost_frame_of_a_dump():
