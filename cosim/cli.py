@@ -10,8 +10,8 @@ SCENARIO is a name in cosim/scenarios/ (default, jacobi, pd, load10, long) or a 
 Writes DIR/results.csv, DIR/metrics.json and DIR/plots.png (default DIR: out/SCENARIO).
 
 Exit status: 0 done; 2 refused before the first step (unknown scenario, malformed TOML,
-unknown variable, value out of range, missing FMU, step <= 0, stop before start, a parameter
-an FMU refused when initialization ended); 1 an FMU failed during the run (the rows computed
+unknown variable, value out of range, missing FMU, step <= 0, stop before start, a controller
+that breaks the contract, a parameter an FMU refused when initialization ended); 1 an FMU failed during the run (the rows computed
 until then are written), or the run took longer than --time-limit S of wall-clock time
 (stopped between two chunks of 500 steps, the rows kept). Every error is one line on stderr,
 without a traceback.

@@ -76,6 +76,9 @@ def test_human_plant_agrees_with_master_jacobi(human_plant_ssp, tmp_path):
     ma = cmp.run_master(human_plant_ssp, scen, tmp_path / "m", "jacobi")
     d = cmp.differences(ma, lc)
     assert len(cmp.read_results(lc)[1]) == 3001
+    # the README's figure (pytest -s shows it)
+    print("\nlibcosim vs master Jacobi, human + plant, 1 ms: max |dq| "
+          + " / ".join(f"{joint} {d[joint]:.2g} rad" for joint in cmp.JOINTS))
     for joint in cmp.JOINTS:
         assert d[joint] <= ROUND_OFF, (f"{joint}: libcosim and master Jacobi differ by "
                                        f"{d[joint]:.3e} rad (> {ROUND_OFF:g})")
