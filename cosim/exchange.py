@@ -101,7 +101,6 @@ class Rows:
     def __init__(self, ops, others, steps, record, time_base: str, t0: float, h: float,
                  hold_gil: bool = True):
         self._fn = _function(hold_gil)
-        self.holds_gil = hold_gil
         if self._fn is None:
             raise RuntimeError(f"{LIBRARY.name} is not built; run 'python -m cosim.exchange "
                                "build' (make fmus does)")

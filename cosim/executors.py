@@ -244,7 +244,7 @@ class LocalExecutor(Executor):
     def describe(self):
         return f"local pool of {self.n_workers} process{'es' if self.n_workers > 1 else ''}"
 
-    def _fill(self, pool, queue, inflight, lost, fn, items, shared, token="") -> bool:
+    def _fill(self, pool, queue, inflight, lost, fn, items, shared, token) -> bool:
         """Submit from ``queue`` up to the window; True if the pool turned out broken."""
         window = self.n_workers + self.prefetch
         while queue and len(inflight) < window:

@@ -53,8 +53,7 @@ import numpy as np
 
 from . import exchange as _exchange
 from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure,
-                     SystemStructureError,
-                     TimeLimitExceeded)
+                     SystemStructureError, TimeLimitExceeded)
 from .fmu import Slave
 from .ssp import SystemSpec
 
@@ -287,7 +286,7 @@ class Master:
     def __init__(self, system: SystemSpec, settings: Dict[str, object] | None = None,
                  experiment: Experiment = Experiment(), progress: bool | None = None,
                  realtime: float | None = None, on_overrun=None,
-                 time_limit: float | None = None):
+                 time_limit: float | None = None, time_limit_since: float | None = None):
         if realtime is not None and not (isinstance(realtime, (int, float)) and
                                          math.isfinite(realtime) and realtime > 0):
             raise ConfigurationError(f"the real-time factor must be a number > 0, got "
@@ -300,7 +299,7 @@ class Master:
         #: wall-clock seconds the stepping loop may take; checked between chunks of steps
         self.time_limit = None if time_limit is None else float(time_limit)
         #: ``time.perf_counter()`` value the limit counts from (None: the loop's start)
-        self.time_limit_since: Optional[float] = None
+        self.time_limit_since = time_limit_since
         #: called as ``on_overrun(k, t, late_s, frame_s)`` when step k overruns its frame
         self.on_overrun = on_overrun
         self.system = system
@@ -599,12 +598,20 @@ class Master:
             hold = all(s.archive.is_pythonfmu for s in slaves.values())
             crows = _exchange.Rows(ops, others, steps, record, exp.time_base, t0, h,
                                    hold_gil=hold)
-            rows = None
             result.exchange = "compiled" if hold else "compiled, GIL released"
+
+            def rows(k0, k1):
+                done = crows(k0, k1, n)
+                if done < 0:
+                    f = crows.failure
+                    fail(f.kind, f.index, f.status, f.t, f.k)      # raises FMUFailure
+                return done
         else:
-            crows = None
-            rows = self._rows_function(ops, steps)
+            generated = self._rows_function(ops, steps)
             result.exchange = "python"
+
+            def rows(k0, k1):
+                return generated(k0, k1, tk0, hk, n, base, rowbytes, ncols, flat, fail)
 
         def fail(kind, i, status, t, k):
             if kind == 0:
@@ -641,13 +648,7 @@ class Master:
                 k1 = min(k0 + chunk, n + 1)
                 if pacer is not None:
                     pacer.wait(k0)
-                if crows is not None:
-                    complete = crows(k0, k1, n)
-                    if complete < 0:
-                        f = crows.failure
-                        fail(f.kind, f.index, f.status, f.t, f.k)      # raises FMUFailure
-                else:
-                    complete = rows(k0, k1, tk0, hk, n, base, rowbytes, ncols, flat, fail)
+                complete = rows(k0, k1)
                 if pacer is not None:
                     pacer.done(k0, t0 + k0 * h)
                 if bar is not None:

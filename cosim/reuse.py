@@ -99,8 +99,7 @@ class WarmSystem:
         the instances are freed after a failure.
         """
         master = Master(self.system, settings, experiment, progress=False,
-                        time_limit=time_limit)
-        master.time_limit_since = since
+                        time_limit=time_limit, time_limit_since=since)
         t_prepare = _time.perf_counter()
         ok = False
         try:
