@@ -4,10 +4,13 @@ Only registration and bookkeeping live here; the law is ``fuzzypd_model`` (READM
 and the fuzzy scheduler ``fuzzypd_rules`` (README Eqs. F1-F9). Names, causalities and units
 follow MODEL.md section 4.
 
-Timing (README "Timing"): ``U``, ``Kp``, ``Kd`` have direct feedthrough. After ``fmi2SetReal``
-of the inputs at ``t_k``, ``fmi2GetReal`` returns ``law(inputs_k, state_k)``; ``doStep(t_k, h)``
-commits the step (PI integral with anti-windup, previous ``T_HM`` for the backward difference,
-saturation counters). The ``saturation_count`` outputs count committed steps.
+Timing (README "Timing"), that of a digital controller: ``doStep(t_k, h)`` samples the inputs
+set at ``t_k``, evaluates the law on them, commits the step (PI integral with anti-windup,
+previous ``T_HM`` for the backward difference, saturation counters) and outputs the result
+from ``t_(k+1)`` on. No output depends directly on an input (ModelStructure says so), so every
+master, whatever its exchange order, sees the same controller; before the first step the
+outputs are the law at zero inputs (``U = 0``). The ``saturation_count`` outputs count
+committed steps.
 
 Bad input never becomes garbage: a NaN or infinite input turns the drive off (``U = 0``, the
 gains NaN) and makes ``doStep`` fail (pythonfmu maps a False return to fmi2Discard) with a message at fmi2Error status naming
@@ -92,11 +95,9 @@ class FuzzyPDController(Fmi2Slave):
         self._tunable_vr = {r for n, r in self._param_vr.items()
                             if model.PARAMETER_INFO[n]["variability"] == "tunable"}
         self._state = model.initial_state()
-        self._ev = None
-        self._bad_input = None
         self._initialized = False
         self._failed = None
-        self._stale = True
+        self._stale = True        # outputs not yet computed (before the first doStep only)
         self._params_changed = False
         self._law = None
 
@@ -150,16 +151,19 @@ class FuzzyPDController(Fmi2Slave):
             except model.ParameterError as err:
                 return self._fail(f"tunable parameter refused at t = {current_time:.6g} s: {err}")
             self._params_changed = False
-            self._stale = True
-        if self._stale:
-            self._update_outputs()
-        if self._bad_input is not None:
-            return self._fail(f"at t = {current_time:.6g} s: {self._bad_input}; the step was "
-                              "rejected")
+        v = self._v
         i0 = self._in_vr0
-        THM = (self._v[i0], self._v[i0 + 1])
-        self._state = self._law.commit(self._state, self._ev, THM, step_size)
-        self._stale = True
+        THM, TL = (v[i0], v[i0 + 1]), (v[i0 + 2], v[i0 + 3])
+        o = self._out_vr0
+        try:
+            ev = self._law.evaluate(self._state, THM, TL)
+        except model.NonFiniteInputError as err:
+            v[o:o + 6] = _NO_LAW
+            self._stale = False
+            return self._fail(f"at t = {current_time:.6g} s: {err}; the step was rejected")
+        self._state = self._law.commit(self._state, ev, THM, step_size)
+        v[o:o + 6] = (ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1])
+        self._stale = False
         return True
 
     def get_real(self, vrs):
@@ -180,8 +184,9 @@ class FuzzyPDController(Fmi2Slave):
 
     def set_real(self, vrs, values):
         v = self._v
-        self._stale = True
         if not self._initialized or self._par_set.isdisjoint(vrs):   # inputs: the hot path
+            if not self._initialized:
+                self._stale = True        # a parameter may have changed the first outputs
             for r, value in zip(vrs, values):
                 v[r] = float(value)
             return
@@ -201,7 +206,7 @@ class FuzzyPDController(Fmi2Slave):
     def _get_fmu_state(self):
         return dict(v=list(self._v), fuzzy=self._fuzzy, state=self._state.to_json(),
                     failed=self._failed, initialized=self._initialized,
-                    params_changed=self._params_changed)
+                    params_changed=self._params_changed, stale=self._stale)
 
     def _set_fmu_state(self, state):
         self._v = [None if value is None else float(value) for value in state["v"]]
@@ -216,7 +221,7 @@ class FuzzyPDController(Fmi2Slave):
                 self._law = model.make_law(self._read_parameters())
             except model.ParameterError:
                 pass                    # a refused instance: _failed says why
-        self._stale = True
+        self._stale = bool(state.get("stale", True))
 
     # ---------------------------------------------------------------- helpers
     def _read_parameters(self):
@@ -227,30 +232,15 @@ class FuzzyPDController(Fmi2Slave):
         return p
 
     def _update_outputs(self):
-        v = self._v
-        i0 = self._in_vr0
-        s_THM, e_THM, s_TL, e_TL = v[i0:i0 + 4]
-        law = self._law
-        self._bad_input = None
-        if law is None or self._params_changed:     # initialization mode, or pending change
-            try:
-                law = model.make_law(self._read_parameters())
-            except model.ParameterError:
-                law = None
+        """The outputs before the first doStep: the law at zero inputs (``first_output``)."""
         try:
-            if law is None:
-                raise ValueError("parameters not admissible")
-            self._ev = ev = law.evaluate(self._state, (s_THM, e_THM), (s_TL, e_TL))
+            law = self._law if self._law is not None else model.make_law(self._read_parameters())
+            ev = model.first_output(law)
             out = (ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1])
-        except model.NonFiniteInputError as err:
-            self._bad_input = str(err)
-            self._ev = None
-            out = _NO_LAW
-        except ValueError:
-            self._ev = None
+        except model.ParameterError:
             out = _NO_LAW
         o = self._out_vr0
-        v[o:o + 6] = out
+        self._v[o:o + 6] = out
         self._stale = False
 
     def _refuse(self, message):

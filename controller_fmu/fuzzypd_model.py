@@ -20,8 +20,11 @@ Per joint (shoulder, elbow), sampled at the communication points ``t_k``:
 * Eq. 7   ``z_{k+1} = clip(z_k + h Ki2 T_i, -U_max, U_max)``, the increment skipped while
   ``U`` is at a limit and the increment pushes further into it (conditional integration).
 
-Timing: :func:`output` is ``U_k = law(inputs_k, state_k)`` (direct feedthrough, no delay);
-:func:`advance` commits the step ``[t_k, t_k + h]`` (Eq. 7, stores ``T_HM,k``, ``D_k``, ``h``).
+Timing (README "Timing"), that of a digital controller: the inputs sampled at ``t_k`` give
+``law(inputs_k, state_k)`` (:func:`output`), which is committed at once (:func:`advance`: Eq. 7,
+stores ``T_HM,k``, ``D_k``, ``h``) and applied from ``t_(k+1)`` on. The FMU therefore has no
+direct feedthrough: its ``U`` at ``t_(k+1)`` is the law of the samples at ``t_k``; at ``t_0``,
+before any sample, it is :func:`first_output` (the law at zero inputs: ``U = 0``).
 """
 from __future__ import annotations
 
@@ -37,7 +40,7 @@ import fuzzypd_rules as rules
 
 __all__ = [
     "ParameterError", "NonFiniteInputError", "JointGains", "ControllerParameters",
-    "ControllerState", "Evaluation", "PARAMETER_INFO", "INPUTS", "OUTPUTS", "JOINTS",
+    "ControllerState", "Evaluation", "first_output", "PARAMETER_INFO", "INPUTS", "OUTPUTS", "JOINTS",
     "TUNED_GAINS_FILE", "load_tuned_gains", "conventional_pd_parameters", "fuzzy_parameters",
     "initial_state", "output", "advance", "commit", "make_law",
 ]
@@ -205,19 +208,21 @@ INPUTS = (
     ("elbow.TL", "N.m", "measured elbow motor torque, T_L"),
 )
 
-#: (FMI name, unit, description, inputs it depends on directly)
+#: (FMI name, unit, description, inputs it depends on directly): none. Every output at
+#: ``t_(k+1)`` is the law of the samples at ``t_k`` (module docstring, "Timing").
 OUTPUTS = (
-    ("shoulder.U", "V", "shoulder motor voltage, Eq. 6", ("shoulder.THM", "shoulder.TL")),
-    ("elbow.U", "V", "elbow motor voltage, Eq. 6", ("elbow.THM", "elbow.TL")),
-    ("shoulder.Kp", "1", "shoulder outer-loop gain in use, Kp1 = Kp* + dKp_scale dKp (Eq. 3)",
-     ("shoulder.THM",)),
-    ("shoulder.Kd", "s", "shoulder outer-loop derivative gain in use, Kd1 = Kd* + dKd_scale dKd "
-     "(Eq. 3)",
-     ("shoulder.THM",)),
-    ("elbow.Kp", "1", "elbow outer-loop gain in use, Kp1 = Kp* + dKp_scale dKp (Eq. 3)",
-     ("elbow.THM",)),
-    ("elbow.Kd", "s", "elbow outer-loop derivative gain in use, Kd1 = Kd* + dKd_scale dKd (Eq. 3)",
-     ("elbow.THM",)),
+    ("shoulder.U", "V", "shoulder motor voltage, Eq. 6, computed from the samples one step "
+     "earlier", ()),
+    ("elbow.U", "V", "elbow motor voltage, Eq. 6, computed from the samples one step earlier",
+     ()),
+    ("shoulder.Kp", "1", "shoulder outer-loop gain of the U in use, Kp1 = Kp* + dKp_scale dKp "
+     "(Eq. 3)", ()),
+    ("shoulder.Kd", "s", "shoulder outer-loop derivative gain of the U in use, Kd1 = Kd* + "
+     "dKd_scale dKd (Eq. 3)", ()),
+    ("elbow.Kp", "1", "elbow outer-loop gain of the U in use, Kp1 = Kp* + dKp_scale dKp (Eq. 3)",
+     ()),
+    ("elbow.Kd", "s", "elbow outer-loop derivative gain of the U in use, Kd1 = Kd* + dKd_scale "
+     "dKd (Eq. 3)", ()),
 )
 
 
@@ -361,6 +366,15 @@ class Law:
 def make_law(p: ControllerParameters) -> Law:
     """The compiled law for ``p`` (validated; cached, parameters are frozen)."""
     return Law(p)
+
+
+def first_output(law: Law) -> Evaluation:
+    """The outputs before the first sample: the law at zero inputs in the initial state.
+
+    ``U = 0`` (no torque error, empty integrator); ``Kp1, Kd1`` the scheduler's gains at zero
+    error (the initial gains plus the fuzzy correction at the centre of its universes).
+    """
+    return law.evaluate(initial_state(), (0.0, 0.0), (0.0, 0.0))
 
 
 def output(p: ControllerParameters, state: ControllerState, THM, TL) -> Evaluation:

@@ -6,9 +6,12 @@ and the baseline of the FMI-overhead benchmark. Per communication point
 
     q_H, dq_H = humanmotion_model.sinusoid(A, f, t_k)                       (Eq. 9)
     F_HM, T_HM = exoplant_model.interaction(p, q_M, q_H);  T_L = Kt i      (Eqs. 3, 6-8)
-    U = controller.output(params, state, T_HM, T_L)                          (Eqs. 10-15)
+    U = the controller's output at t_k                                       (Eqs. 10-15)
     x  <- exoplant_model.Stepper(p).step(x, (U, q_H, dq_H), h)               (U held, q_H linear)
     state <- controller.advance(params, state, T_HM, T_L, h)
+
+in each controller's own timing: FuzzyPDController outputs at ``t_k`` the law of the samples
+at ``t_(k-1)`` (its ``advance`` evaluates and commits), the stand-in has direct feedthrough.
 
 The parameters are the start values of the system's model descriptions (read as XML, no
 FMU is executed) with the same ``instance.variable`` overrides as the master, so both runs
@@ -70,7 +73,8 @@ def _start_values(archive) -> Dict[str, object]:
 
 
 class _FuzzyPD:
-    """``controller_fmu/fuzzypd_model``: outputs U, Kp, Kd per joint."""
+    """``controller_fmu/fuzzypd_model``: outputs U, Kp, Kd per joint, in the FMU's timing: the
+    law of the samples at ``t_k`` is output from ``t_(k+1)`` (no direct feedthrough)."""
 
     def __init__(self, values):
         mods = load_private(ROOT / "controller_fmu", ["fuzzypd_rules", "fuzzypd_model"])
@@ -79,17 +83,19 @@ class _FuzzyPD:
         self.p = m.ControllerParameters.from_flat({k: v for k, v in values.items() if k in known})
         self.law = m.make_law(self.p)        # the compiled law the FMU calls, once
         self.state = m.initial_state()
-        self.ev = None
+        self.ev = m.first_output(self.law)   # what the FMU outputs before its first step
 
     def output(self, THM, TL):
-        self.ev = ev = self.law.evaluate(self.state, THM, TL)
+        ev = self.ev
         count = self.state.saturation_count
         return {"shoulder.U": ev.U[0], "elbow.U": ev.U[1], "shoulder.Kp": ev.Kp1[0],
                 "shoulder.Kd": ev.Kd1[0], "elbow.Kp": ev.Kp1[1], "elbow.Kd": ev.Kd1[1],
                 "shoulder.saturation_count": count[0], "elbow.saturation_count": count[1]}
 
     def advance(self, THM, TL, h):
-        self.state = self.law.commit(self.state, self.ev, THM, h)
+        ev = self.law.evaluate(self.state, THM, TL)
+        self.state = self.law.commit(self.state, ev, THM, h)
+        self.ev = ev
 
 
 class _StandIn:

@@ -78,3 +78,11 @@ def stuck_task(item, shared=None):
     if item.get("hang"):
         time.sleep(3600)
     return dict(key=item["key"], status="ok", worker=str(os.getpid()))
+
+
+def free_port() -> int:
+    """A UDP port on loopback that nothing listens on (for a peer, or for nobody)."""
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

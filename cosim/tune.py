@@ -455,11 +455,15 @@ class FuzzyObjective:
         self.batches += 1
         return [self.cache[k] for k in keys]
 
+    def snap(self, x: np.ndarray) -> np.ndarray:
+        """The start itself for DE's copy of it (which went through DE's [0, 1] scaling)."""
+        if self.x0 is not None and np.max(np.abs(np.asarray(x) - self.x0)) < 1e-9:
+            return self.x0
+        return x
+
     def __call__(self, X: np.ndarray) -> np.ndarray:
         X = np.atleast_2d(np.asarray(X, dtype=float))
-        xs = [X[:, s] for s in range(X.shape[1])]
-        if self.x0 is not None:    # DE's copy of x0 went through its [0, 1] scaling: snap it
-            xs = [self.x0 if np.max(np.abs(x - self.x0)) < 1e-9 else x for x in xs]
+        xs = [self.snap(X[:, s]) for s in range(X.shape[1])]
         J = np.array([e["J"] for e in self.evaluate(xs)])
         if self.first_population is None:
             self.first_population = [dict(x=[float(10 ** v) for v in x], J=float(j))
@@ -512,9 +516,10 @@ def tune_fuzzy(spec, system, ref, blob, executor, gains: dict, maxiter: int = 20
         if bar is not None:
             bar.close()
     wall = _time.perf_counter() - t0
-    start, best = obj.evaluate([x0, res.x], robust=False)
-    start_r, best_r = obj.evaluate([x0, res.x], robust=True) if robust else (start, best)
-    g_best = obj.gains_of(res.x)
+    x_best = obj.snap(res.x)
+    start, best = obj.evaluate([x0, x_best], robust=False)
+    start_r, best_r = obj.evaluate([x0, x_best], robust=True) if robust else (start, best)
+    g_best = obj.gains_of(x_best)
     g_start = obj.gains_of(x0)
     return dict(names=[f"{j}.{k}" for j, k in names],
                 x0=[float(g_start["fuzzy_pd"][j][k]) for j, k in names],

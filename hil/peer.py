@@ -1,7 +1,7 @@
 """Stand-in for the controller board: our fuzzy-PD law served behind the UDP protocol.
 
     .venv/bin/python hil/peer.py [--host 127.0.0.1] [--port 50700] [--pd]
-                                 [--set NAME=VALUE ...] [--quiet]
+                                 [--set NAME=VALUE ...] [--latency-steps N] [--quiet]
 
 It answers each request (hil/PROTOCOL.md) with the voltages of ``controller_fmu``'s law,
 exactly as the FuzzyPDController FMU computes them, so that a run through the bridge equals a
@@ -15,13 +15,18 @@ run with the in-process controller when no deadline is missed. Semantics a board
 * a request with the sequence number already answered is a duplicate: the cached answer is
   sent again, nothing is recomputed;
 * the reset flag (first request of a run) starts from the initial state;
-* a malformed datagram is dropped (counted), never answered.
+* a malformed datagram is dropped (counted), never answered;
+* ``--latency-steps N`` makes a slower board: the answer to the request of point ``k`` carries
+  the voltages computed for point ``k - N`` (0 V and NaN gains for the first ``N``), in time
+  and with the request's own sequence number: the loop gets ``N`` more steps of delay and the
+  bridge counts nothing.
 
 Stops on SIGINT/SIGTERM and prints its counters.
 """
 from __future__ import annotations
 
 import argparse
+import collections
 import signal
 import socket
 import sys
@@ -39,8 +44,11 @@ import fuzzypd_model as law  # noqa: E402
 class BoardController:
     """The board's side of the protocol around the pure control law."""
 
-    def __init__(self, params):
+    def __init__(self, params, latency_steps: int = 0):
+        if int(latency_steps) != latency_steps or latency_steps < 0:
+            raise ValueError(f"latency_steps = {latency_steps!r} must be a whole number >= 0")
         self.params = params
+        self.latency_steps = int(latency_steps)
         self.counters = dict(requests=0, duplicates=0, malformed=0, pings=0)
         self.reset()
 
@@ -49,6 +57,8 @@ class BoardController:
         self.point = None        # (t, THM, TL) of the uncommitted point
         self.last_seq = None
         self.last_reply = None
+        nothing = (0.0, 0.0, (float("nan"),) * 4, 0)
+        self.pipeline = collections.deque([nothing] * self.latency_steps)
 
     def handle(self, data: bytes):
         """The reply datagram for ``data``, or None when nothing is to be sent."""
@@ -78,8 +88,10 @@ class BoardController:
             return None
         status = proto.STATUS_SATURATED if any(ev.saturated) else 0
         gains = (ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1])
+        self.pipeline.append((ev.U[0], ev.U[1], gains, status))
+        U1, U2, gains, status = self.pipeline.popleft()
         self.last_seq = seq
-        self.last_reply = proto.pack_reply(seq, ev.U[0], ev.U[1], gains, status=status)
+        self.last_reply = proto.pack_reply(seq, U1, U2, gains, status=status)
         return self.last_reply
 
 
@@ -124,10 +136,13 @@ def main(argv=None) -> int:
     ap.add_argument("--pd", action="store_true", help="conventional PD (fuzzy = false)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="controller parameter by its FMI name, e.g. shoulder.Kp_star=30")
+    ap.add_argument("--latency-steps", type=int, default=0, metavar="N",
+                    help="answer each request with the voltages of N requests earlier (a slower "
+                         "board: N more steps of delay in the loop; default 0)")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     try:
-        board = BoardController(parameters(args.pd, args.set))
+        board = BoardController(parameters(args.pd, args.set), args.latency_steps)
     except (law.ParameterError, ValueError) as err:
         print(f"peer: {err}", file=sys.stderr)
         return 2

@@ -43,14 +43,19 @@ def built_fmu(name: str) -> Path:
     return path
 
 
-@pytest.fixture
-def peer():
+def start_peer(*args):
     """hil/peer.py (the board stand-in) serving on a free loopback port: ``(port, process)``."""
     from fmi_helpers import free_port
     port = free_port()
-    proc = subprocess.Popen([sys.executable, str(ROOT / "hil" / "peer.py"), "--port", str(port)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, str(ROOT / "hil" / "peer.py"), "--port", str(port),
+                             *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert "serving" in proc.stdout.readline()
+    return port, proc
+
+
+@pytest.fixture
+def peer():
+    port, proc = start_peer()
     yield port, proc
     proc.kill()
     proc.wait()

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import shutil
-import socket
 from ctypes import byref
 from pathlib import Path
 
@@ -10,6 +9,8 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, calloc, free, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
     fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
 from fmpy.logging import addLoggerProxy
+
+from cosim.testing import free_port  # noqa: F401  (re-exported for the tests)
 
 
 class FmiLog:
@@ -56,8 +57,3 @@ class Fmu:
         shutil.rmtree(self.dir, ignore_errors=True)
 
 
-def free_port() -> int:
-    """A UDP port on loopback that nothing listens on (for a peer, or for nobody)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]

@@ -22,7 +22,8 @@ import tune_controller as tune      # noqa: E402
 CASES = {c["name"]: c for c in tune.CASES}
 TUNED = ctl.load_tuned_gains()
 RMS_BOUND = 0.03        # rad: position RMS (Eq. 16) below 1.7 deg in every case (paper: < 0.07)
-SETTLED_BOUND = 0.02    # rad: |q_H - q_M| from 0.5 s after a direction change to the next
+SETTLED = 2.0           # |q_H - q_M| from 0.5 s after a direction change to the next, at most
+                        # this many times the joint's RMS: no transient left, no limit cycle
 
 
 def pd_for(case):
@@ -49,8 +50,9 @@ def _check_stable_and_tracking(run, case, label):
     half = 0.5 / case["frequency"]
     settled = np.mod(run.time, half) >= 0.5
     assert settled.sum() > 500
-    assert np.abs(err[settled]).max() < SETTLED_BOUND, \
-        f"{label}: |q_H - q_M| = {np.abs(err[settled]).max():.4g} rad, settled phases"
+    worst = np.abs(err[settled]).max(axis=0)
+    assert np.all(worst < SETTLED * rms), \
+        f"{label}: |q_H - q_M| = {worst} rad in the settled phases, RMS {rms} rad"
     U_max = ctl.ControllerParameters().U_max
     assert np.abs(run.U[settled]).max() < U_max, f"{label}: U at its limit, settled phases"
     assert np.all(np.isfinite(run.U))
@@ -66,7 +68,7 @@ def test_fixed_fuzzy_gains_are_stable_and_track(runs, name):
         g = getattr(p, joint)
         lo, hi = g.Kp_star + g.dKp_scale * spec.dKp[0], g.Kp_star + g.dKp_scale * spec.dKp[1]
         assert lo - 1e-12 <= run.Kp[:, k].min() and run.Kp[:, k].max() <= hi + 1e-12
-        assert np.ptp(run.Kp[:, k]) > 1.0, f"{joint}: the scheduler did not act"
+        assert np.ptp(run.Kp[:, k]) > 0.3 * (hi - lo), f"{joint}: the scheduler did not act"
         assert g.Kd_star - 1e-15 <= run.Kd[:, k].min()
     n = len(run.time) - 1
     assert 0 < min(run.state.saturation_count) and max(run.state.saturation_count) < 0.5 * n
@@ -114,6 +116,83 @@ def test_each_retuned_pd_is_robustly_stable_at_its_load():
         g = (p.shoulder.Kp_star, p.shoulder.Kd_star, p.elbow.Kp_star, p.elbow.Kd_star)
         r = tune.robust_radius(case["m_load"], [(v, v) for v in g], *_pi(p))
         assert r < 1.0, f"{case['name']}: worst spectral radius {r:.6f}"
+
+
+def test_inner_loop_has_the_margins_it_was_designed_for_with_its_delay():
+    """Step 1: 6 dB and 60 deg on z^-1 C(z) P(z); stable with one step of delay more."""
+    pp = tune.plant.PlantParameters()
+    p = ctl.fuzzy_parameters()
+    Kp2, Ki2 = p.shoulder.Kp2, p.shoulder.Ki2
+    assert (Kp2, Ki2) == (p.elbow.Kp2, p.elbow.Ki2) == tune.inner_loop_design(pp)
+    gm, pm = tune.inner_loop_margins(pp, Kp2, Ki2)
+    assert gm == pytest.approx(6.0, abs=1e-6) and pm == pytest.approx(60.0, abs=1e-6)
+    assert tune.inner_loop_radius(pp, Kp2, Ki2, 2) < 1.0
+    # the undelayed design this replaces (double pole at 0.2) has no margin left with it
+    assert tune.inner_loop_margins(pp, 0.2551937884984870, 168.744182066061)[0] < 0.1
+
+
+def test_inner_loop_radius_is_that_of_the_full_linearised_loop_without_the_outer_loop():
+    """The armature-only model of step 1 against the whole linearised plant (back-EMF, arm):
+    the electrical poles are the same to within the coupling, the arm adds slow ones."""
+    pp = tune.plant.PlantParameters()
+    Kp2, Ki2 = tune.inner_loop_design(pp)
+    for delay_steps in (1, 2):
+        A = tune.linear_loops(0.0)[0].matrix((0.0, 0.0), (0.0, 0.0), (Kp2, Kp2), (Ki2, Ki2),
+                                              delay=delay_steps * tune.H)
+        ev = np.abs(np.linalg.eigvals(A))
+        assert np.max(ev) < 1.0 + 1e-9
+        r = tune.inner_loop_radius(pp, Kp2, Ki2, delay_steps)
+        assert np.min(np.abs(ev - r)) < 0.05, (delay_steps, r, np.sort(ev))
+
+
+def test_a_fractional_delay_is_the_step_split_at_the_delay():
+    """LinearLoop.matrix at 1.5 h: the plant sees c_(k-2) for h/2, then c_(k-1) for h/2;
+    composed from two half steps of the same zero-order hold, independently."""
+    loop = tune.linear_loops(5.0)[3]
+    h = tune.H
+    Kp, Kd, Kp2, Ki2 = (4.0, 3.0), (0.02, 0.015), (0.14, 0.14), (70.0, 70.0)
+    A = loop.matrix(Kp, Kd, Kp2, Ki2, delay=1.5 * h)
+    B = loop.matrix(Kp, Kd, Kp2, Ki2, delay=h)          # state [x, z, T, D, c_(k-1)]
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=A.shape[0])
+    Phi2, G2 = loop.zoh(h / 2)
+    x = X[:6]
+    c1, c2 = X[12:14], X[14:16]                          # c_(k-1), c_(k-2)
+    x_end = Phi2 @ (Phi2 @ x + G2 @ c2) + G2 @ c1
+    np.testing.assert_allclose((A @ X)[:6], x_end, rtol=1e-10, atol=1e-12)
+    # the controller part does not depend on the delay
+    Xb = np.concatenate([X[:12], c1])
+    np.testing.assert_allclose((A @ X)[6:14], (B @ Xb)[6:14], rtol=1e-13, atol=1e-13)
+
+
+def test_delay_margins_in_the_tuned_file_are_reproduced_and_at_least_one_step():
+    dm = TUNED["delay_margin_ms"]
+    p = ctl.fuzzy_parameters()
+    Kp2, Ki2 = _pi(p)
+    g = (p.shoulder.Kp_star, p.shoulder.Kd_star, p.elbow.Kp_star, p.elbow.Kd_star,
+         p.shoulder.dKp_scale, p.shoulder.dKd_scale, p.elbow.dKp_scale, p.elbow.dKd_scale)
+    got = 1e3 * tune.delay_margin(0.0, tune.fuzzy_box(g), Kp2, Ki2)
+    assert got == pytest.approx(dm["fuzzy"][0], abs=2e-3)
+    # just beyond the margin some gain vector of the box is unstable, just inside none is
+    corners = tune._corners(tune.fuzzy_box(g))
+    worst = [max(tune.spectral_radius(0.0, (a, c), (b, d), Kp2, Ki2, delay=tune.H + e * 1e-3)
+                 for a, b, c, d in corners) for e in (got - 0.01, got + 0.01)]
+    assert worst[0] < 1.0 < worst[1]
+    step_ms = 1e3 * tune.H
+    assert min(dm["fuzzy"]) >= step_ms and min(dm["common_pd"]) >= step_ms
+    for case in TUNED["conventional_pd"]:
+        assert case["delay_margin_ms"] >= step_ms, case["case"]
+
+
+def test_papers_dkp_universe_as_printed_destabilises_the_delayed_loop():
+    """Why dKp_scale < 1: the printed dKp universe spans 10, and a PD gain 10 above the fuzzy
+    design's Kp* is unstable at 0 kg with the controller's own step of delay."""
+    p = ctl.fuzzy_parameters()
+    Kp2, Ki2 = _pi(p)
+    span = rules.SHOULDER_FUZZY.dKp[1] - rules.SHOULDER_FUZZY.dKp[0]
+    r = tune.spectral_radius(0.0, (p.shoulder.Kp_star + span, p.elbow.Kp_star + span),
+                             (p.shoulder.Kd_star, p.elbow.Kd_star), Kp2, Ki2)
+    assert r > 1.0, r
 
 
 def test_papers_dkd_universe_as_printed_destabilises_the_default_plant():

@@ -73,11 +73,14 @@ def inputs(n, seed=0):
 
 
 def law_trajectory(params, rows):
+    """What the FMU outputs at each t_k: the law of the samples at t_(k-1), first_output at t_0."""
     state, out = m.initial_state(), []
+    ev = m.first_output(m.make_law(params))
     for row in rows:
-        ev = m.output(params, state, tuple(row[:2]), tuple(row[2:]))
         out.append([ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1]])
-        state = m.commit(params, state, ev, tuple(row[:2]), H)
+        ev_k = m.output(params, state, tuple(row[:2]), tuple(row[2:]))
+        state = m.commit(params, state, ev_k, tuple(row[:2]), H)
+        ev = ev_k
     return np.array(out), state
 
 
@@ -86,7 +89,7 @@ def test_fmpy_validate_finds_no_problem():
     assert validate_fmu(str(built_fmu("FuzzyPDController"))) == []
 
 
-def test_contract_names_units_and_direct_dependencies(controller):
+def test_contract_names_units_and_no_direct_dependencies(controller):
     v = controller.vars
     for name in INPUTS:
         assert (v[name].causality, v[name].unit) == ("input", "N.m"), name
@@ -104,16 +107,14 @@ def test_contract_names_units_and_direct_dependencies(controller):
             assert v[name].unit == info["unit"], name
     deps = {o.variable.name: sorted(d.name for d in o.dependencies)
             for o in controller.md.outputs}
-    assert deps["shoulder.U"] == ["shoulder.THM", "shoulder.TL"]
-    assert deps["elbow.U"] == ["elbow.THM", "elbow.TL"]
-    assert deps["elbow.Kp"] == ["elbow.THM"]
-    assert deps["shoulder.saturation_count"] == []
+    # a digital controller: the output at t_(k+1) is the law of the samples at t_k
+    assert all(deps[name] == [] for name in OUTPUTS + COUNTS), deps
     assert {u.variable.name for u in controller.md.initialUnknowns} >= set(OUTPUTS)
 
 
 # ------------------------------------------------------------------ behaviour through FMPy
 @pytest.mark.parametrize("fuzzy", [True, False])
-def test_fmu_equals_the_pure_law_with_direct_feedthrough(controller, fuzzy):
+def test_fmu_outputs_the_pure_law_one_step_later(controller, fuzzy):
     rows = inputs(400, seed=1)
     ref, state = law_trajectory(m.ControllerParameters.from_flat({"fuzzy": fuzzy}), rows)
     run = ControllerRun(controller, params={"fuzzy": fuzzy})
@@ -127,6 +128,28 @@ def test_fmu_equals_the_pure_law_with_direct_feedthrough(controller, fuzzy):
         run.close()
     np.testing.assert_array_equal(np.array(got), ref, err_msg="FMU vs fuzzypd_model")
     assert counts == list(state.saturation_count)
+
+
+def test_outputs_do_not_depend_on_inputs_set_after_the_step(controller):
+    """What a Jacobi master sees (outputs read before the new inputs) is what a Gauss-Seidel
+    master sees (outputs read after them): no output follows an input until doStep."""
+    rows = inputs(50, seed=3)
+    run = ControllerRun(controller)
+    try:
+        first = m.first_output(m.make_law(m.ControllerParameters()))
+        before = run.s.getReal(run.vout)
+        assert before == [first.U[0], first.U[1], first.Kp1[0], first.Kd1[0], first.Kp1[1],
+                          first.Kd1[1]]
+        assert before[:2] == [0.0, 0.0]
+        for row in rows:
+            before = run.s.getReal(run.vout)
+            after = run.output(row)
+            assert run.output(-2.0 * row) == after == before
+            run.output(row)
+            run.step()
+            assert run.s.getReal(run.vout) != before
+    finally:
+        run.close()
 
 
 def test_get_set_and_serialized_state_replay_the_same_steps(controller):
@@ -205,10 +228,12 @@ def test_non_finite_input_fails_the_step_and_names_the_variable(controller):
     try:
         run.output((0.5, 0.1, 0.0, 0.0))
         run.step()
-        out = run.output((0.5, 0.1, math.inf, 0.0))
-        assert out[:2] == [0.0, 0.0] and all(math.isnan(v) for v in out[2:])   # drive off
+        held = run.s.getReal(run.vout)
+        assert run.output((0.5, 0.1, math.inf, 0.0)) == held     # sampled at doStep only
         with pytest.raises(FMICallException, match="fmi2DoStep failed"):
             run.step()
+        out = run.s.getReal(run.vout)
+        assert out[:2] == [0.0, 0.0] and all(math.isnan(v) for v in out[2:])   # drive off
         assert "at t = 0.001 s: input shoulder.TL = inf N.m is not finite" in log.text()
         assert any(status == 3 for _, status, _ in log.messages)      # fmi2Error
         with pytest.raises(FMICallException):

@@ -68,7 +68,7 @@ def test_sign_drives_the_motor_with_the_wearer():
     assert ev.T_u[1] == pytest.approx(8.0 * -1.0) and ev.U[1] < 0
 
 
-def test_output_has_direct_feedthrough_and_leaves_the_state_alone():
+def test_output_is_a_function_of_inputs_and_state_and_leaves_the_state_alone():
     p, s = pd(), m.initial_state()
     a = m.output(p, s, (1.0, 0.5), (0.3, 0.1))
     b = m.output(p, s, (1.0, 0.5), (0.3, 0.1))
@@ -77,6 +77,13 @@ def test_output_has_direct_feedthrough_and_leaves_the_state_alone():
     # Eqs. 4-6 at the first point: D = 0, z = 0
     np.testing.assert_allclose(a.U[0], 0.25 * (10.0 * 1.0 - 0.3), rtol=1e-15)
     np.testing.assert_allclose(a.U[1], 0.2 * (8.0 * 0.5 - 0.1), rtol=1e-15)
+
+
+def test_first_output_is_the_law_at_zero_inputs_with_no_voltage():
+    for p in (pd(), m.ControllerParameters()):
+        ev = m.first_output(m.make_law(p))
+        assert ev == m.output(p, m.initial_state(), (0.0, 0.0), (0.0, 0.0))
+        assert ev.U == (0.0, 0.0)
 
 
 def test_derivative_is_zero_first_then_backward_difference():

@@ -32,7 +32,11 @@ class Slave:
         self.k = 0
 
     def output(self, inputs):
+        """Set the inputs at t_k and read the outputs (those of the samples at t_(k-1))."""
         self.s.set_real(self.vin, list(inputs))
+        return self.s.get_real(self.vout)
+
+    def outputs(self):
         return self.s.get_real(self.vout)
 
     def step(self):
@@ -69,9 +73,8 @@ def test_interface_is_model_md_section_4():
         assert by_name[name].causality == Fmi2Causality.parameter
         assert by_name[name].variability in (Fmi2Variability.fixed, Fmi2Variability.tunable)
     assert by_name["fuzzy"].variability == Fmi2Variability.fixed
-    assert s.meta["shoulder.U"] == dict(unit="V", min=None,
-                                        depends=("shoulder.THM", "shoulder.TL"))
-    assert s.meta["elbow.Kd"]["depends"] == ("elbow.THM",)
+    assert s.meta["shoulder.U"] == dict(unit="V", min=None, depends=())
+    assert all(s.meta[name]["depends"] == () for name in OUTPUTS)
     assert s.meta["shoulder.saturation_count"]["depends"] == ()
 
 
@@ -80,21 +83,27 @@ def test_slave_reproduces_the_pure_law_step_by_step():
         slave = Slave(fuzzy=fuzzy)
         p = m.ControllerParameters.from_flat({"fuzzy": fuzzy})
         state = m.initial_state()
+        ev = m.first_output(m.make_law(p))
         for row in random_inputs(300):
-            out = slave.output(row)
-            ev = m.output(p, state, tuple(row[:2]), tuple(row[2:]))
+            out = slave.output(row)          # the law one step late: of the previous samples
             assert out == [ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1]]
             assert slave.step()
+            ev = m.output(p, state, tuple(row[:2]), tuple(row[2:]))
             state = m.advance(p, state, tuple(row[:2]), tuple(row[2:]), H)
+            assert slave.outputs() == [ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1],
+                                       ev.Kd1[1]]
         assert slave.counts() == list(state.saturation_count)
         assert (state.saturation_count[0] > 0) == fuzzy
 
 
-def test_outputs_follow_inputs_set_again_at_the_same_point():
+def test_outputs_do_not_follow_inputs_set_again_at_the_same_point():
     slave = Slave()
     a = slave.output((1.0, 0.2, 0.0, 0.0))
     b = slave.output((2.0, 0.2, 0.0, 0.0))
-    assert a[0] != b[0] and a[1] == b[1]
+    assert a == b and a[:2] == [0.0, 0.0]
+    assert slave.step()               # the last inputs set are the samples of this point
+    ev = m.output(m.ControllerParameters(), m.initial_state(), (2.0, 0.2), (0.0, 0.0))
+    assert slave.outputs()[:2] == list(ev.U) and ev.U[0] != 0.0
 
 
 def test_fmu_state_holds_integrators_previous_error_and_counters():
@@ -125,9 +134,11 @@ def test_non_finite_input_fails_the_step_with_the_variable_named():
     slave = Slave()
     slave.output((1.0, 0.0, 0.0, 0.0))
     assert slave.step()
-    out = slave.output((0.5, math.nan, 0.0, 0.0))
-    assert out[:2] == [0.0, 0.0] and all(math.isnan(v) for v in out[2:])   # drive off
+    held = slave.outputs()
+    assert slave.output((0.5, math.nan, 0.0, 0.0)) == held      # sampled at doStep only
     assert slave.step() is False
+    out = slave.outputs()
+    assert out[:2] == [0.0, 0.0] and all(math.isnan(v) for v in out[2:])   # drive off
     assert any("at t = 0.001 s: input elbow.THM = nan N.m is not finite" in e
                for e in slave.errors())
     slave.output((0.5, 0.0, 0.0, 0.0))
@@ -150,8 +161,9 @@ def test_fixed_parameter_after_initialization_fails_the_instance():
 def test_tunable_gain_applies_at_once_and_a_bad_one_fails_the_step():
     slave = Slave(fuzzy=False)
     slave.s.set_real([slave.vr["shoulder.Kp_star"]], [12.5])
-    assert slave.output((1.0, 0.0, 0.0, 0.0))[2] == 12.5
+    slave.output((1.0, 0.0, 0.0, 0.0))
     assert slave.step()
+    assert slave.outputs()[2] == 12.5         # the step computed with the new gain
     slave.s.set_real([slave.vr["elbow.Kd_star"]], [-0.1])
     slave.output((1.0, 0.0, 0.0, 0.0))
     assert slave.step() is False
@@ -162,6 +174,7 @@ def test_inadmissible_parameter_is_refused_when_initialization_ends():
     slave = Slave(**{"shoulder.Ki2": -1.0})          # exit_initialization_mode does not raise
     out = slave.output((1.0, 1.0, 0.0, 0.0))
     assert out[:2] == [0.0, 0.0] and all(math.isnan(v) for v in out[2:])   # drive off
+    assert slave.outputs() == out
     errors = slave.errors()
     assert len(errors) == 1 and "refused when initialization ended" in errors[0]
     assert "shoulder.Ki2 = -1.0 V/(N.m.s) is not admissible: it must be >= 0" in errors[0]
@@ -173,12 +186,12 @@ def test_two_instances_are_independent():
     a, b = Slave("a"), Slave("b", fuzzy=False)
     rows = random_inputs(50)
     for row in rows:
-        ua = a.output(row)
+        a.output(row)
         a.step()
     ref = Slave("ref")
     for row in rows:
         b.output(row[::-1])
         b.step()
-        ur = ref.output(row)
+        ref.output(row)
         ref.step()
-    assert ua == ur
+    assert a.outputs() == ref.outputs() and a.outputs() != b.outputs()

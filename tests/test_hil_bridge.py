@@ -72,6 +72,30 @@ def test_board_commits_each_point_once_and_answers_duplicates_from_cache():
     assert board.counters["duplicates"] == 50
 
 
+
+@pytest.mark.parametrize("latency", [1, 3])
+def test_a_late_board_answers_each_point_with_the_voltages_of_n_points_earlier(latency):
+    params = law.ControllerParameters()
+    board = peer_program.BoardController(params, latency_steps=latency)
+    prompt = peer_program.BoardController(params)
+    answers, late = [], []
+    for k, (a, b, c, d) in enumerate(torque_sequence(30)):
+        req = proto.pack_request(k + 1, k * H, H, a, b, c, d,
+                                 flags=proto.FLAG_RESET if k == 0 else 0)
+        answers.append(proto.unpack_reply(prompt.handle(req)))
+        kind, _, seq, U, gains = proto.unpack_reply(board.handle(req))
+        assert kind == proto.REPLY and seq == k + 1       # in time, its own sequence number
+        late.append((U, gains))
+    for k in range(latency):
+        assert late[k][0] == (0.0, 0.0) and all(math.isnan(g) for g in late[k][1])
+    for k in range(latency, 30):
+        assert late[k] == (answers[k - latency][3], answers[k - latency][4])
+
+
+def test_a_board_latency_must_be_a_whole_number_of_steps():
+    with pytest.raises(ValueError, match="latency_steps = -1 must be a whole number >= 0"):
+        peer_program.BoardController(law.ControllerParameters(), latency_steps=-1)
+
 # ------------------------------------------------------------------ the bridge FMU
 @pytest.fixture(scope="module")
 def bridge():
@@ -98,13 +122,17 @@ class BridgeRun:
         self.s.exitInitializationMode()
         self.vin = [fmu.vr[n] for n in INPUTS]
         self.vU = [fmu.vr["shoulder.U"], fmu.vr["elbow.U"]]
+        self.U = self.s.getReal(self.vU)
+        assert self.U == [0.0, 0.0], "the bridge outputs 0 V before its first answer"
 
     def step(self, inputs):
+        """Set the inputs at t_k and step: the answer to them is the output at t_(k+1)."""
         self.s.setReal(self.vin, list(inputs))
-        U = self.s.getReal(self.vU)
+        assert self.s.getReal(self.vU) == self.U, "an output followed an input before doStep"
         self.s.doStep(self.k * H, H)
         self.k += 1
-        return U
+        self.U = self.s.getReal(self.vU)
+        return self.U
 
     def counters(self):
         names = ("missed_deadlines", "stale_packets", "malformed_packets")

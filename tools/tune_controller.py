@@ -7,39 +7,42 @@
 
 Everything runs in the monolithic loop: the plant's pure stepper (``plant_fmu/exoplant_model``)
 and the controller's pure law (``controller_fmu/fuzzypd_model``) called exactly as the FMUs are
-called by the master (controller output with direct feedthrough at ``t_k``, then both commit
-the step), the wearer's motion from ``human_fmu/humanmotion_model``. No FMI.
+called by any master (the law evaluated on the samples at ``t_k`` and applied from
+``t_(k+1)``: the controller's one step of computation delay), the wearer's motion from
+``human_fmu/humanmotion_model``. No FMI.
 
 The method:
 
-1. Inner PI loop (both joints, same motors): pole placement on the exact zero-order-hold
-   discretisation of the armature, ``T_L(k+1) = a T_L(k) + b U(k)`` with ``a = exp(-h RA/LA)``,
-   ``b = Kt (1 - a)/RA`` (back-EMF treated as a disturbance, rejected by the integrator). With
-   ``U = Kp2 e + z``, ``z+ = z + h Ki2 e`` the characteristic polynomial is
-   ``z^2 - (1 + a - b Kp2) z + (a - b Kp2 + b h Ki2)``; both poles are placed at ``z = p_c``.
-2. Conventional PD, re-tuned for each case (0/5/10 kg at 1/3 Hz, 1/2 and 1/6 Hz at 0 kg): the
-   paper uses Ziegler-Nichols, but its ultimate-gain experiment does not exist on this plant:
-   with the outer loop proportional only, the sampled loop is unstable at every gain for 5 and
-   10 kg (the script prints the spectral radius). Instead: minimise the case's position RMS
-   (Eq. 16, shoulder + elbow) over ``(Kp, Kd)`` of both joints (coarse grid with equal gains,
-   then Nelder-Mead in log gains), subject to robust stability: the loop linearised at 12
-   poses along the motion (arm at rest, holding current) stays stable with the gain vector
-   scaled by 1/GM, 1 and GM, ``GM = 1.25`` the gain margin that Ziegler-Nichols' PD rule
-   ``Kp = 0.8 Ku`` leaves.
+Every design is in the loop with its delay: the controller's own step, and robustly stable
+also with one communication step more (a late board, a master that adds a step). The delay
+margin of each design (the extra delay it tolerates, in ms) is printed with it.
+
+1. Inner PI loop (both joints, same motors): on the exact zero-order-hold discretisation of
+   the armature, ``T_L(k+1) = a T_L(k) + b U(k)`` with ``a = exp(-h RA/LA)``,
+   ``b = Kt (1 - a)/RA`` (back-EMF treated as a disturbance, rejected by the integrator), and
+   the controller's step of delay: the loop ``z^-1 (Kp2 + h Ki2/(z - 1)) b/(z - a)`` gets a
+   gain margin of 6 dB and a phase margin of 60 deg (two specifications, two gains).
+2. Conventional PD, re-tuned for each case (0/5/10 kg at 1/3 Hz, 1/2 and 1/6 Hz at 0 kg):
+   minimise the case's position RMS (Eq. 16, shoulder + elbow) over ``(Kp, Kd)`` of both
+   joints (coarse grid with equal gains, then Nelder-Mead in log gains), subject to robust
+   stability: the loop linearised at 12 poses along the motion (arm at rest, holding
+   current) stays stable with the gain vector scaled by 1/GM, 1 and GM, ``GM = 1.25`` the
+   gain margin that Ziegler-Nichols' PD rule ``Kp = 0.8 Ku`` leaves, at the nominal delay and
+   at one step more.
 3. Fuzzy PD, one design for every case. (a) Input scalings (the paper: T_e and dT_e/dt "are
    scaled to the interval"): the 95th percentile of |T_e| and |dT_e/dt| over all rows of the
    five cases, run with the common PD below, is mapped onto the end of each universe.
-   (b) The dKp universe is kept as printed (Kp1 = Kp* + dKp); the dKd universe must shrink
-   (Kd1 = Kd* + s_d dKd): as printed, its centre alone (0.25 s at the elbow) makes the loop
-   unstable at 0 kg. Initial gains ``Kp*, Kd*`` and ``s_d`` per joint minimise the mean over
+   (b) Both output universes must shrink (Kp1 = Kp* + s_p dKp, Kd1 = Kd* + s_d dKd): as
+   printed, dKp alone spans 10 and dKd 0.5 s, several times the gains the delayed loop
+   tolerates. Initial gains ``Kp*, Kd*`` and ``s_p, s_d`` per joint minimise the mean over
    the five cases of the same RMS, subject to the same robust stability for every gain vector
-   the scheduler can produce (corners of ``[Kp*, Kp* + 10] x [Kd*, Kd* + s_d dKd_max]`` per
-   joint, each scaled by 1/GM, 1, GM) at 0, 5 and 10 kg (Nelder-Mead from a robustly stable
-   start found by minimising the worst spectral radius).
+   the scheduler can produce (corners of ``[Kp*, Kp* + s_p dKp_max] x [Kd*, Kd* + s_d
+   dKd_max]`` per joint, each scaled by 1/GM, 1, GM, at both delays) at 0, 5 and 10 kg
+   (Nelder-Mead from a robustly stable start found by minimising the worst spectral radius).
    Reference, not in the paper: the "common PD", one PD for every case, tuned like (b).
 
 The robust-stability test is on frozen gains (a scheduled gain varies in time; frozen-gain
-stability is the usual engineering check, not a proof). Run time: about 5 minutes on 1 core.
+stability is the usual engineering check, not a proof). Run time: about 10 minutes on 1 core.
 """
 from __future__ import annotations
 
@@ -68,7 +71,9 @@ H = 1.0e-3                      # communication step [s] (MODEL.md: fs = 1000 Hz
 STOP = 3.0                      # run length [s] (paper Eq. 9)
 AMPLITUDE = math.pi / 3         # MODEL.md section 3
 GAIN_MARGIN = 1.25              # robust-stability box, Ziegler-Nichols' PD margin (1 / 0.8)
-INNER_POLE = 0.2                # double closed-loop pole of the PI loop, z-plane
+EXTRA_DELAY_STEPS = 1           # robust stability also with this many steps of extra delay
+INNER_GAIN_MARGIN_DB = 6.0      # PI torque loop, with the controller's own step of delay
+INNER_PHASE_MARGIN_DEG = 60.0
 POSE_PHASES = 12                # poses along the motion for the linearised check
 
 #: The paper's cases: loads at 1/3 Hz (Tables 4-5), speeds at 0 kg (Tables 6-8).
@@ -115,30 +120,35 @@ def simulate(params: ctl.ControllerParameters, m_load: float = 0.0, frequency: f
              plant_params: plant.PlantParameters | None = None) -> Run:
     """Run the monolithic loop; raises ``plant.DivergenceError`` if the plant diverges.
 
-    At ``t_k``: the plant's outputs (``T_HM`` from the state and ``q_H(t_k)``, ``T_L = Kt i``),
-    the controller's ``U_k = law(inputs_k, state_k)``, then both commit ``[t_k, t_k + h]``.
+    The controller's timing model (``controller_fmu/README.md`` "Timing"): at ``t_k`` the plant's
+    outputs (``T_HM`` from the state and ``q_H(t_k)``, ``T_L = Kt i``) are sampled, the law is
+    evaluated on them and committed, and its voltage is applied from ``t_(k+1)`` on; over
+    ``[t_k, t_(k+1)]`` the plant gets the voltage computed at ``t_(k-1)`` (0 V before the
+    first sample: :func:`fuzzypd_model.first_output`).
     """
     pp = plant_params if plant_params is not None else plant.PlantParameters(m_load=m_load)
     stepper = plant.Stepper(pp)
     law = ctl.make_law(params)
     n = round(stop / h)
     q1, q2, dq1, dq2 = human.sinusoid(amplitude, frequency, 0.0)
-    x = (q1, q2, 0.0, 0.0, 0.0, 0.0)          # MODEL.md 1: at the wearer's pose, at rest
+    x = (q1, q2, 0.0, 0.0, 0.0, 0.0)          # at the wearer's pose, at rest
     state = ctl.initial_state()
     out = np.empty((n + 1, 15))
     Kt = pp.Kt
+    applied = ctl.first_output(law)            # what the controller outputs at t_0
     for k in range(n + 1):
         t = k * h
         q1, q2, dq1, dq2 = human.sinusoid(amplitude, frequency, t)
         _, THM = plant.interaction(pp, (x[0], x[1]), (q1, q2))
         TL = (Kt * x[4], Kt * x[5])
-        ev = law.evaluate(state, THM, TL)
-        out[k] = (t, q1, q2, x[0], x[1], THM[0], THM[1], TL[0], TL[1], ev.U[0], ev.U[1],
-                  ev.Kp1[0], ev.Kp1[1], ev.Kd1[0], ev.Kd1[1])
+        out[k] = (t, q1, q2, x[0], x[1], THM[0], THM[1], TL[0], TL[1], applied.U[0],
+                  applied.U[1], applied.Kp1[0], applied.Kp1[1], applied.Kd1[0], applied.Kd1[1])
         if k == n:
             break
+        ev = law.evaluate(state, THM, TL)
         state = law.commit(state, ev, THM, h)
-        x = stepper.step(x, (ev.U[0], ev.U[1], q1, q2, dq1, dq2), h)
+        x = stepper.step(x, (applied.U[0], applied.U[1], q1, q2, dq1, dq2), h)
+        applied = ev
     return Run(out[:, 0], out[:, 1:3], out[:, 3:5], out[:, 5:7], out[:, 7:9], out[:, 9:11],
                out[:, 11:13], out[:, 13:15], state)
 
@@ -156,29 +166,74 @@ def rms_cost(params: ctl.ControllerParameters, case: dict) -> float:
 # Step 1: inner PI loop by pole placement
 # --------------------------------------------------------------------------------------
 
-def inner_loop_design(pp: plant.PlantParameters, pole: float = INNER_POLE, h: float = H):
-    """``(Kp2, Ki2)`` placing both poles of the sampled PI current loop at ``z = pole``."""
+def _armature(pp: plant.PlantParameters, h: float):
     a = math.exp(-h * pp.RA / pp.LA)
-    b = pp.Kt * (1.0 - a) / pp.RA
-    Kp2 = (1.0 + a - 2.0 * pole) / b
-    Ki2 = (pole * pole - a + b * Kp2) / (b * h)
-    return Kp2, Ki2
+    return a, pp.Kt * (1.0 - a) / pp.RA
+
+
+def _loop_gain(pp: plant.PlantParameters, Kp2: float, Ki2: float, w, h: float = H):
+    """``L(e^{jw}) = z^-1 C(z) P(z)``: the PI torque loop with the controller's one-step delay."""
+    a, b = _armature(pp, h)
+    z = np.exp(1j * np.asarray(w, float))
+    return (Kp2 + h * Ki2 / (z - 1.0)) * b / (z - a) / z
 
 
 def inner_loop_margins(pp: plant.PlantParameters, Kp2: float, Ki2: float, h: float = H):
-    """Gain margin [dB] and phase margin [deg] of the sampled PI loop ``C(z) P(z)``."""
-    a = math.exp(-h * pp.RA / pp.LA)
-    b = pp.Kt * (1.0 - a) / pp.RA
-    w = np.linspace(1e-3, math.pi, 200001)
-    z = np.exp(1j * w)
-    L = (Kp2 + h * Ki2 / (z - 1.0)) * b / (z - a)
-    phase = np.unwrap(np.angle(L))
-    k180 = np.argmin(np.abs(phase + math.pi))
-    gm = -20.0 * math.log10(abs(L[k180]))
-    mag = np.abs(L)
-    kc = np.argmin(np.abs(mag - 1.0))
-    pm = 180.0 + math.degrees(phase[kc]) if abs(mag[kc] - 1.0) < 1e-2 else math.inf
+    """Gain margin [dB] and phase margin [deg] of the delayed PI torque loop (exact crossings:
+    a fine scan of ``(0, pi]`` brackets them, Brent's method refines them)."""
+    from scipy.optimize import brentq
+
+    def phase(w):
+        return float(np.angle(_loop_gain(pp, Kp2, Ki2, w, h) * -1.0))   # 0 at -180 deg
+
+    def logmag(w):
+        return float(np.log(np.abs(_loop_gain(pp, Kp2, Ki2, w, h))))
+
+    w = np.linspace(1e-4, math.pi, 20001)
+    L = _loop_gain(pp, Kp2, Ki2, w, h)
+    ph = np.unwrap(np.angle(L))
+    gm = pm = math.inf
+    k = np.nonzero(np.diff(np.sign(ph + math.pi)))[0]
+    if k.size:
+        w180 = brentq(phase, w[k[0]], w[k[0] + 1], xtol=1e-14)
+        gm = -20.0 * math.log10(abs(_loop_gain(pp, Kp2, Ki2, w180, h)))
+    k = np.nonzero(np.diff(np.sign(np.log(np.abs(L)))))[0]
+    if k.size:
+        wc = brentq(logmag, w[k[0]], w[k[0] + 1], xtol=1e-14)
+        pm = 180.0 + math.degrees(float(np.angle(_loop_gain(pp, Kp2, Ki2, wc, h))))
+        pm = (pm + 180.0) % 360.0 - 180.0
     return gm, pm
+
+
+def inner_loop_design(pp: plant.PlantParameters, gain_margin_db: float = INNER_GAIN_MARGIN_DB,
+                      phase_margin_deg: float = INNER_PHASE_MARGIN_DEG, h: float = H):
+    """``(Kp2, Ki2)`` giving the delayed PI torque loop the gain and phase margins asked for.
+
+    The loop ``z^-1 C(z) P(z)``, ``P(z) = b/(z - a)`` the zero-order-hold armature
+    (``a = exp(-h RA/LA)``, ``b = Kt (1 - a)/RA``), ``C(z) = Kp2 + h Ki2/(z - 1)``, ``z^-1``
+    the controller's own step: two specifications, two gains, solved by Newton's method.
+    """
+    from scipy.optimize import fsolve
+
+    def residual(v):
+        gm, pm = inner_loop_margins(pp, v[0], v[1], h)
+        return [gm - gain_margin_db, (pm - phase_margin_deg) / 10.0]
+
+    a, b = _armature(pp, h)
+    x0 = [0.5 * (1.0 - a) / b, 0.05 / h]      # a tenth of the undelayed loop's speed
+    sol, info, ok, msg = fsolve(residual, x0, full_output=True, xtol=1e-12)
+    if ok != 1 or max(abs(r) for r in residual(sol)) > 1e-6:
+        raise RuntimeError(f"inner-loop design did not converge ({msg})")
+    return float(sol[0]), float(sol[1])
+
+
+def inner_loop_radius(pp: plant.PlantParameters, Kp2: float, Ki2: float, delay_steps: int,
+                      h: float = H) -> float:
+    """Largest |pole| of the PI torque loop with ``delay_steps`` samples of delay (1: nominal)."""
+    a, b = _armature(pp, h)
+    poly = np.polymul(np.r_[1.0, np.zeros(delay_steps)], np.polymul([1.0, -1.0], [1.0, -a]))
+    poly[-2:] += (b * Kp2, b * (h * Ki2 - Kp2))
+    return float(np.max(np.abs(np.roots(poly))))
 
 
 # --------------------------------------------------------------------------------------
@@ -188,62 +243,102 @@ def inner_loop_margins(pp: plant.PlantParameters, Kp2: float, Ki2: float, h: flo
 class LinearLoop:
     """The closed loop linearised at one pose (arm at rest, holding current), any PD gains.
 
-    State ``X = [q1 q2 dq1 dq2 i1 i2, z1 z2, T_HM,prev (2), D_prev (2)]``; the plant part
-    ``x+ = Phi x + Gamma U`` and ``T_HM = Cs x`` come from central differences of the plant's
-    own stepper and interaction; the law (Eqs. 2-7 without the limits) is assembled exactly.
+    Plant: ``dx/dt = A x + B u``, ``T_HM = Cs x``, ``T_L = CL x`` by central differences of the
+    plant's own right-hand side and interaction, ``x = [q1 q2 dq1 dq2 i1 i2]``. Controller:
+    Eqs. 2-7 without the limits, sampled at ``t_k``; its command ``c_k`` (computed from the
+    samples at ``t_k``) reaches the plant after ``delay`` seconds of wall time, as a zero-order
+    hold: ``delay = h`` is the controller's own timing (``c_k`` applied over
+    ``[t_(k+1), t_(k+2)]``), ``delay = 2h`` one communication step more, a fraction of ``h``
+    splits the step into the part held at the older and at the newer command (exact through
+    the matrix exponential). State ``[x, z (2), T_HM,prev (2), D_prev (2), c_(k-1) .. c_(k-m)]``.
     """
 
     def __init__(self, pp: plant.PlantParameters, pose: Tuple[float, float], h: float = H):
         self.h = h
-        stepper = plant.Stepper(pp)
         G = plant.gravity(pp, *pose)
         x0 = np.array([pose[0], pose[1], 0.0, 0.0, G[0] / pp.Kt, G[1] / pp.Kt])
         u0 = np.array(G) * pp.RA / pp.Kt
 
-        def step(x, u):
-            return np.array(stepper.step(tuple(x), (u[0], u[1], pose[0], pose[1], 0.0, 0.0), h))
+        def rhs(x, u):
+            return np.array(plant.derivatives(pp, tuple(x), tuple(u), pose))
 
         def thm(x):
             return np.array(plant.interaction(pp, (x[0], x[1]), pose)[1])
 
-        self.Phi = np.zeros((6, 6))
+        self.A = np.zeros((6, 6))
         self.Cs = np.zeros((2, 6))
         for j in range(6):
             d = np.zeros(6)
             d[j] = 1e-6 * max(1.0, abs(x0[j]))
-            self.Phi[:, j] = (step(x0 + d, u0) - step(x0 - d, u0)) / (2 * d[j])
+            self.A[:, j] = (rhs(x0 + d, u0) - rhs(x0 - d, u0)) / (2 * d[j])
             self.Cs[:, j] = (thm(x0 + d) - thm(x0 - d)) / (2 * d[j])
-        self.Gamma = np.zeros((6, 2))
+        self.B = np.zeros((6, 2))
         for j in range(2):
             d = np.zeros(2)
             d[j] = 1e-4
-            self.Gamma[:, j] = (step(x0, u0 + d) - step(x0, u0 - d)) / (2e-4)
+            self.B[:, j] = (rhs(x0, u0 + d) - rhs(x0, u0 - d)) / (2e-4)
         self.CL = np.zeros((2, 6))
         self.CL[0, 4] = self.CL[1, 5] = pp.Kt
+        self._zoh: Dict[int, Tuple[np.ndarray, np.ndarray]] = {}
 
-    def matrix(self, Kp, Kd, Kp2, Ki2, T_f: float = 0.0) -> np.ndarray:
-        """Closed-loop transition matrix for per-joint gain pairs (shoulder, elbow)."""
+    def zoh(self, t: float) -> Tuple[np.ndarray, np.ndarray]:
+        """``(exp(A t), int_0^t exp(A s) ds B)``."""
+        key = round(t * 1e12)
+        if key not in self._zoh:
+            from scipy.linalg import expm
+            M = np.zeros((8, 8))
+            M[:6, :6], M[:6, 6:] = self.A, self.B
+            E = expm(M * t)
+            self._zoh[key] = (E[:6, :6], E[:6, 6:])
+        return self._zoh[key]
+
+    def matrix(self, Kp, Kd, Kp2, Ki2, T_f: float = 0.0, delay: float | None = None) -> np.ndarray:
+        """Closed-loop transition matrix for per-joint gain pairs (shoulder, elbow).
+
+        ``delay`` [s] from a sample to the plant input; default ``h``, the controller's timing.
+        """
         h = self.h
+        delay = h if delay is None else float(delay)
+        d = int(math.floor(delay / h + 1e-9))
+        frac = delay - d * h
+        frac = 0.0 if frac < 1e-12 * h else frac
+        m = d + (1 if frac > 0.0 else 0)          # commands held in the state
+        n = 12 + 2 * m
         aD, bD = 1.0 / (T_f + h), T_f / (T_f + h)
         Kp, Kd, Kp2, Ki2 = (np.diag(np.asarray(g, float)) for g in (Kp, Kd, Kp2, Ki2))
         I2 = np.eye(2)
-        Tx = Kp @ self.Cs + aD * Kd @ self.Cs - self.CL        # T_i = Tx x + Tsp sp + TDp Dp
-        Tsp = -aD * Kd
-        TDp = bD * Kd
-        A = np.zeros((12, 12))
-        G = self.Gamma
-        A[0:6, 0:6] = self.Phi + G @ Kp2 @ Tx
-        A[0:6, 6:8] = G
-        A[0:6, 8:10] = G @ Kp2 @ Tsp
-        A[0:6, 10:12] = G @ Kp2 @ TDp
-        A[6:8, 0:6] = h * Ki2 @ Tx
-        A[6:8, 6:8] = I2
-        A[6:8, 8:10] = h * Ki2 @ Tsp
-        A[6:8, 10:12] = h * Ki2 @ TDp
+        # T_i = Tx x + Tsp T_HM,prev + TDp D_prev;  c = Kp2 T_i + z
+        Ti = np.zeros((2, n))
+        Ti[:, 0:6] = Kp @ self.Cs + aD * Kd @ self.Cs - self.CL
+        Ti[:, 8:10] = -aD * Kd
+        Ti[:, 10:12] = bD * Kd
+        C = Kp2 @ Ti
+        C[:, 6:8] += I2
+
+        def command(j):                              # c_(k-j) as a row map of the state
+            if j == 0:
+                return C
+            R = np.zeros((2, n))
+            R[:, 12 + 2 * (j - 1):12 + 2 * j] = I2
+            return R
+
+        Phi, G_all = self.zoh(h)
+        G_new = self.zoh(h - frac)[1] if frac > 0.0 else G_all    # the later part of the step
+        A = np.zeros((n, n))
+        A[0:6, 0:6] = Phi
+        A[0:6] += G_new @ command(d)
+        if frac > 0.0:
+            A[0:6] += (G_all - G_new) @ command(d + 1)
+        A[6:8] = h * Ki2 @ Ti
+        A[6:8, 6:8] += I2
         A[8:10, 0:6] = self.Cs
         A[10:12, 0:6] = aD * self.Cs
         A[10:12, 8:10] = -aD * I2
         A[10:12, 10:12] = bD * I2
+        if m:
+            A[12:14] = C
+            for j in range(2, m + 1):
+                A[12 + 2 * (j - 1):12 + 2 * j, 12 + 2 * (j - 2):12 + 2 * (j - 1)] = I2
         return A
 
 
@@ -263,28 +358,58 @@ def linear_loops(m_load: float) -> List[LinearLoop]:
     return _LOOPS[m_load]
 
 
-def spectral_radius(m_load: float, Kp, Kd, Kp2, Ki2, T_f: float = 0.0) -> float:
-    """Largest |eigenvalue| over the poses of the motion, gains frozen."""
-    return max(float(np.max(np.abs(np.linalg.eigvals(loop.matrix(Kp, Kd, Kp2, Ki2, T_f)))))
-               for loop in linear_loops(m_load))
+def spectral_radius(m_load: float, Kp, Kd, Kp2, Ki2, T_f: float = 0.0,
+                    delay: float | None = None) -> float:
+    """Largest |eigenvalue| over the poses of the motion, gains frozen; ``delay`` as
+    :meth:`LinearLoop.matrix` (default: the controller's own one step)."""
+    return max(float(np.max(np.abs(np.linalg.eigvals(
+        loop.matrix(Kp, Kd, Kp2, Ki2, T_f, delay))))) for loop in linear_loops(m_load))
+
+
+def _corners(box):
+    return sorted({(a, b, c, d) for a in box[0] for b in box[1] for c in box[2] for d in box[3]})
 
 
 def robust_radius(m_load: float, box: Sequence[Tuple[float, float]], Kp2, Ki2,
                   margin: float = GAIN_MARGIN) -> float:
-    """Worst spectral radius over the corners of a gain box, each scaled by 1/GM, 1 and GM.
+    """Worst spectral radius over the corners of a gain box, each scaled by 1/GM, 1 and GM,
+    at the controller's own delay and at ``EXTRA_DELAY_STEPS`` communication steps more.
 
     ``box = ((Kp_s lo, hi), (Kd_s lo, hi), (Kp_e lo, hi), (Kd_e lo, hi))``: the gains the
     controller can use (a point for a PD, lo = hi). Every corner is a gain vector the fuzzy
     scheduler can produce; the gain margin scales the whole vector (all four gains), as a loop
     gain uncertainty does.
     """
-    corners = {(a, b, c, d) for a in box[0] for b in box[1] for c in box[2] for d in box[3]}
     worst = 0.0
-    for kps, kds, kpe, kde in corners:
+    for kps, kds, kpe, kde in _corners(box):
         for s in (1.0 / margin, 1.0, margin):
-            worst = max(worst, spectral_radius(m_load, (s * kps, s * kpe), (s * kds, s * kde),
-                                               Kp2, Ki2))
+            for extra in (0, EXTRA_DELAY_STEPS):
+                worst = max(worst, spectral_radius(m_load, (s * kps, s * kpe),
+                                                   (s * kds, s * kde), Kp2, Ki2,
+                                                   delay=(1 + extra) * H))
     return worst
+
+
+def delay_margin(m_load: float, box: Sequence[Tuple[float, float]], Kp2, Ki2,
+                 limit: float = 5 * H, tol: float = 1e-6) -> float:
+    """Delay margin [s]: the least extra delay (beyond the controller's own step) at which some
+    gain vector of ``box`` (its corners, unscaled) loses stability; ``inf`` beyond ``limit``,
+    0 when unstable already. A scan in steps of h/4, then bisection to ``tol``."""
+    def worst(extra):
+        return max(spectral_radius(m_load, (kps, kpe), (kds, kde), Kp2, Ki2, delay=H + extra)
+                   for kps, kds, kpe, kde in _corners(box))
+
+    if worst(0.0) >= 1.0:
+        return 0.0
+    lo = 0.0
+    for hi in np.arange(0.25 * H, limit + 1e-12, 0.25 * H):
+        if worst(hi) >= 1.0:
+            while hi - lo > tol:
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if worst(mid) < 1.0 else (lo, mid)
+            return lo
+        lo = hi
+    return math.inf
 
 
 # --------------------------------------------------------------------------------------
@@ -363,8 +488,8 @@ def _point(g):
 def _grid_starts(cost, log, label, keep: int = 2):
     """The ``keep`` best equal-gain points ``(Kp, Kd, Kp, Kd)`` of a coarse grid."""
     scored = []
-    for kp in (2.0, 5.0, 10.0, 20.0, 40.0, 80.0):
-        for kd in (0.01, 0.02, 0.04, 0.1, 0.2):
+    for kp in (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0):
+        for kd in (0.005, 0.01, 0.02, 0.04, 0.1, 0.2):
             scored.append((cost((kp, kd, kp, kd)), (kp, kd, kp, kd)))
     scored.sort()
     log(f"  {label}: grid starts " + ", ".join(f"Kp = {g[0]:g}, Kd = {g[1]:g} ({c:.6g})"
@@ -414,19 +539,20 @@ def tune_common_pd(base: ctl.ControllerParameters, iterations: int = 160, log=pr
     return _best_of(cost, _grid_starts(cost, log, "common PD"), iterations, log)
 
 
-def tune_fuzzy(base: ctl.ControllerParameters, inputs: Sequence[float], iterations: int = 300,
+def tune_fuzzy(base: ctl.ControllerParameters, inputs: Sequence[float], iterations: int = 400,
                log=print):
-    """Step 3b: one set of fuzzy initial gains and dKd scalings for every case.
+    """Step 3b: one set of fuzzy initial gains and output scalings for every case.
 
-    ``dKp_scale = 1`` (Table 1's dKp universe as printed). First a robustly stable start:
-    Nelder-Mead on the worst spectral radius from the best of a small grid; then Nelder-Mead
-    on the mean RMS over ``(Kp*, Kd*) x 2, dKd_scale x 2``.
+    First a robustly stable start: Nelder-Mead on the worst spectral radius from the best of a
+    small grid; then Nelder-Mead on the mean RMS over ``(Kp*, Kd*) x 2`` and
+    ``(dKp_scale, dKd_scale) x 2`` (each scaling at most 1: Table 1's universe as printed).
     """
     Kp2, Ki2 = _pi(base)
 
     def full(v):
         g = np.exp(v)
-        return [g[0], g[1], g[2], g[3], 1.0, min(g[4], 1.0), 1.0, min(g[5], 1.0)]
+        return [g[0], g[1], g[2], g[3], min(g[4], 1.0), min(g[5], 1.0), min(g[6], 1.0),
+                min(g[7], 1.0)]
 
     def radius(v):
         box = fuzzy_box(full(v))
@@ -439,16 +565,16 @@ def tune_fuzzy(base: ctl.ControllerParameters, inputs: Sequence[float], iteratio
         p = fuzzy_params(base, full(v), inputs)
         return float(np.mean([rms_cost(p, c) for c in CASES]))
 
-    grid = [np.log([kps, kds, kpe, kde, 0.02, 0.02])
-            for kps, kpe in ((2.0, 8.0), (5.0, 10.0), (10.0, 15.0), (5.0, 5.0))
-            for kds, kde in ((0.04, 0.03), (0.03, 0.02), (0.06, 0.04))]
+    grid = [np.log([kps, kds, kpe, kde, 0.05, 0.02, 0.05, 0.02])
+            for kps, kpe in ((1.0, 1.0), (2.0, 2.0), (3.0, 2.0), (4.0, 3.0))
+            for kds, kde in ((0.01, 0.01), (0.02, 0.02), (0.04, 0.03))]
     x0 = min(grid, key=radius)
     if radius(x0) >= 1.0:
         from scipy.optimize import minimize
         x0 = minimize(radius, x0, method="Nelder-Mead", options=dict(maxfev=150)).x
     log(f"  robustly stable start {np.round(full(x0), 5).tolist()}, worst radius "
         f"{radius(x0):.5f}, cost {cost(x0):.6g}")
-    x = _nelder_mead(cost, x0, [0.3] * 4 + [0.7] * 2, iterations, log)
+    x = _nelder_mead(cost, x0, [0.3] * 4 + [0.7] * 4, iterations, log)
     return tuple(float(v) for v in full(x))
 
 
@@ -520,10 +646,33 @@ def _vec(v) -> str:
     return "[{!r}, {!r}]".format(*(float(x) for x in v))
 
 
+def design_delay_margins(tuned: dict) -> dict:
+    """Delay margin [ms] of every design in a tuned-gains dict: the fuzzy box at 0/5/10 kg,
+    the common PD at 0/5/10 kg and each re-tuned PD at its own load."""
+    base = _base_from(tuned)
+    Kp2, Ki2 = _pi(base)
+    f = tuned["fuzzy_pd"]
+    g = [f["shoulder"]["Kp_star"], f["shoulder"]["Kd_star"], f["elbow"]["Kp_star"],
+         f["elbow"]["Kd_star"], f["shoulder"]["dKp_scale"], f["shoulder"]["dKd_scale"],
+         f["elbow"]["dKp_scale"], f["elbow"]["dKd_scale"]]
+    out = {"fuzzy": {m: 1e3 * delay_margin(m, fuzzy_box(g), Kp2, Ki2) for m in (0.0, 5.0, 10.0)}}
+    if "common_pd" in tuned:
+        box = _point(_gains(tuned["common_pd"]))
+        out["common_pd"] = {m: 1e3 * delay_margin(m, box, Kp2, Ki2) for m in (0.0, 5.0, 10.0)}
+    out["conventional_pd"] = {
+        c["case"]: 1e3 * delay_margin(c["m_load"], _point(_gains(c)), Kp2, Ki2)
+        for c in tuned["conventional_pd"]}
+    return out
+
+
+def _ms(v: float) -> str:
+    return "inf" if math.isinf(v) else f"{v:.3f}"
+
+
 def write_tuned(path: Path, pi: Tuple[float, float], margins, pd: Dict[str, Tuple[float, ...]],
                 common: Tuple[float, ...], fz: Tuple[float, ...], inputs: Sequence[float],
                 rows: List[dict] | None,
-                p_only: Dict[float, Tuple[float, float]]) -> None:
+                p_only: Dict[float, Tuple[float, float]], dm: dict | None = None) -> None:
     doc = __doc__.split("\n\n", 3)[3]           # the method, from this script's docstring
     doc = "\n".join(("# " + ln.rstrip()).rstrip() for ln in doc.strip().splitlines())
     lines = [
@@ -543,19 +692,38 @@ def write_tuned(path: Path, pi: Tuple[float, float], margins, pd: Dict[str, Tupl
     ]
     for m, (r1, r10) in p_only.items():
         lines.append(f"#     {m:g} kg: {r1:.5f}, {r10:.5f}  (> 1 = unstable)")
+    if dm is not None:
+        lines += ["#",
+                  "# Delay margins: the extra delay beyond the controller's own step that each design",
+                  "# tolerates (linearised loop, the worst gain vector the design can produce):",
+                  "#     fuzzy PD: " + ", ".join(f"{m:g} kg {_ms(v)} ms" for m, v in dm["fuzzy"].items())]
+        if "common_pd" in dm:
+            lines.append("#     common PD: " + ", ".join(f"{m:g} kg {_ms(v)} ms"
+                                                        for m, v in dm["common_pd"].items()))
+        for name, v in dm["conventional_pd"].items():
+            lines.append(f"#     PD re-tuned for {name}: {_ms(v)} ms")
     lines += [
         "",
         "[method]",
         f"communication_step = {_f(H)}",
-        f"inner_pole = {_f(INNER_POLE)}",
+        "controller_delay_steps = 1",
+        f"extra_delay_steps = {EXTRA_DELAY_STEPS}",
+        f"inner_gain_margin_db = {_f(INNER_GAIN_MARGIN_DB)}",
+        f"inner_phase_margin_deg = {_f(INNER_PHASE_MARGIN_DEG)}",
         f"gain_margin = {_f(GAIN_MARGIN)}",
         f"pose_phases = {POSE_PHASES}",
         f"universe_points = {rules.UNIVERSE_POINTS}",
         "",
     ]
+    if dm is not None:
+        lines += ["[delay_margin_ms]   # extra delay each design tolerates (header); loads 0, 5, 10 kg",
+                  f"fuzzy = {_vec3(dm['fuzzy'].values())}"]
+        if "common_pd" in dm:
+            lines.append(f"common_pd = {_vec3(dm['common_pd'].values())}")
+        lines.append("")
     for j in ctl.JOINTS:
-        lines += [f"[inner_loop.{j}]   # step 1: double pole at z = {INNER_POLE:g}; gain margin "
-                  f"{margins[0]:.2f} dB, phase margin {margins[1]:.1f} deg",
+        lines += [f"[inner_loop.{j}]   # step 1: gain margin {margins[0]:.2f} dB, phase margin "
+                  f"{margins[1]:.1f} deg, with the controller's step of delay",
                   f"Kp2 = {_f(pi[0])}", f"Ki2 = {_f(pi[1])}", ""]
     for k, j in enumerate(ctl.JOINTS):
         lines += [f"[fuzzy_pd.{j}]   # step 3: fixed for every case",
@@ -575,6 +743,9 @@ def write_tuned(path: Path, pi: Tuple[float, float], margins, pd: Dict[str, Tupl
             f"shoulder = {{ Kp = {_f(g[0])}, Kd = {_f(g[1])} }}",
             f"elbow = {{ Kp = {_f(g[2])}, Kd = {_f(g[3])} }}",
         ]
+        if dm is not None:
+            v = dm["conventional_pd"][case["name"]]
+            lines.append(f"delay_margin_ms = {'inf' if math.isinf(v) else _f(v)}")
         if rows is not None:
             r = rows[k]
             lines += [
@@ -588,6 +759,10 @@ def write_tuned(path: Path, pi: Tuple[float, float], margins, pd: Dict[str, Tupl
             ]
         lines.append("")
     path.write_text("\n".join(lines))
+
+
+def _vec3(values) -> str:
+    return "[" + ", ".join("inf" if math.isinf(v) else repr(float(v)) for v in values) + "]"
 
 
 def main(argv=None) -> int:
@@ -605,8 +780,10 @@ def main(argv=None) -> int:
     pp = plant.PlantParameters()
     Kp2, Ki2 = inner_loop_design(pp)
     margins = inner_loop_margins(pp, Kp2, Ki2)
+    radii = [inner_loop_radius(pp, Kp2, Ki2, d) for d in (1, 1 + EXTRA_DELAY_STEPS)]
     print(f"step 1, inner PI: Kp2 = {Kp2:.6g} V/(N.m), Ki2 = {Ki2:.6g} V/(N.m.s); "
-          f"gain margin {margins[0]:.2f} dB, phase margin {margins[1]:.1f} deg")
+          f"gain margin {margins[0]:.2f} dB, phase margin {margins[1]:.1f} deg; largest pole "
+          f"{radii[0]:.4f}, {radii[1]:.4f} with one step more")
     joint = ctl.JointGains(Kp_star=1.0, Kd_star=0.01, Kp2=Kp2, Ki2=Ki2, Te_scale=1.0,
                            dTe_scale=1.0, dKp_scale=1.0, dKd_scale=1.0)
     base = ctl.ControllerParameters(shoulder=joint, elbow=joint)
@@ -640,7 +817,8 @@ def main(argv=None) -> int:
     # provisional file so that evaluate() reads the new values, then the final one with RMS
     write_tuned(out, (Kp2, Ki2), margins, pd, common, fz, inputs, None, p_only)  # read back
     rows = evaluate(out)
-    write_tuned(out, (Kp2, Ki2), margins, pd, common, fz, inputs, rows, p_only)
+    dm = design_delay_margins(ctl.load_tuned_gains(out))
+    write_tuned(out, (Kp2, Ki2), margins, pd, common, fz, inputs, rows, p_only, dm)
     print(format_report(rows))
     print(f"wrote {out} in {time.perf_counter() - t0:.0f} s")
     return 0

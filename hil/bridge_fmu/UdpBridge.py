@@ -20,8 +20,10 @@ When initialization ends the bridge pings the controller and refuses to run if n
 comes within ``connect_timeout`` seconds (logged at fmi2Error; every doStep then fails): an
 unreachable peer fails in bounded time.
 
-Like the in-process controller, ``U`` has direct feedthrough: it is fetched when first read
-after the inputs of a communication point are set (or at ``doStep`` when it was not read).
+Timing, as the in-process controller's (a digital controller's): ``doStep(t_k, h)`` sends the
+inputs set at ``t_k`` and waits for the answer; the answer is output from ``t_(k+1)`` on. No
+output depends directly on an input, so every master sees the same bridge whatever its
+exchange order. Before the first step ``U = 0`` and the gains are NaN.
 """
 import math
 import socket
@@ -95,15 +97,14 @@ class UdpBridge(Fmi2Slave):
             self._reg(Real(f"{joint}.U", causality=Fmi2Causality.output,
                            variability=Fmi2Variability.continuous,
                            description=f"{joint} motor voltage from the external controller [V]",
-                           getter=lambda k=k: self._fetch()[k]), unit="V",
-                      depends=[n for n, _ in INPUTS])
+                           getter=lambda k=k: self._U[k]), unit="V", depends=[])
         for k, name in enumerate(GAINS):
             self._reg(Real(name, causality=Fmi2Causality.output,
                            variability=Fmi2Variability.continuous,
                            description=f"gain in use reported by the external controller "
                                        f"(NaN if it reports none) [{'1' if 'Kp' in name else 's'}]",
-                           getter=lambda k=k: self._gain(k)),
-                      unit="1" if "Kp" in name else "s", depends=[n for n, _ in INPUTS])
+                           getter=lambda k=k: self._gains[k]),
+                      unit="1" if "Kp" in name else "s", depends=[])
         self._count = {name: 0 for name, _ in COUNTERS}
         for name, text in COUNTERS:
             self._reg(Integer(name, causality=Fmi2Causality.output,
@@ -118,7 +119,6 @@ class UdpBridge(Fmi2Slave):
         self._seq = 0
         self._time = 0.0
         self._last_h = 1e-3
-        self._exchanged = False
         self._consecutive = 0
         self._failed = None
         self._reset_flag = proto.FLAG_RESET
@@ -195,12 +195,11 @@ class UdpBridge(Fmi2Slave):
                 return self._fail(f"input {name} = {value!r} N.m is not finite at "
                                   f"t = {current_time:.6g} s; the step was rejected")
         self._time = float(current_time)
-        self._fetch()
+        self._exchange()
         if self._failed is not None:
             return self._fail(self._failed)
         self._last_h = float(step_size)   # the step that ends at the next point
         self._time = current_time + step_size
-        self._exchanged = False
         return True
 
     def terminate(self):
@@ -211,23 +210,15 @@ class UdpBridge(Fmi2Slave):
     # ---------------------------------------------------------------- the exchange
     def _set_input(self, k, value):
         self._in[k] = float(value)
-        self._exchanged = False          # new inputs at this point: ask again
 
-    def _gain(self, k):
-        self._fetch()
-        return self._gains[k]
+    def _exchange(self):
+        """Send the inputs of this point and take the controller's answer (once per doStep).
 
-    def _fetch(self):
-        """The controller's answer for the current inputs (exchanged once per change).
-
-        Never raises: a peer found gone sets the failure that the next doStep reports, and
-        the held voltages are returned meanwhile.
+        Never raises: a peer found gone sets the failure that doStep reports, and the held
+        voltages stay meanwhile.
         """
-        if self._exchanged or self._sock is None or self._failed is not None:
+        if self._sock is None or self._failed is not None:
             return self._U
-        if not all(map(math.isfinite, self._in)):
-            return self._U               # doStep reports it; never send garbage
-        self._exchanged = True
         self._seq = (self._seq + 1) & 0xFFFFFFFF
         seq = self._seq
         t0 = time.perf_counter()

@@ -8,7 +8,9 @@
  *   z  += h Ki2 T_i at doStep, skipped while U is at a limit and T_i pushes further,
  *         then clipped to +-U_max (conditional integration).
  * Evaluated in the same order of operations as controller_fmu/fuzzypd_model.py with
- * fuzzy = false and T_f = 0, so the two give the same numbers.
+ * fuzzy = false and T_f = 0, so the two give the same numbers. Timing of a digital
+ * controller, as FuzzyPDController: doStep samples the inputs, evaluates the law and commits;
+ * U is output from the next communication point on (0 V before the first step).
  *
  * Value references: 0-3 inputs shoulder.THM, elbow.THM, shoulder.TL, elbow.TL; 4-5 outputs
  * shoulder.U, elbow.U; 6-13 parameters {shoulder, elbow}.{Kp_star, Kd_star, Kp2, Ki2}; 14 U_max.
@@ -43,12 +45,6 @@ static void evaluate(PD *c, int j, double *U, double *T_i, double *v_out)
     *v_out = v;
 }
 
-static void update_outputs(PD *c)
-{
-    double U, ti, v;
-    for (int j = 0; j < 2; ++j) { evaluate(c, j, &U, &ti, &v); c->v[4 + j] = U; }
-}
-
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) { return fmi2OK; }
@@ -67,7 +63,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
 void fmi2FreeInstance(fmi2Component c) { free(c); }
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd, fmi2Real t1) { return fmi2OK; }
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return fmi2OK; }
-fmi2Status fmi2ExitInitializationMode(fmi2Component c) { update_outputs(c); return fmi2OK; }
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) { return fmi2OK; }
 fmi2Status fmi2Terminate(fmi2Component c) { return fmi2OK; }
 fmi2Status fmi2Reset(fmi2Component c)
 {
@@ -78,7 +74,6 @@ fmi2Status fmi2Reset(fmi2Component c)
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[])
 {
     PD *p = c;
-    update_outputs(p);
     for (size_t i = 0; i < n; ++i) { if (vr[i] >= NV) return fmi2Error; value[i] = p->v[vr[i]]; }
     return fmi2OK;
 }
@@ -102,6 +97,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noset
     for (int j = 0; j < 2; ++j) {
         double U, ti, v, m = p->v[14];
         evaluate(p, j, &U, &ti, &v);
+        p->v[4 + j] = U;                              /* output from the next point on */
         double inc = h * p->v[6 + 4 * j + 3] * ti;
         if ((v >= m && inc > 0.0) || (v <= -m && inc < 0.0)) inc = 0.0;
         p->z[j] = clip(p->z[j] + inc, m);

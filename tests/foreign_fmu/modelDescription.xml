@@ -31,8 +31,8 @@
   </ModelVariables>
   <ModelStructure>
     <Outputs>
-      <Unknown index="5" dependencies="1 3"/>
-      <Unknown index="6" dependencies="2 4"/>
+      <Unknown index="5" dependencies=""/>
+      <Unknown index="6" dependencies=""/>
     </Outputs>
     <InitialUnknowns>
       <Unknown index="5"/>
