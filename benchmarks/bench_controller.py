@@ -5,10 +5,10 @@
 
 The inputs are a recorded closed loop (the default case, fuzzy PD, monolithic loop), so the
 fuzzy scheduler sees the signals it sees in a run. Per communication point the master does
-``fmi2SetReal`` (4 inputs), ``fmi2GetReal`` (6 outputs: U, Kp, Kd; the law is evaluated
-here, direct feedthrough) and ``fmi2DoStep`` (commits the step). Each is timed on its own and
+``fmi2SetReal`` (4 inputs), ``fmi2GetReal`` (6 outputs: U, Kp, Kd, computed at the last step)
+and ``fmi2DoStep`` (samples the inputs, evaluates the law and commits the step). Each is timed on its own and
 the three together, with ``time.perf_counter_ns``; medians over ``--steps`` repetitions
-(>= 1000). The target (issue 3) is a median of 40 us for the controller's step, both joints.
+(>= 1000). The target is a median of 40 us for the controller's step, both joints.
 """
 from __future__ import annotations
 

@@ -22,15 +22,14 @@ descriptions (an output depends directly on an input when ``dependencies`` lists
 * ``gauss-seidel`` (default): a topological order of "read the outputs of X" and "set the
   inputs of X from Y", where reading X waits for the inputs of X its outputs depend on. For
   this system: get human -> set plant qH, dqH -> get plant (T_HM has direct feedthrough from
-  qH) -> set controller THM, TL -> get controller U (direct feedthrough) -> set plant U ->
-  doStep human, plant, controller. Every value at ``t_k`` is consistent: this equals the
-  monolithic loop of :mod:`cosim.monolithic`.
+  qH) -> set controller THM, TL -> get controller U (no direct feedthrough: the law of the
+  samples at ``t_{k-1}``) -> set plant U -> doStep human, plant, controller. Every value at
+  ``t_k`` is consistent: this equals the monolithic loop of :mod:`cosim.monolithic`.
 * ``jacobi``: every output is read at ``t_k`` before any input at ``t_k`` is set, then all
   inputs are set, then all step. Each direct-feedthrough edge adds a delay of one
-  communication step: the plant's T_HM at ``t_k`` is computed with ``q_H(t_{k-1})``; the
-  controller's U at ``t_k`` uses T_HM from ``t_{k-1}`` (so ``q_H`` two steps late). The
-  recorded row holds the values that were exchanged. An algebraic loop (a cycle through
-  direct feedthrough) can only run with ``jacobi``.
+  communication step; for this system the only one is the plant's T_HM at ``t_k``, computed
+  with ``q_H(t_{k-1})``. The recorded row holds the values that were exchanged. An algebraic
+  loop (a cycle through direct feedthrough) can only run with ``jacobi``.
 
 **The stepping loop** runs on raw ctypes ``fmi2GetReal`` / ``fmi2SetReal`` / ``fmi2DoStep``
 with precomputed value-reference arrays: outputs are read straight into the row of a

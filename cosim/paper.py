@@ -129,6 +129,21 @@ def tuned_file_status() -> Tuple[str, str]:
 
 
 # =============================================================================== jobs
+def delay_margin_lines() -> List[str]:
+    """The delay margins of the tuned designs, as the tuned-gains file records them."""
+    tuned = _controller_module().load_tuned_gains()
+    dm = tuned.get("delay_margin_ms")
+    if dm is None:
+        return ["not recorded in the tuned-gains file (regenerate it: "
+                "python tools/tune_controller.py)"]
+    out = ["fuzzy PD (fixed gains): " + ", ".join(f"{m:g} kg {v:.2f} ms" for m, v in
+                                                  zip((0, 5, 10), dm["fuzzy"]))]
+    for case in tuned["conventional_pd"]:
+        if "delay_margin_ms" in case:
+            out.append(f"PD re-tuned for {case['case']}: {case['delay_margin_ms']:.2f} ms")
+    return out
+
+
 def jobs_for(ssp: Path = DEFAULT_SSP) -> Tuple[List[dict], Dict[str, str]]:
     """Every run of the protocol as a job dict, and the PD tuning note per case."""
     jobs, notes = [], {}
@@ -453,6 +468,12 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
               f"with the initial gains and fuzzy off ({note})")
     w("- Amplitude: both readings, π/3 and 3/π, with the same gains (the tuned file keys "
       "them by load and frequency only).")
+    w("- Controller timing: a digital controller — the law of the samples at t_k is applied "
+      "from t_k+1 (no direct feedthrough), so every master runs the same loop. Every design "
+      "is robustly stable with one communication step of delay more; its delay margin (the "
+      "extra delay it tolerates, worst gain vector it can produce, linearised loop) is:")
+    for line in delay_margin_lines():
+        w(f"  - {line}")
     if A["failures"]:
         w("\n**Runs that failed** (their rows up to the failure are used):\n")
         for f in A["failures"]:
@@ -554,9 +575,9 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
     w(f"- Real-time factor of the stepping loop, median over the {A['runs']} runs: "
       f"{_f(A['rtf_median'], 3)}×; the whole protocol took {wall_total:.1f} s of wall time.")
     w("- Jacobi against Gauss-Seidel (A = π/3). Jacobi reads every output at t_k before "
-      "setting any input, so each direct-feedthrough edge adds one step of delay: the plant's "
-      "T_HM uses q_H(t_k−1), the controller's U uses T_HM(t_k−1) — q_H two steps late. "
-      "Δ = Jacobi − Gauss-Seidel.\n")
+      "setting any input; the controller has no direct feedthrough, so the only edge this "
+      "delays is the plant's T_HM, computed from q_H(t_k−1) instead of q_H(t_k) (a measurement "
+      "of the wearer 1 ms old, outside the feedback loop). Δ = Jacobi − Gauss-Seidel.\n")
     w("| case | controller | RMS q_H−q_M shoulder GS → Jacobi [rad] | elbow | max abs Δq_M "
       "shoulder / elbow [rad] | RMS T_HM shoulder GS → Jacobi [N·m] | elbow | max abs ΔT_HM "
       "shoulder / elbow [N·m] |")

@@ -9,7 +9,10 @@
    Figs. 7-12, the cases in a pool of ``--jobs`` processes (both cores by default);
 4. ``python cosim/sweep.py robustness --out out/paper/robustness``: the load x frequency map
    (PD with the tuned gains of the nearest of the paper's cases, against the fixed fuzzy PD),
-   appended to report.md with its heatmaps (``--no-map`` skips it).
+   appended to report.md with its heatmaps (``--no-map`` skips it);
+5. ``python interop/any_master.py``: the shipped system in our master (both orders), libcosim,
+   FMPy's simulate_ssp and behind the UDP bridge with a board one step late, appended to
+   report.md (``--no-masters`` skips it).
 """
 from __future__ import annotations
 
@@ -67,11 +70,32 @@ def append_map(paper_dir: Path, jobs: int) -> int:
     return 0
 
 
+def append_masters(paper_dir: Path) -> int:
+    """Run interop/any_master.py's table and append it to the paper report."""
+    from interop import any_master
+    try:
+        text = any_master.markdown(any_master.table())
+    except RuntimeError as err:
+        print(f"run_main: error: every master: {err}", file=sys.stderr)
+        return 1
+    with open(paper_dir / "report.md", "a") as fh:
+        fh.write("\n\n## Beyond the paper: the same system in every master\n\n"
+                 "`fmus/ExoSystem.ssp` unchanged (fuzzy PD, A = π/3, 1/3 Hz, 3 s at 1 ms) in our "
+                 "master in both exchange orders, in DNV's libcosim, in FMPy's `simulate_ssp` "
+                 "and through the UDP bridge to a board that answers one step late "
+                 "(`hil/peer.py --latency-steps 1`). Computed by `python interop/any_master.py`."
+                 "\n\n" + text + "\n")
+    print(f"every master: appended to {paper_dir / 'report.md'}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=2, help="processes for the paper's cases")
     parser.add_argument("--out", default=str(ROOT / "out"), help="output root")
     parser.add_argument("--no-map", action="store_true", help="skip the robustness map")
+    parser.add_argument("--no-masters", action="store_true",
+                        help="skip the table of the system in every master")
     args = parser.parse_args(argv)
     from cosim import cli          # what python cosim/run.py runs
     try:
@@ -87,6 +111,8 @@ def main(argv=None) -> int:
     status = cli.main(["paper", "--out", str(out / "paper"), "--jobs", str(args.jobs)])
     if status == 0 and not args.no_map:
         status = append_map(out / "paper", args.jobs)
+    if status == 0 and not args.no_masters:
+        status = append_masters(out / "paper")
     if status == 0:
         print(f"make run: done in {time.perf_counter() - start:.1f} s; see "
               f"{(out / 'paper' / 'report.md')}")
