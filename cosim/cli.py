@@ -4,6 +4,7 @@
                         [--stop-time S] [--step H] [--set INSTANCE.VARIABLE=VALUE ...]
                         [--realtime [FACTOR]] [--time-base float|ns] [--time-limit S]
     python cosim/run.py paper [--out DIR] [--jobs 2]
+    python cosim/run.py paper --sensitivity [--out DIR] [--jobs 2] [--scheduler tcp://HOST:PORT]
     python cosim/run.py --list
 
 SCENARIO is a name in cosim/scenarios/ (default, jacobi, pd, load10, long) or a .toml path.
@@ -62,6 +63,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: on long runs in a terminal, off when CI=true)")
     p.add_argument("--jobs", type=int, default=2, help="paper: worker processes (default 2)")
+    p.add_argument("--sensitivity", action="store_true",
+                   help="paper: the verdict on plants with joint friction and rotor inertia, "
+                        "both baselines re-tuned on each (cosim/sensitivity.py; ~5 min)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="paper --sensitivity: run the tasks on this Dask scheduler")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
     return p
 
@@ -117,6 +123,17 @@ def main(argv=None) -> int:
         if not args.scenario:
             raise ConfigurationError("give a scenario (e.g. default) or 'paper'; "
                                      "--list shows them")
+        if args.sensitivity or args.scheduler:
+            if args.scenario != "paper":
+                raise ConfigurationError("--sensitivity and --scheduler go with 'paper'")
+            if args.jobs < 1 and not args.scheduler:
+                raise ConfigurationError(f"--jobs {args.jobs}: give at least 1 worker")
+            from cosim import sensitivity
+            out = Path(args.out) if args.out else ROOT / "out" / "paper_sensitivity"
+            report = sensitivity.run_sensitivity(out, workers=args.jobs,
+                                                 scheduler=args.scheduler)
+            print(f"paper --sensitivity: wrote {report}")
+            return 0
         if args.scenario == "paper":
             from cosim import paper
             out = Path(args.out) if args.out else ROOT / "out" / "paper"

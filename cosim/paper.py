@@ -5,8 +5,10 @@
 Cases: loads 0, 5, 10 kg at f = 1/3 Hz (Tables 4, 5; Figs. 7-9) and f = 1/2, 1/3, 1/6 Hz at
 0 kg (Tables 7, 8; Figs. 10-12), each with
 
-* the conventional PD (``fuzzy = false``) re-tuned for the case, its gains read from the
-  controller's one tuned-values file through ``fuzzypd_model.conventional_pd_parameters``;
+* two baselines, the conventional PD (``fuzzy = false``) tuned for the case: by
+  Ziegler-Nichols, the paper's protocol (``zn``, ``controller_fmu/zn_gains.toml``), and by the
+  documented optimisation (``optimised``, the controller's tuned-values file), both read
+  through ``fuzzypd_model.conventional_pd_parameters``;
 * the fuzzy PD with its fixed initial gains (the controller's defaults);
 
 and both readings of the amplitude, ``A = pi/3`` and ``A = 3/pi`` (the same tuned gains for
@@ -42,7 +44,15 @@ __all__ = ["Case", "CASES", "AMPLITUDES", "PAPER_TABLES", "jobs_for", "run_jobs"
            "analyse", "write_report", "run_protocol"]
 
 JOINTS = ("shoulder", "elbow")
-CONTROLLERS = ("pd", "fuzzy")
+CONTROLLERS = ("pd", "pd_zn", "fuzzy")
+#: baseline -> (its PD's controller key, label, what it is)
+BASELINES = {
+    "zn": ("pd_zn", "PD (Ziegler–Nichols)",
+           "the paper's protocol: the PD tuned by Ziegler–Nichols (`controller_fmu/zn_gains.toml`)"),
+    "optimised": ("pd", "PD (optimised)",
+                  "the PD optimised for each case: least position RMS under a gain margin and "
+                  "one step of extra delay (`controller_fmu/tuned_gains.toml`)"),
+}
 EXPERIMENT = Experiment(start_time=0.0, stop_time=3.0, step=1e-3)
 
 
@@ -99,12 +109,15 @@ def _controller_module():
     return load_private(ROOT / "controller_fmu", ["fuzzypd_rules", "fuzzypd_model"])["fuzzypd_model"]
 
 
-def tuned_pd(case: Case) -> Tuple[Optional[Dict[str, object]], str]:
-    """``(settings, note)``: the PD re-tuned for ``case`` from the controller's tuned file,
-    or ``(None, why)`` when the file has no entry for it."""
+def tuned_pd(case: Case, baseline: str = "optimised") -> Tuple[Optional[Dict[str, object]], str]:
+    """``(settings, note)``: the PD of ``baseline`` for ``case`` from its gains file, or
+    ``(None, why)`` when the file has no entry for it."""
     m = _controller_module()
+    path = m.ZN_GAINS_FILE if baseline == "zn" else None
     try:
-        p = m.conventional_pd_parameters(case.m_load, case.frequency)
+        p = m.conventional_pd_parameters(case.m_load, case.frequency, path=path)
+    except FileNotFoundError as err:
+        return None, str(err)
     except KeyError as err:
         return None, str(err.args[0] if err.args else err)
     flat = p.flat()
@@ -144,24 +157,43 @@ def delay_margin_lines() -> List[str]:
     return out
 
 
+def zn_lines() -> List[str]:
+    """``Ku``, ``Tu`` per load as the Ziegler-Nichols gains file records them."""
+    m = _controller_module()
+    try:
+        zn = m.load_tuned_gains(m.ZN_GAINS_FILE)
+    except FileNotFoundError:
+        return []
+    seen, out = set(), []
+    for c in zn["conventional_pd"]:
+        if c["m_load"] in seen:
+            continue
+        seen.add(c["m_load"])
+        out.append(f"{c['m_load']:g} kg Ku = {c['Ku']:.4g}, Tu = {1e3 * c['Tu']:.4g} ms "
+                   f"(simulated {1e3 * c['Tu_simulated']:.4g} ms)")
+    return out
+
+
 def jobs_for(ssp: Path = DEFAULT_SSP) -> Tuple[List[dict], Dict[str, str]]:
-    """Every run of the protocol as a job dict, and the PD tuning note per case."""
+    """Every run of the protocol as a job dict, and the PD tuning note per (baseline, case)."""
     jobs, notes = [], {}
     pd_settings = {}
-    for case in CASES:
-        s, note = tuned_pd(case)
-        notes[case.key] = note
-        if s is None:   # not tuned: the PD keeps the initial gains (said in the report)
-            s = {"controller.fuzzy": False}
-        pd_settings[case.key] = s
+    for baseline, (ctrl, _, _) in BASELINES.items():
+        for case in CASES:
+            s, note = tuned_pd(case, baseline)
+            notes[(baseline, case.key)] = note
+            if s is None:   # not tuned: the PD keeps the initial gains (said in the report)
+                s = {"controller.fuzzy": False}
+            pd_settings[(ctrl, case.key)] = s
     for amp_key, (amp, _) in AMPLITUDES.items():
         for case in CASES:
             for ctrl in CONTROLLERS:
                 settings = {"human.amplitude": amp, "human.frequency": case.frequency,
                             "plant.m_load": case.m_load}
-                settings.update(pd_settings[case.key] if ctrl == "pd" else
+                settings.update(pd_settings[(ctrl, case.key)] if ctrl != "fuzzy" else
                                 {"controller.fuzzy": True})
-                algos = ("gauss-seidel", "jacobi") if amp_key == "pi3" else ("gauss-seidel",)
+                algos = (("gauss-seidel", "jacobi") if amp_key == "pi3" and ctrl != "pd_zn"
+                         else ("gauss-seidel",))
                 for algo in algos:
                     jobs.append(dict(key=(amp_key, case.key, ctrl, algo), kind="cosim",
                                      ssp=str(ssp), settings=settings, algorithm=algo))
@@ -279,6 +311,80 @@ def _rms(x):
     return float(np.sqrt(np.mean(np.square(x)))) if len(x) else math.nan
 
 
+def _claims(A: dict, baseline: str, pd_key: str, amp: str, m, cases) -> None:
+    """Tables 4, 5, 7, 8 of one baseline and amplitude, and the verdict per table."""
+    for tkey, (_, metric, _, rows, _) in TABLES.items():
+        table = {}
+        for case in rows:
+            table[case] = tuple(m(amp, case, ctrl, metric, j) for j in JOINTS
+                                for ctrl in (pd_key, "fuzzy"))
+        A["tables"][(baseline, amp, tkey)] = table
+        cells = [(case, j) for case in rows for j in range(2)]
+        wins = [(c, j) for c, j in cells if table[c][2 * j + 1] < table[c][2 * j]]
+        ratios = [table[c][2 * j] / table[c][2 * j + 1] for c, j in cells
+                  if table[c][2 * j + 1] > 0]
+        paper = PAPER_TABLES[tkey]
+        pratios = ([paper[c][2 * j] / paper[c][2 * j + 1] for c, j in cells]
+                   if paper else [])
+        mag = ([table[c][k] / paper[c][k] for c in rows for k in range(4)
+                if paper and paper[c][k] > 0 and table[c][k] > 0])
+        A["claims"][(baseline, amp, tkey)] = dict(
+            cells=len(cells), fuzzy_better=len(wins),
+            exceptions=[f"{_label(cases[c])} {JOINTS[j]}" for c, j in cells
+                        if (c, j) not in wins],
+            ratio_median=float(np.median(ratios)) if ratios else math.nan,
+            paper_ratio_median=float(np.median(pratios)) if pratios else math.nan,
+            magnitude_median=float(np.median(mag)) if mag else math.nan,
+            log_distance=float(np.mean(np.abs(np.log(mag)))) if mag else math.nan)
+
+
+def _events(A: dict, baseline: str, pd_key: str, amp: str, results, cases) -> None:
+    """Position RMS near the motion start and direction changes, and elsewhere."""
+    for case in CASES:
+        pd_res, fz_res = (results.get((amp, case.key, c, "gauss-seidel"))
+                          for c in (pd_key, "fuzzy"))
+        if not pd_res or not fz_res or any(r.get("error") or r.get("failure")
+                                           for r in (pd_res, fz_res)):
+            continue
+        rp, rf = _result(pd_res), _result(fz_res)
+        for joint in JOINTS:
+            mask = event_mask(rp.time, cases[case.key], joint)
+            ep = rp[f"human.{joint}.qH"] - rp[f"plant.{joint}.qM"]
+            ef = rf[f"human.{joint}.qH"] - rf[f"plant.{joint}.qM"]
+            ev = (_rms(ep[mask]), _rms(ef[mask]))
+            sm = (_rms(ep[~mask]), _rms(ef[~mask]))
+            A["events"][(baseline, amp, case.key, joint)] = dict(
+                pd_events=ev[0], fuzzy_events=ev[1], pd_smooth=sm[0], fuzzy_smooth=sm[1],
+                ratio_events=ev[0] / ev[1] if ev[1] > 0 else math.nan,
+                ratio_smooth=sm[0] / sm[1] if sm[1] > 0 else math.nan,
+                share_events=float(mask.mean()))
+
+
+def verdict_rows(A: dict) -> List[Tuple[str, str, str, str, str, float, float]]:
+    """``(baseline, amplitude, table, case, joint, pd, fuzzy)``: one row per cell of Tables 4,
+    5, 7 and 8, per amplitude reading and baseline (``verdicts.csv``)."""
+    out = []
+    for baseline in BASELINES:
+        for amp in AMPLITUDES:
+            for tkey, (_, _, _, rows, _) in TABLES.items():
+                table = A["tables"][(baseline, amp, tkey)]
+                for case in rows:
+                    for j, joint in enumerate(JOINTS):
+                        out.append((baseline, amp, tkey, case, joint, table[case][2 * j],
+                                    table[case][2 * j + 1]))
+    return out
+
+
+def write_verdicts(A: dict, path: Path) -> Path:
+    import csv
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["baseline", "amplitude", "table", "case", "joint", "pd", "fuzzy"])
+        for row in verdict_rows(A):
+            w.writerow([*row[:5], repr(float(row[5])), repr(float(row[6]))])
+    return path
+
+
 def analyse(results: Dict[tuple, dict], notes: Dict[str, str]) -> dict:
     """All numbers of the report, computed from the runs."""
     cases = {c.key: c for c in CASES}
@@ -293,51 +399,13 @@ def analyse(results: Dict[tuple, dict], notes: Dict[str, str]) -> dict:
             return math.nan
         return float(res["metrics"][metric][joint])
 
-    for amp in AMPLITUDES:
-        for tkey, (_, metric, _, rows, _) in TABLES.items():
-            table = {}
-            for case in rows:
-                table[case] = tuple(m(amp, case, ctrl, metric, j) for j in JOINTS
-                                    for ctrl in CONTROLLERS)
-            A["tables"][(amp, tkey)] = table
-            cells = [(case, j) for case in rows for j in range(2)]
-            wins = [(c, j) for c, j in cells if table[c][2 * j + 1] < table[c][2 * j]]
-            ratios = [table[c][2 * j] / table[c][2 * j + 1] for c, j in cells
-                      if table[c][2 * j + 1] > 0]
-            paper = PAPER_TABLES[tkey]
-            pratios = ([paper[c][2 * j] / paper[c][2 * j + 1] for c, j in cells]
-                       if paper else [])
-            mag = ([table[c][k] / paper[c][k] for c in rows for k in range(4)
-                    if paper and paper[c][k] > 0 and table[c][k] > 0])
-            A["claims"][(amp, tkey)] = dict(
-                cells=len(cells), fuzzy_better=len(wins),
-                exceptions=[f"{_label(cases[c])} {JOINTS[j]}" for c, j in cells
-                            if (c, j) not in wins],
-                ratio_median=float(np.median(ratios)) if ratios else math.nan,
-                paper_ratio_median=float(np.median(pratios)) if pratios else math.nan,
-                magnitude_median=float(np.median(mag)) if mag else math.nan,
-                log_distance=float(np.mean(np.abs(np.log(mag)))) if mag else math.nan)
-        # start and direction changes
-        for case in CASES:
-            pd_res, fz_res = (results.get((amp, case.key, c, "gauss-seidel")) for c in CONTROLLERS)
-            if not pd_res or not fz_res or any(r.get("error") or r.get("failure")
-                                               for r in (pd_res, fz_res)):
-                continue
-            rp, rf = _result(pd_res), _result(fz_res)
-            for joint in JOINTS:
-                mask = event_mask(rp.time, cases[case.key], joint)
-                ep = rp[f"human.{joint}.qH"] - rp[f"plant.{joint}.qM"]
-                ef = rf[f"human.{joint}.qH"] - rf[f"plant.{joint}.qM"]
-                ev = (_rms(ep[mask]), _rms(ef[mask]))
-                sm = (_rms(ep[~mask]), _rms(ef[~mask]))
-                A["events"][(amp, case.key, joint)] = dict(
-                    pd_events=ev[0], fuzzy_events=ev[1], pd_smooth=sm[0], fuzzy_smooth=sm[1],
-                    ratio_events=ev[0] / ev[1] if ev[1] > 0 else math.nan,
-                    ratio_smooth=sm[0] / sm[1] if sm[1] > 0 else math.nan,
-                    share_events=float(mask.mean()))
+    for baseline, (pd_key, _, _) in BASELINES.items():
+        for amp in AMPLITUDES:
+            _claims(A, baseline, pd_key, amp, m, cases)
+            _events(A, baseline, pd_key, amp, results, cases)
     # Jacobi against Gauss-Seidel (pi/3 runs)
     for case in CASES:
-        for ctrl in CONTROLLERS:
+        for ctrl in ("pd", "fuzzy"):
             gs = results.get(("pi3", case.key, ctrl, "gauss-seidel"))
             ja = results.get(("pi3", case.key, ctrl, "jacobi"))
             if not gs or not ja or any(r.get("error") for r in (gs, ja)):
@@ -396,7 +464,9 @@ def figure_specs(results, out: Path) -> List[dict]:
     for amp, (_, label) in AMPLITUDES.items():
         for num, (case, title) in FIGURES.items():
             runs = {}
-            for ctrl, name in (("pd", "PD (re-tuned)"), ("fuzzy", "fuzzy PD")):
+            for ctrl, name in ((BASELINES["zn"][0], BASELINES["zn"][1]),
+                               (BASELINES["optimised"][0], BASELINES["optimised"][1]),
+                               ("fuzzy", "fuzzy PD")):
                 r = results.get((amp, case, ctrl, "gauss-seidel"))
                 if r and not r.get("error") and len(r["data"]) > 1:
                     runs[name] = data(r)
@@ -440,7 +510,8 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
     A = analysis
     L: List[str] = []
     w = L.append
-    w("# The paper's protocol on the co-simulation: fuzzy PD against a re-tuned PD\n")
+    w("# The paper's protocol on the co-simulation: fuzzy PD against a Ziegler–Nichols and an "
+      "optimised PD\n")
     w("*Direct force control of upper-limb exoskeleton based on fuzzy adaptive "
       "algorithm*, JVE 2018 (MODEL.md section 5). Generated by `python cosim/run.py paper`; "
       "every number below is computed from the runs of this report, the paper's numbers are "
@@ -451,29 +522,44 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
     w(f"- System: `{Path(ssp).relative_to(ROOT) if Path(ssp).is_relative_to(ROOT) else ssp}` "
       f"(sha256 {_sha(ssp)}), instances human, plant, controller; 3 s at a communication "
       "step of 1 ms, Gauss-Seidel order; RMS as Eq. 16 over all 3001 rows.")
-    w("- Plant: the default parameters of MODEL.md section 1 (the paper's Table 2 is lost), "
-      "so the absolute numbers are ours, not the paper's plant.")
-    w(f"- Controller gains from `{path}`" + (f" — its header says: *{status}*" if status else "")
-      + ". Fuzzy PD: the controller's default (fixed) initial gains for every case. PD: "
-      "re-tuned per case where the file has the case:")
-    for case in CASES:
-        note = A["notes"].get(case.key, "")
-        if note == "tuned":
-            s, _ = tuned_pd(case)
-            gains = ", ".join(f"{j} Kp {s[f'controller.{j}.Kp_star']:g}, Kd "
-                              f"{s[f'controller.{j}.Kd_star']:g}" for j in JOINTS)
-            w(f"  - {case.m_load:g} kg, {case.frequency:.3g} Hz: {gains}")
-        else:
-            w(f"  - {case.m_load:g} kg, {case.frequency:.3g} Hz: **not tuned** — the PD runs "
-              f"with the initial gains and fuzzy off ({note})")
-    w("- Amplitude: both readings, π/3 and 3/π, with the same gains (the tuned file keys "
+    w("- Plant: the default parameters of `plant_fmu/README.md` — no joint friction (b = 0 "
+      "N·m·s/rad) and no reflected rotor inertia (Jr = 0 kg·m²): the paper's Table 2 is lost, "
+      "so the absolute numbers are ours, not the paper's plant. Without friction, and with the "
+      "fast inner loop cancelling the motors' back-EMF damping, the P-only outer loop turns "
+      "unstable at a small gain, so the Ziegler–Nichols PD is a weak one here; `python "
+      "cosim/run.py paper --sensitivity` re-runs the comparison on plants with friction and "
+      "rotor inertia.")
+    w(f"- Fuzzy PD: the controller's default (fixed) initial gains for every case, from `{path}`"
+      + (f" — its header says: *{status}*" if status else "") + ".")
+    w("- Two baselines, the conventional PD (fuzzy off) tuned for each case:")
+    for baseline, (_, label, what) in BASELINES.items():
+        w(f"  - **{baseline}** — {what}:")
+        for case in CASES:
+            note = A["notes"].get((baseline, case.key), "")
+            if note == "tuned":
+                st, _ = tuned_pd(case, baseline)
+                gains = ", ".join(f"{j} Kp {st[f'controller.{j}.Kp_star']:.4g}, Kd "
+                                  f"{st[f'controller.{j}.Kd_star']:.4g}" for j in JOINTS)
+                w(f"    - {_label(case)}: {gains}")
+            else:
+                w(f"    - {_label(case)}: **not tuned** — the PD runs with the initial gains "
+                  f"and fuzzy off ({note})")
+    zn = zn_lines()
+    if zn:
+        w("  - Ziegler–Nichols experiment (ultimate gain and period of the P-only outer loop, "
+          "both joints; the 0 kg cases share their gains, Ku does not depend on the motion): "
+          + "; ".join(zn) + ".")
+    w("- Amplitude: both readings, π/3 and 3/π, with the same gains (the gains files key "
       "them by load and frequency only).")
     w("- Controller timing: a digital controller — the law of the samples at t_k is applied "
-      "from t_k+1 (no direct feedthrough), so every master runs the same loop. Every design "
-      "is robustly stable with one communication step of delay more; its delay margin (the "
-      "extra delay it tolerates, worst gain vector it can produce, linearised loop) is:")
+      "from t_k+1 (no direct feedthrough), so every master runs the same loop. The fuzzy design "
+      "and the optimised PDs are robustly stable with one communication step of delay more; "
+      "their delay margin (the extra delay they tolerate, worst gain vector they can produce, "
+      "linearised loop) is:")
     for line in delay_margin_lines():
         w(f"  - {line}")
+    w("- Every cell of Tables 4, 5, 7 and 8, per baseline and amplitude: `verdicts.csv` "
+      "(columns baseline, amplitude, table, case, joint, pd, fuzzy).")
     if A["failures"]:
         w("\n**Runs that failed** (their rows up to the failure are used):\n")
         for f in A["failures"]:
@@ -481,56 +567,65 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
     w("")
     # ---------------------------------------------------------------- summary
     w("## Where we agree with the paper and where not\n")
-    for amp, (_, label) in AMPLITUDES.items():
-        w(f"**{label}**\n")
-        for tkey, (title, metric, unit, rows, labels) in TABLES.items():
-            c = A["claims"][(amp, tkey)]
-            what = "position" if metric == "rms_position_error" else "interaction-torque"
-            verdict = ("agrees" if c["fuzzy_better"] == c["cells"] else
-                       "disagrees" if c["fuzzy_better"] == 0 else "agrees in part")
-            text = (f"- {title.split(':')[0]}: the fuzzy PD has the lower {what} RMS in "
-                    f"{c['fuzzy_better']} of {c['cells']} cells — the paper's claim (all "
-                    f"cells) **{verdict}**")
-            if c["exceptions"]:
-                text += f" (not in: {'; '.join(c['exceptions'])})"
-            text += f"; median PD/fuzzy ratio {_f(c['ratio_median'], 3)}"
-            if not math.isnan(c["paper_ratio_median"]):
-                text += (f" (paper {_f(c['paper_ratio_median'], 3)}); our values are "
-                         f"{_f(c['magnitude_median'], 3)}× the paper's (median)")
-            w(text + ".")
-        ev = [e for (a, _, _), e in A["events"].items() if a == amp]
-        wins = [e for e in ev if e["ratio_events"] > 1.0]
-        larger = [e for e in ev if e["ratio_events"] > e["ratio_smooth"]]
-        both = [e for e in wins if e["ratio_events"] > e["ratio_smooth"]]
-        w(f"- Start and direction changes (±{EVENT_WINDOW:g} s windows): near these events the "
-          f"fuzzy PD has the lower position RMS in {len(wins)} of {len(ev)} case-joints, and "
-          f"its ratio to the PD is more favourable there than in the rest of the run in "
-          f"{len(larger)} of {len(ev)}; both (the paper's \"better, most clearly at motion "
-          f"start and direction changes\") in {len(both)} of {len(ev)} — **"
-          + ("agrees" if ev and len(both) == len(ev) else
-             "disagrees" if not both else "agrees in part") + "**.")
-        w("")
-    dist = {amp: np.nanmean([A["claims"][(amp, t)]["log_distance"] for t in TABLES
-                             if PAPER_TABLES[t]]) for amp in AMPLITUDES}
-    closer = min(dist, key=lambda a: dist[a])
-    w(f"Closer to the paper's magnitudes: {AMPLITUDES[closer][1]} (mean |log(ours/paper)| "
-      + ", ".join(f"{AMPLITUDES[a][1].split(' (')[0]}: {_f(d, 3)}" for a, d in dist.items())
-      + "). Trends: " + _trends(A) + "\n")
+    for baseline, (_, plabel, _) in BASELINES.items():
+        w(f"### Against {plabel}\n")
+        for amp, (_, label) in AMPLITUDES.items():
+            w(f"**{label}**\n")
+            for tkey, (title, metric, unit, rows, labels) in TABLES.items():
+                c = A["claims"][(baseline, amp, tkey)]
+                what = "position" if metric == "rms_position_error" else "interaction-torque"
+                verdict = ("agrees" if c["fuzzy_better"] == c["cells"] else
+                           "disagrees" if c["fuzzy_better"] == 0 else "agrees in part")
+                text = (f"- {title.split(':')[0]}: the fuzzy PD has the lower {what} RMS in "
+                        f"{c['fuzzy_better']} of {c['cells']} cells — the paper's claim (all "
+                        f"cells) **{verdict}**")
+                if c["exceptions"]:
+                    text += f" (not in: {'; '.join(c['exceptions'])})"
+                text += f"; median PD/fuzzy ratio {_f(c['ratio_median'], 3)}"
+                if not math.isnan(c["paper_ratio_median"]):
+                    text += (f" (paper {_f(c['paper_ratio_median'], 3)}); our values are "
+                             f"{_f(c['magnitude_median'], 3)}× the paper's (median)")
+                w(text + ".")
+            ev = [e for (bl, a, _, _), e in A["events"].items() if a == amp and bl == baseline]
+            wins = [e for e in ev if e["ratio_events"] > 1.0]
+            larger = [e for e in ev if e["ratio_events"] > e["ratio_smooth"]]
+            both = [e for e in wins if e["ratio_events"] > e["ratio_smooth"]]
+            w(f"- Start and direction changes (±{EVENT_WINDOW:g} s windows): near these events "
+              f"the fuzzy PD has the lower position RMS in {len(wins)} of {len(ev)} "
+              f"case-joints, and its ratio to the PD is more favourable there than in the rest "
+              f"of the run in {len(larger)} of {len(ev)}; both (the paper's \"better, most "
+              f"clearly at motion start and direction changes\") in {len(both)} of {len(ev)} "
+              "— **" + ("agrees" if ev and len(both) == len(ev) else
+                        "disagrees" if not both else "agrees in part") + "**.")
+            w("")
+        dist = {amp: np.nanmean([A["claims"][(baseline, amp, t)]["log_distance"]
+                                 for t in TABLES if PAPER_TABLES[t]]) for amp in AMPLITUDES}
+        closer = min(dist, key=lambda a: dist[a])
+        w(f"Closer to the paper's magnitudes: {AMPLITUDES[closer][1]} (mean |log(ours/paper)| "
+          + ", ".join(f"{AMPLITUDES[a][1].split(' (')[0]}: {_f(d, 3)}" for a, d in dist.items())
+          + "). Trends: " + _trends(A, baseline) + "\n")
     # ---------------------------------------------------------------- tables
     for tkey, (title, metric, unit, rows, labels) in TABLES.items():
         w(f"## {title} [{unit}]\n")
         paper = PAPER_TABLES[tkey]
         if paper is None:
             w("The paper's Table 8 is not in the text: our numbers only.\n")
+        else:
+            w("The paper's numbers (its PD is a Ziegler–Nichols one) in parentheses.\n")
         for amp, (_, label) in AMPLITUDES.items():
             w(f"{label}\n")
-            w("| case | shoulder PD | shoulder fuzzy | elbow PD | elbow fuzzy |")
-            w("|---|---|---|---|---|")
-            table = A["tables"][(amp, tkey)]
+            w("| case | shoulder PD (ZN) | shoulder PD (optimised) | shoulder fuzzy | "
+              "elbow PD (ZN) | elbow PD (optimised) | elbow fuzzy |")
+            w("|---|---|---|---|---|---|---|")
+            zt, ot = A["tables"][("zn", amp, tkey)], A["tables"][("optimised", amp, tkey)]
             for case, lab in zip(rows, labels):
-                ours = table[case]
-                cells = [(f"{_f(v)} ({_f(paper[case][k])})" if paper else _f(v))
-                         for k, v in enumerate(ours)]
+                cells = []
+                for j in range(2):
+                    vals = (zt[case][2 * j], ot[case][2 * j], ot[case][2 * j + 1])
+                    refs = ((paper[case][2 * j], None, paper[case][2 * j + 1]) if paper
+                            else (None, None, None))
+                    cells += [f"{_f(v)} ({_f(r)})" if r is not None else _f(v)
+                              for v, r in zip(vals, refs)]
                 w(f"| {lab} | " + " | ".join(cells) + " |")
             w("")
     # ---------------------------------------------------------------- events
@@ -538,25 +633,28 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
     w(f"RMS of q_H − q_M inside ±{EVENT_WINDOW:g} s windows around the motion start and the "
       "wearer's direction changes (shoulder: dq_H1 = 0; elbow: dq_H2 = 0 and the reversals at "
       "sin = 0), and in the rest of the run [rad]; ratio = PD / fuzzy.\n")
-    for amp, (_, label) in AMPLITUDES.items():
-        w(f"{label}\n")
-        w("| case | joint | PD near events | fuzzy near events | ratio | PD elsewhere | "
-          "fuzzy elsewhere | ratio | larger near events? |")
-        w("|---|---|---|---|---|---|---|---|---|")
-        for case in CASES:
-            for j in JOINTS:
-                e = A["events"].get((amp, case.key, j))
-                if not e:
-                    continue
-                w(f"| {_label(case)} | {j} | {_f(e['pd_events'])} | {_f(e['fuzzy_events'])} | "
-                  f"{_f(e['ratio_events'], 3)} | {_f(e['pd_smooth'])} | {_f(e['fuzzy_smooth'])} "
-                  f"| {_f(e['ratio_smooth'], 3)} | "
-                  f"{'yes' if e['ratio_events'] > e['ratio_smooth'] else 'no'} |")
-        w("")
+    for baseline, (_, plabel, _) in BASELINES.items():
+        for amp, (_, label) in AMPLITUDES.items():
+            w(f"{plabel}, {label}\n")
+            w("| case | joint | PD near events | fuzzy near events | ratio | PD elsewhere | "
+              "fuzzy elsewhere | ratio | larger near events? |")
+            w("|---|---|---|---|---|---|---|---|---|")
+            for case in CASES:
+                for j in JOINTS:
+                    e = A["events"].get((baseline, amp, case.key, j))
+                    if not e:
+                        continue
+                    w(f"| {_label(case)} | {j} | {_f(e['pd_events'])} | "
+                      f"{_f(e['fuzzy_events'])} | {_f(e['ratio_events'], 3)} | "
+                      f"{_f(e['pd_smooth'])} | {_f(e['fuzzy_smooth'])} | "
+                      f"{_f(e['ratio_smooth'], 3)} | "
+                      f"{'yes' if e['ratio_events'] > e['ratio_smooth'] else 'no'} |")
+            w("")
     # ---------------------------------------------------------------- figures
     w("## Figures 7–12 (ours)\n")
     w("Each figure: tracking (q_H and q_M), position error q_H − q_M and interaction torque "
-      "T_HM, shoulder (left) and elbow (right), re-tuned PD against fuzzy PD.\n")
+      "T_HM, shoulder (left) and elbow (right): the Ziegler–Nichols PD, the optimised PD and "
+      "the fuzzy PD.\n")
     for num, (case, title) in FIGURES.items():
         for amp, (_, label) in AMPLITUDES.items():
             if (amp, num) in figs:
@@ -598,16 +696,16 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
     return report
 
 
-def _trends(A) -> str:
+def _trends(A, baseline: str) -> str:
     parts = []
     for amp in ("pi3",):
-        t4 = A["tables"][(amp, "table4")]
+        t4 = A["tables"][(baseline, amp, "table4")]
         for k, name in ((0, "shoulder PD"), (2, "elbow PD")):
             vals = [t4[c][k] for c in ("0kg", "5kg", "10kg")]
             grows = all(b > a for a, b in zip(vals, vals[1:]))
             parts.append(f"{name} position RMS {'grows' if grows else 'does not grow'} with the "
                          f"load ({', '.join(_f(v, 3) for v in vals)} rad; paper: grows)")
-        t7 = A["tables"][(amp, "table7")]
+        t7 = A["tables"][(baseline, amp, "table7")]
         for k, name in ((1, "shoulder fuzzy"),):
             vals = [t7[c][k] for c in ("f1/2", "0kg", "f1/6")]
             rises = all(b > a for a, b in zip(vals, vals[1:]))
@@ -664,4 +762,5 @@ def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
         runs={"/".join(k): dict(metrics=r.get("metrics"), error=r.get("error"),
                                 failure=r.get("failure")) for k, r in results.items()}),
         indent=1, default=float) + "\n")
+    write_verdicts(A, out / "verdicts.csv")
     return write_report(results, A, out, Path(ssp), wall, figs)

@@ -147,41 +147,14 @@ def pd_task(task: dict, shared=None) -> dict:
 
 
 def _ziegler_nichols(tc, base, m_load: float) -> Tuple[Optional[Tuple[float, ...]], str]:
-    """Classical ZN on the linearised sampled loop (module docstring)."""
+    """Classical ZN on the linearised sampled loop (tools/tune_controller.py ultimate_gain)."""
     Kp2, Ki2 = tc._pi(base)
-    h = tc.H
-
-    def radius(k):
-        return tc.spectral_radius(m_load, (k, k), (0.0, 0.0), Kp2, Ki2)
-
-    lo, hi = 1e-3, 1e3
-    if radius(lo) >= 1.0:
-        return None, f"rms (no Ziegler-Nichols: unstable already at Kp = {lo:g})"
-    if radius(hi) < 1.0:
-        return None, f"rms (no Ziegler-Nichols: stable up to Kp = {hi:g})"
-    # the smallest crossing: a log scan, then bisection in the first unstable bracket
-    ks = np.logspace(math.log10(lo), math.log10(hi), 61)
-    k_prev = lo
-    for k in ks[1:]:
-        if radius(k) >= 1.0:
-            lo, hi = k_prev, k
-            break
-        k_prev = k
-    for _ in range(40):
-        mid = math.sqrt(lo * hi)
-        lo, hi = (mid, hi) if radius(mid) < 1.0 else (lo, mid)
-    Ku = hi
-    worst, angle = 0.0, 0.0
-    for loop in tc.linear_loops(m_load):
-        ev = np.linalg.eigvals(loop.matrix((Ku, Ku), (0.0, 0.0), Kp2, Ki2))
-        k = int(np.argmax(np.abs(ev)))
-        if abs(ev[k]) > worst:
-            worst, angle = float(abs(ev[k])), abs(float(np.angle(ev[k])))
-    if angle <= 0.0:
-        return None, f"rms (no Ziegler-Nichols: the critical eigenvalue at Ku = {Ku:.4g} is real)"
-    Tu = 2.0 * math.pi * h / angle
-    Kp = 0.8 * Ku
-    Kd = Kp * Tu / 8.0
+    found = tc.ultimate_gain(m_load, Kp2, Ki2)
+    if found is None:
+        return None, ("rms (no Ziegler-Nichols: no ultimate gain between 1e-3 and 1e3, or a "
+                      "real critical eigenvalue)")
+    Ku, Tu, _ = found
+    Kp, Kd = tc.zn_pd(Ku, Tu)
     return (Kp, Kd, Kp, Kd), f"zn (Ku = {Ku:.4g}, Tu = {Tu:.4g} s)"
 
 

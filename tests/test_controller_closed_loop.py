@@ -207,12 +207,40 @@ def test_papers_dkd_universe_as_printed_destabilises_the_default_plant():
     assert r > 1.1, r
 
 
-def test_ziegler_nichols_ultimate_gain_does_not_exist_under_load():
-    """Why the PD is not tuned by Ziegler-Nichols: P-only is unstable already at Kp = 1."""
+@pytest.mark.parametrize("b", [0.0, 1.0])
+def test_ziegler_nichols_experiment_matches_the_linearised_loop(b):
+    """The classic experiment in simulation (wearer held at the critical pose, P only) against
+    the linearised loop on two plants: the loop's radius crosses 1 at Ku, the simulated
+    oscillation decays just below Ku, grows just above it, and has the period Tu (2 %)."""
     p = ctl.fuzzy_parameters()
     Kp2, Ki2 = _pi(p)
-    for m_load in (5.0, 10.0):
-        assert tune.spectral_radius(m_load, (1.0, 1.0), (0.0, 0.0), Kp2, Ki2) > 1.0
+    pp = tune.plant.PlantParameters(b=b)
+    Ku, Tu, i = tune.ultimate_gain(pp, Kp2, Ki2)
+    assert tune.spectral_radius(pp, (0.999 * Ku,) * 2, (0.0, 0.0), Kp2, Ki2) < 1.0
+    assert tune.spectral_radius(pp, (1.001 * Ku,) * 2, (0.0, 0.0), Kp2, Ki2) > 1.0
+    pose = tune.poses()[i]
+    period, _ = tune.oscillation_experiment(pp, Ku, pose, Kp2, Ki2)
+    assert period == pytest.approx(Tu, rel=0.02)
+    below = tune.oscillation_experiment(pp, 0.97 * Ku, pose, Kp2, Ki2)[1]
+    above = tune.oscillation_experiment(pp, 1.03 * Ku, pose, Kp2, Ki2)[1]
+    assert below < 1.0 < above, (below, above)
+
+
+def test_ziegler_nichols_pd_rule_is_applied_exactly():
+    assert tune.zn_pd(2.0, 0.04) == (1.6, 1.6 * 0.04 / 8.0)
+    zn = ctl.load_tuned_gains(ctl.ZN_GAINS_FILE)
+    p = ctl.fuzzy_parameters()
+    Kp2, Ki2 = _pi(p)
+    for case in zn["conventional_pd"]:
+        Kp, Kd = tune.zn_pd(case["Ku"], case["Tu"])
+        for j in ("shoulder", "elbow"):
+            assert case[j] == {"Kp": Kp, "Kd": Kd}, case["case"]
+        assert case["Tu_simulated"] == pytest.approx(case["Tu"], rel=0.02), case["case"]
+        # the file's Ku is the linearised loop's, on the file's plant (its [plant] table)
+        pp = tune.plant.PlantParameters(m_load=case["m_load"], **zn.get("plant", {}))
+        assert tune.ultimate_gain(pp, Kp2, Ki2)[0] == pytest.approx(case["Ku"], rel=1e-9)
+    loads = {c["m_load"]: (c["Ku"], c["shoulder"]["Kp"]) for c in zn["conventional_pd"]}
+    assert len(loads) == 3, "Ku depends on the load only: the 0 kg cases share their gains"
 
 
 # ------------------------------------------------------------------ through FMPy

@@ -84,4 +84,20 @@ def test_the_papers_protocol_writes_its_report(system_path, tmp_path):
     A = json.loads((tmp_path / "paper_metrics.json").read_text())["analysis"]
     assert A["monolithic"]["max_qM"] <= 1e-9, "GS must equal the monolithic loop"
     assert not A["failures"], A["failures"]
-    assert len(list((tmp_path / "runs").glob("*.csv"))) == 20
+    assert len(list((tmp_path / "runs").glob("*.csv"))) == 30      # 5 cases x 3 x 2 readings
+    for heading in ("Against PD (Ziegler–Nichols)", "Against PD (optimised)", "Ku = "):
+        assert heading in text, heading
+    import csv
+    with open(tmp_path / "verdicts.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == ["baseline", "amplitude", "table", "case", "joint", "pd", "fuzzy"]
+    for baseline in ("zn", "optimised"):
+        mine = [r for r in rows if r["baseline"] == baseline]
+        assert len(mine) == 48, baseline        # 4 tables x 3 cases x 2 joints x 2 readings
+        assert len({(r["amplitude"], r["table"], r["case"], r["joint"]) for r in mine}) == 48
+    # the cells are the report's tables: the optimised PD's default-case cell is its run's RMS
+    cell = next(r for r in rows if (r["baseline"], r["amplitude"], r["table"], r["case"],
+                                    r["joint"]) == ("optimised", "pi3", "table4", "0kg", "elbow"))
+    runs = json.loads((tmp_path / "paper_metrics.json").read_text())["runs"]
+    m = runs["pi3/0kg/pd/gauss-seidel"]["metrics"]["rms_position_error"]["elbow"]
+    assert float(cell["pd"]) == m

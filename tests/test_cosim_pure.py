@@ -135,22 +135,31 @@ def _fake(error_scale, torque_scale, case):
     return dict(columns=cols, data=data, metrics=m, failure=None, wall_time_s=0.1)
 
 
-def test_analysis_counts_the_cells_where_the_fuzzy_pd_wins():
+def test_analysis_counts_the_cells_where_the_fuzzy_pd_wins_per_baseline():
     results = {}
     for amp in paper.AMPLITUDES:
         for case in paper.CASES:
-            for ctrl, scale in (("pd", 2.0), ("fuzzy", 1.0)):
+            # the ZN PD twice the fuzzy PD's error, the optimised PD half of it
+            for ctrl, scale in (("pd_zn", 2.0), ("pd", 0.5), ("fuzzy", 1.0)):
                 r = _fake(scale, 10.0, case)
                 r["key"] = (amp, case.key, ctrl, "gauss-seidel")
                 results[r["key"]] = r
-    A = paper.analyse(results, {c.key: "tuned" for c in paper.CASES})
+    A = paper.analyse(results, {(b, c.key): "tuned" for b in paper.BASELINES
+                                for c in paper.CASES})
     for amp in paper.AMPLITUDES:
         for table in paper.TABLES:
-            c = A["claims"][(amp, table)]
+            c = A["claims"][("zn", amp, table)]
             assert (c["fuzzy_better"], c["cells"]) == (6, 6), (amp, table)
             assert c["ratio_median"] == pytest.approx(2.0, rel=1e-12)
-    e = A["events"][("pi3", "0kg", "shoulder")]
+            c = A["claims"][("optimised", amp, table)]
+            assert (c["fuzzy_better"], c["cells"]) == (0, 6), (amp, table)
+            assert c["ratio_median"] == pytest.approx(0.5, rel=1e-12)
+    e = A["events"][("zn", "pi3", "0kg", "shoulder")]
     assert e["ratio_events"] == pytest.approx(2.0) and e["ratio_smooth"] == pytest.approx(2.0)
+    rows = paper.verdict_rows(A)
+    assert len(rows) == 96 and {r[0] for r in rows} == {"zn", "optimised"}
+    zn = next(r for r in rows if r[:5] == ("zn", "pi3", "table4", "5kg", "elbow"))
+    assert zn[5] == pytest.approx(2.0 * zn[6], rel=1e-12)
 
 
 # ----------------------------------------------------------------------------- messages

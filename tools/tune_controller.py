@@ -4,6 +4,7 @@
     .venv/bin/python tools/tune_controller.py --report    # RMS of the values now in the file
     .venv/bin/python tools/tune_controller.py --out F     # write somewhere else
     .venv/bin/python tools/tune_controller.py --reuse F   # keep steps 1-2 of F, redo step 3
+    .venv/bin/python tools/tune_controller.py --zn        # the Ziegler-Nichols PD: zn_gains.toml
 
 Everything runs in the monolithic loop: the plant's pure stepper (``plant_fmu/exoplant_model``)
 and the controller's pure law (``controller_fmu/fuzzypd_model``) called exactly as the FMUs are
@@ -153,10 +154,12 @@ def simulate(params: ctl.ControllerParameters, m_load: float = 0.0, frequency: f
                out[:, 11:13], out[:, 13:15], state)
 
 
-def rms_cost(params: ctl.ControllerParameters, case: dict) -> float:
-    """Sum over both joints of the position RMS (Eq. 16) [rad]; inf if the plant diverges."""
+def rms_cost(params: ctl.ControllerParameters, case: dict,
+             plant_params: plant.PlantParameters | None = None) -> float:
+    """Sum over both joints of the position RMS (Eq. 16) [rad]; inf if the plant diverges.
+    ``plant_params``: another plant than the default one with the case's load."""
     try:
-        run = simulate(params, case["m_load"], case["frequency"])
+        run = simulate(params, case["m_load"], case["frequency"], plant_params=plant_params)
     except plant.DivergenceError:
         return math.inf
     return float(run.rms_position.sum())
@@ -348,17 +351,24 @@ def poses(amplitude: float = AMPLITUDE, n: int = POSE_PHASES) -> List[Tuple[floa
             for phi in np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)]
 
 
-_LOOPS: Dict[float, List[LinearLoop]] = {}
+_LOOPS: Dict[plant.PlantParameters, List[LinearLoop]] = {}
 
 
-def linear_loops(m_load: float) -> List[LinearLoop]:
-    if m_load not in _LOOPS:
-        pp = plant.PlantParameters(m_load=m_load)
-        _LOOPS[m_load] = [LinearLoop(pp, q) for q in poses()]
-    return _LOOPS[m_load]
+def plant_of(p: "float | plant.PlantParameters") -> plant.PlantParameters:
+    """A plant: the parameters themselves, or the default plant with the load ``p`` [kg]."""
+    return p if isinstance(p, plant.PlantParameters) else plant.PlantParameters(m_load=float(p))
 
 
-def spectral_radius(m_load: float, Kp, Kd, Kp2, Ki2, T_f: float = 0.0,
+def linear_loops(p: "float | plant.PlantParameters") -> List[LinearLoop]:
+    """The loop linearised at the poses of the motion, for a load on the default plant or a
+    given plant (cached per plant)."""
+    pp = plant_of(p)
+    if pp not in _LOOPS:
+        _LOOPS[pp] = [LinearLoop(pp, q) for q in poses()]
+    return _LOOPS[pp]
+
+
+def spectral_radius(m_load, Kp, Kd, Kp2, Ki2, T_f: float = 0.0,
                     delay: float | None = None) -> float:
     """Largest |eigenvalue| over the poses of the motion, gains frozen; ``delay`` as
     :meth:`LinearLoop.matrix` (default: the controller's own one step)."""
@@ -410,6 +420,96 @@ def delay_margin(m_load: float, box: Sequence[Tuple[float, float]], Kp2, Ki2,
             return lo
         lo = hi
     return math.inf
+
+
+# --------------------------------------------------------------------------------------
+# Ziegler-Nichols, the paper's protocol
+# --------------------------------------------------------------------------------------
+
+def ultimate_gain(p, Kp2, Ki2, lo: float = 1e-3, hi: float = 1e3):
+    """``(Ku, Tu, pose)`` of the outer loop proportional only (equal gains on both joints,
+    Kd = 0, the controller's own delay) on the linearised loop: the least gain at which the
+    worst spectral radius over the poses reaches 1 (a log scan, then bisection to 1e-12
+    relative), the period ``2 pi h / angle`` of the critical eigenvalue there [s] and the
+    index of the pose it belongs to. ``None`` when the loop is unstable already at ``lo`` or
+    stable up to ``hi``, or when the critical eigenvalue is real (no oscillation)."""
+    loops = linear_loops(p)
+
+    def radius(k):
+        return spectral_radius(p, (k, k), (0.0, 0.0), Kp2, Ki2)
+
+    if radius(lo) >= 1.0 or radius(hi) < 1.0:
+        return None
+    k_prev = lo
+    for k in np.logspace(math.log10(lo), math.log10(hi), 61)[1:]:
+        if radius(k) >= 1.0:
+            lo, hi = k_prev, k
+            break
+        k_prev = k
+    while hi / lo - 1.0 > 1e-12:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if radius(mid) < 1.0 else (lo, mid)
+    Ku = hi
+    worst, angle, pose = 0.0, 0.0, 0
+    for i, loop in enumerate(loops):
+        ev = np.linalg.eigvals(loop.matrix((Ku, Ku), (0.0, 0.0), Kp2, Ki2))
+        k = int(np.argmax(np.abs(ev)))
+        if abs(ev[k]) > worst:
+            worst, angle, pose = float(abs(ev[k])), abs(float(np.angle(ev[k]))), i
+    if angle <= 0.0:
+        return None
+    return Ku, 2.0 * math.pi * H / angle, pose
+
+
+def zn_pd(Ku: float, Tu: float) -> Tuple[float, float]:
+    """The classic Ziegler-Nichols PD rule: ``Kp = 0.8 Ku``, ``Kd = Kp Tu / 8``."""
+    Kp = 0.8 * Ku
+    return Kp, Kp * Tu / 8.0
+
+
+def oscillation_experiment(p, Kp: float, pose: Tuple[float, float], Kp2, Ki2,
+                           stop: float = 3.0, h: float = H, offset: float = 1e-4):
+    """The classic experiment by simulation: the wearer held at ``pose``, the arm started
+    ``offset`` rad away from it (holding current and voltage), P-only outer loop with gain
+    ``Kp`` on both joints, in the monolithic loop (the FMUs' timing).
+
+    Returns ``(period [s], growth)``: the mean period of the shoulder's ``T_HM`` over the
+    second half of the run (zero crossings after removing a cubic trend), and the ratio of its
+    RMS in the last quarter to the third quarter (> 1: the oscillation grows)."""
+    pp = plant_of(p)
+    stepper = plant.Stepper(pp)
+    joint = ctl.JointGains(Kp_star=Kp, Kd_star=0.0, Kp2=Kp2[0], Ki2=Ki2[0], Te_scale=1.0,
+                           dTe_scale=1.0, dKp_scale=1.0, dKd_scale=1.0)
+    other = ctl.JointGains(Kp_star=Kp, Kd_star=0.0, Kp2=Kp2[1], Ki2=Ki2[1], Te_scale=1.0,
+                           dTe_scale=1.0, dKp_scale=1.0, dKd_scale=1.0)
+    law = ctl.make_law(ctl.ControllerParameters(fuzzy=False, shoulder=joint, elbow=other))
+    G = plant.gravity(pp, *pose)
+    i0 = (G[0] / pp.Kt, G[1] / pp.Kt)
+    u0 = (pp.RA * i0[0], pp.RA * i0[1])
+    x = (pose[0] + offset, pose[1] + offset, 0.0, 0.0, i0[0], i0[1])
+    state = ctl.initial_state()._replace(z=u0)
+    applied = u0
+    n = round(stop / h)
+    y = np.empty(n)
+    for k in range(n):
+        _, THM = plant.interaction(pp, (x[0], x[1]), pose)
+        TL = (pp.Kt * x[4], pp.Kt * x[5])
+        y[k] = THM[0]
+        ev = law.evaluate(state, THM, TL)
+        state = law.commit(state, ev, THM, h)
+        x = stepper.step(x, (applied[0], applied[1], pose[0], pose[1], 0.0, 0.0), h)
+        applied = ev.U
+    t = np.arange(n) * h
+    half = t >= 0.5 * stop
+    tt, yy = t[half], y[half]
+    yy = yy - np.polyval(np.polyfit(tt, yy, 3), tt)
+    s = np.signbit(yy)
+    idx = np.nonzero(s[1:] != s[:-1])[0]
+    cross = tt[idx] - yy[idx] * (tt[idx + 1] - tt[idx]) / (yy[idx + 1] - yy[idx])
+    period = 2.0 * float(np.mean(np.diff(cross))) if len(cross) > 2 else math.nan
+    q = len(yy) // 2
+    growth = float(np.sqrt(np.mean(yy[q:] ** 2)) / np.sqrt(np.mean(yy[:q] ** 2)))
+    return period, growth
 
 
 # --------------------------------------------------------------------------------------
@@ -507,10 +607,13 @@ def _best_of(cost, starts, iterations, log):
     return tuple(float(v) for v in best_g)
 
 
-def tune_pd(case: dict, base: ctl.ControllerParameters, iterations: int = 160, log=print):
-    """Step 2 for one case: the robustly stable PD gains with the least position RMS."""
+def tune_pd(case: dict, base: ctl.ControllerParameters, iterations: int = 160, log=print,
+            pp: plant.PlantParameters | None = None):
+    """Step 2 for one case: the robustly stable PD gains with the least position RMS (on the
+    default plant with the case's load, or on ``pp`` with it)."""
     Kp2, Ki2 = _pi(base)
-    m = case["m_load"]
+    p_case = pp.with_(m_load=case["m_load"]) if pp is not None else None
+    m = p_case if p_case is not None else case["m_load"]
 
     def cost(g):
         if min(g) <= 0.0:
@@ -518,7 +621,7 @@ def tune_pd(case: dict, base: ctl.ControllerParameters, iterations: int = 160, l
         radius = robust_radius(m, _point(g), Kp2, Ki2)
         if radius >= 1.0:
             return 1e2 * (1.0 + radius)
-        return rms_cost(pd_params(base, g), case)
+        return rms_cost(pd_params(base, g), case, p_case)
 
     return _best_of(cost, _grid_starts(cost, log, case["name"]), iterations, log)
 
@@ -765,14 +868,127 @@ def _vec3(values) -> str:
     return "[" + ", ".join("inf" if math.isinf(v) else repr(float(v)) for v in values) + "]"
 
 
+def tune_zn(base: ctl.ControllerParameters, pp: plant.PlantParameters | None = None,
+            log=print) -> List[dict]:
+    """Ziegler-Nichols per case of the paper: ``Ku, Tu`` of the P-only outer loop on the
+    linearised loop of the case's load (:func:`ultimate_gain`), cross-checked by the classic
+    experiment in simulation (:func:`oscillation_experiment` at ``Ku``: its period), and the
+    classic PD rule (:func:`zn_pd`). ``Ku`` depends on the plant only, so the cases at one
+    load share their gains."""
+    pp = pp if pp is not None else plant.PlantParameters()
+    Kp2, Ki2 = _pi(base)
+    by_load: Dict[float, dict] = {}
+    out = []
+    for case in CASES:
+        m = case["m_load"]
+        if m not in by_load:
+            p_case = pp.with_(m_load=m)
+            found = ultimate_gain(p_case, Kp2, Ki2)
+            if found is None:
+                raise RuntimeError(f"{case['name']}: the P-only loop has no ultimate gain "
+                                   f"between 1e-3 and 1e3 (plant {p_case})")
+            Ku, Tu, pose = found
+            sim_Tu, _ = oscillation_experiment(p_case, Ku, poses()[pose], Kp2, Ki2,
+                                               stop=max(3.0, 30.0 * Tu))
+            Kp, Kd = zn_pd(Ku, Tu)
+            by_load[m] = dict(Ku=Ku, Tu=Tu, Tu_simulated=sim_Tu, pose=poses()[pose], Kp=Kp, Kd=Kd)
+            log(f"  {m:g} kg: Ku = {Ku:.6g}, Tu = {1e3 * Tu:.5g} ms (simulated {1e3 * sim_Tu:.5g} "
+                f"ms) -> Kp = {Kp:.6g}, Kd = {Kd:.6g}")
+        out.append(dict(case=case, **by_load[m]))
+    return out
+
+
+def write_zn(path: Path, entries: List[dict], pp: plant.PlantParameters,
+             base: ctl.ControllerParameters) -> None:
+    """The Ziegler-Nichols baseline in the tuned-gains layout (``[[conventional_pd]]``)."""
+    Kp2, Ki2 = _pi(base)
+    defaults = plant.PlantParameters()
+    changed = {k: v for k, v in vars(pp).items() if k != "m_load" and v != getattr(defaults, k)}
+    lines = [
+        "# Conventional PD tuned by Ziegler-Nichols, the paper's protocol (the baseline `zn` of the",
+        "# paper report). Generated by tools/tune_controller.py --zn (do not edit by hand):",
+        f"#     .venv/bin/python tools/tune_controller.py --zn  (on {datetime.date.today()})",
+        "#",
+        "# Method: the ultimate gain Ku and period Tu of the outer loop proportional only (equal",
+        "# gains on both joints, Kd = 0, fuzzy off; the inner PI and the controller's one step of",
+        "# delay as in tuned_gains.toml) from the loop linearised at the 12 poses of the motion: the",
+        "# least Kp at which the worst spectral radius reaches 1, and Tu = 2 pi h / angle of the",
+        "# critical eigenvalue. Cross-checked by the classic experiment in simulation: the wearer",
+        "# held at the critical pose, P-only at Ku, the period of the sustained oscillation",
+        "# (Tu_simulated). Then the classic ZN PD rule: Kp = 0.8 Ku, Kd = Kp Tu / 8, both joints.",
+        "# Ku depends on the plant, not on the motion: the paper's per-frequency PD gains cannot",
+        "# come from ZN, so the cases at 0 kg (1/2, 1/3, 1/6 Hz) share the gains of 0 kg.",
+        f"# Plant: the default parameters{' with ' + ', '.join(f'{k} = {v:g}' for k, v in changed.items()) if changed else ''}; "
+        f"PI Kp2 = {Kp2[0]:.6g}, Ki2 = {Ki2[0]:.6g}.",
+        "",
+        "[method]",
+        'rule = "ziegler-nichols PD: Kp = 0.8 Ku, Kd = Kp Tu / 8"',
+        f"communication_step = {_f(H)}",
+        "",
+        "[plant]",
+    ]
+    lines += [f"{k} = {_f(v)}" for k, v in changed.items()]
+    lines.append("")
+    for e in entries:
+        c = e["case"]
+        lines += [
+            "[[conventional_pd]]",
+            f'case = "{c["name"]}"',
+            f"m_load = {_f(c['m_load'])}",
+            f"frequency = {_f(c['frequency'])}",
+            f"Ku = {_f(e['Ku'])}",
+            f"Tu = {_f(e['Tu'])}",
+            f"Tu_simulated = {_f(e['Tu_simulated'])}",
+            f"shoulder = {{ Kp = {_f(e['Kp'])}, Kd = {_f(e['Kd'])} }}",
+            f"elbow = {{ Kp = {_f(e['Kp'])}, Kd = {_f(e['Kd'])} }}",
+            "",
+        ]
+    path.write_text("\n".join(lines))
+
+
+def parse_plant(items: Sequence[str]) -> plant.PlantParameters:
+    """``NAME=VALUE`` plant parameters (e.g. ``b=1``) on the default plant."""
+    values = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or name not in plant.PARAMETER_INFO:
+            raise ValueError(f"--plant {item!r}: expected NAME=VALUE with NAME one of "
+                             f"{', '.join(plant.PARAMETER_INFO)}")
+        values[name] = float(value)
+    pp = plant.PlantParameters(**values)
+    pp.validate()
+    return pp
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--report", action="store_true",
                         help="only print the RMS table of the values in the file")
-    parser.add_argument("--out", default=str(ctl.TUNED_GAINS_FILE), help="file to write")
+    parser.add_argument("--out", default=None, help="file to write (default: "
+                        "controller_fmu/tuned_gains.toml, with --zn zn_gains.toml)")
+    parser.add_argument("--zn", action="store_true",
+                        help="tune the Ziegler-Nichols PD baseline instead (writes "
+                             "controller_fmu/zn_gains.toml unless --out)")
+    parser.add_argument("--plant", action="append", default=[], metavar="NAME=VALUE",
+                        help="with --zn: a plant parameter other than the default, e.g. b=1")
     parser.add_argument("--reuse", metavar="FILE", default=None,
                         help="take steps 1-2 and the common PD from FILE, redo step 3 only")
     args = parser.parse_args(argv)
+    if args.zn:
+        try:
+            pp = parse_plant(args.plant)
+        except (ValueError, plant.ParameterError) as err:
+            parser.error(str(err))
+        base = _base_from(ctl.load_tuned_gains())
+        print("Ziegler-Nichols PD per case")
+        entries = tune_zn(base, pp)
+        out = Path(args.out or ctl.ZN_GAINS_FILE)
+        write_zn(out, entries, pp, base)
+        print(f"wrote {out}")
+        return 0
+    if args.plant:
+        parser.error("--plant goes with --zn")
+    args.out = args.out or str(ctl.TUNED_GAINS_FILE)
     if args.report:
         print(format_report(evaluate(Path(args.out))))
         return 0
