@@ -17,13 +17,15 @@ at 1/3 Hz, 1/2 and 1/6 Hz at 0 kg, A = pi/3):
 run in the monolithic loop (the FMUs' timing; the co-simulation equals it). Each (plant, case)
 is one task on the local pool or a Dask cluster (``cosim.executors``). Writes
 ``DIR/sensitivity.csv`` (``b,Jr,baseline,table,cells,fuzzy_better``: Tables 4, 5, 7, 8, six
-cells each), ``DIR/runs.csv`` (every case's gains and RMS), ``DIR/sensitivity.md`` and
+cells each), ``DIR/runs.csv`` (every case's gains and RMS), ``DIR/results.json`` (the same,
+as the tasks returned it), ``DIR/sensitivity.md`` and
 ``DIR/heatmap_sensitivity.png`` (cells the fuzzy PD wins out of 24, per baseline). About 5
 minutes on two workers.
 """
 from __future__ import annotations
 
 import csv
+import json
 import math
 import time as _time
 from pathlib import Path
@@ -161,7 +163,7 @@ def write_outputs(results: List[dict], out: Path, wall: float, executor: str) ->
                              for n in TABLES["table4"][1])
             L.append(f"| {b:g} | {jr:g} | {total[(b, jr, 'zn')]} of {cells[(b, jr, 'zn')]} | "
                      f"{total[(b, jr, 'optimised')]} of {cells[(b, jr, 'optimised')]} | {kus} |")
-    L += ["", "## Under which conditions the paper's claim holds\n", _paragraph(total, cells, ku),
+    L += ["", "## Under which conditions the paper's claim holds\n", _paragraph(total, cells, ku, results),
           "", "Per table (`sensitivity.csv`):\n",
           "| b | Jr | baseline | Table 4 | Table 5 | Table 7 | Table 8 |", "|---|---|---|---|---|---|---|"]
     for b in B:
@@ -176,7 +178,7 @@ def write_outputs(results: List[dict], out: Path, wall: float, executor: str) ->
     return report
 
 
-def _paragraph(total, cells, ku) -> str:
+def _paragraph(total, cells, ku, results=()) -> str:
     """The verdict in words, from the counts."""
     def share(key):
         return total[key] / cells[key] if cells[key] else math.nan
@@ -185,20 +187,37 @@ def _paragraph(total, cells, ku) -> str:
     opt = [share((b, jr, "optimised")) for b in B for jr in JR]
     zn_all = [(b, jr) for b in B for jr in JR if total[(b, jr, "zn")] == cells[(b, jr, "zn")]]
     opt_best = max(((b, jr) for b in B for jr in JR), key=lambda k: total[(k[0], k[1], "optimised")])
-    txt = (f"Against the Ziegler–Nichols PD — the paper's protocol — the fuzzy PD wins "
-           f"{min(zn):.0%}–{max(zn):.0%} of the cells over these plants"
-           + (f", all of them on {len(zn_all)} of {len(zn)} plants" if zn_all else "")
+    spread = (f"every cell on every one of the {len(zn)} plants" if min(zn) == 1.0 else
+              f"{min(zn):.0%}–{max(zn):.0%} of the cells over these plants"
+              + (f", all of them on {len(zn_all)} of {len(zn)} plants" if zn_all else ""))
+    txt = (f"Against the Ziegler–Nichols PD — the paper's protocol — the fuzzy PD wins {spread}"
            + f". Against the PD optimised for each case it wins {min(opt):.0%}–{max(opt):.0%} "
            f"(most on b = {opt_best[0]:g}, Jr = {opt_best[1]:g}: "
            f"{total[(opt_best[0], opt_best[1], 'optimised')]} of "
            f"{cells[(opt_best[0], opt_best[1], 'optimised')]}). ")
     ks = sorted(ku.values())
     if ks:
+        ratios = [r["optimised"]["gains"][k] / r["zn"]["gains"][k] for r in results
+                  if r.get("status") == "ok" for k in (0, 2)]
         txt += (f"Ziegler–Nichols sets the PD from the ultimate gain of the P-only loop, "
-                f"{ks[0]:.3g}–{ks[-1]:.3g} over these plants and loads, far below the gains the "
-                "robust optimisation finds: the paper's claim holds against the baseline it "
-                "used, and the margin by which it holds is the gap between a Ziegler–Nichols "
-                "PD and a well-tuned one, not a property of the fuzzy scheduler.")
+                f"{ks[0]:.3g}–{ks[-1]:.3g} over these plants and loads"
+                + (f"; the optimised PD's Kp is {min(ratios):.3g}–{max(ratios):.3g} times the "
+                   "Ziegler–Nichols one" if ratios else "") + ". ")
+    holds = all(v == 1.0 for v in zn)
+    fails = all(v < 0.5 for v in opt)
+    if holds and fails:
+        txt += ("The paper's claim holds against the baseline it used on every plant here and "
+                "fails against a well-tuned PD on every plant here: friction and rotor inertia "
+                "move neither verdict. ")
+    else:
+        txt += (f"The claim holds in full against Ziegler–Nichols on {len(zn_all)} of "
+                f"{len(zn)} plants; against the optimised PD the fuzzy PD wins at least half "
+                f"the cells on {sum(v >= 0.5 for v in opt)} of {len(opt)}. ")
+    if ks:
+        txt += ("Our fuzzy design is "
+                "itself close to a fixed well-tuned PD (its scheduler's range is small, "
+                "`controller_fmu/README.md` §4), so what the margin against Ziegler–Nichols "
+                "measures is mostly the gap between a Ziegler–Nichols PD and a well-tuned one.")
     return txt
 
 
@@ -239,4 +258,7 @@ def run_sensitivity(out_dir, workers: int = 2, scheduler: str | None = None,
         for idx, res in ex.map(sensitivity_task, items, on_error=_error):
             results[idx] = res
         how = ex.describe()
-    return write_outputs(results, out, _time.perf_counter() - start, how)
+    wall = _time.perf_counter() - start
+    (out / "results.json").write_text(json.dumps(dict(results=results, wall_s=wall,
+                                                      executor=how), indent=1) + "\n")
+    return write_outputs(results, out, wall, how)
