@@ -1,0 +1,286 @@
+"""Real-time scheduling of the paced loops (cosim/rtsched.py) and the pacer itself.
+
+Tier 1: option parsing, the persistent-overrun watch, the pacer on a fake clock (no
+wall-clock windows anywhere), the scheduling requested and dropped as the kernel reports it
+(``os.sched_getscheduler``), and the refusal path in a child process that really may not
+have real-time scheduling (no CAP_SYS_NICE / CAP_IPC_LOCK, RLIMIT_RTPRIO 0).
+"""
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+import unprivileged
+from conftest import ROOT
+from cosim import master as master_module
+from cosim import rtsched
+from cosim.errors import ConfigurationError
+
+RESET = os.SCHED_RESET_ON_FORK
+
+
+def policy():
+    return os.sched_getscheduler(0) & ~RESET
+
+
+def may_run_fifo() -> bool:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO | RESET, os.sched_param(1))
+    except OSError:
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
+needs_rt = pytest.mark.skipif(not may_run_fifo(), reason="this process may not use "
+                              "SCHED_FIFO (run as root or with an rtprio limit)")
+
+
+# ------------------------------------------------------------------ options
+@pytest.mark.parametrize("text, value", [("off", None), ("OFF", None), ("1", 1), ("50", 50),
+                                         ("99", 99)])
+def test_a_priority_is_1_to_99_or_off(text, value):
+    assert rtsched.parse_priority(text) == value
+
+
+@pytest.mark.parametrize("text", ["0", "100", "-5", "fifty", "5.5", ""])
+def test_a_bad_priority_is_refused_saying_what_is_allowed(text):
+    with pytest.raises(ConfigurationError, match=rf"^--rt-priority {text}: a real-time "
+                                                 r"priority is a whole number 1\.\.99 "
+                                                 r"\(higher runs first\), or 'off'$"):
+        rtsched.parse_priority(text)
+
+
+def test_cpu_sets_are_parsed_and_checked_against_the_cpus_this_process_may_use():
+    mine = sorted(os.sched_getaffinity(0))
+    assert rtsched.parse_cpus(str(mine[0])) == (mine[0],)
+    assert rtsched.parse_cpus(",".join(map(str, mine))) == tuple(mine)
+    beyond = max(mine) + 5
+    here = rtsched.format_cpus(mine)
+    with pytest.raises(ConfigurationError, match=rf"^--cpu {beyond}: CPU {beyond} is not one "
+                                                 rf"this process may run on \(CPUs here: "
+                                                 rf"{here}\)$"):
+        rtsched.parse_cpus(str(beyond))
+    with pytest.raises(ConfigurationError, match=r"^--cpu one: expected a CPU number, a list "
+                                                 r"or a range"):
+        rtsched.parse_cpus("one")
+    with pytest.raises(ConfigurationError, match=r"expected a CPU number"):
+        rtsched.parse_cpus("3-1")
+
+
+def test_cpu_lists_are_formatted_as_ranges():
+    assert rtsched.format_cpus([5, 0, 1, 2]) == "0-2,5"
+    assert rtsched.format_cpus([1]) == "1"
+    assert rtsched.format_cpus([0, 2, 3]) == "0,2-3"
+
+
+def test_a_request_checks_its_fields():
+    with pytest.raises(ConfigurationError, match=r"real-time policy 'deadline': expected one "
+                                                 r"of fifo, rr"):
+        rtsched.Request(policy="deadline")
+    with pytest.raises(ConfigurationError, match=r"priority 0: a real-time priority is"):
+        rtsched.Request(priority=0)
+    assert rtsched.OFF.describe() == dict(policy="off", priority=None, cpus=None,
+                                          lock_memory=False)
+    mine = tuple(sorted(os.sched_getaffinity(0)))
+    assert rtsched.Request(cpus=mine[::-1] + mine).cpus == mine       # sorted, once each
+
+
+# ------------------------------------------------------------------ persistent overruns
+def test_persistent_overruns_are_reported_once_at_ten_percent_of_a_second():
+    lines = []
+    watch = rtsched.OverrunWatch(lines.append)          # 1 ms frames: 1000 in a second
+    for k in range(0, 5000, 20):                        # 5 % of the frames, for 5 s: quiet
+        watch(k, k * 1e-3, 1e-4, 1e-3)
+    assert lines == []
+    watch = rtsched.OverrunWatch(lines.append)
+    ks = list(range(10000, 11000, 10))                  # 10 %: the 100th overrun in 1 s
+    for k in ks[:99]:
+        watch(k, k * 1e-3, 1e-4, 1e-3)
+    assert lines == []
+    watch(ks[99], ks[99] * 1e-3, 1e-4, 1e-3)
+    assert lines == [f"persistent overruns: 100 of the 1000 frames up to t = {ks[99] * 1e-3:.6g}"
+                     " s (1 s of wall time) overran their 1 ms frame; this machine does not keep"
+                     " real time for this run (real-time priority refused or off, or the cores "
+                     "busy: see README, 'Hardware in the loop')"]
+    for k in range(11000, 13000):                       # every frame now: still one line
+        watch(k, k * 1e-3, 1e-4, 1e-3)
+    assert len(lines) == 1
+
+
+def test_old_overruns_leave_the_window():
+    lines = []
+    watch = rtsched.OverrunWatch(lines.append, window_s=0.1)     # 100 frames of 1 ms
+    for k in range(0, 1000, 12):                        # 8-9 in every 100 frames: < 10 %
+        watch(k, k * 1e-3, 1e-4, 1e-3)
+    assert lines == []
+
+
+# ------------------------------------------------------------------ the pacer, fake clock
+class FakeClock:
+    """perf_counter advances by ``tick`` per reading (a spin iteration); sleep(d) by d plus
+    ``oversleep``; ``work(s)`` is the time the exchange takes."""
+
+    def __init__(self, tick=1e-6, oversleep=5e-5):
+        self.now, self.tick, self.oversleep = 100.0, tick, oversleep
+        self.sleeps, self.readings = [], 0
+
+    def perf_counter(self):
+        self.now += self.tick
+        self.readings += 1
+        return self.now
+
+    def sleep(self, d):
+        assert d >= 0
+        self.sleeps.append(d)
+        self.now += d + self.oversleep
+
+    def work(self, s):
+        self.now += s
+
+
+def paced(monkeypatch, frame, works, oversleep=5e-5):
+    clock = FakeClock(oversleep=oversleep)
+    monkeypatch.setattr(master_module, "_time", clock)
+    overruns = []
+    pacer = master_module._Pacer(frame, len(works) - 1,
+                                 lambda k, t, over, f: overruns.append((k, over)))
+    start = pacer.start()
+    spins = []
+    for k, w in enumerate(works):
+        before_sleeps, before = len(clock.sleeps), clock.readings
+        pacer.wait(k)
+        spins.append((len(clock.sleeps) - before_sleeps, clock.readings - before))
+        clock.work(w)
+        pacer.done(k, k * frame)
+    pacer.stop()
+    return pacer, clock, start, spins, overruns
+
+
+def test_the_pacer_sleeps_once_per_frame_then_spins_at_most_its_spin_time(monkeypatch):
+    pacer, clock, start, spins, overruns = paced(monkeypatch, 1e-3, [1e-4] * 20)
+    assert pacer.spin == master_module._Pacer.SPIN_S
+    assert len(clock.sleeps) == 20 and all(s == 1 for s, _ in spins)
+    # after the sleep (which overslept by 50 us) the spin reads the clock until the frame
+    # starts: at most (spin - oversleep) / tick readings, never more
+    limit = (pacer.spin - clock.oversleep) / clock.tick + 5
+    assert all(r <= limit for _, r in spins), spins
+    assert max(r for _, r in spins) > 200          # it did spin (250 readings of 1 us)
+    # each point starts on its frame, as late as one clock reading at most
+    assert pacer.late.max() <= 2 * clock.tick and pacer.late.min() >= 0.0
+    assert pacer.overruns == 0 and overruns == []
+    assert clock.now >= start + 19 * 1e-3             # paced: 20 points take 19 frames
+
+
+def test_the_spin_never_takes_more_than_a_third_of_a_short_frame(monkeypatch):
+    # real-time factor 10: 0.1 ms frames, shorter than SPIN_S (0.3 ms)
+    pacer, clock, _, spins, _ = paced(monkeypatch, 1e-4, [1e-5] * 50, oversleep=0.0)
+    assert pacer.spin == pytest.approx(1e-4 / 3)
+    assert all(s == 1 for s, _ in spins[1:])
+    assert all(r <= pacer.spin / clock.tick + 3 for _, r in spins), spins
+
+
+def test_lateness_and_overruns_are_accounted_on_the_frame(monkeypatch):
+    works = [1e-4] * 10
+    works[3] = 2.5e-3                 # point 3's exchange and doStep take 2.5 frames
+    pacer, clock, start, spins, overruns = paced(monkeypatch, 1e-3, works)
+    assert [k for k, _ in overruns] == [3, 4]      # 3 ends 1.5 frames late; 4 starts late
+    assert overruns[0][1] == pytest.approx(1.5e-3, abs=1e-5)
+    assert pacer.overruns == 2
+    # point 4 starts at 3 + 2.5 frames = 1.5 frames late, without sleeping or spinning
+    assert pacer.late[4] == pytest.approx(1.5e-3, abs=1e-5) and spins[4] == (0, 3)
+    assert pacer.late[5] == pytest.approx(0.6e-3, abs=1e-5)   # 4 ended at 5.6 frames
+    # 5 ended 0.3 ms before frame 6: no sleep, a spin of at most SPIN_S, on time again
+    assert spins[6][0] == 0 and spins[6][1] <= pacer.spin / clock.tick + 5
+    assert pacer.late[6] <= 2 * clock.tick and spins[7][0] == 1
+    assert pacer.late[9] <= 2 * clock.tick
+
+
+# ------------------------------------------------------------------ requested and dropped
+@needs_rt
+def test_the_real_time_class_is_held_inside_the_block_and_dropped_after():
+    assert policy() == os.SCHED_OTHER
+    warnings = []
+    cpu = max(os.sched_getaffinity(0))
+    before = os.sched_getaffinity(0)
+    with rtsched.Hold(rtsched.Request(priority=37, cpus=(cpu,)), warnings.append) as got:
+        assert policy() == os.SCHED_FIFO
+        assert os.sched_getscheduler(0) & RESET, "children must not inherit the class"
+        assert os.sched_getparam(0).sched_priority == 37
+        assert os.sched_getaffinity(0) == {cpu}
+        assert rtsched.current()["memory_locked_kb"] > 0
+    assert got["policy"] == "SCHED_FIFO" and got["priority"] == 37 and got["cpus"] == [cpu]
+    assert got["memory_locked_kb"] > 0 and got["refused"] == []
+    assert got["requested"] == dict(policy="SCHED_FIFO", priority=37, cpus=[cpu],
+                                    lock_memory=True)
+    assert warnings == []
+    assert policy() == os.SCHED_OTHER and os.sched_getparam(0).sched_priority == 0
+    assert os.sched_getaffinity(0) == before
+    assert rtsched.current()["memory_locked_kb"] == 0
+
+
+@needs_rt
+@pytest.mark.parametrize("exc", [RuntimeError, KeyboardInterrupt])
+def test_the_real_time_class_is_dropped_when_the_block_raises(exc):
+    with pytest.raises(exc):
+        with rtsched.Hold(rtsched.Request(policy="rr", priority=12)):
+            assert policy() == os.SCHED_RR
+            raise exc("stop")
+    assert policy() == os.SCHED_OTHER
+    assert rtsched.current()["memory_locked_kb"] == 0
+
+
+def test_off_changes_nothing_and_says_nothing():
+    warnings = []
+    with rtsched.Hold(rtsched.OFF, warnings.append) as got:
+        assert policy() == os.SCHED_OTHER
+    assert got["policy"] == "SCHED_OTHER" and got["refused"] == [] and warnings == []
+    assert got["memory_locked_kb"] == 0
+
+
+# ------------------------------------------------------------------ the refusal path
+def test_the_child_really_may_not_have_real_time_scheduling():
+    """The refusal tests (here, test_hil_master, test_hil_bridge) run in such a child:
+    check that it is really refused there."""
+    probe = textwrap.dedent("""
+        import ctypes, os
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            print("fifo granted")
+        except PermissionError:
+            print("fifo refused")
+        libc = ctypes.CDLL(None, use_errno=True)
+        print("mlockall refused" if libc.mlockall(3) else "mlockall granted")
+    """)
+    out = subprocess.run(unprivileged.command(sys.executable, "-c", probe),
+                         capture_output=True, text=True, timeout=30)
+    assert out.stdout.split("\n")[:2] == ["fifo refused", "mlockall refused"], out
+
+
+def test_refused_in_the_child_the_hold_warns_once_and_records_normal_priority():
+    code = textwrap.dedent(f"""
+        import json, sys
+        sys.path.insert(0, {str(ROOT)!r})
+        from cosim import rtsched
+        with rtsched.Hold(rtsched.Request(priority=50), prefix="child") as got:
+            pass
+        print(json.dumps(got))
+    """)
+    out = subprocess.run(unprivileged.command(sys.executable, "-c", code),
+                         capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
+    import json
+    got = json.loads(out.stdout)
+    assert got["policy"] == "SCHED_OTHER" and got["priority"] == 0
+    assert got["memory_locked_kb"] == 0
+    assert [r.split(" (")[0] for r in got["refused"]] == ["mlockall", "SCHED_FIFO priority 50"]
+    lines = out.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("child: warning: real-time scheduling "
+                                                   "refused: mlockall (")
+    for hint in ("RLIMIT_RTPRIO 0", "RLIMIT_MEMLOCK 1 MiB", "/etc/security/limits.conf",
+                 "setcap cap_sys_nice,cap_ipc_lock+ep", "or run as root",
+                 "Going on at SCHED_OTHER (normal priority), memory not locked"):
+        assert hint in lines[0], lines[0]
+
