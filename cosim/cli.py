@@ -2,12 +2,19 @@
 
     python cosim/run.py SCENARIO [--out DIR] [--controller FMU] [--algorithm jacobi|gauss-seidel]
                         [--stop-time S] [--step H] [--set INSTANCE.VARIABLE=VALUE ...]
-                        [--realtime [FACTOR]] [--time-base float|ns] [--time-limit S]
+                        [--realtime [FACTOR]] [--rt-priority P|off] [--rt-policy fifo|rr]
+                        [--cpu N] [--no-mlock] [--time-base float|ns] [--time-limit S]
     python cosim/run.py paper [--out DIR] [--jobs 2]
     python cosim/run.py --list
 
 SCENARIO is a name in cosim/scenarios/ (default, jacobi, pd, load10, long) or a .toml path.
 Writes DIR/results.csv, DIR/metrics.json and DIR/plots.png (default DIR: out/SCENARIO).
+
+--realtime runs the paced stepping loop at real-time priority (SCHED_FIFO 50 unless
+--rt-priority/--rt-policy say otherwise), with the process's memory locked (mlockall, unless
+--no-mlock) and, with --cpu, on the given CPUs; held only while stepping. Where the process
+may not have them, the run goes on at normal priority after one warning line;
+metrics.json records what it had ("scheduling").
 
 Exit status: 0 done; 2 refused before the first step (unknown scenario, malformed TOML,
 unknown variable, value out of range, missing FMU, step <= 0, stop before start, a controller
@@ -22,6 +29,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from cosim import rtsched
 from cosim.errors import ConfigurationError, CosimError
 from cosim.ssp import ROOT
 
@@ -56,6 +64,15 @@ def _parser() -> argparse.ArgumentParser:
                    metavar="FACTOR", help="pace the steps to wall-clock time (FACTOR 1: one "
                    "communication step per step of wall time; 2: twice as fast); metrics.json "
                    "then holds lateness_ms and overruns")
+    p.add_argument("--rt-priority", metavar="P|off",
+                   help="real-time: SCHED_FIFO/RR priority 1..99 of the stepping loop "
+                        f"(default {rtsched.DEFAULT_PRIORITY}), or off (normal scheduling)")
+    p.add_argument("--rt-policy", choices=tuple(rtsched.POLICIES),
+                   help="real-time: the policy of that priority (default fifo)")
+    p.add_argument("--cpu", metavar="N", help="real-time: run the stepping loop on CPU N "
+                   "(a list 0,1 or range 0-1 too; ideally a core isolated with isolcpus=)")
+    p.add_argument("--no-mlock", action="store_true",
+                   help="real-time: do not lock the process's memory (mlockall)")
     p.add_argument("--time-limit", type=float, metavar="S",
                    help="stop the run after S seconds of wall-clock time (rows kept, exit 1)")
     p.add_argument("--no-plots", action="store_true", help="skip plots.png")
@@ -88,16 +105,39 @@ def _stale(system: Path) -> str:
     return ", ".join(f"fmus/{n}" for n in newer)
 
 
+def _scheduling(args) -> rtsched.Request:
+    """The real-time request of ``--rt-priority``, ``--rt-policy``, ``--cpu``, ``--no-mlock``."""
+    given = [o for o, v in (("--rt-priority", args.rt_priority), ("--rt-policy", args.rt_policy),
+                            ("--cpu", args.cpu), ("--no-mlock", args.no_mlock)) if v]
+    if not args.realtime:
+        if given:
+            raise ConfigurationError(f"{', '.join(given)}: only for a real-time run; add "
+                                     "--realtime")
+        return rtsched.OFF
+    priority = (rtsched.DEFAULT_PRIORITY if args.rt_priority is None else
+                rtsched.parse_priority(args.rt_priority))
+    return rtsched.Request(priority=priority, policy=args.rt_policy or "fifo",
+                           cpus=rtsched.parse_cpus(args.cpu) if args.cpu else None,
+                           lock_memory=not args.no_mlock)
+
+
+def _warn(line):
+    print(f"{PROG}: warning: {line}", file=sys.stderr, flush=True)
+
+
 class _OverrunWarnings:
     """A warning line on stderr for the first overruns of a real-time run (then silence:
-    printing costs frame time; metrics.json counts them all)."""
+    printing costs frame time; metrics.json counts them all), and one more line if the run
+    overruns persistently (:class:`cosim.rtsched.OverrunWatch`)."""
 
     LINES = 5
 
     def __init__(self):
         self.count = 0
+        self.persistent = rtsched.OverrunWatch(_warn)
 
     def __call__(self, k, t, over_s, frame_s):
+        self.persistent(k, t, over_s, frame_s)
         self.count += 1
         if self.count <= self.LINES:
             more = "; further overruns are only counted" if self.count == self.LINES else ""
@@ -108,6 +148,7 @@ class _OverrunWarnings:
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
+        scheduling = _scheduling(args)
         from cosim import scenarios
         if args.list:
             for name in scenarios.names():
@@ -132,7 +173,8 @@ def main(argv=None) -> int:
         overruns = _OverrunWarnings()
         master = scenarios.prepare(scenario, progress=False if args.realtime else args.progress,
                                    realtime=args.realtime, on_overrun=overruns,
-                                   time_limit=args.time_limit)
+                                   time_limit=args.time_limit, scheduling=scheduling,
+                                   on_scheduling_refused=_warn)
         stale = _stale(scenario.system)
         result = master.run()
         from cosim.output import write_all
@@ -153,7 +195,8 @@ def main(argv=None) -> int:
         return result.failure.exit_status
     if args.realtime:
         late = m["lateness_ms"]
-        print(f"{PROG}: real time x{args.realtime:g}: lateness median {late['median']:.3f} ms, "
+        print(f"{PROG}: real time x{args.realtime:g} ({rtsched.describe(m['scheduling'])}): "
+              f"lateness median {late['median']:.3f} ms, "
               f"p99 {late['p99']:.3f} ms, max {late['max']:.3f} ms; {m['overruns']} of "
               f"{m['steps']} steps overran their frame", file=sys.stderr)
     if stale:

@@ -51,6 +51,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from . import exchange as _exchange
+from . import rtsched
 from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure,
                      SystemStructureError, TimeLimitExceeded)
 from .fmu import Slave
@@ -241,6 +242,9 @@ class RunResult:
     realtime: Optional[float] = None
     lateness: Optional[np.ndarray] = None
     overruns: int = 0
+    #: real-time mode: the scheduling the stepping loop really had (:mod:`cosim.rtsched`:
+    #: policy, priority, CPUs, memory locked, what was requested and refused)
+    scheduling: Optional[dict] = None
     #: which stepping loop ran: "compiled" (cosim/exchange.c; "compiled, GIL released" when
     #: an FMU is not a pythonfmu FMU) or "python" (the fallback)
     exchange: str = ""
@@ -285,7 +289,8 @@ class Master:
     def __init__(self, system: SystemSpec, settings: Dict[str, object] | None = None,
                  experiment: Experiment = Experiment(), progress: bool | None = None,
                  realtime: float | None = None, on_overrun=None,
-                 time_limit: float | None = None, time_limit_since: float | None = None):
+                 time_limit: float | None = None, time_limit_since: float | None = None,
+                 scheduling: rtsched.Request = rtsched.OFF, on_scheduling_refused=None):
         if realtime is not None and not (isinstance(realtime, (int, float)) and
                                          math.isfinite(realtime) and realtime > 0):
             raise ConfigurationError(f"the real-time factor must be a number > 0, got "
@@ -301,6 +306,14 @@ class Master:
         self.time_limit_since = time_limit_since
         #: called as ``on_overrun(k, t, late_s, frame_s)`` when step k overruns its frame
         self.on_overrun = on_overrun
+        #: real-time mode: what the paced stepping loop asks the kernel for, held only while
+        #: it steps (:class:`cosim.rtsched.Hold`); ``on_scheduling_refused(line)`` is told
+        #: once if any of it is refused (default: a warning line on stderr)
+        if not isinstance(scheduling, rtsched.Request):
+            raise ConfigurationError(f"scheduling must be a cosim.rtsched.Request, got "
+                                     f"{type(scheduling).__name__}")
+        self.scheduling = scheduling
+        self.on_scheduling_refused = on_scheduling_refused
         self.system = system
         self.experiment = experiment
         self.n_steps = experiment.steps()
@@ -429,7 +442,12 @@ class Master:
                 s.during = ""
             ops, steps = self._compile(slaves, record, exp.algorithm)
             result.init_time_s = _time.perf_counter() - t_init
-            result.wall_time_s = self._loop(ops, steps, record, slaves, result)
+            if self.realtime is None:
+                result.wall_time_s = self._loop(ops, steps, record, slaves, result)
+            else:     # the real-time class only while stepping, dropped on every path
+                with rtsched.Hold(self.scheduling, self.on_scheduling_refused) as obtained:
+                    result.scheduling = obtained
+                    result.wall_time_s = self._loop(ops, steps, record, slaves, result)
             if keep and result.failure is None:
                 for s in slaves.values():
                     s.call("terminate")
@@ -675,7 +693,9 @@ class Master:
 
 class _Pacer:
     """Real-time mode: communication point k is exchanged at wall time ``start + k frame``
-    (sleep, then spin the last :data:`SPIN_S`; garbage collection paused). Records each
+    (sleep, then spin the last :data:`SPIN_S`, at most a third of the frame, so that a
+    real-time loop always leaves most of each frame to the other tasks; garbage collection
+    paused). Records each
     point's lateness; a step whose exchange and doStep end after the next frame started is
     an overrun (``on_overrun(k, t, over_s, frame_s)`` is told)."""
 
@@ -684,6 +704,7 @@ class _Pacer:
 
     def __init__(self, frame: float, n: int, on_overrun=None):
         self.frame, self.n, self.on_overrun = frame, n, on_overrun
+        self.spin = min(self.SPIN_S, frame / 3)
         self.late = np.zeros(n + 1)
         self.overruns = 0
         self._gc = gc.isenabled()
@@ -697,9 +718,9 @@ class _Pacer:
         perf = _time.perf_counter
         self._target = target = self.t_start + k * self.frame
         ahead = target - perf()
-        if ahead > self.SPIN_S:
-            _time.sleep(ahead - self.SPIN_S)
-        while perf() < target:
+        if ahead > self.spin:
+            _time.sleep(ahead - self.spin)
+        while perf() < target:     # ends by the target: at most self.spin after a sleep
             pass
         self.late[k] = perf() - target
 

@@ -7,7 +7,9 @@
   [rad] and the same of ``T_HM`` [N.m]; ``steps``, ``wall_time_s`` (the stepping loop),
   ``real_time_factor`` (simulated time / wall_time_s), ``exchange_loop`` (``compiled``:
   cosim/exchange.c, ``compiled, GIL released`` with an FMU that is not a pythonfmu FMU, or
-  ``python``: the fallback) and the settings of the run.
+  ``python``: the fallback) and the settings of the run; in real-time mode ``lateness_ms``,
+  ``overruns`` and ``scheduling`` (policy, priority, CPUs, memory locked, as the kernel
+  reported them while stepping; what was requested and refused: cosim/rtsched.py).
 * ``plots.png``: tracking (q_H and q_M), position error q_H - q_M and interaction torque
   T_HM over time, shoulder and elbow, as in the paper's Figs. 7-12 (matplotlib, Agg; a line
   of more than 4000 samples is drawn as its min/max envelope).
@@ -76,6 +78,8 @@ def metrics(result: RunResult) -> Dict[str, object]:
                                  max=float(np.max(late_ms))) if len(late_ms) else
                             dict(median=math.nan, p99=math.nan, max=math.nan))
         m["overruns"] = int(result.overruns)
+        if result.scheduling is not None:   # what the stepping loop really had (rtsched)
+            m["scheduling"] = result.scheduling
     if result.failure is not None:
         f = result.failure
         m["failure"] = dict(instance=f.instance, function=f.function,

@@ -1,6 +1,7 @@
 """Swapping the controller in the master: foreign FMUs, the contract check, the UDP bridge
 against the peer, the voltage replay, and real-time pacing."""
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -11,10 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import unprivileged
 from conftest import ROOT, built_fmu
 
 sys.path.insert(0, str(ROOT))
-from cosim import scenarios  # noqa: E402
+from cosim import rtsched, scenarios  # noqa: E402
 
 pytestmark = pytest.mark.fmu
 FOREIGN = Path(__file__).parent / "foreign_fmu"
@@ -160,9 +162,20 @@ def test_real_time_mode_paces_and_reports_lateness(tmp_path):
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert set(m["lateness_ms"]) == {"median", "p99", "max"}
     assert isinstance(m["overruns"], int) and m["realtime_factor_target"] == 1.0
-    assert 0.38 <= m["wall_time_s"] <= 0.6, m["wall_time_s"]
+    # paced: point k starts no earlier than k frames after the first (no upper bound: a busy
+    # machine may be late; the pacer's accounting is tested on a fake clock in test_rtsched)
+    assert m["wall_time_s"] >= 0.4, m["wall_time_s"]
     assert 0.0 <= m["lateness_ms"]["median"] <= m["lateness_ms"]["p99"] <= m["lateness_ms"]["max"]
-    assert "real time x1: lateness median" in run.stderr
+    sched = m["scheduling"]
+    assert sched["requested"] == dict(policy="SCHED_FIFO", priority=50, cpus=None,
+                                      lock_memory=True)
+    if sched["refused"]:        # an unprivileged test run: refused, said once, at normal priority
+        assert sched["policy"] == "SCHED_OTHER"
+        assert run.stderr.count("real-time scheduling refused") == 1
+    else:
+        assert sched["policy"] == "SCHED_FIFO" and sched["priority"] == 50
+        assert sched["memory_locked_kb"] > 0 and "refused" not in run.stderr
+    assert f"real time x1 ({rtsched.describe(sched)}): lateness median" in run.stderr
 
 
 def test_a_real_time_factor_must_be_positive(tmp_path):
@@ -170,3 +183,155 @@ def test_a_real_time_factor_must_be_positive(tmp_path):
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 2
     assert "the real-time factor must be a number > 0, got 0.0" in run.stderr
+
+
+# ------------------------------------------------------------------ real-time scheduling
+def _spy_loop(monkeypatch, raise_inside=None):
+    """Master._loop wrapped: the calling thread's policy and priority as the kernel reports
+    them while the loop steps (a test hook without production code)."""
+    from cosim.master import Master
+    seen = []
+    loop = Master._loop
+
+    def spy(self, *args):
+        seen.append((os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK,
+                     os.sched_getparam(0).sched_priority))
+        if raise_inside is not None:
+            raise raise_inside
+        return loop(self, *args)
+    monkeypatch.setattr(Master, "_loop", spy)
+    return seen
+
+
+def _fifo_allowed():
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except OSError:
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
+needs_rt = pytest.mark.skipif(not _fifo_allowed(), reason="this process may not use "
+                              "SCHED_FIFO (run as root or with an rtprio limit)")
+
+
+def _prepare(**options):
+    return scenarios.prepare(scenarios.load("default").with_options(stop_time=0.05),
+                             realtime=1.0, **options)
+
+
+@needs_rt
+def test_a_real_time_run_steps_at_the_priority_asked_for_and_drops_it_after(monkeypatch):
+    from cosim.output import metrics
+    seen = _spy_loop(monkeypatch)
+    warnings = []
+    result = _prepare(scheduling=rtsched.Request(priority=41),
+                      on_scheduling_refused=warnings.append).run()
+    assert result.failure is None and len(result.data) == 51
+    assert seen == [(os.SCHED_FIFO, 41)]
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER and os.sched_getparam(0).sched_priority == 0
+    assert rtsched.current()["memory_locked_kb"] == 0
+    m = metrics(result)["scheduling"]
+    assert (m["policy"], m["priority"], m["refused"]) == ("SCHED_FIFO", 41, [])
+    assert m["memory_locked_kb"] > 0 and warnings == []
+    # off: normal scheduling while stepping, recorded as such
+    seen.clear()
+    off = _prepare(scheduling=rtsched.OFF).run()
+    assert seen == [(os.SCHED_OTHER, 0)]
+    assert metrics(off)["scheduling"]["policy"] == "SCHED_OTHER"
+    assert metrics(off)["scheduling"]["requested"]["policy"] == "off"
+    # no real time: no scheduling asked for, none recorded
+    seen.clear()
+    plain = scenarios.prepare(scenarios.load("default").with_options(stop_time=0.05)).run()
+    assert seen == [(os.SCHED_OTHER, 0)] and "scheduling" not in metrics(plain)
+
+
+@needs_rt
+def test_the_real_time_class_is_dropped_when_the_run_stops_on_its_time_limit(monkeypatch):
+    from cosim.errors import TimeLimitExceeded
+    seen = _spy_loop(monkeypatch)
+    result = scenarios.prepare(scenarios.load("default").with_options(stop_time=1.0),
+                               realtime=1.0, time_limit=0.02,
+                               scheduling=rtsched.Request(priority=33)).run()
+    assert isinstance(result.failure, TimeLimitExceeded)
+    assert seen == [(os.SCHED_FIFO, 33)]
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+    assert rtsched.current()["memory_locked_kb"] == 0
+
+
+@needs_rt
+@pytest.mark.parametrize("exc", [KeyboardInterrupt(), RuntimeError("boom")])
+def test_the_real_time_class_is_dropped_when_the_loop_raises(monkeypatch, exc):
+    seen = _spy_loop(monkeypatch, raise_inside=exc)
+    with pytest.raises(type(exc)):
+        _prepare(scheduling=rtsched.Request(priority=22)).run()
+    assert seen == [(os.SCHED_FIFO, 22)]
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+    assert rtsched.current()["memory_locked_kb"] == 0
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--realtime", "--rt-priority", "0"], r"--rt-priority 0: a real-time priority is a whole "
+                                           r"number 1\.\.99 \(higher runs first\), or 'off'"),
+    (["--realtime", "--rt-priority", "100"], r"--rt-priority 100: a real-time priority is a "
+                                             r"whole number 1\.\.99"),
+    (["--realtime", "--cpu", "BEYOND"], r"--cpu BEYOND: CPU BEYOND is not one this process "
+                                        r"may run on \(CPUs here: "),
+    (["--rt-priority", "50"], r"--rt-priority: only for a real-time run; add --realtime"),
+    (["--cpu", "0", "--no-mlock"], r"--cpu, --no-mlock: only for a real-time run; add "
+                                   r"--realtime"),
+])
+def test_bad_real_time_options_are_refused_in_one_line(tmp_path, args, match):
+    beyond = str(max(os.sched_getaffinity(0)) + 1)      # --cpu 7 on a 2-core machine
+    args = [a.replace("BEYOND", beyond) for a in args]
+    run = subprocess.run(RUN + ["default", "--stop-time", "0.01", "--out", str(tmp_path)] + args,
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2, run.stderr
+    lines = run.stderr.splitlines()
+    assert len(lines) == 1, run.stderr
+    import re
+    assert re.search(match.replace("BEYOND", beyond), lines[0]), lines[0]
+    assert not (tmp_path / "metrics.json").exists()
+
+
+
+
+def test_refused_real_time_scheduling_warns_once_and_the_run_goes_on(tmp_path):
+    """In a child that may not have it (tests/test_rtsched.py checks that it really is
+    refused there): exit 0, all rows, one warning line, metrics say what it had."""
+    run = subprocess.run(unprivileged.command(*RUN, "default", "--realtime", "--stop-time", "0.2",
+                                              "--no-plots", "--out", tmp_path),
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    warnings = [ln for ln in run.stderr.splitlines() if "real-time scheduling" in ln]
+    assert len(warnings) == 1, run.stderr
+    assert warnings[0].startswith("run.py: warning: real-time scheduling refused: mlockall (")
+    assert "SCHED_FIFO priority 50 (Operation not permitted; RLIMIT_RTPRIO 0" in warnings[0]
+    assert "Going on at SCHED_OTHER (normal priority), memory not locked" in warnings[0]
+    for hint in ("/etc/security/limits.conf", "setcap cap_sys_nice,cap_ipc_lock+ep",
+                 "or run as root"):
+        assert hint in warnings[0]
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["status"] == "ok" and m["rows"] == 201
+    s = m["scheduling"]
+    assert (s["policy"], s["priority"], s["memory_locked_kb"]) == ("SCHED_OTHER", 0, 0)
+    assert s["requested"]["policy"] == "SCHED_FIFO" and len(s["refused"]) == 2
+    assert "real time x1 (SCHED_OTHER (normal priority), memory not locked" in run.stderr
+
+
+@needs_rt
+def test_bridge_and_peer_at_real_time_priority_give_the_in_process_trajectory(peer):
+    port, proc = peer
+    assert os.sched_getscheduler(proc.pid) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO, \
+        "the peer serves at real-time priority by default"
+    bridged = scenarios.prepare(scenarios.load("default").with_options(
+        controller=built_fmu("UdpBridge"), stop_time=1.0,
+        settings={"controller.port": port, "controller.deadline": 0.5}), realtime=1.0,
+        scheduling=rtsched.Request()).run()
+    inproc = scenarios.run("default", stop_time=1.0)
+    assert bridged.failure is None and bridged.scheduling["policy"] == "SCHED_FIFO"
+    assert bridged["controller.missed_deadlines"][-1] == 0
+    np.testing.assert_array_equal(plant_columns(bridged), plant_columns(inproc))
+    np.testing.assert_array_equal(bridged["controller.shoulder.U"], inproc["controller.shoulder.U"])
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER

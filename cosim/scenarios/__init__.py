@@ -151,15 +151,18 @@ def load(name_or_path) -> Scenario:
 
 
 def prepare(scenario: Scenario, progress: bool | None = False, realtime: float | None = None,
-            on_overrun=None, time_limit: float | None = None) -> Master:
+            on_overrun=None, time_limit: float | None = None, **scheduling) -> Master:
     """The master for a scenario: SSP read, component replacements, settings checked;
-    ``realtime`` paces the communication steps to wall-clock time (factor 1: 1 ms per 1 ms)."""
+    ``realtime`` paces the communication steps to wall-clock time (factor 1: 1 ms per 1 ms);
+    ``scheduling``: ``scheduling=cosim.rtsched.Request(...)`` and ``on_scheduling_refused``
+    for the paced loop (:class:`Master`)."""
     scenario.experiment.steps()            # a bad step/stop time before touching any file
     system = read_ssp(scenario.system)
     for inst, fmu in scenario.components.items():
         system.replace_component(inst, fmu)
     return Master(system, scenario.parameters, scenario.experiment, progress=progress,
-                  realtime=realtime, on_overrun=on_overrun, time_limit=time_limit)
+                  realtime=realtime, on_overrun=on_overrun, time_limit=time_limit,
+                  **scheduling)
 
 
 def run(scenario, out_dir=None, plot: bool = False, progress: bool | None = False,
