@@ -1,7 +1,9 @@
 """Stand-in for the controller board: our fuzzy-PD law served behind the UDP protocol.
 
     .venv/bin/python hil/peer.py [--host 127.0.0.1] [--port 50700] [--pd]
-                                 [--set NAME=VALUE ...] [--latency-steps N] [--quiet]
+                                 [--set NAME=VALUE ...] [--latency-steps N]
+                                 [--rt-priority P|off] [--rt-policy fifo|rr] [--cpu N]
+                                 [--no-mlock] [--quiet]
 
 It answers each request (hil/PROTOCOL.md) with the voltages of ``controller_fmu``'s law,
 exactly as the FuzzyPDController FMU computes them, so that a run through the bridge equals a
@@ -21,24 +23,34 @@ run with the in-process controller when no deadline is missed. Semantics a board
   and with the request's own sequence number: the loop gets ``N`` more steps of delay and the
   bridge counts nothing.
 
-Stops on SIGINT/SIGTERM and prints its counters.
+While it serves, the peer runs at real-time priority as the master's ``--realtime`` loop does
+(cosim/rtsched.py): SCHED_FIFO 50 unless ``--rt-priority P|off`` / ``--rt-policy`` say otherwise,
+memory locked (``mlockall``; ``--no-mlock``), on ``--cpu N`` if given, with garbage collection
+limited to the objects made while serving (``gc.freeze``). Where that is refused it serves at
+normal priority after one warning line. The startup line says what it obtained.
+
+Stops on SIGINT/SIGTERM (the real-time class dropped first) and prints its counters. Bad
+options: one line, exit 2.
 """
 from __future__ import annotations
 
 import argparse
 import collections
+import gc
 import signal
 import socket
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-for folder in ("controller_fmu", "hil/bridge_fmu"):
+for folder in ("controller_fmu", "hil/bridge_fmu", ""):
     if str(ROOT / folder) not in sys.path:
         sys.path.insert(0, str(ROOT / folder))
 
 import exobridge_protocol as proto  # noqa: E402
 import fuzzypd_model as law  # noqa: E402
+from cosim import rtsched  # noqa: E402
+from cosim.errors import ConfigurationError  # noqa: E402
 
 
 class BoardController:
@@ -116,6 +128,7 @@ def parameters(pd: bool, settings) -> "law.ControllerParameters":
 
 
 def serve(sock: socket.socket, board: BoardController, stop=lambda: False) -> None:
+    """Answer datagrams until ``stop()`` (checked at least every 0.2 s) or the socket closes."""
     sock.settimeout(0.2)
     while not stop():
         try:
@@ -129,8 +142,31 @@ def serve(sock: socket.socket, board: BoardController, stop=lambda: False) -> No
             sock.sendto(reply, addr)
 
 
+def serve_realtime(sock, board, scheduling: rtsched.Request, stop=lambda: False, warn=None,
+                   ready=None) -> dict:
+    """:func:`serve` holding ``scheduling`` (a :class:`cosim.rtsched.Request`) while it serves,
+    dropped on every way out; ``ready(obtained)`` is called once it holds it. Returns what was
+    obtained (as the kernel reported it)."""
+    gc.collect()
+    gc.freeze()          # collections while serving look only at the objects made since
+    try:
+        with rtsched.Hold(scheduling, warn, prefix="peer") as obtained:
+            if ready is not None:
+                ready(obtained)
+            serve(sock, board, stop)
+    finally:
+        gc.unfreeze()
+    return obtained
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):          # one line, exit status 2
+        print(f"peer: error: {message} (see --help)", file=sys.stderr)
+        sys.exit(2)
+
+
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = _Parser(prog="peer", description=__doc__.splitlines()[0])
     ap.add_argument("--host", default="127.0.0.1")
     ap.add_argument("--port", type=int, default=50700)
     ap.add_argument("--pd", action="store_true", help="conventional PD (fuzzy = false)")
@@ -139,12 +175,21 @@ def main(argv=None) -> int:
     ap.add_argument("--latency-steps", type=int, default=0, metavar="N",
                     help="answer each request with the voltages of N requests earlier (a slower "
                          "board: N more steps of delay in the loop; default 0)")
+    ap.add_argument("--rt-priority", metavar="P|off", default=str(rtsched.DEFAULT_PRIORITY),
+                    help="SCHED_FIFO/RR priority 1..99 while serving (default "
+                         f"{rtsched.DEFAULT_PRIORITY}), or off")
+    ap.add_argument("--rt-policy", choices=tuple(rtsched.POLICIES), default="fifo")
+    ap.add_argument("--cpu", metavar="N", help="serve on CPU N (a list 0,1 or range 0-1 too)")
+    ap.add_argument("--no-mlock", action="store_true", help="do not lock memory (mlockall)")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     try:
+        scheduling = rtsched.Request(priority=rtsched.parse_priority(args.rt_priority),
+                                     policy=args.rt_policy, lock_memory=not args.no_mlock,
+                                     cpus=rtsched.parse_cpus(args.cpu) if args.cpu else None)
         board = BoardController(parameters(args.pd, args.set), args.latency_steps)
-    except (law.ParameterError, ValueError) as err:
-        print(f"peer: {err}", file=sys.stderr)
+    except (law.ParameterError, ConfigurationError, ValueError) as err:
+        print(f"peer: error: {err}", file=sys.stderr)
         return 2
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -155,11 +200,16 @@ def main(argv=None) -> int:
     stopping = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stopping.append(True))
-    if not args.quiet:
-        print(f"peer: serving the {'PD' if args.pd else 'fuzzy-PD'} law on "
-              f"{args.host}:{args.port}", flush=True)
-    serve(sock, board, stop=lambda: bool(stopping))
-    sock.close()
+
+    def ready(obtained):
+        if not args.quiet:
+            print(f"peer: serving the {'PD' if args.pd else 'fuzzy-PD'} law on "
+                  f"{args.host}:{args.port} ({rtsched.describe(obtained)})", flush=True)
+
+    try:
+        serve_realtime(sock, board, scheduling, stop=lambda: bool(stopping), ready=ready)
+    finally:
+        sock.close()
     if not args.quiet:
         print("peer: " + ", ".join(f"{k} {v}" for k, v in board.counters.items()), flush=True)
     return 0

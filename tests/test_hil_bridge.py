@@ -4,6 +4,7 @@ The bridge is driven through FMPy against (a) the real peer program (hil/peer.py
 process and (b) a scripted fake board in a thread that misbehaves on purpose.
 """
 import math
+import os
 import socket
 import sys
 import threading
@@ -334,3 +335,82 @@ def test_non_finite_input_is_not_sent_and_fails_the_step(bridge, peer):
         assert "input shoulder.THM = nan N.m is not finite" in log.text()
     finally:
         run.close()
+
+
+# ------------------------------------------------------------------ the peer's scheduling
+def _fifo_allowed():
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except OSError:
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
+@pytest.mark.skipif(not _fifo_allowed(), reason="this process may not use SCHED_FIFO")
+def test_the_peer_serves_at_real_time_priority_and_drops_it_when_it_stops():
+    from cosim import rtsched
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    seen, ready = [], []
+
+    def stop():           # called by the serving loop: read the policy from inside it
+        seen.append((os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK,
+                     os.sched_getparam(0).sched_priority))
+        return True
+    try:
+        got = peer_program.serve_realtime(sock, peer_program.BoardController(
+            law.ControllerParameters()), rtsched.Request(priority=44, policy="rr"), stop=stop,
+            ready=ready.append)
+    finally:
+        sock.close()
+    assert seen == [(os.SCHED_RR, 44)]
+    assert ready == [got] and got["policy"] == "SCHED_RR" and got["memory_locked_kb"] > 0
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
+    assert rtsched.current()["memory_locked_kb"] == 0
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--rt-priority", "0"], r"^peer: error: --rt-priority 0: a real-time priority is a whole "
+                             r"number 1\.\.99 \(higher runs first\), or 'off'$"),
+    (["--rt-priority", "100"], r"^peer: error: --rt-priority 100: a real-time priority"),
+    (["--cpu", "BEYOND"], r"^peer: error: --cpu BEYOND: CPU BEYOND is not one this process may "
+                          r"run on \(CPUs here: "),
+    (["--rt-policy", "deadline"], r"^peer: error: argument --rt-policy: invalid choice: "
+                                  r"'deadline'"),
+])
+def test_bad_peer_options_are_refused_in_one_line(capsys, args, match):
+    import re
+    beyond = str(max(os.sched_getaffinity(0)) + 1)      # --cpu 7 on a 2-core machine
+    try:                  # argparse's own errors exit, ours return the status
+        status = peer_program.main([a.replace("BEYOND", beyond) for a in args])
+    except SystemExit as stop:
+        status = stop.code
+    assert status == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and re.search(match.replace("BEYOND", beyond), err[0]), err
+
+
+def test_a_peer_refused_real_time_scheduling_warns_once_and_serves():
+    import subprocess
+    import unprivileged
+    port = free_port()
+    proc = subprocess.Popen(unprivileged.command(sys.executable, str(ROOT / "hil" / "peer.py"),
+                                                 "--port", port),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert f"serving the fuzzy-PD law on 127.0.0.1:{port} (SCHED_OTHER (normal priority), " \
+               "memory not locked, CPUs" in line, line
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.settimeout(10.0)
+            s.sendto(proto.pack_request(0, 0.0, 0.0, 0, 0, 0, 0, kind=proto.PING),
+                     ("127.0.0.1", port))
+            assert proto.unpack_reply(s.recv(256))[0] == proto.PONG
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("peer: warning: real-time scheduling refused:")
+    assert "RLIMIT_RTPRIO 0" in lines[0] and "limits.conf" in lines[0]
