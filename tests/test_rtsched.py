@@ -284,3 +284,16 @@ def test_refused_in_the_child_the_hold_warns_once_and_records_normal_priority():
                  "Going on at SCHED_OTHER (normal priority), memory not locked"):
         assert hint in lines[0], lines[0]
 
+
+
+def test_run_py_warns_of_the_first_overruns_and_once_of_persistent_ones(capsys):
+    from cosim import cli
+    warn = cli._OverrunWarnings()
+    for k in range(2000):                      # every frame of 2 s overran
+        warn(k, k * 1e-3, 2e-4, 1e-3)
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == cli._OverrunWarnings.LINES + 1
+    assert lines[0] == "run.py: warning: step 0 (t = 0 s) overran its 1 ms frame by 0.200 ms"
+    assert lines[4].endswith("; further overruns are only counted")
+    assert lines[5].startswith("run.py: warning: persistent overruns: 100 of the 1000 frames up "
+                               "to t = 0.099 s (1 s of wall time) overran their 1 ms frame")
