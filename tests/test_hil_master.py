@@ -5,7 +5,7 @@ import os
 import shutil
 import subprocess
 import sys
-import threading
+import time
 import zipfile
 from pathlib import Path
 
@@ -122,16 +122,28 @@ def test_the_bridge_against_the_peer_gives_the_in_process_trajectory(peer):
 def test_a_peer_dying_mid_run_ends_it_with_a_clear_message_and_the_rows_kept(peer, tmp_path):
     port, proc = peer
     out = tmp_path / "run"
-    killer = threading.Timer(1.0, proc.kill)
-    killer.start()
+    master = subprocess.Popen(RUN + ["default", "--controller", str(built_fmu("UdpBridge")),
+                                     "--set", f"controller.port={port}",
+                                     "--set", "controller.deadline=0.2",
+                                     "--realtime", "--no-plots", "--out", str(out)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        run = subprocess.run(RUN + ["default", "--controller", str(built_fmu("UdpBridge")),
-                                    "--set", f"controller.port={port}",
-                                    "--set", "controller.deadline=0.2",
-                                    "--realtime", "--no-plots", "--out", str(out)],
-                             capture_output=True, text=True, timeout=60)
+        # the peer dies 0.5 s into the stepping: seen as the master's real-time class, held
+        # only while it steps (without the privilege to have it: 1.5 s after the start)
+        t0 = time.monotonic()
+        if _fifo_allowed():
+            while (master.poll() is None and time.monotonic() - t0 < 30 and
+                   os.sched_getscheduler(master.pid) & ~os.SCHED_RESET_ON_FORK == os.SCHED_OTHER):
+                time.sleep(0.01)
+            time.sleep(0.5)
+        else:
+            time.sleep(1.5)
+        proc.kill()
+        _, err = master.communicate(timeout=60)
     finally:
-        killer.cancel()
+        master.kill()
+        master.wait()
+    run = subprocess.CompletedProcess(master.args, master.returncode, "", err)
     assert run.returncode == 1, run.stderr
     assert "instance 'controller' failed at t =" in run.stderr
     assert "is gone" in run.stderr and "Traceback" not in run.stderr
