@@ -109,7 +109,7 @@ def start_peer(port, priority, cpu):
     if "serving" not in line:
         stop([peer])
         raise RuntimeError(f"hil/peer.py did not start: {line.strip()!r}")
-    return peer
+    return peer, line.strip().split(f":{port} (", 1)[1][:-1]      # what it obtained
 
 
 def main():
@@ -158,13 +158,14 @@ def main():
         res["loadavg_start"] = os.getloadavg()
         for name, sched, peer_prio, peer_cpu in modes:
             port = free_port()
-            peer = start_peer(port, peer_prio, peer_cpu)
+            peer, peer_sched = start_peer(port, peer_prio, peer_cpu)
             bridge = [one(sched, warn, reference, ROOT / "fmus" / "UdpBridge.fmu",
                           {"controller.port": port}) for _ in range(args.repeats)]
             stop([peer])
             peer = None
             local = [one(sched, warn, reference) for _ in range(args.repeats)]
             res["modes"][name] = dict(bridge=summary(bridge), in_process=summary(local),
+                                      peer=peer_sched, runs=dict(bridge=bridge, in_process=local),
                                       failed_runs=sum(r["failed"] for r in bridge + local))
         res["loadavg_end"] = os.getloadavg()
     finally:
@@ -182,14 +183,15 @@ def main():
                   + (f"; trajectory = in-process in {s['identical']} of {s['without_miss']} "
                      "runs without a miss" if what == "bridge + peer" else ""))
     print()
-    print("| background load | scheduling (master and peer) | bridge + peer: p99 lateness, "
+    print("| background load | scheduling: master; peer | bridge + peer: p99 lateness, "
           "max, overruns / 3000, missed deadlines | bridge runs without a miss = in-process "
           "trajectory | in-process controller: p99, max, overruns |")
     print("|---|---|---|---|---|")
+    what = f"{args.load} × (1 ms work, 4 ms sleep)" if args.load else "none of its own"
     for name, r in res["modes"].items():
         b, i = r["bridge"], r["in_process"]
-        print(f"| {args.load} × (1 ms work, 4 ms sleep), load avg {la[0]:.2f} | {name}: "
-              f"{b['scheduling']} | {b['p99']:.3f} ms, {b['max']:.2f} ms, {b['overruns']:g}, "
+        print(f"| {what}, load avg {la[0]:.2f} | "
+              f"{b['scheduling']}; {r['peer']} | {b['p99']:.3f} ms, {b['max']:.2f} ms, {b['overruns']:g}, "
               f"{b['misses']:g} | {b['identical']} of {b['without_miss']} | {i['p99']:.3f} ms, "
               f"{i['max']:.2f} ms, {i['overruns']:g} |")
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
