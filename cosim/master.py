@@ -695,9 +695,8 @@ class _Pacer:
     """Real-time mode: communication point k is exchanged at wall time ``start + k frame``
     (sleep, then spin the last :data:`SPIN_S`, at most a third of the frame, so that a
     real-time loop always leaves most of each frame to the other tasks; garbage collection
-    paused). Records each
-    point's lateness; a step whose exchange and doStep end after the next frame started is
-    an overrun (``on_overrun(k, t, over_s, frame_s)`` is told)."""
+    paused). Records each point's lateness; a step whose exchange and doStep end after the
+    next frame started is an overrun (``on_overrun(k, t, over_s, frame_s)`` is told)."""
 
     #: sleep until this close to a frame start, then spin (time.sleep overshoots ~0.1 ms)
     SPIN_S = 3e-4
