@@ -4,6 +4,7 @@ PY      ?= python3
 VENV    := .venv
 PYTHON  := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed-requirements
+FRONTEND := interop/fmu_frontend.c interop/fmu_frontend.py
 PYTEST_ARGS ?=
 
 .PHONY: all venv fmus test run bench sweep clean
@@ -17,19 +18,19 @@ $(STAMP): requirements.txt
 
 venv: $(STAMP)
 
-fmus/HumanMotion.fmu: $(STAMP) tools/build_fmus.py $(wildcard human_fmu/*.py)
+fmus/HumanMotion.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard human_fmu/*.py)
 	$(PYTHON) tools/build_fmus.py HumanMotion
 
-fmus/ExoPlant.fmu: $(STAMP) tools/build_fmus.py $(wildcard plant_fmu/*.py plant_fmu/*.c)
+fmus/ExoPlant.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard plant_fmu/*.py plant_fmu/*.c)
 	$(PYTHON) tools/build_fmus.py ExoPlant
 
-fmus/FuzzyPDController.fmu: $(STAMP) tools/build_fmus.py $(wildcard controller_fmu/*.py controller_fmu/*.toml)
+fmus/FuzzyPDController.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard controller_fmu/*.py controller_fmu/*.toml)
 	$(PYTHON) tools/build_fmus.py FuzzyPDController
 
-fmus/UdpBridge.fmu: $(STAMP) tools/build_fmus.py $(wildcard hil/bridge_fmu/*.py)
+fmus/UdpBridge.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard hil/bridge_fmu/*.py)
 	$(PYTHON) tools/build_fmus.py UdpBridge
 
-fmus/VoltageReplay.fmu: $(STAMP) tools/build_fmus.py $(wildcard hil/replay_fmu/*.py)
+fmus/VoltageReplay.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard hil/replay_fmu/*.py)
 	$(PYTHON) tools/build_fmus.py VoltageReplay
 
 cosim/libexoexchange.so: $(STAMP) cosim/exchange.c cosim/exchange.py

@@ -31,6 +31,9 @@ from xml.dom.minidom import parseString
 from xml.etree import ElementTree as ET
 
 ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+from interop import fmu_frontend  # noqa: E402
 
 #: name -> script, helper files, optional C core (source, library), FMU state support
 FMUS = {
@@ -196,6 +199,7 @@ def build(name: str, spec: dict, dest: Path) -> Path:
                 if item.filename == "modelDescription.xml":
                     data = complete_model_description(data, meta)
                 zout.writestr(item.filename, data)
+    fmu_frontend.install(target)        # our C front-end in front of pythonfmu's wrapper
     return target
 
 

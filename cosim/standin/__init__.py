@@ -16,10 +16,13 @@ def build(dest) -> Path:
     """Build ``dest/CosimStandInController.fmu`` with pythonfmu and return its path."""
     from pythonfmu.builder import FmuBuilder
 
+    from interop import fmu_frontend
+
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    return Path(FmuBuilder.build_FMU(HERE / f"{NAME}.py", dest=dest,
-                                     project_files=[HERE / "cosim_standin_model.py"]))
+    fmu = Path(FmuBuilder.build_FMU(HERE / f"{NAME}.py", dest=dest,
+                                    project_files=[HERE / "cosim_standin_model.py"]))
+    return fmu_frontend.install(fmu)    # our front-end, as every FMU of the project
 
 
 def main(argv=None) -> int:
