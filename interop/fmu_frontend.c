@@ -176,8 +176,9 @@ static void wrapper_logger(fmi2ComponentEnvironment env, fmi2String instance_nam
     if (in == NULL || message == NULL) return;
     static const char fatal[] = "Fatal py exception encountered: ";
     if (status == fmi2Fatal && !strncmp(message, fatal, sizeof fatal - 1)) {
-        in->raised = 1;
-        snprintf(in->exc, sizeof in->exc, "%s", message + sizeof fatal - 1);
+        in->raised = 1;             /* "[doStep] PyObject_CallMethod\nValueError('...')" */
+        const char *text = message + sizeof fatal - 1, *nl = strchr(text, '\n');
+        snprintf(in->exc, sizeof in->exc, "%s", nl != NULL && nl[1] ? nl + 1 : text);
         return;                 /* reported by the front-end once the call returns */
     }
     if ((int)status > in->call_max) in->call_max = status;
@@ -487,8 +488,8 @@ static fmi2Status finish(Instance *in, const char *fn, fmi2Status w)
         in->broken = 1;
         in->state = S_ERROR;
         if (!in->raised) snprintf(in->exc, sizeof in->exc, "pythonfmu returned fmi2Fatal");
-        fe_log(in, fmi2Error, "%s: the slave raised an exception: %s; the instance cannot "
-               "continue (free it with fmi2FreeInstance)", fn, in->exc);
+        fe_log(in, fmi2Error, "%s: the slave raised %s; the instance cannot continue (free "
+               "it with fmi2FreeInstance)", fn, in->exc);
         return fmi2Error;
     }
     fmi2Status s = (int)w > in->call_max ? w : (fmi2Status)in->call_max;
@@ -932,7 +933,15 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
     return s;
 }
 
-#define HEADER 24       /* "EXOFMUS1", time, machine state */
+/* A serialized state is JSON, as pythonfmu's own (json.dumps of the slave's state):
+ *   {"fmu_frontend": {"time": T, "state": S}, "slave": <pythonfmu's bytes>}
+ * with the FMU's time (%.17g: exact) and state-machine state, which the slave does not hold. */
+#define PREFIX "{\"fmu_frontend\": {\"time\": %.17g, \"state\": %d}, \"slave\": "
+
+static size_t prefix_len(const State *st)
+{
+    return (size_t)snprintf(NULL, 0, PREFIX, st->time, st->state);
+}
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
 {
@@ -942,7 +951,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
     size_t inner = 0;
     fmi2Status s = finish(in, "fmi2SerializedFMUstateSize",
                           W.state_size(in->inner, st->inner, &inner));
-    *size = inner + HEADER;
+    *size = prefix_len(st) + inner + 1;
     return s;
 }
 
@@ -952,19 +961,21 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
     ENTER("fmi2SerializeFMUstate", S_ANY)
     State *st = state_of(in, "fmi2SerializeFMUstate", FMUstate);
     if (st == NULL) return fmi2Error;
-    size_t inner = 0;
+    size_t inner = 0, head = prefix_len(st);
     if (W.state_size(in->inner, st->inner, &inner) > fmi2Warning || serializedState == NULL
-        || size != inner + HEADER) {
+        || size != head + inner + 1) {
         fe_log(in, fmi2Error, "fmi2SerializeFMUstate: size %zu is not "
-               "fmi2SerializedFMUstateSize's %zu (or the buffer is NULL)", size, inner + HEADER);
+               "fmi2SerializedFMUstateSize's %zu (or the buffer is NULL)", size, head + inner + 1);
         return fmi2Error;
     }
-    int64_t machine = st->state;
-    memcpy(serializedState, "EXOFMUS1", 8);
-    memcpy(serializedState + 8, &st->time, 8);
-    memcpy(serializedState + 16, &machine, 8);
+    char *buf = malloc(head + 1);
+    if (buf == NULL) return fmi2Error;
+    snprintf(buf, head + 1, PREFIX, st->time, st->state);
+    memcpy(serializedState, buf, head);
+    free(buf);
+    serializedState[head + inner] = '}';
     return finish(in, "fmi2SerializeFMUstate",
-                  W.serialize(in->inner, st->inner, serializedState + HEADER, inner));
+                  W.serialize(in->inner, st->inner, serializedState + head, inner));
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
@@ -972,27 +983,35 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
 {
     ENTER("fmi2DeSerializeFMUstate", S_ANY)
     if (!can_state(in, "fmi2DeSerializeFMUstate")) return fmi2Error;
-    if (serializedState == NULL || FMUstate == NULL || size < HEADER
-        || memcmp(serializedState, "EXOFMUS1", 8) != 0) {
+    static const char key[] = "{\"fmu_frontend\": {\"time\": ";
+    static const char slave[] = "}, \"slave\": ";
+    double t = 0.0;
+    int machine = 0, used = 0;
+    char head[128] = "";
+    if (serializedState != NULL && size > sizeof key)
+        memcpy(head, serializedState, size < sizeof head - 1 ? size : sizeof head - 1);
+    const char *end = strstr(head, slave);
+    if (FMUstate == NULL || strncmp(head, key, sizeof key - 1) != 0 || end == NULL
+        || sscanf(head + sizeof key - 1, "%lf, \"state\": %d%n", &t, &machine, &used) != 2
+        || serializedState[size - 1] != '}') {
         fe_log(in, fmi2Error, "fmi2DeSerializeFMUstate: not a state serialized by this FMU");
         return fmi2Error;
     }
+    size_t offset = (size_t)(end - head) + sizeof slave - 1;
     State *st = calloc(1, sizeof *st);
     if (st == NULL) return fmi2Error;
-    int64_t machine;
-    memcpy(&st->time, serializedState + 8, 8);
-    memcpy(&machine, serializedState + 16, 8);
     fmi2FMUstate inner = NULL;
     fmi2Status s = finish(in, "fmi2DeSerializeFMUstate",
-                          W.deserialize(in->inner, serializedState + HEADER, size - HEADER,
-                                        &inner));
+                          W.deserialize(in->inner, serializedState + offset,
+                                        size - offset - 1, &inner));
     if (s > fmi2Warning) {
         free(st);
         return s;
     }
     st->magic = STATE_MAGIC;
     st->inner = inner;
-    st->state = (machine & S_ANY) && machine != S_ERROR ? (int)machine : S_STEP_COMPLETE;
+    st->time = t;
+    st->state = (machine & S_ANY) && machine != S_ERROR ? machine : S_STEP_COMPLETE;
     *FMUstate = st;
     return s;
 }

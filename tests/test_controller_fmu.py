@@ -60,7 +60,10 @@ class ControllerRun:
         return self.s.getInteger(self.vcount)
 
     def close(self):
-        self.s.terminate()
+        try:
+            self.s.terminate()
+        except FMICallException:    # after fmi2Error FMI 2.0 allows only freeing (or reset)
+            pass
         self.s.freeInstance()
 
 
@@ -207,32 +210,35 @@ def test_non_finite_input_fails_the_step_and_names_the_variable(controller):
         run.step()
         out = run.output((0.5, 0.1, math.inf, 0.0))
         assert out[:2] == [0.0, 0.0] and all(math.isnan(v) for v in out[2:])   # drive off
-        with pytest.raises(FMICallException, match="fmi2DoStep failed"):
+        with pytest.raises(FMICallException, match=r"fmi2DoStep failed with status 3 \(error\)"):
             run.step()
         assert "at t = 0.001 s: input shoulder.TL = inf N.m is not finite" in log.text()
         assert any(status == 3 for _, status, _ in log.messages)      # fmi2Error
-        with pytest.raises(FMICallException):
+        with pytest.raises(FMICallException, match="status 3"):       # the instance failed
             run.step()
-        assert "stays failed" in log.text()
+        assert "fmi2DoStep: not allowed in state error" in log.messages[-1][2]
     finally:
         run.close()
 
 
 def test_inadmissible_parameter_is_refused_at_initialization(controller):
-    """Logged at fmi2Error when initialization ends, then every doStep fails (no fmi2Fatal)."""
+    """Logged at fmi2Error when initialization ends, which returns fmi2Error (no fmi2Fatal);
+    the instance is then in FMI's error state: a doStep is refused, freeing is clean."""
     log = FmiLog()
     s = controller.slave("bad", log)
     try:
         s.setupExperiment(startTime=0.0)
         s.enterInitializationMode()
         s.setReal([controller.vr["U_max"]], [-1.0])
-        s.exitInitializationMode()
+        with pytest.raises(FMICallException,
+                           match=r"fmi2ExitInitializationMode failed with status 3 \(error\)"):
+            s.exitInitializationMode()
         refusal = [(st, msg) for _, st, msg in log.messages if "U_max = -1.0 V" in msg]
         assert refusal and refusal[0][0] == 3, log.text()
         assert "refused when initialization ended" in refusal[0][1]
-        with pytest.raises(FMICallException, match="fmi2DoStep failed with status 2"):
+        assert "is not admissible" in refusal[0][1]
+        with pytest.raises(FMICallException, match="fmi2DoStep failed with status 3"):
             s.doStep(0.0, H)
-        assert "U_max = -1.0 V is not admissible" in log.messages[-1][2]
-        s.terminate()
+        assert "fmi2DoStep: not allowed in state error" in log.messages[-1][2]
     finally:
         s.freeInstance()

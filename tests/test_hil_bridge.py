@@ -163,14 +163,15 @@ def test_an_unreachable_peer_fails_initialization_in_bounded_time(bridge):
         s.setInteger([bridge.vr["port"]], [free_port()])
         s.setReal([bridge.vr["connect_timeout"]], [0.3])
         t0 = time.perf_counter()
-        s.exitInitializationMode()              # refused: logged at fmi2Error, never hangs
+        with pytest.raises(FMICallException, match="fmi2ExitInitializationMode failed with "
+                                                   "status 3"):
+            s.exitInitializationMode()          # refused: fmi2Error, never hangs
         assert time.perf_counter() - t0 < 1.0
         assert "no answer from the external controller at 127.0.0.1:" in log.text()
         assert "within connect_timeout = 0.3 s" in log.text()
         assert any(st == 3 for _, st, _ in log.messages)
-        with pytest.raises(FMICallException, match="fmi2DoStep"):
-            s.doStep(0.0, H)
-        s.terminate()
+        with pytest.raises(FMICallException, match="fmi2DoStep failed with status 3"):
+            s.doStep(0.0, H)                    # FMI's error state: refused
     finally:
         s.freeInstance()
 

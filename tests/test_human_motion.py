@@ -120,7 +120,8 @@ def test_human_fmu_refuses_a_bad_recording_when_initialization_ends(human, tmp_p
     path = tmp_path / "bad.csv"
     path.write_text("time,shoulder.qH\n0,0\n1,1\n")
     log = FmiLog()
-    with pytest.raises(FMICallException, match="fmi2DoStep failed with status 2"):
+    with pytest.raises(FMICallException,
+                       match=r"fmi2ExitInitializationMode failed with status 3 \(error\)"):
         run(human, strings={"recording": str(path)}, log=log)
     first = [m for _, st, m in log.messages if st == 3][0]
     assert "refused when initialization ended" in first and "missing column(s) elbow.qH" in first

@@ -106,8 +106,6 @@ path, settings, stop, step, outputs = json.loads(sys.argv[1])
 res = simulate_fmu(path, start_values=settings, stop_time=stop, step_size=step,
                    output_interval=step, output=outputs, fmi_type="CoSimulation")
 print(json.dumps({n: res[n].tolist() for n in ["time"] + outputs}))
-# pythonfmu 0.7 may abort the interpreter's exit after all is done (cosim/procexit.py)
-import os; sys.stdout.flush(); os._exit(0)
 """
 
 

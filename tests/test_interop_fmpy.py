@@ -22,8 +22,6 @@ from fmpy import simulate_fmu
 for k in range(2):
     r = simulate_fmu(sys.argv[1], stop_time=0.01, step_size=1e-3, fmi_type="CoSimulation")
     print(f"run {k + 1}: {len(r)} rows")
-# pythonfmu 0.7 may abort the interpreter's exit after all is done (cosim/procexit.py)
-import os; sys.stdout.flush(); os._exit(0)
 """
 
 #: FMU file -> the fix, for FMUs known to fail (strict: the test fails once they are fixed)
@@ -58,22 +56,23 @@ for k in range(3):
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     s.setReal([plant.vr["LA"]], [0.0])          # refused when initialization ends
-    s.exitInitializationMode()                  # not fmi2Fatal: logged at fmi2Error
+    try:
+        s.exitInitializationMode()              # fmi2Error (not fmi2Fatal), logged
+        raise SystemExit("a refused parameter did not fail fmi2ExitInitializationMode")
+    except FMICallException as err:
+        assert "status 3" in str(err), err
     assert any(st == 3 and "LA = 0.0 H" in m for _, st, m in log.messages), log.messages
     try:
         s.doStep(0.0, 1e-3)
         raise SystemExit("doStep after a refused parameter did not fail")
     except FMICallException as err:
-        assert "status 2" in str(err), err
-    s.terminate()
-    s.freeInstance()
+        assert "status 3" in str(err), err
+    s.freeInstance()                            # after fmi2Error: free (FMI 2.0)
 from fmpy.validation import validate_fmu
 for k in range(5):
     validate_fmu(sys.argv[1])
     gc.collect()
 print("interpreter intact")
-# pythonfmu 0.7 may abort the interpreter's exit after all is done (cosim/procexit.py)
-import os; sys.stdout.flush(); os._exit(0)
 """
 
 
@@ -81,9 +80,10 @@ def test_a_refused_parameter_is_not_fatal_and_the_instance_frees_cleanly():
     """pythonfmu 0.7's fatal path (``handle_py_exception``, any exception escaping a callback)
     releases the slave's Python objects, and ``fmi2FreeInstance`` releases them again: the
     interpreter (shared by every pythonfmu FMU and, in an FMPy host, the host's own) crashes at
-    a later garbage collection. Our FMUs therefore never raise out of a callback: a refused
-    parameter is logged at fmi2Error when initialization ends and every doStep fails, and the
-    host may terminate and free the instance as usual (three times in one process here)."""
+    a later garbage collection. Our FMUs never raise out of a callback: a refused parameter is
+    logged at fmi2Error and fmi2ExitInitializationMode returns fmi2Error (the front-end), and
+    the host frees the instance as FMI 2.0 says (three times in one process here); the script
+    then ends normally, with exit status 0."""
     path = FMU_DIR / "ExoPlant.fmu"
     if not path.exists():
         pytest.skip("fmus/ExoPlant.fmu is not built: run 'make fmus'")

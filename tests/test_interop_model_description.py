@@ -253,17 +253,18 @@ sys.path.insert(0, sys.argv[2])
 from fmi_helpers import Fmu
 fmu = Fmu(sys.argv[1])
 s = fmu.slave("start_values")
+s.setupExperiment(startTime=0.0)    # FMI 2.0: values can be read from initialization mode on
+s.enterInitializationMode()
 reals = [v for v in fmu.md.modelVariables if v.type == "Real" and v.start is not None]
 values = s.getReal([v.valueReference for v in reals])
 print(json.dumps({v.name: x for v, x in zip(reals, values)}))
-# pythonfmu 0.7 may abort the interpreter's exit after all is done (cosim/procexit.py)
-import os; sys.stdout.flush(); os._exit(0)
 """
 
 
 def _internal_values(name):
-    """Real values the FMU reports right after fmi2Instantiate, by variable name (in a fresh
-    interpreter, so that the FMU runs its own Python modules, not ones imported earlier)."""
+    """Real values the FMU reports in initialization mode before anything is set (FMI 2.0
+    allows no fmi2GetReal before it), by variable name (in a fresh interpreter, so that the
+    FMU runs its own Python modules, not ones imported earlier)."""
     if name not in _INTERNAL:
         run = subprocess.run([sys.executable, "-c", _GET_STARTS, str(_fmu(name)),
                               str(ROOT / "tests")], capture_output=True, text=True, timeout=120)
@@ -286,5 +287,5 @@ def test_start_value_in_the_xml_is_the_fmus_own(name, variable):
                if sv.get("name") == variable)
     internal = _internal_values(name)[variable]
     assert xml == internal, (f"fmus/{name} {variable}: start in modelDescription.xml "
-                             f"{xml!r} != {internal!r} reported by fmi2GetReal after "
-                             "fmi2Instantiate (write start values with repr(), 17 digits)")
+                             f"{xml!r} != {internal!r} reported by fmi2GetReal in initialization "
+                             "mode (write start values with repr(), 17 digits)")

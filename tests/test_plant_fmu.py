@@ -57,7 +57,10 @@ class PlantRun:
         return self.s.getReal(self.vout)
 
     def close(self):
-        self.s.terminate()
+        try:
+            self.s.terminate()
+        except FMICallException:    # after fmi2Error FMI 2.0 allows only freeing (or reset)
+            pass
         self.s.freeInstance()
 
 
@@ -295,14 +298,14 @@ def test_non_finite_input_fails_the_step_naming_the_variable(plant, index, value
         before = run.outputs()
         inputs = [1.0, 1.0, 0.0, 0.0, 0.0, 0.0]
         inputs[index] = value
-        with pytest.raises(FMICallException, match="fmi2DoStep failed with status 2"):
+        with pytest.raises(FMICallException, match=r"fmi2DoStep failed with status 3 \(error\)"):
             run.step(inputs)
         assert f"input {INPUTS[index]} = {value!r}" in log.text()
         assert any(status == 3 for _, status, _ in log.messages), "not logged as fmi2Error"
         assert run.outputs()[:8] == before[:8], "a rejected step must not change the state"
-        with pytest.raises(FMICallException):
-            run.step((1, 1, 0, 0, 0, 0))                  # stays failed
-        assert "stays failed" in log.text()
+        with pytest.raises(FMICallException, match="status 3"):
+            run.step((1, 1, 0, 0, 0, 0))                  # the instance failed
+        assert "not allowed in state error" in log.messages[-1][2]
     finally:
         run.close()
 
@@ -319,13 +322,14 @@ def test_non_physical_parameter_is_refused_when_initialization_ends(plant, name,
         s.setupExperiment(startTime=0.0)
         s.enterInitializationMode()
         s.setReal([plant.vr[name]], [value])
-        s.exitInitializationMode()          # refused: logged at fmi2Error (see ExoPlant.py)
+        with pytest.raises(FMICallException,
+                           match=r"fmi2ExitInitializationMode failed with status 3 \(error\)"):
+            s.exitInitializationMode()      # refused: logged at fmi2Error, returns fmi2Error
         assert [(st, m) for _, st, m in log.messages if re.search(match, m)][0][0] == 3
         assert "refused when initialization ended" in log.text()
-        with pytest.raises(FMICallException, match="fmi2DoStep failed with status 2"):
+        with pytest.raises(FMICallException, match="fmi2DoStep failed with status 3"):
             s.doStep(0.0, H)
-        assert re.search(match, log.messages[-1][2]), "doStep must repeat the reason"
-        s.terminate()
+        assert "fmi2DoStep: not allowed in state error" in log.messages[-1][2]
     finally:
         s.freeInstance()
 
@@ -344,13 +348,18 @@ def test_a_diverging_state_fails_the_step(plant):
 
 
 def test_setting_a_fixed_parameter_after_initialization_is_refused(plant):
+    """The front-end refuses the set (FMI 2.0: after initialization only inputs and tunable
+    parameters); nothing is applied and the instance runs on."""
     log = FmiLog()
     run = PlantRun(plant, log=log)
     try:
-        run.s.setReal([plant.vr["l1"]], [0.5])
-        assert "parameter l1 has variability 'fixed'" in log.text()
-        with pytest.raises(FMICallException):
-            run.step((0, 0, 0, 0, 0, 0))
+        with pytest.raises(FMICallException, match="fmi2SetReal failed with status 3"):
+            run.s.setReal([plant.vr["l1"]], [0.5])
+        assert re.search(r"fmi2SetReal: variable 'l1' \(value reference \d+, causality "
+                         r"parameter, variability fixed\) is a fixed parameter: it can only be "
+                         r"set before fmi2ExitInitializationMode", log.text()), log.text()
+        assert run.s.getReal([plant.vr["l1"]]) == [0.3]
+        run.step((0, 0, 0, 0, 0, 0))
     finally:
         run.close()
 

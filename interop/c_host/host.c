@@ -4,7 +4,8 @@
  *   host [options] UNZIPPED_FMU_DIR MODEL_IDENTIFIER GUID
  *
  *   --preload LIB        dlopen(LIB, RTLD_NOW | RTLD_GLOBAL) before the FMU's library
- *                        (a pythonfmu FMU needs libpython's symbols in the global scope)
+ *                        (a raw pythonfmu FMU needs libpython's symbols in the global scope;
+ *                        ours locate libpython themselves: interop/README.md section 4)
  *   --start T --stop T --step H      experiment (default 0, 1, 0.001 s)
  *   --set VR=VALUE       fmi2SetReal before fmi2EnterInitializationMode (repeatable):
  *                        parameters and input values, inputs are then held constant
@@ -20,7 +21,8 @@
  * fmi2EnterInitializationMode -> fmi2ExitInitializationMode -> {fmi2GetReal, fmi2DoStep}* ->
  * fmi2Terminate -> fmi2FreeInstance -> dlclose.
  *
- * Exit status: 0 done; 1 an FMI call failed (the function and status are printed);
+ * Exit status: 0 done; 1 an FMI call failed (the function and status are printed, then the
+ * instance is freed);
  * 2 bad arguments; 3 the FMU's library could not be loaded (dlerror is printed).
  *
  * Build: cc -std=c99 -O2 -I <dir of fmi2Functions.h> host.c -o host -ldl
@@ -64,12 +66,16 @@ static void *load(void *lib, const char *name)
     return f;
 }
 
+/* A failed call ends the run: the status is printed, the instance freed (fmi2FreeInstance
+ * is allowed after fmi2Error, and our FMUs make it safe after anything), exit status 1. */
 #define CHECK(call, name)                                                            \
     do {                                                                             \
         fmi2Status s_ = (call);                                                      \
         if (s_ > fmi2Warning) {                                                      \
             fprintf(stderr, "host: %s returned %s\n", name,                          \
                     (unsigned)s_ <= 5 ? STATUS[s_] : "an unknown status");           \
+            free_instance(c);                                                        \
+            fprintf(stderr, "host: instance freed\n");                               \
             return 1;                                                                \
         }                                                                            \
     } while (0)
@@ -164,7 +170,8 @@ int main(int argc, char **argv)
         return 3;
     }
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
-    fmi2Component c = instantiate(instance, fmi2CoSimulation, guid, resources, &callbacks,
+    fmi2Component c = NULL;
+    c = instantiate(instance, fmi2CoSimulation, guid, resources, &callbacks,
                                   fmi2False, fmi2True);
     if (c == NULL) {
         fprintf(stderr, "host: fmi2Instantiate returned NULL\n");
