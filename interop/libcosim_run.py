@@ -20,7 +20,8 @@ when are written down in ``interop/README.md`` ("What libcosim's fixed-step algo
 ``--describe`` prints, as JSON, what libcosim reports of each instance's variables (name,
 value reference, type, causality, variability: libcosimpy 0.0.6 exposes nothing else).
 
-Exit status 0 done, 1 the simulation failed, 2 bad arguments or a missing file.
+Exit status 0 done, 1 the simulation failed (also when libcosim aborts: the work runs in a
+child process, see :func:`supervise`), 2 bad arguments or a missing file.
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ import ctypes
 import json
 import math
 import operator
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -287,7 +289,34 @@ def main(argv=None) -> int:
         return 1
 
 
+def supervise(argv) -> int:
+    """Run :func:`main` in a child process and report a child killed by a signal.
+
+    libcosim 0.11.2 runs ``fmi2ExitInitializationMode`` (and the steps) on its worker pool and
+    does not catch the ``cosim::error`` it throws there when an FMU returns fmi2Error: the
+    process ends in ``std::terminate`` (SIGABRT). Our FMUs return fmi2Error for a refused
+    parameter (their status tells the truth), so this happens for a plain bad setting; the
+    parent then says so, with the FMU's own message already in the log, and exits 1.
+    """
+    import os
+    import signal
+    env = dict(os.environ, EXO_LIBCOSIM_CHILD="1")
+    child = subprocess.run([sys.executable, str(Path(__file__).resolve()), *argv], env=env)
+    if child.returncode >= 0:
+        return child.returncode
+    try:
+        name = signal.Signals(-child.returncode).name
+    except ValueError:
+        name = f"signal {-child.returncode}"
+    print(f"libcosim_run.py: error: libcosim aborted the simulation ({name}): libcosim 0.11.2 "
+          "does not catch an FMU's fmi2Error on its worker threads (e.g. a parameter refused "
+          "by fmi2ExitInitializationMode); the FMU's message is in the log above",
+          file=sys.stderr)
+    return 1
+
+
 if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # cosim.procexit
-    from cosim import procexit
-    procexit.exit(main() or 0)  # os._exit after the clean-up: see cosim/procexit.py
+    import os
+    if os.environ.get("EXO_LIBCOSIM_CHILD") == "1":
+        sys.exit(main())
+    sys.exit(supervise(sys.argv[1:]))

@@ -112,12 +112,13 @@ def test_results_are_bit_identical_run_to_run(standin_ssp, scenario, tmp_path):
     (["--set", "plant.m_load=-5"], r"plant.m_load = -5 kg is out of range: the model "
                                    r"description allows \[0.0, inf\] kg"),
     (["--set", "plant.lc1=0.5"], r"instance 'plant' failed at t = 0 s during initialization: "
-                                 r"fmi2ExitInitializationMode logged fmi2Error: plant: refused "
+                                 r"fmi2ExitInitializationMode returned fmi2Error: plant: refused "
                                  r"when initialization ended: parameter lc1 = 0.5 m is not "
                                  r"physical"),
     (["--set", "controller.U_max=-1"], r"instance 'controller' failed at t = 0 s during "
                                        r"initialization: fmi2ExitInitializationMode returned "
-                                       r"fmi2Fatal: ValueError: parameter U_max = -1.0 V"),
+                                       r"fmi2Error: fmi2ExitInitializationMode: the slave raised "
+                                       r"ValueError\('parameter U_max = -1.0 V must be > 0'\)"),
     (["--controller", "nope/Missing.fmu"], r"FMU nope/Missing.fmu not found"),
     (["--algorithm", "newton"], r"argument --algorithm: invalid choice: 'newton'"),
 ])
@@ -139,7 +140,7 @@ def test_an_fmu_failing_mid_run_keeps_the_rows_and_says_who_when_why(standin_ssp
     p = run(scenario, "--system", standin_ssp, "--out", out, "--no-plots",
             "--set", "controller.nan_after=1.5")
     assert_one_line_error(p, 1, r"instance 'plant' failed at t = 1.5 s \(doStep from 1.5 s to "
-                                r"1.501 s\): fmi2DoStep returned fmi2Discard: plant: input "
+                                r"1.501 s\): fmi2DoStep returned fmi2Error: plant: input "
                                 r"shoulder.U = nan V is not finite at t = 1.5 s; .* the 1501 "
                                 r"rows computed before it are in .*results.csv")
     data = np.loadtxt(out / "results.csv", delimiter=",", skiprows=1)
@@ -154,4 +155,4 @@ def test_a_divergence_is_reported_with_the_plants_message(standin_ssp, scenario,
     p = run(scenario, "--system", standin_ssp, "--out", tmp_path, "--no-plots",
             "--set", "plant.LA=1e-6")
     assert_one_line_error(p, 1, r"instance 'plant' failed at t = 0 s .*fmi2DoStep returned "
-                                r"fmi2Discard: .*the plant state diverged")
+                                r"fmi2Error: .*the plant state diverged")

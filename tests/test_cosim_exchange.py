@@ -73,7 +73,7 @@ def test_a_failure_mid_run_is_the_same_in_both_loops(monkeypatch):
     for r in (a, b):
         assert isinstance(r.failure, FMUFailure)
         assert (r.failure.instance, r.failure.function, r.failure.status) == \
-            ("plant", "fmi2DoStep", 2)
+            ("plant", "fmi2DoStep", 3)
         assert len(r.data) == 201 and r.steps == 200
     assert str(a.failure) == str(b.failure)
     assert "input shoulder.U = nan V is not finite" in str(a.failure)

@@ -118,10 +118,10 @@ def test_runs_are_bit_identical(system, gs):
 def test_a_step_refused_mid_run_keeps_the_rows_and_names_who_when_why(system):
     r = Master(system, {**SETTINGS, "controller.nan_after": 1.5}, Experiment()).run()
     assert isinstance(r.failure, FMUFailure)
-    assert (r.failure.instance, r.failure.function, r.failure.status) == ("plant", "fmi2DoStep", 2)
+    assert (r.failure.instance, r.failure.function, r.failure.status) == ("plant", "fmi2DoStep", 3)
     assert r.failure.time == pytest.approx(1.5, abs=1e-12)
     assert str(r.failure).startswith("instance 'plant' failed at t = 1.5 s (doStep from 1.5 s "
-                                     "to 1.501 s): fmi2DoStep returned fmi2Discard: ")
+                                     "to 1.501 s): fmi2DoStep returned fmi2Error: ")
     assert "input shoulder.U = nan V is not finite" in str(r.failure)
     assert len(r.data) == 1501 and r.steps == 1500
     assert r.data[-1, 0] == 1.5 and not np.isnan(r.data[:, :-7]).any()
@@ -131,22 +131,24 @@ def test_a_step_refused_mid_run_keeps_the_rows_and_names_who_when_why(system):
 
 
 def test_a_parameter_refused_at_exit_initialization_is_reported(system):
-    """The plant refuses without an exception: fmi2Error logged, fmi2OK returned."""
+    """The plant refuses without an exception: fmi2Error logged and returned (front-end)."""
     with pytest.raises(FMUCallError, match=r"instance 'plant' failed at t = 0 s during "
-                                           r"initialization: fmi2ExitInitializationMode logged "
+                                           r"initialization: fmi2ExitInitializationMode returned "
                                            r"fmi2Error: plant: refused when initialization "
                                            r"ended: parameter lc1 = 0.5 m is not physical"):
         Master(system, {"plant.lc1": 0.5}, Experiment()).run()
     assert not fmu._REGISTRY, "every instance must be freed after a refused initialization"
 
 
-def test_an_exception_in_an_fmu_is_fatal_and_does_not_corrupt_the_process(system):
-    """The stand-in raises in exit_initialization_mode: pythonfmu returns fmi2Fatal. The
-    instance is then not freed (pythonfmu 0.7 would release its objects a second time)."""
+def test_an_exception_in_an_fmu_is_an_error_and_does_not_corrupt_the_process(system):
+    """The stand-in raises in exit_initialization_mode: pythonfmu returns fmi2Fatal after
+    releasing the slave's objects; the front-end returns fmi2Error with the exception and frees
+    the instance without handing it back to pythonfmu (which would release them again)."""
     with pytest.raises(FMUCallError, match=r"instance 'controller' failed at t = 0 s during "
                                            r"initialization: fmi2ExitInitializationMode returned "
-                                           r"fmi2Fatal: ValueError: parameter U_max = -1.0 V "
-                                           r"must be > 0"):
+                                           r"fmi2Error: fmi2ExitInitializationMode: the slave "
+                                           r"raised ValueError\('parameter U_max = -1.0 V must "
+                                           r"be > 0'\); the instance cannot continue"):
         Master(system, {**SETTINGS, "controller.U_max": -1.0}, Experiment()).run()
     import gc
     for _ in range(3):       # a double release would crash a full collection

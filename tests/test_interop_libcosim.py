@@ -151,30 +151,31 @@ def test_unknown_variable_is_reported(human_plant_ssp, tmp_path):
 
 
 def test_a_failing_step_stops_libcosim_with_the_fmus_message(human_plant_ssp, tmp_path):
-    """A doStep that fails (the plant refuses a NaN voltage: fmi2Discard) ends the run with
-    libcosim's error; the FMU's own message reaches libcosim's log."""
+    """A doStep that fails (the plant refuses a NaN voltage: fmi2Error) ends the run with
+    libcosim's error, which carries the FMU's own message (also in libcosim's log)."""
     run = subprocess.run([sys.executable, str(ROOT / "interop" / "libcosim_run.py"), "--ssp",
                           str(human_plant_ssp), "--out", str(tmp_path), "--stop-time", "0.01",
                           "--set", "plant.shoulder.U=nan"], capture_output=True, text=True,
                          timeout=60)
     assert run.returncode == 1, run.stdout + run.stderr
-    assert re.search(r"libcosim stopped at t = 0 s: .*plant: Step not complete", run.stderr), \
-        run.stderr
+    assert re.search(r"libcosim stopped at t = 0 s: .*plant: Model error: plant: input "
+                     r"shoulder.U = nan V is not finite", run.stderr), run.stderr
     assert "input shoulder.U = nan V is not finite" in run.stdout, run.stdout
 
 
-def test_a_parameter_refused_at_initialization_stops_libcosim_cleanly(human_plant_ssp, tmp_path):
-    """Our FMUs refuse a non-physical parameter at fmi2ExitInitializationMode by logging it at
-    fmi2Error and failing every doStep, not by fmi2Fatal: libcosim 0.11.2 runs
-    ExitInitializationMode on its worker pool without catching exceptions, and an FMU that
-    returned fmi2Fatal there aborted the whole process (std::terminate). Now the run ends at its
-    first step, with the FMU's reason in the log."""
+def test_a_parameter_refused_at_initialization_is_reported_although_libcosim_aborts(
+        human_plant_ssp, tmp_path):
+    """Our FMUs refuse a non-physical parameter with fmi2Error from
+    fmi2ExitInitializationMode. libcosim 0.11.2 runs that call on its worker pool and does not
+    catch the error it throws for it: its process aborts (std::terminate, SIGABRT).
+    libcosim_run.py runs libcosim in a child process and reports that, exit status 1, with the
+    FMU's reason in the log."""
     run = subprocess.run([sys.executable, str(ROOT / "interop" / "libcosim_run.py"), "--ssp",
                           str(human_plant_ssp), "--out", str(tmp_path), "--stop-time", "0.01",
                           "--set", "plant.LA=0"], capture_output=True, text=True, timeout=60)
     assert run.returncode == 1, (run.returncode, run.stdout + run.stderr)
-    assert re.search(r"libcosim stopped at t = 0 s: .*plant: Step not complete", run.stderr), \
-        run.stderr
+    assert re.search(r"libcosim aborted the simulation \(SIGABRT\): libcosim 0.11.2 does not "
+                     r"catch an FMU's fmi2Error", run.stderr), run.stderr
     assert "refused when initialization ended: parameter LA = 0.0 H is not physical" in \
         run.stdout, run.stdout
 
