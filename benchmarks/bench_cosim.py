@@ -277,5 +277,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from cosim import procexit
-    procexit.exit(main())       # os._exit after the Python clean-up: see cosim/procexit.py
+    sys.exit(main())

@@ -67,5 +67,3 @@ def main():
 
 if __name__ == "__main__":
     main()
-    import os
-    os._exit(0)   # pythonfmu 0.7 at interpreter exit: see cosim/procexit.py

@@ -131,6 +131,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # cosim.procexit
-    from cosim import procexit
-    procexit.exit(main() or 0)  # os._exit after the clean-up: see cosim/procexit.py
+    sys.exit(main() or 0)

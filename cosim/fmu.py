@@ -6,9 +6,10 @@
   that collects the messages of this instance only (pythonfmu forwards its ``log()`` calls
   only when logging is on). Every failed call raises :class:`~cosim.errors.FMUCallError`
   naming the instance, the FMI function, the status and the message the FMU logged.
-  FMPy raises ``FMICallException`` for fmi2Discard as well as fmi2Error/fmi2Fatal; pythonfmu
-  returns fmi2Discard when ``do_step`` returns False and fmi2Fatal when a Python exception
-  escapes (e.g. a parameter refused in ``exit_initialization_mode``).
+  FMPy raises ``FMICallException`` for fmi2Discard as well as fmi2Error/fmi2Fatal. Our FMUs'
+  front-end returns fmi2Error for every refusal (interop/README.md section 4); a raw pythonfmu
+  FMU returns fmi2Discard when ``do_step`` returns False and fmi2Fatal when a Python exception
+  escapes.
 * :meth:`Slave.fast_functions` gives raw ctypes pointers to ``fmi2GetReal``, ``fmi2SetReal``
   and ``fmi2DoStep`` whose arguments are plain addresses: the master's stepping loop calls
   them with preallocated arrays and checks the returned status itself (FMPy's
@@ -208,7 +209,9 @@ class Slave:
 
     # ------------------------------------------------------------------ logging
     def _log(self, status, category, message):
-        text = message.decode("utf-8", "replace") if message else ""
+        # The message is a printf format with no arguments: our FMUs' front-end doubles a
+        # "%" in the text (interop/fmu_frontend.c), which is undone here.
+        text = message.decode("utf-8", "replace").replace("%%", "%") if message else ""
         cat = category.decode("utf-8", "replace") if category else ""
         self.messages.append((int(status), cat, text))
 

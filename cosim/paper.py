@@ -191,9 +191,7 @@ def _figure_job(spec: dict) -> str:
 
 
 def _pool(n_workers: int):
-    from .procexit import at_worker_exit
-    return ProcessPoolExecutor(max_workers=n_workers, mp_context=get_context("spawn"),
-                               initializer=at_worker_exit)
+    return ProcessPoolExecutor(max_workers=n_workers, mp_context=get_context("spawn"))
 
 
 def _map(fn, items, pool, bar=None):

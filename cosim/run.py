@@ -16,5 +16,4 @@ if str(ROOT) not in sys.path:
 from cosim.cli import main  # noqa: E402
 
 if __name__ == "__main__":
-    from cosim import procexit
-    procexit.exit(main())       # os._exit after the Python clean-up: see cosim/procexit.py
+    sys.exit(main())

@@ -757,5 +757,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from cosim import procexit
-    procexit.exit(main() or 0)  # os._exit after the clean-up: see cosim/procexit.py
+    sys.exit(main() or 0)

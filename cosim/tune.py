@@ -776,5 +776,4 @@ def _main(args, command) -> int:
 
 
 if __name__ == "__main__":
-    from cosim import procexit
-    procexit.exit(main() or 0)  # os._exit after the clean-up: see cosim/procexit.py
+    sys.exit(main() or 0)

@@ -3,23 +3,11 @@
 Three tiers (STYLE.md 7): pure functions, slaves instantiated in-process, built FMUs driven
 through FMPy (marked ``fmu``; ``make test`` builds the FMUs first).
 """
-import atexit
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-
-# pythonfmu 0.7: the first pythonfmu library loaded in a process cannot be unloaded, and at
-# interpreter exit its destructor writes to freed memory; glibc may then abort a finished,
-# green test session. Registered first, this runs last and exits with pytest's own status.
-_STATUS = [0]
-atexit.register(lambda: (sys.stdout.flush(), sys.stderr.flush(), os._exit(_STATUS[0])))
-
-
-def pytest_sessionfinish(session, exitstatus):
-    _STATUS[0] = int(exitstatus)
 
 ROOT = Path(__file__).resolve().parents[1]
 FMU_DIR = ROOT / "fmus"

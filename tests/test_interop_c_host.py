@@ -252,3 +252,22 @@ def test_host_requirements_lists_what_a_host_must_provide():
     assert f"libpython   {libpython}" in run.stdout
     assert f"PYTHONHOME  {sys.base_prefix}" in run.stdout
     assert "ExoPlant.fmu:" in run.stdout and "HumanMotion.fmu:" in run.stdout
+
+
+def test_no_write_to_freed_memory_at_exit(host, tmp_path):
+    """pythonfmu 0.7's wrapper alone, at process exit: its static shared_ptr<PyState> is
+    destroyed by the exit handlers, then its library destructor (finalizePythonInterpreter,
+    from _dl_fini) assigns nullptr to the destroyed object, a read and write of freed memory
+    (valgrind: "Invalid read ... in finalizePythonInterpreter", the root of "corrupted
+    double-linked list" aborts). Through the front-end, whose exit handler empties the pointer
+    first, valgrind finds no error at all."""
+    valgrind = shutil.which("valgrind")
+    if valgrind is None:
+        pytest.skip("valgrind is not installed (apt-get install valgrind)")
+    fmu = Unzipped("HumanMotion", tmp_path)
+    cmd = [valgrind, "--num-callers=12", str(host), "--stop", "0.002", "--out", "3",
+           str(fmu.dir), fmu.model_identifier, fmu.guid]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=CLEAN_ENV)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "finalizePythonInterpreter" not in run.stderr, run.stderr[-3000:]
+    assert "ERROR SUMMARY: 0 errors" in run.stderr, run.stderr[-3000:]
