@@ -14,6 +14,8 @@
    (the compiled one) with every FMI call replaced by a C no-op, and
    pythonfmu's per-call cost: ``fmi2GetReal`` of one variable through
    the FMU against the same slave method called in Python, and a ctypes call of a C no-op.
+   The front-end's own cost per call: ``fmi2GetReal`` through ``binaries/linux64/<id>.so``
+   against the same call on pythonfmu's wrapper directly (target <= 0.5 us).
 4. The whole process for 30 simulated seconds, start-up included
    (``python cosim/run.py long``, with and without the plots), median of 3; target >= 10x.
 """
@@ -185,6 +187,78 @@ def pythonfmu_call_cost(system_path, n=20000):
                 ctypes_c_noop_us=ctypes_noop, timer_us=statistics.median(timer) / 1000.0)
 
 
+def frontend_call_cost(system_path, n=5000, repeats=15):
+    """The front-end's own cost per FMI call (interop/fmu_frontend.c): ``fmi2GetReal`` of one
+    value through ``binaries/linux64/<id>.so`` (front-end, then pythonfmu's wrapper) against
+    the same call on an instance made directly with the wrapper
+    (``binaries/linux64/pythonfmu-export.so``), both through ctypes, in alternating blocks of
+    ``n`` calls; the median over ``repeats`` of the difference of the blocks' medians."""
+    from fmpy.fmi2 import (fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
+                           fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, calloc,
+                           free)
+    system = ssp.read(system_path)
+    archive = system.components["human"]
+    slave = Slave("human", archive)
+    slave.instantiate()
+    unzip = Path(archive.unzip_dir)
+    wrapper = ctypes.CDLL(str(unzip / "binaries" / "linux64" / "pythonfmu-export.so"))
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(lambda *a: None)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    inst = wrapper.fmi2Instantiate
+    inst.restype, inst.argtypes = ctypes.c_void_p, (
+        ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_void_p,
+        ctypes.c_int, ctypes.c_int)
+    direct = inst(b"direct", 1, archive.md.guid.encode(),
+                  f"file://{unzip / 'resources'}".encode(), ctypes.byref(cb), 0, 0)
+    assert direct, "pythonfmu's wrapper did not instantiate"
+    try:
+        for name in ("setupExperiment", "enterInitializationMode", "exitInitializationMode"):
+            slave.call(name, **({"startTime": 0.0} if name == "setupExperiment" else {}))
+        w = {k: getattr(wrapper, f"fmi2{k}") for k in ("SetupExperiment",
+                                                         "EnterInitializationMode",
+                                                         "ExitInitializationMode", "GetReal",
+                                                         "FreeInstance")}
+        w["SetupExperiment"].argtypes = (ctypes.c_void_p, ctypes.c_int, ctypes.c_double,
+                                         ctypes.c_double, ctypes.c_int, ctypes.c_double)
+        for k in ("EnterInitializationMode", "ExitInitializationMode", "FreeInstance"):
+            w[k].argtypes = (ctypes.c_void_p,)
+        assert w["SetupExperiment"](direct, 0, 0.0, 0.0, 0, 0.0) == 0
+        assert w["EnterInitializationMode"](direct) == 0
+        assert w["ExitInitializationMode"](direct) == 0
+        comp, get_front, _, _ = slave.fast_functions()
+        get_direct = w["GetReal"]
+        get_direct.argtypes, get_direct.restype = (ctypes.c_void_p, ctypes.c_void_p,
+                                                   ctypes.c_size_t, ctypes.c_void_p), ctypes.c_int
+        vr = (ctypes.c_uint * 1)(archive.variables["shoulder.qH"].valueReference)
+        val = (ctypes.c_double * 1)()
+        va, vv = ctypes.addressof(vr), ctypes.addressof(val)
+        pc = time.perf_counter_ns
+
+        def block(fn, c):
+            samples = []
+            for _ in range(n):
+                a = pc()
+                fn(c, va, 1, vv)
+                samples.append(pc() - a)
+            return statistics.median(samples) / 1000.0
+        fronts, directs, diffs = [], [], []
+        for _ in range(repeats):
+            f, d = block(get_front, comp), block(get_direct, direct)
+            fronts.append(f)
+            directs.append(d)
+            diffs.append(f - d)
+        w["FreeInstance"](direct)
+    finally:
+        slave.close()
+    return dict(getReal_front_end_us=statistics.median(fronts),
+                getReal_wrapper_direct_us=statistics.median(directs),
+                front_end_overhead_per_call_us=statistics.median(diffs),
+                front_end_overhead_range_us=[min(diffs), max(diffs)], calls_per_block=n,
+                repeats=repeats)
+
+
 def whole_process(system_path, plots: bool, repeats=3):
     walls = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -235,6 +309,7 @@ def main(argv=None) -> int:
     res["fmi_calls_per_step"] = len(res["call_median_us"]) + sum(
         1 for inst in default_master(system_path)[0]._other_outputs.values() for _ in inst)
     res["pythonfmu"] = pythonfmu_call_cost(system_path)
+    res["front_end"] = frontend_call_cost(system_path)
     if not args.skip_process:
         for plots in (True, False):
             wall, loop = whole_process(system_path, plots)
@@ -262,6 +337,13 @@ def main(argv=None) -> int:
           f"FMU, {p['python_get_real_us']:.2f} us for the slave's get_real in Python, "
           f"{p['ctypes_c_noop_us']:.2f} us for a ctypes call of a C no-op (timer "
           f"{p['timer_us']:.2f} us)")
+    fe = res["front_end"]
+    print(f"  front-end (interop/fmu_frontend.c): fmi2GetReal(1 value) "
+          f"{fe['getReal_front_end_us']:.3f} us through it, {fe['getReal_wrapper_direct_us']:.3f} "
+          f"us on pythonfmu's wrapper directly: {fe['front_end_overhead_per_call_us']:.3f} us per "
+          f"call (median of {fe['repeats']} x {fe['calls_per_block']} calls, range "
+          f"{fe['front_end_overhead_range_us'][0]:.3f}..{fe['front_end_overhead_range_us'][1]:.3f}; "
+          f"target <= 0.5: {'met' if fe['front_end_overhead_per_call_us'] <= 0.5 else 'NOT met'})")
     for plots in ("with", "without"):
         key = f"process_30s_{plots}_plots"
         if key in res:

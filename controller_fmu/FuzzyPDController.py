@@ -10,12 +10,13 @@ commits the step (PI integral with anti-windup, previous ``T_HM`` for the backwa
 saturation counters). The ``saturation_count`` outputs count committed steps.
 
 Bad input never becomes garbage: a NaN or infinite input turns the drive off (``U = 0``, the
-gains NaN) and makes ``doStep`` fail (pythonfmu maps a False return to fmi2Discard) with a message at fmi2Error status naming
-the variable; the instance then stays failed. A fixed parameter set after initialization, or
-an inadmissible tunable one, fails the next ``doStep`` the same way. An inadmissible parameter
-is refused when initialization ends, as the plant does: logged at fmi2Error status, naming it
-and its bound, and every ``doStep`` then fails (nothing is raised: pythonfmu 0.7 would return
-fmi2Fatal, which aborts some hosts and releases the slave twice when it is freed).
+gains NaN) and makes ``doStep`` fail (returns False) with a message at fmi2Error status naming
+the variable; the instance then stays failed. An inadmissible tunable parameter fails the next
+``doStep`` the same way (a fixed one set after initialization is refused by the FMU's
+front-end before it gets here). An inadmissible parameter is refused when initialization
+ends, as the plant does: logged at fmi2Error status, naming it and its bound, and every
+``doStep`` then fails. Nothing is raised (pythonfmu 0.7 would return fmi2Fatal). The
+front-end (interop/fmu_frontend.c) returns fmi2Error from the call that logged the error.
 """
 import math
 

@@ -1,17 +1,17 @@
-"""What a non-Python host (Simulink, OpenModelica, a C program) needs to run our pythonfmu FMUs.
+"""What our FMUs need of a host machine, and what their front-end recorded at build time.
 
     .venv/bin/python interop/host_requirements.py [FMU ...]      (default: fmus/*.fmu)
 
-A pythonfmu 0.7 FMU is a small C++ library that embeds CPython: its ``binaries/linux64/*.so``
-leaves every ``Py*`` symbol undefined (it does not link libpython) and calls ``Py_Initialize``
-itself when the host process has no interpreter yet. So the host must provide:
+Our FMUs' ``binaries/linux64/<id>.so`` is our front-end (interop/fmu_frontend.c, README
+section 4), which loads libpython and starts the interpreter itself: a host sets nothing on
+the build machine. It records, from this Python:
 
-1. **libpython** of the same minor version as the packages the FMU's code imports, in the
-   global symbol scope *before* the FMU's library is loaded: ``LD_PRELOAD=<libpython>`` for a
-   tool you cannot change, or ``dlopen(<libpython>, RTLD_NOW | RTLD_GLOBAL)`` in your own host;
-2. **PYTHONHOME**: the base installation (its ``lib/python3.X`` holds the standard library);
-3. **PYTHONPATH**: the site-packages that hold the third-party packages the FMU imports
-   (``pythonfmu`` itself and the model's own modules are shipped in the FMU's ``resources/``).
+1. **libpython**: loaded with ``RTLD_GLOBAL`` when the host has no Python
+   (``EXO_FMU_LIBPYTHON`` overrides on another machine);
+2. **PYTHONHOME**: the base installation the interpreter starts from (``EXO_FMU_PYTHONHOME``);
+3. **PYTHONPATH**: the site-packages added to ``sys.path`` (``EXO_FMU_PYTHONPATH``), for the
+   third-party packages the FMU imports (``pythonfmu`` itself and the model's own modules are
+   shipped in the FMU's ``resources/``).
 
 This script prints those three for this machine and, per FMU, the modules its Python code
 imports, split into standard library, shipped in ``resources/``, and third party (with the
@@ -95,9 +95,8 @@ def main(argv=None) -> int:
     print(f"  libpython   {lib if lib else 'none: this Python was built without --enable-shared'}")
     print(f"  PYTHONHOME  {sys.base_prefix}")
     print(f"  PYTHONPATH  {sysconfig.get_paths()['purelib']}")
-    if lib:
-        print(f"  e.g.        LD_PRELOAD={lib} PYTHONHOME={sys.base_prefix} "
-              f"PYTHONPATH={sysconfig.get_paths()['purelib']} <your tool>")
+    print("  (recorded in each FMU's front-end at build time: nothing to set on this machine; "
+          "elsewhere EXO_FMU_LIBPYTHON, EXO_FMU_PYTHONHOME, EXO_FMU_PYTHONPATH)")
     missing = False
     for f in fmus:
         imp = fmu_imports(f)
@@ -105,7 +104,7 @@ def main(argv=None) -> int:
         print(f"  shipped in resources/: {', '.join(sorted(imp.shipped)) or '-'}")
         print(f"  standard library:      {', '.join(sorted(imp.stdlib)) or '-'}")
         third = ", ".join(f"{m} ({d})" for m, d in sorted(imp.third_party.items()))
-        print(f"  third party:           {third or '- (none: PYTHONPATH is not needed)'}")
+        print(f"  third party:           {third or '- (none)'}")
         missing |= any(d == "NOT INSTALLED" for d in imp.third_party.values())
     return 1 if missing else 0
 

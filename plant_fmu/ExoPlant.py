@@ -4,12 +4,12 @@ Only registration and bookkeeping live here; the physics is ``exoplant_model`` (
 Eqs. P1-P9). Variable names, causalities and units follow MODEL.md section 4.
 
 Bad input never becomes garbage: a NaN or infinite input, a diverging state or a refused
-tunable parameter makes ``doStep`` fail (pythonfmu maps a False return to fmi2Discard) with a
-message at fmi2Error status naming the variable; the instance then stays failed. A
-non-physical parameter is refused when initialization ends: logged at fmi2Error status,
-naming the parameter and its bound, and every ``doStep`` then fails (pythonfmu 0.7 can only
-return fmi2Fatal from exitInitializationMode, by an exception, which aborts some hosts and
-makes pythonfmu release the slave twice when it is freed; so nothing is raised).
+tunable parameter makes ``doStep`` fail (returns False) with a message at fmi2Error status
+naming the variable; the instance then stays failed. A non-physical parameter is refused when
+initialization ends: logged at fmi2Error status, naming the parameter and its bound, and every
+``doStep`` then fails. Nothing is raised (pythonfmu 0.7 would return fmi2Fatal). The FMU's
+front-end (interop/fmu_frontend.c) returns fmi2Error from the call during which an error was
+logged: from ``fmi2DoStep`` or ``fmi2ExitInitializationMode``.
 """
 import math
 
