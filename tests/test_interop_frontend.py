@@ -194,3 +194,57 @@ def test_ten_fresh_interpreters_load_step_refuse_free_and_exit_normally():
                               str(ROOT / "tests")], capture_output=True, text=True, timeout=120)
         assert run.returncode == 0, (k, run.returncode, run.stderr[-3000:])
         assert run.stdout.strip() == expected, (k, run.stdout)
+
+
+HOST_ERRORS = """
+import json, sys
+from ctypes import c_double, c_int, c_void_p
+sys.path.insert(0, sys.argv[2])
+from fmi_helpers import Fmu, FmiLog
+fmu = Fmu(sys.argv[1])
+log = FmiLog()
+s = fmu.slave("m", log)
+c = s.component
+step = s.dll["fmi2DoStep"]
+step.argtypes, step.restype = (c_void_p, c_double, c_double, c_int), c_int
+free = s.dll["fmi2FreeInstance"]
+free.argtypes, free.restype = (c_void_p,), None
+s.setupExperiment(startTime=0.0)
+s.enterInitializationMode()
+s.exitInitializationMode()
+out = {}
+out["skip"] = step(c, 0.5, 1e-3, 1)               # not the FMU's time (0)
+out["first"] = step(c, 0.0, 1e-3, 1)
+out["repeat"] = step(c, 0.0, 1e-3, 1)             # the step from 0 again
+out["next"] = step(c, 1e-3, 1e-3, 1)
+out["zero_step"] = step(c, 2e-3, 0.0, 1)
+out["third"] = sum(step(c, k * 1e-3, 1e-3, 1) for k in range(2, 1000))   # t0 + k h: all OK
+out["null"] = step(None, 0.0, 1e-3, 1)
+free(c)
+out["after_free"] = step(c, 0.0, 1e-3, 1)
+free(c)                                           # a second free is ignored
+out["messages"] = [m for _, st, m in log.messages if st == 3]
+print(json.dumps(out))
+"""
+
+
+def test_wrong_communication_points_null_and_freed_handles_are_refused():
+    path = FMU_DIR / "ExoPlant.fmu"
+    if not path.exists():
+        pytest.skip("fmus/ExoPlant.fmu is not built: run 'make fmus'")
+    run = subprocess.run([sys.executable, "-c", HOST_ERRORS, str(path), str(ROOT / "tests")],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-3000:]
+    out = json.loads(run.stdout.splitlines()[-1])
+    assert (out["skip"], out["first"], out["repeat"], out["next"], out["zero_step"]) == \
+        (3, 0, 3, 0, 3), out
+    assert out["third"] == 0, "t0 + k*h must be accepted at every point"
+    assert out["null"] == 3 and out["after_free"] == 3
+    msgs = out["messages"]
+    assert msgs[0] == ("fmi2DoStep: currentCommunicationPoint = 0.5 s is not the FMU's time 0 s "
+                       "(the start time or the end of the last step): a step was skipped or "
+                       "repeated"), msgs
+    assert msgs[1].startswith("fmi2DoStep: currentCommunicationPoint = 0 s is not the FMU's "
+                              "time 0.001"), msgs
+    assert msgs[2] == "fmi2DoStep: communicationStepSize = 0 s must be > 0 and finite", msgs
+    assert len(msgs) == 3, "a NULL or freed handle has nobody to log to"
