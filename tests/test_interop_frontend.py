@@ -248,3 +248,49 @@ def test_wrong_communication_points_null_and_freed_handles_are_refused():
                               "time 0.001"), msgs
     assert msgs[2] == "fmi2DoStep: communicationStepSize = 0 s must be > 0 and finite", msgs
     assert len(msgs) == 3, "a NULL or freed handle has nobody to log to"
+
+
+FMPY_STATUSES = """
+import json, math, sys
+sys.path.insert(0, sys.argv[2])
+from fmi_helpers import Fmu, FmiLog
+from fmpy.fmi1 import FMICallException
+folder, out = sys.argv[1], {}
+for case, name, var, value in (("m_load", "ExoPlant", "m_load", -1.0),
+                               ("nan_input", "ExoPlant", "shoulder.U", math.nan),
+                               ("no_csv", "VoltageReplay", None, None)):
+    fmu = Fmu(f"{folder}/{name}.fmu")
+    log = FmiLog()
+    s = fmu.slave(case, log)
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    if var is not None:
+        s.setReal([fmu.vr[var]], [value])
+    try:
+        s.exitInitializationMode()
+        s.doStep(0.0, 1e-3)
+        out[case] = "ok"
+    except FMICallException as err:
+        out[case] = [err.function, err.status, [m for _, st, m in log.messages if st == 3]]
+    s.freeInstance()
+    fmu.cleanup()
+print(json.dumps(out))
+"""
+
+
+def test_refusals_are_fmi2error_through_fmpy_then_free_and_exit_cleanly():
+    if not all((FMU_DIR / f"{n}.fmu").exists() for n in ("ExoPlant", "VoltageReplay")):
+        pytest.skip("the FMUs are not built: run 'make fmus'")
+    run = subprocess.run([sys.executable, "-c", FMPY_STATUSES, str(FMU_DIR), str(ROOT / "tests")],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-3000:]
+    out = json.loads(run.stdout.splitlines()[-1])
+    fn, status, msgs = out["m_load"]
+    assert (fn, status) == ("fmi2ExitInitializationMode", 3)
+    assert "parameter m_load = -1.0 kg is not physical: it must be >= 0" in msgs[0]
+    fn, status, msgs = out["nan_input"]
+    assert (fn, status) == ("fmi2DoStep", 3)
+    assert "input shoulder.U = nan V is not finite at t = 0 s" in msgs[0]
+    fn, status, msgs = out["no_csv"]
+    assert (fn, status) == ("fmi2ExitInitializationMode", 3)
+    assert "parameter file is empty" in msgs[0]
