@@ -106,6 +106,8 @@ def fmpy_results(fmu: Unzipped, outputs, settings, stop, step):
 def compare(host_out, fmpy_out, atol=1e-12):
     (th, h), (tf, f) = host_out, fmpy_out
     np.testing.assert_allclose(th, tf, rtol=0, atol=1e-12, err_msg="communication points")
+    print(f"max |C host - FMPy| over {len(h)} outputs: "
+          f"{max(float(np.max(np.abs(h[n] - f[n]))) for n in h):.2g}")
     for name in h:
         np.testing.assert_allclose(h[name], f[name], rtol=0, atol=atol,
                                    err_msg=f"{name}: C host vs FMPy")
@@ -181,12 +183,15 @@ def test_a_clean_c_host_runs_the_ssp_closed_loop_as_our_master_does(loop_host, t
     columns = [names.get(h, h) for h in rows[0]]
     master = np.array(ref["data"])
     assert data.shape[0] == master.shape[0] == round(stop / 1e-3) + 1
-    compared = 0
+    compared, largest = 0, 0.0
     for k, col in enumerate(columns):
         if col in ref["columns"]:
+            largest = max(largest, float(np.max(np.abs(
+                data[:, k] - master[:, ref["columns"].index(col)]))))
             np.testing.assert_allclose(data[:, k], master[:, ref["columns"].index(col)],
                                        rtol=0, atol=1e-12, err_msg=f"{col}: C loop vs master")
             compared += 1
+    print(f"max |loop_host - master| over {compared} columns: {largest:.2g}")
     assert compared >= 20, columns
     assert np.ptp(master[:, ref["columns"].index("plant.shoulder.qM")]) > 0.1, "the arm moves"
 
