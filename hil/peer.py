@@ -1,7 +1,7 @@
 """Stand-in for the controller board: our fuzzy-PD law served behind the UDP protocol.
 
     .venv/bin/python hil/peer.py [--host 127.0.0.1] [--port 50700] [--pd]
-                                 [--set NAME=VALUE ...] [--quiet]
+                                 [--set NAME=VALUE ...] [--quiet] [--die-after N]
 
 It answers each request (hil/PROTOCOL.md) with the voltages of ``controller_fmu``'s law,
 exactly as the FuzzyPDController FMU computes them, so that a run through the bridge equals a
@@ -17,7 +17,9 @@ run with the in-process controller when no deadline is missed. Semantics a board
 * the reset flag (first request of a run) starts from the initial state;
 * a malformed datagram is dropped (counted), never answered.
 
-Stops on SIGINT/SIGTERM and prints its counters.
+Stops on SIGINT/SIGTERM and prints its counters. ``--die-after N`` closes its port after
+answering N requests, as a board that dies mid-run (for tests: after a known number of steps,
+whatever the machine's speed).
 """
 from __future__ import annotations
 
@@ -125,6 +127,8 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="controller parameter by its FMI name, e.g. shoulder.Kp_star=30")
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--die-after", type=int, default=0, metavar="N",
+                    help="close the port after answering N requests (a board dying mid-run)")
     args = ap.parse_args(argv)
     try:
         board = BoardController(parameters(args.pd, args.set))
@@ -143,7 +147,8 @@ def main(argv=None) -> int:
     if not args.quiet:
         print(f"peer: serving the {'PD' if args.pd else 'fuzzy-PD'} law on "
               f"{args.host}:{args.port}", flush=True)
-    serve(sock, board, stop=lambda: bool(stopping))
+    die = args.die_after
+    serve(sock, board, stop=lambda: bool(stopping) or 0 < die <= board.counters["requests"])
     sock.close()
     if not args.quiet:
         print("peer: " + ", ".join(f"{k} {v}" for k, v in board.counters.items()), flush=True)

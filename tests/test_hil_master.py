@@ -4,7 +4,6 @@ import json
 import shutil
 import subprocess
 import sys
-import threading
 import zipfile
 from pathlib import Path
 
@@ -117,11 +116,16 @@ def test_the_bridge_against_the_peer_gives_the_in_process_trajectory(peer):
         assert bridged[f"controller.{counter}"][-1] == 0
 
 
-def test_a_peer_dying_mid_run_ends_it_with_a_clear_message_and_the_rows_kept(peer, tmp_path):
-    port, proc = peer
+def test_a_peer_dying_mid_run_ends_it_with_a_clear_message_and_the_rows_kept(tmp_path):
+    """The peer closes its port after answering 600 requests (``--die-after``: at a known
+    step, however loaded the machine is)."""
+    from fmi_helpers import free_port
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, str(ROOT / "hil" / "peer.py"), "--port", str(port),
+                             "--die-after", "600"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert "serving" in proc.stdout.readline()
     out = tmp_path / "run"
-    killer = threading.Timer(1.0, proc.kill)
-    killer.start()
     try:
         run = subprocess.run(RUN + ["default", "--controller", str(built_fmu("UdpBridge")),
                                     "--set", f"controller.port={port}",
@@ -129,7 +133,8 @@ def test_a_peer_dying_mid_run_ends_it_with_a_clear_message_and_the_rows_kept(pee
                                     "--realtime", "--no-plots", "--out", str(out)],
                              capture_output=True, text=True, timeout=60)
     finally:
-        killer.cancel()
+        proc.kill()
+        proc.wait()
     assert run.returncode == 1, run.stderr
     assert "instance 'controller' failed at t =" in run.stderr
     assert "is gone" in run.stderr and "Traceback" not in run.stderr
