@@ -200,7 +200,4 @@ def main():
 
 
 if __name__ == "__main__":
-    status = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(status)   # pythonfmu 0.7 at interpreter exit: see cosim/procexit.py
+    sys.exit(main())

@@ -3,7 +3,7 @@
     .venv/bin/python hil/peer.py [--host 127.0.0.1] [--port 50700] [--pd]
                                  [--set NAME=VALUE ...] [--latency-steps N]
                                  [--rt-priority P|off] [--rt-policy fifo|rr] [--cpu N]
-                                 [--no-mlock] [--quiet]
+                                 [--no-mlock] [--quiet] [--die-after N]
 
 It answers each request (hil/PROTOCOL.md) with the voltages of ``controller_fmu``'s law,
 exactly as the FuzzyPDController FMU computes them, so that a run through the bridge equals a
@@ -30,7 +30,9 @@ limited to the objects made while serving (``gc.freeze``). Where that is refused
 normal priority after one warning line. The startup line says what it obtained.
 
 Stops on SIGINT/SIGTERM (the real-time class dropped first) and prints its counters. Bad
-options: one line, exit 2.
+options: one line, exit 2. ``--die-after N`` closes its port after answering N requests, as a
+board that dies mid-run (for tests: after a known number of steps, whatever the machine's
+speed).
 """
 from __future__ import annotations
 
@@ -182,6 +184,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cpu", metavar="N", help="serve on CPU N (a list 0,1 or range 0-1 too)")
     ap.add_argument("--no-mlock", action="store_true", help="do not lock memory (mlockall)")
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--die-after", type=int, default=0, metavar="N",
+                    help="close the port after answering N requests (a board dying mid-run)")
     args = ap.parse_args(argv)
     try:
         scheduling = rtsched.Request(priority=rtsched.parse_priority(args.rt_priority),
@@ -207,7 +211,9 @@ def main(argv=None) -> int:
                   f"{args.host}:{args.port} ({rtsched.describe(obtained)})", flush=True)
 
     try:
-        serve_realtime(sock, board, scheduling, stop=lambda: bool(stopping), ready=ready)
+        die = args.die_after
+        serve_realtime(sock, board, scheduling, ready=ready,
+                       stop=lambda: bool(stopping) or 0 < die <= board.counters["requests"])
     finally:
         sock.close()
     if not args.quiet:

@@ -119,31 +119,25 @@ def test_the_bridge_against_the_peer_gives_the_in_process_trajectory(peer):
         assert bridged[f"controller.{counter}"][-1] == 0
 
 
-def test_a_peer_dying_mid_run_ends_it_with_a_clear_message_and_the_rows_kept(peer, tmp_path):
-    port, proc = peer
+def test_a_peer_dying_mid_run_ends_it_with_a_clear_message_and_the_rows_kept(tmp_path):
+    """The peer closes its port after answering 600 requests (``--die-after``: at a known
+    step, however loaded the machine is)."""
+    from fmi_helpers import free_port
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, str(ROOT / "hil" / "peer.py"), "--port", str(port),
+                             "--die-after", "600"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert "serving" in proc.stdout.readline()
     out = tmp_path / "run"
-    master = subprocess.Popen(RUN + ["default", "--controller", str(built_fmu("UdpBridge")),
-                                     "--set", f"controller.port={port}",
-                                     "--set", "controller.deadline=0.2",
-                                     "--realtime", "--no-plots", "--out", str(out)],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        # the peer dies 0.5 s into the stepping: seen as the master's real-time class, held
-        # only while it steps (without the privilege to have it: 1.5 s after the start)
-        t0 = time.monotonic()
-        if _fifo_allowed():
-            while (master.poll() is None and time.monotonic() - t0 < 30 and
-                   os.sched_getscheduler(master.pid) & ~os.SCHED_RESET_ON_FORK == os.SCHED_OTHER):
-                time.sleep(0.01)
-            time.sleep(0.5)
-        else:
-            time.sleep(1.5)
-        proc.kill()
-        _, err = master.communicate(timeout=60)
+        run = subprocess.run(RUN + ["default", "--controller", str(built_fmu("UdpBridge")),
+                                    "--set", f"controller.port={port}",
+                                    "--set", "controller.deadline=0.2",
+                                    "--realtime", "--no-plots", "--out", str(out)],
+                             capture_output=True, text=True, timeout=60)
     finally:
-        master.kill()
-        master.wait()
-    run = subprocess.CompletedProcess(master.args, master.returncode, "", err)
+        proc.kill()
+        proc.wait()
     assert run.returncode == 1, run.stderr
     assert "instance 'controller' failed at t =" in run.stderr
     assert "is gone" in run.stderr and "Traceback" not in run.stderr
