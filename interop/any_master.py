@@ -189,5 +189,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from cosim import procexit
-    procexit.exit(main())
+    sys.exit(main())
