@@ -13,6 +13,24 @@ from fmpy.logging import addLoggerProxy
 from cosim.testing import free_port  # noqa: F401  (re-exported for the tests)
 
 
+def may_run_fifo() -> bool:
+    """Whether this process may switch to SCHED_FIFO (it switches back at once)."""
+    import os
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(1))
+    except OSError:
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
+def needs_rt():
+    """pytest mark: skip where this process may not use SCHED_FIFO."""
+    import pytest
+    return pytest.mark.skipif(not may_run_fifo(), reason="this process may not use SCHED_FIFO "
+                              "(run as root or with an rtprio limit)")
+
+
 class FmiLog:
     """Collects what FMUs log through the FMI logger callback: (instance, status, message)."""
 

@@ -13,6 +13,7 @@ import time
 import pytest
 
 from conftest import ROOT, built_fmu
+import fmi_helpers
 from fmi_helpers import FmiLog, Fmu, free_port
 
 sys.path[:0] = [str(ROOT / "hil"), str(ROOT / "hil" / "bridge_fmu")]
@@ -339,16 +340,7 @@ def test_non_finite_input_is_not_sent_and_fails_the_step(bridge, peer):
 
 
 # ------------------------------------------------------------------ the peer's scheduling
-def _fifo_allowed():
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-    except OSError:
-        return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    return True
-
-
-@pytest.mark.skipif(not _fifo_allowed(), reason="this process may not use SCHED_FIFO")
+@fmi_helpers.needs_rt()
 def test_the_peer_serves_at_real_time_priority_and_drops_it_when_it_stops():
     from cosim import rtsched
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

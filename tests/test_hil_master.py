@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import fmi_helpers
 import unprivileged
 from conftest import ROOT, built_fmu
 
@@ -209,17 +210,7 @@ def _spy_loop(monkeypatch, raise_inside=None):
     return seen
 
 
-def _fifo_allowed():
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-    except OSError:
-        return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    return True
-
-
-needs_rt = pytest.mark.skipif(not _fifo_allowed(), reason="this process may not use "
-                              "SCHED_FIFO (run as root or with an rtprio limit)")
+needs_rt = fmi_helpers.needs_rt()
 
 
 def _prepare(**options):

@@ -12,6 +12,7 @@ import textwrap
 
 import pytest
 
+import fmi_helpers
 import unprivileged
 from conftest import ROOT
 from cosim import master as master_module
@@ -25,17 +26,7 @@ def policy():
     return os.sched_getscheduler(0) & ~RESET
 
 
-def may_run_fifo() -> bool:
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO | RESET, os.sched_param(1))
-    except OSError:
-        return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    return True
-
-
-needs_rt = pytest.mark.skipif(not may_run_fifo(), reason="this process may not use "
-                              "SCHED_FIFO (run as root or with an rtprio limit)")
+needs_rt = fmi_helpers.needs_rt()
 
 
 # ------------------------------------------------------------------ options
