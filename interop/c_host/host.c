@@ -37,24 +37,9 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "host_log.h"
 
 #define MAX_VARS 256
-
-static const char *STATUS[] = {"fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error",
-                               "fmi2Fatal", "fmi2Pending"};
-
-static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
-                   fmi2String category, fmi2String message, ...)
-{
-    (void)env;
-    va_list ap;
-    fprintf(stderr, "[%s] %s %s: ", instance ? instance : "?",
-            (unsigned)status <= 5 ? STATUS[status] : "?", category ? category : "");
-    va_start(ap, message);
-    vfprintf(stderr, message, ap);
-    va_end(ap);
-    fputc('\n', stderr);
-}
 
 static void *load(void *lib, const char *name)
 {

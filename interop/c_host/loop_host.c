@@ -29,14 +29,12 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "host_log.h"
 
 #define MAX_FMUS 8
 #define MAX_VARS 64
 #define MAX_CONN 64
 #define MAX_OPS 32
-
-static const char *STATUS[] = {"fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error",
-                               "fmi2Fatal", "fmi2Pending"};
 
 typedef struct {
     const char *name, *dir, *id, *guid;
@@ -67,19 +65,6 @@ static Conn C[MAX_CONN];
 static int n_conn;
 static Op O[MAX_OPS];
 static int n_ops;
-
-static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
-                   fmi2String category, fmi2String message, ...)
-{
-    (void)env;
-    va_list ap;
-    fprintf(stderr, "[%s] %s %s: ", instance ? instance : "?",
-            (unsigned)status <= 5 ? STATUS[status] : "?", category ? category : "");
-    va_start(ap, message);
-    vfprintf(stderr, message, ap);
-    va_end(ap);
-    fputc('\n', stderr);
-}
 
 static int find(const char *name)
 {
