@@ -528,7 +528,9 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
       "cosim/run.py paper --sensitivity` re-runs the comparison on plants with friction and "
       "rotor inertia.")
     w(f"- Fuzzy PD: the controller's default (fixed) initial gains for every case, from `{path}`"
-      + (f" — its header says: *{status}*" if status else "") + ".")
+      + (f" — its header says: *{status}*" if status else "") + ": the delay-robust design "
+      "(tuned with the controller's step of delay in the loop, robustly stable with one step "
+      "more; `controller_fmu/README.md` §4).")
     w("- Two baselines, the conventional PD (fuzzy off) tuned for each case:")
     for baseline, (_, label, what) in BASELINES.items():
         w(f"  - **{baseline}** — {what}:")
