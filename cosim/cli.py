@@ -19,7 +19,11 @@ without a traceback.
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import signal
 import sys
+import time
 from pathlib import Path
 
 from cosim.errors import ConfigurationError, CosimError
@@ -58,6 +62,13 @@ def _parser() -> argparse.ArgumentParser:
                    "then holds lateness_ms and overruns")
     p.add_argument("--time-limit", type=float, metavar="S",
                    help="stop the run after S seconds of wall-clock time (rows kept, exit 1)")
+    p.add_argument("--output-interval", type=float, metavar="S",
+                   help="write every row whose time is a multiple of S after the start (S a "
+                        "whole multiple of the step; default: every row); metrics.json is "
+                        "computed over every row all the same")
+    p.add_argument("--format", choices=("csv", "parquet"), default="csv",
+                   help="results.csv (default, %%.17g text) or results.parquet (binary, "
+                        "float64, zstd; read with pyarrow or pandas)")
     p.add_argument("--no-plots", action="store_true", help="skip plots.png")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: on long runs in a terminal, off when CI=true)")
@@ -105,9 +116,104 @@ class _OverrunWarnings:
                   f"frame by {over_s * 1e3:.3f} ms{more}", file=sys.stderr)
 
 
+def _settings_unique(items) -> dict:
+    """``--set`` items as a dict; the same variable twice is refused, naming both."""
+    seen = {}
+    for item in items:
+        name = item.partition("=")[0].strip()
+        if name in seen:
+            raise ConfigurationError(f"--set {seen[name]} and --set {item} name the same "
+                                     f"variable {name}; give it once")
+        seen[name] = item
+    return _settings(items)
+
+
+def _seconds(option: str, value, low: float, high: float, what: str) -> None:
+    """Refuse a number of seconds (or a factor) outside ``(low, high]``."""
+    if value is None:
+        return
+    if not (math.isfinite(value) and low < value <= high):
+        raise ConfigurationError(f"{option} {value!r}: give {what}")
+
+
+def _validate(args) -> None:
+    """The checks that need no file: one pass before any work."""
+    from cosim.master import MAX_TIME_LIMIT, REALTIME_RANGE
+    lo, hi = REALTIME_RANGE
+    if args.realtime is not None and not (math.isfinite(args.realtime) and args.realtime > 0):
+        raise ConfigurationError(f"--realtime: the real-time factor must be a number > 0, got "
+                                 f"{args.realtime!r} (1 = wall-clock pace, 2 = twice as fast)")
+    if args.realtime is not None and not lo <= args.realtime <= hi:
+        raise ConfigurationError(f"--realtime {args.realtime!r}: give a factor in [{lo:g}, "
+                                 f"{hi:g}] (1 = wall-clock pace, 2 = twice as fast; {lo:g}: a "
+                                 "1 ms step lasts 1 s)")
+    _seconds("--time-limit", args.time_limit, 0.0, MAX_TIME_LIMIT,
+             f"seconds of wall-clock time > 0 and at most a week ({MAX_TIME_LIMIT:g})")
+    _seconds("--output-interval", args.output_interval, 0.0, math.inf,
+             "seconds > 0, a whole multiple of the step (e.g. 0.01)")
+    if args.scenario == "paper":
+        if args.jobs < 1:
+            raise ConfigurationError(f"--jobs {args.jobs}: give a whole number of worker "
+                                     "processes >= 1")
+    _settings_unique(args.set)
+
+
+def check_out(out: Path, names=()) -> Path:
+    """Create the output folder ``out`` (and its parents) now, before any step; refuse a
+    path that is a file, under a file, not writable, or whose ``names`` are folders."""
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise ConfigurationError(f"--out {out}: is an existing file, not a folder; give a "
+                                 "folder (it is created if missing)") from None
+    except NotADirectoryError:
+        raise ConfigurationError(f"--out {out}: a part of the path is a file, not a folder; "
+                                 "give another folder") from None
+    except OSError as err:
+        raise ConfigurationError(f"--out {out}: cannot create the folder "
+                                 f"({err.strerror}); give another folder") from None
+    for name in names:
+        if (out / name).is_dir():
+            raise ConfigurationError(f"--out {out}: {out / name} is a folder, where the run "
+                                     f"writes its {name}; remove or rename it, or give "
+                                     "another --out")
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise ConfigurationError(f"--out {out}: the folder is not writable; give another "
+                                 "folder")
+    return out
+
+
+class _Signals:
+    """SIGINT and SIGTERM set a flag that the master reads between chunks of steps (an
+    exception raised inside an FMU's Python code would be its fmi2Fatal)."""
+
+    def __init__(self):
+        self.caught = None
+        self._old = {}
+
+    def __enter__(self):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        self.caught = signal.Signals(signum).name
+
+    def __call__(self):
+        return self.caught
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False
+
+
 def main(argv=None) -> int:
+    t_start = time.perf_counter()          # --time-limit counts the whole run from here
     args = _parser().parse_args(argv)
     try:
+        _validate(args)
         from cosim import scenarios
         if args.list:
             for name in scenarios.names():
@@ -119,7 +225,7 @@ def main(argv=None) -> int:
                                      "--list shows them")
         if args.scenario == "paper":
             from cosim import paper
-            out = Path(args.out) if args.out else ROOT / "out" / "paper"
+            out = check_out(Path(args.out) if args.out else ROOT / "out" / "paper")
             report = paper.run_protocol(out, jobs=args.jobs, progress=args.progress,
                                         ssp=Path(args.system) if args.system else
                                         paper.DEFAULT_SSP)
@@ -128,28 +234,107 @@ def main(argv=None) -> int:
         scenario = scenarios.load(args.scenario).with_options(
             stop_time=args.stop_time, step=args.step, algorithm=args.algorithm,
             start_time=args.start_time, controller=args.controller, system=args.system,
-            settings=_settings(args.set), time_base=args.time_base)
+            settings=_settings_unique(args.set), time_base=args.time_base)
+        exp = scenario.experiment
+        exp.steps()
+        every = 1
+        if args.output_interval is not None:
+            every = round(args.output_interval / exp.step)
+            if every < 1 or abs(every * exp.step - args.output_interval) > \
+                    1e-9 * args.output_interval:
+                raise ConfigurationError(f"--output-interval {args.output_interval!r} s is not "
+                                         f"a whole multiple of the step {exp.step!r} s; give "
+                                         f"e.g. {exp.step * max(1, every):g}")
+        results_name = f"results.{args.format}"
+        out = check_out(Path(args.out) if args.out else ROOT / "out" / scenario.name,
+                        (results_name, "metrics.json", "plots.png"))
+        warnings = []
+        from cosim.master import DESIGN_STEP
+        if exp.step > 10 * DESIGN_STEP:
+            warnings.append(f"{PROG}: warning: the step {exp.step:g} s is {exp.step / DESIGN_STEP:g}x "
+                            f"the design's {DESIGN_STEP * 1e3:g} ms; the controller and the stiff "
+                            "interaction spring are tuned for 1 ms: expect poor tracking")
+        for line in warnings:
+            print(line, file=sys.stderr)
         overruns = _OverrunWarnings()
-        master = scenarios.prepare(scenario, progress=False if args.realtime else args.progress,
-                                   realtime=args.realtime, on_overrun=overruns,
-                                   time_limit=args.time_limit)
-        stale = _stale(scenario.system)
-        result = master.run()
-        from cosim.output import write_all
-        out = Path(args.out) if args.out else ROOT / "out" / scenario.name
-        written = write_all(result, out, plot=not args.no_plots,
-                            title=f"{scenario.name}: {scenario.description}")
+        with _Signals() as signals:
+            master = scenarios.prepare(scenario,
+                                       progress=False if args.realtime else args.progress,
+                                       realtime=args.realtime, on_overrun=overruns,
+                                       time_limit=args.time_limit,
+                                       time_limit_since=t_start, should_stop=signals)
+            stale = _stale(scenario.system)
+            return _run(master, scenario, args, out / results_name, every, stale, signals)
     except CosimError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return err.exit_status
     except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
+        print(f"{PROG}: interrupted before the first step; nothing written", file=sys.stderr)
         return 130
-    m = written["metrics"]
-    files = ", ".join(str(p) for p in written["files"].values())
+
+
+def _run(master, scenario, args, results_path: Path, every: int, stale: str, signals) -> int:
+    from cosim.errors import TimeLimitExceeded
+    from cosim.master import RunResult
+    from cosim.output import ResultWriter, metrics, plot_run, read_results, write_metrics
+    import numpy as np
+    out = results_path.parent
+    try:
+        writer = ResultWriter(results_path, master.columns, args.format, every)
+    except OSError as err:
+        raise ConfigurationError(f"--out {out}: cannot write {results_path.name} "
+                                 f"({err.strerror}); give another folder") from None
+    refused = None
+    try:
+        try:
+            result = master.run(sink=writer)
+        except TimeLimitExceeded as err:       # during initialization: no row
+            result = RunResult(columns=list(master.columns),
+                               data=np.zeros((0, len(master.columns))),
+                               experiment=master.experiment, parameters=master.parameters,
+                               failure=err, sources=dict(master.system.sources))
+        except CosimError as err:              # refused at initialization (exit 2)
+            refused = err
+            result = RunResult(columns=list(master.columns),
+                               data=np.zeros((0, len(master.columns))),
+                               experiment=master.experiment, parameters=master.parameters,
+                               failure=err, sources=dict(master.system.sources))
+    finally:
+        writer.close()
+    m = metrics(result, writer.stats)
+    m["results_file"] = str(results_path)
+    m["rows_written"] = writer.rows_written
+    m["output_interval_s"] = every * master.experiment.step
+    if refused is not None:
+        m["ended"] = "failed"
+    files = {"results": results_path, "metrics": write_metrics(m, out / "metrics.json")}
+    if refused is not None:
+        raise refused
+    if (not args.no_plots and writer.rows_written > 1 and "rms_position_error" in m and
+            signals.caught is None):
+        cols = ["time"] + [f"{i}.{j}.{v}" for j in ("shoulder", "elbow")
+                           for i, v in (("human", "qH"), ("plant", "qM"), ("plant", "THM"))]
+        names, data = read_results(results_path, cols)
+        shown = RunResult(columns=names, data=data, experiment=master.experiment,
+                          parameters=master.parameters)
+        files["plots"] = plot_run(shown, out / "plots.png",
+                                  f"{scenario.name}: {scenario.description}")
+    n_rows = writer.stats.count
+    plural = "row" if n_rows == 1 else "rows"
+    where = (f"{n_rows} {plural}" if every == 1 else
+             f"{n_rows} {plural} computed ({writer.rows_written} written, every {every}th)")
+    if m["ended"] == "interrupted":
+        f = result.failure
+        at = (f"at t = {writer.last_time:.6g} s" if n_rows else "before the first step")
+        verb = "interrupted" if f.signal == "SIGINT" else f"terminated ({f.signal})"
+        print(f"{PROG}: {verb} {at}; {where} {'written to' if every == 1 else 'in'} "
+              f"{results_path}", file=sys.stderr)
+        return f.exit_status
     if result.failure is not None:
-        print(f"{PROG}: error: {result.failure}; the {len(result.data)} rows computed before "
-              f"it are in {written['files']['results']}", file=sys.stderr)
+        print(f"{PROG}: error: {result.failure}; the {where} computed before it are in "
+              f"{results_path}" if every == 1 else
+              f"{PROG}: error: {result.failure}; {where} before it, in {results_path}",
+              file=sys.stderr)
         return result.failure.exit_status
     if args.realtime:
         late = m["lateness_ms"]
@@ -160,12 +345,11 @@ def main(argv=None) -> int:
         print(f"{PROG}: warning: {scenario.system.name} is older than {stale}; rebuild it "
               "with 'python -m cosim.ssp build'", file=sys.stderr)
     pos, trq = m.get("rms_position_error", {}), m.get("rms_interaction_torque", {})
+    listed = ", ".join(str(p) for p in files.values())
     print(f"{scenario.name}: {m['steps']} steps ({scenario.experiment.algorithm}) in "
           f"{m['wall_time_s']:.3f} s, {m['real_time_factor']:.1f}x real time; RMS q_H - q_M "
           f"shoulder {pos.get('shoulder', float('nan')):.4g} rad, elbow "
           f"{pos.get('elbow', float('nan')):.4g} rad; RMS T_HM shoulder "
           f"{trq.get('shoulder', float('nan')):.4g} N.m, elbow "
-          f"{trq.get('elbow', float('nan')):.4g} N.m; wrote {files}")
+          f"{trq.get('elbow', float('nan')):.4g} N.m; wrote {listed}")
     return 0
-
-

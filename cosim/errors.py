@@ -9,7 +9,8 @@ until then are written).
 from __future__ import annotations
 
 __all__ = ["CosimError", "ScenarioError", "ConfigurationError", "FMUFileError",
-           "SystemStructureError", "FMUCallError", "FMUFailure", "TimeLimitExceeded"]
+           "SystemStructureError", "FMUCallError", "FMUFailure", "TimeLimitExceeded",
+           "Interrupted"]
 
 
 class CosimError(Exception):
@@ -74,10 +75,37 @@ class TimeLimitExceeded(CosimError, TimeoutError):
     exit_status = 1
     STATUS = FMUCallError.STATUS
 
-    def __init__(self, limit: float, time: float, steps: int, n_steps: int):
+    def __init__(self, limit: float, time: float, steps: int, n_steps: int, during: str = ""):
         self.instance = self.function = self.status = None
         self.time, self.limit, self.steps, self.logged = time, limit, steps, ""
-        super().__init__(f"the run exceeded its wall-clock limit of {limit:g} s and was "
-                         f"stopped after the row at t = {time:.6g} s ({steps} of {n_steps} "
-                         "steps recorded); give a larger limit, or look for the FMU that is "
-                         "slow")
+        if during == " during initialization":
+            super().__init__(f"the run reached its wall-clock limit of {limit:g} s during "
+                             "initialization, before the first step (an FMU waited for it: "
+                             "a HIL peer that does not answer?); give a larger limit, or "
+                             "start the peer")
+        elif during:
+            super().__init__(f"the run would pass its wall-clock limit of {limit:g} s{during} "
+                             f"starts and was stopped after the row at t = {time:.6g} s "
+                             f"({steps} of {n_steps} steps recorded); give a larger limit or "
+                             "a larger real-time factor")
+        else:
+            super().__init__(f"the run exceeded its wall-clock limit of {limit:g} s and was "
+                             f"stopped after the row at t = {time:.6g} s ({steps} of "
+                             f"{n_steps} steps recorded); give a larger limit, or look for "
+                             "the FMU that is slow")
+
+
+class Interrupted(CosimError, InterruptedError):
+    """The run was stopped by a signal (Ctrl-C: SIGINT, or SIGTERM) between two chunks of
+    steps; partial results exist. Exit status 128 + the signal's number (130, 143)."""
+
+    STATUS = FMUCallError.STATUS
+    NUMBERS = {"SIGINT": 2, "SIGTERM": 15}
+
+    def __init__(self, signal_name: str, time: float, steps: int, n_steps: int):
+        self.instance = self.function = self.status = None
+        self.signal = str(signal_name)
+        self.time, self.steps, self.logged = time, steps, ""
+        self.exit_status = 128 + self.NUMBERS.get(self.signal, 2)
+        super().__init__(f"interrupted ({self.signal}) at t = {time:.6g} s ({steps} of "
+                         f"{n_steps} steps recorded)")

@@ -125,11 +125,14 @@ class Rows:
             self._t0_ns = self._h_ns = 0
         self.failure = _Failure()
 
-    def __call__(self, k0: int, k1: int, n: int) -> int:
+    def __call__(self, k0: int, k1: int, n: int, kb: int = 0) -> int:
         """Rows ``k0 .. k1-1``: returns the next row, ``n + 1`` after the last, or -1 when a
-        call failed (:attr:`failure`: kind, index, status, t, k as ``Master._loop`` wants)."""
+        call failed (:attr:`failure`: kind, index, status, t, k as ``Master._loop`` wants).
+        ``kb``: the row held in the record's first row (a streamed run reuses its buffer;
+        the C loop addresses row k at ``record + k * ncols``, so the base is moved back)."""
+        base = self._base - kb * self._ncols * 8
         return self._fn(self._ops, self._n_ops, self._others, self._n_others, self._steps,
-                        self._n_steps, k0, k1, n, self._base, self._ncols, self._ns,
+                        self._n_steps, k0, k1, n, base, self._ncols, self._ns,
                         self._t0, self._h, self._t0_ns, self._h_ns,
                         ctypes.byref(self.failure))
 

@@ -52,16 +52,28 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from . import exchange as _exchange
-from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure,
+from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure, Interrupted,
                      SystemStructureError, TimeLimitExceeded)
 from .fmu import Slave
 from .ssp import SystemSpec
 
 __all__ = ["Experiment", "RunResult", "Master", "ALGORITHMS", "resolve_settings",
-           "parse_value", "run_system"]
+           "parse_value", "run_system", "WALL_DEADLINE"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+#: a parameter an FMU may have (the UdpBridge does): the ``time.monotonic()`` value at which
+#: its own waits must end; the master sets it from the run's time limit
+WALL_DEADLINE = "wall_deadline"
 TIME_BASES = ("float", "ns")
+#: the largest spacing of doubles at the run's times, as a fraction of the step, that still
+#: counts as representing the step (1e12 s at 1 ms: 1.2e-4 s, the steps alternate)
+STEP_RESOLUTION = 1e-6
+#: the range of real-time factors accepted (1e-3: a 1 ms step lasts 1 s; 1e3: 1 us)
+REALTIME_RANGE = (1e-3, 1e3)
+#: the largest wall-clock limit accepted [s] (a week)
+MAX_TIME_LIMIT = 7 * 86400.0
+#: the design's communication step [s]; a step coarser by more than 10x is warned about
+DESIGN_STEP = 1e-3
 
 
 # ============================================================================ settings
@@ -105,6 +117,18 @@ class Experiment:
                                        abs(t0 * 1e9 - round(t0 * 1e9)) > 1e-6):
             raise ConfigurationError(f"time base ns needs a start time and a step in whole "
                                      f"nanoseconds, got {t0!r} s and {h!r} s")
+        if self.time_base == "ns" and max(abs(t0), abs(t1)) * 1e9 >= 2.0 ** 62:
+            raise ConfigurationError(f"time base ns counts in 64-bit nanoseconds, which end "
+                                     f"at about 4.6e9 s; {max(abs(t0), abs(t1))!r} s is beyond "
+                                     "them: start the run nearer 0 s")
+        far = max(abs(t0), abs(t1))
+        if math.ulp(far) > STEP_RESOLUTION * h:
+            raise ConfigurationError(
+                f"the time base {self.time_base} cannot represent a step of {h!r} s at "
+                f"t = {far:g} s: doubles there are {math.ulp(far):.3g} s apart (more than "
+                f"{STEP_RESOLUTION:g} of the step), so the communication points would not be "
+                "evenly spaced; start the run nearer 0 s (--start-time); --time-base ns "
+                "counts whole nanoseconds but hands the FMUs the same doubles")
         n = round((t1 - t0) / h)
         if n < 1 or abs(t0 + n * h - t1) > 1e-9 * max(1.0, abs(t1)):
             raise ConfigurationError(
@@ -245,6 +269,8 @@ class RunResult:
     #: which stepping loop ran: "compiled" (cosim/exchange.c; "compiled, GIL released" when
     #: an FMU is not a pythonfmu FMU) or "python" (the fallback)
     exchange: str = ""
+    #: complete rows computed (``len(data)`` unless the rows were streamed to a sink)
+    rows: int = 0
 
     @property
     def time(self) -> np.ndarray:
@@ -286,16 +312,28 @@ class Master:
     def __init__(self, system: SystemSpec, settings: Dict[str, object] | None = None,
                  experiment: Experiment = Experiment(), progress: bool | None = None,
                  realtime: float | None = None, on_overrun=None,
-                 time_limit: float | None = None, time_limit_since: float | None = None):
+                 time_limit: float | None = None, time_limit_since: float | None = None,
+                 should_stop=None):
         if realtime is not None and not (isinstance(realtime, (int, float)) and
                                          math.isfinite(realtime) and realtime > 0):
             raise ConfigurationError(f"the real-time factor must be a number > 0, got "
                                      f"{realtime!r} (1 = wall-clock pace, 2 = twice as fast)")
+        lo, hi = REALTIME_RANGE
+        if realtime is not None and not lo <= realtime <= hi:
+            raise ConfigurationError(f"the real-time factor {realtime!r} is outside "
+                                     f"[{lo:g}, {hi:g}] (1 = wall-clock pace, 2 = twice as "
+                                     f"fast; {lo:g}: a 1 ms step lasts 1 s)")
         self.realtime = None if realtime is None else float(realtime)
         if time_limit is not None and not (isinstance(time_limit, (int, float)) and
                                            math.isfinite(time_limit) and time_limit > 0):
             raise ConfigurationError(f"the time limit must be a number of seconds > 0, got "
                                      f"{time_limit!r}")
+        if time_limit is not None and time_limit > MAX_TIME_LIMIT:
+            raise ConfigurationError(f"the time limit {time_limit:g} s is more than a week "
+                                     f"({MAX_TIME_LIMIT:g} s); give a smaller one, or none")
+        #: called between chunks of steps; a true value (e.g. "SIGINT") stops the run there
+        #: with :class:`~cosim.errors.Interrupted` (the rows so far kept)
+        self.should_stop = should_stop
         #: wall-clock seconds the stepping loop may take; checked between chunks of steps
         self.time_limit = None if time_limit is None else float(time_limit)
         #: ``time.perf_counter()`` value the limit counts from (None: the loop's start)
@@ -385,18 +423,35 @@ class Master:
         return " -> ".join(parts + [f"doStep {', '.join(self.instances)}"])
 
     # ------------------------------------------------------------------ run
-    def run(self, slaves: Dict[str, Slave] | None = None, keep: bool = False) -> RunResult:
+    #: rows of the buffer a streamed run (``sink``) records into before handing them over
+    SINK_ROWS = CHUNK
+
+    def deadline(self) -> float | None:
+        """The ``time.perf_counter()`` value at which the time limit ends, once known."""
+        if self.time_limit is None or self.time_limit_since is None:
+            return None
+        return self.time_limit_since + self.time_limit
+
+    def run(self, slaves: Dict[str, Slave] | None = None, keep: bool = False,
+            sink=None) -> RunResult:
         """One run. By default every instance is instantiated here and freed at the end.
 
         ``slaves`` -- instances to use instead (instantiated or ``fmi2Reset`` by the caller,
         e.g. a sweep reusing them); ``keep`` -- leave them alive: terminated after a run that
         completed, untouched after a failure (the caller frees them). Messages, the refusal
         check and ``result.messages`` only consider what was logged during this run.
+
+        ``sink`` -- stream the rows instead of keeping them: ``sink(block, k0)`` is called
+        with consecutive blocks of complete rows (``block[i]`` is row ``k0 + i``, a view of
+        a buffer of :data:`SINK_ROWS` rows that is reused afterwards), also for the rows
+        before a failure, a time limit or an interruption; ``result.data`` then holds no
+        rows and ``result.rows`` counts them. Memory stays the buffer's, however long the run.
         """
         exp = self.experiment
         n = self.n_steps
         ncols = len(self.columns)
-        record = np.full((n + 1, ncols), np.nan)
+        record = np.full((n + 1 if sink is None else min(n + 1, self.SINK_ROWS), ncols), np.nan)
+        self._sink = sink
         own = slaves is None
         slaves = {} if own else slaves
         first: Dict[str, int] = {}
@@ -417,15 +472,26 @@ class Master:
             for inst, values in self.parameters.items():
                 if values:
                     slaves[inst].set_values(values)
+            end = self.deadline()
+            for inst, s in slaves.items():     # waits inside an FMU end at the time limit
+                v = self.system.components[inst].variables.get(WALL_DEADLINE)
+                if end is not None and v is not None and v.causality == "parameter":
+                    s.set_values({WALL_DEADLINE: _time.monotonic() + (end - _time.perf_counter())})
             for s in slaves.values():
                 s.call("enterInitializationMode")
                 s.phase = "initialization"
             ops, steps = self._compile(slaves, record, self._init_algorithm())
             self._exchange(ops, record, 0, slaves)
             for inst in self._init_order():
-                slaves[inst].call("exitInitializationMode")
-                slaves[inst].phase = "initialized"
-                self._refused(slaves[inst], first[inst])
+                try:
+                    slaves[inst].call("exitInitializationMode")
+                    slaves[inst].phase = "initialized"
+                    self._refused(slaves[inst], first[inst])
+                except FMUCallError:
+                    if end is not None and _time.perf_counter() >= end:
+                        raise TimeLimitExceeded(self.time_limit, exp.start_time, 0, n,
+                                                during=" during initialization") from None
+                    raise
             for s in slaves.values():
                 s.during = ""
             ops, steps = self._compile(slaves, record, exp.algorithm)
@@ -555,7 +621,7 @@ class Master:
             lines.append(f"        st = f{i}(c{i}, v{i}, m{i}, row + {off})")
             lines.append(f"        if st: fail(0, {i}, st, t, k)")
         if self._others:
-            lines.append("        kc = k * ncols")
+            lines.append("        kc = (k - kb) * ncols")
         for i, (fn, comp, vr, m, buf_addr, buf, cols, slave, name) in enumerate(self._others):
             ns.update({f"g{i}": fn, f"gc{i}": ctypes.c_void_p(comp),
                        f"gv{i}": ctypes.c_void_p(vr), f"gm{i}": ctypes.c_size_t(m),
@@ -572,7 +638,7 @@ class Master:
             args += [f"s{j}=s{j}", f"d{j}=d{j}"]
             lines.append(f"        st = s{j}(d{j}, t, hd, 1)")
             lines.append(f"        if st: fail(1, {j}, st, t, k)")
-        head = ("def rows(k0, k1, t0, h, n, base, rowbytes, ncols, flat, fail"
+        head = ("def rows(k0, k1, t0, h, n, base, rowbytes, ncols, flat, fail, kb"
                 + "".join(f", {a}" for a in args) + "):")
         if self.experiment.time_base == "ns":     # t0, h in whole nanoseconds (libcosim's)
             time_lines = ["        t = (t0 + k * h) / 1e9",
@@ -580,8 +646,8 @@ class Master:
         else:
             time_lines = ["        t = t0 + k * h", "        hd = h"]
         body = ["    for k in range(k0, k1):"] + time_lines + [   # currentCommunicationPoint
-                "        row = base + k * rowbytes",
-                "        flat[k * ncols] = t"] + lines + ["    return k1"]
+                "        row = base + (k - kb) * rowbytes",     # kb: the buffer's first row
+                "        flat[(k - kb) * ncols] = t"] + lines + ["    return k1"]
         exec(compile("\n".join([head] + body), "<cosim exchange>", "exec"), ns)
         return ns["rows"]
 
@@ -600,8 +666,8 @@ class Master:
                                    hold_gil=hold)
             result.exchange = "compiled" if hold else "compiled, GIL released"
 
-            def rows(k0, k1):
-                done = crows(k0, k1, n)
+            def rows(k0, k1, kb):
+                done = crows(k0, k1, n, kb)
                 if done < 0:
                     f = crows.failure
                     fail(f.kind, f.index, f.status, f.t, f.k)      # raises FMUFailure
@@ -610,8 +676,8 @@ class Master:
             generated = self._rows_function(ops, steps)
             result.exchange = "python"
 
-            def rows(k0, k1):
-                return generated(k0, k1, tk0, hk, n, base, rowbytes, ncols, flat, fail)
+            def rows(k0, k1, kb):
+                return generated(k0, k1, tk0, hk, n, base, rowbytes, ncols, flat, fail, kb)
 
         def fail(kind, i, status, t, k):
             if kind == 0:
@@ -637,27 +703,47 @@ class Master:
         perf = _time.perf_counter
         chunk = self.CHUNK if pacer is None else 1       # real time: one point per frame
         limit = self.time_limit
+        if limit is not None and self.time_limit_since is not None and pacer is None:
+            # the limit counts from before the loop (a sweep's task, the command line): check
+            # it at least 8 times, so that a short run is stopped too
+            chunk = max(1, min(chunk, n // 8))
+        sink = self._sink
+        kb = 0                          # row of the record's first row (streamed runs)
         if exp.time_base == "ns":
             tk0, hk = round(t0 * 1e9), round(h * 1e9)
         else:
             tk0, hk = t0, h
         start = perf() if pacer is None else pacer.start()
         since = start if self.time_limit_since is None else self.time_limit_since
+        should_stop = self.should_stop
         try:
             for k0 in range(0, n + 1, chunk):
                 k1 = min(k0 + chunk, n + 1)
+                if sink is not None and k1 - kb > len(record):
+                    sink(record[:k0 - kb], kb)          # rows kb .. k0-1 are complete
+                    kb = k0
                 if pacer is not None:
+                    if limit is not None and pacer.t_start + k0 * pacer.frame > since + limit:
+                        self._complete = complete       # the frame starts after the limit
+                        raise TimeLimitExceeded(limit, t0 + (k0 - 1) * h, max(k0 - 1, 0), n,
+                                                during=f" before its frame {k0}")
                     pacer.wait(k0)
-                complete = rows(k0, k1)
+                complete = rows(k0, k1, kb)
                 if pacer is not None:
                     pacer.done(k0, t0 + k0 * h)
                 if bar is not None:
                     bar.update(min(k1, n) - bar.n)
-                if limit is not None and k1 < n and perf() - since > limit:
-                    self._complete = complete     # rows 0 .. k1-1: k1-1 steps between them
-                    raise TimeLimitExceeded(limit, t0 + (k1 - 1) * h, k1 - 1, n)
+                if k1 < n:
+                    if limit is not None and perf() - since > limit:
+                        self._complete = complete  # rows 0 .. k1-1: k1-1 steps between them
+                        raise TimeLimitExceeded(limit, t0 + (k1 - 1) * h, k1 - 1, n)
+                    if should_stop is not None:
+                        why = should_stop()
+                        if why:
+                            self._complete = complete
+                            raise Interrupted(why, t0 + (k1 - 1) * h, k1 - 1, n)
             result.steps = n
-        except (FMUFailure, TimeLimitExceeded) as err:
+        except (FMUFailure, TimeLimitExceeded, Interrupted) as err:
             complete = self._complete
             result.failure = err
             result.steps = max(complete - 1, 0)
@@ -665,7 +751,13 @@ class Master:
             wall = perf() - start
             if bar is not None:
                 bar.close()
-            result.data = record[:complete]
+            result.rows = complete
+            if sink is None:
+                result.data = record[:complete]
+            else:
+                if complete > kb:
+                    sink(record[:complete - kb], kb)
+                result.data = record[:0]
             if pacer is not None:
                 pacer.stop()
                 result.realtime = self.realtime

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Dict
 
@@ -38,15 +39,26 @@ def position_error(result: RunResult, joint: str) -> np.ndarray:
     return result[f"human.{joint}.qH"] - result[f"plant.{joint}.qM"]
 
 
-def metrics(result: RunResult) -> Dict[str, object]:
-    """The metrics of one run (Eq. 16 per joint, timing, settings, failure if any)."""
+def ended(result: RunResult) -> str:
+    """How a run ended: done, failed (an FMU), time-limit or interrupted (a signal)."""
+    from .errors import Interrupted, TimeLimitExceeded
+    f = result.failure
+    return ("done" if f is None else "time-limit" if isinstance(f, TimeLimitExceeded) else
+            "interrupted" if isinstance(f, Interrupted) else "failed")
+
+
+def metrics(result: RunResult, stats: "RunningStats | None" = None) -> Dict[str, object]:
+    """The metrics of one run (Eq. 16 per joint, timing, settings, failure if any); from
+    ``stats`` (a :class:`RunningStats` over the streamed rows) when the rows were streamed."""
     m: Dict[str, object] = {}
     cols = set(result.columns)
-    if all(f"human.{j}.qH" in cols and f"plant.{j}.qM" in cols for j in JOINTS):
+    if stats is not None:
+        m.update(stats.metrics())
+    elif all(f"human.{j}.qH" in cols and f"plant.{j}.qM" in cols for j in JOINTS):
         m["rms_position_error"] = {j: rms(position_error(result, j)) for j in JOINTS}
         m["max_abs_position_error"] = {j: float(np.max(np.abs(position_error(result, j))))
                                        if len(result.data) else math.nan for j in JOINTS}
-    if all(f"plant.{j}.THM" in cols for j in JOINTS):
+    if stats is None and all(f"plant.{j}.THM" in cols for j in JOINTS):
         m["rms_interaction_torque"] = {j: rms(result[f"plant.{j}.THM"]) for j in JOINTS}
         m["max_abs_interaction_torque"] = {
             j: float(np.max(np.abs(result[f"plant.{j}.THM"]))) if len(result.data) else math.nan
@@ -54,8 +66,9 @@ def metrics(result: RunResult) -> Dict[str, object]:
     exp = result.experiment
     m.update(
         status="ok" if result.failure is None else "failed",
+        ended=ended(result),
         steps=result.steps,
-        rows=int(len(result.data)),
+        rows=int(len(result.data)) if stats is None else int(stats.count),
         wall_time_s=result.wall_time_s,
         real_time_factor=result.real_time_factor,
         exchange_loop=result.exchange,
@@ -102,9 +115,168 @@ def _json_default(x):
 
 
 def write_metrics(m: Dict[str, object], path: Path) -> Path:
+    """Atomically: a reader sees the old file or the whole new one, never a part."""
     path = Path(path)
-    path.write_text(json.dumps(m, indent=2, default=_json_default, allow_nan=True) + "\n")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "w") as fh:
+            fh.write(json.dumps(m, indent=2, default=_json_default, allow_nan=True) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
     return path
+
+
+# ============================================================================ streaming
+#: output formats: results.csv (text, %.17g) or results.parquet (Apache Parquet, float64,
+#: zstd; through pyarrow)
+FORMATS = ("csv", "parquet")
+
+
+class RunningStats:
+    """Eq. 16 and the largest magnitudes of q_H - q_M and T_HM per joint over every row,
+    accumulated block by block (compensated sums: memory does not grow with the run)."""
+
+    def __init__(self, columns):
+        cols = list(columns)
+        self.count = 0
+        self._pos = self._trq = None
+        if all(f"human.{j}.qH" in cols and f"plant.{j}.qM" in cols for j in JOINTS):
+            self._pos = {j: (cols.index(f"human.{j}.qH"), cols.index(f"plant.{j}.qM"))
+                         for j in JOINTS}
+        if all(f"plant.{j}.THM" in cols for j in JOINTS):
+            self._trq = {j: cols.index(f"plant.{j}.THM") for j in JOINTS}
+        self._sum = {}          # name -> [sum, compensation]
+        self._max = {}
+
+    def _add(self, name, x):
+        ss = float(np.dot(x, x))
+        acc = self._sum.setdefault(name, [0.0, 0.0])
+        t = acc[0] + ss                       # Neumaier's compensated summation
+        acc[1] += (acc[0] - t) + ss if abs(acc[0]) >= abs(ss) else (ss - t) + acc[0]
+        acc[0] = t
+        m = float(np.max(np.abs(x)))
+        self._max[name] = max(self._max.get(name, m), m)
+
+    def update(self, block: np.ndarray) -> None:
+        if not len(block):
+            return
+        self.count += len(block)
+        if self._pos:
+            for j, (a, b) in self._pos.items():
+                self._add(("pos", j), block[:, a] - block[:, b])
+        if self._trq:
+            for j, c in self._trq.items():
+                self._add(("trq", j), block[:, c])
+
+    def metrics(self) -> Dict[str, object]:
+        m: Dict[str, object] = {}
+        for kind, rms_key, max_key, have in (
+                ("pos", "rms_position_error", "max_abs_position_error", self._pos),
+                ("trq", "rms_interaction_torque", "max_abs_interaction_torque", self._trq)):
+            if not have:
+                continue
+            if self.count:
+                m[rms_key] = {j: math.sqrt(sum(self._sum[(kind, j)]) / self.count)
+                              for j in JOINTS}
+                m[max_key] = {j: self._max[(kind, j)] for j in JOINTS}
+            else:
+                m[rms_key] = {j: math.nan for j in JOINTS}
+                m[max_key] = {j: math.nan for j in JOINTS}
+        return m
+
+
+class ResultWriter:
+    """Rows streamed to ``path`` as they are computed (``writer(block, k0)``, the
+    ``sink`` of :meth:`cosim.master.Master.run`), every ``every``-th row kept (row k when
+    ``k % every == 0``), the statistics of *every* row kept in :attr:`stats`.
+
+    CSV: the header, then ``%.17g`` rows, byte for byte what :func:`write_results` writes,
+    flushed after each block; Parquet: row groups of :data:`GROUP_ROWS` rows, the footer
+    written by :meth:`close` (call it on every path: a killed process leaves no footer)."""
+
+    GROUP_ROWS = 65536
+
+    def __init__(self, path: Path, columns, fmt: str = "csv", every: int = 1):
+        if fmt not in FORMATS:
+            raise ValueError(f"unknown format {fmt!r}")
+        self.path, self.columns, self.format, self.every = Path(path), list(columns), fmt, every
+        self.stats = RunningStats(self.columns)
+        self.rows_written = 0
+        self.last_time = math.nan
+        self._pending = []
+        self._pending_rows = 0
+        if fmt == "csv":
+            self._fh = open(self.path, "w")
+            self._fh.write(",".join(self.columns) + "\n")
+            self._fh.flush()
+        else:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+            self._pa = pa
+            self._schema = pa.schema([(c, pa.float64()) for c in self.columns])
+            self._fh = pq.ParquetWriter(str(self.path), self._schema, compression="zstd")
+
+    def __call__(self, block: np.ndarray, k0: int) -> None:
+        self.stats.update(block)
+        if len(block):
+            self.last_time = float(block[-1, 0])
+        if self.every > 1:
+            block = block[(-k0) % self.every::self.every]
+        if not len(block):
+            return
+        self.rows_written += len(block)
+        if self.format == "csv":
+            np.savetxt(self._fh, block, fmt="%.17g", delimiter=",")
+            self._fh.flush()
+        else:
+            self._pending.append(np.array(block))
+            self._pending_rows += len(block)
+            if self._pending_rows >= self.GROUP_ROWS:
+                self._write_group()
+
+    def _write_group(self):
+        if not self._pending:
+            return
+        data = np.concatenate(self._pending)
+        self._pending, self._pending_rows = [], 0
+        pa = self._pa
+        self._fh.write_table(pa.Table.from_arrays([pa.array(data[:, i]) for i in
+                                                   range(data.shape[1])], schema=self._schema))
+
+    def close(self) -> None:
+        if self._fh is None:
+            return
+        try:
+            if self.format == "parquet":
+                self._write_group()
+        finally:
+            self._fh.close()
+            self._fh = None
+
+
+def read_results(path: Path, columns=None):
+    """``(columns, data)`` of a results.csv or results.parquet (by the extension), only
+    ``columns`` when given (the others are not read)."""
+    path = Path(path)
+    if path.suffix == ".parquet":
+        import pyarrow.parquet as pq
+        table = pq.read_table(str(path), columns=list(columns) if columns else None)
+        names = list(table.column_names)
+        data = (np.column_stack([table.column(c).to_numpy() for c in names])
+                if table.num_rows else np.zeros((0, len(names))))
+        return names, data
+    with open(path, encoding="utf-8-sig") as fh:
+        header = fh.readline().strip().split(",")
+    names = list(columns) if columns else header
+    idx = [header.index(c) for c in names]
+    data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=idx, ndmin=2)
+    if data.size == 0:
+        data = np.zeros((0, len(names)))
+    return names, data
 
 
 def _pyplot():

@@ -113,6 +113,10 @@ def load(name_or_path) -> Scenario:
         raise ScenarioError(f"{path}: malformed TOML ({err}); fix the file") from None
     except OSError as err:
         raise ScenarioError(f"cannot read scenario {path}: {err.strerror}") from None
+    except UnicodeDecodeError as err:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {err.object[err.start]:#04x} at "
+                            f"offset {err.start}); TOML files are UTF-8: save it as UTF-8")\
+            from None
     where = str(path)
     _check_keys(where, data, _TOP)
     exp_table = data.get("experiment", {})
@@ -151,7 +155,8 @@ def load(name_or_path) -> Scenario:
 
 
 def prepare(scenario: Scenario, progress: bool | None = False, realtime: float | None = None,
-            on_overrun=None, time_limit: float | None = None) -> Master:
+            on_overrun=None, time_limit: float | None = None,
+            time_limit_since: float | None = None, should_stop=None) -> Master:
     """The master for a scenario: SSP read, component replacements, settings checked;
     ``realtime`` paces the communication steps to wall-clock time (factor 1: 1 ms per 1 ms)."""
     scenario.experiment.steps()            # a bad step/stop time before touching any file
@@ -159,7 +164,8 @@ def prepare(scenario: Scenario, progress: bool | None = False, realtime: float |
     for inst, fmu in scenario.components.items():
         system.replace_component(inst, fmu)
     return Master(system, scenario.parameters, scenario.experiment, progress=progress,
-                  realtime=realtime, on_overrun=on_overrun, time_limit=time_limit)
+                  realtime=realtime, on_overrun=on_overrun, time_limit=time_limit,
+                  time_limit_since=time_limit_since, should_stop=should_stop)
 
 
 def run(scenario, out_dir=None, plot: bool = False, progress: bool | None = False,
