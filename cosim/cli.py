@@ -330,6 +330,10 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
         print(f"{PROG}: {verb} {at}; {where} {'written to' if every == 1 else 'in'} "
               f"{results_path}", file=sys.stderr)
         return f.exit_status
+    if result.failure is not None and n_rows == 0:
+        print(f"{PROG}: error: {result.failure}; no row was computed ({results_path} holds "
+              "no row)", file=sys.stderr)
+        return result.failure.exit_status
     if result.failure is not None:
         print(f"{PROG}: error: {result.failure}; the {where} computed before it are in "
               f"{results_path}" if every == 1 else

@@ -81,13 +81,16 @@ class Recording:
 
 def load_recording(path: str) -> Recording:
     """Read a CSV with a header holding :data:`CSV_COLUMNS` (other columns are ignored)."""
-    try:
-        with open(path, newline="") as fh:
+    try:       # utf-8-sig: a byte-order mark (as spreadsheet programs write) is accepted
+        with open(path, newline="", encoding="utf-8-sig") as fh:
             rows = list(csv.reader(fh))
     except OSError as err:
         raise MotionError(f"cannot read the motion recording {path!r}: {err.strerror}; "
                           "give the path of a CSV file (absolute, or relative to the "
                           "working directory)") from None
+    except UnicodeDecodeError as err:
+        raise MotionError(f"{path}: not UTF-8 text (byte {err.object[err.start]:#04x} at "
+                          f"offset {err.start}); save the recording as UTF-8 CSV") from None
     if not rows:
         raise MotionError(f"{path}: the file is empty; it needs a header "
                           f"{','.join(CSV_COLUMNS)} and at least 2 rows")
@@ -95,7 +98,7 @@ def load_recording(path: str) -> Recording:
     missing = [c for c in CSV_COLUMNS if c not in header]
     if missing:
         raise MotionError(f"{path}: missing column(s) {', '.join(missing)}; the header must "
-                          f"name {', '.join(CSV_COLUMNS)} (found {', '.join(header)})")
+                          f"name {', '.join(CSV_COLUMNS)} (found {', '.join(map(repr, header))})")
     idx = [header.index(c) for c in CSV_COLUMNS]
     cols: List[List[float]] = [[], [], []]
     for line, row in enumerate(rows[1:], start=2):

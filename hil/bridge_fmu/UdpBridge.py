@@ -38,6 +38,9 @@ INPUTS = (("shoulder.THM", "interaction torque at the shoulder"),
           ("shoulder.TL", "shoulder motor torque"),
           ("elbow.TL", "elbow motor torque"))
 GAINS = ("shoulder.Kp", "shoulder.Kd", "elbow.Kp", "elbow.Kd")
+#: the largest waits accepted [s]: a minute for the handshake, a second per step
+MAX_CONNECT_TIMEOUT = 60.0
+MAX_DEADLINE = 1.0
 COUNTERS = (("missed_deadlines", "steps whose answer did not come within the deadline"),
             ("stale_packets", "answers dropped for a sequence number not the current one "
                               "(duplicated, reordered or late)"),
@@ -72,10 +75,14 @@ class UdpBridge(Fmi2Slave):
         self._reg(Integer("port", start=self.port, description="UDP port of the external "
                           "controller", **par), min=1, max=65535)
         self._reg(Real("deadline", start=self.deadline, description="wall-clock time to wait "
-                       "for each answer [s]", **par), unit="s", min=0.0)
+                       "for each answer [s]", **par), unit="s", min=0.0, max=MAX_DEADLINE)
         self._reg(Real("connect_timeout", start=self.connect_timeout, description="time to "
                        "wait for the ping answer when initialization ends [s]", **par),
-                  unit="s", min=0.0)
+                  unit="s", min=0.0, max=MAX_CONNECT_TIMEOUT)
+        self.wall_deadline = 0.0
+        self._reg(Real("wall_deadline", start=self.wall_deadline, description="time.monotonic() "
+                       "value at which every wait of the bridge ends (0: none); the master "
+                       "sets it from its time limit [s]", **par), unit="s", min=0.0)
         self._reg(Boolean("hold_last", start=self.hold_last, description="on a missed "
                           "deadline hold the last voltages (true) or apply zero (false)", **par))
         self._reg(Integer("max_consecutive_misses", start=self.max_consecutive_misses,
@@ -141,10 +148,14 @@ class UdpBridge(Fmi2Slave):
             self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
 
     def _connect(self):
-        for name in ("deadline", "connect_timeout", "U_max"):
+        for name in ("deadline", "connect_timeout", "U_max", "wall_deadline"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"parameter {name} = {value!r} must be finite and >= 0")
+        for name, high in (("deadline", MAX_DEADLINE), ("connect_timeout", MAX_CONNECT_TIMEOUT)):
+            if getattr(self, name) > high:
+                raise ValueError(f"parameter {name} = {getattr(self, name)!r} s is more than "
+                                 f"{high:g} s")
         if not 1 <= int(self.port) <= 65535:
             raise ValueError(f"parameter port = {self.port} must be in 1..65535")
         try:
@@ -157,8 +168,15 @@ class UdpBridge(Fmi2Slave):
         self._sock.connect(addr)
         self._ping(addr)
 
+    def _wall_end(self, end):
+        """``end`` (a perf_counter value), brought forward to :attr:`wall_deadline`."""
+        if self.wall_deadline > 0.0:
+            return min(end, time.perf_counter() + (self.wall_deadline - time.monotonic()))
+        return end
+
     def _ping(self, addr):
-        end = time.perf_counter() + self.connect_timeout
+        full = time.perf_counter() + self.connect_timeout
+        end = self._wall_end(full)
         while True:
             try:
                 self._sock.send(proto.pack_request(0, self._time, 0.0, 0, 0, 0, 0,
@@ -182,6 +200,11 @@ class UdpBridge(Fmi2Slave):
             if time.perf_counter() >= end:
                 self._sock.close()
                 self._sock = None
+                if end < full:
+                    raise ConnectionError(
+                        f"no answer from the external controller at {addr[0]}:{addr[1]} "
+                        "before the run's time limit (wall_deadline); start the peer "
+                        "(python -m hil.peer) or set parameters host/port")
                 raise ConnectionError(
                     f"no answer from the external controller at {addr[0]}:{addr[1]} within "
                     f"connect_timeout = {self.connect_timeout:g} s; start the peer "
@@ -231,7 +254,7 @@ class UdpBridge(Fmi2Slave):
         self._seq = (self._seq + 1) & 0xFFFFFFFF
         seq = self._seq
         t0 = time.perf_counter()
-        end = t0 + self.deadline
+        end = self._wall_end(t0 + self.deadline)   # past the run's time limit: no wait
         try:
             self._sock.send(proto.pack_request(seq, self._time, self._last_h, *self._in,
                                                flags=self._reset_flag))
@@ -254,7 +277,10 @@ class UdpBridge(Fmi2Slave):
             except proto.ProtocolError:
                 self._count["malformed_packets"] += 1
                 continue
-            if kind != proto.REPLY or rseq != seq:
+            if kind != proto.REPLY:          # a pong now: wrong type (PROTOCOL.md 4)
+                self._count["malformed_packets"] += 1
+                continue
+            if rseq != seq:
                 self._count["stale_packets"] += 1
                 continue
             if not all(math.isfinite(u) and abs(u) <= self.U_max for u in U):

@@ -8,6 +8,7 @@ from __future__ import annotations
 import bisect
 import csv
 import math
+from array import array
 
 COLUMNS = ("time", "shoulder.U", "elbow.U")
 
@@ -17,6 +18,9 @@ class ReplayError(ValueError):
 
 
 class VoltageRecording:
+    """The samples as three ``array('d')`` (8 bytes a value: 1e6 rows take 24 MB; a list of
+    floats takes 32 bytes a value)."""
+
     def __init__(self, time, U1, U2, source="recording"):
         if len(time) < 1:
             raise ReplayError(f"{source}: no samples; it needs a header "
@@ -25,7 +29,8 @@ class VoltageRecording:
             if not time[k] > time[k - 1]:
                 raise ReplayError(f"{source}: time must increase strictly, but sample {k + 1} "
                                   f"(t = {time[k]!r} s) follows t = {time[k - 1]!r} s")
-        self.time, self.U1, self.U2 = list(time), list(U1), list(U2)
+        self.time, self.U1, self.U2 = (v if isinstance(v, array) else array("d", v)
+                                       for v in (time, U1, U2))
 
     def sample(self, t: float):
         k = bisect.bisect_right(self.time, t + 1e-12) - 1
@@ -34,34 +39,49 @@ class VoltageRecording:
 
 
 def load(path: str, U_max: float) -> VoltageRecording:
+    """Read the CSV row by row (never the whole file at once); a UTF-8 byte-order mark
+    (as spreadsheet programs write) is accepted."""
     try:
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            return _read(csv.reader(fh), path, U_max)
     except OSError as err:
         raise ReplayError(f"cannot read the voltage recording {path!r}: {err.strerror}; give "
                           "the path of a CSV file with columns time, shoulder.U, elbow.U") from None
-    if not rows:
+    except UnicodeDecodeError as err:
+        raise ReplayError(f"{path}: not UTF-8 text (byte {err.object[err.start]:#04x} at "
+                          f"offset {err.start}); save the recording as UTF-8 CSV") from None
+
+
+def _read(reader, path, U_max) -> VoltageRecording:
+    first = next(reader, None)
+    if first is None:
         raise ReplayError(f"{path}: the file is empty")
-    header = [h.strip() for h in rows[0]]
+    header = [h.strip() for h in first]
     missing = [c for c in COLUMNS if c not in header]
     if missing:
         raise ReplayError(f"{path}: missing column(s) {', '.join(missing)} (found "
-                          f"{', '.join(header)})")
-    idx = [header.index(c) for c in COLUMNS]
-    cols = ([], [], [])
-    for line, row in enumerate(rows[1:], start=2):
+                          f"{', '.join(map(repr, header))})")
+    i0, i1, i2 = (header.index(c) for c in COLUMNS)
+    cols = (array("d"), array("d"), array("d"))
+    t_col, u1_col, u2_col = cols
+    isfinite = math.isfinite
+    for line, row in enumerate(reader, start=2):
         if not row or all(not c.strip() for c in row):
             continue
         try:
-            values = [float(row[i]) for i in idx]
+            t, u1, u2 = float(row[i0]), float(row[i1]), float(row[i2])
         except (ValueError, IndexError):
             raise ReplayError(f"{path}, line {line}: expected numbers in columns "
                               f"{', '.join(COLUMNS)}, got {row}") from None
-        if not all(math.isfinite(v) for v in values):
-            raise ReplayError(f"{path}, line {line}: a value is not finite: {values}")
-        if abs(values[1]) > U_max or abs(values[2]) > U_max:
+        if not (isfinite(t) and isfinite(u1) and isfinite(u2)):
+            raise ReplayError(f"{path}, line {line}: a value is not finite: {[t, u1, u2]}")
+        if abs(u1) > U_max or abs(u2) > U_max:
             raise ReplayError(f"{path}, line {line}: voltage beyond U_max = {U_max:g} V: "
-                              f"{values[1:]}")
-        for col, v in zip(cols, values):
-            col.append(v)
+                              f"{[u1, u2]}")
+        if t_col and not t > t_col[-1]:
+            raise ReplayError(f"{path}: time must increase strictly, but sample {len(t_col) + 1} "
+                              f"(t = {t!r} s) follows t = {t_col[-1]!r} s")
+        t_col.append(t)
+        u1_col.append(u1)
+        u2_col.append(u2)
     return VoltageRecording(*cols, source=path)
