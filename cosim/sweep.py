@@ -421,9 +421,29 @@ def check_names(system, names: Sequence[str]) -> None:
         resolve_settings(system, {name: start if start is not None else 0.0})
 
 
+def check_values(spec: SweepSpec, system) -> None:
+    """Every fixed value, grid value and sample bound parsed and checked against the model
+    descriptions (type, ``min``/``max``) before any run: refused with the variable named."""
+    for name, value in spec.fixed.items():
+        resolve_settings(system, {name: value})
+    for name, values in spec.grid.items():
+        for value in values:
+            try:
+                resolve_settings(system, {name: value})
+            except ConfigurationError as err:
+                raise SweepError(f"grid value of {name}: {err}") from None
+    for name, bounds in (spec.sample["ranges"].items() if spec.sample else ()):
+        for value in bounds:
+            try:
+                resolve_settings(system, {name: value})
+            except ConfigurationError as err:
+                raise SweepError(f"sample range of {name}: {err}") from None
+
+
 def plan(spec: SweepSpec, system, gains: dict) -> List[Run]:
     """Every run of the sweep: points x controllers, in that order."""
     check_names(system, list(spec.fixed) + spec.parameters)
+    check_values(spec, system)
     runs = []
     for point in points(spec):
         values = dict(spec.fixed)
@@ -457,7 +477,21 @@ def read_runs(path: Path) -> Tuple[List[str], List[dict]]:
     path = Path(path)
     if not path.exists() or path.stat().st_size == 0:
         return [], []
+    if path.is_dir():
+        raise SweepError(f"{path} is a folder, where the sweep keeps its runs; remove or "
+                         "rename it, or give another --out")
     raw = path.read_bytes()
+    # a file that is not a runs.csv is refused and left as it is (never cut, never overwritten)
+    first = raw.split(b"\n", 1)[0]
+    try:
+        raw.decode("utf-8")
+        header = next(csv.reader([first.decode("utf-8")]), [])
+    except (UnicodeDecodeError, csv.Error):
+        header = []
+    if header[:2] != list(COLUMNS[:2]) or "status" not in header:
+        raise SweepError(f"{path} is not a runs.csv of a sweep (its first line is not a header "
+                         f"beginning {','.join(COLUMNS[:2])}); it was left untouched: move it "
+                         "away, or give another --out")
     if not raw.endswith(b"\n"):
         cut = raw.rfind(b"\n") + 1
         with open(path, "r+b") as fh:
@@ -645,8 +679,8 @@ def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = No
 
 # ============================================================================ command line
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        print(f"{PROG}: error: {message} (see --help)", file=sys.stderr)
+    def error(self, message):               # one line, named after the program (tune.py too)
+        print(f"{self.prog}: error: {message} (see --help)", file=sys.stderr)
         sys.exit(2)
 
 
@@ -695,20 +729,36 @@ def spec_from_args(args) -> SweepSpec:
     else:
         spec = load_spec("robustness")
     grid = dict(spec.grid)
+    given: Dict[str, str] = {}              # variable -> the option that named it first
     for item in args.grid:
         name, values = parse_grid_option(item)
         if spec.sample:
             raise SweepError(f"--grid {name}: the spec {spec.name} samples at random; --grid "
                              "applies to a grid spec")
+        if name in given:
+            raise SweepError(f"{given[name]} and --grid {item} name the same variable {name}; "
+                             "give it once")
+        given[name] = f"--grid {item}"
         grid[name] = values
     fixed = dict(spec.fixed)
+    for name in [n for n in fixed if n in given]:
+        del fixed[name]                     # swept on the command line: the spec's value goes
     for item in args.set:
         name, value = parse_set_option(item)
+        if name in given:
+            raise SweepError(f"{given[name]} and --set {item} name the same variable {name}; "
+                             "give it once")
+        given[name] = f"--set {item}"
         fixed[name] = value
     swept = set(grid) | set(spec.sample["ranges"] if spec.sample else ())
     both = swept & set(fixed)
     if both:
-        raise SweepError(f"{', '.join(sorted(both))} is both swept and set; give it once")
+        names = ", ".join(sorted(both))
+        how = " and ".join(given[n] for n in sorted(both) if n in given)
+        raise SweepError(f"{names} is both swept (the spec {spec.name}) and set ({how}); give "
+                         "it once" if how else
+                         f"{names} is both swept and fixed in the spec {spec.name}; give it "
+                         "once")
     exp = spec.experiment
     if args.stop_time is not None:
         exp = replace(exp, stop_time=args.stop_time)
@@ -721,9 +771,45 @@ def spec_from_args(args) -> SweepSpec:
 
 
 def _run_timeout(value: float) -> float | None:
-    if not (math.isfinite(value) and value >= 0):
-        raise SweepError(f"--run-timeout {value!r}: give seconds >= 0 (0: no limit)")
+    from cosim.master import MAX_TIME_LIMIT
+    if not (math.isfinite(value) and 0 <= value <= MAX_TIME_LIMIT):
+        raise SweepError(f"--run-timeout {value!r}: give seconds >= 0 and at most a week "
+                         f"({MAX_TIME_LIMIT:g}; 0: no limit)")
     return None if value == 0 else float(value)
+
+
+#: the longest wait for a Dask scheduler and its workers accepted [s]
+MAX_CONNECT_TIMEOUT = 3600.0
+
+
+def check_common(prog: str, workers, timeout: float, scheduler=None) -> None:
+    """The options sweep.py and tune.py share, checked before any work."""
+    if workers is not None and workers < 0:
+        raise ConfigurationError(f"--workers {workers}: give a whole number of local worker "
+                                 "processes >= 1, or 0 to run in this process")
+    if not (math.isfinite(timeout) and 0 < timeout <= MAX_CONNECT_TIMEOUT):
+        raise ConfigurationError(f"--timeout {timeout!r}: give seconds > 0 and at most "
+                                 f"{MAX_CONNECT_TIMEOUT:g} to wait for the Dask scheduler")
+    if scheduler and workers is not None:
+        raise ConfigurationError("give --workers (local pool) or --scheduler (Dask), not both")
+
+
+def check_out(out: Path) -> Path:
+    """The output folder, created now (before any run); a file or a path under one refused."""
+    from cosim.cli import check_out as _check
+    try:
+        return _check(out)
+    except ConfigurationError as err:
+        raise SweepError(str(err)) from None
+
+
+def step_warning(prog: str, experiment: Experiment) -> None:
+    from cosim.master import DESIGN_STEP
+    if experiment.step > 10 * DESIGN_STEP:
+        print(f"{prog}: warning: the step {experiment.step:g} s is "
+              f"{experiment.step / DESIGN_STEP:g}x the design's {DESIGN_STEP * 1e3:g} ms; the "
+              "controller and the stiff interaction spring are tuned for 1 ms: expect poor "
+              "tracking", file=sys.stderr)
 
 
 def main(argv=None) -> int:
@@ -731,15 +817,17 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     command = "python cosim/sweep.py " + " ".join(shlex.quote(a) for a in argv)
     try:
+        check_common(PROG, args.workers, args.timeout, args.scheduler)
+        run_timeout = _run_timeout(args.run_timeout)
         spec = spec_from_args(args)
-        if args.scheduler and args.workers is not None:
-            raise ConfigurationError("give --workers (local pool) or --scheduler (Dask), not both")
+        spec.experiment.steps()
         workers = DEFAULT_WORKERS if args.workers is None else args.workers
-        out = Path(args.out) if args.out else ROOT / "out" / "sweeps" / spec.name
+        out = check_out(Path(args.out) if args.out else ROOT / "out" / "sweeps" / spec.name)
+        step_warning(PROG, spec.experiment)
         report = run_sweep(spec, out, workers=workers, scheduler=args.scheduler,
                            progress=args.progress, plots=not args.no_plots,
                            retry_failed=args.retry_failed, command=command,
-                           timeout=args.timeout, run_timeout=_run_timeout(args.run_timeout))
+                           timeout=args.timeout, run_timeout=run_timeout)
     except CosimError as err:
         print(f"{PROG}: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2

@@ -210,6 +210,11 @@ def map_cases(spec) -> List[Tuple[float, float]]:
     if others:
         raise TuneError(f"{spec.name}: the tuning map is plant.m_load x human.frequency; remove "
                         f"{', '.join(others)} from its grid")
+    for name in (sw.LOAD, sw.FREQ):
+        for v in spec.grid.get(name, [spec.fixed.get(name, 0.0)]):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise TuneError(f"{spec.name}: {name} = {v!r} is not a finite number; the "
+                                "tuning map needs numbers (or expressions such as \"1/3\")")
     loads = [float(v) for v in spec.grid.get(sw.LOAD, [spec.fixed.get(sw.LOAD, 0.0)])]
     freqs = [float(v) for v in spec.grid.get(sw.FREQ, [spec.fixed.get(sw.FREQ, 1.0 / 3.0)])]
     return [(m, f) for m in loads for f in freqs]
@@ -702,6 +707,7 @@ def _main(args, command) -> int:
     from cosim import ssp as ssp_mod
     from cosim.executors import make_executor
 
+    sw.check_common(PROG, args.workers, args.timeout, args.scheduler)
     spec = sw.load_spec(args.spec)
     if args.stop_time is not None:
         spec = replace(spec, experiment=replace(spec.experiment, stop_time=args.stop_time))
@@ -717,8 +723,8 @@ def _main(args, command) -> int:
     workers = sw.DEFAULT_WORKERS if args.workers is None else args.workers
     gains = sw.load_gains(spec.gains)
     gains_sha = _sha(spec.gains)          # of what was read (the file may change meanwhile)
-    out = Path(args.out) if args.out else ROOT / "out" / "tune" / args.what
-    out.mkdir(parents=True, exist_ok=True)
+    out = sw.check_out(Path(args.out) if args.out else ROOT / "out" / "tune" / args.what)
+    sw.step_warning(PROG, spec.experiment)
     executor = make_executor(workers, args.scheduler, args.timeout)
     t0 = _time.perf_counter()
     date = datetime.date.today().isoformat()

@@ -42,25 +42,36 @@ def rows_of(folder):
         return list(csv.DictReader(fh))
 
 
-def test_failed_runs_are_recorded_and_the_sweep_goes_on(tmp_path, ssp_path):
-    # a parameter the master refuses (m_load < 0), one the controller FMU refuses when
-    # initialization ends (U_max = 0), and one that makes the plant diverge mid-run
+def test_a_grid_value_outside_the_model_description_is_refused_before_any_run(tmp_path,
+                                                                             ssp_path):
     spec_file = tmp_path / "fail.toml"
     spec_file.write_text(f'system = "{ssp_path}"\ncontrollers = ["pd"]\n'
                          '[experiment]\nstop_time = 0.3\n'
-                         '[grid]\n"plant.m_load" = [-1.0, 0.0]\n'
+                         '[grid]\n"plant.m_load" = [-1.0, 0.0]\n')
+    p = cli(spec_file, "--out", tmp_path / "out", "--no-plots")
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert p.stderr.strip() == ("sweep.py: error: grid value of plant.m_load: plant.m_load = -1 "
+                                "kg is out of range: the model description allows [0.0, inf] "
+                                "kg (external point load at the end of link 2 [kg])")
+    assert not (tmp_path / "out" / "runs.csv").exists()
+
+
+def test_failed_runs_are_recorded_and_the_sweep_goes_on(tmp_path, ssp_path):
+    # a parameter the controller FMU refuses when initialization ends (U_max = 0; within the
+    # model description's bounds, so not refused before the runs), and one that makes the
+    # plant diverge mid-run
+    spec_file = tmp_path / "fail.toml"
+    spec_file.write_text(f'system = "{ssp_path}"\ncontrollers = ["pd"]\n'
+                         '[experiment]\nstop_time = 0.3\n'
+                         '[grid]\n"plant.m_load" = [0.0]\n'
                          '"controller.U_max" = [0.0, 48.0, 1e6]\n'
                          '[fixed]\n"controller.shoulder.Kp_star" = 3000.0\n')
     p = cli(spec_file, "--out", tmp_path / "out", "--no-plots")
     assert p.returncode == 0, p.stderr
-    assert "6 runs" in p.stdout and "1 ok, 5 failed" in p.stdout
+    assert "3 runs" in p.stdout and "1 ok, 2 failed" in p.stdout
     rows = {(float(r["plant.m_load"]), float(r["controller.U_max"])): r
             for r in rows_of(tmp_path / "out")}
-    assert len(rows) == 6
-    for u in (0.0, 48.0, 1e6):
-        r = rows[(-1.0, u)]
-        assert r["status"] == "failed"
-        assert "plant.m_load = -1 kg is out of range" in r["message"]
+    assert len(rows) == 3
     r = rows[(0.0, 0.0)]
     assert r["status"] == "failed"
     # the controller refuses it when initialization ends or at the first doStep (its choice)
