@@ -306,3 +306,23 @@ def test_non_finite_input_is_not_sent_and_fails_the_step(bridge, peer):
         assert "input shoulder.THM = nan N.m is not finite" in log.text()
     finally:
         run.close()
+
+
+def pong_then_good(seq):
+    """A pong (wrong type during a request: malformed, hil/PROTOCOL.md 4), then the answer."""
+    return [(0, proto.pack_reply(seq, 0, 0, kind=proto.PONG)), (0, good(seq, (2.5, -2.5)))]
+
+
+@pytest.mark.fmu
+def test_a_pong_answering_a_request_is_counted_as_malformed_not_stale(bridge):
+    board = FakeBoard(pong_then_good)
+    board.start()
+    run = BridgeRun(bridge, board.port, deadline=0.05)
+    try:
+        U = [run.step((0.0, 0.0, 0.0, 0.0)) for _ in range(3)]
+        counters = run.counters()
+    finally:
+        run.close()
+        board.stop()
+    assert U == [[2.5, -2.5]] * 3
+    assert counters == dict(missed_deadlines=0, stale_packets=0, malformed_packets=3)
