@@ -3,18 +3,27 @@
     python cosim/run.py SCENARIO [--out DIR] [--controller FMU] [--algorithm jacobi|gauss-seidel]
                         [--stop-time S] [--step H] [--set INSTANCE.VARIABLE=VALUE ...]
                         [--realtime [FACTOR]] [--time-base float|ns] [--time-limit S]
+                        [--output-interval S] [--format csv|parquet] [--no-plots]
     python cosim/run.py paper [--out DIR] [--jobs 2]
     python cosim/run.py --list
 
 SCENARIO is a name in cosim/scenarios/ (default, jacobi, pd, load10, long) or a .toml path.
-Writes DIR/results.csv, DIR/metrics.json and DIR/plots.png (default DIR: out/SCENARIO).
+Writes DIR/results.csv (or results.parquet), DIR/metrics.json and DIR/plots.png (default
+DIR: out/SCENARIO). DIR is created (and checked) before the first step; the rows are
+streamed to the results file as they are computed (memory does not grow with the run) and
+flushed on every way the run ends; metrics.json is written atomically and says how it ended
+("ended": done, failed, time-limit or interrupted).
 
-Exit status: 0 done; 2 refused before the first step (unknown scenario, malformed TOML,
-unknown variable, value out of range, missing FMU, step <= 0, stop before start, a controller
-that breaks the contract, a parameter an FMU refused when initialization ended); 1 an FMU failed during the run (the rows computed
-until then are written), or the run took longer than --time-limit S of wall-clock time
-(stopped between two chunks of 500 steps, the rows kept). Every error is one line on stderr,
-without a traceback.
+Exit status: 0 done; 2 refused before the first step (unknown scenario, malformed or non-UTF-8
+TOML, unknown variable, the same --set twice, value out of range, missing FMU, step <= 0,
+stop before start, a step the time base cannot represent, a real-time factor outside
+[0.001, 1000], a time limit outside (0 s, a week], an --output-interval that is not a
+multiple of the step, an unusable --out, a controller that breaks the contract, a parameter
+an FMU refused when initialization ended); 1 an FMU failed during the run, or the run took
+longer than --time-limit S of wall-clock time (counted from the start of the command,
+initialization and every wait included), the rows computed until then written; 130 Ctrl-C
+(SIGINT), 143 SIGTERM: stopped between two chunks of steps, the rows kept. Every error is
+one line on stderr, without a traceback; a step coarser than 10 ms is warned about.
 """
 from __future__ import annotations
 
@@ -288,6 +297,11 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     try:
         try:
             result = master.run(sink=writer)
+        except OSError as err:                 # the results file could not be written
+            raise ConfigurationError(
+                f"writing {results_path} failed ({err.strerror or err}); "
+                f"{writer.rows_written} rows are in it; free space or give another "
+                "--out") from None
         except TimeLimitExceeded as err:       # during initialization: no row
             result = RunResult(columns=list(master.columns),
                                data=np.zeros((0, len(master.columns))),
@@ -335,7 +349,8 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
               "no row)", file=sys.stderr)
         return result.failure.exit_status
     if result.failure is not None:
-        print(f"{PROG}: error: {result.failure}; the {where} computed before it are in "
+        are = "is" if n_rows == 1 and every == 1 else "are"
+        print(f"{PROG}: error: {result.failure}; the {where} computed before it {are} in "
               f"{results_path}" if every == 1 else
               f"{PROG}: error: {result.failure}; {where} before it, in {results_path}",
               file=sys.stderr)

@@ -3,8 +3,9 @@
 The command line (``cosim/run.py``) turns every :class:`CosimError` into one line on stderr:
 exit status 2 when the run was refused before the first ``doStep`` (bad scenario, bad
 ``--set``, missing FMU, bad step or stop time, a parameter an FMU refused at
-``exitInitializationMode``), exit status 1 when an FMU failed during the run (the rows computed
-until then are written).
+``exitInitializationMode``), exit status 1 when an FMU failed during the run or the run
+exceeded its time limit (the rows computed until then are written), 128 + the signal's
+number when a signal stopped it (:class:`Interrupted`: 130 for Ctrl-C, 143 for SIGTERM).
 """
 from __future__ import annotations
 

@@ -2,8 +2,13 @@
 
 * ``results.csv``: ``time``, then ``<instance>.<variable>`` for every output of every
   instance, one row per communication point from start to stop (both included; on a failure,
-  the rows completed before it). Numbers in ``%.17g``, which reads back bit for bit.
-* ``metrics.json``: Eq. 16 over all rows, ``RMS = sqrt(mean((q_H - q_M)^2))`` per joint
+  the rows completed before it). Numbers in ``%.17g``, which reads back bit for bit. The
+  command line streams it (:class:`ResultWriter`, the same bytes), or ``results.parquet``
+  (float64 columns, zstd), optionally every k-th row; :func:`read_results` reads either.
+* ``metrics.json`` (written atomically; ``ended``: done, failed, time-limit or
+  interrupted): Eq. 16 over all rows (streamed runs: compensated running sums over every
+  row, also the rows an ``--output-interval`` leaves out),
+  ``RMS = sqrt(mean((q_H - q_M)^2))`` per joint
   [rad] and the same of ``T_HM`` [N.m]; ``steps``, ``wall_time_s`` (the stepping loop),
   ``real_time_factor`` (simulated time / wall_time_s), ``exchange_loop`` (``compiled``:
   cosim/exchange.c, ``compiled, GIL released`` with an FMU that is not a pythonfmu FMU, or

@@ -66,8 +66,15 @@ file is controller_fmu/tuned_gains.toml unless ``--gains`` (e.g. the output of
     [tune]                                 # read by cosim/tune.py only
 
 Exit status: 0 the sweep ran (failed runs are rows of runs.csv, counted on stdout);
-2 refused before any run (malformed spec, unknown variable, bad --grid, bad or unreachable
-scheduler, runs.csv of another sweep in DIR), one line on stderr without a traceback.
+2 refused before any run, in one pass over the options (malformed or non-UTF-8 spec, unknown
+variable, bad --grid, the same variable in two --grid/--set options (both named), a grid
+value or sample bound that is not a number or is outside the model description's min/max,
+--workers < 0, --timeout outside (0, 3600] s, --run-timeout outside [0, a week], a step the
+time base cannot represent, DIR a file or under one, bad or unreachable scheduler, runs.csv
+of another sweep in DIR, or a runs.csv that is not one: refused and left untouched), one
+line on stderr without a traceback; 130 Ctrl-C (rerun the command to resume). A step coarser
+than 10 ms is warned about. A fixed value of the spec that the command line sweeps (--grid)
+is replaced by the grid.
 """
 from __future__ import annotations
 

@@ -117,6 +117,17 @@ def test_streamed_results_are_bit_identical_to_the_rows_kept_in_memory(system, t
     assert not [f for f in os.listdir(tmp_path) if f.endswith(".tmp")]
 
 
+def test_the_python_loop_streams_the_same_bytes(system, tmp_path):
+    a, b = tmp_path / "c", tmp_path / "py"
+    assert call(RUN, "default", "--stop-time", "1.2", "--no-plots", "--out", a).returncode == 0
+    p = subprocess.run(RUN + ["default", "--stop-time", "1.2", "--no-plots", "--out", str(b)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=180,
+                       env={**ENV, "EXO_COSIM_EXCHANGE": "python"})
+    assert p.returncode == 0, p.stderr
+    assert metrics(b)["exchange_loop"] == "python" and metrics(a)["exchange_loop"] == "compiled"
+    assert (a / "results.csv").read_bytes() == (b / "results.csv").read_bytes()
+
+
 def test_output_interval_keeps_every_kth_row_and_the_metrics_of_all(system, tmp_path):
     full, dec = tmp_path / "full", tmp_path / "dec"
     assert call(RUN, "default", "--stop-time", "1", "--no-plots", "--out", full).returncode == 0
@@ -236,7 +247,7 @@ def test_the_time_limit_bounds_real_time_frames(system, tmp_path):
     p = call(RUN, "default", "--realtime", "0.001", "--time-limit", "1.5", "--no-plots",
              "--out", tmp_path)
     one_line(p, 1, "run.py", r"would pass its wall-clock limit of 1.5 s before its frame 1 "
-                             r"starts .*the 1 row computed before it are in")
+                             r"starts .*the 1 row computed before it is in")
     assert metrics(tmp_path)["ended"] == "time-limit" and data_rows(tmp_path / "results.csv") == 1
 
 
