@@ -85,10 +85,11 @@ class TimeLimitExceeded(CosimError, TimeoutError):
                              "a HIL peer that does not answer?); give a larger limit, or "
                              "start the peer")
         elif during:
+            after = ("before its first row" if time is None else
+                     f"after the row at t = {time:.6g} s ({steps} of {n_steps} steps recorded)")
             super().__init__(f"the run would pass its wall-clock limit of {limit:g} s{during} "
-                             f"starts and was stopped after the row at t = {time:.6g} s "
-                             f"({steps} of {n_steps} steps recorded); give a larger limit or "
-                             "a larger real-time factor")
+                             f"starts and was stopped {after}; give a larger limit or a "
+                             "larger real-time factor")
         else:
             super().__init__(f"the run exceeded its wall-clock limit of {limit:g} s and was "
                              f"stopped after the row at t = {time:.6g} s ({steps} of "

@@ -725,8 +725,9 @@ class Master:
                 if pacer is not None:
                     if limit is not None and pacer.t_start + k0 * pacer.frame > since + limit:
                         self._complete = complete       # the frame starts after the limit
-                        raise TimeLimitExceeded(limit, t0 + (k0 - 1) * h, max(k0 - 1, 0), n,
-                                                during=f" before its frame {k0}")
+                        raise TimeLimitExceeded(limit, t0 + (k0 - 1) * h if k0 else None,
+                                                max(k0 - 1, 0), n,
+                                                during=f" before its real-time frame {k0}")
                     pacer.wait(k0)
                 complete = rows(k0, k1, kb)
                 if pacer is not None:

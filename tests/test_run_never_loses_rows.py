@@ -246,7 +246,7 @@ def test_the_time_limit_bounds_real_time_frames(system, tmp_path):
     # factor 0.001: one frame a second; the limit ends the run before a frame starts past it
     p = call(RUN, "default", "--realtime", "0.001", "--time-limit", "1.5", "--no-plots",
              "--out", tmp_path)
-    one_line(p, 1, "run.py", r"would pass its wall-clock limit of 1.5 s before its frame 1 "
+    one_line(p, 1, "run.py", r"would pass its wall-clock limit of 1.5 s before its real-time frame 1 "
                              r"starts .*the 1 row computed before it is in")
     assert metrics(tmp_path)["ended"] == "time-limit" and data_rows(tmp_path / "results.csv") == 1
 
