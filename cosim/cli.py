@@ -297,11 +297,6 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     try:
         try:
             result = master.run(sink=writer)
-        except OSError as err:                 # the results file could not be written
-            raise ConfigurationError(
-                f"writing {results_path} failed ({err.strerror or err}); "
-                f"{writer.rows_written} rows are in it; free space or give another "
-                "--out") from None
         except TimeLimitExceeded as err:       # during initialization: no row
             result = RunResult(columns=list(master.columns),
                                data=np.zeros((0, len(master.columns))),
@@ -313,6 +308,12 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
                                data=np.zeros((0, len(master.columns))),
                                experiment=master.experiment, parameters=master.parameters,
                                failure=err, sources=dict(master.system.sources))
+        except OSError as err:                 # the results file could not be written
+            failed = CosimError(f"writing {results_path} failed ({err.strerror or err}); "
+                                f"{writer.rows_written} rows are in it; free space or give "
+                                "another --out")
+            failed.exit_status = 1
+            raise failed from None
     finally:
         writer.close()
     m = metrics(result, writer.stats)

@@ -780,8 +780,8 @@ def spec_from_args(args) -> SweepSpec:
 def _run_timeout(value: float) -> float | None:
     from cosim.master import MAX_TIME_LIMIT
     if not (math.isfinite(value) and 0 <= value <= MAX_TIME_LIMIT):
-        raise SweepError(f"--run-timeout {value!r}: give seconds >= 0 and at most a week "
-                         f"({MAX_TIME_LIMIT:g}; 0: no limit)")
+        raise SweepError(f"--run-timeout {value!r}: give seconds >= 0 (0: no limit) and at "
+                         f"most a week ({MAX_TIME_LIMIT:g})")
     return None if value == 0 else float(value)
 
 
