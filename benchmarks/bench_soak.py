@@ -11,9 +11,11 @@ Runs ``cosim/run.py long --stop-time 3600 --no-plots`` (the default case, 3.6e6 
 * the RSS spread from the 10th to the last minute of simulated time, ``(max - min) / min``
   over the samples taken while results.csv held more than 1/6 of its final rows (target
   <= 10 %);
-* the position RMS ``q_H - q_M`` per 10-minute window of simulated time, per joint, read back
-  from results.csv, and its largest relative deviation from the last window's (target
-  <= 1e-6; the motion is periodic, 1/3 Hz, so every window holds whole periods);
+* the position RMS ``q_H - q_M`` per 10-minute window ``[k 600 s, (k+1) 600 s)`` of
+  simulated time, per joint, read back from results.csv, and its largest relative deviation
+  from the last window's, over all windows and after the first (which holds the start
+  transient) (target <= 1e-6; the motion is periodic, 1/3 Hz, so every window holds whole
+  periods);
 * the size of the decimated output against the full CSV (target <= 1/10).
 
 Not part of ``make bench`` (it takes several minutes of CPU per run).
@@ -37,8 +39,9 @@ JOINTS = ("shoulder", "elbow")
 
 
 def run(out: Path, stop: float, extra=(), by_size=True):
-    """One run: its peak RSS (``ru_maxrss`` of this child, from ``wait4``), RSS samples as
-    ``(fraction of the run done, MB)`` (by results.csv's size, or by wall time), wall time."""
+    """One run: its peak RSS (``VmHWM`` of the child, read while it runs: ``ru_maxrss`` of a
+    child starts from the parent's size at the fork), RSS samples as ``(fraction of the run
+    done, MB)`` (by results.csv's size, or by wall time), wall time."""
     out.mkdir(parents=True, exist_ok=True)
     results = out / ("results.parquet" if "parquet" in extra else "results.csv")
     t0 = time.perf_counter()
@@ -47,17 +50,22 @@ def run(out: Path, stop: float, extra=(), by_size=True):
                                 stdout=so, stderr=se, env=dict(os.environ, CI="true"))
         ps = psutil.Process(proc.pid)
         samples = []
+        hwm = 0.0
         while True:
             pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
             if pid:
                 break
             try:
+                with open(f"/proc/{proc.pid}/status") as fh:
+                    for line in fh:
+                        if line.startswith("VmHWM:"):
+                            hwm = max(hwm, int(line.split()[1]) / 1024)
                 rss = ps.memory_info().rss / 2 ** 20
                 size = results.stat().st_size if results.exists() else 0
                 samples.append((time.perf_counter() - t0, size, rss))
-            except (psutil.NoSuchProcess, FileNotFoundError):
+            except (psutil.NoSuchProcess, FileNotFoundError, ProcessLookupError):
                 pass
-            time.sleep(0.5)
+            time.sleep(0.25)
     wall = time.perf_counter() - t0
     code = os.waitstatus_to_exitcode(status)
     if code != 0:
@@ -69,7 +77,7 @@ def run(out: Path, stop: float, extra=(), by_size=True):
         trace = [(s[1] / final, s[2]) for s in samples if s[1] < final]
     else:
         trace = [(s[0] / wall, s[2]) for s in samples]
-    return dict(peak_rss_mb=usage.ru_maxrss / 1024, trace=trace, wall_s=wall, bytes=final,
+    return dict(peak_rss_mb=hwm, trace=trace, wall_s=wall, bytes=final,
                 path=str(results))
 
 
@@ -95,11 +103,11 @@ def window_rms(path: Path, window_s: float, step: float = 1e-3):
                     e = sel[:, 1 + 2 * n] - sel[:, 2 + 2 * n]
                     sums[(w, j)] = sums.get((w, j), 0.0) + float(np.dot(e, e))
                 counts[w] = counts.get(w, 0) + len(sel)
-    n_windows = max(counts)
-    if counts[n_windows] == 1:           # the row at the stop time closes the last window
+    last = max(counts)
+    if counts[last] < per:               # the row at the stop time alone: not a window
         for j in JOINTS:
-            sums[(n_windows - 1, j)] += sums.pop((n_windows, j))
-        counts[n_windows - 1] += counts.pop(n_windows)
+            sums.pop((last, j))
+        counts.pop(last)
     return {j: [math.sqrt(sums[(w, j)] / counts[w]) for w in sorted(counts)] for j in JOINTS}
 
 
