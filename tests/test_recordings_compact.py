@@ -50,7 +50,7 @@ def test_a_missing_column_is_named_with_its_invisible_characters_shown(tmp_path)
 def test_a_recording_of_a_million_rows_stays_under_100_mb(tmp_path):
     p = tmp_path / "long.csv"
     code = f"""
-import resource, sys
+import sys
 sys.path.insert(0, {str(ROOT / 'hil' / 'replay_fmu')!r})
 with open({str(p)!r}, "w") as fh:
     fh.write("time,shoulder.U,elbow.U\\n")
@@ -60,7 +60,9 @@ import voltagereplay_model as m
 rec = m.load({str(p)!r}, 48.0)
 assert len(rec.time) == 1_000_000 and rec.sample(500.0005) == ((500000 % 97) * 0.25 - 12.0,
                                                               (500000 % 89) * -0.125)
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+# VmHWM: this process's peak since exec (ru_maxrss would include pytest's size at the fork)
+print([int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM:")][0]
+      / 1024)
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=300, check=True)
