@@ -368,3 +368,19 @@ def test_tune_py_argument_errors_are_named_tune_py(system, tmp_path):
              r"^tune.py: error: unrecognized arguments: --bogus")
     one_line(call(TUNE, "pd", "--workers", "-2", "--out", tmp_path), 2, "tune.py",
              r"--workers -2: give a whole number")
+
+
+def test_the_bridge_handshake_waits_without_spinning_a_core(system, tmp_path):
+    """No peer (ICMP port unreachable at once): the pings go out every 50 ms, the process
+    sleeps in between (it used to resend at once and burn a core for connect_timeout)."""
+    from fmi_helpers import free_port
+    proc = subprocess.Popen(RUN + ["default", "--controller", str(ROOT / "fmus" / "UdpBridge.fmu"),
+                                   "--set", f"controller.port={free_port()}", "--set",
+                                   "controller.connect_timeout=3", "--no-plots", "--out",
+                                   str(tmp_path)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, env=ENV, cwd=ROOT)
+    _, status, usage = os.wait4(proc.pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 2
+    assert b"within connect_timeout = 3 s" in proc.stderr.read()
+    cpu = usage.ru_utime + usage.ru_stime
+    assert cpu < 1.5, f"{cpu:.2f} s of CPU for a 3 s handshake"

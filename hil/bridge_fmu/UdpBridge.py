@@ -41,6 +41,8 @@ GAINS = ("shoulder.Kp", "shoulder.Kd", "elbow.Kp", "elbow.Kd")
 #: the largest waits accepted [s]: a minute for the handshake, a second per step
 MAX_CONNECT_TIMEOUT = 60.0
 MAX_DEADLINE = 1.0
+#: the handshake pings this often [s] (hil/PROTOCOL.md 1)
+PING_PERIOD = 0.05
 COUNTERS = (("missed_deadlines", "steps whose answer did not come within the deadline"),
             ("stale_packets", "answers dropped for a sequence number not the current one "
                               "(duplicated, reordered or late)"),
@@ -178,19 +180,23 @@ class UdpBridge(Fmi2Slave):
         full = time.perf_counter() + self.connect_timeout
         end = self._wall_end(full)
         while True:
+            next_ping = min(time.perf_counter() + PING_PERIOD, end)
             try:
                 self._sock.send(proto.pack_request(0, self._time, 0.0, 0, 0, 0, 0,
                                                    kind=proto.PING))
             except ConnectionRefusedError:
                 pass
             while True:
-                remaining = min(end - time.perf_counter(), 0.05)
+                remaining = next_ping - time.perf_counter()
                 if remaining <= 0:
                     break
                 self._sock.settimeout(remaining)
                 try:
                     kind, _, seq, _, _ = proto.unpack_reply(self._sock.recv(256))
-                except (socket.timeout, ConnectionRefusedError):
+                except socket.timeout:
+                    break
+                except ConnectionRefusedError:   # no peer yet: wait for the next ping, no spin
+                    time.sleep(max(0.0, next_ping - time.perf_counter()))
                     break
                 except proto.ProtocolError:
                     self._count["malformed_packets"] += 1
