@@ -1,4 +1,4 @@
-"""Speed of the co-simulation master (issue 4 targets).
+"""Speed of the co-simulation master.
 
     .venv/bin/python benchmarks/bench_cosim.py [--repeats 5] [--system fmus/ExoSystem.ssp]
                                                [--json out/bench/cosim.json]

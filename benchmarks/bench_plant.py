@@ -1,4 +1,4 @@
-"""Speed of the ExoPlant FMU's doStep through FMPy (issue 2 target: median <= 100 us per 1 ms step).
+"""Speed of the ExoPlant FMU's doStep through FMPy (target: median <= 100 us per 1 ms step).
 
     .venv/bin/python benchmarks/bench_plant.py [--repeats 5] [--json out/bench/plant.json]
 

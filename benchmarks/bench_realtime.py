@@ -1,5 +1,5 @@
 """Real-time pacing with the hardware-in-the-loop bridge, at normal and at real-time priority,
-optionally under a background load (issue 5 target: p99 lateness <= 0.5 ms; issue 17: under
+optionally under a background load (target: p99 lateness <= 0.5 ms; under
 `--load 4` at real-time priority p99 <= 0.1 ms, overruns <= 1 %, missed deadlines <= 3).
 
     .venv/bin/python benchmarks/bench_realtime.py [--repeats 3] [--load N] [--rt-priority 50]

@@ -1,4 +1,4 @@
-"""Soak: one hour simulated in one run, memory bounded and results steady (issue 15).
+"""Soak: one hour simulated in one run, memory bounded and results steady.
 
     .venv/bin/python benchmarks/bench_soak.py [--minutes 60] [--parquet] [--json out/bench/soak.json]
 

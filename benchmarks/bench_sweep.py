@@ -1,4 +1,4 @@
-"""Speed of the sweep (issue 7 targets).
+"""Speed of the sweep.
 
     .venv/bin/python benchmarks/bench_sweep.py [--repeats 3] [--spec bench] [--json FILE]
 

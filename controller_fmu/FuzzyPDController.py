@@ -2,7 +2,7 @@
 
 Only registration and bookkeeping live here; the law is ``fuzzypd_model`` (README Eqs. 1-7)
 and the fuzzy scheduler ``fuzzypd_rules`` (README Eqs. F1-F9). Names, causalities and units
-follow MODEL.md section 4.
+follow docs/MODEL.md section 4.
 
 Timing (README "Timing"), that of a digital controller: ``doStep(t_k, h)`` samples the inputs
 set at ``t_k``, evaluates the law on them, commits the step (PI integral with anti-windup,

@@ -2,7 +2,7 @@
 
 No FMI in here: the ``FuzzyPDController`` slave only registers variables and calls this
 module, and the master's monolithic reference calls it in exactly the same way. Equation
-numbers are those of ``controller_fmu/README.md`` (MODEL.md section 2, paper Eqs. 10-15).
+numbers are those of ``controller_fmu/README.md`` (docs/MODEL.md section 2, paper Eqs. 10-15).
 
 Per joint (shoulder, elbow), sampled at the communication points ``t_k``:
 
@@ -12,9 +12,9 @@ Per joint (shoulder, elbow), sampled at the communication points ``t_k``:
   ``dT_e/dt = -D`` is the fuzzy system's second input;
 * Eq. 3   ``Kp1 = Kp* + s_p dKp``, ``Kd1 = Kd* + s_d dKd`` (paper Eq. 15), ``dKp, dKd`` the
   scheduler's answer to ``(k_e T_e, k_ec dT_e/dt)``; ``k_e, k_ec, s_p, s_d`` are the
-  ``Te_scale, dTe_scale, dKp_scale, dKd_scale`` parameters (all 1 = MODEL.md as written);
+  ``Te_scale, dTe_scale, dKp_scale, dKd_scale`` parameters (all 1 = docs/MODEL.md as written);
   conventional PD: ``dKp = dKd = 0``;
-* Eq. 4   ``T_u = Kp1 T_HM + Kd1 D`` (= ``-(Kp1 T_e + Kd1 dT_e/dt)``, the sign of MODEL.md 2);
+* Eq. 4   ``T_u = Kp1 T_HM + Kd1 D`` (= ``-(Kp1 T_e + Kd1 dT_e/dt)``, the sign of docs/MODEL.md 2);
 * Eq. 5   ``T_i = T_u - T_L`` (paper Eq. 12);
 * Eq. 6   ``v = Kp2 T_i + z``, ``U = min(max(v, -U_max), U_max)`` (paper Eq. 13);
 * Eq. 7   ``z_{k+1} = clip(z_k + h Ki2 T_i, -U_max, U_max)``, the increment skipped while
@@ -136,7 +136,7 @@ def _tuned_joint(joint: str) -> JointGains:
 
 @dataclass(frozen=True)
 class ControllerParameters:
-    """Parameters of MODEL.md section 2; frozen, hashable (a law is compiled per value)."""
+    """Parameters of docs/MODEL.md section 2; frozen, hashable (a law is compiled per value)."""
 
     fuzzy: bool = _p(True, None, "true: fuzzy gain scheduling (Eq. 3); false: conventional PD "
                      "with the same structure, dKp = dKd = 0", variability="fixed")

@@ -1,6 +1,6 @@
 """Fuzzy gain scheduler of the outer loop: the scikit-fuzzy definition and its exact fast path.
 
-Equation numbers are those of ``controller_fmu/README.md`` (MODEL.md section 2, paper
+Equation numbers are those of ``controller_fmu/README.md`` (docs/MODEL.md section 2, paper
 section 3.2, Eqs. 14-15 and Table 1). No FMI in here.
 
 Two implementations of one Mamdani system per joint:
@@ -29,8 +29,8 @@ __all__ = [
 #: Linguistic terms of every variable, from the most negative to the most positive set.
 TERMS: Tuple[str, ...] = ("NM", "NS", "ZO", "PS", "PM")
 
-#: Table 1 of the paper as decoded in MODEL.md section 2 (rows dT_e, columns T_e, cells
-#: dKp / dKd). The dKd line of row PM, lost in print, repeats row PS (MODEL.md).
+#: Table 1 of the paper as decoded in docs/MODEL.md section 2 (rows dT_e, columns T_e, cells
+#: dKp / dKd). The dKd line of row PM, lost in print, repeats row PS (docs/MODEL.md).
 TABLE_1 = """
 dT_e \\ T_e | NM      | NS      | ZO      | PS      | PM
 NM          | NM / NM | NM / NS | NS / ZO | ZO / PS | PS / PM
@@ -69,7 +69,7 @@ UNIVERSE_POINTS = 201
 
 @dataclass(frozen=True)
 class FuzzySpec:
-    """Universes ``(lo, hi)`` of one joint's fuzzy system (MODEL.md section 2, paper 3.2).
+    """Universes ``(lo, hi)`` of one joint's fuzzy system (docs/MODEL.md section 2, paper 3.2).
 
     ``T_e`` [N.m] and ``dT_e`` [N.m/s] are the inputs, ``dKp`` [1] and ``dKd`` [s] the outputs.
     """

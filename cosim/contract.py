@@ -1,4 +1,4 @@
-"""The controller's interface contract (MODEL.md section 4), checked before a run.
+"""The controller's interface contract (docs/MODEL.md section 4), checked before a run.
 
 A controller stand-in (another FMU, a hardware bridge, a replay) is accepted when it has the
 controller's four inputs and its two ``U`` outputs, as FMI 2.0 co-simulation Real variables
@@ -53,6 +53,6 @@ def check_controller(archive, source) -> None:
     problems = contract_problems(archive)
     if problems:
         raise SystemStructureError(
-            f"{source} does not fulfil the controller contract (MODEL.md section 4): "
+            f"{source} does not fulfil the controller contract (docs/MODEL.md section 4): "
             + "; ".join(problems) + ". A controller needs Real inputs shoulder.THM, elbow.THM, "
             "shoulder.TL, elbow.TL [N.m] and Real outputs shoulder.U, elbow.U [V]")

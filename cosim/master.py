@@ -9,7 +9,7 @@ path (``try``/``finally``):
    (FMPy's order: an FMU that evaluates its outputs on entering initialization, as
    HumanMotion does, already sees them);
 3. ``fmi2EnterInitializationMode``; one exchange in Gauss-Seidel order so that every input
-   is settled (the plant starts at the wearer's pose, MODEL.md section 1);
+   is settled (the plant starts at the wearer's pose, docs/MODEL.md section 1);
    ``fmi2ExitInitializationMode`` in the same order;
 4. for ``k = 0 .. N``: ``currentCommunicationPoint = t0 + k*h`` (never ``t += h``): the
    exchange below, the row ``k`` recorded, then ``doStep(currentCommunicationPoint,

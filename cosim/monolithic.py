@@ -2,7 +2,7 @@
 
 The reference the co-simulation is checked against (Gauss-Seidel must equal it to 1e-9 rad)
 and the baseline of the FMI-overhead benchmark. Per communication point
-``t_k = t0 + k*h`` (MODEL.md sections 1-3):
+``t_k = t0 + k*h`` (docs/MODEL.md sections 1-3):
 
     q_H, dq_H = humanmotion_model.sinusoid(A, f, t_k)                       (Eq. 9)
     F_HM, T_HM = exoplant_model.interaction(p, q_M, q_H);  T_L = Kt i      (Eqs. 3, 6-8)
@@ -178,7 +178,7 @@ def simulate(system: SystemSpec, settings: Dict[str, object] | None = None,
     append = rows.append
     t0, h = experiment.start_time, experiment.step
     qH1, qH2, _, _ = sinusoid(A, f, t0)
-    x = (qH1, qH2, 0.0, 0.0, 0.0, 0.0)            # MODEL.md section 1: at the wearer's pose
+    x = (qH1, qH2, 0.0, 0.0, 0.0, 0.0)            # docs/MODEL.md section 1: at the wearer's pose
     Kt = p.Kt
     start = _time.perf_counter()
     for k in range(n + 1):

@@ -1,4 +1,4 @@
-"""What a run writes: ``results.csv``, ``metrics.json`` and the plots (MODEL.md section 4).
+"""What a run writes: ``results.csv``, ``metrics.json`` and the plots (docs/MODEL.md section 4).
 
 * ``results.csv``: ``time``, then ``<instance>.<variable>`` for every output of every
   instance, one row per communication point from start to stop (both included; on a failure,

@@ -4,11 +4,11 @@
     python -m cosim.ssp show [SSP]
 
 The archive holds ``SystemStructure.ssd`` and the three FMUs under ``resources/``. The SSD
-names the instances ``human``, ``plant`` and ``controller`` (MODEL.md section 4), lists
+names the instances ``human``, ``plant`` and ``controller`` (docs/MODEL.md section 4), lists
 each FMU's inputs, outputs and parameters as connectors (with units) and the connections
 below. The master (:mod:`cosim.master`) reads the connections from here and nowhere else.
 
-Connections (MODEL.md section 4):
+Connections (docs/MODEL.md section 4):
 
     human.{shoulder,elbow}.{qH,dqH}   -> plant.{shoulder,elbow}.{qH,dqH}
     plant.{shoulder,elbow}.THM        -> controller.{shoulder,elbow}.THM
@@ -40,7 +40,7 @@ SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 
-#: instance name -> FMU file in fmus/ (MODEL.md section 4), in system order
+#: instance name -> FMU file in fmus/ (docs/MODEL.md section 4), in system order
 COMPONENTS = {"human": "HumanMotion.fmu", "plant": "ExoPlant.fmu",
               "controller": "FuzzyPDController.fmu"}
 
@@ -115,7 +115,7 @@ def check_connections(components: Dict[str, FmuArchive], connections, sources=No
                     f"connection {c}: the FMU of '{element}' ({where}) has no {role} "
                     f"'{connector}' (its {role}s: {have or 'none'}); a controller must have "
                     "inputs shoulder.THM, elbow.THM, shoulder.TL, elbow.TL and outputs "
-                    "shoulder.U, elbow.U (MODEL.md section 4)")
+                    "shoulder.U, elbow.U (docs/MODEL.md section 4)")
             if v.type != "Real":
                 raise SystemStructureError(f"connection {c}: {element}.{connector} is "
                                            f"{v.type}; the master connects Real variables only")
@@ -136,7 +136,7 @@ def _ssd_xml(name: str, components: Dict[str, FmuArchive], connections,
                       generationTool="cosim.ssp (exo-cosim testbed)")
     system = ET.SubElement(root, d + "System", name=name, description=(
         "2-DOF upper-limb exoskeleton under direct force control: wearer motion, plant and "
-        "controller (MODEL.md section 4)"))
+        "controller (docs/MODEL.md section 4)"))
     elements = ET.SubElement(system, d + "Elements")
     units: Dict[str, object] = {}
     for instance, archive in components.items():

@@ -1,4 +1,4 @@
-"""Pure model of the wearer's motion (MODEL.md section 3, paper Eq. 9), no FMI in here.
+"""Pure model of the wearer's motion (docs/MODEL.md section 3, paper Eq. 9), no FMI in here.
 
 Two sources of the joint angles ``q_H`` and velocities ``dq_H``:
 

@@ -10,7 +10,7 @@ none of our master's code takes part. The SSP archive is loaded by libcosim's SS
 (``cosim_ssp_fixed_step_execution_create``); our FMUs' pythonfmu slaves run on this process's
 interpreter, called from libcosim's worker threads (pythonfmu takes the GIL).
 
-Writes ``DIR/results.csv`` in the format of ``cosim/run.py`` (MODEL.md section 4): a column
+Writes ``DIR/results.csv`` in the format of ``cosim/run.py`` (docs/MODEL.md section 4): a column
 ``time``, then ``<instance>.<variable>`` for every Real output of every instance, one row per
 communication point from the start to the stop time, both included. Row ``k`` is libcosim's
 time-series sample of step ``k``: the outputs read right after the ``doStep`` that ended at

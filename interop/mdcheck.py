@@ -42,7 +42,7 @@ This is a second opinion next to ``fmpy validate``; none of FMPy's code runs her
         the platform binary ``binaries/<platform>/<modelIdentifier><ext>`` is present
   ===== ================================================================================
 
-* **Policy** (``--policy``; this project's rule, STYLE.md 4, not the standard's): every Real has a
+* **Policy** (``--policy``; this project's rule, not the standard's): every Real has a
   unit and every variable a description.
 """
 from __future__ import annotations
@@ -479,7 +479,7 @@ def _compare(add, rule, section, listed, required, variables, what) -> None:
 
 
 def policy_problems(xml: bytes) -> List[str]:
-    """This project's rule (STYLE.md 4): a unit on every Real, a description on every variable."""
+    """This project's rule: a unit on every Real, a description on every variable."""
     root = etree.fromstring(xml)
     problems = []
     for k, sv in enumerate(root.iterfind("ModelVariables/ScalarVariable"), start=1):

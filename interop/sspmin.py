@@ -20,7 +20,7 @@ from xml.etree import ElementTree as ET
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 
-#: MODEL.md section 4: the wearer's motion drives the plant
+#: docs/MODEL.md section 4: the wearer's motion drives the plant
 HUMAN_TO_PLANT = tuple(("human", f"{j}.{v}", "plant", f"{j}.{v}")
                        for v in ("qH", "dqH") for j in ("shoulder", "elbow"))
 

@@ -1,7 +1,7 @@
 """ExoPlant: FMI 2.0 co-simulation slave around ``exoplant_model`` (pythonfmu).
 
 Only registration and bookkeeping live here; the physics is ``exoplant_model`` (README
-Eqs. P1-P9). Variable names, causalities and units follow MODEL.md section 4.
+Eqs. P1-P9). Variable names, causalities and units follow docs/MODEL.md section 4.
 
 Bad input never becomes garbage: a NaN or infinite input, a diverging state or a refused
 tunable parameter makes ``doStep`` fail (returns False) with a message at fmi2Error status
@@ -136,7 +136,7 @@ class ExoPlant(Fmi2Slave):
             return self._refuse("the initial human pose (shoulder.qH, elbow.qH) = "
                                 f"({q1!r}, {q2!r}) rad is not finite; set finite angles "
                                 "before initialization ends")
-        # MODEL.md section 1: the exoskeleton starts at the wearer's pose, at rest, no current.
+        # docs/MODEL.md section 1: the exoskeleton starts at the wearer's pose, at rest, no current.
 
     def do_step(self, current_time, step_size):
         if self._failed is not None:

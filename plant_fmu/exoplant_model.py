@@ -2,7 +2,7 @@
 
 No FMI in here: the ``ExoPlant`` slave (``ExoPlant.py``) only registers variables and calls
 this module. Equation numbers are those of ``plant_fmu/README.md`` (which follows
-``shared/design/MODEL.md`` section 1 and the paper's Eqs. 1-8).
+``docs/MODEL.md`` section 1 and the paper's Eqs. 1-8).
 
 State ``x = (q1, q2, dq1, dq2, i1, i2)``: joint angles [rad], joint rates [rad/s] and armature
 currents [A]; joint 1 is the shoulder, joint 2 the elbow, ``q1`` from the downward vertical,
@@ -45,7 +45,7 @@ def _p(default: float, unit: str, description: str, minimum: float | None = None
 
 @dataclass(frozen=True)
 class PlantParameters:
-    """Parameters of MODEL.md section 1 (defaults: a plausible adult arm, 48 V drive)."""
+    """Parameters of docs/MODEL.md section 1 (defaults: a plausible adult arm, 48 V drive)."""
 
     l1: float = _p(0.30, "m", "length of link 1 (upper arm)", 0.0, True)
     l2: float = _p(0.28, "m", "length of link 2 (forearm), load point at its end", 0.0, True)

@@ -1,6 +1,6 @@
 """Shared test set-up: import paths of the pure model modules, FMU paths, the `fmu` marker.
 
-Three tiers (STYLE.md 7): pure functions, slaves instantiated in-process, built FMUs driven
+Three tiers: pure functions, slaves instantiated in-process, built FMUs driven
 through FMPy (marked ``fmu``; ``make test`` builds the FMUs first).
 """
 import subprocess

@@ -1,6 +1,6 @@
 """An independent reference of the plant, sharing no code with the FMU.
 
-Where the FMU types out MODEL.md's closed forms, this module derives the same physics from
+Where the FMU types out docs/MODEL.md's closed forms, this module derives the same physics from
 first principles, so that a slip in either shows up as a disagreement:
 
 * the inertia matrix from the velocity Jacobians of the point masses,

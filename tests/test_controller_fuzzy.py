@@ -53,7 +53,7 @@ def _skfuzzy_batch(cs, te, dte):
 
 
 def test_table_1_is_decoded_as_in_model_md():
-    # rows dT_e, columns T_e, term indices NM=0 .. PM=4 (MODEL.md section 2)
+    # rows dT_e, columns T_e, term indices NM=0 .. PM=4 (docs/MODEL.md section 2)
     assert rules.DELTA_KP_RULES == ((0, 0, 1, 2, 3), (0, 1, 2, 3, 4), (0, 1, 2, 3, 4),
                                     (0, 1, 2, 3, 4), (1, 2, 3, 4, 4))
     assert rules.DELTA_KD_RULES == ((0, 1, 2, 3, 4), (0, 1, 2, 3, 4), (0, 1, 2, 3, 4),

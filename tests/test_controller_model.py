@@ -197,7 +197,7 @@ LITERAL = {f"{j}.{k}": 1.0 for j in m.JOINTS
 
 
 def test_saturated_fuzzy_inputs_are_counted_on_commit():
-    p = m.ControllerParameters.from_flat(dict(LITERAL, fuzzy=True))    # MODEL.md literally
+    p = m.ControllerParameters.from_flat(dict(LITERAL, fuzzy=True))    # docs/MODEL.md literally
     s = m.initial_state()
     for THM in ((0.0, 0.0), (9.0, 0.1), (0.0, 0.1), (0.0, 0.1)):
         ev = m.output(p, s, THM, (0.0, 0.0))

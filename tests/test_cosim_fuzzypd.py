@@ -34,7 +34,7 @@ def test_the_default_scenario_runs_as_a_function(system_path, default_run):
     kp_star = float(ctrl.variables["shoulder.Kp_star"].start)
     kp = r["controller.shoulder.Kp"]
     assert np.all((kp >= kp_star - 1e-12) & (kp <= kp_star + 10 + 1e-12)), \
-        "Kp1 = Kp* + dKp with dKp in [0, 10] (MODEL.md section 2)"
+        "Kp1 = Kp* + dKp with dKp in [0, 10] (docs/MODEL.md section 2)"
     assert np.ptp(kp) > 0, "the fuzzy PD must adapt its gain"
 
 

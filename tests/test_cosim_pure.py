@@ -1,4 +1,4 @@
-"""Co-simulation master, tier 1: the pieces that need no FMU (STYLE.md 7).
+"""Co-simulation master, tier 1: the pieces that need no FMU.
 
 Settings and experiment checks, scenario files, the paper's event windows and claim counting,
 Eq. 16, the cleaning of pythonfmu's messages.

@@ -44,7 +44,7 @@ def test_the_build_is_reproducible(standin_ssp, tmp_path):
 def test_a_component_without_the_contracts_connectors_is_refused(standin_ssp):
     spec = ssp.read(standin_ssp)
     with pytest.raises(SystemStructureError,
-                       match=r"HumanMotion.fmu does not fulfil the controller contract \(MODEL.md "
+                       match=r"HumanMotion.fmu does not fulfil the controller contract \(docs/MODEL.md "
                              r"section 4\): missing input shoulder.THM \(Real, N.m\); .*missing "
                              r"output elbow.U \(Real, V\)"):
         spec.replace_component("controller", ssp.ROOT / "fmus" / "HumanMotion.fmu")

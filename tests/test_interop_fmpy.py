@@ -1,4 +1,4 @@
-"""Our FMUs as an FMPy user runs them: ``simulate_fmu`` twice in one Python process (issue 6).
+"""Our FMUs as an FMPy user runs them: ``simulate_fmu`` twice in one Python process.
 
 ``simulate_fmu`` extracts the FMU to a fresh temporary folder and removes it after the run.
 All pythonfmu FMUs of a process share one interpreter and so one ``sys.modules``: the second

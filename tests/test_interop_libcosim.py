@@ -1,4 +1,4 @@
-"""Our system runs unchanged in DNV's libcosim (libcosimpy), and agrees with our master (issue 6).
+"""Our system runs unchanged in DNV's libcosim (libcosimpy), and agrees with our master.
 
 libcosim runs in subprocesses (``interop/libcosim_run.py``): all pythonfmu FMUs of one process
 share one interpreter, and libcosim logs to stdout. What libcosim's fixed-step algorithm does,

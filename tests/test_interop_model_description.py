@@ -1,4 +1,4 @@
-"""Every FMU in fmus/ passes three independent checks of its model description (issue 6).
+"""Every FMU in fmus/ passes three independent checks of its model description.
 
 1. ``fmpy validate`` (FMPy's own checks);
 2. ``interop/mdcheck.py``: lxml's XMLSchema on the FMI 2.0 XSDs, then rules R1-R15 that the XSD
@@ -38,7 +38,7 @@ def _fmu(name: str) -> Path:
 @pytest.mark.fmu
 @pytest.mark.parametrize("name", CONTRACT_FMUS)
 def test_contract_fmus_are_built(name):
-    """The three FMUs of MODEL.md section 4 are among those checked below."""
+    """The three FMUs of docs/MODEL.md section 4 are among those checked below."""
     if name == "FuzzyPDController" and not (ROOT / "controller_fmu" / "fmu_spec.py").exists():
         pytest.skip("controller_fmu/fmu_spec.py does not exist yet: the controller FMU is not "
                     "registered with tools/build_fmus.py")

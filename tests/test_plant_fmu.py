@@ -90,7 +90,7 @@ def test_model_description_carries_units_descriptions_starts_and_experiment(name
 
 
 def test_contract_names_and_units(plant):
-    """MODEL.md section 4: names, causalities and units of ExoPlant."""
+    """docs/MODEL.md section 4: names, causalities and units of ExoPlant."""
     want = {**{n: ("input", u) for n, u in zip(INPUTS, ("V", "V", "rad", "rad", "rad/s", "rad/s"))},
             **{n: ("output", u) for n, u in zip(OUTPUTS, ("rad", "rad", "rad/s", "rad/s", "A", "A",
                                                          "N.m", "N.m", "N.m", "N.m", "N", "N", "N.m"))}}

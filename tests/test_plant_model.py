@@ -72,7 +72,7 @@ def test_compiled_core_is_bit_identical_to_python_twin():
 
 
 def test_derivatives_match_first_principles():
-    """The closed forms of MODEL.md equal M, C, G, J derived from the geometry."""
+    """The closed forms of docs/MODEL.md equal M, C, G, J derived from the geometry."""
     rng = np.random.default_rng(3)
     for m_load in (0.0, 7.5):
         p = em.PlantParameters(m_load=m_load, b=0.1, Jr=0.002)

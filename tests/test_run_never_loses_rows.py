@@ -1,4 +1,4 @@
-"""Issue 15 as users meet it, each case a subprocess: the output checked before the first
+"""Runs that never lose what they computed, as users meet it, each case a subprocess: the output checked before the first
 step, rows streamed and kept on every exit path (normal end, FMU failure, time limit, Ctrl-C,
 SIGTERM), metrics.json saying how the run ended, every wait bounded, every bad input one line
 (exit 2, no traceback), compact output for long runs."""

@@ -68,9 +68,9 @@ import fuzzypd_model as ctl                          # noqa: E402
 import fuzzypd_rules as rules                        # noqa: E402
 import humanmotion_model as human                    # noqa: E402
 
-H = 1.0e-3                      # communication step [s] (MODEL.md: fs = 1000 Hz)
+H = 1.0e-3                      # communication step [s] (docs/MODEL.md: fs = 1000 Hz)
 STOP = 3.0                      # run length [s] (paper Eq. 9)
-AMPLITUDE = math.pi / 3         # MODEL.md section 3
+AMPLITUDE = math.pi / 3         # docs/MODEL.md section 3
 GAIN_MARGIN = 1.25              # robust-stability box, Ziegler-Nichols' PD margin (1 / 0.8)
 EXTRA_DELAY_STEPS = 1           # robust stability also with this many steps of extra delay
 INNER_GAIN_MARGIN_DB = 6.0      # PI torque loop, with the controller's own step of delay

@@ -1,4 +1,4 @@
-"""Scenarios: small TOML files in this folder, each also an importable function (STYLE.md 10).
+"""Scenarios: small TOML files in this folder, each also an importable function.
 
 A scenario file holds (every key but ``[parameters]`` optional)::
 
@@ -187,7 +187,7 @@ def run(scenario, out_dir=None, plot: bool = False, progress: bool | None = Fals
 
 
 def default(out_dir=None, plot: bool = False, **options) -> RunResult:
-    """Fuzzy-PD, no load, f = 1/3 Hz, A = pi/3, 3 s at 1 ms (MODEL.md section 4)."""
+    """Fuzzy-PD, no load, f = 1/3 Hz, A = pi/3, 3 s at 1 ms (docs/MODEL.md section 4)."""
     return run("default", out_dir, plot, **options)
 
 

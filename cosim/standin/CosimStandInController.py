@@ -1,4 +1,4 @@
-"""CosimStandInController: a controller-contract FMU (MODEL.md section 4) for testing the master.
+"""CosimStandInController: a controller-contract FMU (docs/MODEL.md section 4) for testing the master.
 
 Inputs ``shoulder.THM``, ``elbow.THM``, ``shoulder.TL``, ``elbow.TL`` [N.m]; outputs
 ``shoulder.U``, ``elbow.U`` [V] (direct feedthrough, Eqs. S1-S4 of ``cosim_standin_model``)

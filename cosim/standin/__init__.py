@@ -1,4 +1,4 @@
-"""A controller stand-in FMU (MODEL.md section 4): conventional PD + PI, for the master's tests.
+"""A controller stand-in FMU (docs/MODEL.md section 4): conventional PD + PI, for the master's tests.
 
     python -m cosim.standin [--dest DIR]      # writes DIR/CosimStandInController.fmu
 """

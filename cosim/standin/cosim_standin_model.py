@@ -1,10 +1,10 @@
 """Pure model of the controller stand-in: conventional PD outer loop, PI inner loop (no FMI).
 
-It implements the controller contract of MODEL.md section 4 with the laws of section 2 and
+It implements the controller contract of docs/MODEL.md section 4 with the laws of section 2 and
 ``ΔKp = ΔKd = 0`` (no fuzzy scheduling), per joint ``j``:
 
     (S1)  dT_HM = (T_HM - T_HM_prev) / h_prev      (0 at the first sample)
-    (S2)  T_u   = Kp_star T_HM + Kd_star dT_HM       (working sign, MODEL.md section 2)
+    (S2)  T_u   = Kp_star T_HM + Kd_star dT_HM       (working sign, docs/MODEL.md section 2)
     (S3)  T_i   = T_u - T_L
     (S4)  U     = sat(Kp2 T_i + Ki2 I, ±U_max)
     (S5)  I    += T_i h   unless U is saturated and T_i pushes further into saturation
@@ -23,7 +23,7 @@ __all__ = ["StandInParameters", "initial_state", "output", "advance"]
 
 @dataclass(frozen=True)
 class StandInParameters:
-    """Gains per joint (shoulder, elbow); the starting point of MODEL.md section 2."""
+    """Gains per joint (shoulder, elbow); the starting point of docs/MODEL.md section 2."""
 
     Kp_star: Tuple[float, float] = (30.0, 9.0)      # 1 (N.m/N.m)
     Kd_star: Tuple[float, float] = (0.4, 0.1)       # s

@@ -1,6 +1,6 @@
 """UdpBridge: a controller-contract FMU that forwards each step to an external controller over UDP.
 
-The hardware-in-the-loop stand-in for FuzzyPDController (MODEL.md section 4): same inputs
+The hardware-in-the-loop stand-in for FuzzyPDController (docs/MODEL.md section 4): same inputs
 (``shoulder.THM``, ``elbow.THM``, ``shoulder.TL``, ``elbow.TL``) and the two ``U`` outputs. At
 each communication point the bridge sends the inputs to the controller at ``host:port`` (wire
 protocol: hil/PROTOCOL.md, ``exobridge_protocol``) and waits at most ``deadline`` seconds of

@@ -1,6 +1,6 @@
 """VoltageReplay: a controller-contract FMU that plays recorded voltages from a CSV (pythonfmu).
 
-Same interface as FuzzyPDController (MODEL.md section 4): the four measured torques are
+Same interface as FuzzyPDController (docs/MODEL.md section 4): the four measured torques are
 accepted as inputs (and ignored: the replay is open loop), ``shoulder.U`` and ``elbow.U`` are
 the recording's voltages at the current communication point (zero-order hold,
 ``voltagereplay_model``). For replaying a real controller's logged commands on the plant.

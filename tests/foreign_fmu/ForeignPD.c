@@ -2,7 +2,7 @@
  * ForeignPD: a controller-contract FMU written in plain C, with no code from this project's
  * FMUs, to show that the master runs a foreign controller. FMI 2.0 co-simulation.
  *
- * The law is the conventional PD of MODEL.md section 2 with the PI inner loop, per joint:
+ * The law is the conventional PD of docs/MODEL.md section 2 with the PI inner loop, per joint:
  *   D   = (THM - THM_prev) / h_prev   (0 at the first point)
  *   T_u = Kp THM + Kd D,  T_i = T_u - TL,  v = Kp2 T_i + z,  U = clip(v, -U_max, U_max)
  *   z  += h Ki2 T_i at doStep, skipped while U is at a limit and T_i pushes further,
