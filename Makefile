@@ -7,7 +7,7 @@ STAMP   := $(VENV)/.installed-requirements
 FRONTEND := interop/fmu_frontend.c interop/fmu_frontend.py
 PYTEST_ARGS ?=
 
-.PHONY: all venv fmus test run bench sweep clean
+.PHONY: all venv fmus test test-fast run bench sweep clean
 
 all: fmus
 
@@ -46,6 +46,10 @@ fmus: $(FMUS)
 
 test: fmus
 	$(PYTHON) -m pytest $(PYTEST_ARGS) tests
+
+# the pure and in-process tiers only (no built FMU driven, nothing slow): seconds, for editing
+test-fast: fmus
+	$(PYTHON) -m pytest -m "not fmu and not slow" $(PYTEST_ARGS) tests
 
 run: fmus
 	$(PYTHON) tools/run_main.py

@@ -1,4 +1,6 @@
-"""Shared test set-up: import paths of the pure model modules, FMU paths, the `fmu` marker.
+"""Shared test set-up: import paths of the pure model modules, FMU paths, the built system.
+
+The markers (``fmu``, ``slow``) are registered in ``pytest.ini`` (``--strict-markers``).
 
 Three tiers: pure functions, slaves instantiated in-process, built FMUs driven
 through FMPy (marked ``fmu``; ``make test`` builds the FMUs first).
@@ -18,16 +20,22 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 
-def pytest_configure(config):
-    config.addinivalue_line("markers", "fmu: drives a built FMU through FMPy (make fmus first)")
-    config.addinivalue_line("markers", "slow: takes more than a few seconds")
-
-
 def built_fmu(name: str) -> Path:
     """Path of ``fmus/<name>.fmu``; skip with the fix when it has not been built."""
     path = FMU_DIR / f"{name}.fmu"
     if not path.exists():
         pytest.skip(f"{path.relative_to(ROOT)} is not built: run 'make fmus'")
+    return path
+
+
+@pytest.fixture(scope="session")
+def ssp_path() -> Path:
+    """The system of the three FMUs of ``fmus/`` (``cosim.testing.fmus_ssp``); skip with the
+    fix when they are not built."""
+    from cosim import testing
+    path = testing.fmus_ssp()
+    if path is None:
+        pytest.skip("fmus/*.fmu are not built: run 'make fmus'")
     return path
 
 

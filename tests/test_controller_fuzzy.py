@@ -86,6 +86,7 @@ def test_skfuzzy_system_has_five_even_triangles_and_25_rules(system):
                                                err_msg=f"{label}.{term.label} foot")
 
 
+@pytest.mark.slow
 def test_fast_path_equals_skfuzzy_compute_on_10000_random_inputs(system):
     spec, cs, _ = system
     te, dte = _random_inputs(spec, 10_000, seed=7 if spec.joint == "shoulder" else 11)
@@ -99,6 +100,7 @@ def test_fast_path_equals_skfuzzy_compute_on_10000_random_inputs(system):
                                err_msg=f"{spec.joint} dKd: fast path vs skfuzzy compute")
 
 
+@pytest.mark.slow
 def test_batched_compute_equals_scalar_compute_and_fast_path_on_150_points(system):
     spec, cs, _ = system
     te, dte = _random_inputs(spec, 150, seed=3)

@@ -5,32 +5,24 @@ import json
 import numpy as np
 import pytest
 
-from cosim import monolithic, paper, scenarios, ssp, testing
+from cosim import monolithic, paper, scenarios, ssp
 from cosim.master import Experiment, Master
 
 pytestmark = pytest.mark.fmu
 
 
 @pytest.fixture(scope="module")
-def system_path():
-    path = testing.fmus_ssp()
-    if path is None:
-        pytest.skip("the FMUs are not built: run 'make fmus'")
-    return path
+def default_run(ssp_path):
+    return scenarios.default(plot=False, system=ssp_path)
 
 
-@pytest.fixture(scope="module")
-def default_run(system_path):
-    return scenarios.default(plot=False, system=system_path)
-
-
-def test_the_default_scenario_runs_as_a_function(system_path, default_run):
+def test_the_default_scenario_runs_as_a_function(ssp_path, default_run):
     r = default_run
     assert r.failure is None and r.data.shape[0] == 3001
     assert r.parameters["controller"] == {"fuzzy": True}
     assert r.parameters["plant"] == {"m_load": 0.0}
     assert not np.isnan(r.data).any()
-    ctrl = ssp.read(system_path).components["controller"]
+    ctrl = ssp.read(ssp_path).components["controller"]
     kp_star = float(ctrl.variables["shoulder.Kp_star"].start)
     kp = r["controller.shoulder.Kp"]
     assert np.all((kp >= kp_star - 1e-12) & (kp <= kp_star + 10 + 1e-12)), \
@@ -44,8 +36,8 @@ def test_the_default_scenario_runs_as_a_function(system_path, default_run):
     {"human.amplitude": "3/pi", "human.frequency": "1/6", "plant.m_load": 10.0,
      "controller.fuzzy": False},
 ], ids=["default", "pd-10kg-slow"])
-def test_gauss_seidel_equals_the_monolithic_loop_to_1e_9_rad(system_path, settings):
-    system = ssp.read(system_path)
+def test_gauss_seidel_equals_the_monolithic_loop_to_1e_9_rad(ssp_path, settings):
+    system = ssp.read(ssp_path)
     co = Master(system, settings, Experiment()).run()
     mono = monolithic.simulate(system, settings, Experiment())
     assert co.failure is None and co.columns == mono.columns
@@ -58,13 +50,13 @@ def test_gauss_seidel_equals_the_monolithic_loop_to_1e_9_rad(system_path, settin
                                   mono["controller.shoulder.saturation_count"])
 
 
-def test_the_default_scenario_is_bit_identical_run_to_run(system_path, default_run):
-    again = scenarios.default(plot=False, system=system_path)
+def test_the_default_scenario_is_bit_identical_run_to_run(ssp_path, default_run):
+    again = scenarios.default(plot=False, system=ssp_path)
     assert np.array_equal(again.data, default_run.data)
 
 
-def test_a_scenario_function_writes_its_files(system_path, tmp_path):
-    r = scenarios.run("jacobi", out_dir=tmp_path, plot=False, system=system_path, stop_time=0.5)
+def test_a_scenario_function_writes_its_files(ssp_path, tmp_path):
+    r = scenarios.run("jacobi", out_dir=tmp_path, plot=False, system=ssp_path, stop_time=0.5)
     assert r.experiment.algorithm == "jacobi" and len(r.data) == 501
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["algorithm"] == "jacobi" and m["steps"] == 500
@@ -72,8 +64,8 @@ def test_a_scenario_function_writes_its_files(system_path, tmp_path):
 
 
 @pytest.mark.slow
-def test_the_papers_protocol_writes_its_report(system_path, tmp_path):
-    report = paper.run_protocol(tmp_path, jobs=2, progress=False, ssp=system_path)
+def test_the_papers_protocol_writes_its_report(ssp_path, tmp_path):
+    report = paper.run_protocol(tmp_path, jobs=2, progress=False, ssp=ssp_path)
     text = report.read_text()
     for title in ("Table 4", "Table 5", "Table 7", "Table 8", "Motion start",
                   "Jacobi against Gauss-Seidel", "Where we agree"):

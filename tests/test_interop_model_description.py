@@ -18,6 +18,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import pytest
+from fmpy import read_model_description
 
 from conftest import FMU_DIR, ROOT, built_fmu
 from interop.mdcheck import (ModelDescriptionError, STRUCTURED_NAME, assert_valid, check_file,
@@ -38,11 +39,14 @@ def _fmu(name: str) -> Path:
 @pytest.mark.fmu
 @pytest.mark.parametrize("name", CONTRACT_FMUS)
 def test_contract_fmus_are_built(name):
-    """The three FMUs of docs/MODEL.md section 4 are among those checked below."""
-    if name == "FuzzyPDController" and not (ROOT / "controller_fmu" / "fmu_spec.py").exists():
-        pytest.skip("controller_fmu/fmu_spec.py does not exist yet: the controller FMU is not "
-                    "registered with tools/build_fmus.py")
-    built_fmu(name)
+    """The three FMUs of docs/MODEL.md section 4 are built, are among those checked below, and
+    carry the model identifier and the front-end binary the contract and hosts expect."""
+    path = built_fmu(name)
+    assert path.name in ALL_FMUS, f"{path.name} is not among the FMUs the checks below run on"
+    md = read_model_description(str(path))
+    assert md.modelName == name and md.coSimulation.modelIdentifier == name
+    with zipfile.ZipFile(path) as z:
+        assert f"binaries/linux64/{name}.so" in z.namelist()
 
 
 @pytest.mark.fmu

@@ -1,11 +1,13 @@
 """The sensitivity study of the paper's verdict (cosim/sensitivity.py): one task end to end on
 a plant with friction, and the counting and outputs on known results."""
+import pytest
 import csv
 
 from cosim import sensitivity as sens
 from cosim.tune import tune_controller
 
 
+@pytest.mark.slow
 def test_one_task_tunes_both_baselines_on_its_own_plant():
     tc = tune_controller()
     case = tc.CASES[0]

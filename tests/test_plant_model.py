@@ -37,6 +37,7 @@ def run_stepper(stepper, U, qH, dqH):
     return np.array(q)
 
 
+@pytest.mark.slow
 def test_reference_file_is_what_the_reference_computes(reference):
     """The stored trajectory is the live reference's (first 150 steps at 5 kg)."""
     U, q = reference[5.0]

@@ -47,6 +47,7 @@ def test_a_missing_column_is_named_with_its_invisible_characters_shown(tmp_path)
         replay.load(str(p), 48.0)
 
 
+@pytest.mark.slow
 def test_a_recording_of_a_million_rows_stays_under_100_mb(tmp_path):
     p = tmp_path / "long.csv"
     code = f"""

@@ -12,21 +12,13 @@ from pathlib import Path
 import pytest
 
 from cosim import sweep as sw
-from cosim import testing
+
 
 distributed = pytest.importorskip("distributed")
 
 pytestmark = pytest.mark.fmu
 
 METRICS = ("rms_pos_shoulder", "rms_pos_elbow", "rms_thm_shoulder", "rms_thm_elbow", "steps")
-
-
-@pytest.fixture(scope="module")
-def ssp_path():
-    path = testing.fmus_ssp()
-    if path is None:
-        pytest.skip("fmus/*.fmu are not built: run 'make fmus'")
-    return path
 
 
 @pytest.fixture(scope="module")

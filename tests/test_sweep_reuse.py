@@ -3,7 +3,7 @@ fresh instances, and a failure frees them (tier 3: the built FMUs through FMPy).
 import numpy as np
 import pytest
 
-from cosim import ssp, testing
+from cosim import ssp
 from cosim.errors import ConfigurationError, CosimError, FMUCallError, FMUFailure
 from cosim.master import Experiment, Master
 from cosim.output import metrics
@@ -18,14 +18,6 @@ B = {"human.amplitude": "pi/3", "human.frequency": 1 / 6, "plant.m_load": 0.0,
      "controller.fuzzy": False, "controller.shoulder.Kp_star": 12.0}
 DIVERGES = {"controller.fuzzy": False, "controller.shoulder.Kp_star": 3000.0,
             "controller.U_max": 1e6}
-
-
-@pytest.fixture(scope="module")
-def ssp_path():
-    path = testing.fmus_ssp()
-    if path is None:
-        pytest.skip("fmus/*.fmu are not built: run 'make fmus'")
-    return path
 
 
 @pytest.fixture(scope="module")

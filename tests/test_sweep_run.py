@@ -14,21 +14,13 @@ from pathlib import Path
 import pytest
 
 from cosim import sweep as sw
-from cosim import testing
+
 
 pytestmark = pytest.mark.fmu
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP = [sys.executable, str(ROOT / "cosim" / "sweep.py")]
 METRICS = ("rms_pos_shoulder", "rms_pos_elbow", "rms_thm_shoulder", "rms_thm_elbow")
-
-
-@pytest.fixture(scope="module")
-def ssp_path():
-    path = testing.fmus_ssp()
-    if path is None:
-        pytest.skip("fmus/*.fmu are not built: run 'make fmus'")
-    return path
 
 
 def cli(*args, timeout=120):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim import testing
+
 from cosim import tune
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,14 +27,6 @@ def cli(*args, timeout=300):
 
 def sha(path):
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
-@pytest.fixture(scope="module")
-def ssp_path():
-    path = testing.fmus_ssp()
-    if path is None:
-        pytest.skip("fmus/*.fmu are not built: run 'make fmus'")
-    return path
 
 
 def smoke_spec(tmp_path, ssp_path, cells='"plant.m_load" = [0.0, 10.0]\n"human.frequency" = '
@@ -90,6 +82,7 @@ def test_fuzzy_tuning_with_robust_check_and_scales(tmp_path, ssp_path):
     assert rec["radius"] is not None
 
 
+@pytest.mark.slow
 def test_pd_tuning_calls_tools_tune_controller(tmp_path):
     # the PD is tuned on the monolithic loop of tools/tune_controller.py: no FMU needed
     spec = smoke_spec(tmp_path, "fmus/ExoSystem.ssp",
