@@ -1,7 +1,8 @@
 """The sensitivity study of the paper's verdict (cosim/sensitivity.py): one task end to end on
 a plant with friction, and the counting and outputs on known results."""
-import pytest
 import csv
+
+import pytest
 
 from cosim import sensitivity as sens
 from cosim.tune import tune_controller
