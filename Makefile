@@ -11,9 +11,10 @@ PYTEST_ARGS ?=
 
 all: fmus
 
-$(STAMP): requirements.txt
+$(STAMP): requirements.txt pyproject.toml
 	@test -x $(PYTHON) || $(PY) -m venv $(VENV)
 	$(PYTHON) -m pip install --disable-pip-version-check -q -r requirements.txt
+	$(PYTHON) -m pip install --disable-pip-version-check -q --no-deps -e .
 	@touch $(STAMP)
 
 venv: $(STAMP)

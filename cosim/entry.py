@@ -1,0 +1,48 @@
+"""``exo-cosim``: one console command for the testbed's three command lines.
+
+    exo-cosim run SCENARIO [OPTIONS]      # what python cosim/run.py does (scenarios, paper)
+    exo-cosim sweep [SPEC] [OPTIONS]      # what python cosim/sweep.py does
+    exo-cosim tune {pd,fuzzy} [OPTIONS]   # what python cosim/tune.py does
+
+Installed by ``make`` (``pip install -e .``, ``pyproject.toml``); it works from any folder:
+the scenarios, the FMUs (``fmus/``) and the default outputs (``out/``) are those of the
+repository it was installed from. ``exo-cosim SUBCOMMAND --help`` gives every option.
+"""
+from __future__ import annotations
+
+import sys
+
+SUBCOMMANDS = {
+    "run": ("cosim.cli", "run a scenario or the paper's protocol (cosim/run.py)"),
+    "sweep": ("cosim.sweep", "sweeps over parameters, on a local pool or Dask (cosim/sweep.py)"),
+    "tune": ("cosim.tune", "PD and fuzzy tuning at scale (cosim/tune.py)"),
+}
+
+
+def _usage() -> str:
+    lines = [__doc__.split("\n\n")[0].strip(), "", "usage: exo-cosim SUBCOMMAND [OPTIONS]", ""]
+    lines += [f"  {name:6s} {text}" for name, (_, text) in SUBCOMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_usage())
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in SUBCOMMANDS:
+        import difflib
+        close = difflib.get_close_matches(name, SUBCOMMANDS, n=1)
+        hint = f"; did you mean {close[0]}?" if close else ""
+        print(f"exo-cosim: error: unknown subcommand {name!r}{hint} (one of "
+              f"{', '.join(SUBCOMMANDS)}; see exo-cosim --help)", file=sys.stderr)
+        return 2
+    import importlib
+    module = importlib.import_module(SUBCOMMANDS[name][0])
+    module.PROG = f"exo-cosim {name}"      # messages and --help name the command typed
+    return int(module.main(rest) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
