@@ -103,6 +103,20 @@ def test_a_dask_worker_killed_mid_sweep_is_retried_by_the_scheduler(tmp_path, ss
         client.wait_for_workers(2, timeout=30)
 
 
+#: run the ``dask`` command line in a Python that cannot import this project's packages
+WITHOUT_THIS_PACKAGE = (
+    "import sys\n"
+    "sys.meta_path[:] = [f for f in sys.meta_path\n"
+    "                    if not getattr(f, '__module__', '').startswith('__editable__')]\n"
+    "for name in [m for m in sys.modules if m.startswith('__editable__')]:\n"
+    "    del sys.modules[name]\n"
+    "import importlib.util\n"
+    "assert importlib.util.find_spec('cosim') is None, 'cosim is still importable'\n"
+    "from dask.__main__ import main\n"
+    "sys.argv[0] = 'dask'\n"
+    "sys.exit(main())\n")
+
+
 def test_a_scheduler_that_cannot_import_cosim_is_refused_in_one_line(tmp_path, ssp_path):
     import socket
     import subprocess
@@ -110,10 +124,12 @@ def test_a_scheduler_that_cannot_import_cosim_is_refused_in_one_line(tmp_path, s
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    dask = Path(sys.executable).with_name("dask")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    sched = subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                              "--no-dashboard"], cwd=tmp_path, env=env,
+    # a scheduler with the pinned packages but not this one: make installs the project into
+    # the venv (pip install -e .), so its import finder is taken out of the scheduler's Python
+    sched = subprocess.Popen([sys.executable, "-c", WITHOUT_THIS_PACKAGE, "scheduler", "--host",
+                              "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                             cwd=tmp_path, env=env,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         root = Path(__file__).resolve().parents[1]
