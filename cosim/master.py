@@ -42,7 +42,6 @@ import ctypes
 import difflib
 import gc
 import math
-import os
 import sys
 import time as _time
 from dataclasses import dataclass, field
@@ -51,6 +50,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from . import exchange as _exchange
+from . import progress as _progress
 from . import rtsched
 from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure, Interrupted,
                      SystemStructureError, TimeLimitExceeded)
@@ -356,7 +356,9 @@ class Master:
         self.experiment = experiment
         self.n_steps = experiment.steps()
         self.parameters = resolve_settings(system, settings or {})
-        self.progress = _want_progress(self.n_steps) if progress is None else progress
+        # by default a bar on long runs only (cosim.progress decides the rest)
+        self.progress = (_progress.wanted() and self.n_steps >= 5000) if progress is None \
+            else progress
         self.instances = list(system.components)
         # ---- record layout: time, then every Real output of every instance
         self.columns = ["time"]
@@ -827,13 +829,6 @@ class _Pacer:
     def stop(self) -> None:
         if self._gc:
             gc.enable()
-
-
-def _want_progress(n_steps: int) -> bool:
-    """A bar on long runs in a terminal; never under CI=true or without a TTY."""
-    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
-        return False
-    return n_steps >= 5000 and sys.stderr.isatty()
 
 
 def run_system(system: SystemSpec, settings=None, experiment: Experiment = Experiment(),

@@ -25,8 +25,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import sys
 import time as _time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -36,6 +34,7 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
+from . import progress as _progress
 from .errors import CosimError, ScenarioError
 from .master import Experiment, RunResult
 from .ssp import DEFAULT_SSP, ROOT
@@ -249,20 +248,11 @@ def _map(fn, items, pool, bar=None):
         yield res
 
 
-def _bar(total, desc, progress):
-    show = progress if progress is not None else (
-        sys.stderr.isatty() and os.environ.get("CI", "").lower() not in ("1", "true", "yes"))
-    if not show:
-        return None
-    from tqdm import tqdm
-    return tqdm(total=total, unit="run", desc=desc, file=sys.stderr)
-
-
 def run_jobs(jobs: List[dict], n_workers: int = 2, progress: bool | None = None,
              pool=None) -> Dict[tuple, dict]:
     """Run the jobs in ``pool`` or a new pool of ``n_workers`` spawned processes (1: in this
     process)."""
-    bar = _bar(len(jobs), "paper runs", progress)
+    bar = _progress.bar(len(jobs), "paper runs", progress)
     own = pool is None and n_workers > 1
     if own:
         pool = _pool(n_workers)
@@ -486,7 +476,7 @@ def figure_specs(results, out: Path) -> List[dict]:
 
 
 def render_figures(specs: List[dict], pool=None, progress: bool | None = None) -> Dict[tuple, str]:
-    bar = _bar(len(specs), "paper figures", progress)
+    bar = _progress.bar(len(specs), "paper figures", progress)
     try:
         names = list(_map(_figure_job, specs, pool, bar))
     finally:

@@ -102,6 +102,7 @@ import tomllib  # noqa: E402
 from dataclasses import dataclass, field, replace  # noqa: E402
 from typing import Dict, List, Optional, Sequence, Tuple  # noqa: E402
 
+from cosim import progress as _progress  # noqa: E402
 from cosim.errors import ConfigurationError, CosimError, ScenarioError  # noqa: E402
 from cosim.master import ALGORITHMS, Experiment, parse_value, resolve_settings  # noqa: E402
 from cosim.ssp import COMPONENTS, DEFAULT_SSP, ROOT  # noqa: E402
@@ -559,12 +560,6 @@ def system_path(spec: SweepSpec, out: Path) -> Path:
 
 
 # ============================================================================ running
-def _progress(flag: Optional[bool]) -> bool:
-    if flag is not None:
-        return flag
-    return sys.stderr.isatty() and os.environ.get("CI", "").lower() not in ("1", "true", "yes")
-
-
 @dataclass
 class SweepReport:
     out: Path
@@ -637,7 +632,7 @@ def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = No
             executor = make_executor(workers, scheduler, timeout, run_timeout=run_timeout)
         desc = executor.describe()
         bar = None
-        if _progress(progress):
+        if _progress.wanted(progress):
             from tqdm import tqdm
             bar = tqdm(total=len(todo), unit="run", desc=f"sweep {spec.name}", file=sys.stderr)
         new_file = not csv_path.exists() or csv_path.stat().st_size == 0

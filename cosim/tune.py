@@ -72,6 +72,7 @@ import numpy as np  # noqa: E402
 
 from cosim.errors import ConfigurationError, CosimError  # noqa: E402
 from cosim.ssp import ROOT  # noqa: E402
+from cosim import progress as _progress  # noqa: E402
 from cosim import sweep as sw  # noqa: E402
 
 __all__ = ["tune_pd_map", "tune_fuzzy", "FuzzyObjective", "dump_gains", "tune_controller",
@@ -303,7 +304,7 @@ def tune_pd_map(spec, executor, gains: dict, iterations: int = 200, method: str 
         tasks.append(dict(key=name, name=name, m_load=m, frequency=f, gains=gains,
                           iterations=int(iterations), method=method))
     out: List[Optional[dict]] = [None] * len(tasks)
-    bar = _bar(len(tasks), "pd cases", progress)
+    bar = _progress.bar(len(tasks), "pd cases", progress)
     try:
         for idx, res in executor.map(pd_task, tasks, None, on_error=_task_error):
             res.update(m_load=tasks[idx]["m_load"], frequency=tasks[idx]["frequency"],
@@ -474,7 +475,7 @@ def tune_fuzzy(spec, system, ref, blob, executor, gains: dict, maxiter: int = 20
     x0 = np.clip(x0, lb, ub)
     n_cells = len(map_cases(spec))
     pop = popsize * len(names)
-    bar = _bar(pop * n_cells * (maxiter + 1), "fuzzy tuning runs", progress)
+    bar = _progress.bar(pop * n_cells * (maxiter + 1), "fuzzy tuning runs", progress)
     obj = FuzzyObjective(spec, system, ref, blob, executor, gains, names, weights, robust, bar)
     obj.x0 = x0
     obj.x0_exact = [lb[i] <= x0_raw[i] <= ub[i] for i in range(len(names))]
@@ -515,13 +516,6 @@ def tune_fuzzy(spec, system, ref, blob, executor, gains: dict, maxiter: int = 20
 
 
 # ============================================================================ reports
-def _bar(total, desc, progress):
-    if not sw._progress(progress):
-        return None
-    from tqdm import tqdm
-    return tqdm(total=total, unit="run", desc=desc, file=sys.stderr)
-
-
 def _f(x, d=4) -> str:
     return "—" if x is None or not isinstance(x, (int, float)) or not math.isfinite(x) else \
         f"{x:.{d}g}"
