@@ -37,6 +37,11 @@ JOINTS = model.JOINTS
 _NO_LAW = (0.0, 0.0, math.nan, math.nan, math.nan, math.nan)
 
 
+def _output_values(ev):
+    """The Real outputs of an evaluation, in value-reference order (model.OUTPUTS)."""
+    return (ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1])
+
+
 class FuzzyPDController(Fmi2Slave):
     """Direct force control per joint: fuzzy-PD outer loop on T_HM, PI inner loop on T_L."""
 
@@ -163,7 +168,7 @@ class FuzzyPDController(Fmi2Slave):
             self._stale = False
             return self._fail(f"at t = {current_time:.6g} s: {err}; the step was rejected")
         self._state = self._law.commit(self._state, ev, THM, step_size)
-        v[o:o + 6] = (ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1])
+        v[o:o + 6] = _output_values(ev)
         self._stale = False
         return True
 
@@ -237,7 +242,7 @@ class FuzzyPDController(Fmi2Slave):
         try:
             law = self._law if self._law is not None else model.make_law(self._read_parameters())
             ev = model.first_output(law)
-            out = (ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1])
+            out = _output_values(ev)
         except model.ParameterError:
             out = _NO_LAW
         o = self._out_vr0

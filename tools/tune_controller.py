@@ -478,11 +478,10 @@ def oscillation_experiment(p, Kp: float, pose: Tuple[float, float], Kp2, Ki2,
     RMS in the last quarter to the third quarter (> 1: the oscillation grows)."""
     pp = plant_of(p)
     stepper = plant.Stepper(pp)
-    joint = ctl.JointGains(Kp_star=Kp, Kd_star=0.0, Kp2=Kp2[0], Ki2=Ki2[0], Te_scale=1.0,
-                           dTe_scale=1.0, dKp_scale=1.0, dKd_scale=1.0)
-    other = ctl.JointGains(Kp_star=Kp, Kd_star=0.0, Kp2=Kp2[1], Ki2=Ki2[1], Te_scale=1.0,
-                           dTe_scale=1.0, dKp_scale=1.0, dKd_scale=1.0)
-    law = ctl.make_law(ctl.ControllerParameters(fuzzy=False, shoulder=joint, elbow=other))
+    shoulder, elbow = (ctl.JointGains(Kp_star=Kp, Kd_star=0.0, Kp2=Kp2[k], Ki2=Ki2[k],
+                                      Te_scale=1.0, dTe_scale=1.0, dKp_scale=1.0,
+                                      dKd_scale=1.0) for k in range(2))
+    law = ctl.make_law(ctl.ControllerParameters(fuzzy=False, shoulder=shoulder, elbow=elbow))
     G = plant.gravity(pp, *pose)
     i0 = (G[0] / pp.Kt, G[1] / pp.Kt)
     u0 = (pp.RA * i0[0], pp.RA * i0[1])
@@ -745,8 +744,9 @@ def _f(v: float) -> str:
     return repr(float(v))
 
 
-def _vec(v) -> str:
-    return "[{!r}, {!r}]".format(*(float(x) for x in v))
+def _vec(values) -> str:
+    """A TOML array of floats, exact (repr); an infinite value as TOML's inf."""
+    return "[" + ", ".join("inf" if math.isinf(v) else repr(float(v)) for v in values) + "]"
 
 
 def design_delay_margins(tuned: dict) -> dict:
@@ -820,9 +820,9 @@ def write_tuned(path: Path, pi: Tuple[float, float], margins, pd: Dict[str, Tupl
     ]
     if dm is not None:
         lines += ["[delay_margin_ms]   # extra delay each design tolerates (header); loads 0, 5, 10 kg",
-                  f"fuzzy = {_vec3(dm['fuzzy'].values())}"]
+                  f"fuzzy = {_vec(dm['fuzzy'].values())}"]
         if "common_pd" in dm:
-            lines.append(f"common_pd = {_vec3(dm['common_pd'].values())}")
+            lines.append(f"common_pd = {_vec(dm['common_pd'].values())}")
         lines.append("")
     for j in ctl.JOINTS:
         lines += [f"[inner_loop.{j}]   # step 1: gain margin {margins[0]:.2f} dB, phase margin "
@@ -862,10 +862,6 @@ def write_tuned(path: Path, pi: Tuple[float, float], margins, pd: Dict[str, Tupl
             ]
         lines.append("")
     path.write_text("\n".join(lines))
-
-
-def _vec3(values) -> str:
-    return "[" + ", ".join("inf" if math.isinf(v) else repr(float(v)) for v in values) + "]"
 
 
 def tune_zn(base: ctl.ControllerParameters, pp: plant.PlantParameters | None = None,
