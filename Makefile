@@ -34,14 +34,14 @@ fmus/UdpBridge.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard hil/brid
 fmus/VoltageReplay.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard hil/replay_fmu/*.py)
 	$(PYTHON) tools/build_fmus.py VoltageReplay
 
-cosim/libexoexchange.so: $(STAMP) cosim/exchange.c cosim/exchange.py
-	$(PYTHON) -m cosim.exchange build --force
+cosim/core/libexoexchange.so: $(STAMP) cosim/core/exchange.c cosim/core/exchange.py
+	$(PYTHON) -m cosim.core.exchange build --force
 
-fmus/ExoSystem.ssp: fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/FuzzyPDController.fmu cosim/ssp.py
-	$(PYTHON) -m cosim.ssp build
+fmus/ExoSystem.ssp: fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/FuzzyPDController.fmu cosim/core/ssp.py
+	$(PYTHON) -m cosim.core.ssp build
 
 FMUS := fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/FuzzyPDController.fmu fmus/UdpBridge.fmu \
-        fmus/VoltageReplay.fmu fmus/ExoSystem.ssp cosim/libexoexchange.so
+        fmus/VoltageReplay.fmu fmus/ExoSystem.ssp cosim/core/libexoexchange.so
 
 fmus: $(FMUS)
 
@@ -62,5 +62,5 @@ sweep: fmus
 	$(PYTHON) cosim/sweep.py robustness --out out/sweeps/robustness
 
 clean:
-	rm -rf fmus/*.fmu fmus/*.ssp plant_fmu/libexoplant_core.so cosim/libexoexchange.so out \
+	rm -rf fmus/*.fmu fmus/*.ssp plant_fmu/libexoplant_core.so cosim/core/libexoexchange.so out \
 	       .pytest_cache

@@ -5,10 +5,10 @@
 
 1. Real-time factor of the ``default`` scenario's stepping loop (3 s at 1 ms, Gauss-Seidel),
    median over ``--repeats`` runs; target >= 10 (3 s in <= 0.3 s).
-2. The monolithic loop over the same model code (``cosim/monolithic.py``), run alternately
+2. The monolithic loop over the same model code (``cosim/core/monolithic.py``), run alternately
    with (1) so that both see the same machine; the ratio co-simulation / monolithic of the
    medians; target <= 1.5. The co-simulation runs the compiled stepping loop
-   (``cosim/exchange.c``); the same ratio with the master's Python loop is reported beside it.
+   (``cosim/core/exchange.c``); the same ratio with the master's Python loop is reported beside it.
 3. Where the co-simulation's time goes: the median cost of each FMI call of the exchange
    (instrumented run, a Python loop with a timer around each call), the master's own loop
    (the compiled one) with every FMI call replaced by a C no-op, and
@@ -35,9 +35,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim import exchange, monolithic, scenarios, ssp  # noqa: E402
-from cosim.fmu import Slave  # noqa: E402
-from cosim.master import Master  # noqa: E402
+from cosim.core import exchange, monolithic, ssp  # noqa: E402
+from cosim.studies import scenarios  # noqa: E402
+from cosim.core.fmu import Slave  # noqa: E402
+from cosim.core.master import Master  # noqa: E402
 
 
 def default_master(system_path):
@@ -286,7 +287,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     system_path = Path(args.system)
     if not system_path.exists():
-        print(f"bench_cosim: {system_path} not found; build it with 'python -m cosim.ssp build'",
+        print(f"bench_cosim: {system_path} not found; build it with 'python -m cosim.core.ssp build'",
               file=sys.stderr)
         return 2
     repeats = max(5, args.repeats)
@@ -295,7 +296,7 @@ def main(argv=None) -> int:
     co_med, mono_med = statistics.median(co), statistics.median(mono)
     py_med = statistics.median(co_python)
     res = dict(repeats=repeats, simulated_s=sim, exchange_loop="compiled" if compiled
-               else "python (cosim/libexoexchange.so not built)",
+               else "python (cosim/core/libexoexchange.so not built)",
                cosim_loop_s=co, cosim_python_loop_s=co_python, monolithic_loop_s=mono,
                cosim_loop_median_s=co_med, cosim_python_loop_median_s=py_med,
                monolithic_loop_median_s=mono_med,

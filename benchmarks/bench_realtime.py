@@ -11,7 +11,7 @@ process), as `cosim/run.py default --controller fmus/UdpBridge.fmu --realtime` r
 same without the bridge (in-process controller). Both run twice in one invocation, side by
 side: with the master and the peer at normal priority (`--rt-priority off`) and with the
 project's real-time scheduling (SCHED_FIFO at `--rt-priority`, memory locked, `--cpu` if
-given; cosim/rtsched.py). Lateness = how late each communication point's exchange starts
+given; cosim/core/rtsched.py). Lateness = how late each communication point's exchange starts
 against its frame (median, p99, max per run); reported as the median over the repeats, with the
 overruns, the bridge's missed deadlines and how many bridge runs without a missed deadline gave
 the in-process (unpaced) trajectory bit for bit.
@@ -35,10 +35,11 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
-from cosim import rtsched, scenarios  # noqa: E402
-from cosim.errors import ConfigurationError  # noqa: E402
+from cosim.core import rtsched  # noqa: E402
+from cosim.studies import scenarios  # noqa: E402
+from cosim.core.errors import ConfigurationError  # noqa: E402
 from fmi_helpers import free_port  # noqa: E402
-from cosim.output import metrics  # noqa: E402
+from cosim.core.output import metrics  # noqa: E402
 
 #: one background process: work 1 ms, sleep 4 ms; ends after argv[1] seconds or when its
 #: parent (the benchmark) is gone

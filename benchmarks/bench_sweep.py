@@ -2,8 +2,8 @@
 
     .venv/bin/python benchmarks/bench_sweep.py [--repeats 3] [--spec bench] [--json FILE]
 
-1. Parallel speed-up: the 24-run sweep ``cosim/sweeps/bench.toml`` (3 loads x 4 frequencies x
-   PD/fuzzy, 3 s at 1 ms each) through :func:`cosim.sweep.run_sweep` (runs.csv written and
+1. Parallel speed-up: the 24-run sweep ``cosim/studies/sweeps/bench.toml`` (3 loads x 4 frequencies x
+   PD/fuzzy, 3 s at 1 ms each) through :func:`cosim.studies.sweep.run_sweep` (runs.csv written and
    flushed row by row, as on the command line) on a local pool of 1 worker and of 2 workers,
    alternately, ``--repeats`` times each; the pool is started and its workers have imported
    the run module before the clock starts (process start-up is reported apart). Target:
@@ -30,9 +30,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim import ssp, sweep  # noqa: E402
-from cosim.executors import LocalExecutor  # noqa: E402
-from cosim.master import Master  # noqa: E402
+from cosim.core import ssp  # noqa: E402
+from cosim.studies import sweep  # noqa: E402
+from cosim.studies.executors import LocalExecutor  # noqa: E402
+from cosim.core.master import Master  # noqa: E402
 
 
 def timed_sweep(spec, n_workers: int, folder: Path):

@@ -9,7 +9,7 @@
     python cosim/run.py paper --sensitivity [--out DIR] [--jobs 2] [--scheduler tcp://HOST:PORT]
     python cosim/run.py --list
 
-SCENARIO is a name in cosim/scenarios/ (default, jacobi, pd, load10, long) or a .toml path.
+SCENARIO is a name in cosim/studies/scenarios/ (default, jacobi, pd, load10, long) or a .toml path.
 Writes DIR/results.csv (or results.parquet), DIR/metrics.json and DIR/plots.png (default
 DIR: out/SCENARIO). DIR is created (and checked) before the first step; the rows are
 streamed to the results file as they are computed (memory does not grow with the run) and
@@ -43,9 +43,9 @@ import sys
 import time
 from pathlib import Path
 
-from cosim import rtsched
-from cosim.errors import ConfigurationError, CosimError
-from cosim.ssp import ROOT
+from cosim.core import rtsched
+from cosim.core.errors import ConfigurationError, CosimError
+from cosim.core.ssp import ROOT
 
 PROG = "run.py"
 
@@ -102,7 +102,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=2, help="paper: worker processes (default 2)")
     p.add_argument("--sensitivity", action="store_true",
                    help="paper: the verdict on plants with joint friction and rotor inertia, "
-                        "both baselines re-tuned on each (cosim/sensitivity.py; ~5 min)")
+                        "both baselines re-tuned on each (cosim/studies/sensitivity.py; ~5 min)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="paper --sensitivity: run the tasks on this Dask scheduler")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
@@ -122,7 +122,7 @@ def _settings(items) -> dict:
 
 def _stale(system: Path) -> str:
     """The FMU of fmus/ newer than the default SSP built from it, if any."""
-    from cosim.ssp import COMPONENTS, DEFAULT_SSP
+    from cosim.core.ssp import COMPONENTS, DEFAULT_SSP
     if Path(system).resolve() != DEFAULT_SSP.resolve() or not DEFAULT_SSP.exists():
         return ""
     built = DEFAULT_SSP.stat().st_mtime
@@ -154,7 +154,7 @@ def _warn(line):
 class _OverrunWarnings:
     """A warning line on stderr for the first overruns of a real-time run (then silence:
     printing costs frame time; metrics.json counts them all), and one more line if the run
-    overruns persistently (:class:`cosim.rtsched.OverrunWatch`)."""
+    overruns persistently (:class:`cosim.core.rtsched.OverrunWatch`)."""
 
     LINES = 5
 
@@ -193,7 +193,7 @@ def _seconds(option: str, value, low: float, high: float, what: str) -> None:
 
 def _validate(args) -> None:
     """The checks that need no file: one pass before any work."""
-    from cosim.master import MAX_TIME_LIMIT, REALTIME_RANGE
+    from cosim.core.master import MAX_TIME_LIMIT, REALTIME_RANGE
     lo, hi = REALTIME_RANGE
     if args.realtime is not None and not (math.isfinite(args.realtime) and args.realtime > 0):
         raise ConfigurationError(f"--realtime: the real-time factor must be a number > 0, got "
@@ -270,7 +270,7 @@ def main(argv=None) -> int:
     try:
         _validate(args)
         scheduling = _scheduling(args)
-        from cosim import scenarios
+        from cosim.studies import scenarios
         if args.list:
             for name in scenarios.names():
                 print(f"{name:10s} {scenarios.load(name).description}")
@@ -284,14 +284,14 @@ def main(argv=None) -> int:
                 raise ConfigurationError("--sensitivity and --scheduler go with 'paper'")
             if args.jobs < 1 and not args.scheduler:
                 raise ConfigurationError(f"--jobs {args.jobs}: give at least 1 worker")
-            from cosim import sensitivity
+            from cosim.studies import sensitivity
             out = Path(args.out) if args.out else ROOT / "out" / "paper_sensitivity"
             report = sensitivity.run_sensitivity(out, workers=args.jobs,
                                                  scheduler=args.scheduler)
             print(f"paper --sensitivity: wrote {report}")
             return 0
         if args.scenario == "paper":
-            from cosim import paper
+            from cosim.studies import paper
             out = check_out(Path(args.out) if args.out else ROOT / "out" / "paper")
             report = paper.run_protocol(out, jobs=args.jobs, progress=args.progress,
                                         ssp=Path(args.system) if args.system else
@@ -316,7 +316,7 @@ def main(argv=None) -> int:
         out = check_out(Path(args.out) if args.out else ROOT / "out" / scenario.name,
                         (results_name, "metrics.json", "plots.png"))
         warnings = []
-        from cosim.master import DESIGN_STEP
+        from cosim.core.master import DESIGN_STEP
         if exp.step > 10 * DESIGN_STEP:
             warnings.append(f"{PROG}: warning: the step {exp.step:g} s is {exp.step / DESIGN_STEP:g}x "
                             f"the design's {DESIGN_STEP * 1e3:g} ms; the controller and the stiff "
@@ -342,9 +342,9 @@ def main(argv=None) -> int:
 
 
 def _run(master, scenario, args, results_path: Path, every: int, stale: str, signals) -> int:
-    from cosim.errors import TimeLimitExceeded
-    from cosim.master import RunResult
-    from cosim.output import ResultWriter, metrics, plot_run, read_results, write_metrics
+    from cosim.core.errors import TimeLimitExceeded
+    from cosim.core.master import RunResult
+    from cosim.core.output import ResultWriter, metrics, plot_run, read_results, write_metrics
     import numpy as np
     out = results_path.parent
     try:
@@ -423,7 +423,7 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
               f"{m['steps']} steps overran their frame", file=sys.stderr)
     if stale:
         print(f"{PROG}: warning: {scenario.system.name} is older than {stale}; rebuild it "
-              "with 'python -m cosim.ssp build'", file=sys.stderr)
+              "with 'python -m cosim.core.ssp build'", file=sys.stderr)
     pos, trq = m.get("rms_position_error", {}), m.get("rms_interaction_torque", {})
     listed = ", ".join(str(p) for p in files.values())
     print(f"{scenario.name}: {m['steps']} steps ({scenario.experiment.algorithm}) in "

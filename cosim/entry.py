@@ -14,8 +14,8 @@ import sys
 
 SUBCOMMANDS = {
     "run": ("cosim.cli", "run a scenario or the paper's protocol (cosim/run.py)"),
-    "sweep": ("cosim.sweep", "sweeps over parameters, on a local pool or Dask (cosim/sweep.py)"),
-    "tune": ("cosim.tune", "PD and fuzzy tuning at scale (cosim/tune.py)"),
+    "sweep": ("cosim.studies.sweep", "sweeps over parameters, on a local pool or Dask (cosim/sweep.py)"),
+    "tune": ("cosim.studies.tune", "PD and fuzzy tuning at scale (cosim/tune.py)"),
 }
 
 

@@ -15,7 +15,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from . import ssp, standin
+from cosim import standin
+from cosim.core import ssp
 
 _CACHE: dict = {}
 

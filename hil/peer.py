@@ -24,7 +24,7 @@ run with the in-process controller when no deadline is missed. Semantics a board
   bridge counts nothing.
 
 While it serves, the peer runs at real-time priority as the master's ``--realtime`` loop does
-(cosim/rtsched.py): SCHED_FIFO 50 unless ``--rt-priority P|off`` / ``--rt-policy`` say otherwise,
+(cosim/core/rtsched.py): SCHED_FIFO 50 unless ``--rt-priority P|off`` / ``--rt-policy`` say otherwise,
 memory locked (``mlockall``; ``--no-mlock``), on ``--cpu N`` if given, with garbage collection
 limited to the objects made while serving (``gc.freeze``). Where that is refused it serves at
 normal priority after one warning line. The startup line says what it obtained.
@@ -51,8 +51,8 @@ for folder in ("controller_fmu", "hil/bridge_fmu", ""):
 
 import exobridge_protocol as proto  # noqa: E402
 import fuzzypd_model as law  # noqa: E402
-from cosim import rtsched  # noqa: E402
-from cosim.errors import ConfigurationError  # noqa: E402
+from cosim.core import rtsched  # noqa: E402
+from cosim.core.errors import ConfigurationError  # noqa: E402
 
 
 class BoardController:
@@ -146,7 +146,7 @@ def serve(sock: socket.socket, board: BoardController, stop=lambda: False) -> No
 
 def serve_realtime(sock, board, scheduling: rtsched.Request, stop=lambda: False, warn=None,
                    ready=None) -> dict:
-    """:func:`serve` holding ``scheduling`` (a :class:`cosim.rtsched.Request`) while it serves,
+    """:func:`serve` holding ``scheduling`` (a :class:`cosim.core.rtsched.Request`) while it serves,
     dropped on every way out; ``ready(obtained)`` is called once it holds it. Returns what was
     obtained (as the kernel reported it)."""
     gc.collect()

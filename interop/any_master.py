@@ -60,8 +60,8 @@ def limited_share(get: Getter) -> float:
 
 
 def run_ours(ssp_path: Path, m_load: float, algorithm: str, amplitude="pi/3") -> Getter:
-    from cosim import ssp
-    from cosim.master import Experiment, Master
+    from cosim.core import ssp
+    from cosim.core.master import Experiment, Master
     r = Master(ssp.read(ssp_path), settings(m_load, amplitude), Experiment(algorithm=algorithm)).run()
     if r.failure is not None:
         raise RuntimeError(f"our master ({algorithm}, {m_load:g} kg): {r.failure}")
@@ -108,7 +108,7 @@ def run_simulate_ssp(ssp_path: Path, out: Path) -> Getter:
 
 def run_late_board(m_load: float, latency_steps: int = 1) -> Getter:
     """The default scenario through fmus/UdpBridge.fmu to hil/peer.py --latency-steps N."""
-    from cosim import scenarios
+    from cosim.studies import scenarios
     from cosim.testing import free_port
     port = free_port()
     proc = subprocess.Popen([sys.executable, str(ROOT / "hil" / "peer.py"), "--port", str(port),

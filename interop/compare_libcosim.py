@@ -59,7 +59,7 @@ def scenario_file(name: str) -> Path:
     p = Path(name)
     if p.suffix == ".toml":
         return p
-    return ROOT / "cosim" / "scenarios" / f"{name}.toml"
+    return ROOT / "cosim" / "studies" / "scenarios" / f"{name}.toml"
 
 
 def scenario_settings(name: str) -> List[str]:

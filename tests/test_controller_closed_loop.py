@@ -123,7 +123,10 @@ def test_inner_loop_has_the_margins_it_was_designed_for_with_its_delay():
     pp = tune.plant.PlantParameters()
     p = ctl.fuzzy_parameters()
     Kp2, Ki2 = p.shoulder.Kp2, p.shoulder.Ki2
-    assert (Kp2, Ki2) == (p.elbow.Kp2, p.elbow.Ki2) == tune.inner_loop_design(pp)
+    assert (Kp2, Ki2) == (p.elbow.Kp2, p.elbow.Ki2)
+    # the design's root finding ends within an ulp or two of the stored gains, by machine
+    # (the BLAS under the matrix exponential): the stored gains are its output, not a neighbour
+    assert tune.inner_loop_design(pp) == pytest.approx((Kp2, Ki2), rel=1e-13)
     gm, pm = tune.inner_loop_margins(pp, Kp2, Ki2)
     assert gm == pytest.approx(6.0, abs=1e-6) and pm == pytest.approx(60.0, abs=1e-6)
     assert tune.inner_loop_radius(pp, Kp2, Ki2, 2) < 1.0

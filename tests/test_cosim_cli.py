@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from cosim import ssp, testing
-
+from cosim.core import ssp
+from cosim import testing
 RUN = [sys.executable, str(ssp.ROOT / "cosim" / "run.py")]
 ENV = {**os.environ, "CI": "true"}
 
@@ -130,7 +130,7 @@ def test_bad_input_is_refused_with_one_line(standin_ssp, scenario, tmp_path, arg
 @pytest.mark.fmu
 def test_a_missing_system_says_how_to_build_it(scenario, tmp_path):
     assert_one_line_error(run(scenario, "--system", tmp_path / "none.ssp"), 2,
-                          r"none.ssp not found; build it with 'python -m cosim.ssp build'")
+                          r"none.ssp not found; build it with 'python -m cosim.core.ssp build'")
 
 
 @pytest.mark.fmu

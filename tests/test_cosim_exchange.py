@@ -1,4 +1,4 @@
-"""The compiled stepping loop (cosim/exchange.c) against the master's Python loop.
+"""The compiled stepping loop (cosim/core/exchange.c) against the master's Python loop.
 
 Both must make the same FMI calls in the same order with the same time arithmetic: the
 records are compared bit for bit, over both algorithms, both time bases, a start time that
@@ -14,9 +14,11 @@ import pytest
 from conftest import ROOT
 
 sys.path.insert(0, str(ROOT))
-from cosim import exchange, fmu, scenarios, ssp, testing  # noqa: E402
-from cosim.errors import FMUFailure  # noqa: E402
-from cosim.master import Experiment, Master  # noqa: E402
+from cosim.core import exchange, fmu, ssp  # noqa: E402
+from cosim.studies import scenarios  # noqa: E402
+from cosim import testing  # noqa: E402
+from cosim.core.errors import FMUFailure  # noqa: E402
+from cosim.core.master import Experiment, Master  # noqa: E402
 
 pytestmark = pytest.mark.fmu
 
@@ -24,7 +26,7 @@ pytestmark = pytest.mark.fmu
 @pytest.fixture(autouse=True)
 def _built():
     if not exchange.available():
-        pytest.skip("cosim/libexoexchange.so is not built: run 'make fmus'")
+        pytest.skip("cosim/core/libexoexchange.so is not built: run 'make fmus'")
 
 
 def both(monkeypatch, make_master):
@@ -102,5 +104,5 @@ def test_the_loop_refuses_to_bind_without_the_library(monkeypatch):
     monkeypatch.setenv(exchange.ENV, "python")
     assert not exchange.available()
     with pytest.raises(RuntimeError, match=r"libexoexchange.so is not built; run 'python -m "
-                                           r"cosim.exchange build'"):
+                                           r"cosim.core.exchange build'"):
         exchange.Rows([], [], [], np.zeros((1, 1)), "float", 0.0, 1e-3)

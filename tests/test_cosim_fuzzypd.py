@@ -5,8 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from cosim import monolithic, paper, scenarios, ssp
-from cosim.master import Experiment, Master
+from cosim.core import monolithic, ssp
+from cosim.studies import paper, scenarios
+from cosim.core.master import Experiment, Master
 
 pytestmark = pytest.mark.fmu
 

@@ -9,9 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from cosim import fmu, monolithic, ssp, testing
-from cosim.errors import ConfigurationError, FMUCallError, FMUFailure
-from cosim.master import Experiment, Master, output_columns
+from cosim.core import fmu, monolithic, ssp
+from cosim import testing
+from cosim.core.errors import ConfigurationError, FMUCallError, FMUFailure
+from cosim.core.master import Experiment, Master, output_columns
 
 pytestmark = pytest.mark.fmu
 

@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from cosim import paper, scenarios
-from cosim.errors import ConfigurationError, FMUCallError, ScenarioError
-from cosim.fmu import clean_message
-from cosim.master import Experiment, parse_value
-from cosim.output import rms
+from cosim.studies import paper, scenarios
+from cosim.core.errors import ConfigurationError, FMUCallError, ScenarioError
+from cosim.core.fmu import clean_message
+from cosim.core.master import Experiment, parse_value
+from cosim.core.output import rms
 
 
 # ----------------------------------------------------------------------------- values

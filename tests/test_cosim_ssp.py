@@ -3,8 +3,9 @@ import zipfile
 
 import pytest
 
-from cosim import ssp, testing
-from cosim.errors import FMUFileError, SystemStructureError
+from cosim.core import ssp
+from cosim import testing
+from cosim.core.errors import FMUFileError, SystemStructureError
 
 pytestmark = pytest.mark.fmu
 
@@ -60,7 +61,7 @@ def test_a_component_that_breaks_a_connection_is_refused(standin_ssp):
 
 def test_a_missing_archive_says_how_to_build_it(tmp_path):
     with pytest.raises(FMUFileError, match=r"nope.ssp not found; build it with 'python -m "
-                                           r"cosim.ssp build'"):
+                                           r"cosim.core.ssp build'"):
         ssp.read(tmp_path / "nope.ssp")
 
 

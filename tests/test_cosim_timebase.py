@@ -8,9 +8,9 @@ import pytest
 from conftest import ROOT
 
 sys.path.insert(0, str(ROOT))
-from cosim import scenarios  # noqa: E402
-from cosim.errors import ConfigurationError  # noqa: E402
-from cosim.master import Experiment  # noqa: E402
+from cosim.studies import scenarios  # noqa: E402
+from cosim.core.errors import ConfigurationError  # noqa: E402
+from cosim.core.master import Experiment  # noqa: E402
 
 pytestmark = pytest.mark.fmu
 

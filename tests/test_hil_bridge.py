@@ -362,7 +362,7 @@ def test_a_pong_answering_a_request_is_counted_as_malformed_not_stale(bridge):
 # ------------------------------------------------------------------ the peer's scheduling
 @fmi_helpers.needs_rt()
 def test_the_peer_serves_at_real_time_priority_and_drops_it_when_it_stops():
-    from cosim import rtsched
+    from cosim.core import rtsched
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     seen, ready = [], []

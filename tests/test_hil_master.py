@@ -17,7 +17,8 @@ import unprivileged
 from conftest import ROOT, built_fmu
 
 sys.path.insert(0, str(ROOT))
-from cosim import rtsched, scenarios  # noqa: E402
+from cosim.core import rtsched  # noqa: E402
+from cosim.studies import scenarios  # noqa: E402
 
 pytestmark = pytest.mark.fmu
 FOREIGN = Path(__file__).parent / "foreign_fmu"
@@ -196,7 +197,7 @@ def test_a_real_time_factor_must_be_positive(tmp_path):
 def _spy_loop(monkeypatch, raise_inside=None):
     """Master._loop wrapped: the calling thread's policy and priority as the kernel reports
     them while the loop steps (a test hook without production code)."""
-    from cosim.master import Master
+    from cosim.core.master import Master
     seen = []
     loop = Master._loop
 
@@ -220,7 +221,7 @@ def _prepare(**options):
 
 @needs_rt
 def test_a_real_time_run_steps_at_the_priority_asked_for_and_drops_it_after(monkeypatch):
-    from cosim.output import metrics
+    from cosim.core.output import metrics
     seen = _spy_loop(monkeypatch)
     warnings = []
     result = _prepare(scheduling=rtsched.Request(priority=41),
@@ -246,7 +247,7 @@ def test_a_real_time_run_steps_at_the_priority_asked_for_and_drops_it_after(monk
 
 @needs_rt
 def test_the_real_time_class_is_dropped_when_the_run_stops_on_its_time_limit(monkeypatch):
-    from cosim.errors import TimeLimitExceeded
+    from cosim.core.errors import TimeLimitExceeded
     seen = _spy_loop(monkeypatch)
     result = scenarios.prepare(scenarios.load("default").with_options(stop_time=1.0),
                                realtime=1.0, time_limit=0.02,

@@ -139,8 +139,8 @@ def test_a_clean_c_host_runs_each_contract_fmu_as_fmpy_does(host, tmp_path, name
 MASTER_RUN = """
 import json, sys
 sys.path.insert(0, sys.argv[1])
-from cosim import ssp
-from cosim.master import Experiment, Master
+from cosim.core import ssp
+from cosim.core.master import Experiment, Master
 system = ssp.read(sys.argv[2])
 m = Master(system, {}, Experiment(stop_time=float(sys.argv[3])), progress=False)
 r = m.run()

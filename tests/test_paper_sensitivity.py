@@ -1,11 +1,11 @@
-"""The sensitivity study of the paper's verdict (cosim/sensitivity.py): one task end to end on
+"""The sensitivity study of the paper's verdict (cosim/studies/sensitivity.py): one task end to end on
 a plant with friction, and the counting and outputs on known results."""
 import csv
 
 import pytest
 
-from cosim import sensitivity as sens
-from cosim.tune import tune_controller
+from cosim.studies import sensitivity as sens
+from cosim.studies.tune import tune_controller
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-"""Real-time scheduling of the paced loops (cosim/rtsched.py) and the pacer itself.
+"""Real-time scheduling of the paced loops (cosim/core/rtsched.py) and the pacer itself.
 
 Tier 1: option parsing, the persistent-overrun watch, the pacer on a fake clock (no
 wall-clock windows anywhere), the scheduling requested and dropped as the kernel reports it
@@ -15,9 +15,9 @@ import pytest
 import fmi_helpers
 import unprivileged
 from conftest import ROOT
-from cosim import master as master_module
-from cosim import rtsched
-from cosim.errors import ConfigurationError
+from cosim.core import master as master_module
+from cosim.core import rtsched
+from cosim.core.errors import ConfigurationError
 
 RESET = os.SCHED_RESET_ON_FORK
 
@@ -254,7 +254,7 @@ def test_refused_in_the_child_the_hold_warns_once_and_records_normal_priority():
     code = textwrap.dedent(f"""
         import json, sys
         sys.path.insert(0, {str(ROOT)!r})
-        from cosim import rtsched
+        from cosim.core import rtsched
         with rtsched.Hold(rtsched.Request(priority=50), prefix="child") as got:
             pass
         print(json.dumps(got))

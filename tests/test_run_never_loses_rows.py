@@ -15,8 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import scenarios, ssp, testing
-from cosim.output import read_results
+from cosim.studies import scenarios
+from cosim.core import ssp
+from cosim import testing
+from cosim.core.output import read_results
 
 pytestmark = pytest.mark.fmu
 
@@ -109,7 +111,7 @@ def test_streamed_results_are_bit_identical_to_the_rows_kept_in_memory(system, t
     assert (tmp_path / "results.csv").read_bytes() == ref.read_bytes()
     m = metrics(tmp_path)
     assert m["ended"] == "done" and m["rows"] == 1201 and m["rows_written"] == 1201
-    from cosim.output import metrics as in_memory
+    from cosim.core.output import metrics as in_memory
     old = in_memory(r)
     for key in ("rms_position_error", "rms_interaction_torque", "max_abs_position_error"):
         for j in ("shoulder", "elbow"):

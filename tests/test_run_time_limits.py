@@ -12,10 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim import scenarios, ssp, testing
-from cosim.errors import ConfigurationError, TimeLimitExceeded
-from cosim.executors import LocalExecutor, hang_frame
-from cosim.master import Master
+from cosim.studies import scenarios
+from cosim.core import ssp
+from cosim import testing
+from cosim.core.errors import ConfigurationError, TimeLimitExceeded
+from cosim.studies.executors import LocalExecutor, hang_frame
+from cosim.core.master import Master
 
 pytestmark = pytest.mark.fmu
 
@@ -122,7 +124,7 @@ def test_the_watchdog_spares_a_run_that_finishes_in_time():
 def test_hang_frame_reads_the_innermost_frame_of_a_dump():
     dump = ('Timeout (0:00:02)!\nThread 0x00007f (most recent call first):\n'
             '  File "/x/plant_fmu/ExoPlant.py", line 150 in do_step\n'
-            '  File "/x/cosim/exchange.py", line 124 in __call__\n')
+            '  File "/x/cosim/core/exchange.py", line 124 in __call__\n')
     assert hang_frame(dump) == "ExoPlant.py:150 in do_step"
     assert hang_frame("garbage") == "an unknown place (no Python frame in the dump)"
 

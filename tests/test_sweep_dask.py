@@ -11,9 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim import sweep as sw
-
-
+from cosim.studies import sweep as sw
 distributed = pytest.importorskip("distributed")
 
 pytestmark = pytest.mark.fmu
@@ -142,5 +140,5 @@ def test_a_scheduler_that_cannot_import_cosim_is_refused_in_one_line(tmp_path, s
         sched.wait(10)
     assert p.returncode == 2, (p.stdout, p.stderr)
     assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr, p.stderr
-    assert "the Dask scheduler at" in p.stderr and "cannot import cosim.reuse" in p.stderr
+    assert "the Dask scheduler at" in p.stderr and "cannot import cosim.studies.reuse" in p.stderr
     assert not (tmp_path / "out" / "runs.csv").exists()

@@ -1,13 +1,13 @@
-"""Warm runs (cosim/reuse.py): FMU instances reset between runs give bit-identical results to
+"""Warm runs (cosim/studies/reuse.py): FMU instances reset between runs give bit-identical results to
 fresh instances, and a failure frees them (tier 3: the built FMUs through FMPy)."""
 import numpy as np
 import pytest
 
-from cosim import ssp
-from cosim.errors import ConfigurationError, CosimError, FMUCallError, FMUFailure
-from cosim.master import Experiment, Master
-from cosim.output import metrics
-from cosim.reuse import WarmSystem, run_task
+from cosim.core import ssp
+from cosim.core.errors import ConfigurationError, CosimError, FMUCallError, FMUFailure
+from cosim.core.master import Experiment, Master
+from cosim.core.output import metrics
+from cosim.studies.reuse import WarmSystem, run_task
 
 pytestmark = pytest.mark.fmu
 

@@ -13,9 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim import sweep as sw
-
-
+from cosim.studies import sweep as sw
 pytestmark = pytest.mark.fmu
 
 ROOT = Path(__file__).resolve().parents[1]

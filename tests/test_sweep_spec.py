@@ -4,10 +4,10 @@ import signal
 
 import pytest
 
-from cosim import sweep as sw
-from cosim import tune
-from cosim.executors import DaskExecutor, ExecutorError, InlineExecutor, LocalExecutor
-from cosim.master import Experiment
+from cosim.studies import sweep as sw
+from cosim.studies import tune
+from cosim.studies.executors import DaskExecutor, ExecutorError, InlineExecutor, LocalExecutor
+from cosim.core.master import Experiment
 
 GAINS = {
     "inner_loop": {j: {"Kp2": 0.2, "Ki2": 20.0} for j in ("shoulder", "elbow")},

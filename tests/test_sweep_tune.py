@@ -12,8 +12,7 @@ from pathlib import Path
 import pytest
 
 
-from cosim import tune
-
+from cosim.studies import tune
 ROOT = Path(__file__).resolve().parents[1]
 TUNE = [sys.executable, str(ROOT / "cosim" / "tune.py")]
 TUNED = ROOT / "controller_fmu" / "tuned_gains.toml"
@@ -103,10 +102,10 @@ def test_pd_tuning_calls_tools_tune_controller(tmp_path):
 
 def test_loading_tune_controller_leaves_no_plain_model_names():
     # pythonfmu imports the FMUs' own fuzzypd_model, exoplant_model ... by these names
-    code = ("import sys; sys.path.insert(0, '.'); from cosim import tune; tune.tune_controller();"
+    code = ("import sys; sys.path.insert(0, '.'); from cosim.studies import tune; tune.tune_controller();"
             " print([n for n in tune._PLAIN if n in sys.modules], len(sys.path))")
     before = subprocess.run([sys.executable, "-c", "import sys; sys.path.insert(0, '.');"
-                             " import cosim.tune; print(len(sys.path))"], capture_output=True,
+                             " import cosim.studies.tune; print(len(sys.path))"], capture_output=True,
                             text=True, cwd=ROOT, check=True).stdout.split()[-1]
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
                          check=True).stdout.strip()

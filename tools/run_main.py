@@ -3,7 +3,7 @@
     .venv/bin/python tools/run_main.py [--jobs 2] [--out out]
 
 1. ``fmus/ExoSystem.ssp`` is (re)built from ``fmus/*.fmu`` when it is missing or older than
-   one of them (``python -m cosim.ssp build``);
+   one of them (``python -m cosim.core.ssp build``);
 2. ``python cosim/run.py default --out out/default``: results.csv, metrics.json, plots.png;
 3. ``python cosim/run.py paper --out out/paper``: report.md with Tables 4, 5, 7, 8 and our
    Figs. 7-12, the cases in a pool of ``--jobs`` processes (both cores by default);
@@ -24,8 +24,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim import ssp  # noqa: E402
-from cosim.errors import CosimError  # noqa: E402
+from cosim.core import ssp  # noqa: E402
+from cosim.core.errors import CosimError  # noqa: E402
 
 
 def ensure_ssp(path: Path = ssp.DEFAULT_SSP) -> Path:
@@ -44,7 +44,7 @@ def ensure_ssp(path: Path = ssp.DEFAULT_SSP) -> Path:
 def append_map(paper_dir: Path, jobs: int) -> int:
     """Run the robustness sweep into ``paper_dir/robustness`` and append its summary to the
     paper report (headings one level down, heatmaps linked)."""
-    from cosim import sweep
+    from cosim.studies import sweep
     try:
         report = sweep.run_sweep(sweep.load_spec("robustness"), paper_dir / "robustness",
                                  workers=jobs, command="python cosim/sweep.py robustness "

@@ -9,9 +9,9 @@
  *   --connect SRC VR DST VR                SRC's output VR feeds DST's input VR
  *   --set NAME VR=VALUE                    fmi2SetReal before fmi2EnterInitializationMode
  *   --op get:NAME | --op set:DST:SRC       the exchange, in order (Gauss-Seidel: a topological
- *                                          order of reads and sets, as cosim/master.py makes)
+ *                                          order of reads and sets, as cosim/core/master.py makes)
  *
- * The life cycle of cosim/master.py: instantiate and fmi2SetupExperiment(start, stop) every
+ * The life cycle of cosim/core/master.py: instantiate and fmi2SetupExperiment(start, stop) every
  * instance, the --set values, fmi2EnterInitializationMode on every instance, one exchange,
  * fmi2ExitInitializationMode on every instance; then for k = 0..N (t_k = start + k*step):
  * the exchange, the row printed, fmi2DoStep(t_k, step) on every instance (not after the last

@@ -1,4 +1,4 @@
-"""The heatmaps and the Markdown summary of a sweep (:mod:`cosim.sweep`).
+"""The heatmaps and the Markdown summary of a sweep (:mod:`cosim.studies.sweep`).
 
 Heatmaps (matplotlib, Agg): one figure per quantity (RMS position error ``q_H - q_M``, RMS
 interaction torque ``T_HM``), rows shoulder and elbow, columns PD, fuzzy PD and the ratio
@@ -177,7 +177,7 @@ def _gains_header(path: Path) -> str:
 
 
 def _rel(path) -> str:
-    from cosim.ssp import ROOT
+    from cosim.core.ssp import ROOT
     p = Path(path)
     try:
         return str(p.resolve().relative_to(ROOT))

@@ -24,7 +24,7 @@ descriptions (an output depends directly on an input when ``dependencies`` lists
   this system: get human -> set plant qH, dqH -> get plant (T_HM has direct feedthrough from
   qH) -> set controller THM, TL -> get controller U (no direct feedthrough: the law of the
   samples at ``t_{k-1}``) -> set plant U -> doStep human, plant, controller. Every value at
-  ``t_k`` is consistent: this equals the monolithic loop of :mod:`cosim.monolithic`.
+  ``t_k`` is consistent: this equals the monolithic loop of :mod:`cosim.core.monolithic`.
 * ``jacobi``: every output is read at ``t_k`` before any input at ``t_k`` is set, then all
   inputs are set, then all step. Each direct-feedthrough edge adds a delay of one
   communication step; for this system the only one is the plant's T_HM at ``t_k``, computed
@@ -266,10 +266,10 @@ class RunResult:
     realtime: Optional[float] = None
     lateness: Optional[np.ndarray] = None
     overruns: int = 0
-    #: real-time mode: the scheduling the stepping loop really had (:mod:`cosim.rtsched`:
+    #: real-time mode: the scheduling the stepping loop really had (:mod:`cosim.core.rtsched`:
     #: policy, priority, CPUs, memory locked, what was requested and refused)
     scheduling: Optional[dict] = None
-    #: which stepping loop ran: "compiled" (cosim/exchange.c; "compiled, GIL released" when
+    #: which stepping loop ran: "compiled" (cosim/core/exchange.c; "compiled, GIL released" when
     #: an FMU is not a pythonfmu FMU) or "python" (the fallback)
     exchange: str = ""
     #: complete rows computed (``len(data)`` unless the rows were streamed to a sink)
@@ -307,7 +307,7 @@ def output_columns(system: SystemSpec) -> List[Tuple[str, str, str]]:
 
 
 class Master:
-    """Co-simulate an :class:`~cosim.ssp.SystemSpec` at a fixed communication step."""
+    """Co-simulate an :class:`~cosim.core.ssp.SystemSpec` at a fixed communication step."""
 
     #: steps per progress-bar update (the bar costs nothing inside a chunk)
     CHUNK = 500
@@ -336,7 +336,7 @@ class Master:
             raise ConfigurationError(f"the time limit {time_limit:g} s is more than a week "
                                      f"({MAX_TIME_LIMIT:g} s); give a smaller one, or none")
         #: called between chunks of steps; a true value (e.g. "SIGINT") stops the run there
-        #: with :class:`~cosim.errors.Interrupted` (the rows so far kept)
+        #: with :class:`~cosim.core.errors.Interrupted` (the rows so far kept)
         self.should_stop = should_stop
         #: wall-clock seconds the stepping loop may take; checked between chunks of steps
         self.time_limit = None if time_limit is None else float(time_limit)
@@ -345,10 +345,10 @@ class Master:
         #: called as ``on_overrun(k, t, late_s, frame_s)`` when step k overruns its frame
         self.on_overrun = on_overrun
         #: real-time mode: what the paced stepping loop asks the kernel for, held only while
-        #: it steps (:class:`cosim.rtsched.Hold`); ``on_scheduling_refused(line)`` is told
+        #: it steps (:class:`cosim.core.rtsched.Hold`); ``on_scheduling_refused(line)`` is told
         #: once if any of it is refused (default: a warning line on stderr)
         if not isinstance(scheduling, rtsched.Request):
-            raise ConfigurationError(f"scheduling must be a cosim.rtsched.Request, got "
+            raise ConfigurationError(f"scheduling must be a cosim.core.rtsched.Request, got "
                                      f"{type(scheduling).__name__}")
         self.scheduling = scheduling
         self.on_scheduling_refused = on_scheduling_refused
@@ -356,7 +356,7 @@ class Master:
         self.experiment = experiment
         self.n_steps = experiment.steps()
         self.parameters = resolve_settings(system, settings or {})
-        # by default a bar on long runs only (cosim.progress decides the rest)
+        # by default a bar on long runs only (cosim.core.progress decides the rest)
         self.progress = (_progress.wanted() and self.n_steps >= 5000) if progress is None \
             else progress
         self.instances = list(system.components)
@@ -532,7 +532,7 @@ class Master:
     def _refused(slave: Slave, since: int = 0) -> None:
         """An FMU that refuses its parameters without an exception logs at fmi2Error and
         returns fmi2OK (the project's FMUs do: a Python exception becomes fmi2Fatal in
-        pythonfmu 0.7, see :meth:`cosim.fmu.Slave.close`); the run is refused then, before
+        pythonfmu 0.7, see :meth:`cosim.core.fmu.Slave.close`); the run is refused then, before
         the first doStep, as it would be for a failed call."""
         bad = [m for m in slave.messages[since:] if m[0] >= 3]
         if bad:
@@ -679,7 +679,7 @@ class Master:
         flat = (ctypes.c_double * record.size).from_address(base)
         check = self._check
         others = self._others
-        if _exchange.available():       # the same calls in C (cosim/exchange.c)
+        if _exchange.available():       # the same calls in C (cosim/core/exchange.c)
             hold = all(s.archive.is_pythonfmu for s in slaves.values())
             crows = _exchange.Rows(ops, others, steps, record, exp.time_base, t0, h,
                                    hold_gil=hold)

@@ -226,7 +226,7 @@ class Hold:
     def __init__(self, request: Request = OFF, warn: Optional[Callable[[str], None]] = None,
                  prefix: str = "cosim"):
         if not isinstance(request, Request):
-            raise ConfigurationError(f"scheduling must be a cosim.rtsched.Request, got "
+            raise ConfigurationError(f"scheduling must be a cosim.core.rtsched.Request, got "
                                      f"{type(request).__name__}")
         self.request = request
         self.warn = warn if warn is not None else (

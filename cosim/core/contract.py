@@ -23,7 +23,7 @@ CONTROLLER_CONTRACT = {
 
 
 def contract_problems(archive) -> List[str]:
-    """What ``archive`` (a :class:`cosim.fmu.FmuArchive`) lacks or has wrong, one line each."""
+    """What ``archive`` (a :class:`cosim.core.fmu.FmuArchive`) lacks or has wrong, one line each."""
     problems = []
     md = archive.md
     if md.fmiVersion != "2.0":

@@ -15,7 +15,7 @@ at 1/3 Hz, 1/2 and 1/6 Hz at 0 kg, A = pi/3):
 * the fuzzy PD with its fixed gains (the controller's defaults, tuned on the default plant);
 
 run in the monolithic loop (the FMUs' timing; the co-simulation equals it). Each (plant, case)
-is one task on the local pool or a Dask cluster (``cosim.executors``). Writes
+is one task on the local pool or a Dask cluster (``cosim.studies.executors``). Writes
 ``DIR/sensitivity.csv`` (``b,Jr,baseline,table,cells,fuzzy_better``: Tables 4, 5, 7, 8, six
 cells each), ``DIR/runs.csv`` (every case's gains and RMS), ``DIR/results.json`` (the same,
 as the tasks returned it), ``DIR/sensitivity.md`` and
@@ -31,8 +31,8 @@ import time as _time
 from pathlib import Path
 from typing import Dict, List
 
-from .errors import CosimError
-from .ssp import ROOT
+from cosim.core.errors import CosimError
+from cosim.core.ssp import ROOT
 
 B = (0.0, 0.5, 1.0, 2.0)
 JR = (0.0, 0.01)

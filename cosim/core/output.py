@@ -11,10 +11,10 @@
   ``RMS = sqrt(mean((q_H - q_M)^2))`` per joint
   [rad] and the same of ``T_HM`` [N.m]; ``steps``, ``wall_time_s`` (the stepping loop),
   ``real_time_factor`` (simulated time / wall_time_s), ``exchange_loop`` (``compiled``:
-  cosim/exchange.c, ``compiled, GIL released`` with an FMU that is not a pythonfmu FMU, or
+  cosim/core/exchange.c, ``compiled, GIL released`` with an FMU that is not a pythonfmu FMU, or
   ``python``: the fallback) and the settings of the run; in real-time mode ``lateness_ms``,
   ``overruns`` and ``scheduling`` (policy, priority, CPUs, memory locked, as the kernel
-  reported them while stepping; what was requested and refused: cosim/rtsched.py).
+  reported them while stepping; what was requested and refused: cosim/core/rtsched.py).
 * ``plots.png``: tracking (q_H and q_M), position error q_H - q_M and interaction torque
   T_HM over time, shoulder and elbow, as in the paper's Figs. 7-12 (matplotlib, Agg; a line
   of more than 4000 samples is drawn as its min/max envelope).
@@ -200,7 +200,7 @@ class RunningStats:
 
 class ResultWriter:
     """Rows streamed to ``path`` as they are computed (``writer(block, k0)``, the
-    ``sink`` of :meth:`cosim.master.Master.run`), every ``every``-th row kept (row k when
+    ``sink`` of :meth:`cosim.core.master.Master.run`), every ``every``-th row kept (row k when
     ``k % every == 0``), the statistics of *every* row kept in :attr:`stats`.
 
     CSV: the header, then ``%.17g`` rows, byte for byte what :func:`write_results` writes,

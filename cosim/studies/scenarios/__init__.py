@@ -27,9 +27,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Dict, Optional
 
-from ..errors import ScenarioError
-from ..master import ALGORITHMS, Experiment, Master, RunResult
-from ..ssp import ROOT, read as read_ssp
+from cosim.core.errors import ScenarioError
+from cosim.core.master import ALGORITHMS, Experiment, Master, RunResult
+from cosim.core.ssp import ROOT, read as read_ssp
 
 __all__ = ["Scenario", "SCENARIO_DIR", "names", "load", "prepare", "run", "default", "jacobi",
            "load10", "pd", "long"]
@@ -159,7 +159,7 @@ def prepare(scenario: Scenario, progress: bool | None = False, realtime: float |
             time_limit_since: float | None = None, should_stop=None, **scheduling) -> Master:
     """The master for a scenario: SSP read, component replacements, settings checked;
     ``realtime`` paces the communication steps to wall-clock time (factor 1: 1 ms per 1 ms);
-    ``scheduling``: ``scheduling=cosim.rtsched.Request(...)`` and ``on_scheduling_refused``
+    ``scheduling``: ``scheduling=cosim.core.rtsched.Request(...)`` and ``on_scheduling_refused``
     for the paced loop (:class:`Master`)."""
     scenario.experiment.steps()            # a bad step/stop time before touching any file
     system = read_ssp(scenario.system)
@@ -181,7 +181,7 @@ def run(scenario, out_dir=None, plot: bool = False, progress: bool | None = Fals
         scenario = scenario.with_options(**options)
     result = prepare(scenario, progress).run()
     if out_dir is not None:
-        from ..output import write_all
+        from cosim.core.output import write_all
         write_all(result, out_dir, plot=plot, title=f"{scenario.name}: {scenario.description}")
     return result
 

@@ -27,7 +27,7 @@ limit (``task["time_limit"]``, counted from the task's start) stops a run that i
 between two chunks of steps, before the watchdog fires. On Dask and in this process
 (``--workers 0``) only the master's limit applies: a call that never returns hangs there.
 
-Worker processes keep their FMU instances between runs (:mod:`cosim.reuse`): one worker
+Worker processes keep their FMU instances between runs (:mod:`cosim.studies.reuse`): one worker
 thread per process (``dask worker --nthreads 1``), since the instances of one process are
 used by one run at a time.
 """
@@ -45,7 +45,7 @@ from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
 from typing import Callable, Iterator, List, Optional, Tuple
 
-from .errors import CosimError
+from cosim.core.errors import CosimError
 
 __all__ = ["ExecutorError", "Executor", "InlineExecutor", "LocalExecutor", "DaskExecutor",
            "make_executor", "SCHEDULER_RE"]
@@ -340,7 +340,7 @@ class LocalExecutor(Executor):
 _PROBE = '''
 def probe():
     import importlib, os, socket
-    for name in ("cosim.reuse", "fmpy", "numpy"):
+    for name in ("cosim.studies.reuse", "fmpy", "numpy"):
         try:
             importlib.import_module(name)
         except Exception as err:

@@ -1,12 +1,12 @@
 """The system as one SSP 1.0 archive: ``fmus/ExoSystem.ssp``.
 
-    python -m cosim.ssp build [--fmus fmus] [--controller FMU] [--out fmus/ExoSystem.ssp]
-    python -m cosim.ssp show [SSP]
+    python -m cosim.core.ssp build [--fmus fmus] [--controller FMU] [--out fmus/ExoSystem.ssp]
+    python -m cosim.core.ssp show [SSP]
 
 The archive holds ``SystemStructure.ssd`` and the three FMUs under ``resources/``. The SSD
 names the instances ``human``, ``plant`` and ``controller`` (docs/MODEL.md section 4), lists
 each FMU's inputs, outputs and parameters as connectors (with units) and the connections
-below. The master (:mod:`cosim.master`) reads the connections from here and nowhere else.
+below. The master (:mod:`cosim.core.master`) reads the connections from here and nowhere else.
 
 Connections (docs/MODEL.md section 4):
 
@@ -33,7 +33,7 @@ from .fmu import FmuArchive, _tmp_root
 __all__ = ["Connection", "SystemSpec", "CONNECTIONS", "COMPONENTS", "build", "read",
            "DEFAULT_SSP", "ROOT"]
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_SSP = ROOT / "fmus" / "ExoSystem.ssp"
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -133,7 +133,7 @@ def _ssd_xml(name: str, components: Dict[str, FmuArchive], connections,
     ET.register_namespace("ssc", SSC_NS)
     d, c = f"{{{SSD_NS}}}", f"{{{SSC_NS}}}"
     root = ET.Element(d + "SystemStructureDescription", version="1.0", name=name,
-                      generationTool="cosim.ssp (exo-cosim testbed)")
+                      generationTool="cosim.core.ssp (exo-cosim testbed)")
     system = ET.SubElement(root, d + "System", name=name, description=(
         "2-DOF upper-limb exoskeleton under direct force control: wearer motion, plant and "
         "controller (docs/MODEL.md section 4)"))
@@ -226,7 +226,7 @@ def read(path=DEFAULT_SSP) -> SystemSpec:
         st = path.stat()
     except OSError:
         raise FMUFileError(f"system structure {path} not found; build it with "
-                           "'python -m cosim.ssp build' (make fmus/ExoSystem.ssp)") from None
+                           "'python -m cosim.core.ssp build' (make fmus/ExoSystem.ssp)") from None
     if not zipfile.is_zipfile(path):
         raise FMUFileError(f"{path} is not an SSP archive (not a zip file)")
     key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
@@ -236,7 +236,7 @@ def read(path=DEFAULT_SSP) -> SystemSpec:
         except Exception as err:     # fmpy raises bare Exception on a schema violation
             text = " ".join(str(err).split())
             raise SystemStructureError(f"{path}: SystemStructure.ssd is not valid SSP 1.0 "
-                                       f"({text}); rebuild it with 'python -m cosim.ssp "
+                                       f"({text}); rebuild it with 'python -m cosim.core.ssp "
                                        "build'") from None
         folder = Path(tempfile.mkdtemp(prefix="ssp_", dir=_tmp_root()))
         comps = {}
@@ -272,7 +272,7 @@ def read(path=DEFAULT_SSP) -> SystemSpec:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m cosim.ssp",
+    parser = argparse.ArgumentParser(prog="python -m cosim.core.ssp",
                                      description="Build or show the system's SSP archive.")
     sub = parser.add_subparsers(dest="command", required=True)
     b = sub.add_parser("build", help="write the SSP from the built FMUs")
@@ -293,7 +293,7 @@ def main(argv=None) -> int:
             for c in spec.connections:
                 print(f"  {c}")
     except CosimError as err:
-        print(f"cosim.ssp: error: {err}", file=sys.stderr)
+        print(f"cosim.core.ssp: error: {err}", file=sys.stderr)
         return 2
     return 0
 

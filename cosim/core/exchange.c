@@ -1,7 +1,7 @@
 /* The master's stepping loop in C: the exchange and the doSteps of rows k0 .. k1-1.
  *
  * The same calls, in the same order and with the same time arithmetic, as the generated
- * Python function of cosim/master.py (Master._rows_function), which stays the fallback where
+ * Python function of cosim/core/master.py (Master._rows_function), which stays the fallback where
  * this library is not built. Plain C, no Python ABI: it only calls the FMI 2.0 functions
  * whose addresses the master took from FMPy's loaded library, and writes the record.
  *
@@ -9,7 +9,7 @@
  * across a chunk and each FMU takes it recursively (PyGILState_Ensure on the owning thread);
  * through ctypes.CDLL otherwise, so that a C FMU runs with the GIL released.
  *
- * Built by `python -m cosim.exchange build` (make fmus) with -ffp-contract=off, as the
+ * Built by `python -m cosim.core.exchange build` (make fmus) with -ffp-contract=off, as the
  * plant's core: t = t0 + k*h must round exactly as Python's float arithmetic does.
  */
 #include <stddef.h>
@@ -42,7 +42,7 @@ typedef struct {
     void *component;
 } exo_step;
 
-/* Where a call failed: kind 0 = real op, 2 = integer op, 1 = doStep (cosim/master.py). */
+/* Where a call failed: kind 0 = real op, 2 = integer op, 1 = doStep (cosim/core/master.py). */
 typedef struct {
     int kind;
     int index;

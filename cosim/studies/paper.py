@@ -34,10 +34,10 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from . import progress as _progress
-from .errors import CosimError, ScenarioError
-from .master import Experiment, RunResult
-from .ssp import DEFAULT_SSP, ROOT
+from cosim.core import progress as _progress
+from cosim.core.errors import CosimError, ScenarioError
+from cosim.core.master import Experiment, RunResult
+from cosim.core.ssp import DEFAULT_SSP, ROOT
 
 __all__ = ["Case", "CASES", "AMPLITUDES", "PAPER_TABLES", "jobs_for", "run_jobs",
            "analyse", "write_report", "run_protocol"]
@@ -104,7 +104,7 @@ EVENT_WINDOW = 0.1
 
 # =============================================================================== gains
 def _controller_module():
-    from .monolithic import load_private
+    from cosim.core.monolithic import load_private
     return load_private(ROOT / "controller_fmu", ["fuzzypd_rules", "fuzzypd_model"])["fuzzypd_model"]
 
 
@@ -205,10 +205,10 @@ def jobs_for(ssp: Path = DEFAULT_SSP) -> Tuple[List[dict], Dict[str, str]]:
 
 def _run_job(job: dict) -> dict:
     """Run one job (in a worker process); never raises for a failed run."""
-    from . import monolithic
-    from .master import Master
-    from .output import metrics
-    from .ssp import read
+    from cosim.core import monolithic
+    from cosim.core.master import Master
+    from cosim.core.output import metrics
+    from cosim.core.ssp import read
 
     exp = Experiment(EXPERIMENT.start_time, EXPERIMENT.stop_time, EXPERIMENT.step,
                      job["algorithm"])
@@ -221,7 +221,7 @@ def _run_job(job: dict) -> dict:
     except CosimError as err:
         return dict(key=job["key"], error=str(err))
     if job.get("csv"):
-        from .output import write_results
+        from cosim.core.output import write_results
         write_results(r, Path(job["csv"]))
     return dict(key=job["key"], columns=r.columns, data=r.data, metrics=metrics(r),
                 failure=str(r.failure) if r.failure else None, wall_time_s=r.wall_time_s)
@@ -229,7 +229,7 @@ def _run_job(job: dict) -> dict:
 
 def _figure_job(spec: dict) -> str:
     """Render one comparison figure (in a worker process)."""
-    from .output import plot_runs
+    from cosim.core.output import plot_runs
     runs = {label: RunResult(columns=cols, data=data, experiment=EXPERIMENT, parameters={})
             for label, (cols, data) in spec["runs"].items()}
     plot_runs(runs, Path(spec["path"]), spec["title"])
@@ -723,10 +723,10 @@ def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
     """Run every case, write report.md, the figures, paper_metrics.json and the CSVs."""
     out = Path(out_dir)
     if not Path(ssp).exists():
-        from .errors import FMUFileError
+        from cosim.core.errors import FMUFileError
         raise FMUFileError(f"system structure {ssp} not found; build it with 'python -m "
-                           "cosim.ssp build' (make fmus/ExoSystem.ssp)")
-    from .ssp import read
+                           "cosim.core.ssp build' (make fmus/ExoSystem.ssp)")
+    from cosim.core.ssp import read
     read(ssp)                       # refuse a broken SSP before spawning workers
     job_list, notes = jobs_for(Path(ssp))
     if not job_list:

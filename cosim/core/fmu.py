@@ -4,7 +4,7 @@
   (cached by path, size and modification time; the folders are removed at exit).
 * :class:`Slave` is one instance: instantiated with ``loggingOn=True`` and a logger callback
   that collects the messages of this instance only (pythonfmu forwards its ``log()`` calls
-  only when logging is on). Every failed call raises :class:`~cosim.errors.FMUCallError`
+  only when logging is on). Every failed call raises :class:`~cosim.core.errors.FMUCallError`
   naming the instance, the FMI function, the status and the message the FMU logged.
   FMPy raises ``FMICallException`` for fmi2Discard as well as fmi2Error/fmi2Fatal. Our FMUs'
   front-end returns fmi2Error for every refusal (interop/README.md section 4); a raw pythonfmu

@@ -17,7 +17,7 @@ are freed and the next run instantiates afresh: FMI 2.0 allows only ``fmi2Reset`
 ``fmi2FreeInstance`` after ``fmi2Error`` and only the latter after ``fmi2Fatal``, and a
 fresh instance is the unambiguous choice.
 
-Steps 2 to 4 are :meth:`cosim.master.Master.run` itself, given the instances
+Steps 2 to 4 are :meth:`cosim.core.master.Master.run` itself, given the instances
 (``slaves=...``) and told to leave them alive (``keep=True``): the same life cycle, the same
 refusal check at initialization, the same compiled stepping loop.
 
@@ -38,10 +38,10 @@ from typing import Dict, Optional
 
 import numpy as np
 
-from .errors import CosimError
-from .fmu import Slave
-from .master import Experiment, Master, RunResult
-from .ssp import SystemSpec
+from cosim.core.errors import CosimError
+from cosim.core.fmu import Slave
+from cosim.core.master import Experiment, Master, RunResult
+from cosim.core.ssp import SystemSpec
 
 __all__ = ["WarmSystem", "run_task", "failed_result", "system_for", "metrics_of", "JOINTS",
            "METRICS"]
@@ -134,7 +134,7 @@ def system_for(ref: dict, ssp_bytes: Optional[bytes] = None) -> WarmSystem:
     With ``ssp_bytes`` (a Dask cluster ships the archive) the SSP is written to this
     worker's temporary folder, so workers need no shared file system; otherwise ``path``
     is read and must have the given sha256."""
-    from .ssp import read
+    from cosim.core.ssp import read
     cache = getattr(_LOCAL, "systems", None)
     if cache is None:
         cache = _LOCAL.systems = {}

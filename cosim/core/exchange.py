@@ -1,8 +1,8 @@
-"""The master's stepping loop compiled: ``cosim/exchange.c`` through ctypes.
+"""The master's stepping loop compiled: ``cosim/core/exchange.c`` through ctypes.
 
 ``Master._loop`` runs the exchange and the doSteps of each chunk of communication points
 in one call of :func:`Rows.__call__` when the library is built (``make fmus`` runs
-``python -m cosim.exchange build``), and in the generated Python function
+``python -m cosim.core.exchange build``), and in the generated Python function
 (``Master._rows_function``) otherwise. Both make the same FMI calls in the same order with
 the same time arithmetic: results are bit-identical (tests/test_cosim_exchange.py).
 
@@ -14,7 +14,7 @@ recursively (``benchmarks/bench_cosim.py``); with any other FMU in the system it
 GIL for the chunk (``ctypes.CDLL``), so that a C FMU never blocks the process's other threads
 (a Dask worker's heartbeat, a progress bar).
 
-    python -m cosim.exchange build      # cc -O2 -ffp-contract=off -> cosim/libexoexchange.so
+    python -m cosim.core.exchange build      # cc -O2 -ffp-contract=off -> cosim/core/libexoexchange.so
 """
 from __future__ import annotations
 
@@ -102,7 +102,7 @@ class Rows:
                  hold_gil: bool = True):
         self._fn = _function(hold_gil)
         if self._fn is None:
-            raise RuntimeError(f"{LIBRARY.name} is not built; run 'python -m cosim.exchange "
+            raise RuntimeError(f"{LIBRARY.name} is not built; run 'python -m cosim.core.exchange "
                                "build' (make fmus does)")
         self._ops = (_RealOp * max(1, len(ops)))(*[
             _RealOp(_address(fn), comp, vr, m, off // 8) for fn, comp, vr, m, off, *_ in ops])
@@ -143,7 +143,7 @@ def build(force: bool = False) -> Path:
         return LIBRARY
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
-        raise SystemExit(f"cosim.exchange: no C compiler (cc/gcc) found to build {LIBRARY.name}; "
+        raise SystemExit(f"cosim.core.exchange: no C compiler (cc/gcc) found to build {LIBRARY.name}; "
                          "install gcc, or run without it (the master then uses its Python loop)")
     subprocess.run([cc, "-O2", "-fPIC", "-shared", "-ffp-contract=off", "-o", str(LIBRARY),
                     str(SOURCE)], check=True)
@@ -153,7 +153,7 @@ def build(force: bool = False) -> Path:
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] != ["build"]:
-        print("usage: python -m cosim.exchange build [--force]", file=sys.stderr)
+        print("usage: python -m cosim.core.exchange build [--force]", file=sys.stderr)
         return 2
     print(f"built {build(force='--force' in argv).relative_to(HERE.parent)}")
     return 0

@@ -1,0 +1,749 @@
+"""The paper's tuning protocol as code, on the sweep's executors.
+
+    python cosim/tune.py pd    [SPEC] [--iterations N] [--method rms|zn] [--gains FILE]
+                               [--workers N | --scheduler tcp://HOST:PORT] --out DIR [--write-tuned]
+    python cosim/tune.py fuzzy [SPEC] [--maxiter N] [--popsize N] [--seed S] [--scales]
+                               [--no-robust] [--stop-time S] [--gains FILE]
+                               [--workers N | --scheduler tcp://HOST:PORT] --out DIR [--write-tuned]
+
+SPEC is a sweep spec (cosim/studies/sweeps/, default ``tune``): its grid of ``plant.m_load`` x
+``human.frequency`` is the load x speed map, its ``[tune]`` table the weights and bounds.
+
+**pd** -- the conventional PD re-tuned for every case of the map (the paper: per load and per
+speed). ``--method rms`` (default) calls ``tools/tune_controller.py``'s ``tune_pd`` for each
+case, as its author wrote it (a coarse grid, then Nelder-Mead on the case's position RMS,
+subject to robust stability of the linearised sampled loop with a gain margin of 1.25 --
+Ziegler-Nichols' own margin). ``--method zn`` is the classical Ziegler-Nichols rule on that
+same linearised loop: the ultimate gain ``Ku`` (the smallest proportional gain, both joints
+equal, Kd = 0, at which the worst spectral radius over the poses of the motion reaches 1) and
+the ultimate period ``Tu`` from the angle of the critical eigenvalue, then ``Kp = 0.8 Ku``,
+``Kd = Kp Tu / 8``; a case without an ultimate gain in [1e-3, 1e3] falls back to ``rms``
+(said in the output). Each case is one task on the executor.
+
+**fuzzy** -- one set of fuzzy initial gains (Kp*, Kd* per joint; with ``--scales`` also the
+universes' scale factors Te_scale, dTe_scale, dKp_scale, dKd_scale per joint) for the whole
+map, minimising the weighted RMS
+
+    J = mean over the cells of sum_k w_k metric_k        (default: w = 1 on the position RMS
+                                                          of both joints, Eq. 16)
+
+with scipy's ``differential_evolution`` (the paper names genetic algorithms as future work):
+seeded (``--seed``), ``polish = False``, ``vectorized``: one generation is one batch of
+``population x cells`` co-simulations mapped on the executor (local pool or Dask), the
+file's gains are a member of the first population (``x0``), the search is in log10 of the
+gains. A run that fails costs ``1e3``; with robust checking (default) a candidate whose gain
+box is not robustly stable (``tools/tune_controller.py``'s ``robust_radius`` of the gains the
+scheduler can produce, at every load of the map) costs ``1e2 (1 + radius)`` without being
+simulated. Budget: ``--maxiter`` generations after the first, ``--popsize`` x the number of
+gains per generation.
+
+Both write ``DIR/tuned_gains.toml`` (a complete gains file, usable as ``sweep.py --gains``),
+``DIR/tune_<what>.json`` and ``DIR/summary.md``. controller_fmu/tuned_gains.toml is written
+only with ``--write-tuned`` (the file's values for the tuned cases or the fuzzy PD replaced,
+its leading comment block kept).
+
+Exit status 0 done, 2 refused (as sweep.py), one line on stderr.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import argparse
+import copy
+import datetime
+import hashlib
+import importlib.util
+import json
+import math
+import shlex
+import time as _time
+from dataclasses import replace
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from cosim.core.errors import ConfigurationError, CosimError
+from cosim.core.ssp import ROOT
+from cosim.core import progress as _progress
+from cosim.studies import sweep as sw
+__all__ = ["tune_pd_map", "tune_fuzzy", "FuzzyObjective", "dump_gains", "tune_controller",
+           "DEFAULT_BOUNDS", "main"]
+
+PROG = "tune.py"
+JOINTS = ("shoulder", "elbow")
+#: log10 bounds of the searched gains (the spec's [tune] bounds override them)
+DEFAULT_BOUNDS = {"Kp_star": (1.0, 200.0), "Kd_star": (1e-3, 2.0), "Te_scale": (1e-2, 1e2),
+                  "dTe_scale": (1e-3, 1e2), "dKp_scale": (1e-3, 1.0), "dKd_scale": (1e-3, 1.0)}
+DEFAULT_WEIGHTS = {"rms_pos_shoulder": 1.0, "rms_pos_elbow": 1.0, "rms_thm_shoulder": 0.0,
+                   "rms_thm_elbow": 0.0}
+FAILED_COST = 1e3
+_TUNE_KEYS = {"weights", "bounds", "maxiter", "popsize", "seed", "scales", "robust",
+              "iterations", "method"}
+
+
+class TuneError(sw.SweepError):
+    """A tuning option or a [tune] table that cannot be used (exit status 2)."""
+
+
+# ============================================================================ tools/tune_controller
+_TC: dict = {}
+_PLAIN = ("exoplant_model", "fuzzypd_model", "fuzzypd_rules", "humanmotion_model",
+          "tune_controller")
+
+
+def tune_controller():
+    """``tools/tune_controller.py`` loaded under a private name; the plain names of the model
+    modules it imports are taken out of ``sys.modules`` again, so that the FMUs' own copies
+    (pythonfmu imports them by those names into the same process) are never shadowed."""
+    if "m" not in _TC:
+        saved = {n: sys.modules.pop(n) for n in _PLAIN if n in sys.modules}
+        path = list(sys.path)
+        try:
+            spec = importlib.util.spec_from_file_location("_exo_tune_controller",
+                                                          ROOT / "tools" / "tune_controller.py")
+            mod = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(mod)
+        finally:
+            sys.path[:] = path
+            for n in _PLAIN:
+                sys.modules.pop(n, None)
+            sys.modules.update(saved)
+        _TC["m"] = mod
+    return _TC["m"]
+
+
+def _base(tc, gains: dict):
+    """The controller parameters of a gains dict, as tools/tune_controller builds them."""
+    return tc._base_from(gains)
+
+
+# ============================================================================ worker tasks
+def pd_task(task: dict, shared=None) -> dict:
+    """Re-tune the PD for one case (in a worker): ``{"gains", "note", "log"}``."""
+    t0 = _time.perf_counter()
+    tc = tune_controller()
+    base = _base(tc, task["gains"])
+    case = dict(name=task["name"], m_load=task["m_load"], frequency=task["frequency"])
+    log: List[str] = []
+    note = "rms"
+    g = None
+    if task["method"] == "zn":
+        g, note = _ziegler_nichols(tc, base, case["m_load"])
+    if g is None:
+        g = tc.tune_pd(case, base, iterations=task["iterations"], log=log.append)
+    run = tc.simulate(tc.pd_params(base, g), case["m_load"], case["frequency"])
+    return dict(key=task["key"], status="ok", gains=[float(v) for v in g], note=note,
+                log=log, rms_position=[float(v) for v in run.rms_position],
+                rms_torque=[float(v) for v in run.rms_torque],
+                seconds=_time.perf_counter() - t0)
+
+
+def _ziegler_nichols(tc, base, m_load: float) -> Tuple[Optional[Tuple[float, ...]], str]:
+    """Classical ZN on the linearised sampled loop (tools/tune_controller.py ultimate_gain)."""
+    Kp2, Ki2 = tc._pi(base)
+    found = tc.ultimate_gain(m_load, Kp2, Ki2)
+    if found is None:
+        return None, ("rms (no Ziegler-Nichols: no ultimate gain between 1e-3 and 1e3, or a "
+                      "real critical eigenvalue)")
+    Ku, Tu, _ = found
+    Kp, Kd = tc.zn_pd(Ku, Tu)
+    return (Kp, Kd, Kp, Kd), f"zn (Ku = {Ku:.4g}, Tu = {Tu:.4g} s)"
+
+
+def robust_task(task: dict, shared=None) -> dict:
+    """Worst robust spectral radius of a fuzzy gain box over the map's loads (in a worker)."""
+    tc = tune_controller()
+    base = _base(tc, task["gains"])
+    Kp2, Ki2 = tc._pi(base)
+    g = task["box_gains"]
+    box = tc.fuzzy_box(g)
+    radius = max(tc.robust_radius(m, box, Kp2, Ki2) for m in task["loads"])
+    return dict(key=task["key"], status="ok", radius=float(radius))
+
+
+def _task_error(task, message):
+    return dict(key=task.get("key", ""), status="failed", message=" ".join(str(message).split()))
+
+
+# ============================================================================ the map
+def map_cases(spec) -> List[Tuple[float, float]]:
+    """``[(m_load, frequency)]`` of the spec's grid (both axes required, nothing else)."""
+    if spec.sample:
+        raise TuneError(f"{spec.name}: tuning needs a [grid] of plant.m_load x human.frequency, "
+                        "not a [sample]")
+    others = [p for p in spec.grid if p not in (sw.LOAD, sw.FREQ)]
+    if others:
+        raise TuneError(f"{spec.name}: the tuning map is plant.m_load x human.frequency; remove "
+                        f"{', '.join(others)} from its grid")
+    for name in (sw.LOAD, sw.FREQ):
+        for v in spec.grid.get(name, [spec.fixed.get(name, 0.0)]):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise TuneError(f"{spec.name}: {name} = {v!r} is not a finite number; the "
+                                "tuning map needs numbers (or expressions such as \"1/3\")")
+    loads = [float(v) for v in spec.grid.get(sw.LOAD, [spec.fixed.get(sw.LOAD, 0.0)])]
+    freqs = [float(v) for v in spec.grid.get(sw.FREQ, [spec.fixed.get(sw.FREQ, 1.0 / 3.0)])]
+    return [(m, f) for m in loads for f in freqs]
+
+
+def _tune_options(spec) -> dict:
+    t = dict(spec.tune)
+    sw._keys(f"{spec.name} [tune]", t, _TUNE_KEYS)
+    weights = dict(DEFAULT_WEIGHTS)
+    for k, v in dict(t.get("weights", {})).items():
+        if k not in DEFAULT_WEIGHTS:
+            raise TuneError(f"{spec.name}: [tune] weights: unknown metric {k!r} (known: "
+                            f"{', '.join(DEFAULT_WEIGHTS)})")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+            raise TuneError(f"{spec.name}: [tune] weights.{k} must be a number >= 0")
+        weights[k] = float(v)
+    if not any(weights.values()):
+        raise TuneError(f"{spec.name}: [tune] weights are all zero")
+    bounds = dict(DEFAULT_BOUNDS)
+    for k, v in dict(t.get("bounds", {})).items():
+        if k not in DEFAULT_BOUNDS:
+            raise TuneError(f"{spec.name}: [tune] bounds: unknown gain {k!r} (known: "
+                            f"{', '.join(DEFAULT_BOUNDS)})")
+        if not (isinstance(v, list) and len(v) == 2 and 0 < float(v[0]) < float(v[1])):
+            raise TuneError(f"{spec.name}: [tune] bounds.{k} must be [low, high] with "
+                            f"0 < low < high, got {v!r}")
+        bounds[k] = (float(v[0]), float(v[1]))
+    t["weights"], t["bounds"] = weights, bounds
+    return t
+
+
+# ============================================================================ gains files
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v == math.inf else
+                                            "-inf" if v == -math.inf else repr(v))
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dump_gains(data: dict, header: Sequence[str] = ()) -> str:
+    """The gains file's shape as TOML: scalars, tables of tables, arrays of tables (their
+    nested tables inline)."""
+    lines = [f"# {h}" if h else "#" for h in header]
+    if header:
+        lines.append("")
+
+    def table(prefix, d):
+        scalars = {k: v for k, v in d.items() if not isinstance(v, dict) and not (
+            isinstance(v, list) and v and isinstance(v[0], dict))}
+        if scalars:
+            if prefix:
+                lines.append(f"[{prefix}]")
+            for k, v in scalars.items():
+                lines.append(f"{k} = {_toml_value(v)}")
+            lines.append("")
+        for k, v in d.items():
+            name = f"{prefix}.{k}" if prefix else k
+            if isinstance(v, dict):
+                table(name, v)
+            elif isinstance(v, list) and v and isinstance(v[0], dict):
+                for item in v:
+                    lines.append(f"[[{name}]]")
+                    for ik, iv in item.items():
+                        lines.append(f"{ik} = {_toml_value(iv)}")
+                    lines.append("")
+
+    table("", data)
+    while lines and not lines[-1]:
+        lines.pop()
+    return "\n".join(lines) + "\n"
+
+
+def _leading_comments(path: Path) -> List[str]:
+    out = []
+    try:
+        for line in Path(path).read_text().splitlines():
+            if not line.startswith("#"):
+                break
+            out.append(line[2:] if line.startswith("# ") else line[1:])
+    except OSError:
+        pass
+    return out
+
+
+def write_gains(path: Path, data: dict, header: Sequence[str]) -> Path:
+    path = Path(path)
+    text = dump_gains(data, header)
+    import tomllib
+    tomllib.loads(text)                        # what is written reads back
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+    return path
+
+
+# ============================================================================ pd
+def tune_pd_map(spec, executor, gains: dict, iterations: int = 200, method: str = "rms",
+                progress=None) -> List[dict]:
+    """Re-tune the PD for every case of the map (one task per case)."""
+    tasks = []
+    for m, f in map_cases(spec):
+        name = f"{m:g} kg, {f:.4g} Hz"
+        tasks.append(dict(key=name, name=name, m_load=m, frequency=f, gains=gains,
+                          iterations=int(iterations), method=method))
+    out: List[Optional[dict]] = [None] * len(tasks)
+    bar = _progress.bar(len(tasks), "pd cases", progress)
+    try:
+        for idx, res in executor.map(pd_task, tasks, None, on_error=_task_error):
+            res.update(m_load=tasks[idx]["m_load"], frequency=tasks[idx]["frequency"],
+                       name=tasks[idx]["name"])
+            out[idx] = res
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return out
+
+
+def merge_pd(gains: dict, results: List[dict]) -> dict:
+    new = copy.deepcopy(gains)
+    entries = [e for e in new.get("conventional_pd", [])
+               if not any(abs(float(e["m_load"]) - r["m_load"]) < 1e-9 and
+                          abs(float(e["frequency"]) - r["frequency"]) < 1e-9
+                          for r in results if r.get("status") == "ok")]
+    for r in results:
+        if r.get("status") != "ok":
+            continue
+        g = r["gains"]
+        entries.append(dict(case=r["name"], m_load=float(r["m_load"]),
+                            frequency=float(r["frequency"]),
+                            shoulder={"Kp": g[0], "Kd": g[1]}, elbow={"Kp": g[2], "Kd": g[3]},
+                            method=r["note"]))
+    entries.sort(key=lambda e: (float(e["m_load"]), float(e["frequency"])))
+    new["conventional_pd"] = entries
+    return new
+
+
+# ============================================================================ fuzzy
+class FuzzyObjective:
+    """``J(x)`` for a population (``vectorized``): one executor batch per call."""
+
+    def __init__(self, spec, system, ref: dict, blob: bytes, executor, gains: dict,
+                 names: List[Tuple[str, str]], weights: Dict[str, float], robust: bool,
+                 progress=None):
+        self.spec = replace(spec, controllers=("fuzzy",))
+        self.system, self.ref, self.blob = system, ref, blob
+        self.executor = executor
+        self.gains = gains
+        self.names = names
+        self.weights = weights
+        self.robust = robust
+        self.loads = sorted({m for m, _ in map_cases(spec)})
+        self.cache: Dict[tuple, dict] = {}
+        self.runs = 0
+        self.robust_checks = 0
+        self.robust_passed = 0
+        self.first_population = None
+        self.batches = 0
+        self.bar = progress
+        self.x0 = None               # the start (log10) and whether it is the file's value
+        self.x0_exact: List[bool] = []
+
+    def gains_of(self, x: Sequence[float]) -> dict:
+        """The gains file with the candidate's values (log10); the start value itself where
+        the candidate is exactly the start (10 ** log10(v) need not give v back)."""
+        g = copy.deepcopy(self.gains)
+        for i, ((joint, key), v) in enumerate(zip(self.names, x)):
+            if self.x0 is not None and float(v) == float(self.x0[i]) and key in self.gains[
+                    "fuzzy_pd"][joint] and self.x0_exact[i]:
+                continue
+            g["fuzzy_pd"][joint][key] = float(10.0 ** v)
+        return g
+
+    def _box(self, g: dict) -> List[float]:
+        f = g["fuzzy_pd"]
+        return [f["shoulder"]["Kp_star"], f["shoulder"]["Kd_star"], f["elbow"]["Kp_star"],
+                f["elbow"]["Kd_star"], f["shoulder"].get("dKp_scale", 1.0),
+                f["shoulder"].get("dKd_scale", 1.0), f["elbow"].get("dKp_scale", 1.0),
+                f["elbow"].get("dKd_scale", 1.0)]
+
+    def evaluate(self, xs: List[Sequence[float]], robust: Optional[bool] = None) -> List[dict]:
+        """``{"J", "cells", "radius", "failed"}`` per candidate (cached by exact value)."""
+        robust = self.robust if robust is None else robust
+        keys = [tuple(float(v) for v in x) + (robust,) for x in xs]
+        new = list(dict.fromkeys(k for k in keys if k not in self.cache))
+        entries = {k: dict(J=math.nan, cells=None, radius=None, failed=[]) for k in new}
+        sim = list(new)
+        if robust and new:
+            tasks = [dict(key=str(i), gains=self.gains_of(k[:-1]), loads=self.loads,
+                          box_gains=self._box(self.gains_of(k[:-1]))) for i, k in enumerate(new)]
+            for idx, res in self.executor.map(robust_task, tasks, None, on_error=_task_error):
+                e = entries[new[idx]]
+                e["radius"] = res.get("radius", math.inf)
+                self.robust_checks += 1
+            sim = []
+            for k in new:
+                r = entries[k]["radius"]
+                if r is None or not r < 1.0:
+                    entries[k]["J"] = 1e2 * (1.0 + (r if r is not None and math.isfinite(r)
+                                                    else 10.0))
+                else:
+                    sim.append(k)
+                    self.robust_passed += 1
+        tasks, owner = [], []
+        for k in sim:
+            for run in sw.plan(self.spec, self.system, self.gains_of(k[:-1])):
+                tasks.append(run.task(self.ref))
+                owner.append((k, run))
+            entries[k]["cells"] = {}
+        shared = self.blob if self.executor.ships_data else None
+        from cosim.studies.reuse import failed_result, run_task
+        for idx, res in self.executor.map(run_task, tasks, shared,
+                                          on_error=lambda t, m: failed_result(t, m)):
+            k, run = owner[idx]
+            cell = (float(run.params.get(sw.LOAD, 0.0)), float(run.params.get(sw.FREQ, 0.0)))
+            entries[k]["cells"][cell] = res
+            self.runs += 1
+            if self.bar is not None:
+                self.bar.update(1)
+        for k in sim:
+            e = entries[k]
+            cells = e["cells"]
+            bad = [c for c, r in cells.items() if r.get("status") != "ok"]
+            e["failed"] = [f"{c[0]:g} kg, {c[1]:.4g} Hz: {cells[c].get('message', '')}"
+                           for c in bad]
+            if bad:
+                e["J"] = FAILED_COST
+            else:
+                e["J"] = float(np.mean([sum(w * r[m] for m, w in self.weights.items() if w)
+                                        for r in cells.values()]))
+        self.cache.update(entries)
+        self.batches += 1
+        return [self.cache[k] for k in keys]
+
+    def snap(self, x: np.ndarray) -> np.ndarray:
+        """The start itself for DE's copy of it (which went through DE's [0, 1] scaling)."""
+        if self.x0 is not None and np.max(np.abs(np.asarray(x) - self.x0)) < 1e-9:
+            return self.x0
+        return x
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        xs = [self.snap(X[:, s]) for s in range(X.shape[1])]
+        J = np.array([e["J"] for e in self.evaluate(xs)])
+        if self.first_population is None:
+            self.first_population = [dict(x=[float(10 ** v) for v in x], J=float(j))
+                                     for x, j in zip(xs, J)]
+        return J
+
+
+def _fuzzy_names(scales: bool) -> List[Tuple[str, str]]:
+    keys = ["Kp_star", "Kd_star"] + (["Te_scale", "dTe_scale", "dKp_scale", "dKd_scale"]
+                                     if scales else [])
+    return [(j, k) for j in JOINTS for k in keys]
+
+
+def tune_fuzzy(spec, system, ref, blob, executor, gains: dict, maxiter: int = 20,
+               popsize: int = 6, seed: int = 1, scales: bool = False, robust: bool = True,
+               weights: Optional[Dict[str, float]] = None,
+               bounds: Optional[Dict[str, Tuple[float, float]]] = None,
+               progress=None) -> dict:
+    """Differential evolution over the fuzzy gains (module docstring); returns the record."""
+    from scipy.optimize import differential_evolution
+
+    names = _fuzzy_names(scales)
+    bounds = bounds or DEFAULT_BOUNDS
+    weights = weights or DEFAULT_WEIGHTS
+    lb = np.array([math.log10(bounds[k][0]) for _, k in names])
+    ub = np.array([math.log10(bounds[k][1]) for _, k in names])
+    x0 = np.array([math.log10(max(float(gains["fuzzy_pd"][j].get(k, 1.0)), 1e-12))
+                   for j, k in names])
+    x0_raw = x0.copy()
+    x0 = np.clip(x0, lb, ub)
+    n_cells = len(map_cases(spec))
+    pop = popsize * len(names)
+    bar = _progress.bar(pop * n_cells * (maxiter + 1), "fuzzy tuning runs", progress)
+    obj = FuzzyObjective(spec, system, ref, blob, executor, gains, names, weights, robust, bar)
+    obj.x0 = x0
+    obj.x0_exact = [lb[i] <= x0_raw[i] <= ub[i] for i in range(len(names))]
+    history = []
+
+    def callback(intermediate_result):
+        history.append(dict(generation=len(history) + 1, best=float(intermediate_result.fun),
+                            runs=obj.runs))
+
+    t0 = _time.perf_counter()
+    try:
+        res = differential_evolution(obj, list(zip(lb, ub)), maxiter=maxiter, popsize=popsize,
+                                     rng=np.random.default_rng(seed), polish=False,
+                                     init="latinhypercube", x0=x0, vectorized=True,
+                                     updating="deferred", callback=callback, tol=1e-6)
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = _time.perf_counter() - t0
+    x_best = obj.snap(res.x)
+    start, best = obj.evaluate([x0, x_best], robust=False)
+    start_r, best_r = obj.evaluate([x0, x_best], robust=True) if robust else (start, best)
+    g_best = obj.gains_of(x_best)
+    g_start = obj.gains_of(x0)
+    return dict(names=[f"{j}.{k}" for j, k in names],
+                x0=[float(g_start["fuzzy_pd"][j][k]) for j, k in names],
+                x=[float(g_best["fuzzy_pd"][j][k]) for j, k in names], J0=start["J"], J=best["J"],
+                J_de=float(res.fun), radius0=start_r.get("radius"), radius=best_r.get("radius"),
+                cells0=start["cells"], cells=best["cells"], failed0=start["failed"],
+                failed=best["failed"], gains=g_best, nit=int(res.nit), nfev=int(res.nfev),
+                runs=obj.runs, robust_checks=obj.robust_checks,
+                robust_passed=obj.robust_passed, history=history,
+                first_population=obj.first_population,
+                seed=seed, maxiter=maxiter, popsize=popsize, population=pop,
+                scales=scales, robust=robust, weights=weights,
+                bounds={k: list(v) for k, v in bounds.items()}, wall_time_s=wall,
+                message=str(res.message))
+
+
+# ============================================================================ reports
+def _f(x, d=4) -> str:
+    return "—" if x is None or not isinstance(x, (int, float)) or not math.isfinite(x) else \
+        f"{x:.{d}g}"
+
+
+def _r(x) -> str:
+    return "—" if x is None or not math.isfinite(x) else f"{x:.9f}"
+
+
+def _sha(path) -> str:
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
+    except OSError:
+        return "?"
+
+
+def pd_summary(out: Path, spec, results, command, gains_path, gains_sha, method, iterations,
+               wall, executor_desc) -> Path:
+    L = [f"# Conventional PD re-tuned per case (`{spec.name}` map)\n",
+         "Produced by (from the repository root):\n", f"    {command}\n",
+         f"- Method: `{method}` — " + ("tools/tune_controller.py `tune_pd`: coarse grid, then "
+                                       "Nelder-Mead on the case's position RMS (shoulder + "
+                                       "elbow), robust stability with gain margin 1.25"
+                                       if method == "rms" else
+                                       "Ziegler-Nichols on the linearised sampled loop "
+                                       "(Kp = 0.8 Ku, Kd = Kp Tu / 8), tune_pd where no "
+                                       "ultimate gain exists") + f"; {iterations} Nelder-Mead "
+         "evaluations at most per case; monolithic loop, 3 s at 1 ms, A = π/3.",
+         f"- Base gains (inner PI): `{sw_rel(gains_path)}` (sha256 {gains_sha}).",
+         f"- {len(results)} cases on {executor_desc} in {wall:.1f} s.\n",
+         "| case | method | shoulder Kp | shoulder Kd | elbow Kp | elbow Kd | RMS q_H − q_M "
+         "shoulder / elbow [rad] | RMS T_HM shoulder / elbow [N·m] |",
+         "|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        if r.get("status") != "ok":
+            L.append(f"| {r.get('name', r.get('key'))} | failed: {r.get('message', '')} "
+                     "| | | | | | |")
+            continue
+        g = r["gains"]
+        L.append(f"| {r['name']} | {r['note']} | {_f(g[0])} | {_f(g[1])} | {_f(g[2])} | "
+                 f"{_f(g[3])} | {_f(r['rms_position'][0])} / {_f(r['rms_position'][1])} | "
+                 f"{_f(r['rms_torque'][0])} / {_f(r['rms_torque'][1])} |")
+    path = out / "summary.md"
+    path.write_text("\n".join(L) + "\n")
+    return path
+
+
+def sw_rel(path) -> str:
+    from cosim.studies.sweep_report import _rel
+    return _rel(path)
+
+
+def fuzzy_summary(out: Path, spec, rec: dict, command, gains_path, gains_sha,
+                  executor_desc) -> Path:
+    w = rec["weights"]
+    objective = " + ".join(f"{v:g}·{k}" for k, v in w.items() if v)
+    L = [f"# Fuzzy PD initial gains tuned over the `{spec.name}` map\n",
+         "Produced by (from the repository root):\n", f"    {command}\n",
+         f"- Objective: J = mean over the {len(map_cases(spec))} cells of ({objective}); "
+         f"every run {spec.experiment.stop_time:g} s at {spec.experiment.step:g} s; a failed "
+         f"run costs {FAILED_COST:g}" + ("; robust stability of the scheduler's gain box "
+                                         "required (tools/tune_controller.py robust_radius "
+                                         "< 1 at every load of the map)" if rec["robust"] else
+                                         "") + ".",
+         f"- scipy differential_evolution, seed {rec['seed']}, maxiter {rec['maxiter']}, "
+         f"popsize {rec['popsize']} (population {rec['population']}), log10 search, polish "
+         f"off: {rec['nit']} generations, {rec['runs']} co-simulations, "
+         f"{rec['robust_checks']} robust checks ({rec.get('robust_passed', 0)} passed) on "
+         f"{executor_desc} in "
+         f"{rec['wall_time_s']:.1f} s ({rec['message']}).",
+         f"- Start (a member of the first population): `{sw_rel(gains_path)}` "
+         f"(sha256 {gains_sha}).\n",
+         "| gain | start | tuned | bounds |", "|---|---|---|---|"]
+    for name, a, b in zip(rec["names"], rec["x0"], rec["x"]):
+        lo, hi = rec["bounds"][name.split(".", 1)[1]]
+        L.append(f"| {name} | {_f(a)} | {_f(b)} | [{lo:g}, {hi:g}] |")
+    L += ["", f"J: start {_f(rec['J0'])}, tuned {_f(rec['J'])}"
+          + (f"; robust radius start {_r(rec['radius0'])}, tuned {_r(rec['radius'])}"
+             if rec["robust"] else "") + ".\n"]
+    if rec["cells0"] and rec["cells"]:
+        L += ["| load [kg] | f [Hz] | RMS q_H − q_M shoulder start → tuned [rad] | elbow | "
+              "RMS T_HM shoulder start → tuned [N·m] | elbow |", "|---|---|---|---|---|---|"]
+        for cell in sorted(rec["cells"]):
+            a, b = rec["cells0"].get(cell, {}), rec["cells"][cell]
+            L.append(f"| {cell[0]:g} | {cell[1]:.4g} | " + " | ".join(
+                f"{_f(a.get(m))} → {_f(b.get(m))}" for m in
+                ("rms_pos_shoulder", "rms_pos_elbow", "rms_thm_shoulder", "rms_thm_elbow")) + " |")
+    for label, failed in (("start", rec["failed0"]), ("tuned", rec["failed"])):
+        if failed:
+            L.append(f"\nRuns that failed ({label}): " + "; ".join(failed[:10]))
+    if rec["history"]:
+        L += ["", "Best J per generation: " + ", ".join(_f(h["best"]) for h in rec["history"])]
+    path = out / "summary.md"
+    path.write_text("\n".join(L) + "\n")
+    return path
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {(f"{k[0]:g} kg, {k[1]:.6g} Hz" if isinstance(k, tuple) else str(k)): _jsonable(v)
+                for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    return x
+
+
+# ============================================================================ command line
+def parser() -> argparse.ArgumentParser:
+    p = sw._Parser(prog=PROG, description=__doc__.split("\n\n")[0],
+                   formatter_class=argparse.RawDescriptionHelpFormatter,
+                   epilog=__doc__.split("\n\n", 1)[1])
+    p.add_argument("what", choices=("pd", "fuzzy"), help="what to tune")
+    p.add_argument("spec", nargs="?", default="tune", help="sweep spec of the map (default tune)")
+    p.add_argument("--gains", help="start / base gains file (default: the spec's, "
+                                   "controller_fmu/tuned_gains.toml)")
+    p.add_argument("--out", help="output folder (default: out/tune/WHAT)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default 2; 0 = in this process)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="a Dask scheduler instead")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S")
+    p.add_argument("--stop-time", type=float, metavar="S",
+                   help="fuzzy: run length of each co-simulation (default: the spec's)")
+    p.add_argument("--maxiter", type=int, help="fuzzy: generations after the first")
+    p.add_argument("--popsize", type=int, help="fuzzy: population = popsize x gains")
+    p.add_argument("--seed", type=int, help="fuzzy: the optimiser's seed")
+    p.add_argument("--scales", action=argparse.BooleanOptionalAction, default=None,
+                   help="fuzzy: also tune the universes' scale factors")
+    p.add_argument("--robust", action=argparse.BooleanOptionalAction, default=None,
+                   help="fuzzy: require robust stability of the gain box (default on)")
+    p.add_argument("--iterations", type=int, help="pd: Nelder-Mead evaluations per case")
+    p.add_argument("--method", choices=("rms", "zn"), help="pd: rms (default) or zn")
+    p.add_argument("--write-tuned", action="store_true",
+                   help="also write the result into controller_fmu/tuned_gains.toml")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
+    return p
+
+
+def _positive(name, v, minimum=1):
+    if v is not None and v < minimum:
+        raise TuneError(f"--{name} {v}: give a whole number >= {minimum}")
+    return v
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = "python cosim/tune.py " + " ".join(shlex.quote(a) for a in argv)
+    try:
+        return _main(args, command)
+    except CosimError as err:
+        print(f"{PROG}: error: {' '.join(str(err).split())}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(args, command) -> int:
+    from cosim.core import ssp as ssp_mod
+    from cosim.studies.executors import make_executor
+
+    sw.check_common(PROG, args.workers, args.timeout, args.scheduler)
+    spec = sw.load_spec(args.spec)
+    if args.stop_time is not None:
+        spec = replace(spec, experiment=replace(spec.experiment, stop_time=args.stop_time))
+    if args.gains:
+        spec = replace(spec, gains=Path(args.gains))
+    opts = _tune_options(spec)
+    map_cases(spec)
+    spec.experiment.steps()
+    for name in ("maxiter", "popsize", "iterations"):
+        _positive(name, getattr(args, name), 0 if name == "maxiter" else 1)
+    if args.scheduler and args.workers is not None:
+        raise ConfigurationError("give --workers (local pool) or --scheduler (Dask), not both")
+    workers = sw.DEFAULT_WORKERS if args.workers is None else args.workers
+    gains = sw.load_gains(spec.gains)
+    gains_sha = _sha(spec.gains)          # of what was read (the file may change meanwhile)
+    out = sw.check_out(Path(args.out) if args.out else ROOT / "out" / "tune" / args.what)
+    sw.step_warning(PROG, spec.experiment)
+    executor = make_executor(workers, args.scheduler, args.timeout)
+    t0 = _time.perf_counter()
+    date = datetime.date.today().isoformat()
+    try:
+        if args.what == "pd":
+            method = args.method or opts.get("method", "rms")
+            iterations = args.iterations or int(opts.get("iterations", 200))
+            results = tune_pd_map(spec, executor, gains, iterations, method, args.progress)
+            new = merge_pd(gains, results)
+            wall = _time.perf_counter() - t0
+            (out / "tune_pd.json").write_text(json.dumps(_jsonable(dict(
+                command=command, method=method, iterations=iterations, results=results,
+                wall_time_s=wall)), indent=1) + "\n")
+            summary = pd_summary(out, spec, results, command, spec.gains, gains_sha, method,
+                                 iterations, wall, executor.describe())
+            what = "[[conventional_pd]] of the map's cases"
+        else:
+            if spec.experiment.stop_time != 3.0 and args.write_tuned:
+                raise TuneError("--write-tuned with --stop-time other than 3 s: the tuned file "
+                                "holds gains for the paper's 3 s runs; drop one of them")
+            path = sw.system_path(spec, out).resolve()
+            system = ssp_mod.read(path)
+            blob = path.read_bytes()
+            ref = dict(path=str(path), sha256=hashlib.sha256(blob).hexdigest())
+            scales = args.scales if args.scales is not None else bool(opts.get("scales", False))
+            robust = args.robust if args.robust is not None else bool(opts.get("robust", True))
+            rec = tune_fuzzy(spec, system, ref, blob, executor, gains,
+                             maxiter=args.maxiter if args.maxiter is not None else
+                             int(opts.get("maxiter", 20)),
+                             popsize=args.popsize or int(opts.get("popsize", 6)),
+                             seed=args.seed if args.seed is not None else int(opts.get("seed", 1)),
+                             scales=scales, robust=robust, weights=opts["weights"],
+                             bounds=opts["bounds"], progress=args.progress)
+            new = rec["gains"]
+            rec["command"] = command
+            (out / "tune_fuzzy.json").write_text(json.dumps(_jsonable(
+                {k: v for k, v in rec.items() if k != "gains"}), indent=1) + "\n")
+            summary = fuzzy_summary(out, spec, rec, command, spec.gains, gains_sha,
+                                    executor.describe())
+            what = "[fuzzy_pd] (" + ", ".join(rec["names"]) + ")"
+    finally:
+        executor.close()
+    header = [f"Written by cosim/tune.py {args.what} on {date} (not by hand): {what} by",
+              f"    {command}",
+              f"the other values from {sw_rel(spec.gains)} (sha256 {gains_sha}).", ""]
+    header += _leading_comments(spec.gains)
+    result = write_gains(out / "tuned_gains.toml", new, header)
+    written = [result, summary]
+    if args.write_tuned:
+        target = sw.DEFAULT_GAINS
+        written.append(write_gains(target, new, header))
+    print(f"{PROG} {args.what}: {_time.perf_counter() - t0:.1f} s; wrote "
+          + ", ".join(str(p) for p in written))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main() or 0)
