@@ -26,17 +26,16 @@ child process, see :func:`supervise`), 2 bad arguments or a missing file.
 from __future__ import annotations
 
 import argparse
-import ast
 import csv
 import ctypes
 import json
-import math
-import operator
 import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
+
+from cosim.core import expr
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SSP = ROOT / "fmus" / "ExoSystem.ssp"
@@ -83,31 +82,12 @@ def quiet(level: str = "WARNING") -> None:
 
 
 # ------------------------------------------------------------------ values from the command line
-_OPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
-        ast.Div: operator.truediv, ast.USub: operator.neg, ast.UAdd: operator.pos}
-
-
-_NAMES = {"pi": math.pi, "nan": math.nan, "inf": math.inf}
-
-
 def parse_number(text: str) -> float:
     """A float literal or an arithmetic expression of numbers, ``pi``, ``nan`` and ``inf``
-    (``pi/3``, ``1/3``, ``-inf``)."""
-    def ev(node):
-        if isinstance(node, ast.Expression):
-            return ev(node.body)
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
-            return float(node.value)
-        if isinstance(node, ast.Name) and node.id in _NAMES:
-            return _NAMES[node.id]
-        if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
-            return _OPS[type(node.op)](ev(node.left), ev(node.right))
-        if isinstance(node, ast.UnaryOp) and type(node.op) in _OPS:
-            return _OPS[type(node.op)](ev(node.operand))
-        raise ValueError
+    (``pi/3``, ``1/3``, ``-inf``): the master's reading (cosim/core/expr.py)."""
     try:
-        return ev(ast.parse(text.strip(), mode="eval"))
-    except (SyntaxError, ValueError, ZeroDivisionError):
+        return expr.evaluate(text)
+    except ValueError:
         raise UsageError(f"{text!r} is not a number (a float, or an expression of numbers and "
                          "pi such as pi/3)") from None
 

@@ -50,6 +50,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from . import exchange as _exchange
+from . import expr as _expr
 from . import progress as _progress
 from . import rtsched
 from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure, Interrupted,
@@ -137,9 +138,6 @@ class Experiment:
         return n
 
 
-_CONSTANTS = {"pi": math.pi, "e": math.e, "inf": math.inf, "nan": math.nan}
-
-
 def parse_value(text: str):
     """A value from the command line or a scenario: ``true``/``false``, a number or a small
     arithmetic expression of numbers and ``pi`` (``pi/3``, ``3/pi``, ``1/3``)."""
@@ -148,28 +146,9 @@ def parse_value(text: str):
     s = str(text).strip()
     if s.lower() in ("true", "false"):
         return s.lower() == "true"
-    import ast
-    import operator as op
-
-    ops = {ast.Add: op.add, ast.Sub: op.sub, ast.Mult: op.mul, ast.Div: op.truediv,
-           ast.Pow: op.pow, ast.USub: op.neg, ast.UAdd: op.pos}
-
-    def ev(node):
-        if isinstance(node, ast.Expression):
-            return ev(node.body)
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
-            return float(node.value)
-        if isinstance(node, ast.Name) and node.id in _CONSTANTS:
-            return _CONSTANTS[node.id]
-        if isinstance(node, ast.BinOp) and type(node.op) in ops:
-            return ops[type(node.op)](ev(node.left), ev(node.right))
-        if isinstance(node, ast.UnaryOp) and type(node.op) in ops:
-            return ops[type(node.op)](ev(node.operand))
-        raise ValueError(s)
-
     try:
-        return ev(ast.parse(s, mode="eval"))
-    except (SyntaxError, ValueError, ZeroDivisionError, OverflowError):
+        return _expr.evaluate(s)
+    except ValueError:
         return s          # a string parameter (checked against the variable's type later)
 
 
