@@ -52,6 +52,18 @@ def _tmp_root() -> str:
     return _TMP_ROOT[0]
 
 
+def archive_key(path: Path, missing: str, not_zip: str) -> tuple:
+    """The cache key of a zip archive on disk (path, size, modification time); FMUFileError
+    with ``missing`` when it does not exist, ``not_zip`` when it is not a zip file."""
+    try:
+        st = path.stat()
+    except OSError:
+        raise FMUFileError(missing) from None
+    if not zipfile.is_zipfile(path):
+        raise FMUFileError(not_zip)
+    return (str(path.resolve()), st.st_size, st.st_mtime_ns)
+
+
 class FmuArchive:
     """One FMU file: its model description and the folder it was extracted to (once)."""
 
@@ -78,17 +90,12 @@ class FmuArchive:
     @classmethod
     def load(cls, path) -> "FmuArchive":
         path = Path(path)
-        try:
-            st = path.stat()
-        except OSError:
-            raise FMUFileError(f"FMU {path} not found; build it with 'make fmus' or give the "
-                               "path of an existing .fmu file") from None
-        key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+        key = archive_key(path, f"FMU {path} not found; build it with 'make fmus' or give the "
+                                "path of an existing .fmu file",
+                          f"{path} is not an FMU (not a zip archive); give the path of an FMI "
+                          "2.0 co-simulation .fmu file")
         archive = _ARCHIVES.get(key)
         if archive is None:
-            if not zipfile.is_zipfile(path):
-                raise FMUFileError(f"{path} is not an FMU (not a zip archive); give the path "
-                                   "of an FMI 2.0 co-simulation .fmu file")
             try:
                 md = read_model_description(str(path), validate=False)
             except Exception as err:   # fmpy raises bare Exception for a bad description

@@ -28,7 +28,7 @@ from xml.dom.minidom import parseString
 from xml.etree import ElementTree as ET
 
 from .errors import CosimError, FMUFileError, SystemStructureError
-from .fmu import FmuArchive, _tmp_root
+from .fmu import FmuArchive, _tmp_root, archive_key
 
 __all__ = ["Connection", "SystemSpec", "CONNECTIONS", "COMPONENTS", "build", "read",
            "DEFAULT_SSP", "ROOT"]
@@ -222,14 +222,9 @@ def read(path=DEFAULT_SSP) -> SystemSpec:
     from fmpy.ssp.ssd import Component, read_ssd
 
     path = Path(path)
-    try:
-        st = path.stat()
-    except OSError:
-        raise FMUFileError(f"system structure {path} not found; build it with "
-                           "'python -m cosim.core.ssp build' (make fmus/ExoSystem.ssp)") from None
-    if not zipfile.is_zipfile(path):
-        raise FMUFileError(f"{path} is not an SSP archive (not a zip file)")
-    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    key = archive_key(path, f"system structure {path} not found; build it with 'python -m "
+                            "cosim.core.ssp build' (make fmus/ExoSystem.ssp)",
+                      f"{path} is not an SSP archive (not a zip file)")
     if key not in _SSPS:
         try:
             ssd = read_ssd(str(path), validate=True)
