@@ -5,6 +5,8 @@ VENV    := .venv
 PYTHON  := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed-requirements
 FRONTEND := interop/fmu_frontend.c interop/fmu_frontend.py
+# what every FMU ships under its own name (the slave base, what the models share)
+SHARED  := $(wildcard fmu_common/*.py)
 PYTEST_ARGS ?=
 
 .PHONY: all venv fmus test test-fast run bench sweep clean
@@ -19,19 +21,19 @@ $(STAMP): requirements.txt pyproject.toml
 
 venv: $(STAMP)
 
-fmus/HumanMotion.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard human_fmu/*.py)
+fmus/HumanMotion.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard human_fmu/*.py)
 	$(PYTHON) tools/build_fmus.py HumanMotion
 
-fmus/ExoPlant.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard plant_fmu/*.py plant_fmu/*.c)
+fmus/ExoPlant.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard plant_fmu/*.py plant_fmu/*.c)
 	$(PYTHON) tools/build_fmus.py ExoPlant
 
-fmus/FuzzyPDController.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard controller_fmu/*.py controller_fmu/*.toml)
+fmus/FuzzyPDController.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard controller_fmu/*.py controller_fmu/*.toml)
 	$(PYTHON) tools/build_fmus.py FuzzyPDController
 
-fmus/UdpBridge.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard hil/bridge_fmu/*.py)
+fmus/UdpBridge.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard hil/bridge_fmu/*.py)
 	$(PYTHON) tools/build_fmus.py UdpBridge
 
-fmus/VoltageReplay.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard hil/replay_fmu/*.py)
+fmus/VoltageReplay.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard hil/replay_fmu/*.py)
 	$(PYTHON) tools/build_fmus.py VoltageReplay
 
 cosim/libexoexchange.so: $(STAMP) cosim/exchange.c cosim/exchange.py

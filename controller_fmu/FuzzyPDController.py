@@ -23,12 +23,11 @@ front-end (interop/fmu_frontend.c) returns fmi2Error from the call that logged t
 """
 import math
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
-from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.enums import Fmi2Status
-
 import fuzzypd_model as model
+import fuzzypd_slave_base as base
+from pythonfmu import Integer
 
+_INF = math.inf
 JOINTS = model.JOINTS
 
 #: Outputs when the law cannot be evaluated (non-finite input, refused parameters): the drive
@@ -42,144 +41,61 @@ def _output_values(ev):
     return (ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1])
 
 
-class FuzzyPDController(Fmi2Slave):
+class FuzzyPDController(base.SlaveBase):
     """Direct force control per joint: fuzzy-PD outer loop on T_HM, PI inner loop on T_L."""
 
-    author = "exo-cosim testbed"
     description = ("Direct force controller of a 2-DOF upper-limb exoskeleton: fuzzy adaptive PD "
                    "on the interaction torque, PI on the motor torque with anti-windup "
                    "(JVE 2018, doi 10.21595/jve.2017.18610, Eqs. 10-15)")
-    version = "0.1.0"
-    license = "MIT"
+    refusals = (model.ParameterError,)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=1e-3)
-        #: unit, min, max and dependencies per variable, read by tools/build_fmus.py
-        self.meta = {}
-        self._v = []              # value of every variable, by value reference
-        self._param_vr = {}       # Real parameter name -> value reference
         defaults = model.ControllerParameters().flat()
-        for name, info in model.PARAMETER_INFO.items():
-            if name == "fuzzy":
-                continue
-            variability = (Fmi2Variability.tunable if info["variability"] == "tunable"
-                           else Fmi2Variability.fixed)
-            self._param_vr[name] = self._add_real(
-                name, defaults[name], info["unit"], info["description"], Fmi2Causality.parameter,
-                variability, minimum=info["min"])
-        self._in_vr = [self._add_real(n, 0.0, u, d, Fmi2Causality.input,
-                                      Fmi2Variability.continuous) for n, u, d in model.INPUTS]
-        self._in_vr0 = self._in_vr[0]     # the inputs are contiguous: slices in the hot path
-        self._out_vr0 = len(self._v)
-        self._all_outputs = list(range(self._out_vr0, self._out_vr0 + len(model.OUTPUTS)))
-        for n, u, d, deps in model.OUTPUTS:
-            self._add_real(n, 0.0, u, d, Fmi2Causality.output, Fmi2Variability.continuous,
-                           depends=deps)
+        self._add_parameters(model.PARAMETER_INFO, defaults)     # the Real ones
+        self._add_inputs(model.INPUTS)
+        self._add_outputs(model.OUTPUTS)
         # Integer outputs: committed steps with a fuzzy input outside its universe (clipped)
         self._count_index = {}    # value reference -> joint of the Integer outputs
         for k, joint in enumerate(JOINTS):
-            name = f"{joint}.saturation_count"
-            self._v.append(None)
-            self._count_index[len(self._v) - 1] = k
-            self.register_variable(Integer(
-                name, causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
+            vr = self._register(Integer(
+                f"{joint}.saturation_count", causality=base.OUTPUT, variability=base.DISCRETE,
                 description=(f"{joint}: committed steps at which T_e or dT_e/dt lay outside its "
                              "universe and was clipped to it (Eq. F1); 0 when fuzzy = false"),
-                getter=(lambda k=k: self._state.saturation_count[k])), nested=False)
-            self.meta[name] = dict(unit=None, depends=())
-        info = model.PARAMETER_INFO["fuzzy"]
-        self._fuzzy = bool(defaults["fuzzy"])
-        self._v.append(None)
-        self._fuzzy_vr = len(self._v) - 1
-        self.register_variable(Boolean(
-            "fuzzy", causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-            start=self._fuzzy, description=info["description"],
-            getter=lambda: self._fuzzy, setter=self._set_fuzzy), nested=False)
-        self.meta["fuzzy"] = dict(unit=None)
-        self._par_set = frozenset(self._param_vr.values())
-        self._tunable_vr = {r for n, r in self._param_vr.items()
-                            if model.PARAMETER_INFO[n]["variability"] == "tunable"}
+                getter=(lambda k=k: self._state.saturation_count[k])), depends=())
+            self._count_index[vr] = k
+        self._fuzzy_vr = self._add_flag("fuzzy", defaults["fuzzy"],
+                                        model.PARAMETER_INFO["fuzzy"]["description"])
         self._state = model.initial_state()
-        self._initialized = False
-        self._failed = None
         self._stale = True        # outputs not yet computed (before the first doStep only)
-        self._params_changed = False
         self._law = None
 
-    # ---------------------------------------------------------------- registration
-    def _add_real(self, name, start, unit, description, causality, variability, minimum=None,
-                  depends=None):
-        vr = len(self._v)
-        self._v.append(float(start))
-        kw = dict(causality=causality, variability=variability,
-                  description=f"{description} [{unit}]",
-                  getter=lambda: self._v[vr], setter=lambda value: self._v.__setitem__(vr, value))
-        if causality != Fmi2Causality.output:
-            kw["start"] = float(start)
-        self.register_variable(Real(name, **kw), nested=False)
-        self.meta[name] = dict(unit=unit, min=minimum, depends=depends)
-        return vr
-
-    def _set_fuzzy(self, value):
-        if self._initialized:
-            self._failed = "fixed parameter fuzzy was set after initialization"
-            self.log("parameter fuzzy has variability 'fixed': it can only be set before "
-                     "initialization ends; the value was not applied and the instance is now "
-                     "failed", Fmi2Status.error)
-            return
-        self._fuzzy = bool(value)
-        self._stale = True
-
-    # ---------------------------------------------------------------- FMI callbacks
-    def exit_initialization_mode(self):
-        # A refusal is logged at fmi2Error here and fails every doStep (see _refuse), as the
-        # plant does: raising would make pythonfmu return fmi2Fatal, which aborts some hosts
-        # and after which pythonfmu 0.7 releases the slave twice on fmi2FreeInstance.
+    # ---------------------------------------------------------------- life cycle
+    def _start(self):
         self._state = model.initial_state()
-        self._initialized = True
-        self._stale = True
-        try:
-            self._law = model.make_law(self._read_parameters())
-        except model.ParameterError as err:
-            self._law = None
-            self._refuse(str(err))
+        self._law = None
+        self._law = model.make_law(self._read_parameters())
+
+    def _retune(self):
+        self._law = model.make_law(self._read_parameters())
 
     def do_step(self, current_time, step_size):
-        if self._failed is not None:
-            return self._fail(f"the instance failed earlier and stays failed ({self._failed}); "
-                              "reset or re-instantiate it")
-        if not (step_size > 0.0 and math.isfinite(step_size)):
-            return self._fail(f"communicationStepSize = {step_size!r} s must be > 0")
-        if self._params_changed:
-            try:
-                self._law = model.make_law(self._read_parameters())
-            except model.ParameterError as err:
-                return self._fail(f"tunable parameter refused at t = {current_time:.6g} s: {err}")
-            self._params_changed = False
+        if (self._failed is not None or self._params_changed
+                or not 0.0 < step_size < _INF) and not self._may_step(current_time, step_size):
+            return False
         v = self._v
-        i0 = self._in_vr0
-        THM, TL = (v[i0], v[i0 + 1]), (v[i0 + 2], v[i0 + 3])
-        o = self._out_vr0
+        THM0, THM1, TL0, TL1 = v[self._in_slice]
+        THM, TL = (THM0, THM1), (TL0, TL1)
         try:
             ev = self._law.evaluate(self._state, THM, TL)
         except model.NonFiniteInputError as err:
-            v[o:o + 6] = _NO_LAW
+            v[self._out_slice] = _NO_LAW
             self._stale = False
             return self._fail(f"at t = {current_time:.6g} s: {err}; the step was rejected")
         self._state = self._law.commit(self._state, ev, THM, step_size)
-        v[o:o + 6] = _output_values(ev)
+        v[self._out_slice] = _output_values(ev)
         self._stale = False
         return True
-
-    def get_real(self, vrs):
-        if self._stale:
-            self._update_outputs()
-        v = self._v
-        if vrs == self._all_outputs:       # what a master reads every step: one slice
-            o = self._out_vr0
-            return v[o:o + len(self._all_outputs)]
-        return [v[r] for r in vrs]
 
     def get_integer(self, vrs):
         counts, index = self._state.saturation_count, self._count_index
@@ -188,51 +104,24 @@ class FuzzyPDController(Fmi2Slave):
         except KeyError:
             return super().get_integer(vrs)
 
-    def set_real(self, vrs, values):
-        v = self._v
-        if not self._initialized or self._par_set.isdisjoint(vrs):   # inputs: the hot path
-            if not self._initialized:
-                self._stale = True        # a parameter may have changed the first outputs
-            for r, value in zip(vrs, values):
-                v[r] = float(value)
-            return
-        for r, value in zip(vrs, values):
-            if r in self._par_set:
-                if r not in self._tunable_vr:
-                    name = self.vars[r].name
-                    self._failed = f"fixed parameter {name} was set after initialization"
-                    self.log(f"parameter {name} has variability 'fixed': it can only be set "
-                             "before initialization ends; the value was not applied and the "
-                             "instance is now failed", Fmi2Status.error)
-                    continue
-                self._params_changed = True
-            v[r] = float(value)
-
     # ---------------------------------------------------------------- FMU state
     def _get_fmu_state(self):
-        return dict(v=list(self._v), fuzzy=self._fuzzy, state=self._state.to_json(),
-                    failed=self._failed, initialized=self._initialized,
-                    params_changed=self._params_changed, stale=self._stale)
+        return dict(super()._get_fmu_state(), state=self._state.to_json())
 
     def _set_fmu_state(self, state):
-        self._v = [None if value is None else float(value) for value in state["v"]]
-        self._fuzzy = bool(state["fuzzy"])
+        super()._set_fmu_state(state)
         self._state = model.ControllerState.from_json(state["state"])
-        self._failed = state["failed"]
-        self._initialized = bool(state["initialized"])
-        self._params_changed = bool(state["params_changed"])
         self._law = None
         if self._initialized and not self._params_changed:
             try:
                 self._law = model.make_law(self._read_parameters())
             except model.ParameterError:
                 pass                    # a refused instance: _failed says why
-        self._stale = bool(state.get("stale", True))
 
     # ---------------------------------------------------------------- helpers
     def _read_parameters(self):
-        values = {n: self._v[r] for n, r in self._param_vr.items()}
-        values["fuzzy"] = self._fuzzy
+        values = self._parameter_values()
+        values["fuzzy"] = self._v[self._fuzzy_vr]
         p = model.ControllerParameters.from_flat(values)
         p.validate()
         return p
@@ -245,17 +134,5 @@ class FuzzyPDController(Fmi2Slave):
             out = _output_values(ev)
         except model.ParameterError:
             out = _NO_LAW
-        o = self._out_vr0
-        self._v[o:o + 6] = out
+        self._v[self._out_slice] = out
         self._stale = False
-
-    def _refuse(self, message):
-        """Refuse to run: logged now at fmi2Error, and every doStep fails with it."""
-        self._failed = f"refused when initialization ended: {message}"
-        self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
-
-    def _fail(self, message):
-        if self._failed is None:
-            self._failed = message
-        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
-        return False

@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Dict, NamedTuple, Tuple
 
 import fuzzypd_rules as rules
+from fuzzypd_model_common import check_bounds
 
 __all__ = [
     "ParameterError", "NonFiniteInputError", "JointGains", "ControllerParameters",
@@ -150,17 +151,8 @@ class ControllerParameters:
     def validate(self) -> None:
         """Raise :class:`ParameterError` naming the first inadmissible parameter and its bound."""
         for name, value in self.flat().items():
-            info = PARAMETER_INFO[name]
-            if info["unit"] is None:
-                continue
-            if not (isinstance(value, (int, float)) and math.isfinite(value)):
-                raise ParameterError(f"parameter {name} = {value!r} is not finite; give a finite "
-                                     f"value in {info['unit']}")
-            lo = info["min"]
-            if lo is not None and (value <= lo if info["strict"] else value < lo):
-                rel = ">" if info["strict"] else ">="
-                raise ParameterError(f"parameter {name} = {value!r} {info['unit']} is not "
-                                     f"admissible: it must be {rel} {lo:g} ({info['description']})")
+            if PARAMETER_INFO[name]["unit"] is not None:
+                check_bounds(name, value, PARAMETER_INFO[name], ParameterError, "admissible")
 
     def flat(self) -> Dict[str, object]:
         """FMI names (``shoulder.Kp_star``, ...) -> values."""

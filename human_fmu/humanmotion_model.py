@@ -15,9 +15,11 @@ Two sources of the joint angles ``q_H`` and velocities ``dq_H``:
 from __future__ import annotations
 
 import bisect
-import csv
 import math
-from typing import List, Sequence, Tuple
+from array import array
+from typing import Sequence, Tuple
+
+from humanmotion_model_common import check_series, read_series
 
 __all__ = ["MotionError", "sinusoid", "Recording", "load_recording", "CSV_COLUMNS"]
 
@@ -44,25 +46,14 @@ def sinusoid(amplitude: float, frequency: float, t: float) -> Tuple[float, float
 
 
 class Recording:
-    """A recorded motion: strictly increasing times and the two joint angles (Eq. H3)."""
+    """A recorded motion: strictly increasing times and the two joint angles (Eq. H3), as
+    ``array('d')`` (8 bytes a value)."""
 
     def __init__(self, time: Sequence[float], q1: Sequence[float], q2: Sequence[float],
                  source: str = "recording"):
-        if not (len(time) == len(q1) == len(q2)):
-            raise MotionError(f"{source}: columns have different lengths")
-        if len(time) < 2:
-            raise MotionError(f"{source}: needs at least 2 samples, has {len(time)}")
-        for k, values in enumerate(zip(time, q1, q2)):
-            if not all(math.isfinite(v) for v in values):
-                raise MotionError(f"{source}: sample {k + 1} has a value that is not finite: "
-                                  f"{values}")
-        for k in range(1, len(time)):
-            if not time[k] > time[k - 1]:
-                raise MotionError(f"{source}: time must increase strictly, but sample {k + 1} "
-                                  f"(t = {time[k]!r} s) follows t = {time[k - 1]!r} s")
-        self.time: List[float] = [float(v) for v in time]
-        self.q1: List[float] = [float(v) for v in q1]
-        self.q2: List[float] = [float(v) for v in q2]
+        check_series(source, MotionError, time, q1, q2, min_samples=2)
+        self.time, self.q1, self.q2 = (v if isinstance(v, array) else array("d", v)
+                                       for v in (time, q1, q2))
 
     def sample(self, t: float) -> Tuple[float, float, float, float]:
         """``(q_H1, q_H2, dq_H1, dq_H2)`` at ``t``: linear interpolation, segment slope."""
@@ -80,34 +71,7 @@ class Recording:
 
 
 def load_recording(path: str) -> Recording:
-    """Read a CSV with a header holding :data:`CSV_COLUMNS` (other columns are ignored)."""
-    try:       # utf-8-sig: a byte-order mark (as spreadsheet programs write) is accepted
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as err:
-        raise MotionError(f"cannot read the motion recording {path!r}: {err.strerror}; "
-                          "give the path of a CSV file (absolute, or relative to the "
-                          "working directory)") from None
-    except UnicodeDecodeError as err:
-        raise MotionError(f"{path}: not UTF-8 text (byte {err.object[err.start]:#04x} at "
-                          f"offset {err.start}); save the recording as UTF-8 CSV") from None
-    if not rows:
-        raise MotionError(f"{path}: the file is empty; it needs a header "
-                          f"{','.join(CSV_COLUMNS)} and at least 2 rows")
-    header = [h.strip() for h in rows[0]]
-    missing = [c for c in CSV_COLUMNS if c not in header]
-    if missing:
-        raise MotionError(f"{path}: missing column(s) {', '.join(missing)}; the header must "
-                          f"name {', '.join(CSV_COLUMNS)} (found {', '.join(map(repr, header))})")
-    idx = [header.index(c) for c in CSV_COLUMNS]
-    cols: List[List[float]] = [[], [], []]
-    for line, row in enumerate(rows[1:], start=2):
-        if not row or all(not cell.strip() for cell in row):
-            continue
-        try:
-            for col, i in zip(cols, idx):
-                col.append(float(row[i]))
-        except (ValueError, IndexError):
-            raise MotionError(f"{path}, line {line}: expected numbers in columns "
-                              f"{', '.join(CSV_COLUMNS)}, got {row}") from None
-    return Recording(*cols, source=path)
+    """Read a CSV with a header holding :data:`CSV_COLUMNS` (other columns are ignored), row
+    by row; a UTF-8 byte-order mark (as spreadsheet programs write) is accepted."""
+    return Recording(*read_series(path, CSV_COLUMNS, MotionError, "motion recording",
+                                  min_samples=2), source=path)

@@ -20,6 +20,8 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Dict, Tuple
 
+from exoplant_model_common import check_bounds
+
 __all__ = [
     "PlantParameters", "ParameterError", "DivergenceError", "PARAMETER_INFO",
     "end_pose", "jacobian_transpose", "interaction", "mass_matrix", "coriolis",
@@ -70,16 +72,7 @@ class PlantParameters:
     def validate(self) -> None:
         """Raise :class:`ParameterError` naming the first non-physical parameter and its bound."""
         for f in fields(self):
-            value = getattr(self, f.name)
-            meta = f.metadata
-            if not math.isfinite(value):
-                raise ParameterError(f"parameter {f.name} = {value!r} is not finite; "
-                                     f"give a finite value in {meta['unit']}")
-            lo = meta["min"]
-            if lo is not None and (value <= lo if meta["strict"] else value < lo):
-                rel = ">" if meta["strict"] else ">="
-                raise ParameterError(f"parameter {f.name} = {value!r} {meta['unit']} is not "
-                                     f"physical: it must be {rel} {lo:g} ({meta['description']})")
+            check_bounds(f.name, getattr(self, f.name), f.metadata, ParameterError)
         for name in ("lc1", "lc2"):
             link = "l1" if name == "lc1" else "l2"
             if getattr(self, name) > getattr(self, link):

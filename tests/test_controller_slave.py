@@ -73,7 +73,7 @@ def test_interface_is_model_md_section_4():
         assert by_name[name].causality == Fmi2Causality.parameter
         assert by_name[name].variability in (Fmi2Variability.fixed, Fmi2Variability.tunable)
     assert by_name["fuzzy"].variability == Fmi2Variability.fixed
-    assert s.meta["shoulder.U"] == dict(unit="V", min=None, depends=())
+    assert s.meta["shoulder.U"] == dict(unit="V", min=None, max=None, depends=())
     assert all(s.meta[name]["depends"] == () for name in OUTPUTS)
     assert s.meta["shoulder.saturation_count"]["depends"] == ()
 

@@ -4,7 +4,8 @@
 
 pythonfmu 0.7 writes no units, no min/max and no ModelStructure/InitialUnknowns. Each slave
 therefore keeps, next to its registrations, a ``meta`` dict ``{name: {unit, min, max,
-depends}}``; this tool reads it from a build-time instance and rewrites modelDescription.xml:
+depends}}`` (filled by the registration of the slave base, fmu_common/slave_base.py); this
+tool reads it from a build-time instance and rewrites modelDescription.xml:
 
 * ``UnitDefinitions`` with the SI base-unit exponents of every unit used, and ``unit`` (and
   ``min``/``max`` where physical) on each ``Real``;
@@ -14,6 +15,10 @@ depends}}``; this tool reads it from a build-time instance and rewrites modelDes
 * ``start`` of every Real parameter and input rewritten exactly (``repr``: pythonfmu prints
   16 significant digits, which moves e.g. pi/3 by one ulp).
 
+The modules of fmu_common/ a spec names in ``shared`` are shipped in ``resources/`` under the
+FMU's own prefix (``exoplant_slave_base.py``: FMUs in one interpreter never share a module),
+from the symbolic link of that name beside the slave's script (checked here).
+
 A C core named in the spec is compiled first (``cc -O2 -ffp-contract=off``, plain C, loaded
 with ctypes) into the FMU's folder and shipped in ``resources/``.
 """
@@ -21,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import os
 import shutil
 import subprocess
 import sys
@@ -35,20 +41,29 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 from interop import fmu_frontend  # noqa: E402
 
-#: name -> script, helper files, optional C core (source, library), FMU state support
+#: name -> script, helper files, the shared modules it ships (``shared``: modules of
+#: fmu_common/, each as ``<prefix>_<module>.py``), optional C core (source, library), FMU
+#: state support
 FMUS = {
     "HumanMotion": dict(script="human_fmu/HumanMotion.py",
-                        files=["human_fmu/humanmotion_model.py"]),
+                        files=["human_fmu/humanmotion_model.py"],
+                        prefix="humanmotion", shared=("slave_base", "model_common")),
     "ExoPlant": dict(script="plant_fmu/ExoPlant.py",
                      files=["plant_fmu/exoplant_model.py"],
+                     prefix="exoplant", shared=("slave_base", "model_common"),
                      core=("plant_fmu/exoplant_core.c", "plant_fmu/libexoplant_core.so")),
     # hardware-in-the-loop stand-ins for the controller (hil/PROTOCOL.md)
     "UdpBridge": dict(script="hil/bridge_fmu/UdpBridge.py",
                       files=["hil/bridge_fmu/exobridge_protocol.py"],
+                      prefix="exobridge", shared=("slave_base",),
                       state=False),        # cannot roll back an external controller
     "VoltageReplay": dict(script="hil/replay_fmu/VoltageReplay.py",
-                          files=["hil/replay_fmu/voltagereplay_model.py"]),
+                          files=["hil/replay_fmu/voltagereplay_model.py"],
+                          prefix="voltagereplay", shared=("slave_base", "model_common")),
 }
+
+#: the one source of what the FMUs share (fmu_common/README.md)
+SHARED = ROOT / "fmu_common"
 
 CONTROLLER_SPEC = ROOT / "controller_fmu" / "fmu_spec.py"
 
@@ -177,11 +192,27 @@ def complete_model_description(xml: bytes, meta: dict) -> bytes:
         indent="  ", encoding="UTF-8")
 
 
+def shared_files(name: str, spec: dict) -> list:
+    """The FMU's copies of the shared modules: ``<prefix>_<module>.py`` beside its script, a
+    symbolic link to ``fmu_common/<module>.py`` (pythonfmu ships the file it points to)."""
+    folder = (ROOT / spec["script"]).parent
+    files = []
+    for module in spec.get("shared", ()):
+        link, source = folder / f"{spec['prefix']}_{module}.py", SHARED / f"{module}.py"
+        if link.resolve() != source.resolve():
+            raise SystemExit(
+                f"build_fmus: {name} ships {module} as {link.relative_to(ROOT)}, which must be "
+                f"a symbolic link to {source.relative_to(ROOT)}: ln -sfn "
+                f"{os.path.relpath(source, folder)} {link.relative_to(ROOT)}")
+        files.append(link)
+    return files
+
+
 def build(name: str, spec: dict, dest: Path) -> Path:
     from pythonfmu.builder import FmuBuilder
 
     script = ROOT / spec["script"]
-    files = [ROOT / f for f in spec.get("files", [])]
+    files = [ROOT / f for f in spec.get("files", [])] + shared_files(name, spec)
     if "core" in spec:
         source, library = (ROOT / f for f in spec["core"])
         compile_core(source, library)

@@ -21,7 +21,8 @@ def build(dest) -> Path:
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     fmu = Path(FmuBuilder.build_FMU(HERE / f"{NAME}.py", dest=dest,
-                                    project_files=[HERE / "cosim_standin_model.py"]))
+                                    project_files=[HERE / "cosim_standin_model.py",
+                                                   HERE / "cosim_standin_slave_base.py"]))
     return fmu_frontend.install(fmu)    # our front-end, as every FMU of the project
 
 

@@ -29,17 +29,23 @@ import math
 import socket
 import time
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
-from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.enums import Fmi2Status
-
 import exobridge_protocol as proto
+import exobridge_slave_base as base
+from pythonfmu import Boolean, Integer, String
 
-INPUTS = (("shoulder.THM", "interaction torque at the shoulder"),
-          ("elbow.THM", "interaction torque at the elbow"),
-          ("shoulder.TL", "shoulder motor torque"),
-          ("elbow.TL", "elbow motor torque"))
-GAINS = ("shoulder.Kp", "shoulder.Kd", "elbow.Kp", "elbow.Kd")
+_INF = math.inf
+_isfinite = math.isfinite
+
+INPUTS = (("shoulder.THM", "N.m", "interaction torque at the shoulder"),
+          ("elbow.THM", "N.m", "interaction torque at the elbow"),
+          ("shoulder.TL", "N.m", "shoulder motor torque"),
+          ("elbow.TL", "N.m", "elbow motor torque"))
+#: the voltages and the gains the controller reports, in value-reference order
+OUTPUTS = (("shoulder.U", "V", "shoulder motor voltage from the external controller"),
+           ("elbow.U", "V", "elbow motor voltage from the external controller"),
+           *((name, "1" if "Kp" in name else "s", "gain in use reported by the external "
+              "controller (NaN if it reports none)")
+             for name in ("shoulder.Kp", "shoulder.Kd", "elbow.Kp", "elbow.Kd")))
 #: the largest waits accepted [s]: a minute for the handshake, a second per step
 MAX_CONNECT_TIMEOUT = 60.0
 MAX_DEADLINE = 1.0
@@ -50,104 +56,69 @@ COUNTERS = (("missed_deadlines", "steps whose answer did not come within the dea
                               "(duplicated, reordered or late)"),
             ("malformed_packets", "datagrams dropped as malformed (size, CRC, magic, version, "
                                   "type, non-finite or out-of-range U)"))
+#: the Real parameters, read into attributes of the same names when initialization ends
+REAL_PARAMETERS = ("deadline", "connect_timeout", "wall_deadline", "U_max")
 
 
-class UdpBridge(Fmi2Slave):
+class UdpBridge(base.SlaveBase):
     """Bridge to an external controller over UDP, with a per-step deadline."""
 
-    author = "exo-cosim testbed"
     description = ("Hardware-in-the-loop bridge: forwards the controller inputs to an external "
                    "controller over UDP (hil/PROTOCOL.md) and applies its voltages, with a "
                    "per-step deadline")
-    version = "0.1.0"
-    license = "MIT"
+    refusals = (ValueError, ConnectionError)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=1e-3)
-        self.meta = {}
         self.host = "127.0.0.1"
         self.port = 50700
-        self.deadline = 0.0005
-        self.connect_timeout = 1.0
         self.hold_last = True
         self.max_consecutive_misses = 20
-        self.U_max = 48.0
-        par = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed)
-        self._reg(String("host", start=self.host, description="address of the external "
-                         "controller (IPv4 or name; loopback by default)", **par))
-        self._reg(Integer("port", start=self.port, description="UDP port of the external "
-                          "controller", **par), min=1, max=65535)
-        self._reg(Real("deadline", start=self.deadline, description="wall-clock time to wait "
-                       "for each answer [s]", **par), unit="s", min=0.0, max=MAX_DEADLINE)
-        self._reg(Real("connect_timeout", start=self.connect_timeout, description="time to "
-                       "wait for the ping answer when initialization ends [s]", **par),
-                  unit="s", min=0.0, max=MAX_CONNECT_TIMEOUT)
-        self.wall_deadline = 0.0
-        self._reg(Real("wall_deadline", start=self.wall_deadline, description="time.monotonic() "
-                       "value at which every wait of the bridge ends (0: none); the master "
-                       "sets it from its time limit [s]", **par), unit="s", min=0.0)
-        self._reg(Boolean("hold_last", start=self.hold_last, description="on a missed "
-                          "deadline hold the last voltages (true) or apply zero (false)", **par))
-        self._reg(Integer("max_consecutive_misses", start=self.max_consecutive_misses,
-                          description="missed deadlines in a row after which the step fails",
-                          **par), min=1)
-        self._reg(Real("U_max", start=self.U_max, description="largest voltage accepted from "
-                       "the controller [V]", **par), unit="V", min=0.0)
-        self._in = [0.0] * 4
-        for k, (name, text) in enumerate(INPUTS):
-            self._reg(Real(name, start=0.0, causality=Fmi2Causality.input,
-                           variability=Fmi2Variability.continuous, description=f"{text} [N.m]",
-                           getter=lambda k=k: self._in[k],
-                           setter=lambda v, k=k: self._set_input(k, v)), unit="N.m")
-        self._U = [0.0, 0.0]
-        self._gains = [math.nan] * 4
-        for k, joint in enumerate(("shoulder", "elbow")):
-            self._reg(Real(f"{joint}.U", causality=Fmi2Causality.output,
-                           variability=Fmi2Variability.continuous,
-                           description=f"{joint} motor voltage from the external controller [V]",
-                           getter=lambda k=k: self._U[k]), unit="V", depends=[])
-        for k, name in enumerate(GAINS):
-            self._reg(Real(name, causality=Fmi2Causality.output,
-                           variability=Fmi2Variability.continuous,
-                           description=f"gain in use reported by the external controller "
-                                       f"(NaN if it reports none) [{'1' if 'Kp' in name else 's'}]",
-                           getter=lambda k=k: self._gains[k]),
-                      unit="1" if "Kp" in name else "s", depends=[])
+        par = dict(causality=base.PARAMETER, variability=base.FIXED)
+        self._register(String("host", start=self.host, description="address of the external "
+                              "controller (IPv4 or name; loopback by default)", **par))
+        self._register(Integer("port", start=self.port, description="UDP port of the external "
+                               "controller", **par), min=1, max=65535)
+        real = dict(causality=base.PARAMETER, variability=base.FIXED, unit="s", min=0.0)
+        self._real_vr = {}
+        self._real_vr["deadline"] = self._add_real("deadline", 0.0005, description="wall-clock time to wait for each "
+                       "answer [s]", max=MAX_DEADLINE, **real)
+        self._real_vr["connect_timeout"] = self._add_real("connect_timeout", 1.0, description="time to wait for the ping answer "
+                       "when initialization ends [s]", max=MAX_CONNECT_TIMEOUT, **real)
+        self._real_vr["wall_deadline"] = self._add_real("wall_deadline", 0.0, description="time.monotonic() value at which every "
+                       "wait of the bridge ends (0: none); the master sets it from its time "
+                       "limit [s]", **real)
+        self._register(Boolean("hold_last", start=self.hold_last, description="on a missed "
+                               "deadline hold the last voltages (true) or apply zero (false)",
+                               **par))
+        self._register(Integer("max_consecutive_misses", start=self.max_consecutive_misses,
+                               description="missed deadlines in a row after which the step "
+                               "fails", **par), min=1)
+        self._real_vr["U_max"] = self._add_real("U_max", 48.0, "V", "largest voltage accepted from the controller [V]",
+                       **par, min=0.0)
+        self._add_inputs(INPUTS)
+        self._add_outputs(OUTPUTS)
+        o = self._out_slice.start
+        self._v[o + 2:o + 6] = [math.nan] * 4      # no gains reported yet
         self._count = {name: 0 for name, _ in COUNTERS}
         for name, text in COUNTERS:
-            self._reg(Integer(name, causality=Fmi2Causality.output,
-                              variability=Fmi2Variability.discrete, description=text,
-                              getter=lambda name=name: self._count[name]), depends=[])
-        self.rtt = 0.0
-        self._reg(Real("rtt", causality=Fmi2Causality.output,
-                       variability=Fmi2Variability.continuous,
-                       description="round-trip time of the last answered request [s]",
-                       getter=lambda: self.rtt), unit="s", depends=[])
+            self._register(Integer(name, causality=base.OUTPUT, variability=base.DISCRETE,
+                                   description=text,
+                                   getter=lambda name=name: self._count[name]), depends=())
+        self._rtt_vr = self._add_real("rtt", 0.0, "s", "round-trip time of the last answered "
+                                      "request", base.OUTPUT, base.CONTINUOUS, depends=())
         self._sock = None
         self._seq = 0
-        self._time = 0.0
         self._last_h = 1e-3
         self._consecutive = 0
-        self._failed = None
         self._reset_flag = proto.FLAG_RESET
 
-    def _reg(self, var, unit=None, min=None, max=None, depends=None):
-        self.register_variable(var, nested=False)
-        self.meta[var.name] = dict(unit=unit, min=min, max=max, depends=depends)
-
     # ---------------------------------------------------------------- FMI callbacks
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self._time = float(start_time)
-
-    def exit_initialization_mode(self):
-        # refusals are logged at fmi2Error and fail every doStep (raising would be fmi2Fatal,
-        # which aborts some hosts)
-        try:
-            self._connect()
-        except (ValueError, ConnectionError) as err:
-            self._failed = f"refused when initialization ended: {err}"
-            self.log(f"{self.instance_name}: {self._failed}", Fmi2Status.error)
+    def _start(self):
+        v = self._v
+        for name in REAL_PARAMETERS:
+            setattr(self, name, v[self._real_vr[name]])
+        self._connect()
 
     def _connect(self):
         for name in ("deadline", "connect_timeout", "U_max", "wall_deadline"):
@@ -217,14 +188,14 @@ class UdpBridge(Fmi2Slave):
                     "(python -m hil.peer) or set parameters host/port")
 
     def do_step(self, current_time, step_size):
-        if self._failed is not None:
-            return self._fail(f"the bridge failed earlier and stays failed ({self._failed})")
-        for (name, _), value in zip(INPUTS, self._in):
-            if not math.isfinite(value):
-                return self._fail(f"input {name} = {value!r} N.m is not finite at "
-                                  f"t = {current_time:.6g} s; the step was rejected")
+        if (self._failed is not None or self._params_changed
+                or not 0.0 < step_size < _INF) and not self._may_step(current_time, step_size):
+            return False
+        inputs = self._v[self._in_slice]
+        if not (_isfinite(sum(inputs)) or self._inputs_finite(INPUTS, inputs, current_time)):
+            return False
         self._time = float(current_time)
-        self._exchange()
+        self._exchange(inputs)
         if self._failed is not None:
             return self._fail(self._failed)
         self._last_h = float(step_size)   # the step that ends at the next point
@@ -237,23 +208,20 @@ class UdpBridge(Fmi2Slave):
             self._sock = None
 
     # ---------------------------------------------------------------- the exchange
-    def _set_input(self, k, value):
-        self._in[k] = float(value)
-
-    def _exchange(self):
+    def _exchange(self, inputs):
         """Send the inputs of this point and take the controller's answer (once per doStep).
 
         Never raises: a peer found gone sets the failure that doStep reports, and the held
         voltages stay meanwhile.
         """
         if self._sock is None or self._failed is not None:
-            return self._U
+            return
         self._seq = (self._seq + 1) & 0xFFFFFFFF
         seq = self._seq
         t0 = time.perf_counter()
         end = self._wall_end(t0 + self.deadline)   # past the run's time limit: no wait
         try:
-            self._sock.send(proto.pack_request(seq, self._time, self._last_h, *self._in,
+            self._sock.send(proto.pack_request(seq, self._time, self._last_h, *inputs,
                                                flags=self._reset_flag))
         except ConnectionRefusedError:
             return self._gone("connection refused")
@@ -283,36 +251,31 @@ class UdpBridge(Fmi2Slave):
             if not all(math.isfinite(u) and abs(u) <= self.U_max for u in U):
                 self._count["malformed_packets"] += 1
                 continue
-            self.rtt = time.perf_counter() - t0
-            self._U[:] = U
-            self._gains[:] = gains
+            v, o = self._v, self._out_slice.start
+            v[self._rtt_vr] = time.perf_counter() - t0
+            v[o:o + 2] = U
+            v[o + 2:o + 6] = gains
             self._consecutive = 0
-            return self._U
+            return
 
     def _missed(self):
         self._count["missed_deadlines"] += 1
         self._consecutive += 1
         if not self.hold_last:
-            self._U[:] = [0.0, 0.0]
+            o = self._out_slice.start
+            self._v[o:o + 2] = (0.0, 0.0)
         if self._consecutive >= self.max_consecutive_misses:
             self._failed = (f"no valid answer from the external controller at "
                             f"{self.host}:{self.port} for {self._consecutive} steps in a row "
                             f"(deadline {self.deadline:g} s), at t = {self._time:.6g} s; "
                             "it is taken to be gone")
-        return self._U
 
     def _gone(self, why):
         self._failed = (f"the external controller at {self.host}:{self.port} is gone at "
                         f"t = {self._time:.6g} s: {why}")
         if not self.hold_last:
-            self._U[:] = [0.0, 0.0]
-        return self._U
-
-    def _fail(self, message):
-        if self._failed is None:
-            self._failed = message
-        self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
-        return False
+            o = self._out_slice.start
+            self._v[o:o + 2] = (0.0, 0.0)
 
     def _get_fmu_state(self):
         raise NotImplementedError("the bridge cannot roll back the external controller")

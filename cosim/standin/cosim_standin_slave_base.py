@@ -1,0 +1,1 @@
+../../fmu_common/slave_base.py

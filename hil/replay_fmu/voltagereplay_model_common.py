@@ -1,0 +1,1 @@
+../../fmu_common/model_common.py
