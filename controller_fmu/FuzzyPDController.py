@@ -1,6 +1,8 @@
 """FuzzyPDController: FMI 2.0 co-simulation slave around ``fuzzypd_model`` (pythonfmu).
 
-Only registration and bookkeeping live here; the law is ``fuzzypd_model`` (README Eqs. 1-7)
+Only the controller's tables and life cycle live here, on the slave base (``fuzzypd_slave_base``,
+fmu_common/slave_base.py: registration, values, failure handling); the law is
+``fuzzypd_model`` (README Eqs. 1-7)
 and the fuzzy scheduler ``fuzzypd_rules`` (README Eqs. F1-F9). Names, causalities and units
 follow docs/MODEL.md section 4.
 

@@ -1,7 +1,9 @@
 """ExoPlant: FMI 2.0 co-simulation slave around ``exoplant_model`` (pythonfmu).
 
-Only registration and bookkeeping live here; the physics is ``exoplant_model`` (README
-Eqs. P1-P9). Variable names, causalities and units follow docs/MODEL.md section 4.
+Only the plant's tables and life cycle live here, on the slave base (``exoplant_slave_base``,
+fmu_common/slave_base.py: registration, values, failure handling); the physics is
+``exoplant_model`` (README Eqs. P1-P9). Variable names, causalities and units follow
+docs/MODEL.md section 4.
 
 Bad input never becomes garbage: a NaN or infinite input, a diverging state or a refused
 tunable parameter makes ``doStep`` fail (returns False) with a message at fmi2Error status
