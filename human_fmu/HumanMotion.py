@@ -5,7 +5,6 @@ The model is ``humanmotion_model`` (README Eqs. H1-H3): the paper's sinusoid (Eq
 Outputs at a communication point ``t`` are the motion at ``t``.
 """
 import math
-from functools import partial
 
 import humanmotion_model as model
 import humanmotion_slave_base as base
@@ -50,14 +49,14 @@ class HumanMotion(base.SlaveBase):
                         "the sinusoid; empty for the sinusoid"))
         self._add_outputs(OUTPUTS)
         self._source = None
-        self._sample = None       # t -> outputs: the recording's or the sinusoid's (fixed)
-        self._set_sample()
+        # the fixed parameters of the sinusoid, read when initialization ends
+        self._amplitude, self._frequency = self._amplitude_frequency()
 
     def enter_initialization_mode(self):
         self._evaluate()
 
     def _start(self):
-        amplitude, frequency = self._amplitude_frequency()
+        self._amplitude, self._frequency = amplitude, frequency = self._amplitude_frequency()
         if not math.isfinite(amplitude):
             raise model.MotionError(f"parameter amplitude = {amplitude!r} rad is not finite")
         if not (math.isfinite(frequency) and frequency >= 0.0):
@@ -71,17 +70,16 @@ class HumanMotion(base.SlaveBase):
                 or not 0.0 < step_size < _INF) and not self._may_step(current_time, step_size):
             return False
         self._time = t = current_time + step_size
-        self._v[self._out_slice] = self._sample(t)
+        if self._source is None:            # the sinusoid (every step)
+            self._v[self._out_slice] = _sinusoid(self._amplitude, self._frequency, t)
+        else:
+            self._v[self._out_slice] = self._source.sample(t)
         return True
 
     def _evaluate(self):
         """The outputs at the current time, from the current parameters."""
-        self._set_sample()
-        self._v[self._out_slice] = self._sample(self._time)
-
-    def _set_sample(self):
-        self._sample = (self._source.sample if self._source is not None
-                        else partial(_sinusoid, *self._amplitude_frequency()))
+        self._v[self._out_slice] = (self._source.sample(self._time) if self._source is not None
+                                    else _sinusoid(*self._amplitude_frequency(), self._time))
 
     def _amplitude_frequency(self):
         p = self._parameter_values()
@@ -96,4 +94,4 @@ class HumanMotion(base.SlaveBase):
         if state["recording"] != self.recording or bool(state["loaded"]) != (self._source is not None):
             self.recording = state["recording"]
             self._source = model.load_recording(self.recording) if state["loaded"] else None
-        self._set_sample()
+        self._amplitude, self._frequency = self._amplitude_frequency()

@@ -244,7 +244,8 @@ def test_state_round_trip():
 @pytest.mark.parametrize("folder, name", [("plant_fmu", "ExoPlant"),
                                           ("controller_fmu", "FuzzyPDController"),
                                           ("human_fmu", "HumanMotion")])
-def test_the_slaves_of_the_hot_loop_keep_fast_attribute_reads(folder, name):
+def test_the_slaves_of_the_hot_loop_keep_fast_attribute_reads_and_one_value_a_variable(
+        folder, name):
     """CPython 3.11 keeps the attributes of an instance in a table shared by its class's
     instances while it has at most 29 (then in a dict of its own): every read in doStep
     costs ~35 ns more beyond that, 10 % of the wearer's step. pythonfmu sets 13 and the
@@ -255,5 +256,10 @@ def test_the_slaves_of_the_hot_loop_keep_fast_attribute_reads(folder, name):
     slave.setup_experiment(0.0)
     slave.enter_initialization_mode()
     slave.exit_initialization_mode()
-    slave.do_step(0.0, 1e-3)
+    if slave._in_slice is not None:
+        slave.set_real([slave._in_slice.start], [0.0])
+    assert slave.do_step(0.0, 1e-3)
+    slave.get_real(slave._all_outputs)
     assert len(vars(slave)) <= 29, sorted(vars(slave))
+    # the values stay one a variable (a slice assignment of the wrong length would resize them)
+    assert len(slave._v) == len(slave.vars)
