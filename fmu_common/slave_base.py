@@ -18,9 +18,9 @@ What a slave gets by deriving from :class:`SlaveBase`:
   ``_add_real`` and ``_add_flag`` for one Real or Boolean, ``_register`` for any other
   pythonfmu variable. Every Real's value is ``self._v[vr]``; the inputs and outputs are
   contiguous (``self._v[self._in_slice]``, ``self._v[self._out_slice]``: slices in the hot
-  path). ``self.meta`` holds
-  ``{name: {unit, min, max, depends}}``, which tools/build_fmus.py writes into
-  modelDescription.xml (pythonfmu 0.7 writes no units, bounds or ModelStructure).
+  path). ``self.meta`` holds ``{name: {unit, min, max, depends}}``, which
+  tools/build_fmus.py writes into modelDescription.xml (pythonfmu 0.7 writes no units,
+  bounds or ModelStructure).
 * **Values.** ``get_real`` returns one slice for the outputs a master reads every step and
   first calls ``_update_outputs`` when ``_stale``; ``set_real`` stores inputs (the hot path)
   and, after initialization, refuses a fixed parameter (the instance fails) and marks a

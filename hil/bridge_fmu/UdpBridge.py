@@ -80,22 +80,24 @@ class UdpBridge(base.SlaveBase):
         self._register(Integer("port", start=self.port, description="UDP port of the external "
                                "controller", **par), min=1, max=65535)
         real = dict(causality=base.PARAMETER, variability=base.FIXED, unit="s", min=0.0)
-        self._real_vr = {}
-        self._real_vr["deadline"] = self._add_real("deadline", 0.0005, description="wall-clock time to wait for each "
-                       "answer [s]", max=MAX_DEADLINE, **real)
-        self._real_vr["connect_timeout"] = self._add_real("connect_timeout", 1.0, description="time to wait for the ping answer "
-                       "when initialization ends [s]", max=MAX_CONNECT_TIMEOUT, **real)
-        self._real_vr["wall_deadline"] = self._add_real("wall_deadline", 0.0, description="time.monotonic() value at which every "
-                       "wait of the bridge ends (0: none); the master sets it from its time "
-                       "limit [s]", **real)
+        vr = self._real_vr = {}       # the Real parameters' value references
+        vr["deadline"] = self._add_real(
+            "deadline", 0.0005, description="wall-clock time to wait for each answer [s]",
+            max=MAX_DEADLINE, **real)
+        vr["connect_timeout"] = self._add_real(
+            "connect_timeout", 1.0, description="time to wait for the ping answer when "
+            "initialization ends [s]", max=MAX_CONNECT_TIMEOUT, **real)
+        vr["wall_deadline"] = self._add_real(
+            "wall_deadline", 0.0, description="time.monotonic() value at which every wait of "
+            "the bridge ends (0: none); the master sets it from its time limit [s]", **real)
         self._register(Boolean("hold_last", start=self.hold_last, description="on a missed "
                                "deadline hold the last voltages (true) or apply zero (false)",
                                **par))
         self._register(Integer("max_consecutive_misses", start=self.max_consecutive_misses,
                                description="missed deadlines in a row after which the step "
                                "fails", **par), min=1)
-        self._real_vr["U_max"] = self._add_real("U_max", 48.0, "V", "largest voltage accepted from the controller [V]",
-                       **par, min=0.0)
+        vr["U_max"] = self._add_real("U_max", 48.0, "V", "largest voltage accepted from the "
+                                     "controller [V]", min=0.0, **par)
         self._add_inputs(INPUTS)
         self._add_outputs(OUTPUTS)
         o = self._out_slice.start
