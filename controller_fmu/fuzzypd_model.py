@@ -36,7 +36,10 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Dict, NamedTuple, Tuple
 
-import fuzzypd_rules as rules
+try:                                    # as controller_fmu.fuzzypd_model (the master process)
+    from . import fuzzypd_rules as rules
+except ImportError:                     # as the FMU's top-level module, beside its rules
+    import fuzzypd_rules as rules
 
 __all__ = [
     "ParameterError", "NonFiniteInputError", "JointGains", "ControllerParameters",

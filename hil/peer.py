@@ -42,17 +42,11 @@ import gc
 import signal
 import socket
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-for folder in ("controller_fmu", "hil/bridge_fmu", ""):
-    if str(ROOT / folder) not in sys.path:
-        sys.path.insert(0, str(ROOT / folder))
-
-import exobridge_protocol as proto  # noqa: E402
-import fuzzypd_model as law  # noqa: E402
-from cosim.core import rtsched  # noqa: E402
-from cosim.core.errors import ConfigurationError  # noqa: E402
+from controller_fmu import fuzzypd_model as law
+from cosim.core import rtsched
+from cosim.core.errors import ConfigurationError
+from hil.bridge_fmu import exobridge_protocol as proto
 
 
 class BoardController:

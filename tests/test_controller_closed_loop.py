@@ -1,11 +1,10 @@
 """The controller closed on the default plant, with the tuned gains of tuned_gains.toml.
 
 In-process: the plant's pure stepper and the controller's pure law in the monolithic loop of
-``tools/tune_controller.py`` (the loop the gains were tuned in). Through FMPy: ExoPlant.fmu and
+``cosim.studies.tuning`` (the method of ``tools/tune_controller.py``: the loop the gains were tuned in). Through FMPy: ExoPlant.fmu and
 FuzzyPDController.fmu driven as the master drives them, which must give the monolithic loop.
 """
 import math
-import sys
 
 import numpy as np
 import pytest
@@ -13,11 +12,9 @@ import pytest
 import fuzzypd_model as ctl
 import fuzzypd_rules as rules
 import humanmotion_model as human
-from conftest import ROOT, built_fmu
+from conftest import built_fmu
+from cosim.studies import tuning as tune
 from fmi_helpers import FmiLog, Fmu
-
-sys.path.insert(0, str(ROOT / "tools"))
-import tune_controller as tune      # noqa: E402
 
 CASES = {c["name"]: c for c in tune.CASES}
 TUNED = ctl.load_tuned_gains()

@@ -39,7 +39,8 @@ def jacobi(system):
 
 @pytest.fixture(scope="module")
 def plant_model():
-    return monolithic.load_private(ssp.ROOT / "plant_fmu", ["exoplant_model"])["exoplant_model"]
+    from plant_fmu import exoplant_model
+    return exoplant_model
 
 
 def test_one_row_per_communication_point_both_ends_included(gs):

@@ -16,11 +16,10 @@ from conftest import ROOT, built_fmu
 import fmi_helpers
 from fmi_helpers import FmiLog, Fmu, free_port
 
-sys.path[:0] = [str(ROOT / "hil"), str(ROOT / "hil" / "bridge_fmu")]
-import exobridge_protocol as proto  # noqa: E402
-import fuzzypd_model as law  # noqa: E402
-import peer as peer_program  # noqa: E402
-from fmpy.fmi1 import FMICallException  # noqa: E402
+from controller_fmu import fuzzypd_model as law
+from fmpy.fmi1 import FMICallException
+from hil import peer as peer_program
+from hil.bridge_fmu import exobridge_protocol as proto
 
 H = 1e-3
 INPUTS = ("shoulder.THM", "elbow.THM", "shoulder.TL", "elbow.TL")

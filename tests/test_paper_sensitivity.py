@@ -5,24 +5,23 @@ import csv
 import pytest
 
 from cosim.studies import sensitivity as sens
-from cosim.studies.tune import tune_controller
+from cosim.studies import tuning as tc
 
 
 @pytest.mark.slow
 def test_one_task_tunes_both_baselines_on_its_own_plant():
-    tc = tune_controller()
     case = tc.CASES[0]
     r = sens.sensitivity_task(dict(key="k", b=1.0, Jr=0.01, case=case, iterations=12))
     assert r["status"] == "ok", r
-    base = tc._base_from(tc.ctl.load_tuned_gains())
-    Kp2, Ki2 = tc._pi(base)
+    base = tc.base_from(tc.ctl.load_tuned_gains())
+    Kp2, Ki2 = tc.pi_gains(base)
     pp = tc.plant.PlantParameters(b=1.0, Jr=0.01)
     Ku, Tu, _ = tc.ultimate_gain(pp, Kp2, Ki2)
     assert (r["Ku"], r["Tu"]) == (Ku, Tu)          # ZN on the task's plant, not the default
     kp, kd = tc.zn_pd(Ku, Tu)
     assert r["zn"]["gains"] == [kp, kd, kp, kd]
     g = r["optimised"]["gains"]
-    assert tc.robust_radius(pp, tc._point(g), Kp2, Ki2) < 1.0
+    assert tc.robust_radius(pp, tc.point_box(g), Kp2, Ki2) < 1.0
     run = tc.simulate(tc.pd_params(base, g), 0.0, case["frequency"], sens.AMPLITUDE,
                       plant_params=pp)
     assert r["optimised"]["position"] == [float(v) for v in run.rms_position]

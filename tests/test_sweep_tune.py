@@ -1,5 +1,5 @@
 """cosim/tune.py (tier 3 for fuzzy, monolithic for pd): seeded and reproducible, a smoke
-budget that runs in seconds, tools/tune_controller.py reused as it is, and the controller's
+budget that runs in seconds, the tuning method (cosim/studies/tuning.py) reused as it is, and the controller's
 tuned file left alone unless asked."""
 import hashlib
 import json
@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 
-from cosim.studies import tune
+from cosim.studies import tune, tuning
 ROOT = Path(__file__).resolve().parents[1]
 TUNE = [sys.executable, str(ROOT / "cosim" / "tune.py")]
 TUNED = ROOT / "controller_fmu" / "tuned_gains.toml"
@@ -82,8 +82,8 @@ def test_fuzzy_tuning_with_robust_check_and_scales(tmp_path, ssp_path):
 
 
 @pytest.mark.slow
-def test_pd_tuning_calls_tools_tune_controller(tmp_path):
-    # the PD is tuned on the monolithic loop of tools/tune_controller.py: no FMU needed
+def test_pd_tuning_calls_the_tuning_method(tmp_path):
+    # the PD is tuned on the monolithic loop by cosim.studies.tuning: no FMU needed
     spec = smoke_spec(tmp_path, "fmus/ExoSystem.ssp",
                       cells='"plant.m_load" = [5.0]\n"human.frequency" = ["1/2"]\n')
     p = cli("pd", spec, "--iterations", "6", "--out", tmp_path / "o")
@@ -91,31 +91,32 @@ def test_pd_tuning_calls_tools_tune_controller(tmp_path):
     g = tomllib.loads((tmp_path / "o" / "tuned_gains.toml").read_text())
     entry = [e for e in g["conventional_pd"] if e["m_load"] == 5.0 and e["frequency"] == 0.5]
     assert len(entry) == 1 and entry[0]["method"] == "rms"
-    tc = tune.tune_controller()
-    base = tc._base_from(tomllib.loads(TUNED.read_text()))
-    want = tc.tune_pd(dict(name="x", m_load=5.0, frequency=0.5), base, iterations=6,
+    base = tuning.base_from(tomllib.loads(TUNED.read_text()))
+    want = tuning.tune_pd(dict(name="x", m_load=5.0, frequency=0.5), base, iterations=6,
                       log=lambda *_: None)
     got = (entry[0]["shoulder"]["Kp"], entry[0]["shoulder"]["Kd"], entry[0]["elbow"]["Kp"],
            entry[0]["elbow"]["Kd"])
-    assert got == tuple(want), "the per-case PD must be tools/tune_controller.py's tune_pd"
+    assert got == tuple(want), "the per-case PD must be the tuning method's tune_pd"
 
 
-def test_loading_tune_controller_leaves_no_plain_model_names():
-    # pythonfmu imports the FMUs' own fuzzypd_model, exoplant_model ... by these names
-    code = ("import sys; sys.path.insert(0, '.'); from cosim.studies import tune; tune.tune_controller();"
-            " print([n for n in tune._PLAIN if n in sys.modules], len(sys.path))")
-    before = subprocess.run([sys.executable, "-c", "import sys; sys.path.insert(0, '.');"
-                             " import cosim.studies.tune; print(len(sys.path))"], capture_output=True,
-                            text=True, cwd=ROOT, check=True).stdout.split()[-1]
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
-                         check=True).stdout.strip()
-    assert out == f"[] {before}"
+def test_the_tuning_leaves_no_plain_model_names_and_sys_path_as_it_was():
+    # pythonfmu imports the FMUs' own fuzzypd_model, exoplant_model ... by these names: the
+    # tuning (in the master process) must use the package-qualified ones only
+    plain = ("exoplant_model", "fuzzypd_model", "fuzzypd_rules", "humanmotion_model")
+    code = ("import sys; n = len(sys.path); from cosim.studies import tune, tuning; "
+            "tuning.simulate(tuning.ctl.fuzzy_parameters(), stop=0.01); "
+            f"print([m for m in {plain!r} if m in sys.modules], len(sys.path) - n, "
+            "tuning.plant.__name__, tuning.ctl.__name__, tuning.rules.__name__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT, check=True).stdout.strip()
+    assert out == ("[] 0 plant_fmu.exoplant_model controller_fmu.fuzzypd_model "
+                   "controller_fmu.fuzzypd_rules")
 
 
 def test_ziegler_nichols_on_the_linearised_loop():
-    tc = tune.tune_controller()
-    base = tc._base_from(tomllib.loads(TUNED.read_text()))
-    Kp2, Ki2 = tc._pi(base)
+    tc = tuning
+    base = tc.base_from(tomllib.loads(TUNED.read_text()))
+    Kp2, Ki2 = tc.pi_gains(base)
     g, note = tune._ziegler_nichols(tc, base, 0.0)
     assert note.startswith("zn (Ku = ")
     Ku = float(note.split("Ku = ")[1].split(",")[0])

@@ -1,59 +1,48 @@
 """The same system without FMI: one loop over the pure model modules.
 
-The reference the co-simulation is checked against (Gauss-Seidel must equal it to 1e-9 rad)
-and the baseline of the FMI-overhead benchmark. Per communication point
-``t_k = t0 + k*h`` (docs/MODEL.md sections 1-3):
+The reference the co-simulation is checked against (Gauss-Seidel must equal it to 1e-9 rad),
+the baseline of the FMI-overhead benchmark, and the loop the controller is tuned in
+(:mod:`cosim.studies.tuning`). Per communication point ``t_k = t0 + k*h`` (docs/MODEL.md
+sections 1-3), :func:`closed_loop`:
 
-    q_H, dq_H = humanmotion_model.sinusoid(A, f, t_k)                       (Eq. 9)
+    q_H, dq_H = the wearer's motion at step k                                (Eq. 9)
     F_HM, T_HM = exoplant_model.interaction(p, q_M, q_H);  T_L = Kt i      (Eqs. 3, 6-8)
     U = the controller's output at t_k                                       (Eqs. 10-15)
     x  <- exoplant_model.Stepper(p).step(x, (U, q_H, dq_H), h)               (U held, q_H linear)
-    state <- controller.advance(params, state, T_HM, T_L, h)
+    state <- controller.advance(T_HM, T_L, h)
 
 in each controller's own timing: FuzzyPDController outputs at ``t_k`` the law of the samples
-at ``t_(k-1)`` (its ``advance`` evaluates and commits), the stand-in has direct feedthrough.
+at ``t_(k-1)`` (:class:`FuzzyPDLaw`: its ``advance`` evaluates and commits), the stand-in has
+direct feedthrough (:class:`StandInLaw`).
 
-The parameters are the start values of the system's model descriptions (read as XML, no
-FMU is executed) with the same ``instance.variable`` overrides as the master, so both runs
-use the same numbers. The pure modules are loaded from ``plant_fmu/``, ``human_fmu/`` and
-``controller_fmu/`` under private module names: the FMUs' own copies (pythonfmu imports
-them by their plain names into the same interpreter) are never shadowed.
+:func:`simulate` runs a system (an SSP): the parameters are the start values of its model
+descriptions (read as XML, no FMU is executed) with the same ``instance.variable`` overrides as
+the master, so both runs use the same numbers; the wearer's time is
+``currentCommunicationPoint + communicationStepSize``, as the HumanMotion FMU computes it. The
+pure modules are imported by their package-qualified names (``plant_fmu.exoplant_model``, ...),
+which never collide with the plain names the FMUs' own copies have inside pythonfmu's one
+interpreter.
 """
 from __future__ import annotations
 
-import importlib
-import sys
 import time as _time
-from pathlib import Path
-from typing import Dict, List
+from typing import Callable, Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
 from .errors import ConfigurationError
 from .master import Experiment, RunResult, output_columns, resolve_settings
-from .ssp import ROOT, SystemSpec
+from .ssp import SystemSpec
 
-__all__ = ["simulate", "load_private", "controller_law"]
+__all__ = ["simulate", "closed_loop", "FuzzyPDLaw", "StandInLaw", "controller_law",
+           "LOOP_COLUMNS"]
 
-_PRIVATE: Dict[tuple, dict] = {}
-
-
-def load_private(folder: Path, names: List[str]) -> dict:
-    """Import the modules ``names`` from ``folder`` (their imports of each other resolved)
-    and remove their plain names from ``sys.modules`` again; cached per folder."""
-    key = (str(folder), tuple(names))
-    if key not in _PRIVATE:
-        saved = {n: sys.modules.pop(n) for n in names if n in sys.modules}
-        sys.path.insert(0, str(folder))
-        try:
-            mods = {n: importlib.import_module(n) for n in names}
-        finally:
-            sys.path.remove(str(folder))
-            for n in names:
-                sys.modules.pop(n, None)
-            sys.modules.update(saved)
-        _PRIVATE[key] = mods
-    return _PRIVATE[key]
+#: the columns of :func:`closed_loop`'s rows before the controller's outputs
+LOOP_COLUMNS = ("time", "human.shoulder.qH", "human.elbow.qH", "human.shoulder.dqH",
+                "human.elbow.dqH", "plant.shoulder.qM", "plant.elbow.qM", "plant.shoulder.dqM",
+                "plant.elbow.dqM", "plant.shoulder.iA", "plant.elbow.iA", "plant.shoulder.TL",
+                "plant.elbow.TL", "plant.shoulder.THM", "plant.elbow.THM", "plant.Fx", "plant.Fy",
+                "plant.Tz")
 
 
 def _start_values(archive) -> Dict[str, object]:
@@ -72,25 +61,37 @@ def _start_values(archive) -> Dict[str, object]:
     return out
 
 
-class _FuzzyPD:
+class FuzzyPDLaw:
     """``controller_fmu/fuzzypd_model``: outputs U, Kp, Kd per joint, in the FMU's timing: the
-    law of the samples at ``t_k`` is output from ``t_(k+1)`` (no direct feedthrough)."""
+    law of the samples at ``t_k`` is output from ``t_(k+1)`` (no direct feedthrough).
 
-    def __init__(self, values):
-        mods = load_private(ROOT / "controller_fmu", ["fuzzypd_rules", "fuzzypd_model"])
-        self.m = m = mods["fuzzypd_model"]
+    ``state`` and ``first`` (an ``Evaluation``: what is output before the first sample) default
+    to the FMU's: the initial state and :func:`fuzzypd_model.first_output`."""
+
+    columns = ("shoulder.U", "elbow.U", "shoulder.Kp", "shoulder.Kd", "elbow.Kp", "elbow.Kd",
+               "shoulder.saturation_count", "elbow.saturation_count")
+
+    def __init__(self, params, state=None, first=None):
+        from controller_fmu import fuzzypd_model as m
+        self.m = m
+        self.p = params
+        self.law = m.make_law(params)        # the compiled law the FMU calls, once
+        self.state = m.initial_state() if state is None else state
+        self.ev = m.first_output(self.law) if first is None else first
+
+    @classmethod
+    def from_values(cls, values: dict) -> "FuzzyPDLaw":
+        """From the FMU's parameter values (``{"shoulder.Kp_star": ...}``)."""
+        from controller_fmu import fuzzypd_model as m
         known = set(m.ControllerParameters().flat())
-        self.p = m.ControllerParameters.from_flat({k: v for k, v in values.items() if k in known})
-        self.law = m.make_law(self.p)        # the compiled law the FMU calls, once
-        self.state = m.initial_state()
-        self.ev = m.first_output(self.law)   # what the FMU outputs before its first step
+        return cls(m.ControllerParameters.from_flat({k: v for k, v in values.items()
+                                                      if k in known}))
 
-    def output(self, THM, TL):
+    def output(self, THM, TL) -> tuple:
         ev = self.ev
         count = self.state.saturation_count
-        return {"shoulder.U": ev.U[0], "elbow.U": ev.U[1], "shoulder.Kp": ev.Kp1[0],
-                "shoulder.Kd": ev.Kd1[0], "elbow.Kp": ev.Kp1[1], "elbow.Kd": ev.Kd1[1],
-                "shoulder.saturation_count": count[0], "elbow.saturation_count": count[1]}
+        return (ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1], count[0],
+                count[1])
 
     def advance(self, THM, TL, h):
         ev = self.law.evaluate(self.state, THM, TL)
@@ -98,25 +99,31 @@ class _FuzzyPD:
         self.ev = ev
 
 
-class _StandIn:
+class StandInLaw:
     """``cosim/standin/cosim_standin_model``: the test stand-in (conventional PD + PI)."""
 
-    def __init__(self, values):
-        m = load_private(ROOT / "cosim" / "standin", ["cosim_standin_model"])["cosim_standin_model"]
+    columns = ("shoulder.U", "elbow.U", "shoulder.Kp", "shoulder.Kd", "elbow.Kp", "elbow.Kd",
+               "steps")
+
+    def __init__(self, params):
+        from cosim.standin import cosim_standin_model as m
         self.m = m
-        self.p = m.StandInParameters(
-            Kp_star=(values["shoulder.Kp_star"], values["elbow.Kp_star"]),
-            Kd_star=(values["shoulder.Kd_star"], values["elbow.Kd_star"]),
-            Kp2=values["Kp2"], Ki2=values["Ki2"], U_max=values["U_max"])
+        self.p = params
         self.state = m.initial_state()
         self.steps = 0
 
-    def output(self, THM, TL):
+    @classmethod
+    def from_values(cls, values: dict) -> "StandInLaw":
+        from cosim.standin import cosim_standin_model as m
+        return cls(m.StandInParameters(
+            Kp_star=(values["shoulder.Kp_star"], values["elbow.Kp_star"]),
+            Kd_star=(values["shoulder.Kd_star"], values["elbow.Kd_star"]),
+            Kp2=values["Kp2"], Ki2=values["Ki2"], U_max=values["U_max"]))
+
+    def output(self, THM, TL) -> tuple:
         U = self.m.output(self.p, self.state, THM, TL)
         p = self.p
-        return {"shoulder.U": U[0], "elbow.U": U[1], "shoulder.Kp": p.Kp_star[0],
-                "shoulder.Kd": p.Kd_star[0], "elbow.Kp": p.Kp_star[1], "elbow.Kd": p.Kd_star[1],
-                "steps": self.steps}
+        return (U[0], U[1], p.Kp_star[0], p.Kd_star[0], p.Kp_star[1], p.Kd_star[1], self.steps)
 
     def advance(self, THM, TL, h):
         self.state = self.m.advance(self.p, self.state, THM, TL, h)
@@ -124,78 +131,100 @@ class _StandIn:
 
 
 #: controller FMU modelIdentifier -> pure law adapter
-LAWS = {"FuzzyPDController": _FuzzyPD, "CosimStandInController": _StandIn}
+LAWS = {"FuzzyPDController": FuzzyPDLaw, "CosimStandInController": StandInLaw}
 
 
 def controller_law(model_identifier: str, values: dict):
+    """The pure law of a controller FMU, from its parameter values."""
     try:
-        return LAWS[model_identifier](values)
+        cls = LAWS[model_identifier]
     except KeyError:
         raise ConfigurationError(f"no pure module known for the controller FMU "
                                  f"{model_identifier!r}; the monolithic run knows "
                                  f"{', '.join(LAWS)}") from None
+    return cls.from_values(values)
+
+
+def closed_loop(plant, law, motion: Callable[[int], Sequence[float]], n: int, h: float,
+                t0: float = 0.0, x0: Optional[Tuple[float, ...]] = None,
+                stepper=None) -> np.ndarray:
+    """The loop itself: ``n`` steps of ``h`` from ``t0``, ``n + 1`` rows (both ends).
+
+    ``plant``: ``exoplant_model.PlantParameters``; ``law``: an object with ``columns``,
+    ``output(THM, TL)`` (a tuple, the voltages first) and ``advance(THM, TL, h)``
+    (:class:`FuzzyPDLaw`, :class:`StandInLaw`); ``motion(k)``: the wearer's ``(q_H1, q_H2,
+    dq_H1, dq_H2)`` at step ``k``; ``x0``: the plant's start (default: at the wearer's pose
+    of step 0, at rest, no current). Columns: :data:`LOOP_COLUMNS`, then ``law.columns``.
+    Raises ``exoplant_model.DivergenceError`` if the plant diverges.
+    """
+    from plant_fmu import exoplant_model
+    step = (stepper if stepper is not None else exoplant_model.Stepper(plant)).step
+    interaction = exoplant_model.interaction
+    output, advance = law.output, law.advance
+    if x0 is None:
+        qh = motion(0)
+        x0 = (qh[0], qh[1], 0.0, 0.0, 0.0, 0.0)       # docs/MODEL.md section 1
+    x = x0
+    Kt = plant.Kt
+    rows = []
+    append = rows.append
+    for k in range(n + 1):
+        t = t0 + k * h                                 # as the master: t0 + k*h
+        qh = motion(k)
+        q1, q2, dq1, dq2, i1, i2 = x
+        (Fx, Fy, Tz), THM = interaction(plant, (q1, q2), (qh[0], qh[1]))
+        TL = (Kt * i1, Kt * i2)
+        out = output(THM, TL)
+        append((t, *qh, q1, q2, dq1, dq2, i1, i2, TL[0], TL[1], THM[0], THM[1], Fx, Fy, Tz,
+                *out))
+        if k == n:
+            break
+        x = step(x, (out[0], out[1], qh[0], qh[1], qh[2], qh[3]), h)
+        advance(THM, TL, h)
+    return np.array(rows, dtype=float)
 
 
 def simulate(system: SystemSpec, settings: Dict[str, object] | None = None,
              experiment: Experiment = Experiment()) -> RunResult:
     """Run the system's models monolithically; columns named as the co-simulation's."""
+    from human_fmu import humanmotion_model
+    from plant_fmu import exoplant_model
+
     if experiment.algorithm != "gauss-seidel":
         raise ConfigurationError("the monolithic loop is the Gauss-Seidel order by nature")
     n = experiment.steps()
     resolved = resolve_settings(system, settings or {})
     values = {inst: {**_start_values(a), **resolved[inst]}
               for inst, a in system.components.items()}
-    plant_mod = load_private(ROOT / "plant_fmu", ["exoplant_model"])["exoplant_model"]
-    human_mod = load_private(ROOT / "human_fmu", ["humanmotion_model"])["humanmotion_model"]
-    known = {f for f in plant_mod.PARAMETER_INFO}
-    p = plant_mod.PlantParameters(**{k: float(v) for k, v in values["plant"].items() if k in known})
-    stepper = plant_mod.Stepper(p, folder=str(ROOT / "plant_fmu"))
-    interaction = plant_mod.interaction
+    known = {f for f in exoplant_model.PARAMETER_INFO}
+    p = exoplant_model.PlantParameters(**{k: float(v) for k, v in values["plant"].items()
+                                          if k in known})
     if values["human"].get("recording"):
         raise ConfigurationError("the monolithic run replays the sinusoid only")
     A, f = float(values["human"]["amplitude"]), float(values["human"]["frequency"])
-    sinusoid = human_mod.sinusoid
-    law = controller_law(system.components["controller"].model_identifier, values["controller"])
+    sinusoid = humanmotion_model.sinusoid
+    model = system.components["controller"].model_identifier
+    law = controller_law(model, values["controller"])
 
     columns = ["time"] + [f"{inst}.{name}" for inst, name, _ in output_columns(system)]
-    plant_names = ("shoulder.qM", "elbow.qM", "shoulder.dqM", "elbow.dqM", "shoulder.iA",
-                   "elbow.iA", "shoulder.TL", "elbow.TL", "shoulder.THM", "elbow.THM", "Fx",
-                   "Fy", "Tz")
-    human_names = ("shoulder.qH", "elbow.qH", "shoulder.dqH", "elbow.dqH")
     ctrl_names = tuple(c.split(".", 1)[1] for c in columns if c.startswith("controller."))
-    probe = controller_law(system.components["controller"].model_identifier,
-                           values["controller"]).output((0.0, 0.0), (0.0, 0.0))
-    unknown = [c for c in ctrl_names if c not in probe]
+    unknown = [c for c in ctrl_names if c not in law.columns]
     if unknown:
         raise ConfigurationError(f"the monolithic controller law gives no "
                                  f"{', '.join(unknown)}")
-    produced = (["time"] + [f"human.{c}" for c in human_names]
-                + [f"plant.{c}" for c in plant_names] + [f"controller.{c}" for c in ctrl_names])
+    produced = list(LOOP_COLUMNS) + [f"controller.{c}" for c in law.columns]
     missing = [c for c in columns if c not in produced]
     if missing:
         raise ConfigurationError(f"the monolithic run does not compute {', '.join(missing)}")
-    rows = []
-    append = rows.append
     t0, h = experiment.start_time, experiment.step
-    qH1, qH2, _, _ = sinusoid(A, f, t0)
-    x = (qH1, qH2, 0.0, 0.0, 0.0, 0.0)            # docs/MODEL.md section 1: at the wearer's pose
-    Kt = p.Kt
+
+    def motion(k):         # the HumanMotion FMU's time: currentCommunicationPoint + step
+        return sinusoid(A, f, t0 if k == 0 else (t0 + (k - 1) * h) + h)
+
+    stepper = exoplant_model.Stepper(p)
     start = _time.perf_counter()
-    for k in range(n + 1):
-        t = t0 + k * h                             # as the master: t0 + k*h
-        qh = sinusoid(A, f, t if k == 0 else (t0 + (k - 1) * h) + h)
-        q1, q2, dq1, dq2, i1, i2 = x
-        (Fx, Fy, Tz), THM = interaction(p, (q1, q2), (qh[0], qh[1]))
-        TL = (Kt * i1, Kt * i2)
-        out = law.output(THM, TL)
-        append((t, *qh, q1, q2, dq1, dq2, i1, i2, TL[0], TL[1], THM[0], THM[1], Fx, Fy, Tz,
-                *[out[c] for c in ctrl_names]))
-        if k == n:
-            break
-        x = stepper.step(x, (out["shoulder.U"], out["elbow.U"], qh[0], qh[1], qh[2], qh[3]), h)
-        law.advance(THM, TL, h)
+    rows = closed_loop(p, law, motion, n, h, t0, stepper=stepper)
     wall = _time.perf_counter() - start
-    data = np.array(rows)[:, [produced.index(c) for c in columns]]
+    data = rows[:, [produced.index(c) for c in columns]]
     return RunResult(columns=columns, data=data, experiment=experiment, parameters=resolved,
                      steps=n, wall_time_s=wall)
-

@@ -22,7 +22,6 @@ numbers computed here, where we agree with the paper's claim and where not.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import time as _time
@@ -38,6 +37,7 @@ from cosim.core import progress as _progress
 from cosim.core.errors import CosimError, ScenarioError
 from cosim.core.master import Experiment, RunResult
 from cosim.core.ssp import DEFAULT_SSP, ROOT
+from cosim.studies import report
 
 __all__ = ["Case", "CASES", "AMPLITUDES", "PAPER_TABLES", "jobs_for", "run_jobs",
            "analyse", "write_report", "run_protocol"]
@@ -104,8 +104,8 @@ EVENT_WINDOW = 0.1
 
 # =============================================================================== gains
 def _controller_module():
-    from cosim.core.monolithic import load_private
-    return load_private(ROOT / "controller_fmu", ["fuzzypd_rules", "fuzzypd_model"])["fuzzypd_model"]
+    from controller_fmu import fuzzypd_model
+    return fuzzypd_model
 
 
 def tuned_pd(case: Case, baseline: str = "optimised") -> Tuple[Optional[Dict[str, object]], str]:
@@ -131,12 +131,7 @@ def tuned_file_status() -> Tuple[str, str]:
     """``(path, first comment line)`` of the tuned-values file."""
     m = _controller_module()
     path = Path(m.TUNED_GAINS_FILE)
-    first = ""
-    if path.exists():
-        for line in path.read_text().splitlines():
-            if line.startswith("#"):
-                first = line.lstrip("# ").strip()
-                break
+    first = report.first_comment(path)
     return str(path.relative_to(ROOT) if path.is_relative_to(ROOT) else path), first
 
 
@@ -435,10 +430,7 @@ def _label(case: Case) -> str:
     return f"{case.m_load:g} kg, {f} Hz"
 
 
-def _f(x, digits=4):
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "—"
-    return f"{x:.{digits}g}"
+_f = report.fmt
 
 
 def figure_specs(results, out: Path) -> List[dict]:
@@ -485,19 +477,11 @@ def render_figures(specs: List[dict], pool=None, progress: bool | None = None) -
     return {spec["key"]: name for spec, name in zip(specs, names)}
 
 
-def _sha(path) -> str:
-    try:
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
-    except OSError:
-        return "?"
-
-
 def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Path,
                  wall_total: float, figs: Dict[tuple, str]) -> Path:
     out = Path(out)
     A = analysis
-    L: List[str] = []
-    w = L.append
+    w = report.Markdown()
     w("# The paper's protocol on the co-simulation: fuzzy PD against a Ziegler–Nichols and an "
       "optimised PD\n")
     w("*Direct force control of upper-limb exoskeleton based on fuzzy adaptive "
@@ -508,7 +492,7 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
     path, status = tuned_file_status()
     w("## Set-up\n")
     w(f"- System: `{Path(ssp).relative_to(ROOT) if Path(ssp).is_relative_to(ROOT) else ssp}` "
-      f"(sha256 {_sha(ssp)}), instances human, plant, controller; 3 s at a communication "
+      f"(sha256 {report.sha12(ssp)}), instances human, plant, controller; 3 s at a communication "
       "step of 1 ms, Gauss-Seidel order; RMS as Eq. 16 over all 3001 rows.")
     w("- Plant: the default parameters of `plant_fmu/README.md` — no joint friction (b = 0 "
       "N·m·s/rad) and no reflected rotor inertia (Jr = 0 kg·m²): the paper's Table 2 is lost, "
@@ -681,9 +665,7 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
           f"{_f(e['max_trq_elbow'], 3)} |")
     if ("pi3", "jacobi") in figs:
         w(f"\n![Jacobi against Gauss-Seidel]({figs[('pi3', 'jacobi')]})\n")
-    report = out / "report.md"
-    report.write_text("\n".join(L) + "\n")
-    return report
+    return w.write(out / "report.md")
 
 
 def _trends(A, baseline: str) -> str:
@@ -704,18 +686,6 @@ def _trends(A, baseline: str) -> str:
                          f"{'rises' if rises else 'falls' if falls else 'is not monotone'} "
                          f"({', '.join(_f(v, 3) for v in vals)} rad; paper: rises)")
     return "; ".join(parts) + " (A = π/3)."
-
-
-def _jsonable(A: dict) -> dict:
-    def conv(x):
-        if isinstance(x, dict):
-            return {("/".join(k) if isinstance(k, tuple) else str(k)): conv(v) for k, v in x.items()}
-        if isinstance(x, (list, tuple)):
-            return [conv(v) for v in x]
-        if isinstance(x, (np.floating, np.integer)):
-            return x.item()
-        return x
-    return conv(A)
 
 
 def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
@@ -748,7 +718,7 @@ def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
             pool.shutdown()
     wall = _time.perf_counter() - start
     (out / "paper_metrics.json").write_text(json.dumps(dict(
-        analysis=_jsonable(A),
+        analysis=report.jsonable(A),
         runs={"/".join(k): dict(metrics=r.get("metrics"), error=r.get("error"),
                                 failure=r.get("failure")) for k, r in results.items()}),
         indent=1, default=float) + "\n")

@@ -9,7 +9,7 @@ For every plant of ``B`` x ``JR`` (joint friction ``b`` [N.m.s/rad] x reflected 
 at 1/3 Hz, 1/2 and 1/6 Hz at 0 kg, A = pi/3):
 
 * the Ziegler-Nichols PD (``zn``): ``Ku``, ``Tu`` of the P-only loop linearised on that plant,
-  ``Kp = 0.8 Ku``, ``Kd = Kp Tu / 8`` (``tools/tune_controller.py`` ``ultimate_gain``);
+  ``Kp = 0.8 Ku``, ``Kd = Kp Tu / 8`` (``cosim.studies.tuning.ultimate_gain``);
 * the optimised PD (``optimised``): ``tune_pd`` on that plant, least position RMS under the
   gain margin and one step of extra delay;
 * the fuzzy PD with its fixed gains (the controller's defaults, tuned on the default plant);
@@ -47,19 +47,18 @@ TABLES = {"table4": ("position", ("0 kg, 1/3 Hz", "5 kg, 1/3 Hz", "10 kg, 1/3 Hz
 
 
 def tasks() -> List[dict]:
-    from .tune import tune_controller
+    from . import tuning
     return [dict(key=f"b={b:g},Jr={jr:g},{case['name']}", b=b, Jr=jr, case=case)
-            for b in B for jr in JR for case in tune_controller().CASES]
+            for b in B for jr in JR for case in tuning.CASES]
 
 
 def sensitivity_task(task: dict, shared=None) -> dict:
     """One plant and case (in a worker): both baselines tuned, the three controllers run."""
-    from .tune import tune_controller
-    tc = tune_controller()
+    from . import tuning as tc
     t0 = _time.perf_counter()
     case = task["case"]
-    base = tc._base_from(tc.ctl.load_tuned_gains())
-    Kp2, Ki2 = tc._pi(base)
+    base = tc.base_from(tc.ctl.load_tuned_gains())
+    Kp2, Ki2 = tc.pi_gains(base)
     pp = tc.plant.PlantParameters(m_load=case["m_load"], b=task["b"], Jr=task["Jr"])
     found = tc.ultimate_gain(pp, Kp2, Ki2)
     if found is None:

@@ -15,6 +15,8 @@ import statistics
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
 
+from cosim.studies import report as _report
+
 __all__ = ["heatmaps", "write_summary", "cells"]
 
 JOINTS = ("shoulder", "elbow")
@@ -23,15 +25,11 @@ QUANTITIES = (("position", "rms_pos", "RMS of q_H − q_M", "rad"),
               ("torque", "rms_thm", "RMS of T_HM", "N·m"))
 
 
-def _f(text) -> float:
-    try:
-        return float(text)
-    except (TypeError, ValueError):
-        return math.nan
+_f = _report.to_float
 
 
 def _fmt(x: float, digits: int = 3) -> str:
-    return "—" if x is None or not math.isfinite(x) else f"{x:.{digits}g}"
+    return _report.fmt_finite(x, digits)
 
 
 def _others(spec) -> List[str]:
@@ -166,16 +164,6 @@ def heatmaps(spec, report) -> Dict[str, Path]:
 
 
 # ============================================================================ summary
-def _gains_header(path: Path) -> str:
-    try:
-        for line in Path(path).read_text().splitlines():
-            if line.startswith("#"):
-                return line.lstrip("# ").strip()
-    except OSError:
-        pass
-    return ""
-
-
 def _rel(path) -> str:
     from cosim.core.ssp import ROOT
     p = Path(path)
@@ -242,8 +230,8 @@ def _gains_section(w, spec, report) -> None:
 
 
 def write_summary(spec, report, meta: dict) -> Path:
-    L: List[str] = []
-    w = L.append
+    w = _report.Markdown()
+    L = w.lines
     ok = sum(1 for r in report.rows.values() if r.get("status") == "ok")
     w(f"# Sweep `{spec.name}`: conventional PD against fuzzy PD\n")
     if spec.description:
@@ -252,7 +240,7 @@ def write_summary(spec, report, meta: dict) -> Path:
         w("Produced by (from the repository root):\n")
         w(f"    {meta['command']}\n")
     e = spec.experiment
-    gh = _gains_header(spec.gains)
+    gh = _report.first_comment(spec.gains)
     w("## Set-up\n")
     w(f"- System `{_rel(meta['system'])}` (sha256 {meta['system_sha256'][:12]}); every run "
       f"{e.stop_time - e.start_time:g} s at a communication step of {e.step:g} s, "
@@ -363,6 +351,4 @@ def write_summary(spec, report, meta: dict) -> Path:
         if len(bad) > 50:
             w(f"\n… and {len(bad) - 50} more (runs.csv).")
         w("")
-    path = report.out / "summary.md"
-    path.write_text("\n".join(L) + "\n")
-    return path
+    return w.write(report.out / "summary.md")

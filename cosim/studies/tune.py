@@ -10,7 +10,8 @@ SPEC is a sweep spec (cosim/studies/sweeps/, default ``tune``): its grid of ``pl
 ``human.frequency`` is the load x speed map, its ``[tune]`` table the weights and bounds.
 
 **pd** -- the conventional PD re-tuned for every case of the map (the paper: per load and per
-speed). ``--method rms`` (default) calls ``tools/tune_controller.py``'s ``tune_pd`` for each
+speed). ``--method rms`` (default) calls ``cosim.studies.tuning.tune_pd`` (the method of
+``tools/tune_controller.py``) for each
 case, as its author wrote it (a coarse grid, then Nelder-Mead on the case's position RMS,
 subject to robust stability of the linearised sampled loop with a gain margin of 1.25 --
 Ziegler-Nichols' own margin). ``--method zn`` is the classical Ziegler-Nichols rule on that
@@ -32,7 +33,7 @@ seeded (``--seed``), ``polish = False``, ``vectorized``: one generation is one b
 ``population x cells`` co-simulations mapped on the executor (local pool or Dask), the
 file's gains are a member of the first population (``x0``), the search is in log10 of the
 gains. A run that fails costs ``1e3``; with robust checking (default) a candidate whose gain
-box is not robustly stable (``tools/tune_controller.py``'s ``robust_radius`` of the gains the
+box is not robustly stable (``cosim.studies.tuning.robust_radius`` of the gains the
 scheduler can produce, at every load of the map) costs ``1e2 (1 + radius)`` without being
 simulated. Budget: ``--maxiter`` generations after the first, ``--popsize`` x the number of
 gains per generation.
@@ -46,19 +47,17 @@ Exit status 0 done, 2 refused (as sweep.py), one line on stderr.
 """
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import argparse
 import copy
 import datetime
 import hashlib
-import importlib.util
 import json
 import math
 import shlex
+import sys
 import time as _time
 from dataclasses import replace
+from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -66,9 +65,12 @@ import numpy as np
 from cosim.core.errors import ConfigurationError, CosimError
 from cosim.core.ssp import ROOT
 from cosim.core import progress as _progress
+from cosim.studies import report
 from cosim.studies import sweep as sw
-__all__ = ["tune_pd_map", "tune_fuzzy", "FuzzyObjective", "dump_gains", "tune_controller",
-           "DEFAULT_BOUNDS", "main"]
+from cosim.studies import tuning
+
+__all__ = ["tune_pd_map", "tune_fuzzy", "FuzzyObjective", "write_gains", "DEFAULT_BOUNDS",
+           "main"]
 
 PROG = "tune.py"
 JOINTS = ("shoulder", "elbow")
@@ -86,44 +88,12 @@ class TuneError(sw.SweepError):
     """A tuning option or a [tune] table that cannot be used (exit status 2)."""
 
 
-# ============================================================================ tools/tune_controller
-_TC: dict = {}
-_PLAIN = ("exoplant_model", "fuzzypd_model", "fuzzypd_rules", "humanmotion_model",
-          "tune_controller")
-
-
-def tune_controller():
-    """``tools/tune_controller.py`` loaded under a private name; the plain names of the model
-    modules it imports are taken out of ``sys.modules`` again, so that the FMUs' own copies
-    (pythonfmu imports them by those names into the same process) are never shadowed."""
-    if "m" not in _TC:
-        saved = {n: sys.modules.pop(n) for n in _PLAIN if n in sys.modules}
-        path = list(sys.path)
-        try:
-            spec = importlib.util.spec_from_file_location("_exo_tune_controller",
-                                                          ROOT / "tools" / "tune_controller.py")
-            mod = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(mod)
-        finally:
-            sys.path[:] = path
-            for n in _PLAIN:
-                sys.modules.pop(n, None)
-            sys.modules.update(saved)
-        _TC["m"] = mod
-    return _TC["m"]
-
-
-def _base(tc, gains: dict):
-    """The controller parameters of a gains dict, as tools/tune_controller builds them."""
-    return tc._base_from(gains)
-
-
 # ============================================================================ worker tasks
 def pd_task(task: dict, shared=None) -> dict:
     """Re-tune the PD for one case (in a worker): ``{"gains", "note", "log"}``."""
     t0 = _time.perf_counter()
-    tc = tune_controller()
-    base = _base(tc, task["gains"])
+    tc = tuning
+    base = tc.base_from(task["gains"])
     case = dict(name=task["name"], m_load=task["m_load"], frequency=task["frequency"])
     log: List[str] = []
     note = "rms"
@@ -140,8 +110,8 @@ def pd_task(task: dict, shared=None) -> dict:
 
 
 def _ziegler_nichols(tc, base, m_load: float) -> Tuple[Optional[Tuple[float, ...]], str]:
-    """Classical ZN on the linearised sampled loop (tools/tune_controller.py ultimate_gain)."""
-    Kp2, Ki2 = tc._pi(base)
+    """Classical ZN on the linearised sampled loop (:func:`cosim.studies.tuning.ultimate_gain`)."""
+    Kp2, Ki2 = tc.pi_gains(base)
     found = tc.ultimate_gain(m_load, Kp2, Ki2)
     if found is None:
         return None, ("rms (no Ziegler-Nichols: no ultimate gain between 1e-3 and 1e3, or a "
@@ -153,9 +123,9 @@ def _ziegler_nichols(tc, base, m_load: float) -> Tuple[Optional[Tuple[float, ...
 
 def robust_task(task: dict, shared=None) -> dict:
     """Worst robust spectral radius of a fuzzy gain box over the map's loads (in a worker)."""
-    tc = tune_controller()
-    base = _base(tc, task["gains"])
-    Kp2, Ki2 = tc._pi(base)
+    tc = tuning
+    base = tc.base_from(task["gains"])
+    Kp2, Ki2 = tc.pi_gains(base)
     g = task["box_gains"]
     box = tc.fuzzy_box(g)
     radius = max(tc.robust_radius(m, box, Kp2, Ki2) for m in task["loads"])
@@ -213,77 +183,10 @@ def _tune_options(spec) -> dict:
 
 
 # ============================================================================ gains files
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else ("inf" if v == math.inf else
-                                            "-inf" if v == -math.inf else repr(v))
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def dump_gains(data: dict, header: Sequence[str] = ()) -> str:
-    """The gains file's shape as TOML: scalars, tables of tables, arrays of tables (their
-    nested tables inline)."""
-    lines = [f"# {h}" if h else "#" for h in header]
-    if header:
-        lines.append("")
-
-    def table(prefix, d):
-        scalars = {k: v for k, v in d.items() if not isinstance(v, dict) and not (
-            isinstance(v, list) and v and isinstance(v[0], dict))}
-        if scalars:
-            if prefix:
-                lines.append(f"[{prefix}]")
-            for k, v in scalars.items():
-                lines.append(f"{k} = {_toml_value(v)}")
-            lines.append("")
-        for k, v in d.items():
-            name = f"{prefix}.{k}" if prefix else k
-            if isinstance(v, dict):
-                table(name, v)
-            elif isinstance(v, list) and v and isinstance(v[0], dict):
-                for item in v:
-                    lines.append(f"[[{name}]]")
-                    for ik, iv in item.items():
-                        lines.append(f"{ik} = {_toml_value(iv)}")
-                    lines.append("")
-
-    table("", data)
-    while lines and not lines[-1]:
-        lines.pop()
-    return "\n".join(lines) + "\n"
-
-
-def _leading_comments(path: Path) -> List[str]:
-    out = []
-    try:
-        for line in Path(path).read_text().splitlines():
-            if not line.startswith("#"):
-                break
-            out.append(line[2:] if line.startswith("# ") else line[1:])
-    except OSError:
-        pass
-    return out
-
-
 def write_gains(path: Path, data: dict, header: Sequence[str]) -> Path:
-    path = Path(path)
-    text = dump_gains(data, header)
-    import tomllib
-    tomllib.loads(text)                        # what is written reads back
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-    return path
+    """A complete gains file (as controller_fmu/tuned_gains.toml): ``header`` as its comment
+    block, the data as tomli-w writes it, checked to read back."""
+    return report.write_toml(path, header, [((), data)])
 
 
 # ============================================================================ pd
@@ -508,20 +411,11 @@ def tune_fuzzy(spec, system, ref, blob, executor, gains: dict, maxiter: int = 20
 
 
 # ============================================================================ reports
-def _f(x, d=4) -> str:
-    return "—" if x is None or not isinstance(x, (int, float)) or not math.isfinite(x) else \
-        f"{x:.{d}g}"
+_f = report.fmt_finite
 
 
 def _r(x) -> str:
     return "—" if x is None or not math.isfinite(x) else f"{x:.9f}"
-
-
-def _sha(path) -> str:
-    try:
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
-    except OSError:
-        return "?"
 
 
 def pd_summary(out: Path, spec, results, command, gains_path, gains_sha, method, iterations,
@@ -606,14 +500,7 @@ def fuzzy_summary(out: Path, spec, rec: dict, command, gains_path, gains_sha,
 
 
 def _jsonable(x):
-    if isinstance(x, dict):
-        return {(f"{k[0]:g} kg, {k[1]:.6g} Hz" if isinstance(k, tuple) else str(k)): _jsonable(v)
-                for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    return x
+    return report.jsonable(x, key=lambda k: f"{k[0]:g} kg, {k[1]:.6g} Hz")
 
 
 # ============================================================================ command line
@@ -686,7 +573,7 @@ def _main(args, command) -> int:
         raise ConfigurationError("give --workers (local pool) or --scheduler (Dask), not both")
     workers = sw.DEFAULT_WORKERS if args.workers is None else args.workers
     gains = sw.load_gains(spec.gains)
-    gains_sha = _sha(spec.gains)          # of what was read (the file may change meanwhile)
+    gains_sha = report.sha12(spec.gains)          # of what was read (the file may change meanwhile)
     out = sw.check_out(Path(args.out) if args.out else ROOT / "out" / "tune" / args.what)
     sw.step_warning(PROG, spec.experiment)
     executor = make_executor(workers, args.scheduler, args.timeout)
@@ -734,7 +621,7 @@ def _main(args, command) -> int:
     header = [f"Written by cosim/tune.py {args.what} on {date} (not by hand): {what} by",
               f"    {command}",
               f"the other values from {sw_rel(spec.gains)} (sha256 {gains_sha}).", ""]
-    header += _leading_comments(spec.gains)
+    header += report.leading_comments(spec.gains)
     result = write_gains(out / "tuned_gains.toml", new, header)
     written = [result, summary]
     if args.write_tuned:
