@@ -14,8 +14,9 @@ Cases: loads 0, 5, 10 kg at f = 1/3 Hz (Tables 4, 5; Figs. 7-9) and f = 1/2, 1/3
 and both readings of the amplitude, ``A = pi/3`` and ``A = 3/pi`` (the same tuned gains for
 both: the tuned file keys them by load and frequency). Every run is 3 s at 1 ms in
 Gauss-Seidel order; the pi/3 runs are repeated in Jacobi order to quantify its delay, and the
-default case is checked against the monolithic loop. The cases run in a pool of ``jobs``
-processes (spawned; each extracts the SSP's FMUs once).
+default case is checked against the monolithic loop. The runs are one batch
+(:mod:`cosim.studies.batch`) on a local pool of ``jobs`` processes (spawned; each keeps the
+SSP's FMU instances across its runs), which renders the figures too.
 
 The report (``report.md`` + PNG) puts our numbers beside the paper's and states, from the
 numbers computed here, where we agree with the paper's claim and where not.
@@ -25,21 +26,19 @@ from __future__ import annotations
 import json
 import math
 import time as _time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
 from cosim.core import progress as _progress
-from cosim.core.errors import CosimError, ScenarioError
+from cosim.core.errors import ScenarioError
 from cosim.core.master import Experiment, RunResult
 from cosim.core.ssp import DEFAULT_SSP, ROOT
-from cosim.studies import report
+from cosim.studies import batch, report
 
-__all__ = ["Case", "CASES", "AMPLITUDES", "PAPER_TABLES", "jobs_for", "run_jobs",
+__all__ = ["Case", "CASES", "AMPLITUDES", "PAPER_TABLES", "plan", "run_batch",
            "analyse", "write_report", "run_protocol"]
 
 JOINTS = ("shoulder", "elbow")
@@ -168,9 +167,11 @@ def zn_lines() -> List[str]:
     return out
 
 
-def jobs_for(ssp: Path = DEFAULT_SSP) -> Tuple[List[dict], Dict[str, str]]:
-    """Every run of the protocol as a job dict, and the PD tuning note per (baseline, case)."""
-    jobs, notes = [], {}
+def plan(ssp: Path = DEFAULT_SSP) -> Tuple[List[batch.Run], Dict[str, str]]:
+    """Every run of the protocol (a batch: the cases x the controllers x both amplitudes and
+    exchange orders; each run's ``label`` is ``(amplitude, case, controller, algorithm)``),
+    and the PD tuning note per (baseline, case)."""
+    runs, notes = [], {}
     pd_settings = {}
     for baseline, (ctrl, _, _) in BASELINES.items():
         for case in CASES:
@@ -179,6 +180,12 @@ def jobs_for(ssp: Path = DEFAULT_SSP) -> Tuple[List[dict], Dict[str, str]]:
             if s is None:   # not tuned: the PD keeps the initial gains (said in the report)
                 s = {"controller.fuzzy": False}
             pd_settings[(ctrl, case.key)] = s
+
+    def run(label, settings, algo, kind="cosim"):
+        exp = Experiment(EXPERIMENT.start_time, EXPERIMENT.stop_time, EXPERIMENT.step, algo)
+        return batch.Run(batch.run_key(label[2], settings, exp) + "-" + kind[0], label[2],
+                         {}, settings, "", exp, kind, label)
+
     for amp_key, (amp, _) in AMPLITUDES.items():
         for case in CASES:
             for ctrl in CONTROLLERS:
@@ -189,40 +196,24 @@ def jobs_for(ssp: Path = DEFAULT_SSP) -> Tuple[List[dict], Dict[str, str]]:
                 algos = (("gauss-seidel", "jacobi") if amp_key == "pi3" and ctrl != "pd_zn"
                          else ("gauss-seidel",))
                 for algo in algos:
-                    jobs.append(dict(key=(amp_key, case.key, ctrl, algo), kind="cosim",
-                                     ssp=str(ssp), settings=settings, algorithm=algo))
+                    runs.append(run((amp_key, case.key, ctrl, algo), settings, algo))
                 if amp_key == "pi3" and case.key == "0kg" and ctrl == "fuzzy":
-                    jobs.append(dict(key=(amp_key, case.key, ctrl, "monolithic"),
-                                     kind="monolithic", ssp=str(ssp), settings=settings,
-                                     algorithm="gauss-seidel"))
-    return jobs, notes
+                    runs.append(run((amp_key, case.key, ctrl, "monolithic"), settings,
+                                    "gauss-seidel", "monolithic"))
+    return runs, notes
 
 
-def _run_job(job: dict) -> dict:
-    """Run one job (in a worker process); never raises for a failed run."""
-    from cosim.core import monolithic
-    from cosim.core.master import Master
-    from cosim.core.output import metrics
-    from cosim.core.ssp import read
-
-    exp = Experiment(EXPERIMENT.start_time, EXPERIMENT.stop_time, EXPERIMENT.step,
-                     job["algorithm"])
-    try:
-        system = read(job["ssp"])
-        if job["kind"] == "monolithic":
-            r = monolithic.simulate(system, job["settings"], exp)
-        else:
-            r = Master(system, job["settings"], exp, progress=False).run()
-    except CosimError as err:
-        return dict(key=job["key"], error=str(err))
-    if job.get("csv"):
-        from cosim.core.output import write_results
-        write_results(r, Path(job["csv"]))
-    return dict(key=job["key"], columns=r.columns, data=r.data, metrics=metrics(r),
-                failure=str(r.failure) if r.failure else None, wall_time_s=r.wall_time_s)
+def _as_result(run: batch.Run, res: dict) -> dict:
+    """A run's record as the analysis reads it: ``columns``, ``data``, the output module's
+    ``metrics``, ``failure``, ``wall_time_s``; or ``error`` when it never ran."""
+    if "columns" not in res:
+        return dict(key=run.label, error=res.get("message", "the run did not run"))
+    return dict(key=run.label, columns=res["columns"], data=res["data"],
+                metrics=res["output_metrics"], failure=res.get("failure"),
+                wall_time_s=res["wall_time_s"])
 
 
-def _figure_job(spec: dict) -> str:
+def _figure_job(spec: dict, shared=None) -> str:
     """Render one comparison figure (in a worker process)."""
     from cosim.core.output import plot_runs
     runs = {label: RunResult(columns=cols, data=data, experiment=EXPERIMENT, parameters={})
@@ -231,33 +222,20 @@ def _figure_job(spec: dict) -> str:
     return Path(spec["path"]).name
 
 
-def _pool(n_workers: int):
-    return ProcessPoolExecutor(max_workers=n_workers, mp_context=get_context("spawn"))
-
-
-def _map(fn, items, pool, bar=None):
-    it = pool.map(fn, items, chunksize=1) if pool is not None else map(fn, items)
-    for res in it:
-        if bar is not None:
-            bar.update(1)
-        yield res
-
-
-def run_jobs(jobs: List[dict], n_workers: int = 2, progress: bool | None = None,
-             pool=None) -> Dict[tuple, dict]:
-    """Run the jobs in ``pool`` or a new pool of ``n_workers`` spawned processes (1: in this
-    process)."""
-    bar = _progress.bar(len(jobs), "paper runs", progress)
-    own = pool is None and n_workers > 1
-    if own:
-        pool = _pool(n_workers)
+def run_batch(runs: List[batch.Run], system: batch.System, executor,
+              progress: bool | None = None,
+              csv_for=None) -> Dict[tuple, dict]:
+    """Run the protocol's batch on the executor; the records by label, in the plan's order."""
+    bar = _progress.bar(len(runs), "paper runs", progress)
+    got = {}
     try:
-        return {res["key"]: res for res in _map(_run_job, jobs, pool, bar)}
+        for run, res in batch.execute(runs, system, executor, rows=True, csv_for=csv_for,
+                                      bar=bar):
+            got[run.label] = _as_result(run, res)
     finally:
-        if own:
-            pool.shutdown()
         if bar is not None:
             bar.close()
+    return {run.label: got[run.label] for run in runs}
 
 
 # =============================================================================== analysis
@@ -465,16 +443,6 @@ def figure_specs(results, out: Path) -> List[dict]:
                           title="default case (fuzzy PD, 0 kg, 1/3 Hz, π/3): Jacobi against "
                                 "Gauss-Seidel"))
     return specs
-
-
-def render_figures(specs: List[dict], pool=None, progress: bool | None = None) -> Dict[tuple, str]:
-    bar = _progress.bar(len(specs), "paper figures", progress)
-    try:
-        names = list(_map(_figure_job, specs, pool, bar))
-    finally:
-        if bar is not None:
-            bar.close()
-    return {spec["key"]: name for spec, name in zip(specs, names)}
 
 
 def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Path,
@@ -690,32 +658,33 @@ def _trends(A, baseline: str) -> str:
 
 def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
                  ssp: Path = DEFAULT_SSP) -> Path:
-    """Run every case, write report.md, the figures, paper_metrics.json and the CSVs."""
+    """Run every case, write report.md, the figures, paper_metrics.json and the CSVs; the
+    runs and the figures on a local pool of ``jobs`` processes (1: in this process)."""
+    from cosim.studies.executors import make_executor
     out = Path(out_dir)
     if not Path(ssp).exists():
         from cosim.core.errors import FMUFileError
         raise FMUFileError(f"system structure {ssp} not found; build it with 'python -m "
                            "cosim.core.ssp build' (make fmus/ExoSystem.ssp)")
-    from cosim.core.ssp import read
-    read(ssp)                       # refuse a broken SSP before spawning workers
-    job_list, notes = jobs_for(Path(ssp))
-    if not job_list:
+    system = batch.System(ssp)        # refuse a broken SSP before starting workers
+    runs, notes = plan(Path(ssp))
+    if not runs:
         raise ScenarioError("the protocol has no runs")
     out.mkdir(parents=True, exist_ok=True)
-    runs = out / "runs"
-    runs.mkdir(exist_ok=True)
-    for job in job_list:
-        if job["algorithm"] == "gauss-seidel" and job["kind"] == "cosim":
-            job["csv"] = str(runs / ("_".join(k.replace("/", "") for k in job["key"][:3]) + ".csv"))
+    csv_dir = out / "runs"
+    csv_dir.mkdir(exist_ok=True)
+
+    def csv_for(run):
+        if run.experiment.algorithm == "gauss-seidel" and run.kind == "cosim":
+            return str(csv_dir / ("_".join(k.replace("/", "") for k in run.label[:3]) + ".csv"))
+        return None
+
     start = _time.perf_counter()
-    pool = _pool(jobs) if jobs > 1 else None
-    try:
-        results = run_jobs(job_list, jobs, progress, pool=pool)
+    with make_executor(jobs if jobs > 1 else 0) as executor:
+        results = run_batch(runs, system, executor, progress, csv_for)
         A = analyse(results, notes)
-        figs = render_figures(figure_specs(results, out), pool, progress)
-    finally:
-        if pool is not None:
-            pool.shutdown()
+        figs = report.render(_figure_job, figure_specs(results, out), executor, progress,
+                             "paper figures")
     wall = _time.perf_counter() - start
     (out / "paper_metrics.json").write_text(json.dumps(dict(
         analysis=report.jsonable(A),

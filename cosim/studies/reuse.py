@@ -179,13 +179,17 @@ def metrics_of(result: RunResult) -> Dict[str, float]:
 
 
 def run_task(task: dict, ssp_bytes: Optional[bytes] = None) -> dict:
-    """One run of a sweep in a worker: ``task`` holds ``key``, ``settings``, ``experiment``
+    """One run of a batch in a worker: ``task`` holds ``key``, ``settings``, ``experiment``
     (start, stop, step, algorithm), ``system`` (path, sha256) and optionally ``time_limit``
-    (wall-clock seconds for the stepping loop: the run stops between chunks). Returns ``key``,
-    ``status`` ("ok" or "failed"), ``message``, the metrics, ``steps``, ``wall_time_s`` (the
-    stepping loop), ``run_time_s`` (this whole call), ``init_time_s``, ``warm`` and
-    ``worker``. A refused parameter, an FMU error or a divergence is ``status = failed``
-    with its one-line message; only a system that cannot be loaded raises."""
+    (wall-clock seconds for the stepping loop: the run stops between chunks), ``kind``
+    (``"monolithic"``: the same system without FMI, :func:`cosim.core.monolithic.simulate`),
+    ``rows`` (return the rows too) and ``csv`` (write the run's results.csv there). Returns
+    ``key``, ``status`` ("ok" or "failed"), ``message``, the metrics, ``steps``,
+    ``wall_time_s`` (the stepping loop), ``run_time_s`` (this whole call), ``init_time_s``,
+    ``warm`` and ``worker``; with ``rows`` also ``columns``, ``data``, ``output_metrics``
+    (:func:`cosim.core.output.metrics`) and ``failure`` (the run's failure or None). A
+    refused parameter, an FMU error or a divergence is ``status = failed`` with its one-line
+    message; only a system that cannot be loaded raises."""
     t0 = _time.perf_counter()
     warm = system_for(task["system"], ssp_bytes)
     exp = Experiment(*task["experiment"])
@@ -194,8 +198,13 @@ def run_task(task: dict, ssp_bytes: Optional[bytes] = None) -> dict:
                init_time_s=math.nan, warm=reused,
                worker=f"{socket.gethostname()}:{os.getpid()}")
     try:
-        # the limit counts from the task's start, as the pool's watchdog does
-        result = warm.run(task["settings"], exp, task.get("time_limit"), since=t0)
+        if task.get("kind") == "monolithic":
+            from cosim.core import monolithic
+            result = monolithic.simulate(warm.system, task["settings"], exp)
+            out["warm"] = False
+        else:
+            # the limit counts from the task's start, as the pool's watchdog does
+            result = warm.run(task["settings"], exp, task.get("time_limit"), since=t0)
     except CosimError as err:
         out.update(status="failed", message=" ".join(str(err).split()))
     else:
@@ -209,6 +218,14 @@ def run_task(task: dict, ssp_bytes: Optional[bytes] = None) -> dict:
             if bad:
                 out.update(status="failed", message=f"non-finite {', '.join(bad)}")
             out.update(m)
+        if task.get("rows"):
+            from cosim.core.output import metrics
+            out.update(columns=result.columns, data=result.data,
+                       output_metrics=metrics(result),
+                       failure=str(result.failure) if result.failure else None)
+        if task.get("csv"):
+            from cosim.core.output import write_results
+            write_results(result, Path(task["csv"]))
     out["run_time_s"] = _time.perf_counter() - t0
     return out
 

@@ -82,7 +82,6 @@ import sys
 from pathlib import Path
 
 import argparse
-import csv
 import difflib
 import hashlib
 import itertools
@@ -99,9 +98,12 @@ from cosim.core import progress as _progress
 from cosim.core.errors import ConfigurationError, CosimError, ScenarioError
 from cosim.core.master import ALGORITHMS, Experiment, parse_value, resolve_settings
 from cosim.core.ssp import COMPONENTS, DEFAULT_SSP, ROOT
+from cosim.studies import batch
+from cosim.studies.batch import COLUMNS, RESULT_COLUMNS, Run, read_runs, run_key
 
 __all__ = ["SweepSpec", "SweepError", "Run", "load_spec", "plan", "run_sweep", "read_runs",
-           "controller_settings", "pd_gains", "run_key", "SWEEP_DIR", "COLUMNS", "main"]
+           "controller_settings", "pd_gains", "run_key", "SWEEP_DIR", "COLUMNS",
+           "RESULT_COLUMNS", "main"]
 
 SWEEP_DIR = Path(__file__).resolve().parent / "sweeps"
 CONTROLLERS = ("pd", "fuzzy")
@@ -117,15 +119,6 @@ DEFAULT_RUN_TIMEOUT = 300.0
 _TOP = {"description", "system", "controllers", "gains", "experiment", "fixed", "grid", "sample",
         "tune"}
 _EXPERIMENT = {"start_time", "stop_time", "step", "algorithm"}
-
-#: runs.csv: these, with the swept parameters after ``controller``
-RESULT_COLUMNS = ("status", "message", "rms_pos_shoulder", "rms_pos_elbow", "rms_thm_shoulder",
-                  "rms_thm_elbow", "saturated_shoulder", "saturated_elbow", "steps",
-                  "wall_time_s", "run_time_s", "init_time_s", "overhead_frac", "warm",
-                  "attempts", "worker", "gains", "Kp_shoulder", "Kd_shoulder", "Kp_elbow",
-                  "Kd_elbow", "stop_time", "step", "algorithm")
-COLUMNS = ("key", "controller") + RESULT_COLUMNS       # parameters go after "controller"
-
 
 class SweepError(ScenarioError):
     """A sweep spec, a --grid or an output folder that cannot be used (exit status 2)."""
@@ -359,38 +352,6 @@ def controller_settings(gains: dict, controller: str, m_load: float,
 
 
 # ============================================================================ the plan
-@dataclass(frozen=True)
-class Run:
-    key: str
-    controller: str
-    params: Dict[str, object]          # the swept values
-    settings: Dict[str, object]        # everything sent to the FMUs
-    gains_note: str
-    experiment: Experiment
-
-    def task(self, system_ref: dict, time_limit: float | None = None) -> dict:
-        e = self.experiment
-        return dict(key=self.key, settings=self.settings, system=system_ref,
-                    experiment=(e.start_time, e.stop_time, e.step, e.algorithm),
-                    time_limit=time_limit)
-
-
-def _canon(v):
-    if isinstance(v, bool) or isinstance(v, str):
-        return v
-    if isinstance(v, (int, float)):
-        return repr(float(v))
-    return str(v)
-
-
-def run_key(controller: str, settings: Dict[str, object], experiment: Experiment) -> str:
-    """A stable hash of what defines a run: controller, every setting, the experiment."""
-    doc = dict(controller=controller, settings={k: _canon(v) for k, v in sorted(settings.items())},
-               experiment=[repr(float(experiment.start_time)), repr(float(experiment.stop_time)),
-                           repr(float(experiment.step)), experiment.algorithm])
-    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
-
-
 def points(spec: SweepSpec) -> List[Dict[str, object]]:
     """The parameter points: the grid's Cartesian product, or the seeded sample."""
     if spec.sample:
@@ -442,26 +403,24 @@ def check_values(spec: SweepSpec, system) -> None:
 
 
 def plan(spec: SweepSpec, system, gains: dict) -> List[Run]:
-    """Every run of the sweep: points x controllers, in that order."""
+    """Every run of the sweep: points x controllers, in that order (:func:`batch.plan`)."""
     check_names(system, list(spec.fixed) + spec.parameters)
     check_values(spec, system)
-    runs = []
-    for point in points(spec):
-        values = dict(spec.fixed)
-        values.update(point)
+
+    def settings_for(ctrl, values):
         case = {}
         for name in (LOAD, FREQ):
             raw = values.get(name, _start(system, name))
             v = parse_value(raw) if raw is not None else math.nan
             case[name] = float(v) if isinstance(v, (int, float)) else math.nan
-        for ctrl in spec.controllers:
-            s, note = controller_settings(gains, ctrl, case[LOAD], case[FREQ])
-            grid_gains = [k for k in values if k.startswith("controller.")]
-            s.update(values)
-            if grid_gains:
-                note += f"; {', '.join(grid_gains)} from the sweep"
-            runs.append(Run(run_key(ctrl, s, spec.experiment), ctrl, point, s, note,
-                            spec.experiment))
+        s, note = controller_settings(gains, ctrl, case[LOAD], case[FREQ])
+        grid_gains = [k for k in values if k.startswith("controller.")]
+        if grid_gains:
+            note += f"; {', '.join(grid_gains)} from the sweep"
+        return s, note
+
+    runs = batch.plan(points(spec), spec.controllers, spec.experiment, settings_for,
+                      fixed=spec.fixed)
     keys = [r.key for r in runs]
     if len(set(keys)) != len(keys):
         raise SweepError("the sweep has the same run twice (repeated values in a grid list?)")
@@ -470,68 +429,7 @@ def plan(spec: SweepSpec, system, gains: dict) -> List[Run]:
 
 # ============================================================================ runs.csv
 def columns_for(spec: SweepSpec) -> List[str]:
-    return list(COLUMNS[:2]) + spec.parameters + list(RESULT_COLUMNS)
-
-
-def read_runs(path: Path) -> Tuple[List[str], List[dict]]:
-    """``(columns, rows)`` of a runs.csv; a torn last line (a run killed mid-write) is cut."""
-    path = Path(path)
-    if not path.exists() or path.stat().st_size == 0:
-        return [], []
-    if path.is_dir():
-        raise SweepError(f"{path} is a folder, where the sweep keeps its runs; remove or "
-                         "rename it, or give another --out")
-    raw = path.read_bytes()
-    # a file that is not a runs.csv is refused and left as it is (never cut, never overwritten)
-    first = raw.split(b"\n", 1)[0]
-    try:
-        raw.decode("utf-8")
-        header = next(csv.reader([first.decode("utf-8")]), [])
-    except (UnicodeDecodeError, csv.Error):
-        header = []
-    if header[:2] != list(COLUMNS[:2]) or "status" not in header:
-        raise SweepError(f"{path} is not a runs.csv of a sweep (its first line is not a header "
-                         f"beginning {','.join(COLUMNS[:2])}); it was left untouched: move it "
-                         "away, or give another --out")
-    if not raw.endswith(b"\n"):
-        cut = raw.rfind(b"\n") + 1
-        with open(path, "r+b") as fh:
-            fh.truncate(cut)
-        raw = raw[:cut]
-    lines = raw.decode("utf-8").splitlines(keepends=True)
-    reader = csv.DictReader(lines)
-    cols = list(reader.fieldnames or [])
-    rows = [r for r in reader if r.get("key") and None not in r]
-    return cols, rows
-
-
-def _cell(v) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return "" if math.isnan(v) else repr(v)
-    return str(v)
-
-
-def _row(run: Run, res: dict, columns: List[str]) -> dict:
-    row = {c: "" for c in columns}
-    row.update(key=run.key, controller=run.controller, gains=run.gains_note,
-               stop_time=run.experiment.stop_time, step=run.experiment.step,
-               algorithm=run.experiment.algorithm)
-    for k, v in run.params.items():
-        row[k] = v
-    for j in JOINTS:
-        row[f"Kp_{j}"] = run.settings.get(f"controller.{j}.Kp_star", "")
-        row[f"Kd_{j}"] = run.settings.get(f"controller.{j}.Kd_star", "")
-    for k in RESULT_COLUMNS:
-        if k in res:
-            row[k] = res[k]
-    wall, total = res.get("wall_time_s", math.nan), res.get("run_time_s", math.nan)
-    if isinstance(wall, float) and wall > 0 and math.isfinite(total):
-        row["overhead_frac"] = (total - wall) / wall
-    return {c: _cell(row[c]) for c in columns}
+    return batch.columns_for(spec.parameters)
 
 
 # ============================================================================ the system
@@ -575,21 +473,18 @@ def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = No
               executor=None, command: str | None = None, timeout: float = 10.0,
               run_timeout: float | None = DEFAULT_RUN_TIMEOUT) -> SweepReport:
     """Run (or resume) a sweep into ``out``; see the module docstring."""
-    from cosim.core import ssp as ssp_mod
     from cosim.studies.executors import make_executor
-    from cosim.studies.reuse import failed_result
 
     out = Path(out)
     spec.experiment.steps()                     # a bad step or stop time before any file
     gains = load_gains(spec.gains)
     gains_sha = hashlib.sha256(Path(spec.gains).read_bytes()).hexdigest()
-    path = system_path(spec, out).resolve()
-    system = ssp_mod.read(path)
-    runs = plan(spec, system, gains)
-    columns = columns_for(spec)
+    system = batch.System(system_path(spec, out))
+    runs = plan(spec, system.spec, gains)
     out.mkdir(parents=True, exist_ok=True)
-    csv_path = out / "runs.csv"
-    old_cols, old_rows = read_runs(csv_path)
+    table = batch.RunsTable(out / "runs.csv", spec.parameters)
+    csv_path, columns = table.path, table.columns
+    old_cols, old_rows = table.existing()
     if old_cols and old_cols != columns:
         raise SweepError(f"{csv_path} was written by a sweep over other parameters (columns "
                          f"{', '.join(c for c in old_cols if c not in COLUMNS) or 'none'}; this "
@@ -602,11 +497,9 @@ def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = No
     # that the last runs, which leave workers idle while they finish, are short ones
     cost = {"fuzzy": 1.25, "pd": 1.0}
     todo.sort(key=lambda r: -cost.get(r.controller, 1.0) * r.experiment.steps())
-    blob = path.read_bytes()
-    ref = dict(path=str(path), sha256=hashlib.sha256(blob).hexdigest())
     meta = dict(spec=spec.name, spec_path=str(spec.path) if spec.path else None,
                 description=spec.description, command=command,
-                system=str(path), system_sha256=ref["sha256"], gains=str(spec.gains),
+                system=str(system.path), system_sha256=system.sha256, gains=str(spec.gains),
                 gains_sha256=gains_sha,
                 controllers=list(spec.controllers), parameters=spec.parameters,
                 grid={k: v for k, v in spec.grid.items()}, sample=spec.sample,
@@ -624,27 +517,12 @@ def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = No
         if own:
             executor = make_executor(workers, scheduler, timeout, run_timeout=run_timeout)
         desc = executor.describe()
-        bar = None
-        if _progress.wanted(progress):
-            from tqdm import tqdm
-            bar = tqdm(total=len(todo), unit="run", desc=f"sweep {spec.name}", file=sys.stderr)
-        new_file = not csv_path.exists() or csv_path.stat().st_size == 0
+        bar = _progress.bar(len(todo), f"sweep {spec.name}", progress)
         try:
-            with open(csv_path, "a", newline="") as fh:
-                writer = csv.DictWriter(fh, fieldnames=columns)
-                if new_file:
-                    writer.writeheader()
-                    fh.flush()
-                tasks = [r.task(ref, run_timeout) for r in todo]
-                shared = blob if executor.ships_data else None
+            with table:
                 failed = 0
-                from cosim.studies.reuse import run_task
-                for idx, res in executor.map(run_task, tasks, shared,
-                                             on_error=lambda t, m: failed_result(t, m)):
-                    row = _row(todo[idx], res, columns)
-                    writer.writerow(row)
-                    fh.flush()
-                    os.fsync(fh.fileno())
+                for run, res in batch.execute(todo, system, executor, time_limit=run_timeout):
+                    row = table.append(run, res)
                     new_rows[row["key"]] = row
                     failed += row["status"] != "ok"
                     if bar is not None:

@@ -50,7 +50,6 @@ from __future__ import annotations
 import argparse
 import copy
 import datetime
-import hashlib
 import json
 import math
 import shlex
@@ -65,7 +64,7 @@ import numpy as np
 from cosim.core.errors import ConfigurationError, CosimError
 from cosim.core.ssp import ROOT
 from cosim.core import progress as _progress
-from cosim.studies import report
+from cosim.studies import batch, report
 from cosim.studies import sweep as sw
 from cosim.studies import tuning
 
@@ -201,12 +200,11 @@ def tune_pd_map(spec, executor, gains: dict, iterations: int = 200, method: str 
     out: List[Optional[dict]] = [None] * len(tasks)
     bar = _progress.bar(len(tasks), "pd cases", progress)
     try:
-        for idx, res in executor.map(pd_task, tasks, None, on_error=_task_error):
+        for idx, res in batch.map_tasks(executor, pd_task, tasks, on_error=_task_error,
+                                        bar=bar):
             res.update(m_load=tasks[idx]["m_load"], frequency=tasks[idx]["frequency"],
                        name=tasks[idx]["name"])
             out[idx] = res
-            if bar is not None:
-                bar.update(1)
     finally:
         if bar is not None:
             bar.close()
@@ -236,11 +234,11 @@ def merge_pd(gains: dict, results: List[dict]) -> dict:
 class FuzzyObjective:
     """``J(x)`` for a population (``vectorized``): one executor batch per call."""
 
-    def __init__(self, spec, system, ref: dict, blob: bytes, executor, gains: dict,
+    def __init__(self, spec, system: batch.System, executor, gains: dict,
                  names: List[Tuple[str, str]], weights: Dict[str, float], robust: bool,
                  progress=None):
         self.spec = replace(spec, controllers=("fuzzy",))
-        self.system, self.ref, self.blob = system, ref, blob
+        self.system = system
         self.executor = executor
         self.gains = gains
         self.names = names
@@ -285,7 +283,8 @@ class FuzzyObjective:
         if robust and new:
             tasks = [dict(key=str(i), gains=self.gains_of(k[:-1]), loads=self.loads,
                           box_gains=self._box(self.gains_of(k[:-1]))) for i, k in enumerate(new)]
-            for idx, res in self.executor.map(robust_task, tasks, None, on_error=_task_error):
+            for idx, res in batch.map_tasks(self.executor, robust_task, tasks,
+                                            on_error=_task_error):
                 e = entries[new[idx]]
                 e["radius"] = res.get("radius", math.inf)
                 self.robust_checks += 1
@@ -298,22 +297,16 @@ class FuzzyObjective:
                 else:
                     sim.append(k)
                     self.robust_passed += 1
-        tasks, owner = [], []
-        for k in sim:
-            for run in sw.plan(self.spec, self.system, self.gains_of(k[:-1])):
-                tasks.append(run.task(self.ref))
-                owner.append((k, run))
+        runs, owner = [], {}
+        for k in sim:           # one batch: every candidate x every cell of the map
+            for run in sw.plan(self.spec, self.system.spec, self.gains_of(k[:-1])):
+                owner[id(run)] = k
+                runs.append(run)
             entries[k]["cells"] = {}
-        shared = self.blob if self.executor.ships_data else None
-        from cosim.studies.reuse import failed_result, run_task
-        for idx, res in self.executor.map(run_task, tasks, shared,
-                                          on_error=lambda t, m: failed_result(t, m)):
-            k, run = owner[idx]
+        for run, res in batch.execute(runs, self.system, self.executor, bar=self.bar):
             cell = (float(run.params.get(sw.LOAD, 0.0)), float(run.params.get(sw.FREQ, 0.0)))
-            entries[k]["cells"][cell] = res
+            entries[owner[id(run)]]["cells"][cell] = res
             self.runs += 1
-            if self.bar is not None:
-                self.bar.update(1)
         for k in sim:
             e = entries[k]
             cells = e["cells"]
@@ -351,7 +344,7 @@ def _fuzzy_names(scales: bool) -> List[Tuple[str, str]]:
     return [(j, k) for j in JOINTS for k in keys]
 
 
-def tune_fuzzy(spec, system, ref, blob, executor, gains: dict, maxiter: int = 20,
+def tune_fuzzy(spec, system: batch.System, executor, gains: dict, maxiter: int = 20,
                popsize: int = 6, seed: int = 1, scales: bool = False, robust: bool = True,
                weights: Optional[Dict[str, float]] = None,
                bounds: Optional[Dict[str, Tuple[float, float]]] = None,
@@ -371,7 +364,7 @@ def tune_fuzzy(spec, system, ref, blob, executor, gains: dict, maxiter: int = 20
     n_cells = len(map_cases(spec))
     pop = popsize * len(names)
     bar = _progress.bar(pop * n_cells * (maxiter + 1), "fuzzy tuning runs", progress)
-    obj = FuzzyObjective(spec, system, ref, blob, executor, gains, names, weights, robust, bar)
+    obj = FuzzyObjective(spec, system, executor, gains, names, weights, robust, bar)
     obj.x0 = x0
     obj.x0_exact = [lb[i] <= x0_raw[i] <= ub[i] for i in range(len(names))]
     history = []
@@ -444,9 +437,9 @@ def pd_summary(out: Path, spec, results, command, gains_path, gains_sha, method,
         L.append(f"| {r['name']} | {r['note']} | {_f(g[0])} | {_f(g[1])} | {_f(g[2])} | "
                  f"{_f(g[3])} | {_f(r['rms_position'][0])} / {_f(r['rms_position'][1])} | "
                  f"{_f(r['rms_torque'][0])} / {_f(r['rms_torque'][1])} |")
-    path = out / "summary.md"
-    path.write_text("\n".join(L) + "\n")
-    return path
+    doc = report.Markdown()
+    doc.extend(L)
+    return doc.write(out / "summary.md")
 
 
 def sw_rel(path) -> str:
@@ -494,9 +487,9 @@ def fuzzy_summary(out: Path, spec, rec: dict, command, gains_path, gains_sha,
             L.append(f"\nRuns that failed ({label}): " + "; ".join(failed[:10]))
     if rec["history"]:
         L += ["", "Best J per generation: " + ", ".join(_f(h["best"]) for h in rec["history"])]
-    path = out / "summary.md"
-    path.write_text("\n".join(L) + "\n")
-    return path
+    doc = report.Markdown()
+    doc.extend(L)
+    return doc.write(out / "summary.md")
 
 
 def _jsonable(x):
@@ -555,7 +548,6 @@ def main(argv=None) -> int:
 
 
 def _main(args, command) -> int:
-    from cosim.core import ssp as ssp_mod
     from cosim.studies.executors import make_executor
 
     sw.check_common(PROG, args.workers, args.timeout, args.scheduler)
@@ -596,13 +588,10 @@ def _main(args, command) -> int:
             if spec.experiment.stop_time != 3.0 and args.write_tuned:
                 raise TuneError("--write-tuned with --stop-time other than 3 s: the tuned file "
                                 "holds gains for the paper's 3 s runs; drop one of them")
-            path = sw.system_path(spec, out).resolve()
-            system = ssp_mod.read(path)
-            blob = path.read_bytes()
-            ref = dict(path=str(path), sha256=hashlib.sha256(blob).hexdigest())
+            system = batch.System(sw.system_path(spec, out))
             scales = args.scales if args.scales is not None else bool(opts.get("scales", False))
             robust = args.robust if args.robust is not None else bool(opts.get("robust", True))
-            rec = tune_fuzzy(spec, system, ref, blob, executor, gains,
+            rec = tune_fuzzy(spec, system, executor, gains,
                              maxiter=args.maxiter if args.maxiter is not None else
                              int(opts.get("maxiter", 20)),
                              popsize=args.popsize or int(opts.get("popsize", 6)),
