@@ -96,9 +96,10 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 from cosim.core import progress as _progress
 from cosim.core.errors import ConfigurationError, CosimError, ScenarioError
-from cosim.core.master import ALGORITHMS, Experiment, parse_value, resolve_settings
+from cosim.core.master import Experiment, parse_value, resolve_settings
 from cosim.core.ssp import COMPONENTS, DEFAULT_SSP, ROOT
 from cosim.studies import batch
+from cosim.studies.scenarios import check_keys, experiment_options
 from cosim.studies.batch import COLUMNS, RESULT_COLUMNS, Run, read_runs, run_key
 
 __all__ = ["SweepSpec", "SweepError", "Run", "load_spec", "plan", "run_sweep", "read_runs",
@@ -118,7 +119,6 @@ DEFAULT_RUN_TIMEOUT = 300.0
 
 _TOP = {"description", "system", "controllers", "gains", "experiment", "fixed", "grid", "sample",
         "tune"}
-_EXPERIMENT = {"start_time", "stop_time", "step", "algorithm"}
 
 class SweepError(ScenarioError):
     """A sweep spec, a --grid or an output folder that cannot be used (exit status 2)."""
@@ -168,12 +168,7 @@ def _spec_path(name_or_path) -> Path:
 
 
 def _keys(where, table, allowed):
-    for key in table:
-        if key not in allowed:
-            close = difflib.get_close_matches(key, sorted(allowed), n=2, cutoff=0.6)
-            hint = f"; did you mean {' or '.join(close)}?" if close else ""
-            raise SweepError(f"{where}: unknown key {key!r}{hint} (allowed: "
-                             f"{', '.join(sorted(allowed))})")
+    check_keys(where, table, allowed, SweepError)
 
 
 def _value(where: str, raw) -> object:
@@ -210,21 +205,7 @@ def spec_from_dict(data: dict, name: str = "sweep", path: Optional[Path] = None)
     for table in ("experiment", "fixed", "grid", "sample", "tune"):
         if table in data and not isinstance(data[table], dict):
             raise SweepError(f"{where}: [{table}] must be a table")
-    exp_t = data.get("experiment", {})
-    _keys(f"{where} [experiment]", exp_t, _EXPERIMENT)
-    kw = {}
-    for key in ("start_time", "stop_time", "step"):
-        if key in exp_t:
-            v = exp_t[key]
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise SweepError(f"{where}: experiment.{key} must be a number of seconds, got "
-                                 f"{v!r}")
-            kw[key] = float(v)
-    if "algorithm" in exp_t:
-        if exp_t["algorithm"] not in ALGORITHMS:
-            raise SweepError(f"{where}: experiment.algorithm = {exp_t['algorithm']!r}; choose "
-                             f"one of {', '.join(ALGORITHMS)}")
-        kw["algorithm"] = exp_t["algorithm"]
+    kw = experiment_options(where, data, SweepError)
     fixed = {str(k): _value(f"{where} [fixed] {k}", v) for k, v in data.get("fixed", {}).items()}
     grid = {}
     for k, values in data.get("grid", {}).items():

@@ -31,8 +31,8 @@ from cosim.core.errors import ScenarioError
 from cosim.core.master import ALGORITHMS, Experiment, Master, RunResult
 from cosim.core.ssp import ROOT, read as read_ssp
 
-__all__ = ["Scenario", "SCENARIO_DIR", "names", "load", "prepare", "run", "default", "jacobi",
-           "load10", "pd", "long"]
+__all__ = ["Scenario", "SCENARIO_DIR", "names", "load", "prepare", "run", "check_keys",
+           "experiment_options", "default", "jacobi", "load10", "pd", "long"]
 
 SCENARIO_DIR = Path(__file__).resolve().parent
 _TOP = {"description", "system", "experiment", "components", "parameters"}
@@ -94,13 +94,37 @@ def _path(name_or_path) -> Path:
                         "give the path of a .toml file)")
 
 
-def _check_keys(where: str, table: dict, allowed: set) -> None:
+def check_keys(where: str, table: dict, allowed: set, error=ScenarioError) -> None:
+    """Refuse (``error``) a key of a TOML table that is not ``allowed``, with close matches."""
     for key in table:
         if key not in allowed:
             close = difflib.get_close_matches(key, sorted(allowed), n=2, cutoff=0.6)
             hint = f"; did you mean {' or '.join(close)}?" if close else ""
-            raise ScenarioError(f"{where}: unknown key {key!r}{hint} (allowed: "
-                                f"{', '.join(sorted(allowed))})")
+            raise error(f"{where}: unknown key {key!r}{hint} (allowed: "
+                        f"{', '.join(sorted(allowed))})")
+
+
+def experiment_options(where: str, data: dict, error=ScenarioError) -> Dict[str, object]:
+    """The ``[experiment]`` table of a scenario or sweep file, checked, as keyword arguments
+    of :class:`Experiment` (``start_time``, ``stop_time``, ``step`` in s, ``algorithm``)."""
+    exp_table = data.get("experiment", {})
+    if not isinstance(exp_table, dict):
+        raise error(f"{where}: [experiment] must be a table")
+    check_keys(f"{where} [experiment]", exp_table, _EXPERIMENT, error)
+    kw: Dict[str, object] = {}
+    for key in ("start_time", "stop_time", "step"):
+        if key in exp_table:
+            value = exp_table[key]
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise error(f"{where}: experiment.{key} must be a number of seconds, "
+                            f"got {value!r}")
+            kw[key] = float(value)
+    if "algorithm" in exp_table:
+        if exp_table["algorithm"] not in ALGORITHMS:
+            raise error(f"{where}: experiment.algorithm = {exp_table['algorithm']!r}; "
+                        f"choose one of {', '.join(ALGORITHMS)}")
+        kw["algorithm"] = exp_table["algorithm"]
+    return kw
 
 
 def load(name_or_path) -> Scenario:
@@ -118,24 +142,8 @@ def load(name_or_path) -> Scenario:
                             f"offset {err.start}); TOML files are UTF-8: save it as UTF-8")\
             from None
     where = str(path)
-    _check_keys(where, data, _TOP)
-    exp_table = data.get("experiment", {})
-    if not isinstance(exp_table, dict):
-        raise ScenarioError(f"{where}: [experiment] must be a table")
-    _check_keys(f"{where} [experiment]", exp_table, _EXPERIMENT)
-    kw = {}
-    for key in ("start_time", "stop_time", "step"):
-        if key in exp_table:
-            value = exp_table[key]
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ScenarioError(f"{where}: experiment.{key} must be a number of seconds, "
-                                    f"got {value!r}")
-            kw[key] = float(value)
-    if "algorithm" in exp_table:
-        if exp_table["algorithm"] not in ALGORITHMS:
-            raise ScenarioError(f"{where}: experiment.algorithm = {exp_table['algorithm']!r}; "
-                                f"choose one of {', '.join(ALGORITHMS)}")
-        kw["algorithm"] = exp_table["algorithm"]
+    check_keys(where, data, _TOP)
+    kw = experiment_options(where, data)
     params = data.get("parameters", {})
     comps = data.get("components", {})
     for table, label in ((params, "parameters"), (comps, "components")):
