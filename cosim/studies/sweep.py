@@ -82,7 +82,6 @@ import sys
 from pathlib import Path
 
 import argparse
-import difflib
 import hashlib
 import itertools
 import json
@@ -99,7 +98,7 @@ from cosim.core.errors import ConfigurationError, CosimError, ScenarioError
 from cosim.core.master import Experiment, parse_value, resolve_settings
 from cosim.core.ssp import COMPONENTS, DEFAULT_SSP, ROOT
 from cosim.studies import batch
-from cosim.studies.scenarios import check_keys, experiment_options
+from cosim.studies.scenarios import check_keys, experiment_options, toml_path
 from cosim.studies.batch import COLUMNS, RESULT_COLUMNS, Run, read_runs, run_key
 
 __all__ = ["SweepSpec", "SweepError", "Run", "load_spec", "plan", "run_sweep", "read_runs",
@@ -151,20 +150,8 @@ def spec_names() -> List[str]:
 
 
 def _spec_path(name_or_path) -> Path:
-    text = str(name_or_path)
-    if text.endswith(".toml") or "/" in text:
-        p = Path(text)
-        if not p.is_file():
-            raise SweepError(f"sweep spec {p} not found; give an existing .toml file or a name "
-                             f"of cosim/studies/sweeps/ ({', '.join(spec_names())})")
-        return p
-    p = SWEEP_DIR / f"{text}.toml"
-    if not p.is_file():
-        close = difflib.get_close_matches(text, spec_names(), n=2, cutoff=0.5)
-        hint = f"; did you mean {' or '.join(close)}?" if close else ""
-        raise SweepError(f"unknown sweep spec {text!r}{hint} (known: {', '.join(spec_names())}; "
-                         "or give the path of a .toml file)")
-    return p
+    return toml_path(name_or_path, SWEEP_DIR, "sweep spec", "a name of cosim/studies/sweeps/",
+                     spec_names(), SweepError, matches=2)
 
 
 def _keys(where, table, allowed):
@@ -666,11 +653,25 @@ def step_warning(prog: str, experiment: Experiment) -> None:
               "tracking", file=sys.stderr)
 
 
+def run_command(prog: str, body, interrupted: str = "interrupted") -> int:
+    """A study command's body: what it refuses (CosimError) is one line on stderr and exit
+    status 2, Ctrl-C one line and 130 (sweep.py and tune.py)."""
+    try:
+        return body()
+    except CosimError as err:
+        print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: {interrupted}", file=sys.stderr)
+        return 130
+
+
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     argv = sys.argv[1:] if argv is None else list(argv)
     command = "python cosim/sweep.py " + " ".join(shlex.quote(a) for a in argv)
-    try:
+
+    def body() -> int:
         check_common(PROG, args.workers, args.timeout, args.scheduler)
         run_timeout = _run_timeout(args.run_timeout)
         spec = spec_from_args(args)
@@ -682,20 +683,16 @@ def main(argv=None) -> int:
                            progress=args.progress, plots=not args.no_plots,
                            retry_failed=args.retry_failed, command=command,
                            timeout=args.timeout, run_timeout=run_timeout)
-    except CosimError as err:
-        print(f"{PROG}: error: {' '.join(str(err).split())}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted; rerun the same command to resume", file=sys.stderr)
-        return 130
-    ok = len(report.rows) - report.failed
-    restart = (f"; the worker pool was restarted {report.restarts} time(s)"
-               if report.restarts else "")
-    print(f"{spec.name}: {len(report.runs)} runs ({report.skipped} already in runs.csv, "
-          f"{report.ran} run now on {report.executor}, {report.wall_time_s:.1f} s): {ok} ok, "
-          f"{report.failed} failed{restart}; wrote "
-          + ", ".join(str(p) for p in report.files.values()))
-    return 0
+        ok = len(report.rows) - report.failed
+        restart = (f"; the worker pool was restarted {report.restarts} time(s)"
+                   if report.restarts else "")
+        print(f"{spec.name}: {len(report.runs)} runs ({report.skipped} already in runs.csv, "
+              f"{report.ran} run now on {report.executor}, {report.wall_time_s:.1f} s): {ok} "
+              f"ok, {report.failed} failed{restart}; wrote "
+              + ", ".join(str(p) for p in report.files.values()))
+        return 0
+
+    return run_command(PROG, body, "interrupted; rerun the same command to resume")
 
 
 if __name__ == "__main__":

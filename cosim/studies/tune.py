@@ -61,7 +61,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from cosim.core.errors import ConfigurationError, CosimError
+from cosim.core.errors import ConfigurationError
 from cosim.core.ssp import ROOT
 from cosim.core import progress as _progress
 from cosim.studies import batch, report
@@ -537,14 +537,7 @@ def main(argv=None) -> int:
     args = parser().parse_args(argv)
     argv = sys.argv[1:] if argv is None else list(argv)
     command = "python cosim/tune.py " + " ".join(shlex.quote(a) for a in argv)
-    try:
-        return _main(args, command)
-    except CosimError as err:
-        print(f"{PROG}: error: {' '.join(str(err).split())}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return 130
+    return sw.run_command(PROG, lambda: _main(args, command))
 
 
 def _main(args, command) -> int:

@@ -76,22 +76,29 @@ def names():
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
-def _path(name_or_path) -> Path:
+def toml_path(name_or_path, folder: Path, what: str, names_hint: str, known, error=ScenarioError,
+              matches: int = 3) -> Path:
+    """The file a command names: a ``.toml`` path (or anything with a separator), else
+    ``folder/NAME.toml``; refused (``error``) with the known names and close matches."""
     text = str(name_or_path)
     if text.endswith(".toml") or "/" in text or "\\" in text:
         p = Path(text)
         if not p.is_file():
-            raise ScenarioError(f"scenario file {p} not found; give an existing .toml file or "
-                                f"a scenario name ({', '.join(names())})")
+            raise error(f"{what} {p} not found; give an existing .toml file or {names_hint} "
+                        f"({', '.join(sorted(p.stem for p in folder.glob('*.toml')))})")
         return p
-    candidate = SCENARIO_DIR / f"{text}.toml"
+    candidate = folder / f"{text}.toml"
     if candidate.is_file():
         return candidate
-    known = names() + ["paper"]
-    close = difflib.get_close_matches(text, known, n=3, cutoff=0.5)
+    close = difflib.get_close_matches(text, known, n=matches, cutoff=0.5)
     hint = f"; did you mean {' or '.join(close)}?" if close else ""
-    raise ScenarioError(f"unknown scenario {text!r}{hint} (known: {', '.join(known)}; or "
-                        "give the path of a .toml file)")
+    raise error(f"unknown {what.replace(' file', '')} {text!r}{hint} (known: {', '.join(known)}; "
+                "or give the path of a .toml file)")
+
+
+def _path(name_or_path) -> Path:
+    return toml_path(name_or_path, SCENARIO_DIR, "scenario file", "a scenario name",
+                     names() + ["paper"])
 
 
 def check_keys(where: str, table: dict, allowed: set, error=ScenarioError) -> None:
