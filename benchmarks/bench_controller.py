@@ -18,19 +18,19 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-for folder in ("controller_fmu", "plant_fmu", "human_fmu", "tools", "tests"):
-    sys.path.insert(0, str(ROOT / folder))
+from controller_fmu import fuzzypd_model as ctl
+from controller_fmu import fuzzypd_rules as rules
+from cosim.testing import use_test_helpers
 
-import fuzzypd_model as ctl          # noqa: E402
-import fuzzypd_rules as rules        # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+use_test_helpers()                   # tests/fmi_helpers.py, tests/test_controller_fuzzy.py
 
 TARGET_US = 40.0
 
 
 def recorded_inputs(steps: int):
     """(T_HM, T_L) rows of the default case run in the monolithic loop, repeated to length."""
-    import tune_controller as tune
+    from cosim.studies import tuning as tune
     run = tune.simulate(ctl.ControllerParameters(), 0.0, 1.0 / 3.0)
     rows = [(float(a), float(b), float(c), float(d))
             for (a, b), (c, d) in zip(run.THM, run.TL)]

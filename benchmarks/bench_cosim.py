@@ -32,13 +32,12 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from cosim.core import exchange, monolithic, ssp
+from cosim.core.fmu import Slave
+from cosim.core.master import Master
+from cosim.studies import scenarios
 
-from cosim.core import exchange, monolithic, ssp  # noqa: E402
-from cosim.studies import scenarios  # noqa: E402
-from cosim.core.fmu import Slave  # noqa: E402
-from cosim.core.master import Master  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def default_master(system_path):
@@ -161,9 +160,11 @@ def pythonfmu_call_cost(system_path, n=20000):
         through_fmu = statistics.median(samples) / 1000.0
     finally:
         slave.close()
-    # the same slave class in Python (private module names, as the FMU's resources)
-    human = monolithic.load_private(ROOT / "human_fmu", ["humanmotion_model", "HumanMotion"])
-    py = human["HumanMotion"].HumanMotion(instance_name="bench", resources=str(ROOT / "human_fmu"))
+    # the same slave class in Python (its model under the plain name, as in the FMU)
+    from cosim.testing import alias_models
+    alias_models()
+    from human_fmu.HumanMotion import HumanMotion
+    py = HumanMotion(instance_name="bench", resources=str(ROOT / "human_fmu"))
     py.exit_initialization_mode()
     vrs = [archive.variables["shoulder.qH"].valueReference]
     samples = []

@@ -18,10 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.testing import use_test_helpers
+from plant_fmu import exoplant_model as em
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT / "tests"), str(ROOT / "plant_fmu")]
+use_test_helpers()                   # tests/fmi_helpers.py, tests/plant_reference.py
 from fmi_helpers import Fmu  # noqa: E402
-import exoplant_model as em  # noqa: E402
 import plant_reference as ref  # noqa: E402
 
 INPUTS = ("shoulder.U", "elbow.U", "shoulder.qH", "elbow.qH", "shoulder.dqH", "elbow.dqH")

@@ -33,13 +33,15 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.core import rtsched
+from cosim.core.errors import ConfigurationError
+from cosim.core.output import metrics
+from cosim.studies import scenarios
+from cosim.testing import use_test_helpers
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
-from cosim.core import rtsched  # noqa: E402
-from cosim.studies import scenarios  # noqa: E402
-from cosim.core.errors import ConfigurationError  # noqa: E402
+use_test_helpers()                   # tests/fmi_helpers.py
 from fmi_helpers import free_port  # noqa: E402
-from cosim.core.output import metrics  # noqa: E402
 
 #: one background process: work 1 ms, sleep 4 ms; ends after argv[1] seconds or when its
 #: parent (the benchmark) is gone

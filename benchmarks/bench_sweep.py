@@ -27,13 +27,12 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from cosim.core import ssp
+from cosim.core.master import Master
+from cosim.studies import sweep
+from cosim.studies.executors import LocalExecutor
 
-from cosim.core import ssp  # noqa: E402
-from cosim.studies import sweep  # noqa: E402
-from cosim.studies.executors import LocalExecutor  # noqa: E402
-from cosim.core.master import Master  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def timed_sweep(spec, n_workers: int, folder: Path):

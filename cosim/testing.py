@@ -1,10 +1,18 @@
-"""Test helpers: systems built once per process into a temporary folder.
+"""Test helpers: systems built once per process into a temporary folder, the models' names.
 
 * :func:`standin_ssp` — fmus/HumanMotion.fmu, fmus/ExoPlant.fmu and the controller stand-in
   (``cosim/standin``, built here with pythonfmu) as an SSP;
 * :func:`fmus_ssp` — the SSP of the built FMUs of ``fmus/`` with the real controller.
 
 Both return None when an FMU they need is not built (tests skip with the fix).
+
+* :func:`alias_models` — the FMUs' model modules also under the plain names their slaves
+  import them by (``exoplant_model`` is ``plant_fmu.exoplant_model``), so that a slave
+  instantiated in this process (a test, a benchmark) and the master's code share one module
+  object per file;
+* :func:`use_test_helpers` — that, and the test suite's helper modules (``tests/fmi_helpers.py``,
+  ``tests/plant_reference.py``, ...) importable, for the tools and benchmarks that reuse them:
+  with ``tools/build_fmus.py`` the only place outside the tests that edits ``sys.path``.
 """
 from __future__ import annotations
 
@@ -19,6 +27,28 @@ from cosim import standin
 from cosim.core import ssp
 
 _CACHE: dict = {}
+
+
+def alias_models() -> None:
+    """Register the model modules' packages under their plain names (see the docstring);
+    :mod:`cosim.core.fmu` takes them out of ``sys.modules`` while a built FMU is
+    instantiated, so an FMU still imports its own copies."""
+    from controller_fmu import fuzzypd_model, fuzzypd_rules
+    from hil.bridge_fmu import exobridge_protocol
+    from human_fmu import humanmotion_model
+    from plant_fmu import exoplant_model
+    for module in (exoplant_model, humanmotion_model, fuzzypd_model, fuzzypd_rules,
+                   exobridge_protocol):
+        sys.modules.setdefault(module.__name__.rpartition(".")[2], module)
+
+
+def use_test_helpers() -> Path:
+    """:func:`alias_models`, and ``tests/`` on ``sys.path``; returns that folder."""
+    alias_models()
+    tests = ssp.ROOT / "tests"
+    if str(tests) not in sys.path:
+        sys.path.insert(0, str(tests))
+    return tests
 
 
 def _tmp() -> Path:

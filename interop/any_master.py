@@ -32,8 +32,6 @@ from typing import Callable, Dict, List, Tuple
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 DEFAULT_SSP = ROOT / "fmus" / "ExoSystem.ssp"
 LOADS = (0.0, 5.0, 10.0)

@@ -11,22 +11,16 @@ from pathlib import Path
 
 import pytest
 
-from controller_fmu import fuzzypd_model, fuzzypd_rules
-from hil.bridge_fmu import exobridge_protocol
-from human_fmu import humanmotion_model
-from plant_fmu import exoplant_model
+from cosim import testing
 
 ROOT = Path(__file__).resolve().parents[1]
 FMU_DIR = ROOT / "fmus"
 # The slaves (ExoPlant.py, FuzzyPDController.py, ...) are instantiated in-process by some tests
-# and import their models by the plain names they have inside an FMU; the package (the master
-# process's name for them, cosim.core.monolithic and cosim.studies.tuning use it) is registered
-# under those names too, so that one file is one module object in the tests (isinstance and
-# dataclass identity hold across both names). cosim.core.fmu takes them out of sys.modules
-# while a built FMU is instantiated, so an FMU still imports its own copies.
-for _module in (exoplant_model, humanmotion_model, fuzzypd_model, fuzzypd_rules,
-                exobridge_protocol):
-    sys.modules.setdefault(_module.__name__.rpartition(".")[2], _module)
+# and import their models by the plain names they have inside an FMU; the packages (the master
+# process's names for them: cosim.core.monolithic and cosim.studies.tuning use those) are
+# registered under the plain names too, so that one file is one module object in the tests
+# (isinstance and dataclass identity hold across both names).
+testing.alias_models()
 for folder in ("plant_fmu", "human_fmu", "controller_fmu"):     # the slave scripts
     if str(ROOT / folder) not in sys.path:
         sys.path.insert(0, str(ROOT / folder))

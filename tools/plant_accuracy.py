@@ -6,14 +6,15 @@ Replays tests/reference/plant_seed_motion.csv.gz (seed motion, random voltages, 
 3 s at 1 ms; scipy DOP853 at rtol 1e-10 on first-principles dynamics) through the plant's
 RK4 at several sub-step counts and prints the largest joint-angle error of each.
 """
-import sys
 from pathlib import Path
 
 import numpy as np
 
+from cosim.testing import use_test_helpers
+from plant_fmu import exoplant_model as em
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT / "tests"), str(ROOT / "plant_fmu")]
-import exoplant_model as em  # noqa: E402
+use_test_helpers()                   # tests/plant_reference.py, tests/test_plant_model.py
 import plant_reference as ref  # noqa: E402
 from test_plant_model import H, load_reference, run_stepper  # noqa: E402
 

@@ -21,11 +21,10 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from cosim.core import ssp
+from cosim.core.errors import CosimError
 
-from cosim.core import ssp  # noqa: E402
-from cosim.core.errors import CosimError  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def ensure_ssp(path: Path = ssp.DEFAULT_SSP) -> Path:
