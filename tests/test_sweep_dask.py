@@ -102,6 +102,7 @@ def test_a_dask_worker_killed_mid_sweep_is_retried_by_the_scheduler(tmp_path, ss
 
 
 #: run the ``dask`` command line in a Python that cannot import this project's packages
+#: (``make`` installs them editable into the venv: their import finder is taken out)
 WITHOUT_THIS_PACKAGE = (
     "import sys\n"
     "sys.meta_path[:] = [f for f in sys.meta_path\n"
@@ -110,35 +111,117 @@ WITHOUT_THIS_PACKAGE = (
     "    del sys.modules[name]\n"
     "import importlib.util\n"
     "assert importlib.util.find_spec('cosim') is None, 'cosim is still importable'\n"
+    "{block}"
     "from dask.__main__ import main\n"
     "sys.argv[0] = 'dask'\n"
     "sys.exit(main())\n")
 
+#: makes ``import NAME`` fail, as in a Python without that package
+BLOCK = (
+    "class _Block:\n"
+    "    def find_spec(self, name, path=None, target=None):\n"
+    "        if name.split('.')[0] == {name!r}:\n"
+    "            raise ModuleNotFoundError(f'No module named {{name!r}}')\n"
+    "sys.meta_path.insert(0, _Block())\n")
 
-def test_a_scheduler_that_cannot_import_cosim_is_refused_in_one_line(tmp_path, ssp_path):
+
+def _free_port():
     import socket
-    import subprocess
-    import sys
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+        return s.getsockname()[1]
+
+
+def _dask(args, folder, block=None):
+    """``dask ARGS`` from ``folder``, PYTHONPATH unset, this project not importable (and
+    ``block`` not either)."""
+    import subprocess
+    import sys
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    # a scheduler with the pinned packages but not this one: make installs the project into
-    # the venv (pip install -e .), so its import finder is taken out of the scheduler's Python
-    sched = subprocess.Popen([sys.executable, "-c", WITHOUT_THIS_PACKAGE, "scheduler", "--host",
-                              "127.0.0.1", "--port", str(port), "--no-dashboard"],
-                             cwd=tmp_path, env=env,
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    code = WITHOUT_THIS_PACKAGE.format(block=BLOCK.format(name=block) if block else "")
+    return subprocess.Popen([sys.executable, "-c", code, *args], cwd=folder, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _sweep_cli(address, out, *extra):
+    import subprocess
+    import sys
+    root = Path(__file__).resolve().parents[1]
+    cmd = [sys.executable, str(root / "cosim" / "sweep.py"), "smoke", "--scheduler", address,
+           "--timeout", "30", "--stop-time", "0.3", "--no-plots", "--out", str(out), *extra]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=180, cwd=root,
+                          env=dict(os.environ, CI="true"))
+
+
+@pytest.fixture
+def bare_cluster(tmp_path):
+    """A scheduler and a worker (no nanny: one process each) started in a folder of their
+    own, with the pinned packages but nothing of this repository importable."""
+    port = _free_port()
+    folder = tmp_path / "cluster"
+    folder.mkdir()
+    procs = [_dask(["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                   folder)]
+    procs.append(_dask(["worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1", "--no-nanny",
+                        "--no-dashboard"], folder))
     try:
-        root = Path(__file__).resolve().parents[1]
-        cmd = [sys.executable, str(root / "cosim" / "sweep.py"), "smoke", "--scheduler",
-               f"tcp://127.0.0.1:{port}", "--timeout", "20", "--out", str(tmp_path / "out")]
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=root,
-                           env=dict(os.environ, CI="true"))
+        yield f"tcp://127.0.0.1:{port}", procs
     finally:
-        sched.terminate()
-        sched.wait(10)
+        _stop(procs[::-1])
+
+
+def _stop(procs):
+    """The worker first, then the scheduler; killed when one does not end within 20 s."""
+    import subprocess
+    for p in procs:
+        p.terminate()
+        try:
+            p.wait(20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(10)
+
+
+def test_a_cluster_without_the_repository_runs_the_sweep_with_the_local_pools_numbers(
+        tmp_path, ssp_path, bare_cluster):
+    address, _ = bare_cluster
+    p = _sweep_cli(address, tmp_path / "dask")
+    assert p.returncode == 0, (p.stdout, p.stderr)
+    assert "run now on Dask cluster at tcp://127.0.0.1:" in p.stdout, p.stdout
+    import subprocess
+    import sys
+    root = Path(__file__).resolve().parents[1]
+    q = subprocess.run([sys.executable, str(root / "cosim" / "sweep.py"), "smoke", "--workers",
+                        "2", "--stop-time", "0.3", "--no-plots", "--out",
+                        str(tmp_path / "local")], capture_output=True, text=True, timeout=180,
+                       cwd=root, env=dict(os.environ, CI="true"))
+    assert q.returncode == 0, q.stderr
+    a, b = rows_of(tmp_path / "dask"), rows_of(tmp_path / "local")
+    assert len(a) == 8 and a.keys() == b.keys()
+    for key in a:
+        assert a[key]["status"] == "ok", a[key]["message"]
+        for m in METRICS:
+            assert a[key][m] == b[key][m], f"{m} of run {key}: Dask {a[key][m]}, local {b[key][m]}"
+    # the runs were made by the bare worker, which imported the project from what was shipped
+    from distributed import Client
+    with Client(address, set_as_default=False, timeout=30) as client:
+        where = client.run(lambda: __import__("cosim").__file__)
+        pids = client.run(os.getpid)
+    assert all(".zip" in f and "exo_cosim_code_" in f for f in where.values()), where
+    assert {r["worker"].rsplit(":", 1)[1] for r in a.values()} <= {str(v) for v in pids.values()}
+
+
+def test_a_worker_without_the_pinned_requirements_is_refused_in_one_line(tmp_path, ssp_path):
+    port = _free_port()
+    sched = _dask(["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                  tmp_path)
+    worker = _dask(["worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1", "--no-nanny",
+                    "--no-dashboard"], tmp_path, block="fmpy")
+    try:
+        p = _sweep_cli(f"tcp://127.0.0.1:{port}", tmp_path / "out")
+    finally:
+        _stop([worker, sched])
     assert p.returncode == 2, (p.stdout, p.stderr)
     assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr, p.stderr
-    assert "the Dask scheduler at" in p.stderr and "cannot import cosim.studies.reuse" in p.stderr
+    assert "Dask worker" in p.stderr and "cannot import fmpy" in p.stderr, p.stderr
     assert not (tmp_path / "out" / "runs.csv").exists()

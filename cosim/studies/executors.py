@@ -43,6 +43,7 @@ from collections import deque
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
+from pathlib import Path
 from typing import Callable, Iterator, List, Optional, Tuple
 
 from cosim.core.errors import CosimError
@@ -338,15 +339,46 @@ class LocalExecutor(Executor):
 
 
 _PROBE = '''
-def probe():
+def probe(names):
     import importlib, os, socket
-    for name in ("cosim.studies.reuse", "fmpy", "numpy"):
+    for name in names:
         try:
             importlib.import_module(name)
         except Exception as err:
             return f"{socket.gethostname()}:{os.getpid()} cannot import {name} ({err})"
     return ""
 '''
+
+#: what a cluster's scheduler and workers need installed (the pinned requirements): the
+#: project's own code is shipped to them (:func:`code_archive`)
+CLUSTER_NEEDS = {"scheduler": ("numpy",), "workers": ("numpy", "fmpy", "pythonfmu")}
+#: the packages shipped to a Dask cluster (the FMUs travel inside the SSP, with each task)
+SHIPPED_PACKAGES = ("cosim", "plant_fmu", "human_fmu", "controller_fmu", "hil")
+
+
+def code_archive() -> Tuple[str, bytes]:
+    """``(file name, zip bytes)`` of this project's Python packages as they are here, for a
+    Dask cluster that has only the pinned requirements (``Client.upload_file``: the scheduler
+    and every worker, also one that joins later, import them from it). Deterministic: the
+    name carries the content's sha256, so a cluster gets each version once."""
+    import hashlib
+    import io
+    import zipfile
+    from cosim.core.ssp import ROOT
+    files = []
+    for package in SHIPPED_PACKAGES:
+        for path in sorted((ROOT / package).rglob("*")):
+            rel = path.relative_to(ROOT)
+            if path.is_file() and "__pycache__" not in rel.parts and path.suffix in (
+                    ".py", ".toml") and all((ROOT / Path(*rel.parts[:k]) / "__init__.py").exists()
+                                            for k in range(1, len(rel.parts))):
+                files.append((rel.as_posix(), path.read_bytes()))
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, data in files:
+            z.writestr(zipfile.ZipInfo(name, date_time=(2000, 1, 1, 0, 0, 0)), data)
+    blob = buf.getvalue()
+    return f"exo_cosim_code_{hashlib.sha256(blob).hexdigest()[:16]}.zip", blob
 
 
 def _suspicious(dask_scheduler=None, keys=()):
@@ -365,7 +397,12 @@ def _probe_fn():
 
 
 class DaskExecutor(Executor):
-    """An existing Dask distributed cluster; its scheduler retries the runs of dead workers."""
+    """An existing Dask distributed cluster; its scheduler retries the runs of dead workers.
+
+    The cluster needs only the pinned requirements (:data:`CLUSTER_NEEDS`), in any folder:
+    the project's code is shipped to it when connecting (:func:`code_archive`,
+    ``Client.upload_file``), the system (the SSP with its FMUs) with the tasks (the shared
+    data, once per worker), extracted on the worker (:func:`cosim.studies.reuse.system_for`)."""
 
     name = "dask"
     ships_data = True
@@ -391,27 +428,53 @@ class DaskExecutor(Executor):
                                 f"{address} --nthreads 1', or drop --scheduler for the local "
                                 "pool") from None
         try:
-            problem = self.client.run_on_scheduler(_probe_fn())
-            if problem:     # the scheduler unpickles the tasks: it needs cosim too
+            problem = self.client.run_on_scheduler(_probe_fn(), CLUSTER_NEEDS["scheduler"])
+            if problem:
                 raise ExecutorError(f"the Dask scheduler at {problem}; start it (dask scheduler)"
-                                    " with the repository on PYTHONPATH and the pinned "
-                                    "requirements")
+                                    " in a Python with the pinned requirements (pip install -r "
+                                    "requirements.txt)")
             try:
                 self.client.wait_for_workers(1, timeout=timeout)
             except (TimeoutError, OSError):
                 raise ExecutorError(f"the Dask scheduler at {address} has no workers (waited "
                                     f"{timeout:g} s); start some with 'dask worker {address} "
                                     "--nthreads 1'") from None
-            problems = [p for p in self.client.run(_probe_fn()).values() if p]
+            problems = [p for p in self.client.run(_probe_fn(), CLUSTER_NEEDS["workers"]
+                                                   ).values() if p]
             if problems:
-                raise ExecutorError(f"Dask worker {problems[0]}; start the workers with the "
-                                    "repository on PYTHONPATH and the pinned requirements")
+                raise ExecutorError(f"Dask worker {problems[0]}; start the workers in a Python "
+                                    "with the pinned requirements (pip install -r "
+                                    "requirements.txt)")
+            self._ship_code()
         except ExecutorError:
             self.client.close()
             raise
         info = self.client.scheduler_info()
         self.n_workers = sum(w.get("nthreads", 1) for w in info["workers"].values())
         self._scattered = {}          # sha256 of a shared blob -> its future on the cluster
+
+    def _ship_code(self) -> None:
+        """This project's code to the scheduler and the workers (:func:`code_archive`), and
+        a check that both import it from there."""
+        name, blob = code_archive()
+        folder = tempfile.mkdtemp(prefix="exo_cosim_ship_")
+        try:
+            path = os.path.join(folder, name)
+            with open(path, "wb") as fh:
+                fh.write(blob)
+            self.client.upload_file(path)
+        except Exception as err:   # noqa: BLE001 - one line for whatever the cluster said
+            raise ExecutorError(f"cannot ship the project's code to the Dask cluster at "
+                                f"{self.address} ({type(err).__name__}: "
+                                f"{' '.join(str(err).split())[:200]})") from None
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+        where = [self.client.run_on_scheduler(_probe_fn(), ("cosim.studies.reuse",))]
+        where += list(self.client.run(_probe_fn(), ("cosim.studies.reuse",)).values())
+        problems = [p for p in where if p]
+        if problems:
+            raise ExecutorError(f"shipped the project's code to the Dask cluster at "
+                                f"{self.address}, but {problems[0]}")
 
     def _share(self, shared):
         import hashlib
