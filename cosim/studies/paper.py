@@ -52,6 +52,8 @@ BASELINES = {
                   "one step of extra delay (`controller_fmu/tuned_gains.toml`)"),
 }
 EXPERIMENT = Experiment(start_time=0.0, stop_time=3.0, step=1e-3)
+#: the case's values of each run (the columns of runs.csv after ``controller``)
+PARAMETERS = ("human.amplitude", "human.frequency", "plant.m_load")
 
 
 @dataclass(frozen=True)
@@ -183,8 +185,9 @@ def plan(ssp: Path = DEFAULT_SSP) -> Tuple[List[batch.Run], Dict[str, str]]:
 
     def run(label, settings, algo, kind="cosim"):
         exp = Experiment(EXPERIMENT.start_time, EXPERIMENT.stop_time, EXPERIMENT.step, algo)
-        return batch.Run(batch.run_key(label[2], settings, exp) + "-" + kind[0], label[2],
-                         {}, settings, "", exp, kind, label)
+        ctrl = label[2] if kind == "cosim" else f"{label[2]} ({kind})"
+        return batch.Run(batch.run_key(ctrl, settings, exp), ctrl,
+                         {k: settings[k] for k in PARAMETERS}, settings, "", exp, kind, label)
 
     for amp_key, (amp, _) in AMPLITUDES.items():
         for case in CASES:
@@ -223,15 +226,18 @@ def _figure_job(spec: dict, shared=None) -> str:
 
 
 def run_batch(runs: List[batch.Run], system: batch.System, executor,
-              progress: bool | None = None,
-              csv_for=None) -> Dict[tuple, dict]:
-    """Run the protocol's batch on the executor; the records by label, in the plan's order."""
+              progress: bool | None = None, csv_for=None,
+              table: Optional[batch.RunsTable] = None) -> Dict[tuple, dict]:
+    """Run the protocol's batch on the executor (each run a row of ``table``, the batches'
+    runs.csv, when given); the records by label, in the plan's order."""
     bar = _progress.bar(len(runs), "paper runs", progress)
     got = {}
     try:
         for run, res in batch.execute(runs, system, executor, rows=True, csv_for=csv_for,
                                       bar=bar):
             got[run.label] = _as_result(run, res)
+            if table is not None:
+                table.append(run, res)
     finally:
         if bar is not None:
             bar.close()
@@ -658,8 +664,9 @@ def _trends(A, baseline: str) -> str:
 
 def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
                  ssp: Path = DEFAULT_SSP) -> Path:
-    """Run every case, write report.md, the figures, paper_metrics.json and the CSVs; the
-    runs and the figures on a local pool of ``jobs`` processes (1: in this process)."""
+    """Run every case, write report.md, the figures, paper_metrics.json, runs.csv (the batch's
+    runs table: one row a run, its metrics) and the CSVs; the runs and the figures on a local
+    pool of ``jobs`` processes (1: in this process)."""
     from cosim.studies.executors import make_executor
     out = Path(out_dir)
     if not Path(ssp).exists():
@@ -679,9 +686,12 @@ def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
             return str(csv_dir / ("_".join(k.replace("/", "") for k in run.label[:3]) + ".csv"))
         return None
 
+    table = batch.RunsTable(out / "runs.csv", PARAMETERS)
+    if table.path.exists():
+        table.path.unlink()             # the protocol is run whole every time
     start = _time.perf_counter()
-    with make_executor(jobs if jobs > 1 else 0) as executor:
-        results = run_batch(runs, system, executor, progress, csv_for)
+    with make_executor(jobs if jobs > 1 else 0) as executor, table:
+        results = run_batch(runs, system, executor, progress, csv_for, table)
         A = analyse(results, notes)
         figs = report.render(_figure_job, figure_specs(results, out), executor, progress,
                              "paper figures")
