@@ -25,6 +25,7 @@ interpreter.
 """
 from __future__ import annotations
 
+import itertools
 import time as _time
 from typing import Callable, Dict, Optional, Sequence, Tuple
 
@@ -181,7 +182,9 @@ def closed_loop(plant, law, motion: Callable[[int], Sequence[float]], n: int, h:
             break
         x = step(x, (out[0], out[1], qh[0], qh[1], qh[2], qh[3]), h)
         advance(THM, TL, h)
-    return np.array(rows, dtype=float)
+    width = len(rows[0])
+    return np.fromiter(itertools.chain.from_iterable(rows), float,
+                       count=len(rows) * width).reshape(len(rows), width)
 
 
 def simulate(system: SystemSpec, settings: Dict[str, object] | None = None,
