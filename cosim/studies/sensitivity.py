@@ -138,7 +138,8 @@ def write_outputs(results: List[dict], out: Path, wall: float, executor: str) ->
     for r in rows:
         total[(r["b"], r["Jr"], r["baseline"])] += r["fuzzy_better"]
         cells[(r["b"], r["Jr"], r["baseline"])] += r["cells"]
-    _heatmap(total, cells, out / "heatmap_sensitivity.png")
+    report.render(_heatmap_job, [dict(key="heatmap_sensitivity", total=total,
+                                      path=str(out / "heatmap_sensitivity.png"))], None, False)
     failed = [r for r in results if r.get("status") != "ok"]
     doc = report.Markdown()
     L = doc.lines
@@ -220,7 +221,9 @@ def _paragraph(total, cells, ku, results=()) -> str:
     return txt
 
 
-def _heatmap(total, cells, path: Path) -> None:
+def _heatmap_job(fig_spec: dict, shared=None) -> str:
+    """Cells the fuzzy PD wins per plant, one panel per baseline (the figure pipeline's job)."""
+    total, path = fig_spec["total"], Path(fig_spec["path"])
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -240,6 +243,7 @@ def _heatmap(total, cells, path: Path) -> None:
     fig.colorbar(im, ax=axes, label="cells of 24")
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return path.name
 
 
 def run_sensitivity(out_dir, workers: int = 2, scheduler: str | None = None,

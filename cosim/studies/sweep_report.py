@@ -81,86 +81,105 @@ def _ink(cmap, norm, v) -> str:
     return "k" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "w"
 
 
-def heatmaps(spec, report) -> Dict[str, Path]:
+def heatmap_specs(spec, report) -> List[dict]:
+    """One figure spec per quantity (and value of a third swept parameter): the cells' values
+    as plain arrays, the labels, the file; rendered by :func:`_heatmap_job`."""
     groups = cells(spec, report)
     if not groups:
-        return {}
+        return []
+    import numpy as np
+    ctrls = list(spec.controllers)
+    specs = []
+    for g, table in groups.items():
+        loads = sorted({k[1] for k in table})
+        freqs = sorted({k[2] for k in table})
+        for qname, prefix, title, unit in QUANTITIES:
+            vals = {joint: {c: np.array([[_value(table.get((c, m, f)), f"{prefix}_{joint}")
+                                          for f in freqs] for m in loads]) for c in ctrls}
+                    for joint in JOINTS}
+            sub = ", ".join(f"{n} = {v:g}" for n, v in zip(_others(spec), g)) if g else ""
+            name = f"heatmap_{qname}{_suffix(spec, g)}"
+            specs.append(dict(
+                key=name, path=str(report.out / f"{name}.png"), vals=vals, loads=loads,
+                freqs=freqs, controllers=ctrls, sampled=bool(spec.sample), title=title,
+                unit=unit, suptitle=(f"{spec.name}: {title} [{unit}] over load × frequency"
+                                     + (f" ({sub})" if sub else "")
+                                     + f"; {spec.experiment.stop_time:g} s at "
+                                     f"{spec.experiment.step:g} s")))
+    return specs
+
+
+def _heatmap_job(fig_spec: dict, shared=None) -> str:
+    """Draw one heatmap figure (PD, fuzzy PD and their ratio per joint) and save it."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
     from matplotlib.colors import LogNorm
 
-    files = {}
-    ctrls = list(spec.controllers)
+    ctrls, loads, freqs = fig_spec["controllers"], fig_spec["loads"], fig_spec["freqs"]
+    title, unit, sampled = fig_spec["title"], fig_spec["unit"], fig_spec["sampled"]
     panels = ctrls + (["ratio"] if len(ctrls) == 2 else [])
-    sampled = bool(spec.sample)
-    for g, table in groups.items():
-        loads = sorted({k[1] for k in table})
-        freqs = sorted({k[2] for k in table})
-        for qname, prefix, title, unit in QUANTITIES:
-            fig, axes = plt.subplots(2, len(panels), figsize=(4.6 * len(panels) + 0.6, 7.4),
-                                     squeeze=False)
-            for r, joint in enumerate(JOINTS):
-                col = f"{prefix}_{joint}"
-                vals = {c: np.array([[_value(table.get((c, m, f)), col) for f in freqs]
-                                     for m in loads]) for c in ctrls}
-                finite = np.concatenate([v[np.isfinite(v) & (v > 0)] for v in vals.values()])
-                norm = (LogNorm(vmin=float(finite.min()), vmax=float(finite.max()) * 1.0001)
-                        if finite.size else None)
-                for c_idx, panel in enumerate(panels):
-                    ax = axes[r, c_idx]
-                    if panel == "ratio":
-                        z = vals["pd"] / vals["fuzzy"]
-                        ok = z[np.isfinite(z) & (z > 0)]
-                        span = float(np.max(np.abs(np.log10(ok)))) if ok.size else 1.0
-                        span = max(span, 0.05)
-                        pnorm = LogNorm(vmin=10 ** -span, vmax=10 ** span)
-                        cmap, label = "RdBu", "PD / fuzzy (> 1: fuzzy better)"
-                    else:
-                        z, pnorm, cmap = vals[panel], norm, "viridis"
-                        label = f"{title} [{unit}]"
-                    cm = plt.get_cmap(cmap).with_extremes(bad="0.8")
-                    zz = np.ma.masked_invalid(np.where(z > 0, z, np.nan))
-                    if sampled:
-                        mm, ff = np.meshgrid(loads, freqs, indexing="ij")
-                        pts = np.isfinite(zz.filled(np.nan))
-                        im = ax.scatter(ff[pts], mm[pts], c=zz[pts], cmap=cm, norm=pnorm, s=60,
-                                        edgecolors="k", linewidths=0.3)
-                        ax.set_xlabel("frequency [Hz]")
-                        ax.set_ylabel("load [kg]")
-                    else:
-                        im = ax.pcolormesh(np.arange(len(freqs) + 1), np.arange(len(loads) + 1),
-                                           zz, cmap=cm, norm=pnorm, shading="flat")
-                        for i, m in enumerate(loads):
-                            for k, f in enumerate(freqs):
-                                v = z[i, k]
-                                digits = 2 if panel == "ratio" else 3
-                                text = "failed" if not math.isfinite(v) else _fmt(v, digits)
-                                ax.text(k + 0.5, i + 0.5, text, ha="center", va="center",
-                                        fontsize=7, color=_ink(cm, pnorm, v))
-                        ax.set_xticks(np.arange(len(freqs)) + 0.5,
-                                      [_label_f(f) for f in freqs])
-                        ax.set_yticks(np.arange(len(loads)) + 0.5, [f"{m:g}" for m in loads])
-                        ax.set_xlabel("motion frequency f [Hz]")
-                        ax.set_ylabel("load m_load [kg]")
-                    name = {"pd": "PD (re-tuned)", "fuzzy": "fuzzy PD (fixed gains)",
-                            "ratio": "PD / fuzzy"}[panel]
-                    ax.set_title(f"{joint}: {name}", fontsize=9)
-                    if im is not None and (pnorm is not None):
-                        fig.colorbar(im, ax=ax, shrink=0.85).set_label(label, fontsize=7)
-            sub = ", ".join(f"{n} = {v:g}" for n, v in zip(_others(spec), g)) if g else ""
-            fig.suptitle(f"{spec.name}: {title} [{unit}] over load × frequency"
-                         + (f" ({sub})" if sub else "")
-                         + f"; {spec.experiment.stop_time:g} s at {spec.experiment.step:g} s",
-                         fontsize=10)
-            fig.subplots_adjust(left=0.06, right=0.96, bottom=0.08, top=0.9, wspace=0.45,
-                                hspace=0.35)
-            path = report.out / f"heatmap_{qname}{_suffix(spec, g)}.png"
-            fig.savefig(path, dpi=100)
-            plt.close(fig)
-            files[f"heatmap_{qname}{_suffix(spec, g)}"] = path
-    return files
+    fig, axes = plt.subplots(2, len(panels), figsize=(4.6 * len(panels) + 0.6, 7.4),
+                             squeeze=False)
+    for r, joint in enumerate(JOINTS):
+        vals = fig_spec["vals"][joint]
+        finite = np.concatenate([v[np.isfinite(v) & (v > 0)] for v in vals.values()])
+        norm = (LogNorm(vmin=float(finite.min()), vmax=float(finite.max()) * 1.0001)
+                if finite.size else None)
+        for c_idx, panel in enumerate(panels):
+            ax = axes[r, c_idx]
+            if panel == "ratio":
+                z = vals["pd"] / vals["fuzzy"]
+                ok = z[np.isfinite(z) & (z > 0)]
+                span = float(np.max(np.abs(np.log10(ok)))) if ok.size else 1.0
+                span = max(span, 0.05)
+                pnorm = LogNorm(vmin=10 ** -span, vmax=10 ** span)
+                cmap, label = "RdBu", "PD / fuzzy (> 1: fuzzy better)"
+            else:
+                z, pnorm, cmap = vals[panel], norm, "viridis"
+                label = f"{title} [{unit}]"
+            cm = plt.get_cmap(cmap).with_extremes(bad="0.8")
+            zz = np.ma.masked_invalid(np.where(z > 0, z, np.nan))
+            if sampled:
+                mm, ff = np.meshgrid(loads, freqs, indexing="ij")
+                pts = np.isfinite(zz.filled(np.nan))
+                im = ax.scatter(ff[pts], mm[pts], c=zz[pts], cmap=cm, norm=pnorm, s=60,
+                                edgecolors="k", linewidths=0.3)
+                ax.set_xlabel("frequency [Hz]")
+                ax.set_ylabel("load [kg]")
+            else:
+                im = ax.pcolormesh(np.arange(len(freqs) + 1), np.arange(len(loads) + 1),
+                                   zz, cmap=cm, norm=pnorm, shading="flat")
+                for i, m in enumerate(loads):
+                    for k, f in enumerate(freqs):
+                        v = z[i, k]
+                        digits = 2 if panel == "ratio" else 3
+                        text = "failed" if not math.isfinite(v) else _fmt(v, digits)
+                        ax.text(k + 0.5, i + 0.5, text, ha="center", va="center",
+                                fontsize=7, color=_ink(cm, pnorm, v))
+                ax.set_xticks(np.arange(len(freqs)) + 0.5, [_label_f(f) for f in freqs])
+                ax.set_yticks(np.arange(len(loads)) + 0.5, [f"{m:g}" for m in loads])
+                ax.set_xlabel("motion frequency f [Hz]")
+                ax.set_ylabel("load m_load [kg]")
+            name = {"pd": "PD (re-tuned)", "fuzzy": "fuzzy PD (fixed gains)",
+                    "ratio": "PD / fuzzy"}[panel]
+            ax.set_title(f"{joint}: {name}", fontsize=9)
+            if im is not None and (pnorm is not None):
+                fig.colorbar(im, ax=ax, shrink=0.85).set_label(label, fontsize=7)
+    fig.suptitle(fig_spec["suptitle"], fontsize=10)
+    fig.subplots_adjust(left=0.06, right=0.96, bottom=0.08, top=0.9, wspace=0.45, hspace=0.35)
+    fig.savefig(fig_spec["path"], dpi=100)
+    plt.close(fig)
+    return Path(fig_spec["path"]).name
+
+
+def heatmaps(spec, report, executor=None) -> Dict[str, Path]:
+    """The heatmaps of a sweep, rendered through the studies' figure pipeline
+    (:func:`cosim.studies.report.render`; on ``executor``, else in this process)."""
+    specs = heatmap_specs(spec, report)
+    names = _report.render(_heatmap_job, specs, executor, False, "heatmaps")
+    return {key: report.out / name for key, name in names.items()}
 
 
 # ============================================================================ summary
