@@ -20,7 +20,10 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Dict, Tuple
 
-from exoplant_model_common import check_bounds
+try:                                    # as plant_fmu.exoplant_model (the master process)
+    from .exoplant_model_common import check_bounds
+except ImportError:                     # as the FMU's top-level module
+    from exoplant_model_common import check_bounds
 
 __all__ = [
     "PlantParameters", "ParameterError", "DivergenceError", "PARAMETER_INFO",
