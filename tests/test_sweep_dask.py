@@ -23,7 +23,7 @@ METRICS = ("rms_pos_shoulder", "rms_pos_elbow", "rms_thm_shoulder", "rms_thm_elb
 def cluster():
     from distributed import LocalCluster
     c = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                     dashboard_address=None, silence_logs=40)
+                     dashboard_address=":0", silence_logs=40)   # any free port: never a clash
     try:
         yield c
     finally:
