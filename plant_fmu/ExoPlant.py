@@ -23,7 +23,9 @@ _isfinite = math.isfinite
 
 JOINTS = ("shoulder", "elbow")
 
-#: (name, unit, description) of the inputs, in value-reference order after the parameters.
+#: (name, unit, description) of the inputs, in value-reference order: the first six after the
+#: parameters, the safe-torque-off flags (README Eq. P10) after the outputs, so that the value
+#: references of the earlier variables did not move when they were added.
 INPUTS = (
     ("shoulder.U", "V", "armature voltage of the shoulder motor (held over the step)"),
     ("elbow.U", "V", "armature voltage of the elbow motor (held over the step)"),
@@ -31,7 +33,13 @@ INPUTS = (
     ("elbow.qH", "rad", "wearer's elbow angle, relative to the upper arm"),
     ("shoulder.dqH", "rad/s", "wearer's shoulder angular velocity"),
     ("elbow.dqH", "rad/s", "wearer's elbow angular velocity"),
+    ("shoulder.STO", "1", "safe torque off, shoulder: 0 drive enabled, >= 0.5 power stage off "
+     "and armature closed through R_brake (dynamic braking); held over the step"),
+    ("elbow.STO", "1", "safe torque off, elbow: 0 drive enabled, >= 0.5 power stage off and "
+     "armature closed through R_brake (dynamic braking); held over the step"),
 )
+#: how many of INPUTS come right after the parameters
+FIRST_INPUTS = 6
 
 #: (name, unit, description, direct feedthrough from these inputs)
 OUTPUTS = (
@@ -73,19 +81,22 @@ class ExoPlant(Fmi2Slave):
         self.meta = {}
         self._v = []            # value of every variable, by value reference
         self._param_vr = {}     # parameter name -> value reference
-        for name, info in model.PARAMETER_INFO.items():
-            self._param_vr[name] = self._add(
-                name, info["default"], info["unit"], info["description"], Fmi2Causality.parameter,
-                Fmi2Variability.tunable if name in TUNABLE else Fmi2Variability.fixed,
-                minimum=info["min"])
+        first = [n for n in model.PARAMETER_INFO if n not in model.ADDED_PARAMETERS]
+        for name in first:
+            self._add_parameter(name)
         self._in_vr = [self._add(n, 0.0, u, d, Fmi2Causality.input, Fmi2Variability.continuous)
-                       for n, u, d in INPUTS]
+                       for n, u, d in INPUTS[:FIRST_INPUTS]]
         self._in_vr0 = self._in_vr[0]     # the inputs are contiguous: slices in the hot path
         self._out_vr0 = len(self._v)
         self._all_outputs = list(range(self._out_vr0, self._out_vr0 + len(OUTPUTS)))
         for n, u, d, deps in OUTPUTS:
             self._add(n, 0.0, u, d, Fmi2Causality.output, Fmi2Variability.continuous,
                       depends=deps)
+        self._sto_vr0 = len(self._v)      # shoulder.STO, elbow.STO: contiguous too
+        self._in_vr += [self._add(n, 0.0, u, d, Fmi2Causality.input, Fmi2Variability.continuous)
+                        for n, u, d in INPUTS[FIRST_INPUTS:]]
+        for name in model.ADDED_PARAMETERS:
+            self._add_parameter(name)
         self._par_set = frozenset(self._param_vr.values())
         self._tunable_vr = {self._param_vr[n] for n in TUNABLE}
         self._fixed_vr = set(self._param_vr.values()) - self._tunable_vr
@@ -99,6 +110,13 @@ class ExoPlant(Fmi2Slave):
         self._stepper = None
 
     # ---------------------------------------------------------------- registration
+    def _add_parameter(self, name):
+        info = model.PARAMETER_INFO[name]
+        self._param_vr[name] = self._add(
+            name, info["default"], info["unit"], info["description"], Fmi2Causality.parameter,
+            Fmi2Variability.tunable if name in TUNABLE else Fmi2Variability.fixed,
+            minimum=info["min"])
+
     def _add(self, name, start, unit, description, causality, variability, minimum=None,
              depends=None):
         vr = len(self._v)
@@ -144,8 +162,8 @@ class ExoPlant(Fmi2Slave):
                               "reset or re-instantiate it")
         if not step_size > 0.0:
             return self._fail(f"communicationStepSize = {step_size!r} s must be > 0")
-        i0 = self._in_vr0
-        inputs = self._v[i0:i0 + 6]
+        i0, s0 = self._in_vr0, self._sto_vr0
+        inputs = self._v[i0:i0 + 6] + self._v[s0:s0 + 2]      # U, qH, dqH, STO
         if not _isfinite(sum(inputs)):       # one test in the common case; which one if not
             for (name, unit, _), value in zip(INPUTS, inputs):
                 if not _isfinite(value):

@@ -1,6 +1,6 @@
 /*
  * Compiled twin of exoplant_model.python_step: one communication step of
- * the exoskeleton plant (README Eqs. P1-P9) by classic RK4 with n equal sub-steps.
+ * the exoskeleton plant (README Eqs. P1-P11) by classic RK4 with n equal sub-steps.
  *
  * The arithmetic is written operation for operation as in exoplant_model.py (same order of
  * evaluation, no fused multiply-add: build with -ffp-contract=off), so that the two agree to
@@ -9,15 +9,22 @@
  *
  * par  folded constants, in the order of exoplant_model.CORE_CONSTANTS
  * x    state q1, q2, dq1, dq2, i1, i2 (in/out)
- * in   u1, u2, qh1, qh2, dqh1, dqh2
+ * in   u1, u2, qh1, qh2, dqh1, dqh2, sto1, sto2 (sto >= 0.5: that joint's power stage off,
+ *      Eq. P10)
  * Returns 0, or 1 when the state is no longer finite.
  */
 #include <math.h>
 
-enum { L1, L2, KFX, KFY, KFZ, A11, B11, A12, B12, A22, HH, GA, GC, KT, BB, INV_LA, RA_LA, KE_LA, NPAR };
+enum { L1, L2, KFX, KFY, KFZ, A11, B11, A12, B12, A22, HH, GA, GC, KT, BB, INV_LA, RA_LA, KE_LA,
+       Q1MIN, Q1MAX, Q2MIN, Q2MAX, KSTOP, DSTOP, RB_LA, NPAR };
 
-static void f(const double *p, const double *s, double u1, double u2, double qh1, double qh2,
-              double *d)
+#define STO_ON 0.5
+
+/* Python's max(0.0, v): v only when it is greater */
+static double pos(double v) { return v > 0.0 ? v : 0.0; }
+
+static void f(const double *p, const double *s, double u1, double u2, int off1, int off2,
+              double qh1, double qh2, double *d)
 {
     const double q1 = s[0], q2 = s[1], dq1 = s[2], dq2 = s[3], i1 = s[4], i2 = s[5];
     const double l1 = p[L1], l2 = p[L2];
@@ -33,9 +40,18 @@ static void f(const double *p, const double *s, double u1, double u2, double qh1
     const double Tz = p[KFZ] * (qh12 - q12);
     const double hs = p[HH] * s2;
     const double gs = p[GC] * s12;
-    const double r1 = p[KT] * i1 + Jx1 * Fx + Jy1 * Fy + Tz + hs * (2.0 * dq1 + dq2) * dq2
-                      - p[GA] * s1 - gs - p[BB] * dq1;
-    const double r2 = p[KT] * i2 + Jx2 * Fx + Jy2 * Fy + Tz - hs * dq1 * dq1 - gs - p[BB] * dq2;
+    double r1 = p[KT] * i1 + Jx1 * Fx + Jy1 * Fy + Tz + hs * (2.0 * dq1 + dq2) * dq2
+                - p[GA] * s1 - gs - p[BB] * dq1;
+    double r2 = p[KT] * i2 + Jx2 * Fx + Jy2 * Fy + Tz - hs * dq1 * dq1 - gs - p[BB] * dq2;
+    /* Eq. P11: the stops, one-sided spring-dampers beyond the range (no term inside it) */
+    if (q1 < p[Q1MIN])
+        r1 = r1 + pos(p[KSTOP] * (p[Q1MIN] - q1) - p[DSTOP] * dq1);
+    else if (q1 > p[Q1MAX])
+        r1 = r1 - pos(p[KSTOP] * (q1 - p[Q1MAX]) + p[DSTOP] * dq1);
+    if (q2 < p[Q2MIN])
+        r2 = r2 + pos(p[KSTOP] * (p[Q2MIN] - q2) - p[DSTOP] * dq2);
+    else if (q2 > p[Q2MAX])
+        r2 = r2 - pos(p[KSTOP] * (q2 - p[Q2MAX]) + p[DSTOP] * dq2);
     const double M11 = p[A11] + p[B11] * c2;
     const double M12 = p[A12] + p[B12] * c2;
     const double inv_det = 1.0 / (M11 * p[A22] - M12 * M12);
@@ -43,13 +59,15 @@ static void f(const double *p, const double *s, double u1, double u2, double qh1
     d[1] = dq2;
     d[2] = (p[A22] * r1 - M12 * r2) * inv_det;
     d[3] = (M11 * r2 - M12 * r1) * inv_det;
-    d[4] = u1 * p[INV_LA] - p[RA_LA] * i1 - p[KE_LA] * dq1;
-    d[5] = u2 * p[INV_LA] - p[RA_LA] * i2 - p[KE_LA] * dq2;
+    /* Eq. P8, or Eq. P10 with the power stage off */
+    d[4] = off1 ? -p[RB_LA] * i1 - p[KE_LA] * dq1 : u1 * p[INV_LA] - p[RA_LA] * i1 - p[KE_LA] * dq1;
+    d[5] = off2 ? -p[RB_LA] * i2 - p[KE_LA] * dq2 : u2 * p[INV_LA] - p[RA_LA] * i2 - p[KE_LA] * dq2;
 }
 
 int exoplant_step(const double *p, double *x, const double *in, double h, int n)
 {
     const double u1 = in[0], u2 = in[1], qh1 = in[2], qh2 = in[3], dqh1 = in[4], dqh2 = in[5];
+    const int off1 = in[6] >= STO_ON, off2 = in[7] >= STO_ON;
     const double dt = h / n, half = 0.5 * dt, sixth = dt / 6.0;
     double k1[6], k2[6], k3[6], k4[6], y[6];
     int k, j;
@@ -58,13 +76,13 @@ int exoplant_step(const double *p, double *x, const double *in, double h, int n)
         const double a1 = qh1 + dqh1 * t0, a2 = qh2 + dqh2 * t0;
         const double m1 = a1 + dqh1 * half, m2 = a2 + dqh2 * half;
         const double e1 = a1 + dqh1 * dt, e2 = a2 + dqh2 * dt;
-        f(p, x, u1, u2, a1, a2, k1);
+        f(p, x, u1, u2, off1, off2, a1, a2, k1);
         for (j = 0; j < 6; ++j) y[j] = x[j] + half * k1[j];
-        f(p, y, u1, u2, m1, m2, k2);
+        f(p, y, u1, u2, off1, off2, m1, m2, k2);
         for (j = 0; j < 6; ++j) y[j] = x[j] + half * k2[j];
-        f(p, y, u1, u2, m1, m2, k3);
+        f(p, y, u1, u2, off1, off2, m1, m2, k3);
         for (j = 0; j < 6; ++j) y[j] = x[j] + dt * k3[j];
-        f(p, y, u1, u2, e1, e2, k4);
+        f(p, y, u1, u2, off1, off2, e1, e2, k4);
         for (j = 0; j < 6; ++j) x[j] += sixth * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
     }
     for (j = 0; j < 6; ++j)

@@ -9,7 +9,10 @@ currents [A]; joint 1 is the shoulder, joint 2 the elbow, ``q1`` from the downwa
 ``q2`` relative to link 1, counter-clockwise positive.
 
 Within one communication step the inputs are: voltages ``U`` held constant, human pose moving
-linearly, ``q_H(t_k + s) = q_H(t_k) + dq_H(t_k) s`` (README Eq. P9).
+linearly, ``q_H(t_k + s) = q_H(t_k) + dq_H(t_k) s`` (README Eq. P9), and the safe-torque-off
+flags held: ``STO_j >= 0.5`` switches joint j's power stage off and closes its armature through
+``R_brake`` (0: shorted), ``LA di/dt = -(RA + R_brake) i - Ke dq`` (README Eq. P10). Beyond
+``q_min``/``q_max`` a joint meets its mechanical stop, a one-sided spring-damper (Eq. P11).
 
 The module is written in scalar Python floats (no numpy in the hot path): for a 6-state ODE
 that is several times faster than numpy arrays, whose per-call overhead dominates.
@@ -25,6 +28,7 @@ __all__ = [
     "end_pose", "jacobian_transpose", "interaction", "mass_matrix", "coriolis",
     "gravity", "derivatives", "energy", "holding_current", "core_constants",
     "python_step", "Stepper", "load_core", "substeps", "SUBSTEPS_PER_MS", "CORE_CONSTANTS",
+    "stop_torque", "ADDED_PARAMETERS", "STO_ON", "MAX_SUBSTEP",
 ]
 
 
@@ -66,6 +70,18 @@ class PlantParameters:
     Kf_x: float = _p(4000.0, "N/m", "interaction stiffness along x", 0.0)
     Kf_y: float = _p(8000.0, "N/m", "interaction stiffness along y", 0.0)
     Kf_z: float = _p(500.0, "N.m/rad", "interaction stiffness about z (orientation)", 0.0)
+    # Eq. P11: mechanical joint stops; Eq. P10: the armature circuit under safe torque off.
+    # Registered after the inputs and outputs (ADDED_PARAMETERS), so that the value references
+    # of everything above stay where they were.
+    q1_min: float = _p(-1.75, "rad", "shoulder's lower mechanical stop (joint range limit)")
+    q1_max: float = _p(3.0, "rad", "shoulder's upper mechanical stop (joint range limit)")
+    q2_min: float = _p(-0.5, "rad", "elbow's lower mechanical stop (joint range limit)")
+    q2_max: float = _p(2.6, "rad", "elbow's upper mechanical stop (joint range limit)")
+    K_stop: float = _p(2.0e5, "N.m/rad", "stiffness of the mechanical joint stops", 0.0)
+    D_stop: float = _p(100.0, "N.m.s/rad", "damping of the mechanical joint stops (in contact "
+                       "only, never pulling)", 0.0)
+    R_brake: float = _p(0.0, "Ohm", "resistance the armature is closed through under safe "
+                        "torque off (0: shorted, dynamic braking)", 0.0)
 
     def validate(self) -> None:
         """Raise :class:`ParameterError` naming the first non-physical parameter and its bound."""
@@ -80,6 +96,18 @@ class PlantParameters:
                 rel = ">" if meta["strict"] else ">="
                 raise ParameterError(f"parameter {f.name} = {value!r} {meta['unit']} is not "
                                      f"physical: it must be {rel} {lo:g} ({meta['description']})")
+        for j in (1, 2):
+            lo, hi = getattr(self, f"q{j}_min"), getattr(self, f"q{j}_max")
+            if not lo < hi:
+                raise ParameterError(f"parameters q{j}_min = {lo!r} rad and q{j}_max = {hi!r} rad "
+                                     f"are not a joint range: q{j}_min must be < q{j}_max")
+        rate = (self.RA + self.R_brake) / self.LA
+        if self.R_brake > 0.0 and rate * MAX_SUBSTEP > RK4_DECAY_LIMIT:
+            raise ParameterError(
+                f"parameter R_brake = {self.R_brake!r} Ohm is too large for the integrator: the "
+                f"braked armature's rate (RA + R_brake)/LA = {rate:.6g} 1/s times the sub-step "
+                f"{MAX_SUBSTEP:g} s must be <= {RK4_DECAY_LIMIT:g} (RK4 stability); give R_brake "
+                f"<= {RK4_DECAY_LIMIT * self.LA / MAX_SUBSTEP - self.RA:.6g} Ohm")
         for name in ("lc1", "lc2"):
             link = "l1" if name == "lc1" else "l2"
             if getattr(self, name) > getattr(self, link):
@@ -96,8 +124,18 @@ PARAMETER_INFO: Dict[str, dict] = {
     f.name: dict(default=f.default, **f.metadata) for f in fields(PlantParameters)
 }
 
+#: the parameters added with the joint stops and safe torque off: the FMU registers them after
+#: its inputs and outputs, so that the earlier value references do not move
+ADDED_PARAMETERS = ("q1_min", "q1_max", "q2_min", "q2_max", "K_stop", "D_stop", "R_brake")
+
 #: Internal RK4 sub-steps per millisecond of communication step (README, "Integrator").
 SUBSTEPS_PER_MS = 10
+#: the longest sub-step :func:`substeps` makes [s]
+MAX_SUBSTEP = 1e-3 / SUBSTEPS_PER_MS
+#: |lambda dt| of a real eigenvalue the sub-step may reach (RK4's real-axis limit is 2.785)
+RK4_DECAY_LIMIT = 2.5
+#: a safe-torque-off input at or above this switches the joint's power stage off (Eq. P10)
+STO_ON = 0.5
 
 
 # --------------------------------------------------------------------------------------
@@ -157,21 +195,42 @@ def gravity(p: PlantParameters, q1: float, q2: float):
     return (a * math.sin(q1) + c * math.sin(q1 + q2), c * math.sin(q1 + q2))
 
 
-def derivatives(p: PlantParameters, x, U, qH):
-    """Right-hand side ``dx/dt`` (Eqs. P1, P2, P8) at state ``x``, voltages ``U``, human ``qH``."""
+def stop_torque(q: float, dq: float, q_min: float, q_max: float, K: float, D: float) -> float:
+    """Eq. P11: torque of a joint's mechanical stops, a one-sided spring-damper.
+
+    Below ``q_min`` (penetration ``d = q_min - q > 0``): ``max(0, K d - D dq)``; above ``q_max``
+    (``d = q - q_max > 0``): ``-max(0, K d + D dq)``; 0 inside the range. The damper acts only
+    in contact and the stop only pushes (a joint leaving it faster than the spring relaxes
+    loses contact instead of being pulled back)."""
+    if q < q_min:
+        return max(0.0, K * (q_min - q) - D * dq)
+    if q > q_max:
+        return -max(0.0, K * (q - q_max) + D * dq)
+    return 0.0
+
+
+def derivatives(p: PlantParameters, x, U, qH, STO=(0.0, 0.0)):
+    """Right-hand side ``dx/dt`` (Eqs. P1, P2, P8, P10, P11) at state ``x``, voltages ``U``,
+    human ``qH`` and safe-torque-off flags ``STO``."""
     q1, q2, dq1, dq2, i1, i2 = x
     _, (T1, T2) = interaction(p, (q1, q2), qH)
     (M11, M12), (_, M22) = mass_matrix(p, q2)
     C1, C2 = coriolis(p, q2, dq1, dq2)
     G1, G2 = gravity(p, q1, q2)
-    r1 = p.Kt * i1 + T1 - C1 - G1 - p.b * dq1
-    r2 = p.Kt * i2 + T2 - C2 - G2 - p.b * dq2
+    S1 = stop_torque(q1, dq1, p.q1_min, p.q1_max, p.K_stop, p.D_stop)
+    S2 = stop_torque(q2, dq2, p.q2_min, p.q2_max, p.K_stop, p.D_stop)
+    r1 = p.Kt * i1 + T1 - C1 - G1 - p.b * dq1 + S1
+    r2 = p.Kt * i2 + T2 - C2 - G2 - p.b * dq2 + S2
     det = M11 * M22 - M12 * M12
     ddq1 = (M22 * r1 - M12 * r2) / det
     ddq2 = (M11 * r2 - M12 * r1) / det
-    di1 = (U[0] - p.RA * i1 - p.Ke * dq1) / p.LA
-    di2 = (U[1] - p.RA * i2 - p.Ke * dq2) / p.LA
-    return (dq1, dq2, ddq1, ddq2, di1, di2)
+    di = []
+    for u, i, dq, sto in ((U[0], i1, dq1, STO[0]), (U[1], i2, dq2, STO[1])):
+        if sto >= STO_ON:     # Eq. P10: power stage off, armature closed through R_brake
+            di.append((-(p.RA + p.R_brake) * i - p.Ke * dq) / p.LA)
+        else:                 # Eq. P8
+            di.append((u - p.RA * i - p.Ke * dq) / p.LA)
+    return (dq1, dq2, ddq1, ddq2, di[0], di[1])
 
 
 def energy(p: PlantParameters, x) -> float:
@@ -196,14 +255,16 @@ def holding_current(p: PlantParameters, q1: float, q2: float) -> Tuple[float, fl
 
 #: Order of the folded constants shared with the compiled core (exoplant_core.c, enum).
 CORE_CONSTANTS = ("l1", "l2", "Kf_x", "Kf_y", "Kf_z", "A11", "B11", "A12", "B12", "A22",
-                  "H", "Ga", "Gc", "Kt", "b", "inv_LA", "RA_LA", "Ke_LA")
+                  "H", "Ga", "Gc", "Kt", "b", "inv_LA", "RA_LA", "Ke_LA",
+                  "q1_min", "q1_max", "q2_min", "q2_max", "K_stop", "D_stop", "RB_LA")
 
 
 def core_constants(p: PlantParameters) -> Tuple[float, ...]:
     """Fold Eqs. P1a-c and P8 into the constants of :data:`CORE_CONSTANTS`.
 
     ``M11 = A11 + B11 cos q2``, ``M12 = A12 + B12 cos q2``, ``M22 = A22``, ``h = H sin q2``,
-    ``G1 = Ga sin q1 + Gc sin(q1+q2)``, ``G2 = Gc sin(q1+q2)``.
+    ``G1 = Ga sin q1 + Gc sin(q1+q2)``, ``G2 = Gc sin(q1+q2)``; Eq. P10 ``RB_LA = (RA +
+    R_brake)/LA``; Eq. P11 the stops as given.
     """
     l1, l2, mL = p.l1, p.l2, p.m_load
     A11 = (p.I1 + p.I2 + p.m1 * p.lc1 ** 2 + p.m2 * (l1 ** 2 + p.lc2 ** 2)
@@ -214,7 +275,9 @@ def core_constants(p: PlantParameters) -> Tuple[float, ...]:
     inv_LA = 1.0 / p.LA
     return (l1, l2, p.Kf_x, p.Kf_y, p.Kf_z, A11, B11, A12, 0.5 * B11, A22, 0.5 * B11,
             (p.m1 * p.lc1 + (p.m2 + mL) * l1) * p.g, (p.m2 * p.lc2 + mL * l2) * p.g,
-            p.Kt, p.b, inv_LA, p.RA * inv_LA, p.Ke * inv_LA)
+            p.Kt, p.b, inv_LA, p.RA * inv_LA, p.Ke * inv_LA,
+            p.q1_min, p.q1_max, p.q2_min, p.q2_max, p.K_stop, p.D_stop,
+            (p.RA + p.R_brake) * inv_LA)
 
 
 def substeps(h: float) -> int:
@@ -226,11 +289,16 @@ def python_step(c: Tuple[float, ...], x, inputs, h: float, n: int):
     """One communication step ``h`` by RK4 with ``n`` sub-steps, in Python floats.
 
     ``c`` from :func:`core_constants`, ``x`` the state, ``inputs = (u1, u2, qh1, qh2, dqh1,
-    dqh2)``; ``U`` is held and ``q_H`` moves linearly over the step (Eq. P9).
+    dqh2, sto1, sto2)``; ``U`` and the safe-torque-off flags are held and ``q_H`` moves
+    linearly over the step (Eq. P9). A joint with ``sto >= STO_ON`` has its power stage off
+    (Eq. P10); the stops act beyond their angles (Eq. P11). Inside the range and with the
+    drives on, the arithmetic is that of the model without either, operation for operation.
     """
     sin, cos = math.sin, math.cos
-    l1, l2, Kfx, Kfy, Kfz, A11, B11, A12, B12, A22, H, Ga, Gc, Kt, b, inv_LA, RA_LA, Ke_LA = c
-    u1, u2, qh1, qh2, dqh1, dqh2 = inputs
+    (l1, l2, Kfx, Kfy, Kfz, A11, B11, A12, B12, A22, H, Ga, Gc, Kt, b, inv_LA, RA_LA, Ke_LA,
+     q1_min, q1_max, q2_min, q2_max, Ks, Ds, RB_LA) = c
+    u1, u2, qh1, qh2, dqh1, dqh2, sto1, sto2 = inputs
+    off1, off2 = sto1 >= STO_ON, sto2 >= STO_ON
 
     def f(q1, q2, dq1, dq2, i1, i2, qh1, qh2):
         s1, c1 = sin(q1), cos(q1)
@@ -250,14 +318,24 @@ def python_step(c: Tuple[float, ...], x, inputs, h: float, n: int):
         r1 = (Kt * i1 + Jx1 * Fx + Jy1 * Fy + Tz + hs * (2.0 * dq1 + dq2) * dq2
               - Ga * s1 - gs - b * dq1)
         r2 = Kt * i2 + Jx2 * Fx + Jy2 * Fy + Tz - hs * dq1 * dq1 - gs - b * dq2
+        # Eq. P11: the stops, one-sided spring-dampers beyond the range (no term inside it)
+        if q1 < q1_min:
+            r1 = r1 + max(0.0, Ks * (q1_min - q1) - Ds * dq1)
+        elif q1 > q1_max:
+            r1 = r1 - max(0.0, Ks * (q1 - q1_max) + Ds * dq1)
+        if q2 < q2_min:
+            r2 = r2 + max(0.0, Ks * (q2_min - q2) - Ds * dq2)
+        elif q2 > q2_max:
+            r2 = r2 - max(0.0, Ks * (q2 - q2_max) + Ds * dq2)
         M11 = A11 + B11 * c2
         M12 = A12 + B12 * c2
         inv_det = 1.0 / (M11 * A22 - M12 * M12)
         return (dq1, dq2,
                 (A22 * r1 - M12 * r2) * inv_det,
                 (M11 * r2 - M12 * r1) * inv_det,
-                u1 * inv_LA - RA_LA * i1 - Ke_LA * dq1,   # Eq. P8
-                u2 * inv_LA - RA_LA * i2 - Ke_LA * dq2)
+                # Eq. P8, or Eq. P10 with the power stage off
+                -RB_LA * i1 - Ke_LA * dq1 if off1 else u1 * inv_LA - RA_LA * i1 - Ke_LA * dq1,
+                -RB_LA * i2 - Ke_LA * dq2 if off2 else u2 * inv_LA - RA_LA * i2 - Ke_LA * dq2)
 
     dt = h / n
     half = 0.5 * dt
@@ -314,7 +392,9 @@ class Stepper:
     """Advance the plant state over one communication step, compiled core when available.
 
     ``Stepper(p).step(x, inputs, h)`` returns the new state tuple; both back ends run the
-    same RK4 with :func:`substeps` sub-steps (README "Integrator").
+    same RK4 with :func:`substeps` sub-steps (README "Integrator"). ``inputs`` are ``(u1, u2,
+    qh1, qh2, dqh1, dqh2)``, optionally followed by the safe-torque-off flags ``sto1, sto2``
+    (default 0: the drives on).
     Raises :class:`DivergenceError` when the state is no longer finite or leaves its range.
     """
 
@@ -335,10 +415,12 @@ class Stepper:
         if fn is not None:
             self._c = (ctypes.c_double * len(self.constants))(*self.constants)
             self._x = (ctypes.c_double * 6)()
-            self._in = (ctypes.c_double * 6)()
+            self._in = (ctypes.c_double * 8)()
 
     def step(self, x, inputs, h: float):
         n = substeps(h)
+        if len(inputs) == 6:
+            inputs = (*inputs, 0.0, 0.0)
         if self._fn is not None:
             self._x[:] = x
             self._in[:] = inputs

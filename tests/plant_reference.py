@@ -10,7 +10,10 @@ first principles, so that a slip in either shows up as a disagreement:
 * gravity as the gradient of the potential energy (complex step again);
 * the interaction torque ``T_HM = J^T K_f (p_H - p_M)`` with ``J`` the complex-step
   Jacobian of the end pose (not the typed-out Eq. 7);
-* the armature equation ``LA di/dt = U - RA i - Ke dq``, ``T_L = Kt i``.
+* the armature equation ``LA di/dt = U - RA i - Ke dq``, ``T_L = Kt i``; with safe torque off
+  the terminal voltage is the braking resistor's, ``U = -R_brake i``;
+* the joint stops as contact forces of the penetration beyond each end of the range, spring
+  plus damper, a contact only pushing (``numpy.clip`` of the contact law at zero).
 
 Integration: scipy ``solve_ivp`` (DOP853) per communication step, ``U`` held and ``q_H``
 moving linearly with ``dq_H`` over the step, as the FMU is specified to do.
@@ -22,7 +25,9 @@ from scipy.integrate import solve_ivp
 
 DEFAULTS = dict(l1=0.30, l2=0.28, m1=2.0, m2=1.5, lc1=0.15, lc2=0.14, I1=0.015, I2=0.0098,
                 g=9.81, m_load=0.0, Kt=6.0, Ke=6.0, RA=1.0, LA=1.0e-3, Jr=0.0, b=0.0,
-                Kf_x=4000.0, Kf_y=8000.0, Kf_z=500.0)
+                Kf_x=4000.0, Kf_y=8000.0, Kf_z=500.0,
+                q1_min=-1.75, q1_max=3.0, q2_min=-0.5, q2_max=2.6, K_stop=2.0e5, D_stop=100.0,
+                R_brake=0.0)
 
 EPS = 1e-30   # complex-step size
 
@@ -86,7 +91,20 @@ def potential(p, q):
     return p["g"] * (p["m1"] * com1[1] + p["m2"] * com2[1] + p["m_load"] * load[1])
 
 
-def rhs(p, x, U, qH):
+def stop_torques(p, q, dq):
+    """Generalised forces of the joint stops: each end of the range pushes the joint back with
+    ``K * penetration + D * penetration rate`` while that is positive, and not at all outside
+    contact."""
+    q, dq = np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
+    lo = np.array([p["q1_min"], p["q2_min"]])
+    hi = np.array([p["q1_max"], p["q2_max"]])
+    below, above = q < lo, q > hi
+    push_up = np.clip(p["K_stop"] * (lo - q) + p["D_stop"] * (-dq), 0.0, None)
+    push_down = np.clip(p["K_stop"] * (q - hi) + p["D_stop"] * dq, 0.0, None)
+    return np.where(below, push_up, 0.0) - np.where(above, push_down, 0.0)
+
+
+def rhs(p, x, U, qH, STO=(0.0, 0.0)):
     q = np.array(x[:2], dtype=float)
     dq = np.array(x[2:4], dtype=float)
     i = np.array(x[4:6], dtype=float)
@@ -109,8 +127,10 @@ def rhs(p, x, U, qH):
     K = np.diag([p["Kf_x"], p["Kf_y"], p["Kf_z"]])
     T_HM = J.T @ (K @ (pose(p, np.asarray(qH, dtype=float)) - pose(p, q)))
     T_L = p["Kt"] * i
-    ddq = np.linalg.solve(M, T_L + T_HM - c - G - p["b"] * dq)
-    di = (np.asarray(U) - p["RA"] * i - p["Ke"] * dq) / p["LA"]
+    ddq = np.linalg.solve(M, T_L + T_HM - c - G - p["b"] * dq + stop_torques(p, q, dq))
+    off = np.asarray(STO, dtype=float) >= 0.5
+    terminal = np.where(off, -p["R_brake"] * i, np.asarray(U, dtype=float))
+    di = (terminal - p["RA"] * i - p["Ke"] * dq) / p["LA"]
     return np.concatenate([dq, ddq, di])
 
 
@@ -120,13 +140,15 @@ def interaction_torque(p, qM, qH):
     return J.T @ (K @ (pose(p, np.asarray(qH, dtype=float)) - pose(p, np.asarray(qM, dtype=float))))
 
 
-def simulate(p, x0, U, qH, dqH, h, rtol=1e-10, atol=1e-12):
-    """States at every communication point: ``U[k]`` held, ``q_H`` linear over step k."""
+def simulate(p, x0, U, qH, dqH, h, rtol=1e-10, atol=1e-12, STO=None):
+    """States at every communication point: ``U[k]`` (and ``STO[k]``) held, ``q_H`` linear
+    over step k."""
     x = np.asarray(x0, dtype=float)
     out = [x]
     for k in range(len(U)):
         a, d = np.asarray(qH[k]), np.asarray(dqH[k])
-        sol = solve_ivp(lambda s, y: rhs(p, y, U[k], a + d * s), (0.0, h), x,
+        sto = (0.0, 0.0) if STO is None else STO[k]
+        sol = solve_ivp(lambda s, y: rhs(p, y, U[k], a + d * s, sto), (0.0, h), x,
                         method="DOP853", rtol=rtol, atol=atol)
         x = sol.y[:, -1]
         out.append(x)

@@ -146,7 +146,9 @@ def test_fmu_agrees_with_independent_reference(plant, m_load):
 
 
 def test_fmu_conserves_energy_without_motors_spring_and_friction(plant):
-    off = dict(Kt=0.0, Ke=0.0, Kf_x=0.0, Kf_y=0.0, Kf_z=0.0, b=0.0, m_load=3.0)
+    # the free arm swings through every pose: no stops either (K_stop = D_stop = 0)
+    off = dict(Kt=0.0, Ke=0.0, Kf_x=0.0, Kf_y=0.0, Kf_z=0.0, b=0.0, m_load=3.0, K_stop=0.0,
+               D_stop=0.0)
     run = PlantRun(plant, params=off, q0=(1.3, 0.4))
     p = em.PlantParameters(**off)
     try:
@@ -165,7 +167,8 @@ def test_fmu_conserves_energy_without_motors_spring_and_friction(plant):
 
 
 def test_fmu_free_speed_and_outputs_are_consistent(plant):
-    params = dict(g=0.0, Kf_x=0.0, Kf_y=0.0, Kf_z=0.0, Ke=4.0, Kt=5.0, m2=0.0)  # constant M
+    params = dict(g=0.0, Kf_x=0.0, Kf_y=0.0, Kf_z=0.0, Ke=4.0, Kt=5.0, m2=0.0,  # constant M
+                  K_stop=0.0, D_stop=0.0)      # a free rotor: it turns through 6 rad, no stops
     run = PlantRun(plant, params=params)
     try:
         for _ in range(3000):

@@ -85,7 +85,10 @@ def test_derivatives_match_first_principles():
 
 
 def test_energy_is_conserved_without_motors_spring_and_friction():
-    p = em.PlantParameters(Kt=0.0, Ke=0.0, Kf_x=0.0, Kf_y=0.0, Kf_z=0.0, b=0.0, m_load=2.0)
+    # the free arm starts beyond the elbow's stop (q2 = -0.7 rad) and swings through every
+    # pose: no stops either (K_stop = D_stop = 0; the stops' energy balance is tested below)
+    p = em.PlantParameters(Kt=0.0, Ke=0.0, Kf_x=0.0, Kf_y=0.0, Kf_z=0.0, b=0.0, m_load=2.0,
+                           K_stop=0.0, D_stop=0.0)
     stepper = em.Stepper(p)
     x = (1.2, -0.7, 0.5, -1.0, 0.0, 0.0)
     e0 = em.energy(p, x)
@@ -160,8 +163,10 @@ def test_locked_rotor_current_is_U_over_RA():
 
 def test_free_speed_is_U_over_Ke():
     # no gravity, spring or friction, and no mass on link 2 (only its rotational inertia), so
-    # that M is constant and no Coriolis torque is left: each joint runs up to U = Ke dq
-    p = em.PlantParameters(g=0.0, Kf_x=0.0, Kf_y=0.0, Kf_z=0.0, Ke=4.0, m2=0.0)
+    # that M is constant and no Coriolis torque is left: each joint runs up to U = Ke dq; a free
+    # rotor turns through 6 rad in the 3 s, so no stops (K_stop = D_stop = 0)
+    p = em.PlantParameters(g=0.0, Kf_x=0.0, Kf_y=0.0, Kf_z=0.0, Ke=4.0, m2=0.0, K_stop=0.0,
+                           D_stop=0.0)
     x = (0.0,) * 6
     stepper = em.Stepper(p)
     for _ in range(3000):
