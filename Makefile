@@ -28,6 +28,9 @@ fmus/ExoPlant.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard plant_fmu
 fmus/FuzzyPDController.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard controller_fmu/*.py controller_fmu/*.toml)
 	$(PYTHON) tools/build_fmus.py FuzzyPDController
 
+fmus/SafetySupervisor.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard supervisor_fmu/*.py)
+	$(PYTHON) tools/build_fmus.py SafetySupervisor
+
 fmus/UdpBridge.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard hil/bridge_fmu/*.py)
 	$(PYTHON) tools/build_fmus.py UdpBridge
 
@@ -37,11 +40,13 @@ fmus/VoltageReplay.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(wildcard hil/
 cosim/libexoexchange.so: $(STAMP) cosim/exchange.c cosim/exchange.py
 	$(PYTHON) -m cosim.exchange build --force
 
-fmus/ExoSystem.ssp: fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/FuzzyPDController.fmu cosim/ssp.py
+fmus/ExoSystem.ssp: fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/FuzzyPDController.fmu \
+                   fmus/SafetySupervisor.fmu cosim/ssp.py
 	$(PYTHON) -m cosim.ssp build
 
-FMUS := fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/FuzzyPDController.fmu fmus/UdpBridge.fmu \
-        fmus/VoltageReplay.fmu fmus/ExoSystem.ssp cosim/libexoexchange.so
+FMUS := fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/FuzzyPDController.fmu \
+        fmus/SafetySupervisor.fmu fmus/UdpBridge.fmu fmus/VoltageReplay.fmu fmus/ExoSystem.ssp \
+        cosim/libexoexchange.so
 
 fmus: $(FMUS)
 

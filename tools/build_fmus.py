@@ -42,6 +42,8 @@ FMUS = {
     "ExoPlant": dict(script="plant_fmu/ExoPlant.py",
                      files=["plant_fmu/exoplant_model.py"],
                      core=("plant_fmu/exoplant_core.c", "plant_fmu/libexoplant_core.so")),
+    "SafetySupervisor": dict(script="supervisor_fmu/SafetySupervisor.py",
+                             files=["supervisor_fmu/safetysupervisor_model.py"]),
     # hardware-in-the-loop stand-ins for the controller (hil/PROTOCOL.md)
     "UdpBridge": dict(script="hil/bridge_fmu/UdpBridge.py",
                       files=["hil/bridge_fmu/exobridge_protocol.py"],

@@ -1,0 +1,482 @@
+"""Pure logic of the safety supervisor: a sampled digital safety controller, no FMI in here.
+
+The ``SafetySupervisor`` slave (``SafetySupervisor.py``) registers the variables and calls
+this module; ``cosim/monolithic.py`` calls it too. Equation and check numbers are those of
+``supervisor_fmu/README.md``.
+
+Timing, that of a digital controller (README section 2): :meth:`Supervisor.sample` takes the
+inputs sampled at ``t_k``, runs every check on them and returns the outputs that hold from
+``t_(k+1)`` on; no output depends directly on an input. On the first violation the supervisor
+latches its safe state: both safe-torque-off outputs asserted, ``reason`` the code of the
+violation (:data:`REASONS`), ``reason_joint`` the joint, ``trip_time`` the sample time at
+which it was seen. Only a reset (a new value of the ``reset`` parameter) at a sample where
+every check passes clears the latch.
+
+Written in scalar Python floats, like the plant's and the controller's models: this runs
+every communication step.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Dict, List, Sequence, Tuple
+
+__all__ = ["JOINTS", "INPUTS", "SENSORS", "OUTPUTS", "REASONS", "REASON_NAMES",
+           "SupervisorParameters", "ParameterError", "PARAMETER_INFO", "Supervisor",
+           "Outputs", "initial_outputs", "safe_state_time", "SAFE_FRACTION"]
+
+JOINTS = ("shoulder", "elbow")
+
+
+class ParameterError(ValueError):
+    """A supervisor parameter is not admissible."""
+
+
+#: (name, unit, description, joint: 0 none, 1 shoulder, 2 elbow) of the inputs, in value-
+#: reference order; each is named as the output of the producer it is connected to
+#: (plant.X -> supervisor.X, controller.X -> supervisor.X).
+INPUTS = (
+    ("Fx", "N", "cuff load cell, interaction force along x (plant.Fx)", 0),
+    ("Fy", "N", "cuff load cell, interaction force along y (plant.Fy)", 0),
+    ("Tz", "N.m", "cuff load cell, interaction torque about z (plant.Tz)", 0),
+    ("shoulder.THM", "N.m", "shoulder joint torque sensor, T_HM (plant.shoulder.THM)", 1),
+    ("elbow.THM", "N.m", "elbow joint torque sensor, T_HM (plant.elbow.THM)", 2),
+    ("shoulder.qM", "rad", "shoulder encoder, q_M (plant.shoulder.qM)", 1),
+    ("elbow.qM", "rad", "elbow encoder, q_M (plant.elbow.qM)", 2),
+    ("shoulder.dqM", "rad/s", "shoulder joint speed (plant.shoulder.dqM)", 1),
+    ("elbow.dqM", "rad/s", "elbow joint speed (plant.elbow.dqM)", 2),
+    ("shoulder.iA", "A", "shoulder armature current (plant.shoulder.iA)", 1),
+    ("elbow.iA", "A", "elbow armature current (plant.elbow.iA)", 2),
+    ("shoulder.U", "V", "shoulder voltage command of the controller (controller.shoulder.U)", 1),
+    ("elbow.U", "V", "elbow voltage command of the controller (controller.elbow.U)", 2),
+)
+#: positions in a sample (the order of INPUTS)
+FX, FY, TZ, THM1, THM2, Q1, Q2, DQ1, DQ2, I1, I2, U1, U2 = range(len(INPUTS))
+#: the sensor signals checked for freezing (all inputs but the controller's commands)
+SENSORS = tuple(range(U1))
+
+#: (name, unit, description) of the Real outputs; ``reason`` and ``reason_joint`` are Integer
+OUTPUTS = (
+    ("shoulder.STO", "1", "safe torque off to the shoulder drive: 1 in the safe state, else 0"),
+    ("elbow.STO", "1", "safe torque off to the elbow drive: 1 in the safe state, else 0"),
+    ("tripped", "1", "1 while the safe state is latched (also with enforce = false), else 0"),
+    ("trip_time", "s", "sample time t_k at which the latched violation was seen; -1 before a "
+     "trip"),
+)
+
+#: reason code -> (name, what was violated); the first violation is latched, and of several at
+#: the same sample the lowest code
+REASONS = {
+    0: ("none", "no violation: the supervisor is not tripped"),
+    1: ("non_finite", "an input is NaN or infinite"),
+    2: ("force", "|F_HM| = hypot(Fx, Fy) > F_max"),
+    3: ("torque", "|T_HM| of a joint > THM_max"),
+    4: ("range", "a joint angle q_M outside [q_min, q_max] (the soft range)"),
+    5: ("speed", "|dq_M| of a joint > dq_max"),
+    6: ("sensor_frozen", "a sensor signal bit-identical for frozen_samples sampling intervals"),
+    7: ("output_age", "a controller command unchanged for longer than age_max, not saturated"),
+    8: ("output_saturated", "a controller command at +-U_max for longer than sat_time_max"),
+    9: ("torque_implausible", "T_HM differs from J^T(q_M) F_HM of the cuff load cell by more "
+                              "than THM_tol + THM_tol_rel |J^T F_HM| for plausibility_samples"),
+    10: ("motor_implausible", "the armature current differs from the armature model "
+                             "LA di/dt = U - RA i - Ke dq by more than iA_tol + iA_tol_rel |i| "
+                             "for plausibility_samples"),
+}
+REASON_NAMES = {code: name for code, (name, _) in REASONS.items()}
+NON_FINITE, FORCE, TORQUE, RANGE, SPEED, FROZEN, AGE, SATURATED, THM_IMPLAUSIBLE, \
+    MOTOR_IMPLAUSIBLE = range(1, 11)
+
+#: comparisons of times against time limits allow this much round-off [s]
+TIME_EPS = 1e-9
+#: a command counts as saturated at |U| >= U_max (1 - SAT_REL)
+SAT_REL = 1e-9
+
+
+def _p(default, unit: str, description: str, minimum=None, strict: bool = False,
+       kind: str = "Real", variability: str = "tunable"):
+    return field(default=default, metadata=dict(unit=unit, description=description,
+                                                min=minimum, strict=strict, kind=kind,
+                                                variability=variability))
+
+
+@dataclass(frozen=True)
+class SupervisorParameters:
+    """Limits and reactions (README section 3: each default and the measurement behind it).
+
+    Attribute names use ``_`` where the FMI name has a joint prefix: ``shoulder_q_min`` is
+    ``shoulder.q_min`` (:meth:`flat`, :meth:`from_flat`)."""
+
+    F_max: float = _p(460.0, "N", "limit of |F_HM| = hypot(Fx, Fy)", 0.0, True)
+    shoulder_THM_max: float = _p(260.0, "N.m", "limit of |T_HM| at the shoulder", 0.0, True)
+    elbow_THM_max: float = _p(160.0, "N.m", "limit of |T_HM| at the elbow", 0.0, True)
+    shoulder_q_min: float = _p(-1.45, "rad", "soft range of the shoulder, lower end")
+    shoulder_q_max: float = _p(1.45, "rad", "soft range of the shoulder, upper end")
+    elbow_q_min: float = _p(-0.3, "rad", "soft range of the elbow, lower end")
+    elbow_q_max: float = _p(1.6, "rad", "soft range of the elbow, upper end")
+    shoulder_dq_max: float = _p(12.0, "rad/s", "limit of |dq_M| at the shoulder", 0.0, True)
+    elbow_dq_max: float = _p(12.0, "rad/s", "limit of |dq_M| at the elbow", 0.0, True)
+    frozen_samples: int = _p(5, "1", "a sensor bit-identical over this many consecutive "
+                             "sampling intervals is frozen (0: check off)", 0, kind="Integer")
+    age_max: float = _p(0.005, "s", "longest a controller command may stay unchanged while "
+                        "not saturated", 0.0, True)
+    U_max: float = _p(48.0, "V", "the controller's voltage limit (its U_max)", 0.0, True)
+    sat_time_max: float = _p(0.1, "s", "longest a controller command may stay at +-U_max",
+                             0.0, True)
+    THM_tol: float = _p(0.5, "N.m", "T_HM plausibility: absolute tolerance", 0.0, True)
+    THM_tol_rel: float = _p(0.05, "1", "T_HM plausibility: tolerance relative to |J^T F_HM|",
+                            0.0)
+    iA_tol: float = _p(1.0, "A", "motor plausibility: absolute tolerance on the current", 0.0,
+                       True)
+    iA_tol_rel: float = _p(0.05, "1", "motor plausibility: tolerance relative to |i_A|", 0.0)
+    plausibility_samples: int = _p(2, "1", "consecutive samples a plausibility residual must "
+                                   "exceed its tolerance to count", 1, kind="Integer")
+    l1: float = _p(0.30, "m", "link 1 length for J^T(q_M) (the plant's l1)", 0.0, True)
+    l2: float = _p(0.28, "m", "link 2 length for J^T(q_M) (the plant's l2)", 0.0, True)
+    RA: float = _p(1.0, "Ohm", "armature resistance of the motor model (the plant's RA)", 0.0,
+                   True)
+    LA: float = _p(1.0e-3, "H", "armature inductance of the motor model (the plant's LA)", 0.0,
+                   True)
+    Ke: float = _p(6.0, "V.s/rad", "back-EMF constant of the motor model (the plant's Ke)", 0.0)
+    enforce: bool = _p(True, "", "true: a trip asserts both STO outputs; false: monitor only "
+                       "(the trip is reported, the STO outputs stay 0)", kind="Boolean",
+                       variability="fixed")
+    reset: int = _p(0, "1", "a new value clears the latched safe state at the next sample at "
+                    "which every check passes", kind="Integer")
+
+    def validate(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            meta = f.metadata
+            name = fmi_name(f.name)
+            if meta["kind"] == "Boolean":
+                continue
+            if meta["kind"] == "Integer":
+                if isinstance(value, bool) or int(value) != value:
+                    raise ParameterError(f"parameter {name} = {value!r} is not a whole number")
+            elif not math.isfinite(value):
+                raise ParameterError(f"parameter {name} = {value!r} is not finite; give a "
+                                     f"finite value in {meta['unit']}")
+            lo = meta["min"]
+            if lo is not None and (value <= lo if meta["strict"] else value < lo):
+                rel = ">" if meta["strict"] else ">="
+                unit = "" if meta["unit"] in ("", "1") else " " + meta["unit"]
+                raise ParameterError(f"parameter {name} = {value!r}{unit} is not admissible: "
+                                     f"it must be {rel} {lo:g} ({meta['description']})")
+        for j in JOINTS:
+            lo, hi = getattr(self, f"{j}_q_min"), getattr(self, f"{j}_q_max")
+            if not lo < hi:
+                raise ParameterError(f"parameters {j}.q_min = {lo!r} rad and {j}.q_max = "
+                                     f"{hi!r} rad are not a range: {j}.q_min must be < "
+                                     f"{j}.q_max")
+
+    def flat(self) -> Dict[str, object]:
+        """FMI name -> value."""
+        return {fmi_name(f.name): getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_flat(cls, values: Dict[str, object]) -> "SupervisorParameters":
+        """From FMI names (unknown names refused)."""
+        names = {fmi_name(f.name): f.name for f in fields(cls)}
+        unknown = [k for k in values if k not in names]
+        if unknown:
+            raise ParameterError(f"unknown supervisor parameter(s) {', '.join(unknown)}")
+        return cls(**{names[k]: v for k, v in values.items()})
+
+
+def fmi_name(attribute: str) -> str:
+    for j in JOINTS:
+        if attribute.startswith(j + "_"):
+            return j + "." + attribute[len(j) + 1:]
+    return attribute
+
+
+#: FMI name -> default, unit, description, min, strict, kind, variability
+PARAMETER_INFO: Dict[str, dict] = {
+    fmi_name(f.name): dict(default=f.default, **f.metadata) for f in fields(SupervisorParameters)
+}
+
+
+@dataclass
+class Outputs:
+    """What the supervisor outputs (from the sample after the one that produced it)."""
+
+    sto: float = 0.0          # both joints: the safe state is one for the whole arm
+    tripped: float = 0.0
+    trip_time: float = -1.0
+    reason: int = 0
+    reason_joint: int = 0
+
+    def reals(self) -> Tuple[float, float, float, float]:
+        """The Real outputs in the order of :data:`OUTPUTS`."""
+        return (self.sto, self.sto, self.tripped, self.trip_time)
+
+
+def initial_outputs() -> Outputs:
+    """The outputs before the first sample: drives enabled, not tripped."""
+    return Outputs()
+
+
+class Supervisor:
+    """The checks of README section 3 over successive samples, and the latch.
+
+    ``sample(t, x)`` with ``x`` the inputs in the order of :data:`INPUTS` returns the
+    :class:`Outputs` that hold from the next sample on. The whole state is plain data
+    (:meth:`to_json`, :meth:`from_json`) for the FMU's state and for tests.
+    """
+
+    __slots__ = ("p", "k", "t_prev", "prev", "frozen", "plaus", "motor", "changed_at",
+                 "sat_since", "sat_sign", "sto_visible_prev", "out", "reset_seen",
+                 "_a_cache")
+
+    def __init__(self, p: SupervisorParameters):
+        p.validate()
+        self.p = p
+        self.k = 0                        # samples taken
+        self.t_prev = math.nan
+        self.prev: List[float] = []       # the previous sample
+        self.frozen = [0] * len(SENSORS)  # consecutive unchanged intervals per sensor
+        self.plaus = [0, 0]               # consecutive implausible T_HM samples per joint
+        self.motor = [0, 0]               # consecutive implausible currents per joint
+        self.changed_at = [math.nan, math.nan]   # sample time of each command's last change
+        self.sat_since = [math.nan, math.nan]    # start of the command's saturation
+        self.sat_sign = [0.0, 0.0]
+        self.sto_visible_prev = 0.0       # the STO output the plant held over the last step
+        self.out = initial_outputs()
+        self.reset_seen = p.reset
+        self._a_cache = (math.nan, 0.0, 0.0)
+
+    def set_parameters(self, p: SupervisorParameters) -> None:
+        """New (tunable) parameters from the next sample on; a changed ``reset`` is a reset
+        request, acted on at that sample."""
+        p.validate()
+        self.p = p
+        self._a_cache = (math.nan, 0.0, 0.0)
+
+    # -------------------------------------------------------------------------- checks
+    def violations(self, t: float, x: Sequence[float]) -> Tuple[int, int]:
+        """``(reason, joint)`` of the first violation at sample ``(t, x)``, ``(0, 0)`` if none;
+        the counters and timers advance by this sample (call once per sample)."""
+        p = self.p
+        isfinite = math.isfinite
+        if not isfinite(sum(x)):           # (S1) immediate, first of all
+            self._advance_counters(t, x, finite=False)
+            n = next(n for n, value in enumerate(x) if not isfinite(value))
+            return (NON_FINITE, INPUTS[n][3])
+        q1, q2 = x[Q1], x[Q2]
+        found = (0, 0)
+        # (S2) the wearer's force
+        if math.hypot(x[FX], x[FY]) > p.F_max:
+            found = (FORCE, 0)
+        # (S3) joint torques
+        elif abs(x[THM1]) > p.shoulder_THM_max:
+            found = (TORQUE, 1)
+        elif abs(x[THM2]) > p.elbow_THM_max:
+            found = (TORQUE, 2)
+        # (S4) soft range
+        elif not p.shoulder_q_min <= q1 <= p.shoulder_q_max:
+            found = (RANGE, 1)
+        elif not p.elbow_q_min <= q2 <= p.elbow_q_max:
+            found = (RANGE, 2)
+        # (S5) joint speed
+        elif abs(x[DQ1]) > p.shoulder_dq_max:
+            found = (SPEED, 1)
+        elif abs(x[DQ2]) > p.elbow_dq_max:
+            found = (SPEED, 2)
+        timed = self._advance_counters(t, x, finite=True)
+        return found if found != (0, 0) else timed
+
+    def _timed(self, t, x):
+        """(S6)-(S10) from the counters and timers as they stand after this sample."""
+        p = self.p
+        if p.frozen_samples > 0:
+            for n, count in enumerate(self.frozen):
+                if count >= p.frozen_samples:
+                    return (FROZEN, INPUTS[SENSORS[n]][3])
+        for j in (0, 1):
+            u = x[U1 + j]
+            if not self._saturated(u) and t - self.changed_at[j] > p.age_max + TIME_EPS:
+                return (AGE, j + 1)
+        for j in (0, 1):
+            if self._saturated(x[U1 + j]) and t - self.sat_since[j] > p.sat_time_max + TIME_EPS:
+                return (SATURATED, j + 1)
+        for j in (0, 1):
+            if self.plaus[j] >= p.plausibility_samples:
+                return (THM_IMPLAUSIBLE, j + 1)
+        for j in (0, 1):
+            if self.motor[j] >= p.plausibility_samples:
+                return (MOTOR_IMPLAUSIBLE, j + 1)
+        return (0, 0)
+
+    def _saturated(self, u: float) -> bool:
+        return abs(u) >= self.p.U_max * (1.0 - SAT_REL)
+
+    def _advance_counters(self, t, x, finite: bool):
+        """Advance the counters and timers of (S6)-(S10) by sample ``(t, x)``; return the
+        first timed violation."""
+        prev = self.prev
+        first = not prev
+        # (S6) frozen sensors: unchanged to the bit since the previous sample
+        frozen = self.frozen
+        for n, s in enumerate(SENSORS):
+            frozen[n] = frozen[n] + 1 if (not first and x[s] == prev[s]) else 0
+        # (S7), (S8): the commands' last change and their saturation
+        for j in (0, 1):
+            u = x[U1 + j]
+            if first or u != prev[U1 + j]:
+                self.changed_at[j] = t
+            sign = math.copysign(1.0, u)
+            if self._saturated(u):
+                if self.sat_sign[j] != sign:
+                    self.sat_since[j] = t
+                    self.sat_sign[j] = sign
+            else:
+                self.sat_sign[j] = 0.0
+                self.sat_since[j] = math.nan
+        if finite:
+            self._plausibility(x)
+            if not first and math.isfinite(sum(prev)) and self.sto_visible_prev < 0.5:
+                self._motor(t - self.t_prev, x, prev)
+            else:
+                self.motor = [0, 0]
+        else:
+            self.plaus = [0, 0]
+            self.motor = [0, 0]
+        return self._timed(t, x)
+
+    def _plausibility(self, x):
+        for j, (residual, bound) in enumerate(torque_residuals(self.p, x)):
+            self.plaus[j] = self.plaus[j] + 1 if abs(residual) > bound else 0
+
+    def _motor(self, dt, x, prev):
+        if not dt > 0.0:
+            return
+        cached_dt, a, beta = self._a_cache
+        if dt != cached_dt:
+            a, beta = armature_factors(self.p, dt)
+            self._a_cache = (dt, a, beta)
+        for j, (residual, bound) in enumerate(current_residuals(self.p, a, beta, prev, x)):
+            self.motor[j] = self.motor[j] + 1 if abs(residual) > bound else 0
+
+    # -------------------------------------------------------------------------- a sample
+    def sample(self, t: float, x: Sequence[float]) -> Outputs:
+        """Take the sample ``x`` (inputs in the order of :data:`INPUTS`) at ``t``; return the
+        outputs from the next sample on."""
+        x = list(x)
+        reason, joint = self.violations(t, x)
+        out = self.out
+        reset = self.p.reset != self.reset_seen
+        self.reset_seen = self.p.reset
+        if out.reason == 0:
+            if reason:
+                out = Outputs(sto=1.0 if self.p.enforce else 0.0, tripped=1.0, trip_time=t,
+                              reason=reason, reason_joint=joint)
+        elif reset and not reason:
+            out = initial_outputs()
+        self.sto_visible_prev = self.out.sto    # what the plant holds from t on
+        self.out = out
+        self.prev = x
+        self.t_prev = t
+        self.k += 1
+        return out
+
+    # -------------------------------------------------------------------------- state
+    def to_json(self) -> dict:
+        o = self.out
+        return dict(k=self.k, t_prev=self.t_prev, prev=list(self.prev), frozen=list(self.frozen),
+                    plaus=list(self.plaus), motor=list(self.motor),
+                    changed_at=list(self.changed_at), sat_since=list(self.sat_since),
+                    sat_sign=list(self.sat_sign), sto_visible_prev=self.sto_visible_prev,
+                    out=[o.sto, o.tripped, o.trip_time, o.reason, o.reason_joint],
+                    reset_seen=self.reset_seen)
+
+    @classmethod
+    def from_json(cls, p: SupervisorParameters, d: dict) -> "Supervisor":
+        s = cls(p)
+        s.k = int(d["k"])
+        s.t_prev = float(d["t_prev"])
+        s.prev = [float(v) for v in d["prev"]]
+        s.frozen = [int(v) for v in d["frozen"]]
+        s.plaus = [int(v) for v in d["plaus"]]
+        s.motor = [int(v) for v in d["motor"]]
+        s.changed_at = [float(v) for v in d["changed_at"]]
+        s.sat_since = [float(v) for v in d["sat_since"]]
+        s.sat_sign = [float(v) for v in d["sat_sign"]]
+        s.sto_visible_prev = float(d["sto_visible_prev"])
+        sto, tripped, trip_time, reason, joint = d["out"]
+        s.out = Outputs(float(sto), float(tripped), float(trip_time), int(reason), int(joint))
+        s.reset_seen = int(d["reset_seen"])
+        return s
+
+
+# ------------------------------------------------------------------------------ residuals
+def torque_residuals(p: SupervisorParameters, x: Sequence[float]):
+    """(S9) per joint ``(T_HM,j - J_j^T(q_M) F_HM, tolerance)``: the joint torque sensors and
+    the cuff load cell (Fx, Fy, Tz) measure the same load (README Eq. S9)."""
+    q1, q12 = x[Q1], x[Q1] + x[Q2]
+    c12, s12 = math.cos(q12), math.sin(q12)
+    jx2, jy2 = p.l2 * c12, p.l2 * s12
+    jx1, jy1 = p.l1 * math.cos(q1) + jx2, p.l1 * math.sin(q1) + jy2
+    fx, fy, tz = x[FX], x[FY], x[TZ]
+    e1 = jx1 * fx + jy1 * fy + tz
+    e2 = jx2 * fx + jy2 * fy + tz
+    return ((x[THM1] - e1, p.THM_tol + p.THM_tol_rel * abs(e1)),
+            (x[THM2] - e2, p.THM_tol + p.THM_tol_rel * abs(e2)))
+
+
+def armature_factors(p: SupervisorParameters, dt: float) -> Tuple[float, float]:
+    """``(a, beta)`` of README Eq. S10 for an interval ``dt``: ``a = exp(-dt RA/LA)``,
+    ``beta = 1 - (LA/RA)(1 - a)/dt``."""
+    tau = p.LA / p.RA
+    a = math.exp(-dt / tau)
+    return a, 1.0 - tau * (1.0 - a) / dt
+
+
+def current_residuals(p: SupervisorParameters, a: float, beta: float, prev: Sequence[float],
+                      x: Sequence[float]):
+    """(S10) per joint ``(i_k - i_predicted, tolerance)``: the exact solution of ``LA di/dt =
+    U - RA i - Ke dq`` over the interval, the command ``U`` of the previous sample held and
+    ``dq`` linear between the two samples (README Eq. S10). The tolerance adds to ``iA_tol +
+    iA_tol_rel |i_k|`` the most a speed that changes monotonically but not linearly between
+    the samples can move the current, ``(1 - a) (Ke/RA) |dq_k - dq_(k-1)|``."""
+    g = 1.0 - a
+    out = []
+    for j in (0, 1):
+        w0, w1 = prev[DQ1 + j], x[DQ1 + j]
+        predicted = (a * prev[I1 + j]
+                     + (g * prev[U1 + j] - p.Ke * (g * w0 + beta * (w1 - w0))) / p.RA)
+        bound = p.iA_tol + p.iA_tol_rel * abs(x[I1 + j]) + g * p.Ke / p.RA * abs(w1 - w0)
+        out.append((x[I1 + j] - predicted, bound))
+    return out
+
+
+# ------------------------------------------------------------------------------ safe state
+#: the safe state needs each joint's current down to this fraction of its value when STO
+#: reached the plant (README section 4), unless the motor is braking
+SAFE_FRACTION = 0.05
+
+
+def safe_state_time(time: Sequence[float], sto: Sequence[Sequence[float]],
+                    iA: Sequence[Sequence[float]], dqM: Sequence[Sequence[float]],
+                    fraction: float = SAFE_FRACTION):
+    """The first communication point at which the safe state is reached (README section 4),
+    or None.
+
+    ``time`` the communication points; ``sto``, ``iA``, ``dqM`` per joint (shoulder, elbow)
+    the plant's STO inputs (the supervisor's STO outputs as the plant received them at each
+    point, held over the following step), armature currents and joint speeds at those points.
+    Reached at the first ``t_s`` such that both joints have STO asserted since a point
+    ``t_0 <= t_s`` and, on each joint, ``|i_A(t_s)| <= fraction |i_A(t_0)|`` or the motor is
+    braking, ``i_A(t_s) dq_M(t_s) <= 0``.
+    """
+    t0 = None
+    for k, t in enumerate(time):
+        on = sto[0][k] >= 0.5 and sto[1][k] >= 0.5
+        if not on:
+            t0 = None
+            continue
+        if t0 is None:
+            t0 = k
+        if all(abs(iA[j][k]) <= fraction * abs(iA[j][t0]) or iA[j][k] * dqM[j][k] <= 0.0
+               for j in (0, 1)):
+            return t
+    return None
