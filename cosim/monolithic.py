@@ -7,11 +7,15 @@ and the baseline of the FMI-overhead benchmark. Per communication point
     q_H, dq_H = humanmotion_model.sinusoid(A, f, t_k)                       (Eq. 9)
     F_HM, T_HM = exoplant_model.interaction(p, q_M, q_H);  T_L = Kt i      (Eqs. 3, 6-8)
     U = the controller's output at t_k                                       (Eqs. 10-15)
-    x  <- exoplant_model.Stepper(p).step(x, (U, q_H, dq_H), h)               (U held, q_H linear)
+    STO = the supervisor's output at t_k (safetysupervisor_model)
+    x  <- exoplant_model.Stepper(p).step(x, (U, q_H, dq_H, STO), h)          (U held, q_H linear)
     state <- controller.advance(params, state, T_HM, T_L, h)
+    supervisor.sample(t_k, (F_HM, T_HM, q_M, dq_M, i_A, U))
 
 in each controller's own timing: FuzzyPDController outputs at ``t_k`` the law of the samples
 at ``t_(k-1)`` (its ``advance`` evaluates and commits), the stand-in has direct feedthrough.
+The supervisor, when the system has one, outputs at ``t_k`` what its sample at ``t_(k-1)``
+decided (``supervisor_fmu/README.md``).
 
 The parameters are the start values of the system's model descriptions (read as XML, no
 FMU is executed) with the same ``instance.variable`` overrides as the master, so both runs
@@ -123,6 +127,28 @@ class _StandIn:
         self.steps += 1
 
 
+class _Supervisor:
+    """``supervisor_fmu/safetysupervisor_model``: the FMU's outputs at ``t_k`` are what its
+    sample at ``t_(k-1)`` decided (no direct feedthrough)."""
+
+    NAMES = ("shoulder.STO", "elbow.STO", "tripped", "trip_time", "reason", "reason_joint")
+
+    def __init__(self, values):
+        m = load_private(ROOT / "supervisor_fmu",
+                         ["safetysupervisor_model"])["safetysupervisor_model"]
+        known = set(m.PARAMETER_INFO)
+        self.s = m.Supervisor(m.SupervisorParameters.from_flat(
+            {k: v for k, v in values.items() if k in known}))
+        self.out = m.initial_outputs()
+
+    def row(self):
+        o = self.out
+        return (*o.reals(), o.reason, o.reason_joint)
+
+    def sample(self, t, x):
+        self.out = self.s.sample(t, x)
+
+
 #: controller FMU modelIdentifier -> pure law adapter
 LAWS = {"FuzzyPDController": _FuzzyPD, "CosimStandInController": _StandIn}
 
@@ -157,6 +183,8 @@ def simulate(system: SystemSpec, settings: Dict[str, object] | None = None,
     sinusoid = human_mod.sinusoid
     law = controller_law(system.components["controller"].model_identifier, values["controller"])
 
+    supervisor = _Supervisor(values["supervisor"]) if "supervisor" in system.components else None
+
     columns = ["time"] + [f"{inst}.{name}" for inst, name, _ in output_columns(system)]
     plant_names = ("shoulder.qM", "elbow.qM", "shoulder.dqM", "elbow.dqM", "shoulder.iA",
                    "elbow.iA", "shoulder.TL", "elbow.TL", "shoulder.THM", "elbow.THM", "Fx",
@@ -170,7 +198,8 @@ def simulate(system: SystemSpec, settings: Dict[str, object] | None = None,
         raise ConfigurationError(f"the monolithic controller law gives no "
                                  f"{', '.join(unknown)}")
     produced = (["time"] + [f"human.{c}" for c in human_names]
-                + [f"plant.{c}" for c in plant_names] + [f"controller.{c}" for c in ctrl_names])
+                + [f"plant.{c}" for c in plant_names] + [f"controller.{c}" for c in ctrl_names]
+                + ([f"supervisor.{c}" for c in _Supervisor.NAMES] if supervisor else []))
     missing = [c for c in columns if c not in produced]
     if missing:
         raise ConfigurationError(f"the monolithic run does not compute {', '.join(missing)}")
@@ -188,12 +217,17 @@ def simulate(system: SystemSpec, settings: Dict[str, object] | None = None,
         (Fx, Fy, Tz), THM = interaction(p, (q1, q2), (qh[0], qh[1]))
         TL = (Kt * i1, Kt * i2)
         out = law.output(THM, TL)
+        sto = supervisor.out.sto if supervisor else 0.0
         append((t, *qh, q1, q2, dq1, dq2, i1, i2, TL[0], TL[1], THM[0], THM[1], Fx, Fy, Tz,
-                *[out[c] for c in ctrl_names]))
+                *[out[c] for c in ctrl_names], *(supervisor.row() if supervisor else ())))
         if k == n:
             break
-        x = stepper.step(x, (out["shoulder.U"], out["elbow.U"], qh[0], qh[1], qh[2], qh[3]), h)
+        x = stepper.step(x, (out["shoulder.U"], out["elbow.U"], qh[0], qh[1], qh[2], qh[3],
+                             sto, sto), h)
         law.advance(THM, TL, h)
+        if supervisor:
+            supervisor.sample(t, (Fx, Fy, Tz, THM[0], THM[1], q1, q2, dq1, dq2, i1, i2,
+                                  out["shoulder.U"], out["elbow.U"]))
     wall = _time.perf_counter() - start
     data = np.array(rows)[:, [produced.index(c) for c in columns]]
     return RunResult(columns=columns, data=data, experiment=experiment, parameters=resolved,

@@ -3,10 +3,11 @@
     python -m cosim.ssp build [--fmus fmus] [--controller FMU] [--out fmus/ExoSystem.ssp]
     python -m cosim.ssp show [SSP]
 
-The archive holds ``SystemStructure.ssd`` and the three FMUs under ``resources/``. The SSD
-names the instances ``human``, ``plant`` and ``controller`` (docs/MODEL.md section 4), lists
-each FMU's inputs, outputs and parameters as connectors (with units) and the connections
-below. The master (:mod:`cosim.master`) reads the connections from here and nowhere else.
+The archive holds ``SystemStructure.ssd`` and the four FMUs under ``resources/``. The SSD
+names the instances ``human``, ``plant``, ``controller`` and ``supervisor`` (docs/MODEL.md
+section 4), lists each FMU's inputs, outputs and parameters as connectors (with units) and the
+connections below. The master (:mod:`cosim.master`) reads the connections from here and
+nowhere else.
 
 Connections (docs/MODEL.md section 4):
 
@@ -14,6 +15,13 @@ Connections (docs/MODEL.md section 4):
     plant.{shoulder,elbow}.THM        -> controller.{shoulder,elbow}.THM
     plant.{shoulder,elbow}.TL         -> controller.{shoulder,elbow}.TL
     controller.{shoulder,elbow}.U     -> plant.{shoulder,elbow}.U
+    plant.{Fx,Fy,Tz}                  -> supervisor.{Fx,Fy,Tz}
+    plant.{shoulder,elbow}.{THM,qM,dqM,iA} -> supervisor.{shoulder,elbow}.{THM,qM,dqM,iA}
+    controller.{shoulder,elbow}.U     -> supervisor.{shoulder,elbow}.U
+    supervisor.{shoulder,elbow}.STO   -> plant.{shoulder,elbow}.STO
+
+``build(..., supervisor=False)`` (``--no-supervisor``) writes the system without the
+supervisor and its connections (the plant's STO inputs then keep their start value 0).
 """
 from __future__ import annotations
 
@@ -42,7 +50,7 @@ FMU_TYPE = "application/x-fmu-sharedlibrary"
 
 #: instance name -> FMU file in fmus/ (docs/MODEL.md section 4), in system order
 COMPONENTS = {"human": "HumanMotion.fmu", "plant": "ExoPlant.fmu",
-              "controller": "FuzzyPDController.fmu"}
+              "controller": "FuzzyPDController.fmu", "supervisor": "SafetySupervisor.fmu"}
 
 JOINTS = ("shoulder", "elbow")
 
@@ -65,7 +73,12 @@ CONNECTIONS: Tuple[Connection, ...] = tuple(
     [Connection("human", f"{j}.{v}", "plant", f"{j}.{v}") for v in ("qH", "dqH") for j in JOINTS]
     + [Connection("plant", f"{j}.{v}", "controller", f"{j}.{v}") for v in ("THM", "TL")
        for j in JOINTS]
-    + [Connection("controller", f"{j}.U", "plant", f"{j}.U") for j in JOINTS])
+    + [Connection("controller", f"{j}.U", "plant", f"{j}.U") for j in JOINTS]
+    + [Connection("plant", v, "supervisor", v) for v in ("Fx", "Fy", "Tz")]
+    + [Connection("plant", f"{j}.{v}", "supervisor", f"{j}.{v}")
+       for v in ("THM", "qM", "dqM", "iA") for j in JOINTS]
+    + [Connection("controller", f"{j}.U", "supervisor", f"{j}.U") for j in JOINTS]
+    + [Connection("supervisor", f"{j}.STO", "plant", f"{j}.STO") for j in JOINTS])
 
 
 @dataclass
@@ -135,8 +148,8 @@ def _ssd_xml(name: str, components: Dict[str, FmuArchive], connections,
     root = ET.Element(d + "SystemStructureDescription", version="1.0", name=name,
                       generationTool="cosim.ssp (exo-cosim testbed)")
     system = ET.SubElement(root, d + "System", name=name, description=(
-        "2-DOF upper-limb exoskeleton under direct force control: wearer motion, plant and "
-        "controller (docs/MODEL.md section 4)"))
+        "2-DOF upper-limb exoskeleton under direct force control: wearer motion, plant, "
+        "controller and safety supervisor (docs/MODEL.md section 4)"))
     elements = ET.SubElement(system, d + "Elements")
     units: Dict[str, object] = {}
     for instance, archive in components.items():
@@ -184,12 +197,16 @@ def _zip_write(zf: zipfile.ZipFile, name: str, data: bytes) -> None:
 
 
 def build(out=DEFAULT_SSP, fmu_dir=None, controller=None, name: str = "ExoSystem",
-          start_time: float = 0.0, stop_time: float = 3.0) -> Path:
+          start_time: float = 0.0, stop_time: float = 3.0, supervisor: bool = True) -> Path:
     """Write the SSP from the built FMUs (``fmu_dir``, default ``fmus/``).
 
-    ``controller`` replaces ``fmus/FuzzyPDController.fmu`` (e.g. a stand-in)."""
+    ``controller`` replaces ``fmus/FuzzyPDController.fmu`` (e.g. a stand-in); ``supervisor``
+    False leaves the supervisor and its connections out."""
     fmu_dir = Path(fmu_dir) if fmu_dir else ROOT / "fmus"
-    paths = {inst: fmu_dir / fname for inst, fname in COMPONENTS.items()}
+    paths = {inst: fmu_dir / fname for inst, fname in COMPONENTS.items()
+             if supervisor or inst != "supervisor"}
+    connections = [c for c in CONNECTIONS if supervisor or "supervisor" not in
+                   (c.start_element, c.end_element)]
     if controller is not None:
         paths["controller"] = Path(controller)
     for inst, path in paths.items():
@@ -200,8 +217,8 @@ def build(out=DEFAULT_SSP, fmu_dir=None, controller=None, name: str = "ExoSystem
     names = [a.path.name for a in components.values()]
     if len(set(names)) != len(names):
         raise SystemStructureError(f"the FMUs must have distinct file names, got {names}")
-    check_connections(components, CONNECTIONS, {k: str(v) for k, v in paths.items()})
-    xml = _ssd_xml(name, components, CONNECTIONS, start_time, stop_time)
+    check_connections(components, connections, {k: str(v) for k, v in paths.items()})
+    xml = _ssd_xml(name, components, connections, start_time, stop_time)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
@@ -279,12 +296,15 @@ def main(argv=None) -> int:
     b.add_argument("--fmus", default=str(ROOT / "fmus"), help="folder with the built FMUs")
     b.add_argument("--controller", help="controller FMU (default: FuzzyPDController.fmu)")
     b.add_argument("--out", default=str(DEFAULT_SSP), help="SSP file to write")
+    b.add_argument("--no-supervisor", action="store_true",
+                   help="leave the safety supervisor out (the plant's STO inputs stay 0)")
     s = sub.add_parser("show", help="print instances and connections")
     s.add_argument("ssp", nargs="?", default=str(DEFAULT_SSP))
     args = parser.parse_args(argv)
     try:
         if args.command == "build":
-            out = build(args.out, args.fmus, args.controller)
+            out = build(args.out, args.fmus, args.controller,
+                        supervisor=not args.no_supervisor)
             print(f"built {out.relative_to(ROOT) if out.is_relative_to(ROOT) else out}")
         else:
             spec = read(args.ssp)

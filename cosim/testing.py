@@ -1,7 +1,7 @@
 """Test helpers: systems built once per process into a temporary folder.
 
-* :func:`standin_ssp` — fmus/HumanMotion.fmu, fmus/ExoPlant.fmu and the controller stand-in
-  (``cosim/standin``, built here with pythonfmu) as an SSP;
+* :func:`standin_ssp` — fmus/HumanMotion.fmu, fmus/ExoPlant.fmu, fmus/SafetySupervisor.fmu
+  and the controller stand-in (``cosim/standin``, built here with pythonfmu) as an SSP;
 * :func:`fmus_ssp` — the SSP of the built FMUs of ``fmus/`` with the real controller.
 
 Both return None when an FMU they need is not built (tests skip with the fix).
@@ -44,7 +44,7 @@ def standin_fmu() -> Path:
 
 
 def standin_ssp() -> Path | None:
-    if not _built("HumanMotion.fmu", "ExoPlant.fmu"):
+    if not _built("HumanMotion.fmu", "ExoPlant.fmu", ssp.COMPONENTS["supervisor"]):
         return None
     if "standin_ssp" not in _CACHE:
         _CACHE["standin_ssp"] = ssp.build(_tmp() / "StandIn.ssp", controller=standin_fmu())
@@ -52,9 +52,9 @@ def standin_ssp() -> Path | None:
 
 
 def fmus_ssp() -> Path | None:
-    """The three FMUs of ``fmus/``; a controller not built yet is built into the temporary
+    """The four FMUs of ``fmus/``; a controller not built yet is built into the temporary
     folder with ``tools/build_fmus.py`` (in a subprocess: the build imports the slave)."""
-    if not _built("HumanMotion.fmu", "ExoPlant.fmu"):
+    if not _built("HumanMotion.fmu", "ExoPlant.fmu", ssp.COMPONENTS["supervisor"]):
         return None
     if "fmus_ssp" not in _CACHE:
         controller = ssp.ROOT / "fmus" / ssp.COMPONENTS["controller"]

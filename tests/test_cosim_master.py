@@ -62,9 +62,11 @@ def test_every_output_of_every_instance_is_recorded(system, gs):
 
 def test_gauss_seidel_order_follows_the_model_structure(system):
     m = Master(system, {}, Experiment())
-    assert m.describe_order() == ("get human -> set plant <- human -> get plant -> set "
-                                  "controller <- plant -> get controller -> set plant <- "
-                                  "controller -> doStep human, plant, controller")
+    assert m.describe_order() == (
+        "get human -> get supervisor -> set plant <- human -> get plant -> set plant <- "
+        "supervisor -> set controller <- plant -> get controller -> set plant <- controller -> "
+        "set supervisor <- plant -> set supervisor <- controller -> doStep human, plant, "
+        "controller, supervisor")
     plant = system.components["plant"]
     assert plant.feedthrough["shoulder.THM"] == ["shoulder.qH", "elbow.qH"]
     assert plant.feedthrough["shoulder.qM"] == []
@@ -124,7 +126,8 @@ def test_a_step_refused_mid_run_keeps_the_rows_and_names_who_when_why(system):
                                      "to 1.501 s): fmi2DoStep returned fmi2Error: ")
     assert "input shoulder.U = nan V is not finite" in str(r.failure)
     assert len(r.data) == 1501 and r.steps == 1500
-    assert r.data[-1, 0] == 1.5 and not np.isnan(r.data[:, :-7]).any()
+    others = [k for k, c in enumerate(r.columns) if not c.startswith("controller.")]
+    assert r.data[-1, 0] == 1.5 and not np.isnan(r.data[:, others]).any()
     assert any("shoulder.U = nan" in text for _, _, text in r.messages["plant"])
     assert not any("nan" in text for _, _, text in r.messages["human"])
     assert not fmu._REGISTRY, "every instance must be freed after a failure"
@@ -161,7 +164,8 @@ def test_an_exception_in_an_fmu_is_an_error_and_does_not_corrupt_the_process(sys
     ({"plant.m_lod": 1}, r"unknown variable 'plant.m_lod': plant \(ExoPlant.fmu\) has no "
                          r"variable 'm_lod'; did you mean plant.m_load\?"),
     ({"plnt.m_load": 1}, r"unknown variable 'plnt.m_load': names are INSTANCE.VARIABLE with "
-                         r"INSTANCE one of human, plant, controller; did you mean plant.m_load"),
+                         r"INSTANCE one of human, plant, controller, supervisor; did you mean "
+                         r"plant.m_load"),
     ({"plant.m_load": -1}, r"plant.m_load = -1 kg is out of range: the model description "
                            r"allows \[0.0, inf\] kg"),
     ({"plant.m_load": "heavy"}, r"plant.m_load is Real \[kg\]; 'heavy' is not a number"),
@@ -177,8 +181,9 @@ def test_settings_are_checked_against_the_model_description(system, settings, ma
 
 def test_output_columns_put_other_types_after_the_reals(system):
     cols = output_columns(system)
-    assert cols[-1] == ("controller", "steps", "Integer")
-    assert all(t == "Real" for _, _, t in cols[:-1])
+    assert cols[-3:] == [("controller", "steps", "Integer"), ("supervisor", "reason", "Integer"),
+                         ("supervisor", "reason_joint", "Integer")]
+    assert all(t == "Real" for _, _, t in cols[:-3])
 
 
 def test_a_shorter_run_at_another_step(system):

@@ -17,23 +17,42 @@ def standin_ssp():
     return path
 
 
-def test_the_archive_holds_the_ssd_and_the_three_fmus(standin_ssp):
+def test_the_archive_holds_the_ssd_and_the_four_fmus(standin_ssp):
     with zipfile.ZipFile(standin_ssp) as zf:
         names = sorted(zf.namelist())
     assert names == ["SystemStructure.ssd", "resources/CosimStandInController.fmu",
-                     "resources/ExoPlant.fmu", "resources/HumanMotion.fmu"]
+                     "resources/ExoPlant.fmu", "resources/HumanMotion.fmu",
+                     "resources/SafetySupervisor.fmu"]
+
+
+JOINTS = ("shoulder", "elbow")
+#: docs/MODEL.md section 4 without the supervisor
+CONTROL_LOOP = ({f"human.{j}.{v} -> plant.{j}.{v}" for j in JOINTS for v in ("qH", "dqH")}
+                | {f"plant.{j}.{v} -> controller.{j}.{v}" for j in JOINTS for v in ("THM", "TL")}
+                | {f"controller.{j}.U -> plant.{j}.U" for j in JOINTS})
 
 
 def test_reading_gives_the_instances_and_connections_of_model_md(standin_ssp):
     spec = ssp.read(standin_ssp)      # validated against the SSP 1.0 schema by fmpy
-    assert list(spec.components) == ["human", "plant", "controller"]
+    assert list(spec.components) == ["human", "plant", "controller", "supervisor"]
     got = {str(c) for c in spec.connections}
-    want = {f"human.{j}.{v} -> plant.{j}.{v}" for j in ("shoulder", "elbow") for v in ("qH", "dqH")}
-    want |= {f"plant.{j}.{v} -> controller.{j}.{v}" for j in ("shoulder", "elbow")
-             for v in ("THM", "TL")}
-    want |= {f"controller.{j}.U -> plant.{j}.U" for j in ("shoulder", "elbow")}
+    want = set(CONTROL_LOOP)
+    want |= {f"plant.{v} -> supervisor.{v}" for v in ("Fx", "Fy", "Tz")}
+    want |= {f"plant.{j}.{v} -> supervisor.{j}.{v}" for j in JOINTS
+             for v in ("THM", "qM", "dqM", "iA")}
+    want |= {f"controller.{j}.U -> supervisor.{j}.U" for j in JOINTS}
+    want |= {f"supervisor.{j}.STO -> plant.{j}.STO" for j in JOINTS}
     assert got == want
     assert (spec.start_time, spec.stop_time) == (0.0, 3.0)
+
+
+def test_the_system_without_the_supervisor_is_the_control_loop(tmp_path):
+    if testing.standin_ssp() is None:
+        pytest.skip("fmus/*.fmu are not built: run 'make fmus'")
+    spec = ssp.read(ssp.build(tmp_path / "bare.ssp", controller=testing.standin_fmu(),
+                              supervisor=False))
+    assert list(spec.components) == ["human", "plant", "controller"]
+    assert {str(c) for c in spec.connections} == CONTROL_LOOP
 
 
 def test_the_build_is_reproducible(standin_ssp, tmp_path):

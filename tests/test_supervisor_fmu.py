@@ -1,0 +1,276 @@
+"""Tiers 3: the built SafetySupervisor FMU through FMPy, and the default system with it: no
+direct feedthrough, the digital timing, trip/latch/reset by parameter, a trip's reaction in the
+closed loop, nominal runs bit-identical with and without the supervisor, no trip in them."""
+import math
+import sys
+import xml.etree.ElementTree as ET
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy.validation import validate_fmu
+
+from conftest import ROOT, built_fmu
+from fmi_helpers import FmiLog, Fmu
+
+sys.path.insert(0, str(ROOT / "supervisor_fmu"))
+sys.path.insert(0, str(ROOT / "tools"))
+import safetysupervisor_model as sm  # noqa: E402
+
+pytestmark = pytest.mark.fmu
+H = 1e-3
+INPUTS = [n for n, *_ in sm.INPUTS]
+REALS = ["shoulder.STO", "elbow.STO", "tripped", "trip_time"]
+
+
+@pytest.fixture(scope="module")
+def fmu():
+    f = Fmu(built_fmu("SafetySupervisor"))
+    yield f
+    f.cleanup()
+
+
+#: the tests' inputs are constant: no frozen-signal or output-age checks for them
+STILL = dict(params={"age_max": 1e3}, ints={"frozen_samples": 0})
+
+
+class Run:
+    """One supervisor instance, its parameters set in initialization (which ``exit`` ends)."""
+
+    def __init__(self, fmu, params=None, ints=None, bools=None, log=None, exit=True):
+        self.fmu, self.log = fmu, log or FmiLog()
+        self.s = fmu.slave("supervisor", self.log)
+        self.vin = [fmu.vr[n] for n in INPUTS]
+        self.vout = [fmu.vr[n] for n in REALS]
+        self.vint = [fmu.vr["reason"], fmu.vr["reason_joint"]]
+        self.s.setupExperiment(startTime=0.0)
+        self.s.enterInitializationMode()
+        for setter, values in ((self.s.setReal, params), (self.s.setInteger, ints),
+                               (self.s.setBoolean, bools)):
+            for name, value in (values or {}).items():
+                setter([fmu.vr[name]], [value])
+        if exit:
+            self.s.exitInitializationMode()
+        self.k = 0
+
+    def outputs(self):
+        return self.s.getReal(self.vout) + self.s.getInteger(self.vint)
+
+    def step(self, x):
+        self.s.setReal(self.vin, list(x))
+        self.s.doStep(self.k * H, H)
+        self.k += 1
+
+    def close(self):
+        self.s.terminate()
+        self.s.freeInstance()
+
+
+def test_fmpy_validate_finds_no_problem():
+    assert validate_fmu(str(built_fmu("SafetySupervisor"))) == []
+
+
+def test_no_output_depends_directly_on_an_input(fmu):
+    with zipfile.ZipFile(fmu.path) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+    unknowns = root.find("ModelStructure").find("Outputs").findall("Unknown")
+    names = [sv.get("name") for sv in root.find("ModelVariables")]
+    assert sorted(names[int(u.get("index")) - 1] for u in unknowns) == sorted(
+        REALS + ["reason", "reason_joint"])
+    assert all(u.get("dependencies") == "" for u in unknowns)
+    v = fmu.vars
+    assert all(v[n].causality == "input" and v[n].type == "Real" for n in INPUTS)
+    assert v["reason"].type == "Integer" and v["reset"].type == "Integer"
+    assert v["reset"].variability == "tunable" and v["F_max"].variability == "tunable"
+    assert v["enforce"].type == "Boolean" and v["enforce"].variability == "fixed"
+    assert v["Fx"].unit == "N" and v["shoulder.U"].unit == "V" and v["trip_time"].unit == "s"
+
+
+def nominal():
+    """A healthy, consistent sample (the arm at rest at the wearer's pose, no load)."""
+    x = [0.0] * len(INPUTS)
+    x[sm.Q1], x[sm.Q2] = 0.3, 0.8
+    return x
+
+
+def test_a_violation_shows_from_the_next_communication_point_and_latches(fmu):
+    run = Run(fmu, **STILL)
+    try:
+        assert run.outputs() == [0.0, 0.0, 0.0, -1.0, 0, 0]
+        for _ in range(3):
+            run.step(nominal())
+        bad = nominal()
+        bad[sm.FX] = 1e3
+        run.s.setReal(run.vin, bad)                  # set at t_3: nothing changes before doStep
+        assert run.outputs() == [0.0, 0.0, 0.0, -1.0, 0, 0]
+        run.s.doStep(3 * H, H)
+        run.k += 1
+        assert run.outputs() == [1.0, 1.0, 1.0, 3 * H, sm.FORCE, 0]    # from t_4 on
+        for _ in range(5):
+            run.step(nominal())
+        assert run.outputs() == [1.0, 1.0, 1.0, 3 * H, sm.FORCE, 0]    # latched
+        run.s.setInteger([fmu.vr["reset"]], [1])                          # reset, healthy
+        run.step(nominal())
+        assert run.outputs() == [0.0, 0.0, 0.0, -1.0, 0, 0]
+    finally:
+        run.close()
+
+
+def test_a_non_finite_input_trips_and_never_fails_the_step(fmu):
+    log = FmiLog()
+    run = Run(fmu, log=log, **STILL)
+    try:
+        run.step(nominal())
+        bad = nominal()
+        bad[sm.THM2] = math.nan
+        run.step(bad)                      # FMPy raises on any status above fmi2Warning
+        assert run.outputs() == [1.0, 1.0, 1.0, H, sm.NON_FINITE, 2]
+        run.step([math.inf] * len(INPUTS))
+        assert run.outputs()[4] == sm.NON_FINITE
+    finally:
+        run.close()
+    assert not [m for m in log.messages if m[1] >= 3]
+
+
+def test_monitor_only_and_a_fixed_enforce(fmu):
+    run = Run(fmu, bools={"enforce": False})
+    try:
+        bad = nominal()
+        bad[sm.Q2] = 5.0
+        run.step(bad)
+        assert run.outputs() == [0.0, 0.0, 1.0, 0.0, sm.RANGE, 2]     # reported, no STO
+        with pytest.raises(Exception):
+            run.s.setBoolean([fmu.vr["enforce"]], [True])   # fixed: refused after initialization
+    finally:
+        run.s.freeInstance()
+
+
+def test_an_inadmissible_parameter_is_refused_when_initialization_ends(fmu):
+    run = Run(fmu, params={"elbow.q_min": 3.0}, exit=False)
+    try:
+        with pytest.raises(Exception):
+            run.s.exitInitializationMode()
+    finally:
+        run.s.freeInstance()
+    assert "elbow.q_min = 3.0 rad and elbow.q_max" in run.log.text()
+
+
+def test_the_fmu_state_round_trips(fmu):
+    run = Run(fmu, **STILL)
+    try:
+        for _ in range(3):
+            run.step(nominal())
+        state = run.s.serializeFMUstate(run.s.getFMUstate())
+        bad = nominal()
+        bad[sm.DQ1] = 50.0
+        run.step(bad)
+        tripped = run.outputs()
+        run.s.setFMUstate(run.s.deSerializeFMUstate(state))
+        assert run.outputs() == [0.0, 0.0, 0.0, -1.0, 0, 0]
+        run.k = 3
+        run.step(bad)
+        assert run.outputs() == tripped == [1.0, 1.0, 1.0, 3 * H, sm.SPEED, 1]
+    finally:
+        run.close()
+
+
+# ------------------------------------------------------------------------------ the system
+@pytest.fixture(scope="module")
+def systems(tmp_path_factory):
+    from cosim import ssp
+    for name in ("HumanMotion", "ExoPlant", "FuzzyPDController", "SafetySupervisor"):
+        built_fmu(name)
+    folder = tmp_path_factory.mktemp("systems")
+    return (ssp.read(ssp.build(folder / "with.ssp")),
+            ssp.read(ssp.build(folder / "without.ssp", supervisor=False)))
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize("m_load", [0.0, 10.0])
+def test_nominal_runs_are_bit_identical_with_and_without_the_supervisor(systems, algorithm,
+                                                                        m_load):
+    from cosim.master import Experiment, Master
+    with_, without = systems
+    settings = {"human.amplitude": "pi/3", "human.frequency": "1/3", "plant.m_load": m_load}
+    a = Master(with_, settings, Experiment(algorithm=algorithm)).run()
+    b = Master(without, settings, Experiment(algorithm=algorithm)).run()
+    assert a.failure is None and b.failure is None
+    assert set(b.columns) < set(a.columns)
+    for c in b.columns:
+        assert np.array_equal(a[c], b[c]), c
+    assert not a["supervisor.tripped"].any() and (a["supervisor.trip_time"] == -1.0).all()
+
+
+def test_the_monolithic_loop_runs_the_supervisor_as_the_cosimulation_does(systems):
+    from cosim import monolithic
+    from cosim.master import Experiment, Master
+    system = systems[0]
+    settings = {"plant.m_load": 5.0, "supervisor.F_max": 60.0}    # a trip at the start
+    gs = Master(system, settings, Experiment(stop_time=0.5)).run()
+    mono = monolithic.simulate(system, settings, Experiment(stop_time=0.5))
+    assert gs.columns == mono.columns
+    assert gs["supervisor.tripped"].any()
+    np.testing.assert_array_equal(gs.data, mono.data)
+
+
+@pytest.mark.parametrize("m_load", [0.0, 10.0])
+def test_a_trip_in_the_loop_reaches_the_safe_state_within_5_ms_of_detection(systems, m_load):
+    """The force limit set to half the run's peak: detected at the first sample above it (the
+    arm and the wearer moving), STO at the plant from the next point, the currents decayed
+    (or braking) 3 ms later: safe 4 ms after detection (supervisor_fmu/README.md section 4)."""
+    from cosim.master import Experiment, Master
+    system = systems[0]
+    base = Master(system, {"plant.m_load": m_load}, Experiment(stop_time=1.0)).run()
+    F = np.hypot(base["plant.Fx"], base["plant.Fy"])
+    t = base.time
+    limit = 0.5 * F.max()
+    k = int(np.flatnonzero(F > limit)[0])
+    r = Master(system, {"plant.m_load": m_load, "supervisor.F_max": limit},
+               Experiment(stop_time=1.0)).run()
+    np.testing.assert_array_equal(r.data[:k + 1], base.data[:k + 1])
+    assert r["supervisor.trip_time"][k + 1] == t[k] and r["supervisor.reason"][k + 1] == sm.FORCE
+    assert r["supervisor.shoulder.STO"][k] == 0.0 and r["supervisor.shoulder.STO"][k + 1] == 1.0
+    ts = sm.safe_state_time(r.time, (r["supervisor.shoulder.STO"], r["supervisor.elbow.STO"]),
+                            (r["plant.shoulder.iA"], r["plant.elbow.iA"]),
+                            (r["plant.shoulder.dqM"], r["plant.elbow.dqM"]))
+    assert ts is not None and ts - t[k] <= 5e-3 + 1e-12
+    assert r["supervisor.tripped"][k + 1:].all(), "latched to the end"
+
+
+@pytest.mark.slow
+def test_the_paper_runs_and_the_robustness_map_never_trip_the_supervisor():
+    """Every co-simulation run of the paper's protocol (40) and of the robustness map (60),
+    with the supervisor's defaults (enforce = true): no trip."""
+    import supervisor_margins as smg
+    from cosim.ssp import DEFAULT_SSP
+    tasks = smg.paper_tasks(str(DEFAULT_SSP)) + smg.map_tasks(str(DEFAULT_SSP))
+    assert len(tasks) == 100
+    tripped = []
+    from cosim.master import Experiment, Master
+    from cosim.ssp import read
+    system = read(DEFAULT_SSP)
+    for task in tasks:
+        r = Master(system, task["settings"], Experiment(algorithm=task["algorithm"])).run()
+        assert r.failure is None, task["label"]
+        if r["supervisor.tripped"].any():
+            tripped.append((task["label"], int(r["supervisor.reason"][-1])))
+    assert tripped == []
+
+
+@pytest.mark.slow
+def test_a_load_picked_up_mid_run_does_not_trip_the_supervisor():
+    """m_load 0 -> 5 kg at 1.5 s, set between two steps (tunable): the plant follows it (the
+    run differs from the unloaded one from then on), the supervisor does not trip."""
+    import supervisor_margins as smg
+    from cosim.master import Experiment, Master
+    from cosim.ssp import DEFAULT_SSP, read
+    system = read(DEFAULT_SSP)
+    for task in smg.pickup_tasks(str(DEFAULT_SSP)):
+        columns, data = smg.run_with_events(system, task["settings"], task["events"])
+        plain = Master(system, task["settings"], Experiment()).run()
+        assert columns == plain.columns
+        k = 1500
+        np.testing.assert_array_equal(data[:k + 1], plain.data[:k + 1])
+        q = columns.index("plant.shoulder.qM")
+        assert not np.array_equal(data[k + 2:, q], plain.data[k + 2:, q])
+        assert not data[:, columns.index("supervisor.tripped")].any(), task["label"]
