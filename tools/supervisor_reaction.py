@@ -1,0 +1,154 @@
+"""How fast the safety supervisor detects each kind of fault and reaches the safe state.
+
+    .venv/bin/python tools/supervisor_reaction.py [--out out/supervisor_reaction] [--start 1.0]
+
+One fault per run, from ``--start`` on, in the default system (fuzzy PD, A = pi/3, f = 1/3 Hz,
+1 ms, Gauss-Seidel) at 0 and 10 kg, the supervisor with its default parameters. A fault
+changes what the exchange sets into the consumers named (``run_with_events``'s ``corrupt``
+hook of ``tools/supervisor_margins.py``; the master's own fault injection is not used here).
+Per run: the reason latched, ``detect_ms`` = trip_time - fault start, ``safe_ms`` = the safe
+state (``safetysupervisor_model.safe_state_time``: both STO asserted at the plant, each current
+at 5 % of its value then, or braking) - trip_time, the peak |F_HM| before and after the fault
+start. Writes ``OUT/reaction.md`` and ``OUT/reaction.csv`` and prints the table.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for folder in (ROOT, ROOT / "tools"):
+    if str(folder) not in sys.path:
+        sys.path.insert(0, str(folder))
+
+from supervisor_margins import run_with_events, supervisor_model  # noqa: E402
+
+U_MAX = 48.0
+
+
+def fault(consumers, src, name, change):
+    """A corrupt hook: from the fault start on, ``name`` as set into each of ``consumers`` from
+    ``src`` becomes ``change(t, value, held)`` (``held``: its value at the fault start)."""
+    held = {}
+
+    def corrupt(t, dst, source, values, start):
+        if t < start - 1e-12 or dst not in consumers or source != src or name not in values:
+            return values
+        held.setdefault(dst, values[name])
+        return {**values, name: change(t, values[name], held[dst])}
+    return corrupt
+
+
+#: name, what it stands for, consumers, source, variable, change
+FAULTS = [
+    ("drive U = +U_max", "the shoulder's drive applies +U_max whatever the command "
+     "(the supervisor sees the command)", ("plant",), "controller", "shoulder.U",
+     lambda t, v, h: U_MAX),
+    ("command U = +U_max", "the controller's shoulder command stuck at +U_max (plant and "
+     "supervisor)", ("plant", "supervisor"), "controller", "shoulder.U", lambda t, v, h: U_MAX),
+    ("dead drive", "the shoulder's drive applies 0 V (armature shorted) whatever the command",
+     ("plant",), "controller", "shoulder.U", lambda t, v, h: 0.0),
+    ("hung board", "both commands frozen at their last value (plant and supervisor)",
+     ("plant", "supervisor"), "controller", None, None),
+    ("T_HM bias", "shoulder T_HM + 5 N.m (controller and supervisor)",
+     ("controller", "supervisor"), "plant", "shoulder.THM", lambda t, v, h: v + 5.0),
+    ("T_HM gain x2", "shoulder T_HM x 2 (controller and supervisor)",
+     ("controller", "supervisor"), "plant", "shoulder.THM", lambda t, v, h: 2.0 * v),
+    ("T_HM stuck", "shoulder T_HM held at its value (controller and supervisor)",
+     ("controller", "supervisor"), "plant", "shoulder.THM", lambda t, v, h: h),
+    ("T_HM NaN", "shoulder T_HM NaN (supervisor only: the controller fails on a NaN input)",
+     ("supervisor",), "plant", "shoulder.THM", lambda t, v, h: math.nan),
+    ("encoder frozen", "shoulder q_M held at its value (its consumer: the supervisor)",
+     ("supervisor",), "plant", "shoulder.qM", lambda t, v, h: h),
+    ("encoder jump", "shoulder q_M reads 2 rad (outside the soft range)",
+     ("supervisor",), "plant", "shoulder.qM", lambda t, v, h: 2.0),
+    ("speed glitch", "elbow dq_M reads 20 rad/s", ("supervisor",), "plant", "elbow.dqM",
+     lambda t, v, h: 20.0),
+    ("load cell glitch", "Fx reads 500 N (above F_max)", ("supervisor",), "plant", "Fx",
+     lambda t, v, h: 500.0),
+]
+
+
+def hook(spec, start):
+    _, _, consumers, src, name, change = spec
+    if name is None:                                  # every variable from src held
+        held = {}
+
+        def corrupt(t, dst, source, values):
+            if t < start - 1e-12 or dst not in consumers or source != src:
+                return values
+            held.setdefault(dst, dict(values))
+            return dict(held[dst])
+        return corrupt
+    f = fault(consumers, src, name, change)
+    return lambda t, dst, source, values: f(t, dst, source, values, start)
+
+
+def react(system, spec, m_load: float, start: float, stop: float) -> dict:
+    m = supervisor_model()
+    settings = {"human.amplitude": "pi/3", "human.frequency": "1/3", "plant.m_load": m_load}
+    columns, data = run_with_events(system, settings, stop=stop, corrupt=hook(spec, start))
+    col = {c: k for k, c in enumerate(columns)}
+    t = data[:, 0]
+    get = lambda c: data[:, col[c]]                # noqa: E731
+    F = np.hypot(get("plant.Fx"), get("plant.Fy"))
+    tripped = get("supervisor.tripped")
+    out = dict(fault=spec[0], what=spec[1], m_load=m_load,
+               peak_before_N=float(F[t < start].max()), peak_after_N=float(F[t >= start].max()))
+    if tripped.max() < 0.5:
+        return dict(out, reason="none", detect_ms=math.nan, safe_ms=math.nan)
+    k = int(np.argmax(tripped > 0.5))
+    trip_time = float(get("supervisor.trip_time")[k])
+    reason = int(get("supervisor.reason")[k])
+    joint = int(get("supervisor.reason_joint")[k])
+    ts = m.safe_state_time(t, (get("supervisor.shoulder.STO"), get("supervisor.elbow.STO")),
+                           (get("plant.shoulder.iA"), get("plant.elbow.iA")),
+                           (get("plant.shoulder.dqM"), get("plant.elbow.dqM")))
+    return dict(out, reason=f"{m.REASON_NAMES[reason]}" + (f" ({('shoulder', 'elbow')[joint - 1]})"
+                                                          if joint else ""),
+                detect_ms=1e3 * (trip_time - start),
+                safe_ms=math.nan if ts is None else 1e3 * (ts - trip_time))
+
+
+def main(argv=None) -> int:
+    from cosim.ssp import read
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default=str(ROOT / "out" / "supervisor_reaction"))
+    parser.add_argument("--ssp", default=str(ROOT / "fmus" / "ExoSystem.ssp"))
+    parser.add_argument("--start", type=float, default=1.0, help="fault start [s]")
+    parser.add_argument("--duration", type=float, default=0.3, help="run on after it [s]")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    system = read(args.ssp)
+    stop = round((args.start + args.duration) * 1e3) / 1e3
+    rows = [react(system, spec, m_load, args.start, stop)
+            for spec in FAULTS for m_load in (0.0, 10.0)]
+    keys = ["fault", "m_load", "reason", "detect_ms", "safe_ms", "peak_before_N",
+            "peak_after_N", "what"]
+    with open(out / "reaction.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        w.writerows({k: r[k] for k in keys} for r in rows)
+    lines = ["| fault | load [kg] | reason latched | detect [ms] | safe state [ms after "
+             "detection] | peak |F_HM| before / after the fault [N] |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['fault']} | {r['m_load']:g} | {r['reason']} | {r['detect_ms']:.0f} | "
+                     f"{r['safe_ms']:.0f} | {r['peak_before_N']:.0f} / {r['peak_after_N']:.0f} |")
+    text = "\n".join(lines)
+    (out / "reaction.md").write_text(
+        f"Generated by `python tools/supervisor_reaction.py` (faults from t = {args.start:g} s, "
+        f"runs to {stop:g} s). Faults:\n\n" + "\n".join(f"- {f[0]}: {f[1]}" for f in FAULTS)
+        + "\n\n" + text + "\n")
+    print(text)
+    print(f"wrote {out / 'reaction.md'}, {out / 'reaction.csv'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
