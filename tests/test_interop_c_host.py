@@ -146,6 +146,7 @@ m = Master(system, {}, Experiment(stop_time=float(sys.argv[3])), progress=False)
 r = m.run()
 assert r.failure is None, r.failure
 print(json.dumps(dict(order=[list(n) for n in m.order], columns=list(r.columns),
+                      instances=list(system.components),
                       data=r.data.tolist(),
                       connections=[[c.start_element, c.start_connector, c.end_element,
                                     c.end_connector] for c in system.connections])))
@@ -153,7 +154,7 @@ print(json.dumps(dict(order=[list(n) for n in m.order], columns=list(r.columns),
 
 
 def test_a_clean_c_host_runs_the_ssp_closed_loop_as_our_master_does(loop_host, tmp_path):
-    """fmus/ExoSystem.ssp's three FMUs and connections, in the master's Gauss-Seidel order,
+    """fmus/ExoSystem.ssp's four FMUs and connections, in the master's Gauss-Seidel order,
     driven by loop_host.c in a clean environment: every column equals our master's (FMPy) run
     to 1e-12."""
     ssp_path = ROOT / "fmus" / "ExoSystem.ssp"
@@ -165,7 +166,9 @@ def test_a_clean_c_host_runs_the_ssp_closed_loop_as_our_master_does(loop_host, t
     assert run.returncode == 0, run.stderr
     ref = json.loads(run.stdout.splitlines()[-1])
     fmus = {"human": Unzipped("HumanMotion", tmp_path), "plant": Unzipped("ExoPlant", tmp_path),
-            "controller": Unzipped("FuzzyPDController", tmp_path)}
+            "controller": Unzipped("FuzzyPDController", tmp_path),
+            "supervisor": Unzipped("SafetySupervisor", tmp_path)}
+    assert list(fmus) == list(ref["instances"])
     cmd = [str(loop_host), "--stop", repr(stop), "--step", "0.001"]
     for inst, f in fmus.items():
         cmd += ["--fmu", inst, str(f.dir), f.model_identifier, f.guid]

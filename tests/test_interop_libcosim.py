@@ -348,12 +348,17 @@ def test_fmi_library_reports_no_warning_on_our_fmus(human_plant_ssp, tmp_path):
 
 
 def test_full_system_description(tmp_path):
-    """The three instances of fmus/ExoSystem.ssp, with the controller's contract variables."""
+    """The four instances of fmus/ExoSystem.ssp, with the controller's contract variables and
+    the supervisor's safe-torque-off outputs (the plant's STO inputs)."""
     _need_libcosim()
     desc = _describe(_need_ssp())["instances"]
-    assert set(desc) == {"human", "plant", "controller"}
+    assert set(desc) == {"human", "plant", "controller", "supervisor"}
     ctrl = {v["name"]: v["causality"] for v in desc["controller"]}
     for name in ("shoulder.THM", "elbow.THM", "shoulder.TL", "elbow.TL"):
         assert ctrl.get(name) == "input", name
     for name in ("shoulder.U", "elbow.U"):
         assert ctrl.get(name) == "output", name
+    sup = {v["name"]: v["causality"] for v in desc["supervisor"]}
+    plant = {v["name"]: v["causality"] for v in desc["plant"]}
+    for name in ("shoulder.STO", "elbow.STO"):
+        assert sup.get(name) == "output" and plant.get(name) == "input", name
