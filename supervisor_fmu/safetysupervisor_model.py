@@ -21,6 +21,8 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Dict, List, Sequence, Tuple
 
+from safetysupervisor_model_common import check_bounds
+
 __all__ = ["JOINTS", "INPUTS", "SENSORS", "OUTPUTS", "REASONS", "REASON_NAMES",
            "SupervisorParameters", "ParameterError", "PARAMETER_INFO", "Supervisor",
            "Outputs", "initial_outputs", "safe_state_time", "SAFE_FRACTION"]
@@ -115,7 +117,7 @@ class SupervisorParameters:
     elbow_q_max: float = _p(1.6, "rad", "soft range of the elbow, upper end")
     shoulder_dq_max: float = _p(12.0, "rad/s", "limit of |dq_M| at the shoulder", 0.0, True)
     elbow_dq_max: float = _p(12.0, "rad/s", "limit of |dq_M| at the elbow", 0.0, True)
-    frozen_samples: int = _p(5, "1", "a sensor bit-identical over this many consecutive "
+    frozen_samples: int = _p(5, "samples", "a sensor bit-identical over this many consecutive "
                              "sampling intervals is frozen (0: check off)", 0, kind="Integer")
     age_max: float = _p(0.005, "s", "longest a controller command may stay unchanged while "
                         "not saturated", 0.0, True)
@@ -128,8 +130,9 @@ class SupervisorParameters:
     iA_tol: float = _p(1.0, "A", "motor plausibility: absolute tolerance on the current", 0.0,
                        True)
     iA_tol_rel: float = _p(0.05, "1", "motor plausibility: tolerance relative to |i_A|", 0.0)
-    plausibility_samples: int = _p(2, "1", "consecutive samples a plausibility residual must "
-                                   "exceed its tolerance to count", 1, kind="Integer")
+    plausibility_samples: int = _p(2, "samples", "consecutive samples a plausibility "
+                                   "residual must exceed its tolerance to count", 1,
+                                   kind="Integer")
     l1: float = _p(0.30, "m", "link 1 length for J^T(q_M) (the plant's l1)", 0.0, True)
     l2: float = _p(0.28, "m", "link 2 length for J^T(q_M) (the plant's l2)", 0.0, True)
     RA: float = _p(1.0, "Ohm", "armature resistance of the motor model (the plant's RA)", 0.0,
@@ -140,28 +143,19 @@ class SupervisorParameters:
     enforce: bool = _p(True, "", "true: a trip asserts both STO outputs; false: monitor only "
                        "(the trip is reported, the STO outputs stay 0)", kind="Boolean",
                        variability="fixed")
-    reset: int = _p(0, "1", "a new value clears the latched safe state at the next sample at "
+    reset: int = _p(0, "", "a new value clears the latched safe state at the next sample at "
                     "which every check passes", kind="Integer")
 
     def validate(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            meta = f.metadata
-            name = fmi_name(f.name)
-            if meta["kind"] == "Boolean":
+            if f.metadata["kind"] == "Boolean":
                 continue
-            if meta["kind"] == "Integer":
-                if isinstance(value, bool) or int(value) != value:
-                    raise ParameterError(f"parameter {name} = {value!r} is not a whole number")
-            elif not math.isfinite(value):
-                raise ParameterError(f"parameter {name} = {value!r} is not finite; give a "
-                                     f"finite value in {meta['unit']}")
-            lo = meta["min"]
-            if lo is not None and (value <= lo if meta["strict"] else value < lo):
-                rel = ">" if meta["strict"] else ">="
-                unit = "" if meta["unit"] in ("", "1") else " " + meta["unit"]
-                raise ParameterError(f"parameter {name} = {value!r}{unit} is not admissible: "
-                                     f"it must be {rel} {lo:g} ({meta['description']})")
+            if f.metadata["kind"] == "Integer" and (isinstance(value, bool)
+                                                    or int(value) != value):
+                raise ParameterError(f"parameter {fmi_name(f.name)} = {value!r} is not a whole "
+                                     "number")
+            check_bounds(fmi_name(f.name), value, f.metadata, ParameterError, "admissible")
         for j in JOINTS:
             lo, hi = getattr(self, f"{j}_q_min"), getattr(self, f"{j}_q_max")
             if not lo < hi:

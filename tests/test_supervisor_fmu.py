@@ -177,7 +177,7 @@ def test_the_fmu_state_round_trips(fmu):
 # ------------------------------------------------------------------------------ the system
 @pytest.fixture(scope="module")
 def systems(tmp_path_factory):
-    from cosim import ssp
+    from cosim.core import ssp
     for name in ("HumanMotion", "ExoPlant", "FuzzyPDController", "SafetySupervisor"):
         built_fmu(name)
     folder = tmp_path_factory.mktemp("systems")
@@ -189,7 +189,7 @@ def systems(tmp_path_factory):
 @pytest.mark.parametrize("m_load", [0.0, 10.0])
 def test_nominal_runs_are_bit_identical_with_and_without_the_supervisor(systems, algorithm,
                                                                         m_load):
-    from cosim.master import Experiment, Master
+    from cosim.core.master import Experiment, Master
     with_, without = systems
     settings = {"human.amplitude": "pi/3", "human.frequency": "1/3", "plant.m_load": m_load}
     a = Master(with_, settings, Experiment(algorithm=algorithm)).run()
@@ -202,8 +202,8 @@ def test_nominal_runs_are_bit_identical_with_and_without_the_supervisor(systems,
 
 
 def test_the_monolithic_loop_runs_the_supervisor_as_the_cosimulation_does(systems):
-    from cosim import monolithic
-    from cosim.master import Experiment, Master
+    from cosim.core import monolithic
+    from cosim.core.master import Experiment, Master
     system = systems[0]
     settings = {"plant.m_load": 5.0, "supervisor.F_max": 60.0}    # a trip at the start
     gs = Master(system, settings, Experiment(stop_time=0.5)).run()
@@ -218,7 +218,7 @@ def test_a_trip_in_the_loop_reaches_the_safe_state_within_5_ms_of_detection(syst
     """The force limit set to half the run's peak: detected at the first sample above it (the
     arm and the wearer moving), STO at the plant from the next point, the currents decayed
     (or braking) 3 ms later: safe 4 ms after detection (supervisor_fmu/README.md section 4)."""
-    from cosim.master import Experiment, Master
+    from cosim.core.master import Experiment, Master
     system = systems[0]
     base = Master(system, {"plant.m_load": m_load}, Experiment(stop_time=1.0)).run()
     F = np.hypot(base["plant.Fx"], base["plant.Fy"])
@@ -242,12 +242,12 @@ def test_the_paper_runs_and_the_robustness_map_never_trip_the_supervisor():
     """Every co-simulation run of the paper's protocol (40) and of the robustness map (60),
     with the supervisor's defaults (enforce = true): no trip."""
     import supervisor_margins as smg
-    from cosim.ssp import DEFAULT_SSP
+    from cosim.core.ssp import DEFAULT_SSP
     tasks = smg.paper_tasks(str(DEFAULT_SSP)) + smg.map_tasks(str(DEFAULT_SSP))
     assert len(tasks) == 100
     tripped = []
-    from cosim.master import Experiment, Master
-    from cosim.ssp import read
+    from cosim.core.master import Experiment, Master
+    from cosim.core.ssp import read
     system = read(DEFAULT_SSP)
     for task in tasks:
         r = Master(system, task["settings"], Experiment(algorithm=task["algorithm"])).run()
@@ -262,8 +262,8 @@ def test_a_load_picked_up_mid_run_does_not_trip_the_supervisor():
     """m_load 0 -> 5 kg at 1.5 s, set between two steps (tunable): the plant follows it (the
     run differs from the unloaded one from then on), the supervisor does not trip."""
     import supervisor_margins as smg
-    from cosim.master import Experiment, Master
-    from cosim.ssp import DEFAULT_SSP, read
+    from cosim.core.master import Experiment, Master
+    from cosim.core.ssp import DEFAULT_SSP, read
     system = read(DEFAULT_SSP)
     for task in smg.pickup_tasks(str(DEFAULT_SSP)):
         columns, data = smg.run_with_events(system, task["settings"], task["events"])

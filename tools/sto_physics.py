@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from cosim.monolithic import load_private  # noqa: E402
+from cosim.core.monolithic import load_private  # noqa: E402
 
 H = 1e-3
 STOP = 3.0

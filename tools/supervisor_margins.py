@@ -48,7 +48,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from cosim.monolithic import load_private  # noqa: E402
+from cosim.core.monolithic import load_private  # noqa: E402
 
 JOINTS = ("shoulder", "elbow")
 STEP = 1e-3
@@ -68,9 +68,9 @@ def run_with_events(system, settings: Dict[str, object], events: Sequence[tuple]
     parameters). ``corrupt(t, dst, src, values)``, if given, returns the values an exchange
     sets into ``dst`` from ``src`` (``{input: value}``) instead of ``values``: a fault on those
     connections (``tools/supervisor_reaction.py``). Returns ``(columns, data)`` named as the
-    master's (``cosim.master``); the rows hold the values the producers output."""
-    from cosim.fmu import Slave
-    from cosim.master import Experiment, Master, output_columns, resolve_settings
+    master's (``cosim.core.master``); the rows hold the values the producers output."""
+    from cosim.core.fmu import Slave
+    from cosim.core.master import Experiment, Master, output_columns, resolve_settings
 
     master = Master(system, settings, Experiment(0.0, stop, h))
     values = resolve_settings(system, settings)
@@ -194,9 +194,9 @@ def measure(columns: List[str], data: np.ndarray, params=None) -> dict:
 # ------------------------------------------------------------------------------ the runs
 def _task(task: dict) -> dict:
     """One run (in a worker); never raises."""
-    from cosim.errors import CosimError
-    from cosim.master import Experiment, Master
-    from cosim.ssp import read
+    from cosim.core.errors import CosimError
+    from cosim.core.master import Experiment, Master
+    from cosim.core.ssp import read
     settings = {**task["settings"], "supervisor.enforce": False}    # nominal to the end
     try:
         system = read(task["ssp"])
@@ -214,15 +214,15 @@ def _task(task: dict) -> dict:
 
 
 def paper_tasks(ssp: str) -> List[dict]:
-    from cosim import paper
+    from cosim.studies import paper
     jobs, _ = paper.jobs_for(Path(ssp))
     return [dict(group="paper", label="/".join(job["key"]), ssp=ssp, settings=job["settings"],
                  algorithm=job["algorithm"]) for job in jobs if job["kind"] == "cosim"]
 
 
 def map_tasks(ssp: str) -> List[dict]:
-    from cosim import sweep
-    from cosim.ssp import read
+    from cosim.studies import sweep
+    from cosim.core.ssp import read
     spec = sweep.load_spec("robustness")
     runs = sweep.plan(spec, read(ssp), sweep.load_gains(spec.gains))
     return [dict(group="map", label=f"{r.controller} " + ", ".join(
@@ -239,7 +239,7 @@ def _pd_settings(gains: Sequence[float]) -> Dict[str, object]:
 
 
 def _gains_task(task: dict) -> dict:
-    from cosim.sensitivity import sensitivity_task
+    from cosim.studies.sensitivity import sensitivity_task
     res = sensitivity_task(dict(task, iterations=task["iterations"]))
     return dict(key=task["key"], status=res["status"], message=res.get("message", ""),
                 gains={k: res[k]["gains"] for k in ("zn", "optimised")}
@@ -248,7 +248,7 @@ def _gains_task(task: dict) -> dict:
 
 def sensitivity_gains(out: Path, pool, iterations: int) -> Dict[str, dict]:
     """``{task key: {"zn": gains, "optimised": gains}}``, re-tuned on each plant (cached)."""
-    from cosim import sensitivity
+    from cosim.studies import sensitivity
     cache = out / "sensitivity_gains.json"
     known = json.loads(cache.read_text()) if cache.exists() else {}
     todo = [dict(t, iterations=iterations) for t in sensitivity.tasks() if t["key"] not in known]
@@ -264,7 +264,7 @@ def sensitivity_gains(out: Path, pool, iterations: int) -> Dict[str, dict]:
 
 
 def sensitivity_tasks(ssp: str, gains: Dict[str, dict]) -> List[dict]:
-    from cosim import sensitivity
+    from cosim.studies import sensitivity
     tasks = []
     for t in sensitivity.tasks():
         case = t["case"]
@@ -280,7 +280,7 @@ def sensitivity_tasks(ssp: str, gains: Dict[str, dict]) -> List[dict]:
 
 
 def pickup_tasks(ssp: str) -> List[dict]:
-    from cosim import paper
+    from cosim.studies import paper
     case = paper.CASES[0]                       # 0 kg, 1/3 Hz: the load comes on top
     base = {"human.amplitude": "pi/3", "human.frequency": "1/3", "plant.m_load": 0.0}
     runs = {"fuzzy": {"controller.fuzzy": True}}

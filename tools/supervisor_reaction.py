@@ -116,7 +116,7 @@ def react(system, spec, m_load: float, start: float, stop: float) -> dict:
 
 
 def main(argv=None) -> int:
-    from cosim.ssp import read
+    from cosim.core.ssp import read
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(ROOT / "out" / "supervisor_reaction"))
     parser.add_argument("--ssp", default=str(ROOT / "fmus" / "ExoSystem.ssp"))

@@ -24,7 +24,7 @@ descriptions (an output depends directly on an input when ``dependencies`` lists
   this system: get human -> set plant qH, dqH -> get plant (T_HM has direct feedthrough from
   qH) -> set controller THM, TL -> get controller U (no direct feedthrough: the law of the
   samples at ``t_{k-1}``) -> set plant U -> doStep human, plant, controller. Every value at
-  ``t_k`` is consistent: this equals the monolithic loop of :mod:`cosim.monolithic`.
+  ``t_k`` is consistent: this equals the monolithic loop of :mod:`cosim.core.monolithic`.
 * ``jacobi``: every output is read at ``t_k`` before any input at ``t_k`` is set, then all
   inputs are set, then all step. Each direct-feedthrough edge adds a delay of one
   communication step; for this system the only one is the plant's T_HM at ``t_k``, computed
@@ -50,6 +50,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from . import exchange as _exchange
+from . import expr as _expr
 from . import progress as _progress
 from . import rtsched
 from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure, Interrupted,
@@ -137,9 +138,6 @@ class Experiment:
         return n
 
 
-_CONSTANTS = {"pi": math.pi, "e": math.e, "inf": math.inf, "nan": math.nan}
-
-
 def parse_value(text: str):
     """A value from the command line or a scenario: ``true``/``false``, a number or a small
     arithmetic expression of numbers and ``pi`` (``pi/3``, ``3/pi``, ``1/3``)."""
@@ -148,28 +146,9 @@ def parse_value(text: str):
     s = str(text).strip()
     if s.lower() in ("true", "false"):
         return s.lower() == "true"
-    import ast
-    import operator as op
-
-    ops = {ast.Add: op.add, ast.Sub: op.sub, ast.Mult: op.mul, ast.Div: op.truediv,
-           ast.Pow: op.pow, ast.USub: op.neg, ast.UAdd: op.pos}
-
-    def ev(node):
-        if isinstance(node, ast.Expression):
-            return ev(node.body)
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
-            return float(node.value)
-        if isinstance(node, ast.Name) and node.id in _CONSTANTS:
-            return _CONSTANTS[node.id]
-        if isinstance(node, ast.BinOp) and type(node.op) in ops:
-            return ops[type(node.op)](ev(node.left), ev(node.right))
-        if isinstance(node, ast.UnaryOp) and type(node.op) in ops:
-            return ops[type(node.op)](ev(node.operand))
-        raise ValueError(s)
-
     try:
-        return ev(ast.parse(s, mode="eval"))
-    except (SyntaxError, ValueError, ZeroDivisionError, OverflowError):
+        return _expr.evaluate(s)
+    except ValueError:
         return s          # a string parameter (checked against the variable's type later)
 
 
@@ -266,10 +245,10 @@ class RunResult:
     realtime: Optional[float] = None
     lateness: Optional[np.ndarray] = None
     overruns: int = 0
-    #: real-time mode: the scheduling the stepping loop really had (:mod:`cosim.rtsched`:
+    #: real-time mode: the scheduling the stepping loop really had (:mod:`cosim.core.rtsched`:
     #: policy, priority, CPUs, memory locked, what was requested and refused)
     scheduling: Optional[dict] = None
-    #: which stepping loop ran: "compiled" (cosim/exchange.c; "compiled, GIL released" when
+    #: which stepping loop ran: "compiled" (cosim/core/exchange.c; "compiled, GIL released" when
     #: an FMU is not a pythonfmu FMU) or "python" (the fallback)
     exchange: str = ""
     #: complete rows computed (``len(data)`` unless the rows were streamed to a sink)
@@ -307,7 +286,7 @@ def output_columns(system: SystemSpec) -> List[Tuple[str, str, str]]:
 
 
 class Master:
-    """Co-simulate an :class:`~cosim.ssp.SystemSpec` at a fixed communication step."""
+    """Co-simulate an :class:`~cosim.core.ssp.SystemSpec` at a fixed communication step."""
 
     #: steps per progress-bar update (the bar costs nothing inside a chunk)
     CHUNK = 500
@@ -336,7 +315,7 @@ class Master:
             raise ConfigurationError(f"the time limit {time_limit:g} s is more than a week "
                                      f"({MAX_TIME_LIMIT:g} s); give a smaller one, or none")
         #: called between chunks of steps; a true value (e.g. "SIGINT") stops the run there
-        #: with :class:`~cosim.errors.Interrupted` (the rows so far kept)
+        #: with :class:`~cosim.core.errors.Interrupted` (the rows so far kept)
         self.should_stop = should_stop
         #: wall-clock seconds the stepping loop may take; checked between chunks of steps
         self.time_limit = None if time_limit is None else float(time_limit)
@@ -345,10 +324,10 @@ class Master:
         #: called as ``on_overrun(k, t, late_s, frame_s)`` when step k overruns its frame
         self.on_overrun = on_overrun
         #: real-time mode: what the paced stepping loop asks the kernel for, held only while
-        #: it steps (:class:`cosim.rtsched.Hold`); ``on_scheduling_refused(line)`` is told
+        #: it steps (:class:`cosim.core.rtsched.Hold`); ``on_scheduling_refused(line)`` is told
         #: once if any of it is refused (default: a warning line on stderr)
         if not isinstance(scheduling, rtsched.Request):
-            raise ConfigurationError(f"scheduling must be a cosim.rtsched.Request, got "
+            raise ConfigurationError(f"scheduling must be a cosim.core.rtsched.Request, got "
                                      f"{type(scheduling).__name__}")
         self.scheduling = scheduling
         self.on_scheduling_refused = on_scheduling_refused
@@ -356,7 +335,7 @@ class Master:
         self.experiment = experiment
         self.n_steps = experiment.steps()
         self.parameters = resolve_settings(system, settings or {})
-        # by default a bar on long runs only (cosim.progress decides the rest)
+        # by default a bar on long runs only (cosim.core.progress decides the rest)
         self.progress = (_progress.wanted() and self.n_steps >= 5000) if progress is None \
             else progress
         self.instances = list(system.components)
@@ -532,7 +511,7 @@ class Master:
     def _refused(slave: Slave, since: int = 0) -> None:
         """An FMU that refuses its parameters without an exception logs at fmi2Error and
         returns fmi2OK (the project's FMUs do: a Python exception becomes fmi2Fatal in
-        pythonfmu 0.7, see :meth:`cosim.fmu.Slave.close`); the run is refused then, before
+        pythonfmu 0.7, see :meth:`cosim.core.fmu.Slave.close`); the run is refused then, before
         the first doStep, as it would be for a failed call."""
         bad = [m for m in slave.messages[since:] if m[0] >= 3]
         if bad:
@@ -679,7 +658,7 @@ class Master:
         flat = (ctypes.c_double * record.size).from_address(base)
         check = self._check
         others = self._others
-        if _exchange.available():       # the same calls in C (cosim/exchange.c)
+        if _exchange.available():       # the same calls in C (cosim/core/exchange.c)
             hold = all(s.archive.is_pythonfmu for s in slaves.values())
             crows = _exchange.Rows(ops, others, steps, record, exp.time_base, t0, h,
                                    hold_gil=hold)
