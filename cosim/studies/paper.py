@@ -37,7 +37,7 @@ import numpy as np
 from cosim.core import progress as _progress
 from cosim.core.errors import CosimError, ScenarioError
 from cosim.core.master import Experiment, RunResult
-from cosim.core.ssp import DEFAULT_SSP, ROOT
+from cosim.core.ssp import DEFAULT_SSP, ROOT, read
 
 __all__ = ["Case", "CASES", "AMPLITUDES", "PAPER_TABLES", "jobs_for", "run_jobs",
            "analyse", "write_report", "run_protocol"]
@@ -508,8 +508,8 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
     path, status = tuned_file_status()
     w("## Set-up\n")
     w(f"- System: `{Path(ssp).relative_to(ROOT) if Path(ssp).is_relative_to(ROOT) else ssp}` "
-      f"(sha256 {_sha(ssp)}), instances human, plant, controller; 3 s at a communication "
-      "step of 1 ms, Gauss-Seidel order; RMS as Eq. 16 over all 3001 rows.")
+      f"(sha256 {_sha(ssp)}), instances {', '.join(read(ssp).components)}; 3 s at a "
+      "communication step of 1 ms, Gauss-Seidel order; RMS as Eq. 16 over all 3001 rows.")
     w("- Plant: the default parameters of `plant_fmu/README.md` — no joint friction (b = 0 "
       "N·m·s/rad) and no reflected rotor inertia (Jr = 0 kg·m²): the paper's Table 2 is lost, "
       "so the absolute numbers are ours, not the paper's plant. Without friction, and with the "
