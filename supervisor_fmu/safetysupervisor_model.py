@@ -279,47 +279,28 @@ class Supervisor:
         timed = self._advance_counters(t, x, finite=True)
         return found if found != (0, 0) else timed
 
-    def _timed(self, t, x):
-        """(S6)-(S10) from the counters and timers as they stand after this sample."""
-        p = self.p
-        if p.frozen_samples > 0:
-            for n, count in enumerate(self.frozen):
-                if count >= p.frozen_samples:
-                    return (FROZEN, INPUTS[SENSORS[n]][3])
-        for j in (0, 1):
-            u = x[U1 + j]
-            if not self._saturated(u) and t - self.changed_at[j] > p.age_max + TIME_EPS:
-                return (AGE, j + 1)
-        for j in (0, 1):
-            if self._saturated(x[U1 + j]) and t - self.sat_since[j] > p.sat_time_max + TIME_EPS:
-                return (SATURATED, j + 1)
-        for j in (0, 1):
-            if self.plaus[j] >= p.plausibility_samples:
-                return (THM_IMPLAUSIBLE, j + 1)
-        for j in (0, 1):
-            if self.motor[j] >= p.plausibility_samples:
-                return (MOTOR_IMPLAUSIBLE, j + 1)
-        return (0, 0)
-
-    def _saturated(self, u: float) -> bool:
-        return abs(u) >= self.p.U_max * (1.0 - SAT_REL)
-
     def _advance_counters(self, t, x, finite: bool):
         """Advance the counters and timers of (S6)-(S10) by sample ``(t, x)``; return the
-        first timed violation."""
+        first of their violations, ``(0, 0)`` if none."""
+        p = self.p
         prev = self.prev
         first = not prev
-        # (S6) frozen sensors: unchanged to the bit since the previous sample
-        frozen = self.frozen
-        for n, s in enumerate(SENSORS):
-            frozen[n] = frozen[n] + 1 if (not first and x[s] == prev[s]) else 0
+        # (S6) frozen sensors (the first len(SENSORS) inputs): unchanged to the bit
+        if first:
+            frozen = self.frozen = [0] * len(SENSORS)
+        else:
+            frozen = self.frozen = [f + 1 if a == b else 0
+                                    for f, a, b in zip(self.frozen, x, prev)]
         # (S7), (S8): the commands' last change and their saturation
+        limit = p.U_max * (1.0 - SAT_REL)
+        saturated = [False, False]
         for j in (0, 1):
             u = x[U1 + j]
             if first or u != prev[U1 + j]:
                 self.changed_at[j] = t
-            sign = math.copysign(1.0, u)
-            if self._saturated(u):
+            if abs(u) >= limit:
+                saturated[j] = True
+                sign = math.copysign(1.0, u)
                 if self.sat_sign[j] != sign:
                     self.sat_since[j] = t
                     self.sat_sign[j] = sign
@@ -335,7 +316,21 @@ class Supervisor:
         else:
             self.plaus = [0, 0]
             self.motor = [0, 0]
-        return self._timed(t, x)
+        # the timed violations, in the order of their codes
+        n = p.frozen_samples
+        if n > 0 and max(frozen) >= n:
+            return (FROZEN, INPUTS[SENSORS[next(k for k, c in enumerate(frozen) if c >= n)]][3])
+        for j in (0, 1):
+            if not saturated[j] and t - self.changed_at[j] > p.age_max + TIME_EPS:
+                return (AGE, j + 1)
+        for j in (0, 1):
+            if saturated[j] and t - self.sat_since[j] > p.sat_time_max + TIME_EPS:
+                return (SATURATED, j + 1)
+        for counts, code in ((self.plaus, THM_IMPLAUSIBLE), (self.motor, MOTOR_IMPLAUSIBLE)):
+            for j in (0, 1):
+                if counts[j] >= p.plausibility_samples:
+                    return (code, j + 1)
+        return (0, 0)
 
     def _plausibility(self, x):
         for j, (residual, bound) in enumerate(torque_residuals(self.p, x)):
@@ -354,8 +349,8 @@ class Supervisor:
     # -------------------------------------------------------------------------- a sample
     def sample(self, t: float, x: Sequence[float]) -> Outputs:
         """Take the sample ``x`` (inputs in the order of :data:`INPUTS`) at ``t``; return the
-        outputs from the next sample on."""
-        x = list(x)
+        outputs from the next sample on. ``x`` is kept as the previous sample (not copied):
+        give a fresh sequence each time."""
         reason, joint = self.violations(t, x)
         out = self.out
         reset = self.p.reset != self.reset_seen
