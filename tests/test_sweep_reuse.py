@@ -16,8 +16,10 @@ A = {"human.amplitude": "pi/3", "human.frequency": 0.5, "plant.m_load": 5.0,
      "controller.fuzzy": True}
 B = {"human.amplitude": "pi/3", "human.frequency": 1 / 6, "plant.m_load": 0.0,
      "controller.fuzzy": False, "controller.shoulder.Kp_star": 12.0}
+# an unstable loop the plant diverges in (the supervisor only monitoring: with its safe torque
+# off the drives would be off before the state diverges)
 DIVERGES = {"controller.fuzzy": False, "controller.shoulder.Kp_star": 3000.0,
-            "controller.U_max": 1e6}
+            "controller.U_max": 1e6, "supervisor.enforce": False}
 
 
 @pytest.fixture(scope="module")

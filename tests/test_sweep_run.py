@@ -49,13 +49,15 @@ def test_a_grid_value_outside_the_model_description_is_refused_before_any_run(tm
 def test_failed_runs_are_recorded_and_the_sweep_goes_on(tmp_path, ssp_path):
     # a parameter the controller FMU refuses when initialization ends (U_max = 0; within the
     # model description's bounds, so not refused before the runs), and one that makes the
-    # plant diverge mid-run
+    # plant diverge mid-run (the supervisor only monitoring: its safe torque off would stop
+    # the drives before the state diverges)
     spec_file = tmp_path / "fail.toml"
     spec_file.write_text(f'system = "{ssp_path}"\ncontrollers = ["pd"]\n'
                          '[experiment]\nstop_time = 0.3\n'
                          '[grid]\n"plant.m_load" = [0.0]\n'
                          '"controller.U_max" = [0.0, 48.0, 1e6]\n'
-                         '[fixed]\n"controller.shoulder.Kp_star" = 3000.0\n')
+                         '[fixed]\n"controller.shoulder.Kp_star" = 3000.0\n'
+                         '"supervisor.enforce" = false\n')
     p = cli(spec_file, "--out", tmp_path / "out", "--no-plots")
     assert p.returncode == 0, p.stderr
     assert "3 runs" in p.stdout and "1 ok, 2 failed" in p.stdout

@@ -6,12 +6,12 @@
 Every run is the default system (``fmus/ExoSystem.ssp``, the supervisor in it with its
 default parameters), 3 s at 1 ms:
 
-* ``paper``: every co-simulation run of the paper's protocol (``cosim/paper.py``
+* ``paper``: every co-simulation run of the paper's protocol (``cosim/studies/paper.py``
   ``jobs_for``): 5 cases x {PD optimised, PD Ziegler-Nichols, fuzzy PD} x {A = pi/3, 3/pi} in
   Gauss-Seidel order, the pi/3 runs of the optimised PD and the fuzzy PD also in Jacobi order
   (40 runs);
-* ``map``: the robustness map (``cosim/sweeps/robustness.toml``, 60 runs);
-* ``sensitivity``: the plants of ``cosim/sensitivity.py`` (b in {0, 0.5, 1, 2} N.m.s/rad x
+* ``map``: the robustness map (``cosim/studies/sweeps/robustness.toml``, 60 runs);
+* ``sensitivity``: the plants of ``cosim/studies/sensitivity.py`` (b in {0, 0.5, 1, 2} N.m.s/rad x
   Jr in {0, 0.01} kg.m2) x the paper's 5 cases x {Ziegler-Nichols and optimised PD re-tuned
   on the plant, the fixed fuzzy PD} (120 runs; the re-tuning is most of the time, ~15 min
   on two workers; its gains are kept in ``OUT/sensitivity_gains.json`` and reused);
@@ -372,7 +372,8 @@ def main(argv=None) -> int:
     parser.add_argument("--no-sensitivity", action="store_true",
                         help="leave out the sensitivity plants (their re-tuning is slow)")
     parser.add_argument("--iterations", type=int, default=160,
-                        help="Nelder-Mead evaluations per re-tuned PD (cosim/sensitivity.py's)")
+                        help="Nelder-Mead evaluations per re-tuned PD (as cosim/studies/"
+                        "sensitivity.py)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
