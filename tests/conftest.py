@@ -30,7 +30,7 @@ def built_fmu(name: str) -> Path:
 
 @pytest.fixture(scope="session")
 def ssp_path() -> Path:
-    """The system of the three FMUs of ``fmus/`` (``cosim.testing.fmus_ssp``); skip with the
+    """The system of the four FMUs of ``fmus/`` (``cosim.testing.fmus_ssp``); skip with the
     fix when they are not built."""
     from cosim import testing
     path = testing.fmus_ssp()

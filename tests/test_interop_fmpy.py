@@ -27,7 +27,7 @@ for k in range(2):
 #: FMU file -> the fix, for FMUs known to fail (strict: the test fails once they are fixed)
 KNOWN = {}
 
-CONTRACT = ("HumanMotion.fmu", "ExoPlant.fmu", "FuzzyPDController.fmu")
+CONTRACT = ("HumanMotion.fmu", "ExoPlant.fmu", "FuzzyPDController.fmu", "SafetySupervisor.fmu")
 PARAMS = [pytest.param(n, marks=[pytest.mark.xfail(strict=True, reason=KNOWN[n])]
                        if n in KNOWN else []) for n in CONTRACT]
 

@@ -24,7 +24,7 @@ from conftest import FMU_DIR, ROOT, built_fmu
 from interop.mdcheck import (ModelDescriptionError, STRUCTURED_NAME, assert_valid, check_file,
                              rule_problems, schema_problems)
 
-CONTRACT_FMUS = ("HumanMotion", "ExoPlant", "FuzzyPDController")
+CONTRACT_FMUS = ("HumanMotion", "ExoPlant", "FuzzyPDController", "SafetySupervisor")
 ALL_FMUS = sorted(p.name for p in FMU_DIR.glob("*.fmu"))
 
 
@@ -39,7 +39,7 @@ def _fmu(name: str) -> Path:
 @pytest.mark.fmu
 @pytest.mark.parametrize("name", CONTRACT_FMUS)
 def test_contract_fmus_are_built(name):
-    """The three FMUs of docs/MODEL.md section 4 are built, are among those checked below, and
+    """The four FMUs of docs/MODEL.md section 4 are built, are among those checked below, and
     carry the model identifier and the front-end binary the contract and hosts expect."""
     path = built_fmu(name)
     assert path.name in ALL_FMUS, f"{path.name} is not among the FMUs the checks below run on"
