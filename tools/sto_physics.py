@@ -93,8 +93,8 @@ def peak_from(times, forces, t0):
 def table_a():
     poses = [(A, A), (A, 0.0), (-A, A), (A * math.sin(math.pi / 4), A * math.sin(math.pi / 4)),
              (0.0, 0.0)]
-    lines = ["| load [kg] | wearer's pose q_H [rad] | peak |F_HM| [N] | settled |F_HM| [N] |",
-             "|---|---|---|---|"]
+    lines = ["| load [kg] | wearer's pose q_H [rad] | peak \\|F_HM\\| [N] | "
+             "settled \\|F_HM\\| [N] |", "|---|---|---|---|"]
     for m in (0.0, 5.0, 10.0):
         for pose in poses:
             peak, settled, _ = at_rest(m, pose)
@@ -121,7 +121,7 @@ def table_b():
 
 def table_c():
     t_f = 1.0
-    lines = ["| load [kg] | dead drive | peak |F_HM| from 1 s: no supervisor (the other drive "
+    lines = ["| load [kg] | dead drive | peak \\|F_HM\\| from 1 s: no supervisor (the other drive "
              "on) [N] | both off at 1.001 s [N] | nominal [N] |", "|---|---|---|---|---|"]
     for m in (0.0, 10.0):
         nominal = peak_from(*run(m), t_f)

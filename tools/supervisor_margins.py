@@ -297,15 +297,16 @@ def pickup_tasks(ssp: str) -> List[dict]:
 #: (quantity key, label, threshold from the parameters, kind: "upper" peak <= limit, "lower"
 #: value >= limit, "ratio" fraction of the tolerance)
 def checks(p) -> List[tuple]:
-    rows = [("F", "S2 |F_HM| [N]", p.F_max, "upper")]
+    rows = [("F", "S2 \\|F_HM\\| [N]", p.F_max, "upper")]
     for j in JOINTS:
-        rows.append((f"{j}.THM", f"S3 |T_HM| {j} [N.m]", getattr(p, f"{j}_THM_max"), "upper"))
+        rows.append((f"{j}.THM", f"S3 \\|T_HM\\| {j} [N.m]", getattr(p, f"{j}_THM_max"),
+                     "upper"))
     for j in JOINTS:
         rows.append((f"{j}.q_min", f"S4 q_M {j} lowest [rad]", getattr(p, f"{j}_q_min"), "lower"))
         rows.append((f"{j}.q_max", f"S4 q_M {j} highest [rad]", getattr(p, f"{j}_q_max"),
                      "upper"))
     for j in JOINTS:
-        rows.append((f"{j}.dq", f"S5 |dq_M| {j} [rad/s]", getattr(p, f"{j}_dq_max"), "upper"))
+        rows.append((f"{j}.dq", f"S5 \\|dq_M\\| {j} [rad/s]", getattr(p, f"{j}_dq_max"), "upper"))
     rows.append(("frozen", "S6 longest bit-identical sensor run [intervals]", p.frozen_samples,
                  "below"))
     for j in JOINTS:

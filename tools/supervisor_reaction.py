@@ -136,7 +136,8 @@ def main(argv=None) -> int:
         w.writeheader()
         w.writerows({k: r[k] for k in keys} for r in rows)
     lines = ["| fault | load [kg] | reason latched | detect [ms] | safe state [ms after "
-             "detection] | peak |F_HM| before / after the fault [N] |", "|---|---|---|---|---|---|"]
+             "detection] | peak \\|F_HM\\| before / after the fault [N] |",
+             "|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['fault']} | {r['m_load']:g} | {r['reason']} | {r['detect_ms']:.0f} | "
                      f"{r['safe_ms']:.0f} | {r['peak_before_N']:.0f} / {r['peak_after_N']:.0f} |")
