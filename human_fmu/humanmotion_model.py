@@ -19,7 +19,10 @@ import math
 from array import array
 from typing import Sequence, Tuple
 
-from humanmotion_model_common import check_series, read_series
+try:                                    # as human_fmu.humanmotion_model (the master process)
+    from .humanmotion_model_common import check_series, read_series
+except ImportError:                     # as the FMU's top-level module
+    from humanmotion_model_common import check_series, read_series
 
 __all__ = ["MotionError", "sinusoid", "Recording", "load_recording", "CSV_COLUMNS"]
 

@@ -2,7 +2,6 @@
 direct feedthrough, the digital timing, trip/latch/reset by parameter, a trip's reaction in the
 closed loop, nominal runs bit-identical with and without the supervisor, no trip in them."""
 import math
-import sys
 import xml.etree.ElementTree as ET
 import zipfile
 
@@ -10,12 +9,10 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-from conftest import ROOT, built_fmu
+from conftest import built_fmu
 from fmi_helpers import FmiLog, Fmu
 
-sys.path.insert(0, str(ROOT / "supervisor_fmu"))
-sys.path.insert(0, str(ROOT / "tools"))
-import safetysupervisor_model as sm  # noqa: E402
+from supervisor_fmu import safetysupervisor_model as sm
 
 pytestmark = pytest.mark.fmu
 H = 1e-3
@@ -241,36 +238,44 @@ def test_a_trip_in_the_loop_reaches_the_safe_state_within_5_ms_of_detection(syst
 def test_the_paper_runs_and_the_robustness_map_never_trip_the_supervisor():
     """Every co-simulation run of the paper's protocol (40) and of the robustness map (60),
     with the supervisor's defaults (enforce = true): no trip."""
-    import supervisor_margins as smg
-    from cosim.core.ssp import DEFAULT_SSP
-    tasks = smg.paper_tasks(str(DEFAULT_SSP)) + smg.map_tasks(str(DEFAULT_SSP))
-    assert len(tasks) == 100
-    tripped = []
-    from cosim.core.master import Experiment, Master
-    from cosim.core.ssp import read
+    from cosim.core.master import Master
+    from cosim.core.ssp import DEFAULT_SSP, read
+    from cosim.studies import paper, sweep
     system = read(DEFAULT_SSP)
-    for task in tasks:
-        r = Master(system, task["settings"], Experiment(algorithm=task["algorithm"])).run()
-        assert r.failure is None, task["label"]
+    spec = sweep.load_spec("robustness")
+    runs = [r for r in paper.plan(DEFAULT_SSP)[0] if r.kind == "cosim"]
+    runs += sweep.plan(spec, system, sweep.load_gains(spec.gains))
+    assert len(runs) == 100
+    tripped = []
+    for run in runs:
+        r = Master(system, run.settings, run.experiment).run()
+        assert r.failure is None, run.label or run.params
         if r["supervisor.tripped"].any():
-            tripped.append((task["label"], int(r["supervisor.reason"][-1])))
+            tripped.append((run.label or run.params, int(r["supervisor.reason"][-1])))
     assert tripped == []
 
 
 @pytest.mark.slow
-def test_a_load_picked_up_mid_run_does_not_trip_the_supervisor():
+@pytest.mark.parametrize("controller", ["fuzzy", "pd", "pd_zn"])
+def test_a_load_picked_up_mid_run_does_not_trip_the_supervisor(controller):
     """m_load 0 -> 5 kg at 1.5 s, set between two steps (tunable): the plant follows it (the
-    run differs from the unloaded one from then on), the supervisor does not trip."""
-    import supervisor_margins as smg
+    run differs from the unloaded one from then on), the supervisor does not trip. The PD
+    baselines keep their gains of 0 kg."""
     from cosim.core.master import Experiment, Master
     from cosim.core.ssp import DEFAULT_SSP, read
+    from cosim.studies import paper
+    from cosim.testing import run_with_events
     system = read(DEFAULT_SSP)
-    for task in smg.pickup_tasks(str(DEFAULT_SSP)):
-        columns, data = smg.run_with_events(system, task["settings"], task["events"])
-        plain = Master(system, task["settings"], Experiment()).run()
-        assert columns == plain.columns
-        k = 1500
-        np.testing.assert_array_equal(data[:k + 1], plain.data[:k + 1])
-        q = columns.index("plant.shoulder.qM")
-        assert not np.array_equal(data[k + 2:, q], plain.data[k + 2:, q])
-        assert not data[:, columns.index("supervisor.tripped")].any(), task["label"]
+    settings = {"human.amplitude": "pi/3", "human.frequency": "1/3", "plant.m_load": 0.0,
+                "controller.fuzzy": True}
+    if controller != "fuzzy":
+        gains, _ = paper.tuned_pd(paper.CASES[0], "zn" if controller == "pd_zn" else "optimised")
+        settings.update(gains)
+    columns, data = run_with_events(system, settings, [(1.5, "plant.m_load", 5.0)])
+    plain = Master(system, settings, Experiment()).run()
+    assert columns == plain.columns
+    k = 1500
+    np.testing.assert_array_equal(data[:k + 1], plain.data[:k + 1])
+    q = columns.index("plant.shoulder.qM")
+    assert not np.array_equal(data[k + 2:, q], plain.data[k + 2:, q])
+    assert not data[:, columns.index("supervisor.tripped")].any()

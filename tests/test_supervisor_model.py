@@ -2,14 +2,12 @@
 trips with its code, joint and timing, the latch holds, a reset clears it only when healthy."""
 import dataclasses
 import math
-import sys
 
 import pytest
 
 from conftest import ROOT
 
-sys.path.insert(0, str(ROOT / "supervisor_fmu"))
-import safetysupervisor_model as sm  # noqa: E402
+from supervisor_fmu import safetysupervisor_model as sm
 
 H = 1e-3
 P = sm.SupervisorParameters()

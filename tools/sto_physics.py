@@ -24,11 +24,10 @@ import math
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from cosim.core.monolithic import load_private  # noqa: E402
+from controller_fmu import fuzzypd_model
+from cosim.core.ssp import ROOT
+from human_fmu import humanmotion_model
+from plant_fmu import exoplant_model
 
 H = 1e-3
 STOP = 3.0
@@ -36,11 +35,7 @@ A, F = math.pi / 3, 1.0 / 3.0
 
 
 def models():
-    plant = load_private(ROOT / "plant_fmu", ["exoplant_model"])["exoplant_model"]
-    human = load_private(ROOT / "human_fmu", ["humanmotion_model"])["humanmotion_model"]
-    ctl = load_private(ROOT / "controller_fmu",
-                       ["fuzzypd_rules", "fuzzypd_model"])["fuzzypd_model"]
-    return plant, human, ctl
+    return exoplant_model, humanmotion_model, fuzzypd_model
 
 
 def at_rest(m_load: float, pose, seconds: float = 1.0):

@@ -16,7 +16,7 @@ default parameters), 3 s at 1 ms:
   on the plant, the fixed fuzzy PD} (120 runs; the re-tuning is most of the time, ~15 min
   on two workers; its gains are kept in ``OUT/sensitivity_gains.json`` and reused);
 * ``pickup``: the default motion with the load picked up mid-run, ``plant.m_load`` 0 -> 5 kg
-  at 1.5 s (set between two steps, :func:`run_with_events`), fuzzy PD, optimised PD (0 kg
+  at 1.5 s (set between two steps, ``cosim.testing.run_with_events``), fuzzy PD, optimised PD (0 kg
   gains) and Ziegler-Nichols PD (0 kg gains).
 
 The supervisor runs with ``enforce = false`` (it reports a trip but asserts no STO), so that
@@ -44,92 +44,19 @@ from typing import Dict, List, Sequence
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from cosim.core.monolithic import load_private  # noqa: E402
+from cosim.core.ssp import ROOT
+from cosim.testing import run_with_events
+from supervisor_fmu import safetysupervisor_model
 
 JOINTS = ("shoulder", "elbow")
 STEP = 1e-3
 STOP = 3.0
 
 
-def supervisor_model():
-    return load_private(ROOT / "supervisor_fmu",
-                        ["safetysupervisor_model"])["safetysupervisor_model"]
-
-
 # ------------------------------------------------------------------------------ one run
-def run_with_events(system, settings: Dict[str, object], events: Sequence[tuple] = (),
-                    stop: float = STOP, h: float = STEP, corrupt=None):
-    """Gauss-Seidel co-simulation of ``system`` with ``events``: ``(t, "instance.variable",
-    value)`` set right before the ``doStep`` at the communication point ``t`` (tunable
-    parameters). ``corrupt(t, dst, src, values)``, if given, returns the values an exchange
-    sets into ``dst`` from ``src`` (``{input: value}``) instead of ``values``: a fault on those
-    connections (``tools/supervisor_reaction.py``). Returns ``(columns, data)`` named as the
-    master's (``cosim.core.master``); the rows hold the values the producers output."""
-    from cosim.core.fmu import Slave
-    from cosim.core.master import Experiment, Master, output_columns, resolve_settings
-
-    master = Master(system, settings, Experiment(0.0, stop, h))
-    values = resolve_settings(system, settings)
-    cols = output_columns(system)
-    outputs = {inst: [name for i, name, _ in cols if i == inst] for inst in system.components}
-    groups: Dict[tuple, list] = {}
-    for c in system.connections:
-        groups.setdefault((c.end_element, c.start_element), []).append(
-            (c.end_connector, c.start_connector))
-    slaves = {inst: Slave(inst, a) for inst, a in system.components.items()}
-    pending = sorted(events, key=lambda e: e[0])
-    n = round(stop / h)
-    data = np.empty((n + 1, 1 + len(cols)))
-    try:
-        for inst, s in slaves.items():
-            s.instantiate()
-            s.call("setupExperiment", startTime=0.0, stopTime=stop)
-            s.set_values(values[inst])
-        for s in slaves.values():
-            s.call("enterInitializationMode")
-        latest = {}
-
-        def exchange(t):
-            for node in master.order:
-                if node[0] == "get":
-                    latest[node[1]] = dict(zip(outputs[node[1]],
-                                               slaves[node[1]].get_values(outputs[node[1]])))
-                else:
-                    _, dst, src = node
-                    values = {d: latest[src][o] for d, o in groups[(dst, src)]}
-                    if corrupt is not None and t is not None:
-                        values = corrupt(t, dst, src, values)
-                    slaves[dst].set_values(values)
-
-        exchange(None)
-        for s in slaves.values():
-            s.call("exitInitializationMode")
-        for k in range(n + 1):
-            t = k * h
-            exchange(t)
-            data[k, 0] = t
-            data[k, 1:] = [latest[i][name] for i, name, _ in cols]
-            if k == n:
-                break
-            while pending and pending[0][0] <= t + 1e-12:
-                _, name, value = pending.pop(0)
-                inst, _, var = name.partition(".")
-                slaves[inst].set_values({var: value})
-            for s in slaves.values():
-                s.call("doStep", currentCommunicationPoint=t, communicationStepSize=h)
-    finally:
-        for s in slaves.values():
-            s.close()
-    return ["time"] + [f"{i}.{name}" for i, name, _ in cols], data
-
-
 def measure(columns: List[str], data: np.ndarray, params=None) -> dict:
     """Per check, the quantity the supervisor compares, over every row of one run."""
-    m = supervisor_model()
+    m = safetysupervisor_model
     p = params or m.SupervisorParameters()
     col = {c: k for k, c in enumerate(columns)}
     names = [("controller." if n.endswith(".U") else "plant.") + n for n, *_ in m.INPUTS]
@@ -215,9 +142,9 @@ def _task(task: dict) -> dict:
 
 def paper_tasks(ssp: str) -> List[dict]:
     from cosim.studies import paper
-    jobs, _ = paper.jobs_for(Path(ssp))
-    return [dict(group="paper", label="/".join(job["key"]), ssp=ssp, settings=job["settings"],
-                 algorithm=job["algorithm"]) for job in jobs if job["kind"] == "cosim"]
+    runs, _ = paper.plan(Path(ssp))
+    return [dict(group="paper", label="/".join(r.label), ssp=ssp, settings=r.settings,
+                 algorithm=r.experiment.algorithm) for r in runs if r.kind == "cosim"]
 
 
 def map_tasks(ssp: str) -> List[dict]:
@@ -386,7 +313,7 @@ def main(argv=None) -> int:
             tasks += sensitivity_tasks(args.ssp, sensitivity_gains(out, pool, args.iterations))
         print(f"{len(tasks)} runs ...", flush=True)
         results = list(pool.map(_task, tasks, chunksize=1))
-    p = supervisor_model().SupervisorParameters()
+    p = safetysupervisor_model.SupervisorParameters()
     text = table(results, p)
     wall = _time.perf_counter() - start
     head = (f"Generated by `python tools/supervisor_margins.py` in {wall:.0f} s: the nominal "

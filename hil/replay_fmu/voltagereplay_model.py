@@ -8,7 +8,10 @@ from __future__ import annotations
 import bisect
 from array import array
 
-from voltagereplay_model_common import check_series, read_series
+try:                                    # as a package module
+    from .voltagereplay_model_common import check_series, read_series
+except ImportError:                     # as the FMU's top-level module
+    from voltagereplay_model_common import check_series, read_series
 
 COLUMNS = ("time", "shoulder.U", "elbow.U")
 
