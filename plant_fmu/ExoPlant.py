@@ -2,7 +2,7 @@
 
 Only the plant's tables and life cycle live here, on the slave base (``exoplant_slave_base``,
 fmu_common/slave_base.py: registration, values, failure handling); the physics is
-``exoplant_model`` (README Eqs. P1-P9). Variable names, causalities and units follow
+``exoplant_model`` (README Eqs. P1-P11). Variable names, causalities and units follow
 docs/MODEL.md section 4.
 
 Bad input never becomes garbage: a NaN or infinite input, a diverging state or a refused
@@ -24,7 +24,9 @@ _isfinite = math.isfinite
 
 JOINTS = ("shoulder", "elbow")
 
-#: (name, unit, description) of the inputs, in value-reference order after the parameters.
+#: (name, unit, description) of the inputs, in value-reference order: the first six after the
+#: parameters, the safe-torque-off flags (README Eq. P10) after the outputs, so that the value
+#: references of the earlier variables did not move when they were added.
 INPUTS = (
     ("shoulder.U", "V", "armature voltage of the shoulder motor (held over the step)"),
     ("elbow.U", "V", "armature voltage of the elbow motor (held over the step)"),
@@ -32,7 +34,13 @@ INPUTS = (
     ("elbow.qH", "rad", "wearer's elbow angle, relative to the upper arm"),
     ("shoulder.dqH", "rad/s", "wearer's shoulder angular velocity"),
     ("elbow.dqH", "rad/s", "wearer's elbow angular velocity"),
+    ("shoulder.STO", "1", "safe torque off, shoulder: 0 drive enabled, >= 0.5 power stage off "
+     "and armature closed through R_brake (dynamic braking); held over the step"),
+    ("elbow.STO", "1", "safe torque off, elbow: 0 drive enabled, >= 0.5 power stage off and "
+     "armature closed through R_brake (dynamic braking); held over the step"),
 )
+#: how many of INPUTS come right after the parameters
+FIRST_INPUTS = 6
 
 #: (name, unit, description, direct feedthrough from these inputs)
 OUTPUTS = (
@@ -68,9 +76,15 @@ class ExoPlant(base.SlaveBase):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self._add_parameters(model.PARAMETER_INFO, tunable=TUNABLE)
-        self._add_inputs(INPUTS)
+        info = model.PARAMETER_INFO
+        self._add_parameters({n: i for n, i in info.items() if n not in model.ADDED_PARAMETERS},
+                             tunable=TUNABLE)
+        self._add_inputs(INPUTS[:FIRST_INPUTS])
         self._add_outputs(OUTPUTS)
+        sto = [self._add_real(n, 0.0, u, d, base.INPUT, base.CONTINUOUS)
+               for n, u, d in INPUTS[FIRST_INPUTS:]]
+        self._sto_slice = slice(sto[0], sto[-1] + 1)   # shoulder.STO, elbow.STO: contiguous
+        self._add_parameters({n: info[n] for n in model.ADDED_PARAMETERS}, tunable=TUNABLE)
         self._x = (0.0,) * 6
         self._stale = True        # outputs need recomputing from state and inputs
         self._params = None
@@ -100,7 +114,7 @@ class ExoPlant(base.SlaveBase):
         if (self._failed is not None or self._params_changed
                 or not 0.0 < step_size < _INF) and not self._may_step(current_time, step_size):
             return False
-        inputs = self._v[self._in_slice]
+        inputs = self._v[self._in_slice] + self._v[self._sto_slice]     # U, qH, dqH, STO
         if not (_isfinite(sum(inputs))       # one test in the common case; which one if not
                 or self._inputs_finite(INPUTS, inputs, current_time)):
             return False

@@ -21,7 +21,7 @@ FMU_DIR = ROOT / "fmus"
 # registered under the plain names too, so that one file is one module object in the tests
 # (isinstance and dataclass identity hold across both names).
 testing.alias_models()
-for folder in ("plant_fmu", "human_fmu", "controller_fmu"):     # the slave scripts
+for folder in ("plant_fmu", "human_fmu", "controller_fmu", "supervisor_fmu"):   # the slaves
     if str(ROOT / folder) not in sys.path:
         sys.path.insert(0, str(ROOT / folder))
 
@@ -36,7 +36,7 @@ def built_fmu(name: str) -> Path:
 
 @pytest.fixture(scope="session")
 def ssp_path() -> Path:
-    """The system of the three FMUs of ``fmus/`` (``cosim.testing.fmus_ssp``); skip with the
+    """The system of the four FMUs of ``fmus/`` (``cosim.testing.fmus_ssp``); skip with the
     fix when they are not built."""
     from cosim import testing
     path = testing.fmus_ssp()

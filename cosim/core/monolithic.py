@@ -8,12 +8,15 @@ sections 1-3), :func:`closed_loop`:
     q_H, dq_H = the wearer's motion at step k                                (Eq. 9)
     F_HM, T_HM = exoplant_model.interaction(p, q_M, q_H);  T_L = Kt i      (Eqs. 3, 6-8)
     U = the controller's output at t_k                                       (Eqs. 10-15)
-    x  <- exoplant_model.Stepper(p).step(x, (U, q_H, dq_H), h)               (U held, q_H linear)
+    STO = the supervisor's output at t_k (when the system has one)
+    x  <- exoplant_model.Stepper(p).step(x, (U, q_H, dq_H[, STO]), h)        (U held, q_H linear)
     state <- controller.advance(T_HM, T_L, h)
+    supervisor.sample(t_k, (F_HM, T_HM, q_M, dq_M, i_A, U))
 
 in each controller's own timing: FuzzyPDController outputs at ``t_k`` the law of the samples
 at ``t_(k-1)`` (:class:`FuzzyPDLaw`: its ``advance`` evaluates and commits), the stand-in has
-direct feedthrough (:class:`StandInLaw`).
+direct feedthrough (:class:`StandInLaw`). The supervisor (:class:`SupervisorModel`) outputs at
+``t_k`` what its sample at ``t_(k-1)`` decided (``supervisor_fmu/README.md``).
 
 :func:`simulate` runs a system (an SSP): the parameters are the start values of its model
 descriptions (read as XML, no FMU is executed) with the same ``instance.variable`` overrides as
@@ -35,8 +38,8 @@ from .errors import ConfigurationError
 from .master import Experiment, RunResult, output_columns, resolve_settings
 from .ssp import SystemSpec
 
-__all__ = ["simulate", "closed_loop", "FuzzyPDLaw", "StandInLaw", "controller_law",
-           "LOOP_COLUMNS"]
+__all__ = ["simulate", "closed_loop", "FuzzyPDLaw", "StandInLaw", "SupervisorModel",
+           "controller_law", "LOOP_COLUMNS"]
 
 #: the columns of :func:`closed_loop`'s rows before the controller's outputs
 LOOP_COLUMNS = ("time", "human.shoulder.qH", "human.elbow.qH", "human.shoulder.dqH",
@@ -131,6 +134,27 @@ class StandInLaw:
         self.steps += 1
 
 
+class SupervisorModel:
+    """``supervisor_fmu/safetysupervisor_model``: the FMU's outputs at ``t_k`` are what its
+    sample at ``t_(k-1)`` decided (no direct feedthrough)."""
+
+    columns = ("shoulder.STO", "elbow.STO", "tripped", "trip_time", "reason", "reason_joint")
+
+    def __init__(self, values: dict):
+        from supervisor_fmu import safetysupervisor_model as m
+        known = set(m.PARAMETER_INFO)
+        self.s = m.Supervisor(m.SupervisorParameters.from_flat(
+            {k: v for k, v in values.items() if k in known}))
+        self.out = m.initial_outputs()
+
+    def row(self) -> tuple:
+        o = self.out
+        return (*o.reals(), o.reason, o.reason_joint)
+
+    def sample(self, t, x):
+        self.out = self.s.sample(t, x)
+
+
 #: controller FMU modelIdentifier -> pure law adapter
 LAWS = {"FuzzyPDController": FuzzyPDLaw, "CosimStandInController": StandInLaw}
 
@@ -148,15 +172,16 @@ def controller_law(model_identifier: str, values: dict):
 
 def closed_loop(plant, law, motion: Callable[[int], Sequence[float]], n: int, h: float,
                 t0: float = 0.0, x0: Optional[Tuple[float, ...]] = None,
-                stepper=None) -> np.ndarray:
+                stepper=None, supervisor: Optional[SupervisorModel] = None) -> np.ndarray:
     """The loop itself: ``n`` steps of ``h`` from ``t0``, ``n + 1`` rows (both ends).
 
     ``plant``: ``exoplant_model.PlantParameters``; ``law``: an object with ``columns``,
     ``output(THM, TL)`` (a tuple, the voltages first) and ``advance(THM, TL, h)``
     (:class:`FuzzyPDLaw`, :class:`StandInLaw`); ``motion(k)``: the wearer's ``(q_H1, q_H2,
     dq_H1, dq_H2)`` at step ``k``; ``x0``: the plant's start (default: at the wearer's pose
-    of step 0, at rest, no current). Columns: :data:`LOOP_COLUMNS`, then ``law.columns``.
-    Raises ``exoplant_model.DivergenceError`` if the plant diverges.
+    of step 0, at rest, no current); ``supervisor``: a :class:`SupervisorModel` in the loop
+    (its STO to the plant), or none. Columns: :data:`LOOP_COLUMNS`, then ``law.columns``, then
+    ``supervisor.columns``. Raises ``exoplant_model.DivergenceError`` if the plant diverges.
     """
     from plant_fmu import exoplant_model
     step = (stepper if stepper is not None else exoplant_model.Stepper(plant)).step
@@ -176,12 +201,16 @@ def closed_loop(plant, law, motion: Callable[[int], Sequence[float]], n: int, h:
         (Fx, Fy, Tz), THM = interaction(plant, (q1, q2), (qh[0], qh[1]))
         TL = (Kt * i1, Kt * i2)
         out = output(THM, TL)
-        append((t, *qh, q1, q2, dq1, dq2, i1, i2, TL[0], TL[1], THM[0], THM[1], Fx, Fy, Tz,
-                *out))
+        row = (t, *qh, q1, q2, dq1, dq2, i1, i2, TL[0], TL[1], THM[0], THM[1], Fx, Fy, Tz, *out)
+        append(row if supervisor is None else (*row, *supervisor.row()))
         if k == n:
             break
-        x = step(x, (out[0], out[1], qh[0], qh[1], qh[2], qh[3]), h)
+        u = (out[0], out[1], qh[0], qh[1], qh[2], qh[3])
+        x = step(x, u if supervisor is None else (*u, supervisor.out.sto, supervisor.out.sto), h)
         advance(THM, TL, h)
+        if supervisor is not None:      # its sample at t_k, output from t_(k+1) on
+            supervisor.sample(t, (Fx, Fy, Tz, THM[0], THM[1], q1, q2, dq1, dq2, i1, i2, out[0],
+                                  out[1]))
     width = len(rows[0])
     return np.fromiter(itertools.chain.from_iterable(rows), float,
                        count=len(rows) * width).reshape(len(rows), width)
@@ -208,6 +237,8 @@ def simulate(system: SystemSpec, settings: Dict[str, object] | None = None,
     sinusoid = humanmotion_model.sinusoid
     model = system.components["controller"].model_identifier
     law = controller_law(model, values["controller"])
+    supervisor = (SupervisorModel(values["supervisor"]) if "supervisor" in system.components
+                  else None)
 
     columns = ["time"] + [f"{inst}.{name}" for inst, name, _ in output_columns(system)]
     ctrl_names = tuple(c.split(".", 1)[1] for c in columns if c.startswith("controller."))
@@ -215,7 +246,8 @@ def simulate(system: SystemSpec, settings: Dict[str, object] | None = None,
     if unknown:
         raise ConfigurationError(f"the monolithic controller law gives no "
                                  f"{', '.join(unknown)}")
-    produced = list(LOOP_COLUMNS) + [f"controller.{c}" for c in law.columns]
+    produced = (list(LOOP_COLUMNS) + [f"controller.{c}" for c in law.columns]
+                + ([f"supervisor.{c}" for c in SupervisorModel.columns] if supervisor else []))
     missing = [c for c in columns if c not in produced]
     if missing:
         raise ConfigurationError(f"the monolithic run does not compute {', '.join(missing)}")
@@ -226,7 +258,7 @@ def simulate(system: SystemSpec, settings: Dict[str, object] | None = None,
 
     stepper = exoplant_model.Stepper(p)
     start = _time.perf_counter()
-    rows = closed_loop(p, law, motion, n, h, t0, stepper=stepper)
+    rows = closed_loop(p, law, motion, n, h, t0, stepper=stepper, supervisor=supervisor)
     wall = _time.perf_counter() - start
     data = rows[:, [produced.index(c) for c in columns]]
     return RunResult(columns=columns, data=data, experiment=experiment, parameters=resolved,
