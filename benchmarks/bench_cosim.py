@@ -11,7 +11,7 @@
    (``cosim/core/exchange.c``); the same ratio with the master's Python loop is reported beside it.
 3. Where the co-simulation's time goes: the median cost of each FMI call of the exchange
    (instrumented run, a Python loop with a timer around each call), the master's own loop
-   (the compiled one) with every FMI call replaced by a C no-op, and
+   (the compiled one, and the Python fallback) with every FMI call replaced by a C no-op, and
    pythonfmu's per-call cost: ``fmi2GetReal`` of one variable through
    the FMU against the same slave method called in Python, and a ctypes call of a C no-op.
    The front-end's own cost per call: ``fmi2GetReal`` through ``binaries/linux64/<id>.so``
@@ -83,19 +83,19 @@ def call_breakdown(system_path):
         t_all = pc()
         for k in range(n + 1):
             row = base + k * rowbytes
-            for i, (fn, comp, vr, m, off, slave, name) in enumerate(ops):
+            for i, op in enumerate(ops):
                 a = pc()
-                fn(comp, vr, m, row + off)
+                op.fn(op.component, op.vr, op.n, row + op.column * 8)
                 samples[i].append(pc() - a)
             if k == n:
                 break
-            for i, (fn, comp, slave) in enumerate(steps):
+            for i, op in enumerate(steps):
                 a = pc()
-                fn(comp, k * h, h, 1)
+                op.fn(op.component, k * h, h, 1)
                 samples[len(ops) + i].append(pc() - a)
         wall = (pc() - t_all) * 1e-9
-        labels = [f"{name} {slave.name} ({m} values)" for fn, comp, vr, m, off, slave, name in ops]
-        labels += [f"fmi2DoStep {slave.name}" for _, _, slave in steps]
+        labels = [f"{op.function} {op.slave.name} ({op.n} values)" for op in ops]
+        labels += [f"fmi2DoStep {op.slave.name}" for op in steps]
         for label, s in zip(labels, samples):
             costs[label] = statistics.median(s) / 1000.0
         result.data, result.steps = record, n
@@ -110,9 +110,10 @@ def call_breakdown(system_path):
     return costs
 
 
-def master_overhead(system_path, repeats=5):
+def master_overhead(system_path, repeats=5, python=False):
     """The stepping loop with every FMI call replaced by a C function that returns 0 at once
-    (libc ``abs`` of a null component): what the master itself costs per step."""
+    (libc ``abs`` of a null component): what the master itself costs per step; the compiled
+    loop, or with ``python`` the Python loop (``EXO_COSIM_EXCHANGE=python``)."""
     master, _ = default_master(system_path)
     libc = ctypes.CDLL(None)
     noop, noop_step = libc["abs"], libc["abs"]          # two function objects, two prototypes
@@ -123,18 +124,24 @@ def master_overhead(system_path, repeats=5):
     original = Master._loop
 
     def loop(self, ops, steps, record, slaves, result):
-        fake_ops = [(noop, 0) + op[2:] for op in ops]
-        fake_steps = [(noop_step, 0, op[2]) for op in steps]
-        self._others = [(noop, 0) + op[2:] for op in self._others]
+        fake_ops = [op._replace(fn=noop, component=0) for op in ops]
+        fake_steps = [op._replace(fn=noop_step, component=0) for op in steps]
+        self._others = [op._replace(fn=noop, component=0) for op in self._others]
         return original(self, fake_ops, fake_steps, record, slaves, result)
 
     Master._loop = loop
+    if python:
+        os.environ[exchange.ENV] = "python"
     try:
         for _ in range(repeats):
             r = master.run()
+            assert r.exchange == ("python" if python or not exchange.available() else
+                                  "compiled"), r.exchange
             walls.append(r.wall_time_s)
     finally:
         Master._loop = original
+        if python:
+            del os.environ[exchange.ENV]
     return statistics.median(walls) / master.n_steps * 1e6
 
 
@@ -307,6 +314,7 @@ def main(argv=None) -> int:
                fmi_overhead_per_step_us=(co_med - mono_med) / exp.steps() * 1e6)
     res["call_median_us"] = call_breakdown(system_path)
     res["master_loop_overhead_per_step_us"] = master_overhead(system_path)
+    res["master_python_loop_overhead_per_step_us"] = master_overhead(system_path, python=True)
     res["fmi_calls_per_step"] = len(res["call_median_us"]) + sum(
         1 for inst in default_master(system_path)[0]._other_outputs.values() for _ in inst)
     res["pythonfmu"] = pythonfmu_call_cost(system_path)
@@ -328,7 +336,8 @@ def main(argv=None) -> int:
     print(f"  the same with the master's Python loop (EXO_COSIM_EXCHANGE=python): "
           f"{py_med:.3f} s, {py_med / mono_med:.2f} x the monolithic loop")
     print(f"  the master's own loop (FMI calls replaced by a C no-op): "
-          f"{res['master_loop_overhead_per_step_us']:.2f} us per step; "
+          f"{res['master_loop_overhead_per_step_us']:.2f} us per step (the Python loop "
+          f"{res['master_python_loop_overhead_per_step_us']:.2f} us); "
           f"{res['fmi_calls_per_step']} FMI calls per step")
     print("  median cost per call of the exchange [us]:")
     for label, us in res["call_median_us"].items():

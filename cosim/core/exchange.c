@@ -1,9 +1,11 @@
 /* The master's stepping loop in C: the exchange and the doSteps of rows k0 .. k1-1.
  *
- * The same calls, in the same order and with the same time arithmetic, as the generated
- * Python function of cosim/core/master.py (Master._rows_function), which stays the fallback where
- * this library is not built. Plain C, no Python ABI: it only calls the FMI 2.0 functions
- * whose addresses the master took from FMPy's loaded library, and writes the record.
+ * The same calls, in the same order and with the same time arithmetic, as the plain Python
+ * loop of cosim/core/exchange.py (PythonRows), which stays the fallback where this library is
+ * not built; both are bound to the same records (RealOp, IntOp, StepOp of exchange.py).
+ * Plain C, no Python ABI: it only calls the function addresses it is given -- the FMI 2.0
+ * functions the master took from FMPy's loaded library, or a master manipulator with their
+ * signature (cosim/core/manipulators.py) -- and writes the record.
  *
  * Called through ctypes.PyDLL when every instance is a pythonfmu FMU, so the GIL stays held
  * across a chunk and each FMU takes it recursively (PyGILState_Ensure on the owning thread);
@@ -42,7 +44,7 @@ typedef struct {
     void *component;
 } exo_step;
 
-/* Where a call failed: kind 0 = real op, 2 = integer op, 1 = doStep (cosim/core/master.py). */
+/* Where a call failed: kind 0 = real op, 2 = integer op, 1 = doStep (exchange.py, Rows). */
 typedef struct {
     int kind;
     int index;
@@ -54,7 +56,7 @@ typedef struct {
 
 /* Returns k1 when every row is complete, n + 1 after the last row, or -1 after a call
  * returned a status other than fmi2OK (0) and fmi2Warning (1) -- a negative one too, as the
- * Python loop's `if st:` -- ; *failure says which. */
+ * Python loop's test -- ; *failure says which. */
 int64_t exo_rows(const exo_real_op *ops, int n_ops, const exo_int_op *others, int n_others,
                  const exo_step *steps, int n_steps, int64_t k0, int64_t k1, int64_t n,
                  double *record, size_t ncols, int ns_time_base, double t0, double h,

@@ -1,18 +1,23 @@
-"""The master's stepping loop compiled: ``cosim/core/exchange.c`` through ctypes.
+"""The master's stepping loop: its records, the compiled loop and the plain Python one.
 
-``Master._loop`` runs the exchange and the doSteps of each chunk of communication points
-in one call of :func:`Rows.__call__` when the library is built (``make fmus`` runs
-``python -m cosim.core.exchange build``), and in the generated Python function
-(``Master._rows_function``) otherwise. Both make the same FMI calls in the same order with
-the same time arithmetic: results are bit-identical (tests/test_cosim_exchange.py).
+``Master._compile`` describes one run's exchange as named records -- :class:`RealOp`
+(``fmi2GetReal`` / ``fmi2SetReal`` of a run of consecutive record columns, or a master
+manipulator with the same signature: :mod:`cosim.core.manipulators`), :class:`IntOp`
+(``fmi2GetInteger`` / ``fmi2GetBoolean`` copied to columns) and :class:`StepOp`
+(``fmi2DoStep``) -- and ``Master._loop`` runs the exchange and the doSteps of each chunk of
+communication points in one call of a loop bound to them: :class:`Rows`,
+``cosim/core/exchange.c`` through ctypes, when the library is built (``make fmus`` runs
+``python -m cosim.core.exchange build``), and :class:`PythonRows`, the same loop in plain
+Python, otherwise. Both make the same FMI calls in the same order with the same time
+arithmetic: results are bit-identical (tests/test_cosim_exchange.py).
 
-Why: per communication point the Python loop spends ~5 us on its own (ten ctypes calls,
-argument conversion, the bytecode around them) and releases and retakes the GIL around each
-call into a pythonfmu FMU; the compiled loop spends well under 1 us. When every instance
-is a pythonfmu FMU it holds the GIL (``ctypes.PyDLL``), which pythonfmu then takes
-recursively (``benchmarks/bench_cosim.py``); with any other FMU in the system it releases the
-GIL for the chunk (``ctypes.CDLL``), so that a C FMU never blocks the process's other threads
-(a Dask worker's heartbeat, a progress bar).
+Why compiled: per communication point the Python loop spends several microseconds on its own
+(ten ctypes calls, argument conversion, the bytecode around them) and releases and retakes
+the GIL around each call into a pythonfmu FMU; the compiled loop spends well under 1 us.
+When every instance is a pythonfmu FMU it holds the GIL (``ctypes.PyDLL``), which pythonfmu
+then takes recursively (``benchmarks/bench_cosim.py``); with any other FMU in the system it
+releases the GIL for the chunk (``ctypes.CDLL``), so that a C FMU never blocks the process's
+other threads (a Dask worker's heartbeat, a progress bar).
 
     python -m cosim.core.exchange build      # cc -O2 -ffp-contract=off -> cosim/core/libexoexchange.so
 """
@@ -25,8 +30,10 @@ import subprocess
 import sys
 from ctypes import POINTER, c_double, c_int, c_int64, c_size_t, c_void_p
 from pathlib import Path
+from typing import Any, NamedTuple, Optional, Tuple
 
-__all__ = ["SOURCE", "LIBRARY", "available", "build", "Rows"]
+__all__ = ["SOURCE", "LIBRARY", "available", "build", "RealOp", "IntOp", "StepOp", "Failed",
+           "Rows", "PythonRows"]
 
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "exchange.c"
@@ -36,6 +43,55 @@ LIBRARY = HERE / "libexoexchange.so"
 ENV = "EXO_COSIM_EXCHANGE"
 
 
+# ============================================================================ records
+class RealOp(NamedTuple):
+    """``fn(component, vr, n, row + column)``: ``fmi2GetReal`` / ``fmi2SetReal`` of ``n``
+    consecutive record columns from ``column`` (their value references at address ``vr``),
+    or a master manipulator with that signature (``slave`` None)."""
+
+    fn: Any                 # ctypes function (void *, const unsigned *, size_t, double *) -> int
+    component: int          # the fmi2Component's address
+    vr: int                 # address of the value-reference array
+    n: int
+    column: int             # first column of the run, in the row
+    slave: Any              # the Slave called (None: a manipulator of the master)
+    function: str           # "fmi2GetReal", "fmi2SetReal" or the manipulator's name
+
+
+class IntOp(NamedTuple):
+    """``fmi2GetInteger`` / ``fmi2GetBoolean`` (both fill ``int`` arrays) into ``buffer``,
+    copied to the record ``columns`` as doubles."""
+
+    fn: Any
+    component: int
+    vr: int
+    n: int
+    buffer: Any             # ctypes c_int array of n
+    columns: Tuple[int, ...]
+    slave: Any
+    function: str
+
+
+class StepOp(NamedTuple):
+    """``fmi2DoStep(component, t_k, h_k, fmi2True)``."""
+
+    fn: Any
+    component: int
+    slave: Any
+    function: str = "fmi2DoStep"
+
+
+class Failed(NamedTuple):
+    """A call that returned neither fmi2OK nor fmi2Warning: the record, its status, the
+    communication point and the row index."""
+
+    op: Any                 # RealOp, IntOp or StepOp
+    status: int
+    t: float
+    k: int
+
+
+# ============================================================================ compiled
 class _RealOp(ctypes.Structure):
     _fields_ = [("fn", c_void_p), ("component", c_void_p), ("vr", c_void_p), ("n", c_size_t),
                 ("offset", c_size_t)]
@@ -89,13 +145,17 @@ def _address(fn) -> int:
     return ctypes.cast(fn, c_void_p).value
 
 
-class Rows:
-    """The compiled loop bound to one run's calls.
+def _times(time_base: str, t0: float, h: float):
+    """``(t0, h)`` as the loops count: seconds, or whole nanoseconds (``time_base`` ns)."""
+    if time_base == "ns":
+        return round(t0 * 1e9), round(h * 1e9)
+    return float(t0), float(h)
 
-    ``ops``: ``(fn, component, vr address, n, byte offset in row, ...)`` as
-    ``Master._compile`` makes them; ``others``: ``(fn, component, vr address, n, buffer
-    address, buffer, columns, ...)``; ``steps``: ``(fn, component, ...)``. ``hold_gil``:
-    only when every FMU called is a pythonfmu FMU (see the module docstring).
+
+class Rows:
+    """The compiled loop (``exo_rows`` of exchange.c) bound to one run's records: ``ops``
+    (:class:`RealOp`), ``others`` (:class:`IntOp`), ``steps`` (:class:`StepOp`).
+    ``hold_gil``: only when every FMU called is a pythonfmu FMU (see the module docstring).
     """
 
     def __init__(self, ops, others, steps, record, time_base: str, t0: float, h: float,
@@ -104,37 +164,105 @@ class Rows:
         if self._fn is None:
             raise RuntimeError(f"{LIBRARY.name} is not built; run 'python -m cosim.core.exchange "
                                "build' (make fmus does)")
+        # exo_failure.kind: 0 a real op, 1 a doStep, 2 an integer op (exchange.c)
+        self._records = (list(ops), list(steps), list(others))
         self._ops = (_RealOp * max(1, len(ops)))(*[
-            _RealOp(_address(fn), comp, vr, m, off // 8) for fn, comp, vr, m, off, *_ in ops])
-        self._cols = [(c_size_t * len(o[6]))(*o[6]) for o in others]
+            _RealOp(_address(op.fn), op.component, op.vr, op.n, op.column) for op in ops])
+        self._cols = [(c_size_t * len(op.columns))(*op.columns) for op in others]
         self._others = (_IntOp * max(1, len(others)))(*[
-            _IntOp(_address(fn), comp, vr, m, buf, ctypes.addressof(cols))
-            for (fn, comp, vr, m, buf, *_), cols in zip(others, self._cols)])
+            _IntOp(_address(op.fn), op.component, op.vr, op.n, ctypes.addressof(op.buffer),
+                   ctypes.addressof(cols)) for op, cols in zip(others, self._cols)])
         self._steps = (_Step * max(1, len(steps)))(*[
-            _Step(_address(fn), comp) for fn, comp, *_ in steps])
+            _Step(_address(op.fn), op.component) for op in steps])
         self._n_ops, self._n_others, self._n_steps = len(ops), len(others), len(steps)
         self._record = record                   # C-contiguous float64, rows x columns
         self._base = record.ctypes.data
         self._ncols = record.shape[1]
         self._ns = time_base == "ns"
-        if self._ns:
-            self._t0, self._h = 0.0, 0.0
-            self._t0_ns, self._h_ns = round(t0 * 1e9), round(h * 1e9)
-        else:
-            self._t0, self._h = float(t0), float(h)
-            self._t0_ns = self._h_ns = 0
-        self.failure = _Failure()
+        t, step = _times(time_base, t0, h)
+        self._t0, self._h = (0.0, 0.0) if self._ns else (t, step)
+        self._t0_ns, self._h_ns = (t, step) if self._ns else (0, 0)
+        self._failure = _Failure()
+        #: the call that failed (:class:`Failed`) after a call returned -1
+        self.failure: Optional[Failed] = None
 
     def __call__(self, k0: int, k1: int, n: int, kb: int = 0) -> int:
         """Rows ``k0 .. k1-1``: returns the next row, ``n + 1`` after the last, or -1 when a
-        call failed (:attr:`failure`: kind, index, status, t, k as ``Master._loop`` wants).
-        ``kb``: the row held in the record's first row (a streamed run reuses its buffer;
-        the C loop addresses row k at ``record + k * ncols``, so the base is moved back)."""
+        call failed (:attr:`failure` says which). ``kb``: the row held in the record's first
+        row (a streamed run reuses its buffer; the C loop addresses row k at ``record + k *
+        ncols``, so the base is moved back)."""
         base = self._base - kb * self._ncols * 8
-        return self._fn(self._ops, self._n_ops, self._others, self._n_others, self._steps,
+        done = self._fn(self._ops, self._n_ops, self._others, self._n_others, self._steps,
                         self._n_steps, k0, k1, n, base, self._ncols, self._ns,
                         self._t0, self._h, self._t0_ns, self._h_ns,
-                        ctypes.byref(self.failure))
+                        ctypes.byref(self._failure))
+        if done < 0:
+            f = self._failure
+            self.failure = Failed(self._records[f.kind][f.index], f.status, f.t, f.k)
+        return done
+
+
+# ============================================================================ Python
+class PythonRows:
+    """The same loop as :class:`Rows`, in plain Python: the fallback where the library is
+    not built (or ``EXO_COSIM_EXCHANGE=python``). The same calls in the same order, the same
+    time arithmetic (exchange.c is compiled with ``-ffp-contract=off``), the same return
+    values; a failed call stops the chunk (:attr:`failure`).
+
+    The ctypes arguments of every call are converted once, here (ctypes objects convert
+    faster than Python ints; only the row address changes per point)."""
+
+    def __init__(self, ops, others, steps, record, time_base: str, t0: float, h: float):
+        def args(op):
+            return ctypes.c_void_p(op.component), ctypes.c_void_p(op.vr), ctypes.c_size_t(op.n)
+
+        self._ops = [(op.fn, *args(op), op.column * 8, op) for op in ops]
+        self._others = [(op.fn, *args(op), ctypes.c_void_p(ctypes.addressof(op.buffer)),
+                         op.buffer, tuple(enumerate(op.columns)), op) for op in others]
+        self._steps = [(op.fn, ctypes.c_void_p(op.component), op) for op in steps]
+        self._base = record.ctypes.data
+        self._ncols = record.shape[1]
+        self._flat = (ctypes.c_double * record.size).from_address(self._base)
+        self._ns = time_base == "ns"
+        self._t0, self._h = _times(time_base, t0, h)
+        self.failure: Optional[Failed] = None
+
+    def __call__(self, k0: int, k1: int, n: int, kb: int = 0) -> int:
+        """As :meth:`Rows.__call__`."""
+        ops, others, steps, flat = self._ops, self._others, self._steps, self._flat
+        ncols, rowbytes, t0, h, ns = self._ncols, self._ncols * 8, self._t0, self._h, self._ns
+        base = self._base - kb * rowbytes
+        for k in range(k0, k1):
+            if ns:            # whole nanoseconds, steps t_{k+1} - t_k (libcosim's)
+                t = (t0 + k * h) / 1e9
+                hd = (t0 + (k + 1) * h) / 1e9 - t
+            else:
+                t = t0 + k * h
+                hd = h
+            row = base + k * rowbytes
+            first = (k - kb) * ncols
+            flat[first] = t
+            for fn, component, vr, m, offset, op in ops:
+                status = fn(component, vr, m, row + offset)
+                if status and status != 1:
+                    return self._failed(op, status, t, k)
+            for fn, component, vr, m, buffer_address, buffer, columns, op in others:
+                status = fn(component, vr, m, buffer_address)
+                if status and status != 1:
+                    return self._failed(op, status, t, k)
+                for j, column in columns:
+                    flat[first + column] = buffer[j]
+            if k == n:
+                return k + 1
+            for fn, component, op in steps:
+                status = fn(component, t, hd, 1)
+                if status and status != 1:
+                    return self._failed(op, status, t, k)
+        return k1
+
+    def _failed(self, op, status: int, t: float, k: int) -> int:
+        self.failure = Failed(op, status, t, k)
+        return -1
 
 
 def build(force: bool = False) -> Path:

@@ -52,6 +52,7 @@ import numpy as np
 from . import exchange as _exchange
 from . import progress as _progress
 from . import rtsched
+from .exchange import IntOp, RealOp, StepOp
 from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure, Interrupted,
                      SystemStructureError, TimeLimitExceeded)
 from .fmu import Slave
@@ -557,13 +558,22 @@ class Master:
                 seen.append(node[1])
         return seen + [i for i in self.instances if i not in seen]
 
-    # ------------------------------------------------------------------ compiled exchange
+    # ------------------------------------------------------------------ the exchange's records
     def _compile(self, slaves, record, algorithm):
-        """The exchange as ``(fn, component, vr address, n, byte offset in row, slave,
-        function name)`` tuples, and the ``doStep`` calls ``(fn, component, slave)``."""
+        """The exchange of one communication point as records, in the order of
+        ``algorithm``: :class:`~cosim.core.exchange.RealOp` gets and sets (the connections of
+        one source sorted into runs of consecutive columns), and the ``doStep`` calls
+        (:class:`~cosim.core.exchange.StepOp`); the Integer/Boolean outputs
+        (:class:`~cosim.core.exchange.IntOp`) go to ``self._others``."""
         self._keep = keep = []     # ctypes arrays must outlive the loop
         fast = {inst: s.fast_functions() for inst, s in slaves.items()}
-        ops = []
+
+        def vr_array(vrs):
+            arr = (ctypes.c_uint * len(vrs))(*vrs)
+            keep.append(arr)
+            return ctypes.addressof(arr)
+
+        ops: List[RealOp] = []
         groups = self._groups()
         order = self.order if algorithm == self.experiment.algorithm else \
             self._exchange_order(algorithm)
@@ -574,11 +584,8 @@ class Master:
                 if not vrs:
                     continue
                 comp, get, _, _ = fast[inst]
-                col0 = self._first_col[inst]
-                arr = (ctypes.c_uint * len(vrs))(*vrs)
-                keep.append(arr)
-                ops.append((get, comp, ctypes.addressof(arr), len(vrs), col0 * 8,
-                            slaves[inst], "fmi2GetReal"))
+                ops.append(RealOp(get, comp, vr_array(vrs), len(vrs), self._first_col[inst],
+                                  slaves[inst], "fmi2GetReal"))
             else:
                 _, dst, src = node
                 comp, _, set_, _ = fast[dst]
@@ -588,32 +595,29 @@ class Master:
                 run: List[Tuple[int, int]] = []
                 for col, vr in pairs + [(None, None)]:
                     if run and (col is None or col != run[-1][0] + 1):
-                        arr = (ctypes.c_uint * len(run))(*[r[1] for r in run])
-                        keep.append(arr)
-                        ops.append((set_, comp, ctypes.addressof(arr), len(run), run[0][0] * 8,
-                                    slaves[dst], "fmi2SetReal"))
+                        ops.append(RealOp(set_, comp, vr_array([r[1] for r in run]), len(run),
+                                          run[0][0], slaves[dst], "fmi2SetReal"))
                         run = []
                     if col is not None:
                         run.append((col, vr))
-        steps = [(fast[inst][3], fast[inst][0], slaves[inst]) for inst in self.instances]
+        steps = [StepOp(fast[inst][3], fast[inst][0], slaves[inst]) for inst in self.instances]
         # Integer/Boolean outputs (e.g. a bridge's counters): read after the exchange
         self._others = others = []
         for inst in self.instances:
             for kind, vrs, cols in self._other_outputs[inst]:
                 fn, name = slaves[inst].fast_getter(kind)
-                arr = (ctypes.c_uint * len(vrs))(*vrs)
                 buf = (ctypes.c_int * len(vrs))()
-                keep += [arr, buf]
-                others.append((fn, fast[inst][0], ctypes.addressof(arr), len(vrs),
-                               ctypes.addressof(buf), buf, cols, slaves[inst], name))
+                keep.append(buf)
+                others.append(IntOp(fn, fast[inst][0], vr_array(vrs), len(vrs), buf,
+                                    tuple(cols), slaves[inst], name))
         return ops, steps
 
     def _exchange(self, ops, record, k, slaves):
         row = record.ctypes.data + k * record.shape[1] * 8
-        for fn, comp, vr, n, off, slave, name in ops:
-            status = fn(comp, vr, n, row + off)
+        for op in ops:
+            status = op.fn(op.component, op.vr, op.n, row + op.column * 8)
             if status:
-                self._check(status, slave, name, during=None)
+                self._check(status, op.slave, op.function, during=None)
 
     @staticmethod
     def _check(status, slave, function, during=None, cls=FMUCallError):
@@ -621,96 +625,37 @@ class Master:
             return
         raise slave.fail(function, status, during=during, cls=cls)
 
-    def _rows_function(self, ops, steps):
-        """The exchange and the doSteps of rows ``k0 .. k1-1`` as one generated function.
-
-        The same calls as a loop over ``ops`` would make, unrolled: the ctypes functions are
-        bound as default arguments (fast locals) with their component pointers,
-        value-reference arrays and counts as ctypes objects, the row offsets are literals,
-        and nothing but ``if status:`` is run
-        per call. Returns the number of complete rows; a failed call raises from
-        ``fail`` (the row count at failure is kept in ``self._complete``)."""
-        args, lines = [], []
-        ns = {}
-        for i, (fn, comp, vr, m, off, slave, name) in enumerate(ops):
-            # ctypes objects convert faster than Python ints (only row + off is an int)
-            ns.update({f"f{i}": fn, f"c{i}": ctypes.c_void_p(comp),
-                       f"v{i}": ctypes.c_void_p(vr), f"m{i}": ctypes.c_size_t(m)})
-            args += [f"f{i}=f{i}", f"c{i}=c{i}", f"v{i}=v{i}", f"m{i}=m{i}"]
-            lines.append(f"        st = f{i}(c{i}, v{i}, m{i}, row + {off})")
-            lines.append(f"        if st: fail(0, {i}, st, t, k)")
-        if self._others:
-            lines.append("        kc = (k - kb) * ncols")
-        for i, (fn, comp, vr, m, buf_addr, buf, cols, slave, name) in enumerate(self._others):
-            ns.update({f"g{i}": fn, f"gc{i}": ctypes.c_void_p(comp),
-                       f"gv{i}": ctypes.c_void_p(vr), f"gm{i}": ctypes.c_size_t(m),
-                       f"gp{i}": ctypes.c_void_p(buf_addr), f"gb{i}": buf})
-            args += [f"g{i}=g{i}", f"gc{i}=gc{i}", f"gv{i}=gv{i}", f"gm{i}=gm{i}",
-                     f"gp{i}=gp{i}", f"gb{i}=gb{i}"]
-            lines.append(f"        st = g{i}(gc{i}, gv{i}, gm{i}, gp{i})")
-            lines.append(f"        if st: fail(2, {i}, st, t, k)")
-            for idx, col in enumerate(cols):
-                lines.append(f"        flat[kc + {col}] = gb{i}[{idx}]")
-        lines.append("        if k == n: return k + 1")
-        for j, (fn, comp, slave) in enumerate(steps):
-            ns.update({f"s{j}": fn, f"d{j}": ctypes.c_void_p(comp)})
-            args += [f"s{j}=s{j}", f"d{j}=d{j}"]
-            lines.append(f"        st = s{j}(d{j}, t, hd, 1)")
-            lines.append(f"        if st: fail(1, {j}, st, t, k)")
-        head = ("def rows(k0, k1, t0, h, n, base, rowbytes, ncols, flat, fail, kb"
-                + "".join(f", {a}" for a in args) + "):")
-        if self.experiment.time_base == "ns":     # t0, h in whole nanoseconds (libcosim's)
-            time_lines = ["        t = (t0 + k * h) / 1e9",
-                          "        hd = (t0 + (k + 1) * h) / 1e9 - t"]   # as libcosim
-        else:
-            time_lines = ["        t = t0 + k * h", "        hd = h"]
-        body = ["    for k in range(k0, k1):"] + time_lines + [   # currentCommunicationPoint
-                "        row = base + (k - kb) * rowbytes",     # kb: the buffer's first row
-                "        flat[(k - kb) * ncols] = t"] + lines + ["    return k1"]
-        exec(compile("\n".join([head] + body), "<cosim exchange>", "exec"), ns)
-        return ns["rows"]
-
     def _loop(self, ops, steps, record, slaves, result):
         exp = self.experiment
         t0, h, n = exp.start_time, exp.step, self.n_steps
-        ncols = record.shape[1]
-        rowbytes = ncols * 8
-        base = record.ctypes.data
-        flat = (ctypes.c_double * record.size).from_address(base)
-        check = self._check
-        others = self._others
         if _exchange.available():       # the same calls in C (cosim/core/exchange.c)
             hold = all(s.archive.is_pythonfmu for s in slaves.values())
-            crows = _exchange.Rows(ops, others, steps, record, exp.time_base, t0, h,
-                                   hold_gil=hold)
+            rows_of = _exchange.Rows(ops, self._others, steps, record, exp.time_base, t0, h,
+                                     hold_gil=hold)
             result.exchange = "compiled" if hold else "compiled, GIL released"
-
-            def rows(k0, k1, kb):
-                done = crows(k0, k1, n, kb)
-                if done < 0:
-                    f = crows.failure
-                    fail(f.kind, f.index, f.status, f.t, f.k)      # raises FMUFailure
-                return done
         else:
-            generated = self._rows_function(ops, steps)
+            rows_of = _exchange.PythonRows(ops, self._others, steps, record, exp.time_base,
+                                           t0, h)
             result.exchange = "python"
 
-            def rows(k0, k1, kb):
-                return generated(k0, k1, tk0, hk, n, base, rowbytes, ncols, flat, fail, kb)
+        def rows(k0, k1, kb):
+            done = rows_of(k0, k1, n, kb)
+            if done < 0:
+                fail(rows_of.failure)             # raises FMUFailure
+            return done
 
-        def fail(kind, i, status, t, k):
-            if kind == 0:
-                slave, name, during = ops[i][5], ops[i][6], None
-                self._complete = k
-            elif kind == 2:
-                slave, name, during = others[i][7], others[i][8], None
-                self._complete = k
-            else:
-                slave, name = steps[i][2], "fmi2DoStep"
+        def fail(failed: _exchange.Failed):
+            """The rows complete at a failed call: those before it, and its own row after
+            a doStep (the row was recorded before the step)."""
+            op, t = failed.op, failed.t
+            if isinstance(op, StepOp):
                 during = f" (doStep from {t:.6g} s to {t + h:.6g} s)"
-                self._complete = k + 1
-            slave.time = t
-            check(status, slave, name, during=during, cls=FMUFailure)   # warning: returns
+                self._complete = failed.k + 1
+            else:
+                during = None
+                self._complete = failed.k
+            op.slave.time = t
+            self._check(failed.status, op.slave, op.function, during=during, cls=FMUFailure)
 
         pacer = None if self.realtime is None else _Pacer(h / self.realtime, n, self.on_overrun)
         bar = None
@@ -728,10 +673,6 @@ class Master:
             chunk = max(1, min(chunk, n // 8))
         sink = self._sink
         kb = 0                          # row of the record's first row (streamed runs)
-        if exp.time_base == "ns":
-            tk0, hk = round(t0 * 1e9), round(h * 1e9)
-        else:
-            tk0, hk = t0, h
         start = perf() if pacer is None else pacer.start()
         since = start if self.time_limit_since is None else self.time_limit_since
         should_stop = self.should_stop
