@@ -9,7 +9,8 @@
     python cosim/run.py paper --sensitivity [--out DIR] [--jobs 2] [--scheduler tcp://HOST:PORT]
     python cosim/run.py --list
 
-SCENARIO is a name in cosim/studies/scenarios/ (default, jacobi, pd, load10, long) or a .toml path.
+SCENARIO is a name in cosim/studies/scenarios/ (default, jacobi, pd, load10, long, pickup) or a
+.toml path; its [[event]] and [[fault]] tables are applied by the master (cosim/README.md 9).
 Writes DIR/results.csv (or results.parquet), DIR/metrics.json and DIR/plots.png (default
 DIR: out/SCENARIO). DIR is created (and checked) before the first step; the rows are
 streamed to the results file as they are computed (memory does not grow with the run) and

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 __all__ = ["CosimError", "ScenarioError", "ConfigurationError", "FMUFileError",
            "SystemStructureError", "FMUCallError", "FMUFailure", "TimeLimitExceeded",
-           "Interrupted"]
+           "Interrupted", "check_keys"]
 
 
 class CosimError(Exception):
@@ -111,3 +111,15 @@ class Interrupted(CosimError, InterruptedError):
         self.exit_status = 128 + self.NUMBERS.get(self.signal, 2)
         super().__init__(f"interrupted ({self.signal}) at t = {time:.6g} s ({steps} of "
                          f"{n_steps} steps recorded)")
+
+
+def check_keys(where: str, table: dict, allowed, error=ScenarioError) -> None:
+    """Refuse (``error``) a key of a TOML table that is not ``allowed``, with the close
+    matches and the allowed keys."""
+    import difflib
+    for key in table:
+        if key not in allowed:
+            close = difflib.get_close_matches(key, sorted(allowed), n=2, cutoff=0.6)
+            hint = f"; did you mean {' or '.join(close)}?" if close else ""
+            raise error(f"{where}: unknown key {key!r}{hint} (allowed: "
+                        f"{', '.join(sorted(allowed))})")

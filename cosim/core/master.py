@@ -51,7 +51,7 @@ import numpy as np
 
 from . import exchange as _exchange
 from . import progress as _progress
-from . import rtsched
+from . import manipulators, rtsched
 from .exchange import IntOp, RealOp, StepOp
 from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure, Interrupted,
                      SystemStructureError, TimeLimitExceeded)
@@ -275,6 +275,10 @@ class RunResult:
     exchange: str = ""
     #: complete rows computed (``len(data)`` unless the rows were streamed to a sink)
     rows: int = 0
+    #: the timed events and the faults of the run (cosim/core/manipulators.py), as
+    #: metrics.json lists them: each with the communication point it acts at and ``applied``
+    events: List[dict] = field(default_factory=list)
+    faults: List[dict] = field(default_factory=list)
 
     @property
     def time(self) -> np.ndarray:
@@ -318,7 +322,7 @@ class Master:
                  realtime: float | None = None, on_overrun=None,
                  time_limit: float | None = None, time_limit_since: float | None = None,
                  scheduling: rtsched.Request = rtsched.OFF, on_scheduling_refused=None,
-                 should_stop=None):
+                 should_stop=None, events=(), faults=()):
         if realtime is not None and not (isinstance(realtime, (int, float)) and
                                          math.isfinite(realtime) and realtime > 0):
             raise ConfigurationError(f"the real-time factor must be a number > 0, got "
@@ -390,6 +394,20 @@ class Master:
                     self.columns.append(f"{inst}.{v.name}")
             self._other_outputs[inst] = [(k, a, b) for k, (a, b) in by_type.items()]
         self.order = self._exchange_order(experiment.algorithm)
+        # ---- timed events and faults (cosim/core/manipulators.py): their columns after these
+        self.events = tuple(events or ())
+        self.faults = tuple(faults or ())
+        self.plan = manipulators.plan(system, experiment, self.n_steps, self._col,
+                                      len(self.columns), self.parameters, self.time_of,
+                                      self.events, self.faults)
+        self.columns += self.plan.columns
+
+    def time_of(self, k: int) -> float:
+        """Communication point ``k``'s time, as the stepping loops compute it."""
+        exp = self.experiment
+        if exp.time_base == "ns":
+            return (round(exp.start_time * 1e9) + k * round(exp.step * 1e9)) / 1e9
+        return exp.start_time + k * exp.step
 
     # ------------------------------------------------------------------ ordering
     def _groups(self):
@@ -472,6 +490,9 @@ class Master:
         first: Dict[str, int] = {}
         result = RunResult(columns=list(self.columns), data=record[:0], experiment=exp,
                            parameters=self.parameters, sources=dict(self.system.sources))
+        #: this run's manipulators (fresh state: held values, draws)
+        self._manip = self.plan.runtime(exp)
+        record[0, 0] = exp.start_time          # manipulators read the time from column 0
         t_init = _time.perf_counter()
         try:
             if own:
@@ -564,34 +585,62 @@ class Master:
         ``algorithm``: :class:`~cosim.core.exchange.RealOp` gets and sets (the connections of
         one source sorted into runs of consecutive columns), and the ``doStep`` calls
         (:class:`~cosim.core.exchange.StepOp`); the Integer/Boolean outputs
-        (:class:`~cosim.core.exchange.IntOp`) go to ``self._others``."""
+        (:class:`~cosim.core.exchange.IntOp`) go to ``self._others``.
+
+        The run's manipulators (:mod:`cosim.core.manipulators`) are ops of their own: each
+        right after the get of the output it manipulates, and the consumers' sets read their
+        columns; an unconnected input the master holds is set before its instance's get
+        (Gauss-Seidel) or with the other sets (Jacobi); the parameters that events change are
+        read back after the exchange."""
         self._keep = keep = []     # ctypes arrays must outlive the loop
         fast = {inst: s.fast_functions() for inst, s in slaves.items()}
+        plan, manip = self.plan, self._manip.columns
 
         def vr_array(vrs):
             arr = (ctypes.c_uint * len(vrs))(*vrs)
             keep.append(arr)
             return ctypes.addressof(arr)
 
+        def manipulator(spec):
+            col = manip[spec.name]
+            return RealOp(col.callback, 0, 0, 0, 0, col, col.function)
+
+        def held_inputs(inst):
+            """Unconnected inputs of ``inst`` the master holds: the value, then its set."""
+            comp, _, set_, _ = fast[inst]
+            for spec in plan.before_get(inst):
+                vr = self.system.components[inst].variables[spec.consumer[1]].valueReference
+                ops.append(manipulator(spec))
+                ops.append(RealOp(set_, comp, vr_array([vr]), 1, spec.column, slaves[inst],
+                                  "fmi2SetReal"))
+
         ops: List[RealOp] = []
         groups = self._groups()
         order = self.order if algorithm == self.experiment.algorithm else \
             self._exchange_order(algorithm)
+        jacobi_sets = algorithm == "jacobi"
         for node in order:
             if node[0] == "get":
                 inst = node[1]
+                if not jacobi_sets:
+                    held_inputs(inst)
                 vrs = self._out_vrs[inst]
                 if not vrs:
                     continue
                 comp, get, _, _ = fast[inst]
                 ops.append(RealOp(get, comp, vr_array(vrs), len(vrs), self._first_col[inst],
                                   slaves[inst], "fmi2GetReal"))
+                ops.extend(manipulator(spec) for spec in plan.after_get(inst))
             else:
+                if jacobi_sets:           # every get is done: now the held inputs too
+                    for inst in self.instances:
+                        held_inputs(inst)
+                    jacobi_sets = False
                 _, dst, src = node
                 comp, _, set_, _ = fast[dst]
                 dvars = self.system.components[dst].variables
-                pairs = sorted(((self._col[(src, so)], dvars[di].valueReference)
-                                for di, so in groups[(dst, src)]))
+                pairs = sorted(((plan.reads.get((dst, di), self._col[(src, so)]),
+                                 dvars[di].valueReference) for di, so in groups[(dst, src)]))
                 run: List[Tuple[int, int]] = []
                 for col, vr in pairs + [(None, None)]:
                     if run and (col is None or col != run[-1][0] + 1):
@@ -600,6 +649,13 @@ class Master:
                         run = []
                     if col is not None:
                         run.append((col, vr))
+        if jacobi_sets:                   # a system without connections
+            for inst in self.instances:
+                held_inputs(inst)
+        for inst, var, col in plan.recorded:      # the parameters events change, in force
+            comp, get, _, _ = fast[inst]
+            vr = self.system.components[inst].variables[var].valueReference
+            ops.append(RealOp(get, comp, vr_array([vr]), 1, col, slaves[inst], "fmi2GetReal"))
         steps = [StepOp(fast[inst][3], fast[inst][0], slaves[inst]) for inst in self.instances]
         # Integer/Boolean outputs (e.g. a bridge's counters): read after the exchange
         self._others = others = []
@@ -624,6 +680,24 @@ class Master:
         if status == 1:          # fmi2Warning: keep going, the message is in the log
             return
         raise slave.fail(function, status, during=during, cls=cls)
+
+    def _set_events(self, k: int, slaves) -> None:
+        """The parameter events of point ``k``: ``fmi2SetReal`` before its exchange; an FMU
+        refusing one fails the run there (rows ``0 .. k-1`` complete)."""
+        for inst, var, value, ev in self.plan.sets[k]:
+            try:
+                slaves[inst].set_values({var: value})
+            except FMUCallError as err:
+                self._complete = k
+                raise FMUFailure(err.instance, err.function, err.status, self.time_of(k),
+                                 err.logged, f" (applying the {ev.describe()})") from None
+
+    def _manipulated(self, rows: int):
+        """What metrics.json lists: the events and faults, each with the communication point
+        it acts at (``time_applied``, ``start_applied``) and whether the run got there."""
+        events, faults = manipulators.describe(self.plan)
+        return ([dict(e, applied=e["step"] < rows) for e in events],
+                [dict(f, applied=f["step"] < rows) for f in faults])
 
     def _loop(self, ops, steps, record, slaves, result):
         exp = self.experiment
@@ -672,13 +746,13 @@ class Master:
             # it at least 8 times, so that a short run is stopped too
             chunk = max(1, min(chunk, n // 8))
         sink = self._sink
+        chunk = min(chunk, len(record))  # a chunk never runs past the record's buffer
         kb = 0                          # row of the record's first row (streamed runs)
         start = perf() if pacer is None else pacer.start()
         since = start if self.time_limit_since is None else self.time_limit_since
         should_stop = self.should_stop
         try:
-            for k0 in range(0, n + 1, chunk):
-                k1 = min(k0 + chunk, n + 1)
+            for k0, k1 in _chunks(n, chunk, self.plan.sets):
                 if sink is not None and k1 - kb > len(record):
                     sink(record[:k0 - kb], kb)          # rows kb .. k0-1 are complete
                     kb = k0
@@ -689,6 +763,8 @@ class Master:
                                                 max(k0 - 1, 0), n,
                                                 during=f" before its real-time frame {k0}")
                     pacer.wait(k0)
+                if k0 in self.plan.sets:       # timed events: before the exchange of t_k0
+                    self._set_events(k0, slaves)
                 complete = rows(k0, k1, kb)
                 if pacer is not None:
                     pacer.done(k0, t0 + k0 * h)
@@ -713,6 +789,7 @@ class Master:
             if bar is not None:
                 bar.close()
             result.rows = complete
+            result.events, result.faults = self._manipulated(complete)
             if sink is None:
                 result.data = record[:complete]
             else:
@@ -725,6 +802,21 @@ class Master:
                 result.lateness = pacer.late[:complete]
                 result.overruns = pacer.overruns
         return wall
+
+
+def _chunks(n: int, chunk: int, marks=()):
+    """``(k0, k1)``: the communication points ``0 .. n`` in chunks of at most ``chunk``, a
+    chunk starting at every point of ``marks`` (where events act)."""
+    marks = sorted(k for k in marks if 0 < k <= n)
+    k0, m = 0, 0
+    while k0 <= n:
+        k1 = min(k0 + chunk, n + 1)
+        while m < len(marks) and marks[m] <= k0:
+            m += 1
+        if m < len(marks) and marks[m] < k1:
+            k1 = marks[m]
+        yield k0, k1
+        k0 = k1
 
 
 class _Pacer:

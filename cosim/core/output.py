@@ -14,7 +14,9 @@
   cosim/core/exchange.c, ``compiled, GIL released`` with an FMU that is not a pythonfmu FMU, or
   ``python``: the fallback) and the settings of the run; in real-time mode ``lateness_ms``,
   ``overruns`` and ``scheduling`` (policy, priority, CPUs, memory locked, as the kernel
-  reported them while stepping; what was requested and refused: cosim/core/rtsched.py).
+  reported them while stepping; what was requested and refused: cosim/core/rtsched.py);
+  ``events`` and ``faults`` (cosim/core/manipulators.py: what was asked, the communication
+  point it acted at, whether the run got there).
 * ``plots.png``: tracking (q_H and q_M), position error q_H - q_M and interaction torque
   T_HM over time, shoulder and elbow, as in the paper's Figs. 7-12 (matplotlib, Agg; a line
   of more than 4000 samples is drawn as its min/max envelope).
@@ -87,6 +89,8 @@ def metrics(result: RunResult, stats: "RunningStats | None" = None) -> Dict[str,
         parameters={f"{i}.{k}": v for i, vals in result.parameters.items()
                     for k, v in vals.items()},
         sources=result.sources,
+        events=result.events,
+        faults=result.faults,
     )
     if result.realtime is not None:
         late_ms = np.asarray(result.lateness) * 1e3

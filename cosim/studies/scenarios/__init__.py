@@ -14,6 +14,22 @@ A scenario file holds (every key but ``[parameters]`` optional)::
     [parameters]
     "plant.m_load" = 5.0                      # INSTANCE.VARIABLE = value (numbers, true/false,
     "human.amplitude" = "pi/3"                #   or arithmetic of numbers and pi as a string)
+    [[event]]                                 # timed events (cosim/core/manipulators.py):
+    time = 1.5                                #   at the first communication point >= 1.5 s,
+    set = "plant.m_load"                      #   a tunable parameter set
+    value = 5.0
+    [[event]]
+    time = 2.0                                #   or an input held at a value
+    override = "plant.elbow.U"                #   (instead of what its connection carries)
+    value = 0.0
+    end = 2.5                                 #   optional: released at 2.5 s
+    [[fault]]                                 # faults over [start, stop) on an output (every
+    kind = "bias"                             #   consumer sees it) or one connection
+    target = "plant.shoulder.THM"             #   ("plant.shoulder.THM -> controller.shoulder.THM")
+    start = 1.0
+    stop = 2.0                                # optional: to the end of the run
+    bias = 0.5                                # the kind's parameters: bias, gain, sigma + seed
+                                              #   (noise), probability + seed (dropout), value
 
 Functions: :func:`load` (name or path), :func:`run` (a loaded scenario, with command-line
 style overrides), and one function per file (``default()``, ``jacobi()``, ...), which tests
@@ -25,17 +41,18 @@ import difflib
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Dict, Optional
+from typing import Dict, Optional, Tuple
 
-from cosim.core.errors import ScenarioError
+from cosim.core.errors import ScenarioError, check_keys
+from cosim.core.manipulators import Event, Fault, events_from_tables, faults_from_tables
 from cosim.core.master import ALGORITHMS, Experiment, Master, RunResult
 from cosim.core.ssp import ROOT, read as read_ssp
 
 __all__ = ["Scenario", "SCENARIO_DIR", "names", "load", "prepare", "run", "default", "jacobi",
-           "load10", "pd", "long"]
+           "load10", "pd", "long", "pickup"]
 
 SCENARIO_DIR = Path(__file__).resolve().parent
-_TOP = {"description", "system", "experiment", "components", "parameters"}
+_TOP = {"description", "system", "experiment", "components", "parameters", "event", "fault"}
 _EXPERIMENT = {"start_time", "stop_time", "step", "algorithm"}
 
 
@@ -48,6 +65,9 @@ class Scenario:
     components: Dict[str, Path] = field(default_factory=dict)
     parameters: Dict[str, object] = field(default_factory=dict)
     path: Optional[Path] = None
+    #: timed events and faults (``[[event]]``, ``[[fault]]``; cosim/core/manipulators.py)
+    events: Tuple[Event, ...] = ()
+    faults: Tuple[Fault, ...] = ()
 
     def with_options(self, *, stop_time=None, step=None, algorithm=None, start_time=None,
                      controller=None, system=None, settings=None,
@@ -94,15 +114,6 @@ def _path(name_or_path) -> Path:
                         "give the path of a .toml file)")
 
 
-def _check_keys(where: str, table: dict, allowed: set) -> None:
-    for key in table:
-        if key not in allowed:
-            close = difflib.get_close_matches(key, sorted(allowed), n=2, cutoff=0.6)
-            hint = f"; did you mean {' or '.join(close)}?" if close else ""
-            raise ScenarioError(f"{where}: unknown key {key!r}{hint} (allowed: "
-                                f"{', '.join(sorted(allowed))})")
-
-
 def load(name_or_path) -> Scenario:
     """Read a scenario by name (a file of this folder) or path; refuse what is malformed."""
     path = _path(name_or_path)
@@ -118,11 +129,11 @@ def load(name_or_path) -> Scenario:
                             f"offset {err.start}); TOML files are UTF-8: save it as UTF-8")\
             from None
     where = str(path)
-    _check_keys(where, data, _TOP)
+    check_keys(where, data, _TOP)
     exp_table = data.get("experiment", {})
     if not isinstance(exp_table, dict):
         raise ScenarioError(f"{where}: [experiment] must be a table")
-    _check_keys(f"{where} [experiment]", exp_table, _EXPERIMENT)
+    check_keys(f"{where} [experiment]", exp_table, _EXPERIMENT)
     kw = {}
     for key in ("start_time", "stop_time", "step"):
         if key in exp_table:
@@ -151,7 +162,9 @@ def load(name_or_path) -> Scenario:
         system=(ROOT / system) if system else ROOT / "fmus" / "ExoSystem.ssp",
         experiment=Experiment(**kw),
         components={k: ROOT / str(v) for k, v in comps.items()},
-        parameters=dict(params), path=path)
+        parameters=dict(params), path=path,
+        events=events_from_tables(data.get("event", []), where),
+        faults=faults_from_tables(data.get("fault", []), where))
 
 
 def prepare(scenario: Scenario, progress: bool | None = False, realtime: float | None = None,
@@ -167,7 +180,8 @@ def prepare(scenario: Scenario, progress: bool | None = False, realtime: float |
         system.replace_component(inst, fmu)
     return Master(system, scenario.parameters, scenario.experiment, progress=progress,
                   realtime=realtime, on_overrun=on_overrun, time_limit=time_limit,
-                  time_limit_since=time_limit_since, should_stop=should_stop, **scheduling)
+                  time_limit_since=time_limit_since, should_stop=should_stop,
+                  events=scenario.events, faults=scenario.faults, **scheduling)
 
 
 def run(scenario, out_dir=None, plot: bool = False, progress: bool | None = False,
@@ -209,3 +223,8 @@ def pd(out_dir=None, plot: bool = False, **options) -> RunResult:
 def long(out_dir=None, plot: bool = False, **options) -> RunResult:
     """The default case for 30 s."""
     return run("long", out_dir, plot, **options)
+
+
+def pickup(out_dir=None, plot: bool = False, **options) -> RunResult:
+    """The default case with the load picked up: m_load 0 -> 5 kg at 1.5 s (a timed event)."""
+    return run("pickup", out_dir, plot, **options)
