@@ -7,6 +7,7 @@
                         [--output-interval S] [--format csv|parquet] [--no-plots]
     python cosim/run.py paper [--out DIR] [--jobs 2]
     python cosim/run.py paper --sensitivity [--out DIR] [--jobs 2] [--scheduler tcp://HOST:PORT]
+    python cosim/run.py faults [--out DIR] [--jobs 2] [--short]
     python cosim/run.py --list
 
 SCENARIO is a name in cosim/studies/scenarios/ (default, jacobi, pd, load10, long, pickup) or a
@@ -61,7 +62,8 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description=__doc__.split("\n\n")[0],
                 formatter_class=argparse.RawDescriptionHelpFormatter,
                 epilog=__doc__.split("\n\n", 1)[1])
-    p.add_argument("scenario", nargs="?", help="scenario name or .toml file, or 'paper'")
+    p.add_argument("scenario", nargs="?", help="scenario name or .toml file, 'paper' or "
+                   "'faults'")
     p.add_argument("--out", help="output folder (default: out/SCENARIO)")
     p.add_argument("--controller", help="controller FMU replacing the system's")
     p.add_argument("--system", help="SSP archive (default: the scenario's, fmus/ExoSystem.ssp)")
@@ -100,7 +102,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip plots.png")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: on long runs in a terminal, off when CI=true)")
-    p.add_argument("--jobs", type=int, default=2, help="paper: worker processes (default 2)")
+    p.add_argument("--jobs", type=int, default=2, help="paper, faults: worker processes "
+                   "(default 2; faults: 0 runs them in this process)")
+    p.add_argument("--short", action="store_true",
+                   help="faults: 1 s runs with the fault at 0.5 s (make run's variant) instead "
+                        "of 3 s runs with the fault at 1 s")
     p.add_argument("--sensitivity", action="store_true",
                    help="paper: the verdict on plants with joint friction and rotor inertia, "
                         "both baselines re-tuned on each (cosim/studies/sensitivity.py; ~5 min)")
@@ -207,6 +213,11 @@ def _validate(args) -> None:
              f"seconds of wall-clock time > 0 and at most a week ({MAX_TIME_LIMIT:g})")
     _seconds("--output-interval", args.output_interval, 0.0, math.inf,
              "seconds > 0, a whole multiple of the step (e.g. 0.01)")
+    if args.scenario == "faults" and args.jobs < 0:
+        raise ConfigurationError(f"--jobs {args.jobs}: give a whole number of worker "
+                                 "processes >= 0 (0: in this process)")
+    if args.short and args.scenario != "faults":
+        raise ConfigurationError("--short goes with 'faults' (the fault campaign)")
     if args.scenario == "paper":
         if args.jobs < 1:
             raise ConfigurationError(f"--jobs {args.jobs}: give a whole number of worker "
@@ -276,6 +287,8 @@ def main(argv=None) -> int:
             for name in scenarios.names():
                 print(f"{name:10s} {scenarios.load(name).description}")
             print(f"{'paper':10s} the paper's protocol: Tables 4, 5, 7, 8 and Figs. 7-12")
+            print(f"{'faults':10s} the fault campaign: single faults with and without the "
+                  "safety supervisor")
             return 0
         if not args.scenario:
             raise ConfigurationError("give a scenario (e.g. default) or 'paper'; "
@@ -290,6 +303,15 @@ def main(argv=None) -> int:
             report = sensitivity.run_sensitivity(out, workers=args.jobs,
                                                  scheduler=args.scheduler)
             print(f"paper --sensitivity: wrote {report}")
+            return 0
+        if args.scenario == "faults":
+            from cosim.studies import faults
+            out = check_out(Path(args.out) if args.out else ROOT / "out" / "faults",
+                            ("faults.csv", "report.md"))
+            report = faults.run_campaign(out, faults.SHORT if args.short else faults.FULL,
+                                         jobs=args.jobs,
+                                         ssp_path=Path(args.system) if args.system else None)
+            print(f"faults: wrote {report} and {report.parent / 'faults.csv'}")
             return 0
         if args.scenario == "paper":
             from cosim.studies import paper

@@ -404,3 +404,49 @@ def test_the_pickup_scenario_says_what_happened_when(tmp_path):
     data = np.genfromtxt(tmp_path / "results.csv", delimiter=",", names=True)
     load = data["plantm_load"]
     assert (load[data["time"] < 1.5] == 0).all() and (load[data["time"] >= 1.5] == 5).all()
+
+
+# ------------------------------------------------------------------ going on without an instance
+FAIL_SAFE = {"controller": {"shoulder.U": 0.0, "elbow.U": 0.0}}
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_the_run_goes_on_without_a_failed_instance_holding_its_fail_safe_outputs(
+        system, monkeypatch, algorithm):
+    """The controller refuses the NaN at t_K (its doStep fails); with ``fail_safe`` the run
+    goes on: the plant and the human step from t_K, and from t_(K+1) on the controller's U
+    columns hold 0 V (what its drive does: controller_fmu/README.md), its other columns NaN."""
+    exp = dataclasses.replace(EXP, algorithm=algorithm)
+    faults = [Fault("nan", "plant.elbow.THM", K / 1000)]
+    a = Master(system, SETTINGS, exp, faults=faults, fail_safe=FAIL_SAFE).run()
+    assert a.failure is None and len(a.data) == 401 and a.steps == 400
+    (c,) = a.continued
+    assert (c["instance"], c["time"], c["step"]) == ("controller", 0.15, K)
+    assert "input elbow.THM = nan N.m is not finite" in c["logged"]
+    assert c["outputs"] == {"controller.shoulder.U": 0.0, "controller.elbow.U": 0.0}
+    u = a["controller.shoulder.U"]
+    assert u[K] != 0 and (u[K + 1:] == 0).all()
+    assert np.isnan(a["controller.shoulder.Kp"][K + 1:]).all()
+    assert np.isnan(a["controller.elbow.saturation_count"][K + 1:]).all()
+    # up to the failed step the run is the one that stops there
+    stopped = run(system, faults=faults, experiment=exp)
+    assert stopped.failure is not None and same(a.data[:K + 1], stopped.data)
+    # the plant goes on stepping: its current decays with the drive at 0 V
+    assert np.isfinite(a["plant.shoulder.qM"]).all()
+    b = run(system, faults=faults, experiment=exp, python=True, monkeypatch=monkeypatch)
+    assert b.failure is not None          # without fail_safe the python loop stops too
+    monkeypatch.setenv(exchange.ENV, "python")
+    c2 = Master(system, SETTINGS, exp, faults=faults, fail_safe=FAIL_SAFE).run()
+    assert c2.exchange == "python" and same(a.data, c2.data)
+
+
+@pytest.mark.parametrize("fail_safe, match", [
+    ({"board": {"shoulder.U": 0.0}}, r"fail_safe: no instance 'board' in the system"),
+    ({"controller": {"shoulder.THM": 0.0}}, r"fail_safe: controller.shoulder.THM is not a Real "
+                                            r"output of controller"),
+    ({"controller": {"shoulder.U": float("nan")}}, r"fail_safe: controller.shoulder.U = nan is "
+                                                   r"not finite"),
+])
+def test_fail_safe_refusals(system, fail_safe, match):
+    with pytest.raises(ConfigurationError, match=match):
+        Master(system, SETTINGS, EXP, fail_safe=fail_safe)

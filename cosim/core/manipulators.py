@@ -48,7 +48,7 @@ import numpy as np
 
 from .errors import ConfigurationError, FMUFailure, ScenarioError, check_keys
 
-__all__ = ["Event", "Fault", "FAULT_KINDS", "Plan", "ColumnSpec", "Runtime", "plan", "describe",
+__all__ = ["Event", "Fault", "FAULT_KINDS", "Plan", "ColumnSpec", "Runtime", "Held", "plan", "describe",
            "events_from_tables", "faults_from_tables", "CALLBACK"]
 
 #: fault kind -> (required keys, optional keys with their defaults)
@@ -573,6 +573,13 @@ class _Column:
         """As :meth:`cosim.core.fmu.Slave.fail`: the error to raise (``cls``)."""
         why = f"{type(self.error).__name__}: {self.error}" if self.error else "no reason given"
         return cls("master", function, status, self.time, why, during or "")
+
+
+class Held(_Column):
+    """A column the master holds at a constant (a failed instance's fail-safe output)."""
+
+    def __init__(self, name: str, column: int, value: float):
+        super().__init__(ColumnSpec(name=name, column=column, source=None, base=value), 0.0, 1.0)
 
 
 class Runtime:

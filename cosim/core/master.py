@@ -279,6 +279,9 @@ class RunResult:
     #: metrics.json lists them: each with the communication point it acts at and ``applied``
     events: List[dict] = field(default_factory=list)
     faults: List[dict] = field(default_factory=list)
+    #: instances the run went on without (``Master(fail_safe=...)``): instance, time, step,
+    #: their failure, the outputs held
+    continued: List[dict] = field(default_factory=list)
 
     @property
     def time(self) -> np.ndarray:
@@ -322,7 +325,7 @@ class Master:
                  realtime: float | None = None, on_overrun=None,
                  time_limit: float | None = None, time_limit_since: float | None = None,
                  scheduling: rtsched.Request = rtsched.OFF, on_scheduling_refused=None,
-                 should_stop=None, events=(), faults=()):
+                 should_stop=None, events=(), faults=(), fail_safe=None):
         if realtime is not None and not (isinstance(realtime, (int, float)) and
                                          math.isfinite(realtime) and realtime > 0):
             raise ConfigurationError(f"the real-time factor must be a number > 0, got "
@@ -401,6 +404,28 @@ class Master:
                                       len(self.columns), self.parameters, self.time_of,
                                       self.events, self.faults)
         self.columns += self.plan.columns
+        self.fail_safe = self._check_fail_safe(fail_safe or {})
+
+    def _check_fail_safe(self, fail_safe) -> Dict[str, Dict[str, float]]:
+        """``{instance: {output: value}}``: an instance whose doStep fails is dropped from the
+        run instead of stopping it, its outputs held at these values from then on."""
+        out = {}
+        for inst, values in dict(fail_safe).items():
+            if inst not in self.system.components:
+                raise ConfigurationError(f"fail_safe: no instance {inst!r} in the system (it has "
+                                         f"{', '.join(self.instances)})")
+            out[inst] = {}
+            for name, value in dict(values).items():
+                v = self.system.components[inst].variables.get(name)
+                if v is None or v.causality != "output" or v.type != "Real":
+                    raise ConfigurationError(f"fail_safe: {inst}.{name} is not a Real output "
+                                             f"of {inst}")
+                if not math.isfinite(float(value)):
+                    raise ConfigurationError(f"fail_safe: {inst}.{name} = {value!r} is not "
+                                             "finite; give the value the hardware behind it "
+                                             "holds when it stops (e.g. 0 V)")
+                out[inst][name] = float(value)
+        return out
 
     def time_of(self, k: int) -> float:
         """Communication point ``k``'s time, as the stepping loops compute it."""
@@ -540,6 +565,8 @@ class Master:
                     result.wall_time_s = self._loop(ops, steps, record, slaves, result)
             if keep and result.failure is None:
                 for s in slaves.values():
+                    if s.failed_status >= 3:     # failed, and the run went on without it
+                        continue
                     s.call("terminate")
                     s.phase = "terminated"
         finally:
@@ -681,6 +708,46 @@ class Master:
             return
         raise slave.fail(function, status, during=during, cls=cls)
 
+    def _without(self, failed, ops, others, steps, result):
+        """Go on without the instance whose doStep failed (``fail_safe``): the instances
+        after it take their doStep from ``t_k``, and from ``t_(k+1)`` on its columns hold its
+        fail-safe values (NaN where none is given) and it is not called again. Returns the
+        new records ``(ops, others, steps)``."""
+        op, t, k = failed.op, failed.t, failed.k
+        dead = op.slave
+        dead.time = t
+        err = dead.fail(op.function, failed.status, during=f" (doStep from {t:.6g} s)",
+                        cls=FMUFailure)
+        hd = self.time_of(k + 1) - t if self.experiment.time_base == "ns" else \
+            self.experiment.step
+        for later in steps[steps.index(op) + 1:]:
+            status = later.fn(later.component, t, hd, 1)
+            if status and status != 1:
+                self._complete = k + 1
+                later.slave.time = t
+                self._check(status, later.slave, "fmi2DoStep", cls=FMUFailure,
+                            during=f" (doStep from {t:.6g} s to {t + hd:.6g} s)")
+        held = self.fail_safe[dead.name]
+        names = [c for c in self.columns if c.startswith(f"{dead.name}.") and
+                 (dead.name, c.split(".", 1)[1]) in self._col]
+        writers = [manipulators.Held(f"{name} (fail-safe)", self.columns.index(name),
+                                     held.get(name.split(".", 1)[1], math.nan))
+                   for name in names]
+        self._keep.append(writers)
+        new_ops = []
+        for o in ops:
+            if o.slave is not dead:
+                new_ops.append(o)
+            elif o.function == "fmi2GetReal" and o.column == self._first_col[dead.name]:
+                new_ops += [RealOp(w.callback, 0, 0, 0, 0, w, w.function) for w in writers]
+        if not any(isinstance(o.slave, manipulators.Held) for o in new_ops):
+            new_ops = [RealOp(w.callback, 0, 0, 0, 0, w, w.function) for w in writers] + new_ops
+        result.continued.append(dict(instance=dead.name, time=t, step=k,
+                                     message=" ".join(str(err).split()), logged=err.logged,
+                                     outputs={f"{dead.name}.{n}": v for n, v in held.items()}))
+        return (new_ops, [o for o in others if o.slave is not dead],
+                [o for o in steps if o.slave is not dead])
+
     def _set_events(self, k: int, slaves) -> None:
         """The parameter events of point ``k``: ``fmi2SetReal`` before its exchange; an FMU
         refusing one fails the run there (rows ``0 .. k-1`` complete)."""
@@ -702,21 +769,31 @@ class Master:
     def _loop(self, ops, steps, record, slaves, result):
         exp = self.experiment
         t0, h, n = exp.start_time, exp.step, self.n_steps
-        if _exchange.available():       # the same calls in C (cosim/core/exchange.c)
-            hold = all(s.archive.is_pythonfmu for s in slaves.values())
-            rows_of = _exchange.Rows(ops, self._others, steps, record, exp.time_base, t0, h,
-                                     hold_gil=hold)
-            result.exchange = "compiled" if hold else "compiled, GIL released"
-        else:
-            rows_of = _exchange.PythonRows(ops, self._others, steps, record, exp.time_base,
-                                           t0, h)
+        hold = all(s.archive.is_pythonfmu for s in slaves.values())
+
+        def bind(ops, others, steps):
+            if _exchange.available():       # the same calls in C (cosim/core/exchange.c)
+                result.exchange = "compiled" if hold else "compiled, GIL released"
+                return _exchange.Rows(ops, others, steps, record, exp.time_base, t0, h,
+                                      hold_gil=hold)
             result.exchange = "python"
+            return _exchange.PythonRows(ops, others, steps, record, exp.time_base, t0, h)
+
+        loop = [bind(ops, self._others, steps), ops, self._others, steps]
 
         def rows(k0, k1, kb):
-            done = rows_of(k0, k1, n, kb)
-            if done < 0:
-                fail(rows_of.failure)             # raises FMUFailure
-            return done
+            while True:
+                done = loop[0](k0, k1, n, kb)
+                if done >= 0:
+                    return done
+                failed = loop[0].failure
+                if not (isinstance(failed.op, StepOp) and failed.op.slave.name in self.fail_safe):
+                    fail(failed)                  # raises FMUFailure
+                loop[1:] = self._without(failed, *loop[1:], result)
+                loop[0] = bind(*loop[1:])
+                k0 = failed.k + 1                 # row k is complete, its doSteps done
+                if k0 >= k1:
+                    return k0
 
         def fail(failed: _exchange.Failed):
             """The rows complete at a failed call: those before it, and its own row after

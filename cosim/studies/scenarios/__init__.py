@@ -107,7 +107,7 @@ def _path(name_or_path) -> Path:
     candidate = SCENARIO_DIR / f"{text}.toml"
     if candidate.is_file():
         return candidate
-    known = names() + ["paper"]
+    known = names() + ["paper", "faults"]
     close = difflib.get_close_matches(text, known, n=3, cutoff=0.5)
     hint = f"; did you mean {' or '.join(close)}?" if close else ""
     raise ScenarioError(f"unknown scenario {text!r}{hint} (known: {', '.join(known)}; or "
