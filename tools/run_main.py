@@ -12,7 +12,11 @@
    appended to report.md with its heatmaps (``--no-map`` skips it);
 5. ``python interop/any_master.py``: the shipped system in our master (both orders), libcosim,
    FMPy's simulate_ssp and behind the UDP bridge with a board one step late, appended to
-   report.md (``--no-masters`` skips it).
+   report.md (``--no-masters`` skips it);
+6. ``python cosim/run.py faults --short --out out/faults``: the fault campaign in 1 s runs
+   (faults.csv, report.md, a figure per fault), its table written into README.md between
+   the markers of ``cosim.studies.faults.README_BEGIN`` / ``README_END`` (``--no-faults``
+   skips it).
 """
 from __future__ import annotations
 
@@ -89,6 +93,24 @@ def append_masters(paper_dir: Path) -> int:
     return 0
 
 
+def fault_campaign(out: Path, jobs: int) -> int:
+    """The short fault campaign, and its table in README.md (computed, never typed)."""
+    from cosim import cli
+    from cosim.studies import faults
+    start = time.perf_counter()
+    status = cli.main(["faults", "--short", "--out", str(out), "--jobs", str(jobs)])
+    if status != 0:
+        return status
+    wall = time.perf_counter() - start
+    readme = ROOT / "README.md"
+    if faults.update_readme(readme, out / "faults.csv"):
+        print(f"fault campaign (short): {wall:.1f} s; its table written into {readme}")
+    else:
+        print(f"run_main: warning: README.md has no fault campaign markers; its table is in "
+              f"{out / 'report.md'}", file=sys.stderr)
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=2, help="processes for the paper's cases")
@@ -96,6 +118,8 @@ def main(argv=None) -> int:
     parser.add_argument("--no-map", action="store_true", help="skip the robustness map")
     parser.add_argument("--no-masters", action="store_true",
                         help="skip the table of the system in every master")
+    parser.add_argument("--no-faults", action="store_true",
+                        help="skip the short fault campaign (and its table in README.md)")
     args = parser.parse_args(argv)
     from cosim import cli          # what python cosim/run.py runs
     try:
@@ -113,6 +137,8 @@ def main(argv=None) -> int:
         status = append_map(out / "paper", args.jobs)
     if status == 0 and not args.no_masters:
         status = append_masters(out / "paper")
+    if status == 0 and not args.no_faults:
+        status = fault_campaign(out / "faults", args.jobs)
     if status == 0:
         print(f"make run: done in {time.perf_counter() - start:.1f} s; see "
               f"{(out / 'paper' / 'report.md')}")

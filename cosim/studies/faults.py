@@ -33,6 +33,7 @@ the end of the run:
 from __future__ import annotations
 
 import csv
+import functools
 import math
 import re
 import time as _time
@@ -45,10 +46,12 @@ import numpy as np
 from cosim.core import ssp as _ssp
 from cosim.core.errors import CosimError
 from cosim.core.manipulators import Event, Fault
-from cosim.core.master import Experiment, Master
+from cosim.core.master import Experiment
 
 __all__ = ["COLUMNS", "FORCE_LIMIT_N", "SUPERVISOR", "CATALOGUE", "Timing", "FULL", "SHORT",
-           "Case", "cases", "run_case", "run_campaign", "containment", "without_supervisor",
+           "Case", "cases", "run_case", "run_campaign", "containment", "physics",
+           "following_force",
+           "braking", "wearer", "without_supervisor",
            "markdown_table"]
 
 COLUMNS = ("fault", "joint", "m_load", "supervisor", "detected", "detect_ms", "safe_ms",
@@ -148,7 +151,12 @@ CATALOGUE: Tuple[Entry, ...] = (
     Entry("load_picked_up", "the load picked up: m_load 0 -> 10 kg", ("-",), (0.0,),
           _load(10.0)),
 )
-_ENTRIES = {e.name: e for e in CATALOGUE}
+#: not a fault: both drives switched off at the onset, the best-timed reaction any supervisor
+#: acting on the drives' STO inputs can have (what :func:`containment` weighs)
+SAFE_AT_ONSET = Entry("safe_at_onset", "both drives off (STO) from the onset", ("both",), LOADS,
+                      lambda j, t, sup: ([], [Event.override(t, f"plant.{x}.STO", 1.0)
+                                              for x in JOINTS]))
+_ENTRIES = {e.name: e for e in CATALOGUE + (SAFE_AT_ONSET,)}
 
 
 @dataclass(frozen=True)
@@ -181,13 +189,21 @@ def without_supervisor(system):
                    connections=keep)
 
 
-_SYSTEMS: Dict[str, object] = {}
+_SYSTEMS: Dict[Tuple[str, bool], object] = {}
 
 
-def _system(path: str):
-    if path not in _SYSTEMS:
-        _SYSTEMS[path] = _ssp.read(Path(path))
-    return _SYSTEMS[path]
+def _warm(path: str, supervised: bool):
+    """This worker's instances of the system with or without the supervisor, reset between
+    runs (cosim/studies/reuse.py: the same rows as fresh instances)."""
+    key = (path, supervised)
+    if key not in _SYSTEMS:
+        from cosim.studies.reuse import WarmSystem
+        system = _ssp.read(Path(path))
+        if SUPERVISOR not in system.components and supervised:
+            _SYSTEMS[key] = None
+        else:
+            _SYSTEMS[key] = WarmSystem(system if supervised else without_supervisor(system))
+    return _SYSTEMS[key]
 
 
 def _settings(m_load: float) -> Dict[str, object]:
@@ -200,28 +216,37 @@ def _peak(x: np.ndarray) -> float:
     return float(np.max(np.abs(x))) if x.size else math.nan
 
 
+def _load_after(case: Case) -> float:
+    """The load in force after the onset (a load event changes it)."""
+    events = case.entry.build(case.joint, 0.0, case.supervisor)[1]
+    return next((e.value for e in events if e.variable == "plant.m_load"), case.m_load)
+
+
+def _unrun(case: Case, reason: str) -> dict:
+    """What :func:`run_case` returns for a case not run (yet): its keys, ``reason``."""
+    row = dict(fault=case.fault, joint=case.joint, m_load=case.m_load,
+               supervisor=case.supervisor, detected="", detect_ms="", safe_ms="",
+               peak_force_N="", peak_THM_Nm="", peak_error_rad="", reason=reason)
+    return dict(row=row, time=[], force=[], wall_s=0.0)
+
+
 def run_case(item, shared=None) -> dict:
     """One case in a worker: ``item = (case, ssp path, timing)``. Returns the row of
     faults.csv (:data:`COLUMNS`), ``time`` and ``force`` (|F_HM| from 0 to the end), and
     ``wall_s``; a run the master refused is a row whose reason says why."""
     case, path, timing = item
     t0 = _time.perf_counter()
-    row = dict(fault=case.fault, joint=case.joint, m_load=case.m_load,
-               supervisor=case.supervisor, detected="", detect_ms="", safe_ms="",
-               peak_force_N="", peak_THM_Nm="", peak_error_rad="", reason="")
-    out = dict(row=row, time=[], force=[], wall_s=0.0)
-    system = _system(path)
-    if case.supervisor and SUPERVISOR not in system.components:
+    out = _unrun(case, "")
+    row = out["row"]
+    warm = _warm(path, case.supervisor)
+    if warm is None:
         row["reason"] = (f"waiting: {Path(path).name} has no instance '{SUPERVISOR}' (the "
-                         "SafetySupervisor FMU, branch issue16-fmu): not run")
+                         "SafetySupervisor FMU): not run")
         return out
-    if not case.supervisor:
-        system = without_supervisor(system)
     faults, events = case.entry.build(case.joint, timing.onset, case.supervisor)
     try:
-        result = Master(system, _settings(case.m_load), Experiment(stop_time=timing.stop_time),
-                        progress=False, events=events, faults=faults,
-                        fail_safe=CONTROLLER_FAIL_SAFE).run()
+        result = warm.run(_settings(case.m_load), Experiment(stop_time=timing.stop_time),
+                          events=events, faults=faults, fail_safe=CONTROLLER_FAIL_SAFE)
     except CosimError as err:
         row["reason"] = f"refused: {' '.join(str(err).split())}"
         return out
@@ -229,7 +254,7 @@ def run_case(item, shared=None) -> dict:
     row.update(measured.pop("row"))
     out.update(measured, wall_s=_time.perf_counter() - t0)
     if not case.supervisor:
-        out["containment"] = containment(case.entry, case.joint, case.m_load, timing)
+        out["physics"] = physics(case.entry, case.joint, case.m_load, timing)
     return out
 
 
@@ -278,19 +303,30 @@ def _supervision(r, timing: Timing, row: dict) -> List[str]:
         return [f"false trip: {name} at t = {seen:.4g} s, before the fault"]
     row["detected"] = True
     row["detect_ms"] = (seen - timing.onset) * 1e3
-    safe = np.flatnonzero((r.time >= seen - 1e-9) & _safe(r))
-    row["safe_ms"] = (float(r.time[safe[0]]) - seen) * 1e3 if safe.size else ""
-    return [name] if safe.size else [name, "safe state not reached"]
+    after = r.time >= seen - 1e-9
+    safe = _supervisor_model().safe_state_time(
+        r.time[after], [_sto_at_plant(r, j)[after] for j in JOINTS],
+        [r[f"plant.{j}.iA"][after] for j in JOINTS], [r[f"plant.{j}.dqM"][after] for j in JOINTS])
+    row["safe_ms"] = "" if safe is None else (float(safe) - seen) * 1e3
+    return [name] if safe is not None else [name, "safe state not reached"]
 
 
-def _safe(r) -> np.ndarray:
-    """The safe state at each point: both drives' power stages off (the plant's STO inputs, as
-    the supervisor commands them, at 1)."""
-    return np.logical_and.reduce([r[f"{SUPERVISOR}.{j}.STO"] >= 0.5 for j in JOINTS])
+def _sto_at_plant(r, joint: str) -> np.ndarray:
+    """The plant's STO input of ``joint`` as it was set: the supervisor's output, or what a
+    fault on that connection made of it."""
+    faulted = f"fault:{SUPERVISOR}.{joint}.STO->plant.{joint}.STO"
+    return r[faulted] if faulted in r.columns else r[f"{SUPERVISOR}.{joint}.STO"]
+
+
+def _supervisor_model():
+    """supervisor_fmu/safetysupervisor_model.py (reason names, the safe-state definition)."""
+    from cosim.core.monolithic import load_private
+    return load_private(_ssp.ROOT / "supervisor_fmu",
+                        ["safetysupervisor_model"])["safetysupervisor_model"]
 
 
 def _reason_name(code: int) -> str:
-    return f"reason {code}"
+    return _supervisor_model().REASON_NAMES.get(code, f"reason {code}")
 
 
 # ============================================================================ physics
@@ -300,67 +336,122 @@ def _plant(m_load: float):
     return model, model.PlantParameters().with_(m_load=m_load)
 
 
-def quasi_static_force(qH: Tuple[float, float], m_load: float, free: Sequence[str]) -> float:
-    """The least ``|F_HM| = hypot(Fx, Fy)`` at which the arm can rest against the wearer at
-    pose ``qH`` when the joints ``free`` give no motor torque and the others any torque:
-    gravity of a torque-free joint carried by the interaction (``T_HM,j(q) = G_j(q)``, the
-    joint stopped), over the arm's poses ``q``. Both joints free: the arm hanging on the
-    interaction spring (two equations, two unknowns)."""
+def braking(m_load: float = 0.0) -> float:
+    """The torque per joint speed of a drive whose power stage is off [N.m.s/rad]: the
+    armature closed through ``R_brake`` (``LA di/dt = -(RA + R_brake) i - Ke dq``, at steady
+    state ``T = -Kt Ke dq / (RA + R_brake)``), plus the joint's viscous friction ``b``."""
+    _, p = _plant(m_load)
+    return p.Kt * p.Ke / (p.RA + p.R_brake) + p.b
+
+
+def following_force(qH: Tuple[float, float], dqH: Tuple[float, float],
+                    ddqH: Tuple[float, float], m_load: float, free: Sequence[str],
+                    cuff_torque: bool = False):
+    """The least ``|F_HM| = hypot(Fx, Fy)`` with which the arm can follow the wearer's motion
+    (pose ``qH``, speed ``dqH``, acceleration ``ddqH``) when the joints ``free`` give no motor
+    torque -- their drives off, braking (:func:`braking`) -- and the other joint any torque:
+    the interaction then carries a torque-free joint's inertia, Coriolis, gravity and braking,
+    ``T_HM,j(q) = (M ddq_H + C(dq_H) + G(q))_j + c dq_H,j``, over the arm's poses ``q`` near
+    the wearer's (the inertial terms at the wearer's motion). Both joints free: the one pose
+    where both balance (two equations, two unknowns). With ``cuff_torque``:
+    ``(force, Tz)``."""
     from scipy import optimize
     model, p = _plant(m_load)
     idx = [JOINTS.index(j) for j in free]
+    c = braking(m_load)
+    (m11, m12), (_, m22) = model.mass_matrix(p, qH[1])
+    cor = model.coriolis(p, qH[1], *dqH)
+    inertial = (m11 * ddqH[0] + m12 * ddqH[1] + cor[0], m12 * ddqH[0] + m22 * ddqH[1] + cor[1])
 
     def residual(q):
         _, thm = model.interaction(p, (q[0], q[1]), qH)
         g = model.gravity(p, q[0], q[1])
-        return np.array([thm[i] - g[i] for i in idx])
+        return np.array([thm[i] - g[i] - inertial[i] - c * dqH[i] for i in idx])
 
     def force(q):
         f, _ = model.interaction(p, (q[0], q[1]), qH)
         return math.hypot(f[0], f[1])
 
+    def result(q, ok):
+        if not ok:
+            return (math.nan, math.nan) if cuff_torque else math.nan
+        f, _ = model.interaction(p, (q[0], q[1]), qH)
+        return (math.hypot(f[0], f[1]), f[2]) if cuff_torque else math.hypot(f[0], f[1])
+
     start = np.array(qH, dtype=float)
     if not idx:
-        return 0.0
+        return result(start, True)
     if len(idx) == 2:
         sol = optimize.root(residual, start, tol=1e-12)
-        return force(sol.x) if sol.success else math.nan
+        return result(sol.x, sol.success)
     sol = optimize.minimize(lambda q: force(q) ** 2, start, method="SLSQP",
                             constraints=[dict(type="eq", fun=residual)],
                             options=dict(ftol=1e-12, maxiter=200))
-    return force(sol.x) if sol.success else math.nan
+    return result(sol.x, sol.success)
 
 
-def containment(entry: Entry, joint: str, m_load: float, timing: Timing,
-                every: float = 0.05) -> Optional[str]:
-    """``uncontainable: ...`` when no supervisor acting on the plant's inputs can keep the
-    force within :data:`FORCE_LIMIT_N`: the fault leaves a joint without motor torque
-    whatever is commanded (``entry.torque_free``), and on the wearer's path after the onset
-    the least quasi-static force with that joint torque-free (the other joint holding with
-    any torque) exceeds the limit. None otherwise (the fault can be contained: the drives can
-    be switched off or commanded)."""
-    free = entry.torque_free(joint)
-    if not free:
-        return None
+def wearer(amp: float, freq: float, t: float):
+    """The wearer's ``(q_H, dq_H, ddq_H)`` at ``t`` (docs/MODEL.md section 3: ``q_H1 = A sin
+    wt``, ``q_H2 = A |sin wt|``; the elbow's kinks at ``sin wt = 0`` left out)."""
+    w = 2 * math.pi * freq
+    s, c = math.sin(w * t), math.cos(w * t)
+    sign = math.copysign(1.0, s)
+    return ((amp * s, amp * abs(s)), (amp * w * c, amp * w * c * sign),
+            (-amp * w * w * s, -amp * w * w * abs(s)))
+
+
+def _motion(amp: float, freq: float, timing: Timing, every: float):
+    samples = int(round((timing.stop_time - timing.onset) / every)) + 1
+    return [wearer(amp, freq, t) for t in np.linspace(timing.onset, timing.stop_time, samples)]
+
+
+@functools.lru_cache(maxsize=None)
+def _safe_state_force(amp: float, freq: float, m_load: float, timing: Timing,
+                      every: float) -> float:
+    return max(following_force(*m, m_load, JOINTS) for m in _motion(amp, freq, timing, every))
+
+
+def physics(entry: Entry, joint: str, m_load: float, timing: Timing,
+            every: float = 0.05) -> Dict[str, float]:
+    """Along the wearer's motion from the onset to the end (every ``every`` s), the largest
+    :func:`following_force`: ``safe_state_N`` with both drives off (what a trip of the
+    supervisor does: STO on both joints), and for a fault that leaves a joint without motor
+    torque (``entry.torque_free``) ``best_N``, with only that joint off and the other
+    commanded as well as can be -- a bound for any supervisor acting on the plant's inputs,
+    and ``best_Tz_Nm``, the cuff torque ``|Tz|`` that bound leaves to the wearer."""
+    from cosim.core.master import parse_value
     from cosim.studies import scenarios
     params = scenarios.load("default").parameters
-    from cosim.core.master import parse_value
-    amp, freq = float(parse_value(params["human.amplitude"])), \
-        float(parse_value(params["human.frequency"]))
-    worst, at = 0.0, None
-    samples = int(round((timing.stop_time - timing.onset) / every)) + 1
-    for t in np.linspace(timing.onset, timing.stop_time, samples):     # every 50 ms
-        s = math.sin(2 * math.pi * freq * t)
-        f = quasi_static_force((amp * s, amp * abs(s)), m_load, free)
-        if f > worst:
-            worst, at = f, t
-    if worst <= FORCE_LIMIT_N:
+    amp = float(parse_value(params["human.amplitude"]))
+    freq = float(parse_value(params["human.frequency"]))
+    motion = _motion(amp, freq, timing, every)
+    out = dict(safe_state_N=_safe_state_force(amp, freq, m_load, timing, every))
+    free = entry.torque_free(joint)
+    if free:
+        best = [following_force(*m, m_load, free, cuff_torque=True) for m in motion]
+        worst = max(range(len(best)), key=lambda i: best[i][0])
+        out.update(best_N=best[worst][0], best_Tz_Nm=max(abs(b[1]) for b in best))
+    return out
+
+
+def containment(peak_without, peak_off, phys: Dict[str, float]) -> Optional[str]:
+    """``uncontainable: ...`` when neither reaction a supervisor acting on the drives' STO
+    inputs has keeps |F_HM| within :data:`FORCE_LIMIT_N`: left running, the drives exceed it
+    (``peak_without``, the run without the supervisor), and switched off at the very onset
+    -- the best-timed trip -- they exceed it too (``peak_off``, the run with both STO held
+    from the onset: the braked arm dragged along by the wearer). ``phys`` (:func:`physics`)
+    adds the quasi-steady estimate, and for a dead motor what commanding the healthy drive
+    could reach. None otherwise."""
+    over = [isinstance(x, float) and x > FORCE_LIMIT_N for x in (peak_without, peak_off)]
+    if not all(over):
         return None
-    return (f"uncontainable: with the {'/'.join(free)} motor giving no torque, gravity of the "
-            f"arm and the {m_load:g} kg load about that joint can only be carried by the "
-            f"interaction; the least quasi-static |F_HM| with the other joint holding as it "
-            f"may is {worst:.0f} N > {FORCE_LIMIT_N:g} N (at t = {at:.2f} s of the wearer's "
-            f"motion)")
+    text = (f"uncontainable: left running {peak_without:.0f} N; both drives off from the onset "
+            f"{peak_off:.0f} N (each brakes the wearer's motion at {braking():.0f} N.m.s/rad; "
+            f"quasi-steady {phys['safe_state_N']:.0f} N); both > {FORCE_LIMIT_N:g} N")
+    if "best_N" in phys:
+        text += (f"; commanding the healthy drive could hold ~{phys['best_N']:.0f} N with the "
+                 f"cuff carrying ~{phys['best_Tz_Nm']:.0f} N.m")
+    return text
 
 
 # ============================================================================ campaign
@@ -376,21 +467,24 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
         from cosim.core.errors import FMUFileError
         raise FMUFileError(f"{path} not found; build it with 'make fmus'")
     todo = cases()
-    items = [(c, str(path), timing) for c in todo]
+    reference = [Case(SAFE_AT_ONSET.name, "both", m, False) for m in LOADS]
+    items = [(c, str(path), timing) for c in todo + reference]
     start = _time.perf_counter()
     results: List[dict] = [None] * len(items)
+    off_at_onset: Dict[float, float] = {}
 
-    def failed(item, message):
-        case = item[0]
-        return dict(row=dict(fault=case.fault, joint=case.joint, m_load=case.m_load,
-                             supervisor=case.supervisor, detected="", detect_ms="",
-                             safe_ms="", peak_force_N="", peak_THM_Nm="", peak_error_rad="",
-                             reason=f"failed: {message}"), time=[], force=[], wall_s=0.0)
     with make_executor(jobs) as ex:
-        for i, res in ex.map(run_case, items, on_error=failed):
+        for i, res in ex.map(run_case, items,
+                             on_error=lambda item, message: _unrun(item[0],
+                                                                   f"failed: {message}")):
             results[i] = res
-        verdicts = {(c.fault, c.joint, c.m_load): res.get("containment")
-                    for c, res in zip(todo, results) if not c.supervisor}
+        for c, res in zip(reference, results[len(todo):]):
+            off_at_onset[c.m_load] = res["row"]["peak_force_N"]
+        results = results[:len(todo)]
+        verdicts = {(c.fault, c.joint, c.m_load):
+                    containment(res["row"]["peak_force_N"],
+                                off_at_onset.get(_load_after(c)), res["physics"])
+                    for c, res in zip(todo, results) if not c.supervisor and "physics" in res}
         for case, res in zip(todo, results):
             verdict = verdicts.get((case.fault, case.joint, case.m_load))
             if verdict:
@@ -409,7 +503,10 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
     rows = [r["row"] for r in results]
     csv_path = write_csv(rows, out / "faults.csv")
     report = out / "report.md"
-    report.write_text(_report(rows, csv_path, figures, timing, wall, jobs, path))
+    physics_of = {(c.fault, c.joint, c.m_load): res["physics"]
+                  for c, res in zip(todo, results) if "physics" in res}
+    report.write_text(_report(rows, csv_path, figures, physics_of, off_at_onset, timing, wall,
+                              jobs, path))
     return report
 
 
@@ -432,6 +529,24 @@ def write_csv(rows: List[dict], path: Path) -> Path:
     return path
 
 
+#: the lines that enclose the campaign's table in README.md (tools/run_main.py rewrites it)
+README_BEGIN = "<!-- fault campaign table: written by tools/run_main.py from out/faults/faults.csv -->"
+README_END = "<!-- end of the fault campaign table -->"
+
+
+def update_readme(readme: Path, csv_path: Path) -> bool:
+    """Replace the table between :data:`README_BEGIN` and :data:`README_END` in ``readme``
+    with ``csv_path`` as Markdown; False (nothing written) when the markers are missing."""
+    text = Path(readme).read_text()
+    a, b = text.find(README_BEGIN), text.find(README_END)
+    if a < 0 or b < a:
+        return False
+    new = text[:a + len(README_BEGIN)] + "\n" + markdown_table(csv_path) + "\n" + text[b:]
+    if new != text:
+        Path(readme).write_text(new)
+    return True
+
+
 def markdown_table(csv_path: Path) -> str:
     """faults.csv as a Markdown table (what report.md and README.md show)."""
     with open(csv_path, newline="") as fh:
@@ -451,12 +566,12 @@ def figure(item, shared=None) -> str:
     entry = _ENTRIES[name]
     plt = _pyplot()
     panels = [(j, m) for j in entry.joints for m in entry.loads]
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False,
-                             sharey=True)
+    fig, axes = plt.subplots(1, len(panels), figsize=(max(7.0, 4.2 * len(panels)), 3.6),
+                             squeeze=False, sharey=True)
     top = 2.5 * FORCE_LIMIT_N
     for ax, (j, m) in zip(axes[0], panels):
-        for sup, style in ((False, dict(color="0.45", lw=1.0, label="without supervisor")),
-                           (True, dict(color="tab:blue", lw=1.2, label="with supervisor"))):
+        for sup, style in ((False, dict(color="0.45", lw=2.2, label="without supervisor")),
+                           (True, dict(color="tab:blue", lw=1.0, label="with supervisor"))):
             for joint, load, supervised, t, force, peak, reason in series:
                 if (joint, load, supervised) != (j, m, sup):
                     continue
@@ -477,69 +592,102 @@ def figure(item, shared=None) -> str:
         ax.grid(True, lw=0.3)
     axes[0, 0].set_ylabel("|F_HM| [N]")
     axes[0, 0].legend(fontsize=7, loc="upper left")
-    fig.suptitle(f"{name}: {entry.what} (from {timing.onset:g} s; clipped at {top:g} N)",
+    import textwrap
+    fig.suptitle(textwrap.fill(f"{name}: {entry.what} (from {timing.onset:g} s; clipped at "
+                               f"{top:g} N)", 40 * len(panels) if len(panels) > 1 else 90),
                  fontsize=9)
-    fig.subplots_adjust(left=0.06 if len(panels) > 1 else 0.16, right=0.99, bottom=0.16,
-                        top=0.84, wspace=0.08)
+    fig.subplots_adjust(left=0.06 if len(panels) > 1 else 0.1, right=0.99, bottom=0.15,
+                        top=0.8, wspace=0.08)
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return str(path)
 
 
-def _report(rows, csv_path: Path, figures, timing: Timing, wall: float, jobs: int,
-            path: Path) -> str:
-    waiting = [r for r in rows if str(r["reason"]).startswith("waiting:")]
-    unc = [r for r in rows if str(r["reason"]).startswith("uncontainable:")]
+def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, timing: Timing,
+            wall: float, jobs: int, path: Path) -> str:
+    """report.md: the settings, the table (faults.csv), the uncontainable faults with their
+    physics, the rows where the supervisor's safe state is above the limit, the figures."""
+    reason = {id(r): str(r["reason"]) for r in rows}
+    waiting = [r for r in rows if reason[id(r)].startswith("waiting:")]
+    unc = [r for r in rows if reason[id(r)].startswith("uncontainable:")]
     over = [r for r in rows if r["supervisor"] and isinstance(r["peak_force_N"], float)
-            and r["peak_force_N"] > FORCE_LIMIT_N and not str(r["reason"]).startswith("uncont")]
+            and r["peak_force_N"] > FORCE_LIMIT_N and not reason[id(r)].startswith("uncont")]
+    c = braking()
     lines = [
         "# Fault campaign: single faults with and without the safety supervisor", "",
-        f"`python cosim/run.py faults` on `{path.name}`: {len(rows)} runs of "
-        f"{timing.stop_time:g} s at 1 ms (fuzzy-PD, A = π/3, f = 1/3 Hz, Gauss–Seidel), every "
-        f"fault from {timing.onset:g} s to the end; {wall:.1f} s on "
-        f"{jobs if jobs else 'no'} worker process{'es' if jobs != 1 else ''}. "
-        "Computed, never typed in: `faults.csv` is this table.", "",
+        f"`python cosim/run.py faults{' --short' if timing == SHORT else ''}` on `{path.name}`:"
+        f" {len(rows)} runs of {timing.stop_time:g} s at 1 ms (fuzzy-PD, A = π/3, f = 1/3 Hz, "
+        f"Gauss–Seidel), every fault from {timing.onset:g} s to the end; {wall:.1f} s on "
+        f"{jobs if jobs else 'no'} worker process{'es' if jobs != 1 else ''}. Computed, never "
+        "typed in: the table is `faults.csv`.", "",
         "Without the supervisor, it and its connections are removed from the system (the "
-        "plant's STO inputs stay 0: torque on). Sensor faults corrupt what every consumer of "
-        "the output sees; controller-output faults act on `controller.U`; a dead motor is its "
-        "drive's STO held at 1. The measures cover the onset to the end of the run: "
-        "`peak_force_N` = max hypot(Fx, Fy), `peak_THM_Nm` = max |T_HM| of either joint, "
-        "`peak_error_rad` = max |q_H − q_M| of either joint; `detect_ms` = the supervisor's "
-        "`trip_time` minus the onset, `safe_ms` = from then to both drives' STO at 1. "
-        f"Limit: {FORCE_LIMIT_N:g} N (ISO/TS 15066, quasi-static contact, upper arm and "
-        "elbow).", ""]
+        "plant's STO inputs stay 0: torque on). The supervisor runs with its defaults "
+        "(`supervisor_fmu/README.md` §3). Sensor faults (`T_HM`, `q_M`) corrupt what every "
+        "consumer of the output sees (controller and supervisor); controller-output faults act "
+        "on `controller.U` (plant and supervisor); a dead motor is its drive's STO held at 1 "
+        "whatever the supervisor commands; a controller that refuses a NaN input (its own check) "
+        "is dropped from the run with its drive at 0 V, as its README says it leaves it. The "
+        "measures cover the onset to the end of the run: `peak_force_N` = max hypot(Fx, Fy), "
+        "`peak_THM_Nm` = max |T_HM| of either joint, `peak_error_rad` = max |q_H − q_M| of "
+        "either joint; `detect_ms` = the supervisor's `trip_time` minus the onset, `safe_ms` = "
+        "from then to the safe state as the supervisor defines it (both STO at the plant, each "
+        "current at 5 % or braking; `safetysupervisor_model.safe_state_time`). Limit: "
+        f"{FORCE_LIMIT_N:g} N (ISO/TS 15066, quasi-static contact, upper arm and elbow).", ""]
     if waiting:
         lines += [f"**Waiting:** {len(waiting)} with-supervisor rows were not run: "
-                  f"{waiting[0]['reason'][len('waiting: '):]}.", ""]
+                  f"{reason[id(waiting[0])][len('waiting: '):]}.", ""]
     lines += ["## The table", "", markdown_table(csv_path)]
-    lines += ["", "## Faults no supervisor can contain", ""]
-    if unc:
-        seen = set()
-        for r in unc:
-            key = (r["fault"], r["joint"], r["m_load"])
-            if key in seen:
-                continue
+    lines += ["", "## The physics: what switching the drives off costs the wearer", "",
+              "The wearer is a prescribed motion (`HumanMotion`: a kinematic source that does "
+              "not yield), joined to the arm by the stiff interaction spring. A drive switched "
+              f"off brakes: its armature is closed through RA + R_brake, {c:.0f} N·m·s/rad per "
+              "joint at the default R_brake. The force with which the wearer drags the arm "
+              "along its motion after the onset, simulated (both STO held from the onset: the "
+              "best-timed trip any supervisor can make) and estimated (`following_force`: the "
+              "torque-free joints' inertia, Coriolis, gravity and braking carried by the "
+              "interaction, the arm following the wearer exactly, which overestimates it: the "
+              "braked arm lags on the spring):", "",
+              "| m_load [kg] | both drives off from the onset: peak F_HM, simulated [N] | "
+              "quasi-steady estimate [N] |", "|---|---|---|"]
+    for m in sorted({m for (_, _, m) in physics_of}):
+        ph = next(v for (_, _, load), v in physics_of.items() if load == m)
+        lines.append(f"| {m:g} | {_cell(off_at_onset.get(m, ''))} | {ph['safe_state_N']:.0f} |")
+    dead = [(k, v) for k, v in physics_of.items() if "best_N" in v]
+    if dead:
+        lines += ["", "A drive that is dead (off whatever is commanded), the other commanded "
+                  "at best (quasi-steady estimate, by the force alone: the cuff's torque `Tz` "
+                  "carries the rest):", "",
+                  "| fault | joint | m_load [kg] | least peak F_HM [N] | cuff torque Tz up to "
+                  "[N·m] |", "|---|---|---|---|---|"]
+        lines += [f"| {f} | {j} | {m:g} | {v['best_N']:.0f} | {v['best_Tz_Nm']:.0f} |"
+                  for (f, j, m), v in dead]
+    lines += ["", "## Faults no supervisor can contain", "",
+              "A fault is `uncontainable` (`containment` in `cosim/studies/faults.py`) when "
+              "neither reaction a supervisor acting on the drives' STO inputs has keeps the force "
+              "within the limit: left running, the drives exceed it (the run without the "
+              "supervisor), and switched off at the very onset they exceed it too (the table "
+              "above). For a dead motor the reason adds what a supervisor that could command the "
+              "healthy drive might reach — by the force alone, with the cuff's torque carrying "
+              "the rest: a supervisor acting on `U` as well as STO, which ours is not.", ""]
+    seen = set()
+    for r in unc:
+        key = (r["fault"], r["joint"], r["m_load"])
+        if key not in seen:
             seen.add(key)
             lines.append(f"* `{r['fault']}` ({r['joint']}, {r['m_load']:g} kg): "
-                         f"{r['reason'].split(';')[0][len('uncontainable: '):]}.")
-    else:
-        lines.append("None: for every fault of the catalogue the drives can still be switched "
-                     "off or commanded.")
-    lines += ["", "Method (`containment` in `cosim/studies/faults.py`): a fault that leaves a "
-              "joint without motor torque whatever is commanded (a dead motor) leaves that "
-              "joint's gravity torque to the interaction: at rest, `T_HM,j(q) = G_j(q)`. Over "
-              "the arm's poses `q` that satisfy it, the other joint holding with any torque, "
-              "the least `hypot(Fx, Fy)` is a bound no supervisor acting on the plant's "
-              "inputs can go below for long; it is computed along the wearer's path after the "
-              "onset, and a fault whose bound exceeds the limit is `uncontainable`. The other "
-              "faults leave both drives usable (STO or a command), so they are containable in "
-              "principle."]
+                         f"{reason[id(r)].split('; no supervisor')[0][len('uncontainable: '):]}"
+                         ".")
+    if not unc:
+        lines.append("None.")
     if over:
-        lines += ["", "## With the supervisor above the limit", ""]
+        lines += ["", "## With the supervisor above the limit, not uncontainable", "",
+                  "Left running the drives stay within the limit here (so the supervisor's "
+                  "trip, braking the arm against the moving wearer, is what exceeds it), or a "
+                  "trip at the onset would have stayed within it (so the detection came too "
+                  "late):", ""]
         lines += [f"* `{r['fault']}` ({r['joint']}, {r['m_load']:g} kg): peak "
-                  f"{r['peak_force_N']:.0f} N; {r['reason']}" for r in over]
+                  f"{r['peak_force_N']:.0f} N; {reason[id(r)]}" for r in over]
     lines += ["", "## Figures", ""]
     for name, fig in figures.items():
         lines += [f"![{name}]({fig.name})", ""]
     return "\n".join(lines) + "\n"
-

@@ -91,15 +91,18 @@ class WarmSystem:
 
     # ------------------------------------------------------------------ one run
     def run(self, settings: Dict[str, object], experiment: Experiment,
-            time_limit: Optional[float] = None, since: Optional[float] = None) -> RunResult:
-        """One run; ``settings`` as :class:`Master`'s (``{"instance.variable": value}``).
+            time_limit: Optional[float] = None, since: Optional[float] = None,
+            **options) -> RunResult:
+        """One run; ``settings`` as :class:`Master`'s (``{"instance.variable": value}``),
+        ``options`` the Master's others (``events``, ``faults``, ``fail_safe``).
 
         Raises what :class:`Master` raises before the first ``doStep`` (ConfigurationError,
         FMUCallError); a failure during the stepping loop is ``result.failure``. Either way
-        the instances are freed after a failure.
+        the instances are freed after a failure, also after one the run went on without
+        (``fail_safe``).
         """
         master = Master(self.system, settings, experiment, progress=False,
-                        time_limit=time_limit, time_limit_since=since)
+                        time_limit=time_limit, time_limit_since=since, **options)
         t_prepare = _time.perf_counter()
         ok = False
         try:
@@ -110,7 +113,7 @@ class WarmSystem:
             prepare_s = _time.perf_counter() - t_prepare
             result = master.run(slaves=self.slaves, keep=True)
             result.init_time_s += prepare_s        # reset or instantiation included
-            ok = result.failure is None
+            ok = result.failure is None and not result.continued
         finally:
             if ok:
                 self.runs_on_instances += 1
