@@ -17,6 +17,7 @@ from cosim.core.errors import ConfigurationError, FMUFailure, ScenarioError
 from cosim.core.manipulators import Event, Fault
 from cosim.core.master import Experiment, Master
 from cosim.studies import scenarios
+from cosim.studies.faults import without_supervisor
 
 pytestmark = pytest.mark.fmu
 
@@ -27,8 +28,16 @@ K = 150                                  # the communication point of t = 0.15 s
 
 
 @pytest.fixture(scope="module")
-def system(ssp_path):
+def full(ssp_path):
+    """The system as built (with the safety supervisor)."""
     return ssp.read(ssp_path)
+
+
+@pytest.fixture(scope="module")
+def system(full):
+    """The control loop without the supervisor: what these tests look at is the master's
+    manipulators, not the supervisor's trips (a test below runs the full system)."""
+    return without_supervisor(full)
 
 
 def run(system, events=(), faults=(), experiment=EXP, settings=SETTINGS, python=False,
@@ -225,29 +234,37 @@ def test_noise_is_seeded_reproducible_and_different_with_another_seed(system, ba
     assert 0.15 < np.std(n_a[K:350]) < 0.25
 
 
-def test_output_and_connection_faults_reach_the_consumers_they_name(system):
-    """A fault on an output reaches every consumer, one on a connection only that one: here
-    plant.shoulder.THM feeds both of the controller's THM inputs."""
-    conns = [c for c in system.connections if str(c) != "plant.elbow.THM -> controller.elbow.THM"]
-    conns.append(ssp.Connection("plant", "shoulder.THM", "controller", "elbow.THM"))
-    fan_out = dataclasses.replace(system, connections=conns)
-    m = Master(fan_out, SETTINGS, EXP, faults=[Fault("bias", "plant.shoulder.THM", 0.1, bias=1.0)])
+def test_output_and_connection_faults_reach_the_consumers_they_name(full, monkeypatch):
+    """A fault on an output reaches every consumer, one on a connection only that one: in the
+    full system plant.shoulder.THM feeds the controller and the supervisor."""
+    if "supervisor" not in full.components:
+        pytest.skip("the built system has no supervisor")
+    m = Master(full, SETTINGS, EXP, faults=[Fault("bias", "plant.shoulder.THM", 0.1, bias=1.0)])
     col = m.columns.index("fault:plant.shoulder.THM")
-    assert m.plan.reads == {("controller", "shoulder.THM"): col, ("controller", "elbow.THM"): col}
-    m = Master(fan_out, SETTINGS, EXP, faults=[
-        Fault("bias", "plant.shoulder.THM", 0.1, bias=1.0),
-        Fault("gain", "plant.shoulder.THM -> controller.elbow.THM", 0.2, gain=3.0)])
-    both = m.columns.index("fault:plant.shoulder.THM->controller.elbow.THM")
-    assert m.plan.reads == {("controller", "shoulder.THM"): col, ("controller", "elbow.THM"): both}
+    assert m.plan.reads == {("controller", "shoulder.THM"): col,
+                            ("supervisor", "shoulder.THM"): col}
+    faults = [Fault("bias", "plant.shoulder.THM", 0.1, bias=1.0),
+              Fault("gain", "plant.shoulder.THM -> supervisor.shoulder.THM", 0.2, gain=3.0)]
+    m = Master(full, SETTINGS, EXP, faults=faults)
+    both = m.columns.index("fault:plant.shoulder.THM->supervisor.shoulder.THM")
+    assert m.plan.reads == {("controller", "shoulder.THM"): col,
+                            ("supervisor", "shoulder.THM"): both}
     r = m.run()
     x, f1, f2 = (r[c] for c in ("plant.shoulder.THM", "fault:plant.shoulder.THM",
-                                "fault:plant.shoulder.THM->controller.elbow.THM"))
+                                "fault:plant.shoulder.THM->supervisor.shoulder.THM"))
     # the connection's fault acts on what the output's fault made
     assert same(f1[100:], x[100:] + 1.0) and same(f2[200:], (x[200:] + 1.0) * 3.0)
     assert same(f2[100:200], f1[100:200])
     assert [d["consumers"] for d in r.faults] == [
-        ["plant.shoulder.THM -> controller.shoulder.THM", "plant.shoulder.THM -> controller.elbow.THM"],
-        ["plant.shoulder.THM -> controller.elbow.THM"]]
+        ["plant.shoulder.THM -> controller.shoulder.THM",
+         "plant.shoulder.THM -> supervisor.shoulder.THM"],
+        ["plant.shoulder.THM -> supervisor.shoulder.THM"]]
+    # the supervisor sees T_HM disagree with J^T F of the load cell in two consecutive
+    # samples (its plausibility_samples): it trips at the sample of 0.101 s
+    assert r["supervisor.trip_time"][-1] == pytest.approx(0.101, abs=1e-12)
+    monkeypatch.setenv(exchange.ENV, "python")
+    p = Master(full, SETTINGS, EXP, faults=faults).run()
+    assert p.exchange == "python" and same(p.data, r.data)
 
 
 EVERY_KIND = [Fault("stuck", "plant.shoulder.THM", 0.05, 0.1),
@@ -265,15 +282,15 @@ def test_compiled_and_python_loops_agree_with_every_kind(system, monkeypatch, al
     exp = Experiment(start_time=0.25, stop_time=0.65, algorithm=algorithm, time_base=time_base)
     faults = [dataclasses.replace(f, start=f.start + 0.25,
                                   stop=None if f.stop is None else f.stop + 0.25)
-              for f in EVERY_KIND] + [Fault("nan", "plant.Tz", 0.3)]      # Tz has no consumer
+              for f in EVERY_KIND] + [Fault("nan", "controller.shoulder.Kp", 0.3)]  # unread
     events = [Event.set(0.4, "plant.m_load", 3.0), Event.override(0.5, "plant.elbow.U", 1.0)]
     a = run(system, events, faults, exp)
     b = run(system, events, faults, exp, python=True, monkeypatch=monkeypatch)
     assert a.failure is None and b.failure is None
     assert a.columns == b.columns and same(a.data, b.data)
     assert a.faults == b.faults and a.events == b.events
-    tz = next(d for d in a.faults if d["target"] == "plant.Tz")
-    assert np.isnan(a["fault:plant.Tz"][50:]).all() and tz["consumers"] == []
+    kp = next(d for d in a.faults if d["target"] == "controller.shoulder.Kp")
+    assert np.isnan(a["fault:controller.shoulder.Kp"][50:]).all() and kp["consumers"] == []
 
 
 def test_streamed_rows_equal_the_kept_ones_with_manipulators(system):
