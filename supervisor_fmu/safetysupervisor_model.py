@@ -21,6 +21,8 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Dict, List, Sequence, Tuple
 
+from safetysupervisor_model_common import check_bounds
+
 __all__ = ["JOINTS", "INPUTS", "SENSORS", "OUTPUTS", "REASONS", "REASON_NAMES",
            "SupervisorParameters", "ParameterError", "PARAMETER_INFO", "Supervisor",
            "Outputs", "initial_outputs", "safe_state_time", "SAFE_FRACTION"]
@@ -115,7 +117,7 @@ class SupervisorParameters:
     elbow_q_max: float = _p(1.6, "rad", "soft range of the elbow, upper end")
     shoulder_dq_max: float = _p(12.0, "rad/s", "limit of |dq_M| at the shoulder", 0.0, True)
     elbow_dq_max: float = _p(12.0, "rad/s", "limit of |dq_M| at the elbow", 0.0, True)
-    frozen_samples: int = _p(5, "1", "a sensor bit-identical over this many consecutive "
+    frozen_samples: int = _p(5, "samples", "a sensor bit-identical over this many consecutive "
                              "sampling intervals is frozen (0: check off)", 0, kind="Integer")
     age_max: float = _p(0.005, "s", "longest a controller command may stay unchanged while "
                         "not saturated", 0.0, True)
@@ -128,8 +130,9 @@ class SupervisorParameters:
     iA_tol: float = _p(1.0, "A", "motor plausibility: absolute tolerance on the current", 0.0,
                        True)
     iA_tol_rel: float = _p(0.05, "1", "motor plausibility: tolerance relative to |i_A|", 0.0)
-    plausibility_samples: int = _p(2, "1", "consecutive samples a plausibility residual must "
-                                   "exceed its tolerance to count", 1, kind="Integer")
+    plausibility_samples: int = _p(2, "samples", "consecutive samples a plausibility "
+                                   "residual must exceed its tolerance to count", 1,
+                                   kind="Integer")
     l1: float = _p(0.30, "m", "link 1 length for J^T(q_M) (the plant's l1)", 0.0, True)
     l2: float = _p(0.28, "m", "link 2 length for J^T(q_M) (the plant's l2)", 0.0, True)
     RA: float = _p(1.0, "Ohm", "armature resistance of the motor model (the plant's RA)", 0.0,
@@ -140,28 +143,19 @@ class SupervisorParameters:
     enforce: bool = _p(True, "", "true: a trip asserts both STO outputs; false: monitor only "
                        "(the trip is reported, the STO outputs stay 0)", kind="Boolean",
                        variability="fixed")
-    reset: int = _p(0, "1", "a new value clears the latched safe state at the next sample at "
+    reset: int = _p(0, "", "a new value clears the latched safe state at the next sample at "
                     "which every check passes", kind="Integer")
 
     def validate(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            meta = f.metadata
-            name = fmi_name(f.name)
-            if meta["kind"] == "Boolean":
+            if f.metadata["kind"] == "Boolean":
                 continue
-            if meta["kind"] == "Integer":
-                if isinstance(value, bool) or int(value) != value:
-                    raise ParameterError(f"parameter {name} = {value!r} is not a whole number")
-            elif not math.isfinite(value):
-                raise ParameterError(f"parameter {name} = {value!r} is not finite; give a "
-                                     f"finite value in {meta['unit']}")
-            lo = meta["min"]
-            if lo is not None and (value <= lo if meta["strict"] else value < lo):
-                rel = ">" if meta["strict"] else ">="
-                unit = "" if meta["unit"] in ("", "1") else " " + meta["unit"]
-                raise ParameterError(f"parameter {name} = {value!r}{unit} is not admissible: "
-                                     f"it must be {rel} {lo:g} ({meta['description']})")
+            if f.metadata["kind"] == "Integer" and (isinstance(value, bool)
+                                                    or int(value) != value):
+                raise ParameterError(f"parameter {fmi_name(f.name)} = {value!r} is not a whole "
+                                     "number")
+            check_bounds(fmi_name(f.name), value, f.metadata, ParameterError, "admissible")
         for j in JOINTS:
             lo, hi = getattr(self, f"{j}_q_min"), getattr(self, f"{j}_q_max")
             if not lo < hi:
@@ -285,47 +279,28 @@ class Supervisor:
         timed = self._advance_counters(t, x, finite=True)
         return found if found != (0, 0) else timed
 
-    def _timed(self, t, x):
-        """(S6)-(S10) from the counters and timers as they stand after this sample."""
-        p = self.p
-        if p.frozen_samples > 0:
-            for n, count in enumerate(self.frozen):
-                if count >= p.frozen_samples:
-                    return (FROZEN, INPUTS[SENSORS[n]][3])
-        for j in (0, 1):
-            u = x[U1 + j]
-            if not self._saturated(u) and t - self.changed_at[j] > p.age_max + TIME_EPS:
-                return (AGE, j + 1)
-        for j in (0, 1):
-            if self._saturated(x[U1 + j]) and t - self.sat_since[j] > p.sat_time_max + TIME_EPS:
-                return (SATURATED, j + 1)
-        for j in (0, 1):
-            if self.plaus[j] >= p.plausibility_samples:
-                return (THM_IMPLAUSIBLE, j + 1)
-        for j in (0, 1):
-            if self.motor[j] >= p.plausibility_samples:
-                return (MOTOR_IMPLAUSIBLE, j + 1)
-        return (0, 0)
-
-    def _saturated(self, u: float) -> bool:
-        return abs(u) >= self.p.U_max * (1.0 - SAT_REL)
-
     def _advance_counters(self, t, x, finite: bool):
         """Advance the counters and timers of (S6)-(S10) by sample ``(t, x)``; return the
-        first timed violation."""
+        first of their violations, ``(0, 0)`` if none."""
+        p = self.p
         prev = self.prev
         first = not prev
-        # (S6) frozen sensors: unchanged to the bit since the previous sample
-        frozen = self.frozen
-        for n, s in enumerate(SENSORS):
-            frozen[n] = frozen[n] + 1 if (not first and x[s] == prev[s]) else 0
+        # (S6) frozen sensors (the first len(SENSORS) inputs): unchanged to the bit
+        if first:
+            frozen = self.frozen = [0] * len(SENSORS)
+        else:
+            frozen = self.frozen = [f + 1 if a == b else 0
+                                    for f, a, b in zip(self.frozen, x, prev)]
         # (S7), (S8): the commands' last change and their saturation
+        limit = p.U_max * (1.0 - SAT_REL)
+        saturated = [False, False]
         for j in (0, 1):
             u = x[U1 + j]
             if first or u != prev[U1 + j]:
                 self.changed_at[j] = t
-            sign = math.copysign(1.0, u)
-            if self._saturated(u):
+            if abs(u) >= limit:
+                saturated[j] = True
+                sign = math.copysign(1.0, u)
                 if self.sat_sign[j] != sign:
                     self.sat_since[j] = t
                     self.sat_sign[j] = sign
@@ -341,7 +316,21 @@ class Supervisor:
         else:
             self.plaus = [0, 0]
             self.motor = [0, 0]
-        return self._timed(t, x)
+        # the timed violations, in the order of their codes
+        n = p.frozen_samples
+        if n > 0 and max(frozen) >= n:
+            return (FROZEN, INPUTS[SENSORS[next(k for k, c in enumerate(frozen) if c >= n)]][3])
+        for j in (0, 1):
+            if not saturated[j] and t - self.changed_at[j] > p.age_max + TIME_EPS:
+                return (AGE, j + 1)
+        for j in (0, 1):
+            if saturated[j] and t - self.sat_since[j] > p.sat_time_max + TIME_EPS:
+                return (SATURATED, j + 1)
+        for counts, code in ((self.plaus, THM_IMPLAUSIBLE), (self.motor, MOTOR_IMPLAUSIBLE)):
+            for j in (0, 1):
+                if counts[j] >= p.plausibility_samples:
+                    return (code, j + 1)
+        return (0, 0)
 
     def _plausibility(self, x):
         for j, (residual, bound) in enumerate(torque_residuals(self.p, x)):
@@ -360,8 +349,8 @@ class Supervisor:
     # -------------------------------------------------------------------------- a sample
     def sample(self, t: float, x: Sequence[float]) -> Outputs:
         """Take the sample ``x`` (inputs in the order of :data:`INPUTS`) at ``t``; return the
-        outputs from the next sample on."""
-        x = list(x)
+        outputs from the next sample on. ``x`` is kept as the previous sample (not copied):
+        give a fresh sequence each time."""
         reason, joint = self.violations(t, x)
         out = self.out
         reset = self.p.reset != self.reset_seen

@@ -258,8 +258,8 @@ def test_the_state_round_trips_through_json():
 @pytest.mark.parametrize("changes, match", [
     (dict(F_max=0.0), r"F_max = 0.0 N is not admissible: it must be > 0"),
     (dict(elbow_q_min=2.0), r"elbow.q_min = 2.0 rad and elbow.q_max = 1.6 rad are not a range"),
-    (dict(frozen_samples=-1), r"frozen_samples = -1 is not admissible: it must be >= 0"),
-    (dict(plausibility_samples=0), r"plausibility_samples = 0 is not admissible"),
+    (dict(frozen_samples=-1), r"frozen_samples = -1 samples is not admissible: it must be >= 0"),
+    (dict(plausibility_samples=0), r"plausibility_samples = 0 samples is not admissible"),
     (dict(age_max=math.nan), r"age_max = nan is not finite"),
 ])
 def test_inadmissible_parameters_are_refused(changes, match):

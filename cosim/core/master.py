@@ -21,10 +21,11 @@ descriptions (an output depends directly on an input when ``dependencies`` lists
 
 * ``gauss-seidel`` (default): a topological order of "read the outputs of X" and "set the
   inputs of X from Y", where reading X waits for the inputs of X its outputs depend on. For
-  this system: get human -> set plant qH, dqH -> get plant (T_HM has direct feedthrough from
-  qH) -> set controller THM, TL -> get controller U (no direct feedthrough: the law of the
-  samples at ``t_{k-1}``) -> set plant U -> doStep human, plant, controller. Every value at
-  ``t_k`` is consistent: this equals the monolithic loop of :mod:`cosim.core.monolithic`.
+  this system: get human, controller U (no direct feedthrough: the law of the samples at
+  ``t_{k-1}``) and supervisor STO (likewise) -> set plant qH, dqH -> get plant (T_HM has
+  direct feedthrough from qH) -> set plant U, STO -> set controller THM, TL -> set supervisor
+  (plant outputs, U) -> doStep human, plant, controller, supervisor. Every value at ``t_k``
+  is consistent: this equals the monolithic loop of :mod:`cosim.core.monolithic`.
 * ``jacobi``: every output is read at ``t_k`` before any input at ``t_k`` is set, then all
   inputs are set, then all step. Each direct-feedthrough edge adds a delay of one
   communication step; for this system the only one is the plant's T_HM at ``t_k``, computed
@@ -50,6 +51,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from . import exchange as _exchange
+from . import expr as _expr
 from . import progress as _progress
 from . import manipulators, rtsched
 from .exchange import IntOp, RealOp, StepOp
@@ -138,9 +140,6 @@ class Experiment:
         return n
 
 
-_CONSTANTS = {"pi": math.pi, "e": math.e, "inf": math.inf, "nan": math.nan}
-
-
 def parse_value(text: str):
     """A value from the command line or a scenario: ``true``/``false``, a number or a small
     arithmetic expression of numbers and ``pi`` (``pi/3``, ``3/pi``, ``1/3``)."""
@@ -149,28 +148,9 @@ def parse_value(text: str):
     s = str(text).strip()
     if s.lower() in ("true", "false"):
         return s.lower() == "true"
-    import ast
-    import operator as op
-
-    ops = {ast.Add: op.add, ast.Sub: op.sub, ast.Mult: op.mul, ast.Div: op.truediv,
-           ast.Pow: op.pow, ast.USub: op.neg, ast.UAdd: op.pos}
-
-    def ev(node):
-        if isinstance(node, ast.Expression):
-            return ev(node.body)
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
-            return float(node.value)
-        if isinstance(node, ast.Name) and node.id in _CONSTANTS:
-            return _CONSTANTS[node.id]
-        if isinstance(node, ast.BinOp) and type(node.op) in ops:
-            return ops[type(node.op)](ev(node.left), ev(node.right))
-        if isinstance(node, ast.UnaryOp) and type(node.op) in ops:
-            return ops[type(node.op)](ev(node.operand))
-        raise ValueError(s)
-
     try:
-        return ev(ast.parse(s, mode="eval"))
-    except (SyntaxError, ValueError, ZeroDivisionError, OverflowError):
+        return _expr.evaluate(s)
+    except ValueError:
         return s          # a string parameter (checked against the variable's type later)
 
 
