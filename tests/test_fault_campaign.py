@@ -13,6 +13,13 @@ from cosim.core import ssp
 from cosim.studies import faults
 
 
+@pytest.fixture(autouse=True)
+def _instances_freed():
+    """run_case keeps its instances between runs: free them after each test."""
+    yield
+    faults.close_instances()
+
+
 def test_the_catalogue_runs_every_fault_with_and_without_the_supervisor():
     cases = faults.cases()
     names = [e.name for e in faults.CATALOGUE]

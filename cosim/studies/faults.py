@@ -51,7 +51,7 @@ from cosim.core.master import Experiment
 __all__ = ["COLUMNS", "FORCE_LIMIT_N", "SUPERVISOR", "CATALOGUE", "Timing", "FULL", "SHORT",
            "Case", "cases", "run_case", "run_campaign", "containment", "physics",
            "following_force",
-           "braking", "wearer", "without_supervisor",
+           "braking", "wearer", "without_supervisor", "close_instances",
            "markdown_table"]
 
 COLUMNS = ("fault", "joint", "m_load", "supervisor", "detected", "detect_ms", "safe_ms",
@@ -204,6 +204,14 @@ def _warm(path: str, supervised: bool):
         else:
             _SYSTEMS[key] = WarmSystem(system if supervised else without_supervisor(system))
     return _SYSTEMS[key]
+
+
+def close_instances() -> None:
+    """Free the instances this process keeps between runs (:func:`run_case`)."""
+    for warm in _SYSTEMS.values():
+        if warm is not None:
+            warm.close()
+    _SYSTEMS.clear()
 
 
 def _settings(m_load: float) -> Dict[str, object]:
@@ -499,6 +507,7 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
         for i, res in ex.map(figure, plots, on_error=lambda item, message: None):
             if res is not None:
                 figures[plots[i][0]] = Path(res)
+    close_instances()             # those of this process (jobs = 0); a pool's end with it
     wall = _time.perf_counter() - start
     rows = [r["row"] for r in results]
     csv_path = write_csv(rows, out / "faults.csv")
