@@ -108,7 +108,11 @@ def _path(name_or_path) -> Path:
     if candidate.is_file():
         return candidate
     known = names() + ["paper", "faults"]
-    close = difflib.get_close_matches(text, known, n=3, cutoff=0.5)
+    # the campaign is named last and only when it is the nearer match (``defualt`` is a
+    # scenario's typo, not the campaign's)
+    close = difflib.get_close_matches(text, known[:-1], n=3, cutoff=0.5)
+    if difflib.SequenceMatcher(None, text, "faults").ratio() >= 0.8:
+        close.append("faults")
     hint = f"; did you mean {' or '.join(close)}?" if close else ""
     raise ScenarioError(f"unknown scenario {text!r}{hint} (known: {', '.join(known)}; or "
                         "give the path of a .toml file)")
