@@ -36,6 +36,14 @@ descriptions (an output depends directly on an input when ``dependencies`` lists
 with precomputed value-reference arrays: outputs are read straight into the row of a
 preallocated numpy record and inputs are set straight from it (connections are grouped into
 runs of consecutive source columns, so no copy is made). Status codes are checked inline.
+The exchange is a list of named records (:mod:`cosim.core.exchange`) run by the compiled loop
+or, as its fallback, by the same loop in plain Python.
+
+**Events and faults** (``events=``, ``faults=``; :mod:`cosim.core.manipulators`): a parameter
+event is an ``fmi2SetReal`` between two chunks of the loop, a chunk starting at its point; a
+fault or an input override is a manipulator op right after the producer's get that writes a
+column of its own, which the consumers' sets read. ``fail_safe=`` lets a run go on without an
+instance whose ``doStep`` failed, its outputs held at given values (cosim/README.md section 9).
 """
 from __future__ import annotations
 

@@ -102,6 +102,8 @@ def metrics(result: RunResult, stats: "RunningStats | None" = None) -> Dict[str,
         m["overruns"] = int(result.overruns)
         if result.scheduling is not None:   # what the stepping loop really had (rtsched)
             m["scheduling"] = result.scheduling
+    if result.continued:                  # instances the run went on without (fail_safe)
+        m["continued"] = result.continued
     if result.failure is not None:
         f = result.failure
         m["failure"] = dict(instance=f.instance, function=f.function,
