@@ -105,6 +105,7 @@ def test_uncontainable_when_neither_reaction_keeps_the_limit():
     assert faults._load_after(faults.Case("THM_stuck", "elbow", 10.0, True)) == 10.0
 
 
+@pytest.mark.fmu
 def test_one_case_measures_from_the_onset(ssp_path):
     case = faults.Case("U_stuck_max", "shoulder", 0.0, False)
     out = faults.run_case((case, str(ssp_path), faults.Timing(0.6, 0.3)))
@@ -116,6 +117,7 @@ def test_one_case_measures_from_the_onset(ssp_path):
     assert row["reason"].startswith("no supervisor; peak |F_HM|")
 
 
+@pytest.mark.fmu
 def test_a_nan_sensor_leaves_the_controller_failed_and_the_run_going(ssp_path):
     case = faults.Case("THM_nan", "elbow", 0.0, False)
     row = faults.run_case((case, str(ssp_path), faults.Timing(0.6, 0.3)))["row"]
@@ -169,6 +171,7 @@ def test_the_short_campaign_writes_every_row_the_report_and_a_figure_per_fault(t
     json.dumps(rows)
 
 
+@pytest.mark.fmu
 def test_runs_on_reset_instances_are_the_fresh_ones(ssp_path):
     """run_case keeps each worker's instances and resets them between runs (reuse.WarmSystem);
     after a run that went on without a failed controller they are made afresh."""
