@@ -36,8 +36,12 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Dict, NamedTuple, Tuple
 
-import fuzzypd_rules as rules
-from fuzzypd_model_common import check_bounds
+try:                                    # as controller_fmu.fuzzypd_model (the master process)
+    from . import fuzzypd_rules as rules
+    from .fuzzypd_model_common import check_bounds
+except ImportError:                     # as the FMU's top-level module, beside its rules
+    import fuzzypd_rules as rules
+    from fuzzypd_model_common import check_bounds
 
 __all__ = [
     "ParameterError", "NonFiniteInputError", "JointGains", "ControllerParameters",

@@ -21,7 +21,10 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Dict, List, Sequence, Tuple
 
-from safetysupervisor_model_common import check_bounds
+try:                                    # as supervisor_fmu.safetysupervisor_model (the master)
+    from .safetysupervisor_model_common import check_bounds
+except ImportError:                     # as the FMU's top-level module
+    from safetysupervisor_model_common import check_bounds
 
 __all__ = ["JOINTS", "INPUTS", "SENSORS", "OUTPUTS", "REASONS", "REASON_NAMES",
            "SupervisorParameters", "ParameterError", "PARAMETER_INFO", "Supervisor",

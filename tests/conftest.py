@@ -1,4 +1,4 @@
-"""Shared test set-up: import paths of the pure model modules, FMU paths, the built system.
+"""Shared test set-up: the pure model modules under one name each, FMU paths, the built system.
 
 The markers (``fmu``, ``slow``) are registered in ``pytest.ini`` (``--strict-markers``).
 
@@ -11,13 +11,19 @@ from pathlib import Path
 
 import pytest
 
+from cosim import testing
+
 ROOT = Path(__file__).resolve().parents[1]
 FMU_DIR = ROOT / "fmus"
-for folder in ("plant_fmu", "human_fmu", "controller_fmu"):
+# The slaves (ExoPlant.py, FuzzyPDController.py, ...) are instantiated in-process by some tests
+# and import their models by the plain names they have inside an FMU; the packages (the master
+# process's names for them: cosim.core.monolithic and cosim.studies.tuning use those) are
+# registered under the plain names too, so that one file is one module object in the tests
+# (isinstance and dataclass identity hold across both names).
+testing.alias_models()
+for folder in ("plant_fmu", "human_fmu", "controller_fmu", "supervisor_fmu"):   # the slaves
     if str(ROOT / folder) not in sys.path:
         sys.path.insert(0, str(ROOT / folder))
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 
 def built_fmu(name: str) -> Path:

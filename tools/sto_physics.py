@@ -24,11 +24,10 @@ import math
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from cosim.core.monolithic import load_private  # noqa: E402
+from controller_fmu import fuzzypd_model
+from cosim.core.ssp import ROOT
+from human_fmu import humanmotion_model
+from plant_fmu import exoplant_model
 
 H = 1e-3
 STOP = 3.0
@@ -36,11 +35,7 @@ A, F = math.pi / 3, 1.0 / 3.0
 
 
 def models():
-    plant = load_private(ROOT / "plant_fmu", ["exoplant_model"])["exoplant_model"]
-    human = load_private(ROOT / "human_fmu", ["humanmotion_model"])["humanmotion_model"]
-    ctl = load_private(ROOT / "controller_fmu",
-                       ["fuzzypd_rules", "fuzzypd_model"])["fuzzypd_model"]
-    return plant, human, ctl
+    return exoplant_model, humanmotion_model, fuzzypd_model
 
 
 def at_rest(m_load: float, pose, seconds: float = 1.0):
@@ -93,8 +88,8 @@ def peak_from(times, forces, t0):
 def table_a():
     poses = [(A, A), (A, 0.0), (-A, A), (A * math.sin(math.pi / 4), A * math.sin(math.pi / 4)),
              (0.0, 0.0)]
-    lines = ["| load [kg] | wearer's pose q_H [rad] | peak |F_HM| [N] | settled |F_HM| [N] |",
-             "|---|---|---|---|"]
+    lines = ["| load [kg] | wearer's pose q_H [rad] | peak \\|F_HM\\| [N] | "
+             "settled \\|F_HM\\| [N] |", "|---|---|---|---|"]
     for m in (0.0, 5.0, 10.0):
         for pose in poses:
             peak, settled, _ = at_rest(m, pose)
@@ -121,7 +116,7 @@ def table_b():
 
 def table_c():
     t_f = 1.0
-    lines = ["| load [kg] | dead drive | peak |F_HM| from 1 s: no supervisor (the other drive "
+    lines = ["| load [kg] | dead drive | peak \\|F_HM\\| from 1 s: no supervisor (the other drive "
              "on) [N] | both off at 1.001 s [N] | nominal [N] |", "|---|---|---|---|---|"]
     for m in (0.0, 10.0):
         nominal = peak_from(*run(m), t_f)

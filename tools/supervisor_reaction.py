@@ -5,7 +5,7 @@
 One fault per run, from ``--start`` on, in the default system (fuzzy PD, A = pi/3, f = 1/3 Hz,
 1 ms, Gauss-Seidel) at 0 and 10 kg, the supervisor with its default parameters. A fault
 changes what the exchange sets into the consumers named (``run_with_events``'s ``corrupt``
-hook of ``tools/supervisor_margins.py``; the master's own fault injection is not used here).
+hook of ``cosim.testing``; the master's own fault injection is not used here).
 Per run: the reason latched, ``detect_ms`` = trip_time - fault start, ``safe_ms`` = the safe
 state (``safetysupervisor_model.safe_state_time``: both STO asserted at the plant, each current
 at 5 % of its value then, or braking) - trip_time, the peak |F_HM| before and after the fault
@@ -21,12 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-for folder in (ROOT, ROOT / "tools"):
-    if str(folder) not in sys.path:
-        sys.path.insert(0, str(folder))
-
-from supervisor_margins import run_with_events, supervisor_model  # noqa: E402
+from cosim.core.ssp import ROOT
+from cosim.testing import run_with_events
+from supervisor_fmu import safetysupervisor_model
 
 U_MAX = 48.0
 
@@ -90,7 +87,7 @@ def hook(spec, start):
 
 
 def react(system, spec, m_load: float, start: float, stop: float) -> dict:
-    m = supervisor_model()
+    m = safetysupervisor_model
     settings = {"human.amplitude": "pi/3", "human.frequency": "1/3", "plant.m_load": m_load}
     columns, data = run_with_events(system, settings, stop=stop, corrupt=hook(spec, start))
     col = {c: k for k, c in enumerate(columns)}
@@ -136,7 +133,8 @@ def main(argv=None) -> int:
         w.writeheader()
         w.writerows({k: r[k] for k in keys} for r in rows)
     lines = ["| fault | load [kg] | reason latched | detect [ms] | safe state [ms after "
-             "detection] | peak |F_HM| before / after the fault [N] |", "|---|---|---|---|---|---|"]
+             "detection] | peak \\|F_HM\\| before / after the fault [N] |",
+             "|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['fault']} | {r['m_load']:g} | {r['reason']} | {r['detect_ms']:.0f} | "
                      f"{r['safe_ms']:.0f} | {r['peak_before_N']:.0f} / {r['peak_after_N']:.0f} |")

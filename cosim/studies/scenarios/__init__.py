@@ -41,15 +41,15 @@ import difflib
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Dict, Optional, Tuple
+from typing import Dict, Optional, Sequence, Tuple
 
 from cosim.core.errors import ScenarioError, check_keys
 from cosim.core.manipulators import Event, Fault, events_from_tables, faults_from_tables
 from cosim.core.master import ALGORITHMS, Experiment, Master, RunResult
 from cosim.core.ssp import ROOT, read as read_ssp
 
-__all__ = ["Scenario", "SCENARIO_DIR", "names", "load", "prepare", "run", "default", "jacobi",
-           "load10", "pd", "long", "pickup"]
+__all__ = ["Scenario", "SCENARIO_DIR", "names", "load", "prepare", "run", "check_keys",
+           "experiment_options", "default", "jacobi", "load10", "pd", "long", "pickup"]
 
 SCENARIO_DIR = Path(__file__).resolve().parent
 _TOP = {"description", "system", "experiment", "components", "parameters", "event", "fault"}
@@ -96,26 +96,55 @@ def names():
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
-def _path(name_or_path) -> Path:
+def toml_path(name_or_path, folder: Path, what: str, names_hint: str, known, error=ScenarioError,
+              matches: int = 3, near: Sequence[str] = ()) -> Path:
+    """The file a command names: a ``.toml`` path (or anything with a separator), else
+    ``folder/NAME.toml``; refused (``error``) with the known names and close matches
+    (``near``: names known too, suggested only when very close: another command's)."""
     text = str(name_or_path)
     if text.endswith(".toml") or "/" in text or "\\" in text:
         p = Path(text)
         if not p.is_file():
-            raise ScenarioError(f"scenario file {p} not found; give an existing .toml file or "
-                                f"a scenario name ({', '.join(names())})")
+            raise error(f"{what} {p} not found; give an existing .toml file or {names_hint} "
+                        f"({', '.join(sorted(p.stem for p in folder.glob('*.toml')))})")
         return p
-    candidate = SCENARIO_DIR / f"{text}.toml"
+    candidate = folder / f"{text}.toml"
     if candidate.is_file():
         return candidate
-    known = names() + ["paper", "faults"]
-    # the campaign is named last and only when it is the nearer match (``defualt`` is a
-    # scenario's typo, not the campaign's)
-    close = difflib.get_close_matches(text, known[:-1], n=3, cutoff=0.5)
-    if difflib.SequenceMatcher(None, text, "faults").ratio() >= 0.8:
-        close.append("faults")
+    close = difflib.get_close_matches(text, known, n=matches, cutoff=0.5)
+    close += [x for x in near if difflib.SequenceMatcher(None, text, x).ratio() >= 0.8]
     hint = f"; did you mean {' or '.join(close)}?" if close else ""
-    raise ScenarioError(f"unknown scenario {text!r}{hint} (known: {', '.join(known)}; or "
-                        "give the path of a .toml file)")
+    known = list(known) + list(near)
+    raise error(f"unknown {what.replace(' file', '')} {text!r}{hint} (known: {', '.join(known)}; "
+                "or give the path of a .toml file)")
+
+
+def _path(name_or_path) -> Path:
+    return toml_path(name_or_path, SCENARIO_DIR, "scenario file", "a scenario name",
+                     names() + ["paper"], near=["faults"])
+
+
+def experiment_options(where: str, data: dict, error=ScenarioError) -> Dict[str, object]:
+    """The ``[experiment]`` table of a scenario or sweep file, checked, as keyword arguments
+    of :class:`Experiment` (``start_time``, ``stop_time``, ``step`` in s, ``algorithm``)."""
+    exp_table = data.get("experiment", {})
+    if not isinstance(exp_table, dict):
+        raise error(f"{where}: [experiment] must be a table")
+    check_keys(f"{where} [experiment]", exp_table, _EXPERIMENT, error)
+    kw: Dict[str, object] = {}
+    for key in ("start_time", "stop_time", "step"):
+        if key in exp_table:
+            value = exp_table[key]
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise error(f"{where}: experiment.{key} must be a number of seconds, "
+                            f"got {value!r}")
+            kw[key] = float(value)
+    if "algorithm" in exp_table:
+        if exp_table["algorithm"] not in ALGORITHMS:
+            raise error(f"{where}: experiment.algorithm = {exp_table['algorithm']!r}; "
+                        f"choose one of {', '.join(ALGORITHMS)}")
+        kw["algorithm"] = exp_table["algorithm"]
+    return kw
 
 
 def load(name_or_path) -> Scenario:
@@ -134,23 +163,7 @@ def load(name_or_path) -> Scenario:
             from None
     where = str(path)
     check_keys(where, data, _TOP)
-    exp_table = data.get("experiment", {})
-    if not isinstance(exp_table, dict):
-        raise ScenarioError(f"{where}: [experiment] must be a table")
-    check_keys(f"{where} [experiment]", exp_table, _EXPERIMENT)
-    kw = {}
-    for key in ("start_time", "stop_time", "step"):
-        if key in exp_table:
-            value = exp_table[key]
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ScenarioError(f"{where}: experiment.{key} must be a number of seconds, "
-                                    f"got {value!r}")
-            kw[key] = float(value)
-    if "algorithm" in exp_table:
-        if exp_table["algorithm"] not in ALGORITHMS:
-            raise ScenarioError(f"{where}: experiment.algorithm = {exp_table['algorithm']!r}; "
-                                f"choose one of {', '.join(ALGORITHMS)}")
-        kw["algorithm"] = exp_table["algorithm"]
+    kw = experiment_options(where, data)
     params = data.get("parameters", {})
     comps = data.get("components", {})
     for table, label in ((params, "parameters"), (comps, "components")):
