@@ -309,7 +309,7 @@ def main(argv=None) -> int:
             out = check_out(Path(args.out) if args.out else ROOT / "out" / "faults",
                             ("faults.csv", "report.md"))
             report = faults.run_campaign(out, faults.SHORT if args.short else faults.FULL,
-                                         jobs=args.jobs,
+                                         jobs=args.jobs, progress=args.progress,
                                          ssp_path=Path(args.system) if args.system else None)
             print(f"faults: wrote {report} and {report.parent / 'faults.csv'}")
             return 0

@@ -328,9 +328,8 @@ def _sto_at_plant(r, joint: str) -> np.ndarray:
 
 def _supervisor_model():
     """supervisor_fmu/safetysupervisor_model.py (reason names, the safe-state definition)."""
-    from cosim.core.monolithic import load_private
-    return load_private(_ssp.ROOT / "supervisor_fmu",
-                        ["safetysupervisor_model"])["safetysupervisor_model"]
+    from supervisor_fmu import safetysupervisor_model
+    return safetysupervisor_model
 
 
 def _reason_name(code: int) -> str:
@@ -339,8 +338,7 @@ def _reason_name(code: int) -> str:
 
 # ============================================================================ physics
 def _plant(m_load: float):
-    from cosim.core.monolithic import load_private
-    model = load_private(_ssp.ROOT / "plant_fmu", ["exoplant_model"])["exoplant_model"]
+    from plant_fmu import exoplant_model as model
     return model, model.PlantParameters().with_(m_load=m_load)
 
 
@@ -465,8 +463,11 @@ def containment(peak_without, peak_off, phys: Dict[str, float]) -> Optional[str]
 # ============================================================================ campaign
 def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path | None = None,
                  progress=None) -> Path:
-    """Every case of :func:`cases` on a pool of ``jobs`` processes (0: this one); writes
-    faults.csv, the figures and report.md into ``out``; returns the report's path."""
+    """Every case of :func:`cases` on a pool of ``jobs`` processes (0: this one), through the
+    batch capability's executor (:mod:`cosim.studies.batch`), the figures rendered on it
+    (:func:`cosim.studies.report.render`); writes faults.csv, the figures and report.md into
+    ``out``; returns the report's path."""
+    from cosim.studies import batch, report as _report_tools
     from cosim.studies.executors import make_executor
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -482,10 +483,15 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
     off_at_onset: Dict[float, float] = {}
 
     with make_executor(jobs) as ex:
-        for i, res in ex.map(run_case, items,
-                             on_error=lambda item, message: _unrun(item[0],
-                                                                   f"failed: {message}")):
-            results[i] = res
+        bar = batch.progress_bar(len(items), "fault campaign", progress)
+        try:
+            for i, res in batch.map_tasks(ex, run_case, items, bar=bar,
+                                          on_error=lambda item, message:
+                                          _unrun(item[0], f"failed: {message}")):
+                results[i] = res
+        finally:
+            if bar is not None:
+                bar.close()
         for c, res in zip(reference, results[len(todo):]):
             off_at_onset[c.m_load] = res["row"]["peak_force_N"]
         results = results[:len(todo)]
@@ -499,14 +505,13 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
                 row = res["row"]
                 row["reason"] = verdict + (f"; {row['reason']}" if row["reason"] else "")
         # one figure per fault, drawn by the workers too
-        plots = [(e.name, [(c.joint, c.m_load, c.supervisor, res["time"], res["force"],
-                            res["row"]["peak_force_N"], res["row"]["reason"])
-                           for c, res in zip(todo, results) if c.fault == e.name],
-                  timing, str(out / f"fault_{e.name}.png")) for e in CATALOGUE]
-        figures = {}
-        for i, res in ex.map(figure, plots, on_error=lambda item, message: None):
-            if res is not None:
-                figures[plots[i][0]] = Path(res)
+        specs = [dict(key=e.name, timing=timing, path=str(out / f"fault_{e.name}.png"),
+                      series=[(c.joint, c.m_load, c.supervisor, res["time"], res["force"],
+                               res["row"]["peak_force_N"], res["row"]["reason"])
+                              for c, res in zip(todo, results) if c.fault == e.name])
+                 for e in CATALOGUE]
+        figures = {name: Path(p) for name, p in
+                   _report_tools.render(figure, specs, ex, progress, "fault figures").items()}
     close_instances()             # those of this process (jobs = 0); a pool's end with it
     wall = _time.perf_counter() - start
     rows = [r["row"] for r in results]
@@ -558,20 +563,20 @@ def update_readme(readme: Path, csv_path: Path) -> bool:
 
 def markdown_table(csv_path: Path) -> str:
     """faults.csv as a Markdown table (what report.md and README.md show)."""
+    from cosim.studies.report import Markdown
     with open(csv_path, newline="") as fh:
         rows = list(csv.reader(fh))
-    head, body = rows[0], rows[1:]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    lines += ["| " + " | ".join(cell.replace("|", "\\|") for cell in r) + " |" for r in body]
-    return "\n".join(lines)
+    doc = Markdown()
+    doc.table(rows[0], [[cell.replace("|", "\\|") for cell in r] for r in rows[1:]])
+    return "\n".join(doc.lines)
 
 
-def figure(item, shared=None) -> str:
-    """``item = (fault, [(joint, m_load, supervisor, time, force, peak, reason)], timing,
-    path)``: |F_HM| over time, one panel per joint and load, with and without the supervisor,
-    the 150 N line and the onset; returns the path written."""
+def figure(spec: dict, shared=None) -> str:
+    """``spec``: ``key`` (the fault), ``series`` (``[(joint, m_load, supervisor, time, force,
+    peak, reason)]``), ``timing``, ``path``: |F_HM| over time, one panel per joint and load,
+    with and without the supervisor, the 150 N line and the onset; returns the path written."""
     from cosim.core.output import _pyplot
-    name, series, timing, path = item
+    name, series, timing, path = spec["key"], spec["series"], spec["timing"], spec["path"]
     entry = _ENTRIES[name]
     plt = _pyplot()
     panels = [(j, m) for j in entry.joints for m in entry.loads]
