@@ -519,8 +519,8 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
     report = out / "report.md"
     physics_of = {(c.fault, c.joint, c.m_load): res["physics"]
                   for c, res in zip(todo, results) if "physics" in res}
-    report.write_text(_report(rows, csv_path, figures, physics_of, off_at_onset, timing, wall,
-                              jobs, path))
+    report.write_text(_report(rows, csv_path, figures, physics_of, off_at_onset, verdicts,
+                              timing, wall, jobs, path))
     return report
 
 
@@ -617,8 +617,8 @@ def figure(spec: dict, shared=None) -> str:
     return str(path)
 
 
-def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, timing: Timing,
-            wall: float, jobs: int, path: Path) -> str:
+def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
+            timing: Timing, wall: float, jobs: int, path: Path) -> str:
     """report.md: the settings, the table (faults.csv), the uncontainable faults with their
     physics, the rows where the supervisor's safe state is above the limit, the figures."""
     reason = {id(r): str(r["reason"]) for r in rows}
@@ -683,14 +683,9 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, timing: Tim
               "above). For a dead motor the reason adds what a supervisor that could command the "
               "healthy drive might reach — by the force alone, with the cuff's torque carrying "
               "the rest: a supervisor acting on `U` as well as STO, which ours is not.", ""]
-    seen = set()
-    for r in unc:
-        key = (r["fault"], r["joint"], r["m_load"])
-        if key not in seen:
-            seen.add(key)
-            lines.append(f"* `{r['fault']}` ({r['joint']}, {r['m_load']:g} kg): "
-                         f"{reason[id(r)].split('; no supervisor')[0][len('uncontainable: '):]}"
-                         ".")
+    for (fault, joint, m), verdict in verdicts.items():
+        if verdict:
+            lines.append(f"* `{fault}` ({joint}, {m:g} kg): {verdict[len('uncontainable: '):]}.")
     if not unc:
         lines.append("None.")
     if over:
