@@ -36,6 +36,14 @@ descriptions (an output depends directly on an input when ``dependencies`` lists
 with precomputed value-reference arrays: outputs are read straight into the row of a
 preallocated numpy record and inputs are set straight from it (connections are grouped into
 runs of consecutive source columns, so no copy is made). Status codes are checked inline.
+The exchange is a list of named records (:mod:`cosim.core.exchange`) run by the compiled loop
+or, as its fallback, by the same loop in plain Python.
+
+**Events and faults** (``events=``, ``faults=``; :mod:`cosim.core.manipulators`): a parameter
+event is an ``fmi2SetReal`` between two chunks of the loop, a chunk starting at its point; a
+fault or an input override is a manipulator op right after the producer's get that writes a
+column of its own, which the consumers' sets read. ``fail_safe=`` lets a run go on without an
+instance whose ``doStep`` failed, its outputs held at given values (cosim/README.md section 9).
 """
 from __future__ import annotations
 
@@ -53,7 +61,8 @@ import numpy as np
 from . import exchange as _exchange
 from . import expr as _expr
 from . import progress as _progress
-from . import rtsched
+from . import manipulators, rtsched
+from .exchange import IntOp, RealOp, StepOp
 from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure, Interrupted,
                      SystemStructureError, TimeLimitExceeded)
 from .fmu import Slave
@@ -254,6 +263,13 @@ class RunResult:
     exchange: str = ""
     #: complete rows computed (``len(data)`` unless the rows were streamed to a sink)
     rows: int = 0
+    #: the timed events and the faults of the run (cosim/core/manipulators.py), as
+    #: metrics.json lists them: each with the communication point it acts at and ``applied``
+    events: List[dict] = field(default_factory=list)
+    faults: List[dict] = field(default_factory=list)
+    #: instances the run went on without (``Master(fail_safe=...)``): instance, time, step,
+    #: their failure, the outputs held
+    continued: List[dict] = field(default_factory=list)
 
     @property
     def time(self) -> np.ndarray:
@@ -297,7 +313,7 @@ class Master:
                  realtime: float | None = None, on_overrun=None,
                  time_limit: float | None = None, time_limit_since: float | None = None,
                  scheduling: rtsched.Request = rtsched.OFF, on_scheduling_refused=None,
-                 should_stop=None):
+                 should_stop=None, events=(), faults=(), fail_safe=None):
         if realtime is not None and not (isinstance(realtime, (int, float)) and
                                          math.isfinite(realtime) and realtime > 0):
             raise ConfigurationError(f"the real-time factor must be a number > 0, got "
@@ -369,6 +385,42 @@ class Master:
                     self.columns.append(f"{inst}.{v.name}")
             self._other_outputs[inst] = [(k, a, b) for k, (a, b) in by_type.items()]
         self.order = self._exchange_order(experiment.algorithm)
+        # ---- timed events and faults (cosim/core/manipulators.py): their columns after these
+        self.events = tuple(events or ())
+        self.faults = tuple(faults or ())
+        self.plan = manipulators.plan(system, experiment, self.n_steps, self._col,
+                                      len(self.columns), self.parameters, self.time_of,
+                                      self.events, self.faults)
+        self.columns += self.plan.columns
+        self.fail_safe = self._check_fail_safe(fail_safe or {})
+
+    def _check_fail_safe(self, fail_safe) -> Dict[str, Dict[str, float]]:
+        """``{instance: {output: value}}``: an instance whose doStep fails is dropped from the
+        run instead of stopping it, its outputs held at these values from then on."""
+        out = {}
+        for inst, values in dict(fail_safe).items():
+            if inst not in self.system.components:
+                raise ConfigurationError(f"fail_safe: no instance {inst!r} in the system (it has "
+                                         f"{', '.join(self.instances)})")
+            out[inst] = {}
+            for name, value in dict(values).items():
+                v = self.system.components[inst].variables.get(name)
+                if v is None or v.causality != "output" or v.type != "Real":
+                    raise ConfigurationError(f"fail_safe: {inst}.{name} is not a Real output "
+                                             f"of {inst}")
+                if not math.isfinite(float(value)):
+                    raise ConfigurationError(f"fail_safe: {inst}.{name} = {value!r} is not "
+                                             "finite; give the value the hardware behind it "
+                                             "holds when it stops (e.g. 0 V)")
+                out[inst][name] = float(value)
+        return out
+
+    def time_of(self, k: int) -> float:
+        """Communication point ``k``'s time, as the stepping loops compute it."""
+        exp = self.experiment
+        if exp.time_base == "ns":
+            return (round(exp.start_time * 1e9) + k * round(exp.step * 1e9)) / 1e9
+        return exp.start_time + k * exp.step
 
     # ------------------------------------------------------------------ ordering
     def _groups(self):
@@ -451,6 +503,9 @@ class Master:
         first: Dict[str, int] = {}
         result = RunResult(columns=list(self.columns), data=record[:0], experiment=exp,
                            parameters=self.parameters, sources=dict(self.system.sources))
+        #: this run's manipulators (fresh state: held values, draws)
+        self._manip = self.plan.runtime(exp)
+        record[0, 0] = exp.start_time          # manipulators read the time from column 0
         t_init = _time.perf_counter()
         try:
             if own:
@@ -498,6 +553,8 @@ class Master:
                     result.wall_time_s = self._loop(ops, steps, record, slaves, result)
             if keep and result.failure is None:
                 for s in slaves.values():
+                    if s.failed_status >= 3:     # failed, and the run went on without it
+                        continue
                     s.call("terminate")
                     s.phase = "terminated"
         finally:
@@ -537,63 +594,101 @@ class Master:
                 seen.append(node[1])
         return seen + [i for i in self.instances if i not in seen]
 
-    # ------------------------------------------------------------------ compiled exchange
+    # ------------------------------------------------------------------ the exchange's records
     def _compile(self, slaves, record, algorithm):
-        """The exchange as ``(fn, component, vr address, n, byte offset in row, slave,
-        function name)`` tuples, and the ``doStep`` calls ``(fn, component, slave)``."""
+        """The exchange of one communication point as records, in the order of
+        ``algorithm``: :class:`~cosim.core.exchange.RealOp` gets and sets (the connections of
+        one source sorted into runs of consecutive columns), and the ``doStep`` calls
+        (:class:`~cosim.core.exchange.StepOp`); the Integer/Boolean outputs
+        (:class:`~cosim.core.exchange.IntOp`) go to ``self._others``.
+
+        The run's manipulators (:mod:`cosim.core.manipulators`) are ops of their own: each
+        right after the get of the output it manipulates, and the consumers' sets read their
+        columns; an unconnected input the master holds is set before its instance's get
+        (Gauss-Seidel) or with the other sets (Jacobi); the parameters that events change are
+        read back after the exchange."""
         self._keep = keep = []     # ctypes arrays must outlive the loop
         fast = {inst: s.fast_functions() for inst, s in slaves.items()}
-        ops = []
+        plan, manip = self.plan, self._manip.columns
+
+        def vr_array(vrs):
+            arr = (ctypes.c_uint * len(vrs))(*vrs)
+            keep.append(arr)
+            return ctypes.addressof(arr)
+
+        def manipulator(spec):
+            col = manip[spec.name]
+            return RealOp(col.callback, 0, 0, 0, 0, col, col.function)
+
+        def held_inputs(inst):
+            """Unconnected inputs of ``inst`` the master holds: the value, then its set."""
+            comp, _, set_, _ = fast[inst]
+            for spec in plan.before_get(inst):
+                vr = self.system.components[inst].variables[spec.consumer[1]].valueReference
+                ops.append(manipulator(spec))
+                ops.append(RealOp(set_, comp, vr_array([vr]), 1, spec.column, slaves[inst],
+                                  "fmi2SetReal"))
+
+        ops: List[RealOp] = []
         groups = self._groups()
         order = self.order if algorithm == self.experiment.algorithm else \
             self._exchange_order(algorithm)
+        jacobi_sets = algorithm == "jacobi"
         for node in order:
             if node[0] == "get":
                 inst = node[1]
+                if not jacobi_sets:
+                    held_inputs(inst)
                 vrs = self._out_vrs[inst]
                 if not vrs:
                     continue
                 comp, get, _, _ = fast[inst]
-                col0 = self._first_col[inst]
-                arr = (ctypes.c_uint * len(vrs))(*vrs)
-                keep.append(arr)
-                ops.append((get, comp, ctypes.addressof(arr), len(vrs), col0 * 8,
-                            slaves[inst], "fmi2GetReal"))
+                ops.append(RealOp(get, comp, vr_array(vrs), len(vrs), self._first_col[inst],
+                                  slaves[inst], "fmi2GetReal"))
+                ops.extend(manipulator(spec) for spec in plan.after_get(inst))
             else:
+                if jacobi_sets:           # every get is done: now the held inputs too
+                    for inst in self.instances:
+                        held_inputs(inst)
+                    jacobi_sets = False
                 _, dst, src = node
                 comp, _, set_, _ = fast[dst]
                 dvars = self.system.components[dst].variables
-                pairs = sorted(((self._col[(src, so)], dvars[di].valueReference)
-                                for di, so in groups[(dst, src)]))
+                pairs = sorted(((plan.reads.get((dst, di), self._col[(src, so)]),
+                                 dvars[di].valueReference) for di, so in groups[(dst, src)]))
                 run: List[Tuple[int, int]] = []
                 for col, vr in pairs + [(None, None)]:
                     if run and (col is None or col != run[-1][0] + 1):
-                        arr = (ctypes.c_uint * len(run))(*[r[1] for r in run])
-                        keep.append(arr)
-                        ops.append((set_, comp, ctypes.addressof(arr), len(run), run[0][0] * 8,
-                                    slaves[dst], "fmi2SetReal"))
+                        ops.append(RealOp(set_, comp, vr_array([r[1] for r in run]), len(run),
+                                          run[0][0], slaves[dst], "fmi2SetReal"))
                         run = []
                     if col is not None:
                         run.append((col, vr))
-        steps = [(fast[inst][3], fast[inst][0], slaves[inst]) for inst in self.instances]
+        if jacobi_sets:                   # a system without connections
+            for inst in self.instances:
+                held_inputs(inst)
+        for inst, var, col in plan.recorded:      # the parameters events change, in force
+            comp, get, _, _ = fast[inst]
+            vr = self.system.components[inst].variables[var].valueReference
+            ops.append(RealOp(get, comp, vr_array([vr]), 1, col, slaves[inst], "fmi2GetReal"))
+        steps = [StepOp(fast[inst][3], fast[inst][0], slaves[inst]) for inst in self.instances]
         # Integer/Boolean outputs (e.g. a bridge's counters): read after the exchange
         self._others = others = []
         for inst in self.instances:
             for kind, vrs, cols in self._other_outputs[inst]:
                 fn, name = slaves[inst].fast_getter(kind)
-                arr = (ctypes.c_uint * len(vrs))(*vrs)
                 buf = (ctypes.c_int * len(vrs))()
-                keep += [arr, buf]
-                others.append((fn, fast[inst][0], ctypes.addressof(arr), len(vrs),
-                               ctypes.addressof(buf), buf, cols, slaves[inst], name))
+                keep.append(buf)
+                others.append(IntOp(fn, fast[inst][0], vr_array(vrs), len(vrs), buf,
+                                    tuple(cols), slaves[inst], name))
         return ops, steps
 
     def _exchange(self, ops, record, k, slaves):
         row = record.ctypes.data + k * record.shape[1] * 8
-        for fn, comp, vr, n, off, slave, name in ops:
-            status = fn(comp, vr, n, row + off)
+        for op in ops:
+            status = op.fn(op.component, op.vr, op.n, row + op.column * 8)
             if status:
-                self._check(status, slave, name, during=None)
+                self._check(status, op.slave, op.function, during=None)
 
     @staticmethod
     def _check(status, slave, function, during=None, cls=FMUCallError):
@@ -601,96 +696,105 @@ class Master:
             return
         raise slave.fail(function, status, during=during, cls=cls)
 
-    def _rows_function(self, ops, steps):
-        """The exchange and the doSteps of rows ``k0 .. k1-1`` as one generated function.
+    def _without(self, failed, ops, others, steps, result):
+        """Go on without the instance whose doStep failed (``fail_safe``): the instances
+        after it take their doStep from ``t_k``, and from ``t_(k+1)`` on its columns hold its
+        fail-safe values (NaN where none is given) and it is not called again. Returns the
+        new records ``(ops, others, steps)``."""
+        op, t, k = failed.op, failed.t, failed.k
+        dead = op.slave
+        dead.time = t
+        err = dead.fail(op.function, failed.status, during=f" (doStep from {t:.6g} s)",
+                        cls=FMUFailure)
+        hd = self.time_of(k + 1) - t if self.experiment.time_base == "ns" else \
+            self.experiment.step
+        for later in steps[steps.index(op) + 1:]:
+            status = later.fn(later.component, t, hd, 1)
+            if status and status != 1:
+                self._complete = k + 1
+                later.slave.time = t
+                self._check(status, later.slave, "fmi2DoStep", cls=FMUFailure,
+                            during=f" (doStep from {t:.6g} s to {t + hd:.6g} s)")
+        held = self.fail_safe[dead.name]
+        names = [c for c in self.columns if c.startswith(f"{dead.name}.") and
+                 (dead.name, c.split(".", 1)[1]) in self._col]
+        writers = [manipulators.Held(f"{name} (fail-safe)", self.columns.index(name),
+                                     held.get(name.split(".", 1)[1], math.nan))
+                   for name in names]
+        self._keep.append(writers)
+        new_ops = []
+        for o in ops:
+            if o.slave is not dead:
+                new_ops.append(o)
+            elif o.function == "fmi2GetReal" and o.column == self._first_col[dead.name]:
+                new_ops += [RealOp(w.callback, 0, 0, 0, 0, w, w.function) for w in writers]
+        if not any(isinstance(o.slave, manipulators.Held) for o in new_ops):
+            new_ops = [RealOp(w.callback, 0, 0, 0, 0, w, w.function) for w in writers] + new_ops
+        result.continued.append(dict(instance=dead.name, time=t, step=k,
+                                     message=" ".join(str(err).split()), logged=err.logged,
+                                     outputs={f"{dead.name}.{n}": v for n, v in held.items()}))
+        return (new_ops, [o for o in others if o.slave is not dead],
+                [o for o in steps if o.slave is not dead])
 
-        The same calls as a loop over ``ops`` would make, unrolled: the ctypes functions are
-        bound as default arguments (fast locals) with their component pointers,
-        value-reference arrays and counts as ctypes objects, the row offsets are literals,
-        and nothing but ``if status:`` is run
-        per call. Returns the number of complete rows; a failed call raises from
-        ``fail`` (the row count at failure is kept in ``self._complete``)."""
-        args, lines = [], []
-        ns = {}
-        for i, (fn, comp, vr, m, off, slave, name) in enumerate(ops):
-            # ctypes objects convert faster than Python ints (only row + off is an int)
-            ns.update({f"f{i}": fn, f"c{i}": ctypes.c_void_p(comp),
-                       f"v{i}": ctypes.c_void_p(vr), f"m{i}": ctypes.c_size_t(m)})
-            args += [f"f{i}=f{i}", f"c{i}=c{i}", f"v{i}=v{i}", f"m{i}=m{i}"]
-            lines.append(f"        st = f{i}(c{i}, v{i}, m{i}, row + {off})")
-            lines.append(f"        if st: fail(0, {i}, st, t, k)")
-        if self._others:
-            lines.append("        kc = (k - kb) * ncols")
-        for i, (fn, comp, vr, m, buf_addr, buf, cols, slave, name) in enumerate(self._others):
-            ns.update({f"g{i}": fn, f"gc{i}": ctypes.c_void_p(comp),
-                       f"gv{i}": ctypes.c_void_p(vr), f"gm{i}": ctypes.c_size_t(m),
-                       f"gp{i}": ctypes.c_void_p(buf_addr), f"gb{i}": buf})
-            args += [f"g{i}=g{i}", f"gc{i}=gc{i}", f"gv{i}=gv{i}", f"gm{i}=gm{i}",
-                     f"gp{i}=gp{i}", f"gb{i}=gb{i}"]
-            lines.append(f"        st = g{i}(gc{i}, gv{i}, gm{i}, gp{i})")
-            lines.append(f"        if st: fail(2, {i}, st, t, k)")
-            for idx, col in enumerate(cols):
-                lines.append(f"        flat[kc + {col}] = gb{i}[{idx}]")
-        lines.append("        if k == n: return k + 1")
-        for j, (fn, comp, slave) in enumerate(steps):
-            ns.update({f"s{j}": fn, f"d{j}": ctypes.c_void_p(comp)})
-            args += [f"s{j}=s{j}", f"d{j}=d{j}"]
-            lines.append(f"        st = s{j}(d{j}, t, hd, 1)")
-            lines.append(f"        if st: fail(1, {j}, st, t, k)")
-        head = ("def rows(k0, k1, t0, h, n, base, rowbytes, ncols, flat, fail, kb"
-                + "".join(f", {a}" for a in args) + "):")
-        if self.experiment.time_base == "ns":     # t0, h in whole nanoseconds (libcosim's)
-            time_lines = ["        t = (t0 + k * h) / 1e9",
-                          "        hd = (t0 + (k + 1) * h) / 1e9 - t"]   # as libcosim
-        else:
-            time_lines = ["        t = t0 + k * h", "        hd = h"]
-        body = ["    for k in range(k0, k1):"] + time_lines + [   # currentCommunicationPoint
-                "        row = base + (k - kb) * rowbytes",     # kb: the buffer's first row
-                "        flat[(k - kb) * ncols] = t"] + lines + ["    return k1"]
-        exec(compile("\n".join([head] + body), "<cosim exchange>", "exec"), ns)
-        return ns["rows"]
+    def _set_events(self, k: int, slaves) -> None:
+        """The parameter events of point ``k``: ``fmi2SetReal`` before its exchange; an FMU
+        refusing one fails the run there (rows ``0 .. k-1`` complete)."""
+        for inst, var, value, ev in self.plan.sets[k]:
+            try:
+                slaves[inst].set_values({var: value})
+            except FMUCallError as err:
+                self._complete = k
+                raise FMUFailure(err.instance, err.function, err.status, self.time_of(k),
+                                 err.logged, f" (applying the {ev.describe()})") from None
+
+    def _manipulated(self, rows: int):
+        """What metrics.json lists: the events and faults, each with the communication point
+        it acts at (``time_applied``, ``start_applied``) and whether the run got there."""
+        events, faults = manipulators.describe(self.plan)
+        return ([dict(e, applied=e["step"] < rows) for e in events],
+                [dict(f, applied=f["step"] < rows) for f in faults])
 
     def _loop(self, ops, steps, record, slaves, result):
         exp = self.experiment
         t0, h, n = exp.start_time, exp.step, self.n_steps
-        ncols = record.shape[1]
-        rowbytes = ncols * 8
-        base = record.ctypes.data
-        flat = (ctypes.c_double * record.size).from_address(base)
-        check = self._check
-        others = self._others
-        if _exchange.available():       # the same calls in C (cosim/core/exchange.c)
-            hold = all(s.archive.is_pythonfmu for s in slaves.values())
-            crows = _exchange.Rows(ops, others, steps, record, exp.time_base, t0, h,
-                                   hold_gil=hold)
-            result.exchange = "compiled" if hold else "compiled, GIL released"
+        hold = all(s.archive.is_pythonfmu for s in slaves.values())
 
-            def rows(k0, k1, kb):
-                done = crows(k0, k1, n, kb)
-                if done < 0:
-                    f = crows.failure
-                    fail(f.kind, f.index, f.status, f.t, f.k)      # raises FMUFailure
-                return done
-        else:
-            generated = self._rows_function(ops, steps)
+        def bind(ops, others, steps):
+            if _exchange.available():       # the same calls in C (cosim/core/exchange.c)
+                result.exchange = "compiled" if hold else "compiled, GIL released"
+                return _exchange.Rows(ops, others, steps, record, exp.time_base, t0, h,
+                                      hold_gil=hold)
             result.exchange = "python"
+            return _exchange.PythonRows(ops, others, steps, record, exp.time_base, t0, h)
 
-            def rows(k0, k1, kb):
-                return generated(k0, k1, tk0, hk, n, base, rowbytes, ncols, flat, fail, kb)
+        loop = [bind(ops, self._others, steps), ops, self._others, steps]
 
-        def fail(kind, i, status, t, k):
-            if kind == 0:
-                slave, name, during = ops[i][5], ops[i][6], None
-                self._complete = k
-            elif kind == 2:
-                slave, name, during = others[i][7], others[i][8], None
-                self._complete = k
-            else:
-                slave, name = steps[i][2], "fmi2DoStep"
+        def rows(k0, k1, kb):
+            while True:
+                done = loop[0](k0, k1, n, kb)
+                if done >= 0:
+                    return done
+                failed = loop[0].failure
+                if not (isinstance(failed.op, StepOp) and failed.op.slave.name in self.fail_safe):
+                    fail(failed)                  # raises FMUFailure
+                loop[1:] = self._without(failed, *loop[1:], result)
+                loop[0] = bind(*loop[1:])
+                k0 = failed.k + 1                 # row k is complete, its doSteps done
+                if k0 >= k1:
+                    return k0
+
+        def fail(failed: _exchange.Failed):
+            """The rows complete at a failed call: those before it, and its own row after
+            a doStep (the row was recorded before the step)."""
+            op, t = failed.op, failed.t
+            if isinstance(op, StepOp):
                 during = f" (doStep from {t:.6g} s to {t + h:.6g} s)"
-                self._complete = k + 1
-            slave.time = t
-            check(status, slave, name, during=during, cls=FMUFailure)   # warning: returns
+                self._complete = failed.k + 1
+            else:
+                during = None
+                self._complete = failed.k
+            op.slave.time = t
+            self._check(failed.status, op.slave, op.function, during=during, cls=FMUFailure)
 
         pacer = None if self.realtime is None else _Pacer(h / self.realtime, n, self.on_overrun)
         bar = None
@@ -707,17 +811,13 @@ class Master:
             # it at least 8 times, so that a short run is stopped too
             chunk = max(1, min(chunk, n // 8))
         sink = self._sink
+        chunk = min(chunk, len(record))  # a chunk never runs past the record's buffer
         kb = 0                          # row of the record's first row (streamed runs)
-        if exp.time_base == "ns":
-            tk0, hk = round(t0 * 1e9), round(h * 1e9)
-        else:
-            tk0, hk = t0, h
         start = perf() if pacer is None else pacer.start()
         since = start if self.time_limit_since is None else self.time_limit_since
         should_stop = self.should_stop
         try:
-            for k0 in range(0, n + 1, chunk):
-                k1 = min(k0 + chunk, n + 1)
+            for k0, k1 in _chunks(n, chunk, self.plan.sets):
                 if sink is not None and k1 - kb > len(record):
                     sink(record[:k0 - kb], kb)          # rows kb .. k0-1 are complete
                     kb = k0
@@ -728,6 +828,8 @@ class Master:
                                                 max(k0 - 1, 0), n,
                                                 during=f" before its real-time frame {k0}")
                     pacer.wait(k0)
+                if k0 in self.plan.sets:       # timed events: before the exchange of t_k0
+                    self._set_events(k0, slaves)
                 complete = rows(k0, k1, kb)
                 if pacer is not None:
                     pacer.done(k0, t0 + k0 * h)
@@ -752,6 +854,7 @@ class Master:
             if bar is not None:
                 bar.close()
             result.rows = complete
+            result.events, result.faults = self._manipulated(complete)
             if sink is None:
                 result.data = record[:complete]
             else:
@@ -764,6 +867,21 @@ class Master:
                 result.lateness = pacer.late[:complete]
                 result.overruns = pacer.overruns
         return wall
+
+
+def _chunks(n: int, chunk: int, marks=()):
+    """``(k0, k1)``: the communication points ``0 .. n`` in chunks of at most ``chunk``, a
+    chunk starting at every point of ``marks`` (where events act)."""
+    marks = sorted(k for k in marks if 0 < k <= n)
+    k0, m = 0, 0
+    while k0 <= n:
+        k1 = min(k0 + chunk, n + 1)
+        while m < len(marks) and marks[m] <= k0:
+            m += 1
+        if m < len(marks) and marks[m] < k1:
+            k1 = marks[m]
+        yield k0, k1
+        k0 = k1
 
 
 class _Pacer:
