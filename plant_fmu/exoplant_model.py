@@ -11,7 +11,7 @@ currents [A]; joint 1 is the shoulder, joint 2 the elbow, ``q1`` from the downwa
 Within one communication step the inputs are: voltages ``U`` held constant, human pose moving
 linearly, ``q_H(t_k + s) = q_H(t_k) + dq_H(t_k) s`` (README Eq. P9), and the safe-torque-off
 flags held: ``STO_j >= 0.5`` switches joint j's power stage off and closes its armature through
-``R_brake`` (0: shorted), ``LA di/dt = -(RA + R_brake) i - Ke dq`` (README Eq. P10). Beyond
+``R_brake`` (default 20 Ohm; 0: shorted), ``LA di/dt = -(RA + R_brake) i - Ke dq`` (README Eq. P10). Beyond
 ``q_min``/``q_max`` a joint meets its mechanical stop, a one-sided spring-damper (Eq. P11).
 
 The module is written in scalar Python floats (no numpy in the hot path): for a 6-state ODE
@@ -85,8 +85,8 @@ class PlantParameters:
     K_stop: float = _p(2.0e5, "N.m/rad", "stiffness of the mechanical joint stops", 0.0)
     D_stop: float = _p(100.0, "N.m.s/rad", "damping of the mechanical joint stops (in contact "
                        "only, never pulling)", 0.0)
-    R_brake: float = _p(0.0, "Ohm", "resistance the armature is closed through under safe "
-                        "torque off (0: shorted, dynamic braking)", 0.0)
+    R_brake: float = _p(20.0, "Ohm", "resistance the armature is closed through under safe "
+                        "torque off (a braking resistor; 0: shorted, the strongest dynamic braking)", 0.0)
 
     def validate(self) -> None:
         """Raise :class:`ParameterError` naming the first non-physical parameter and its bound."""
@@ -102,8 +102,10 @@ class PlantParameters:
             raise ParameterError(
                 f"parameter R_brake = {self.R_brake!r} Ohm is too large for the integrator: the "
                 f"braked armature's rate (RA + R_brake)/LA = {rate:.6g} 1/s times the sub-step "
-                f"{MAX_SUBSTEP:g} s must be <= {RK4_DECAY_LIMIT:g} (RK4 stability); give R_brake "
-                f"<= {RK4_DECAY_LIMIT * self.LA / MAX_SUBSTEP - self.RA:.6g} Ohm")
+                f"{MAX_SUBSTEP:g} s must be <= {RK4_DECAY_LIMIT:g} (RK4 stability); "
+                + (f"give R_brake <= {top:.6g} Ohm" if (top := RK4_DECAY_LIMIT * self.LA
+                                                       / MAX_SUBSTEP - self.RA) >= 0.0 else
+                   f"with LA = {self.LA!r} H only R_brake = 0 (shorted) is possible"))
         for name in ("lc1", "lc2"):
             link = "l1" if name == "lc1" else "l2"
             if getattr(self, name) > getattr(self, link):

@@ -76,15 +76,17 @@ def test_the_following_force_balances_the_torque_free_joints():
 
 
 def test_the_safe_state_costs_the_moving_wearer_its_braking():
-    """Both drives off (STO, armature shorted: 36 N.m.s/rad per joint) during the full run's
-    motion: the wearer drags the braked arm with several hundred newtons (the supervisor's
-    README section 5 measures 503-578 N after a trip); one joint off, the other commanded at
-    best, needs far less, with the cuff's torque carrying the rest."""
-    assert faults.braking() == pytest.approx(36.0)
+    """Both drives off (STO, armature closed through the 20 Ohm braking resistor: 36/21
+    N.m.s/rad per joint) during the full run's motion: quasi-steadily the wearer drags the
+    braked arm with some 40 N at 0 kg, and carries the 10 kg load's weight (98 N) and a part
+    of the links' at 10 kg; one joint off, the other commanded at best, needs less, with the
+    cuff's torque carrying the rest."""
+    # Kt Ke / (RA + R_brake): 6 * 6 / (1 + 20) with the default braking resistor
+    assert faults.braking() == pytest.approx(36.0 / 21.0)
     stuck = faults.physics(faults._ENTRIES["THM_stuck"], "shoulder", 0.0, faults.FULL)
-    assert set(stuck) == {"safe_state_N"} and 400.0 < stuck["safe_state_N"] < 800.0
+    assert set(stuck) == {"safe_state_N"} and 20.0 < stuck["safe_state_N"] < 80.0
     dead = faults.physics(faults._ENTRIES["motor_dead"], "shoulder", 10.0, faults.FULL)
-    assert dead["safe_state_N"] > 400.0 and dead["best_N"] < dead["safe_state_N"]
+    assert 98.1 < dead["safe_state_N"] < 150.0 and dead["best_N"] < dead["safe_state_N"]
     assert dead["best_Tz_Nm"] > 10.0
 
 
@@ -95,7 +97,7 @@ def test_uncontainable_when_neither_reaction_keeps_the_limit():
     assert faults.containment("", 500.0, phys) is None, "not run"
     verdict = faults.containment(400.0, 500.0, phys)
     assert verdict == ("uncontainable: left running 400 N; both drives off from the onset 500 N "
-                       "(each brakes the wearer's motion at 36 N.m.s/rad; quasi-steady 600 N); "
+                       f"(each brakes the wearer's motion at {faults.braking():.0f} N.m.s/rad; quasi-steady 600 N); "
                        "both > 150 N")
     verdict = faults.containment(400.0, 500.0, dict(safe_state_N=600.0, best_N=90.0,
                                                     best_Tz_Nm=40.0))

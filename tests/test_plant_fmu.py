@@ -339,7 +339,7 @@ def test_non_physical_parameter_is_refused_when_initialization_ends(plant, name,
 
 def test_a_diverging_state_fails_the_step(plant):
     log = FmiLog()
-    run = PlantRun(plant, params={"LA": 1e-9}, log=log)
+    run = PlantRun(plant, params={"LA": 1e-9, "R_brake": 0.0}, log=log)
     try:
         with pytest.raises(FMICallException):
             for _ in range(100):

@@ -192,7 +192,7 @@ def test_non_physical_parameters_are_refused(changes, match):
 
 def test_a_diverging_state_is_an_error_not_garbage():
     # an inductance so small that RK4 at 0.1 ms is unstable: the state blows up
-    stepper = em.Stepper(em.PlantParameters(LA=1e-9))
+    stepper = em.Stepper(em.PlantParameters(LA=1e-9, R_brake=0.0))   # the drive on: STO unused
     x = (0.0,) * 6
     with pytest.raises(em.DivergenceError, match=r"the plant state diverged \(q1="):
         for _ in range(100):

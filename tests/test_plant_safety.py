@@ -63,7 +63,7 @@ def test_sto_on_an_arm_at_rest_brakes_and_never_drives(pose, m_load):
     work from the trip on never exceeds what the inductance stored (LA i0^2 / 2): the energy
     identity int T_L dq = LA (i0^2 - i^2)/2 - int RA i^2 holds (Kt = Ke), and here the work is
     not positive at all, the motors only brake."""
-    p = em.PlantParameters(m_load=m_load)
+    p = em.PlantParameters(m_load=m_load, R_brake=0.0)    # the shorted armature
     i0 = em.holding_current(p, *pose)
     h = 1e-5                                   # one RK4 sub-step per communication step
     X = run(p, (*pose, 0.0, 0.0, *i0), (0.0, 0.0, *pose, 0.0, 0.0, 1.0, 1.0), 3000, h)
@@ -269,7 +269,7 @@ def test_the_fmu_brakes_on_its_sto_inputs_and_keeps_its_earlier_value_references
         s = fmu.slave("plant", log)
         s.setupExperiment(startTime=0.0)
         s.enterInitializationMode()
-        s.setReal([vr["Kt"]], [0.0])
+        s.setReal([vr["Kt"], vr["R_brake"]], [0.0, 0.0])     # the shorted armature: tau = LA/RA
         s.exitInitializationMode()
         ins = [vr[n] for n in ("shoulder.U", "elbow.U", "shoulder.STO", "elbow.STO")]
         current = [vr["shoulder.iA"], vr["elbow.iA"]]
