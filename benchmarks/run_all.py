@@ -4,8 +4,8 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-BENCHES = ["bench_plant.py", "bench_controller.py", "bench_cosim.py", "bench_sweep.py",
-           "bench_realtime.py"]
+BENCHES = ["bench_plant.py", "bench_controller.py", "bench_supervisor.py", "bench_cosim.py",
+           "bench_sweep.py", "bench_realtime.py"]
 
 
 def main() -> int:
