@@ -30,7 +30,7 @@ fmus/ExoPlant.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard
 fmus/FuzzyPDController.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard controller_fmu/*.py controller_fmu/*.toml)
 	$(PYTHON) tools/build_fmus.py FuzzyPDController
 
-fmus/SafetySupervisor.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard supervisor_fmu/*.py)
+fmus/SafetySupervisor.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard supervisor_fmu/*.py supervisor_fmu/*.c)
 	$(PYTHON) tools/build_fmus.py SafetySupervisor
 
 fmus/UdpBridge.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard hil/bridge_fmu/*.py)
@@ -69,5 +69,5 @@ sweep: fmus
 	$(PYTHON) cosim/sweep.py robustness --out out/sweeps/robustness
 
 clean:
-	rm -rf fmus/*.fmu fmus/*.ssp plant_fmu/libexoplant_core.so cosim/core/libexoexchange.so out \
+	rm -rf fmus/*.fmu fmus/*.ssp plant_fmu/libexoplant_core.so supervisor_fmu/libsafetysupervisor_core.so cosim/core/libexoexchange.so out \
 	       .pytest_cache

@@ -82,8 +82,10 @@ class SafetySupervisor(base.SlaveBase):
         if (self._failed is not None or self._params_changed
                 or not 0.0 < step_size < _INF) and not self._may_step(current_time, step_size):
             return False
-        self._out = out = self._sup.sample(current_time, self._v[self._in_slice])
-        self._v[self._out_slice] = out.sto, out.sto, out.tripped, out.trip_time
+        out = self._sup.sample(current_time, self._v[self._in_slice])
+        if out is not self._out:           # the same object while the outputs do not change
+            self._out = out
+            self._v[self._out_slice] = out.sto, out.sto, out.tripped, out.trip_time
         return True
 
     def get_integer(self, vrs):

@@ -13,7 +13,12 @@ which it was seen. Only a reset (a new value of the ``reset`` parameter) at a sa
 every check passes clears the latch.
 
 Written in scalar Python floats, like the plant's and the controller's models: this runs
-every communication step.
+every communication step. :class:`PythonSupervisor` is the reference; its compiled twin
+(``safetysupervisor_core.c``, :class:`CoreSupervisor`, loaded with ctypes like the plant's
+core) takes the same decisions on the same bits and keeps the same state
+(tests/test_supervisor_core.py), several times faster (benchmarks/bench_supervisor.py);
+:class:`Supervisor` gives the core where it is built (``make fmus``; it ships in the FMU's
+resources) and the twin elsewhere.
 """
 from __future__ import annotations
 
@@ -28,7 +33,7 @@ except ImportError:                     # as the FMU's top-level module
 
 __all__ = ["JOINTS", "INPUTS", "SENSORS", "OUTPUTS", "REASONS", "REASON_NAMES",
            "SupervisorParameters", "ParameterError", "PARAMETER_INFO", "Supervisor",
-           "Outputs", "initial_outputs", "safe_state_time", "SAFE_FRACTION"]
+           "PythonSupervisor", "CoreSupervisor", "load_core", "CORE_LIBRARY", "Outputs", "initial_outputs", "safe_state_time", "SAFE_FRACTION"]
 
 JOINTS = ("shoulder", "elbow")
 
@@ -213,12 +218,16 @@ def initial_outputs() -> Outputs:
     return Outputs()
 
 
-class Supervisor:
-    """The checks of README section 3 over successive samples, and the latch.
+class PythonSupervisor:
+    """The checks of README section 3 over successive samples, and the latch: the Python
+    twin of the compiled core (``safetysupervisor_core.c``, :class:`CoreSupervisor`) and the
+    reference it is tested against (tests/test_supervisor_core.py). :class:`Supervisor`
+    gives the core where it is built, this class elsewhere.
 
     ``sample(t, x)`` with ``x`` the inputs in the order of :data:`INPUTS` returns the
-    :class:`Outputs` that hold from the next sample on. The whole state is plain data
-    (:meth:`to_json`, :meth:`from_json`) for the FMU's state and for tests.
+    :class:`Outputs` that hold from the next sample on (the same object while they do not
+    change). The whole state is plain data (:meth:`to_json`, :meth:`from_json`) for the FMU's
+    state and for tests.
     """
 
     __slots__ = ("p", "k", "t_prev", "prev", "frozen", "plaus", "motor", "changed_at",
@@ -382,7 +391,7 @@ class Supervisor:
                     reset_seen=self.reset_seen)
 
     @classmethod
-    def from_json(cls, p: SupervisorParameters, d: dict) -> "Supervisor":
+    def from_json(cls, p: SupervisorParameters, d: dict) -> "PythonSupervisor":
         s = cls(p)
         s.k = int(d["k"])
         s.t_prev = float(d["t_prev"])
@@ -439,6 +448,203 @@ def current_residuals(p: SupervisorParameters, a: float, beta: float, prev: Sequ
         bound = p.iA_tol + p.iA_tol_rel * abs(x[I1 + j]) + g * p.Ke / p.RA * abs(w1 - w0)
         out.append((x[I1 + j] - predicted, bound))
     return out
+
+
+# ------------------------------------------------------------------------------ compiled core
+#: File name of the compiled core next to this module (built by ``make fmus``).
+CORE_LIBRARY = "libsafetysupervisor_core.so"
+#: layout of the core's one array (safetysupervisor_core.c): the parameters (the fields of
+#: SupervisorParameters in order), then the state (enum S_*, offsets here from the array's
+#: start)
+_N_IN, _N_SENSORS = len(INPUTS), len(SENSORS)
+N_PAR = len(fields(SupervisorParameters))
+S_K, S_T_PREV, S_HAS_PREV, S_PREV = N_PAR, N_PAR + 1, N_PAR + 2, N_PAR + 3
+S_FROZEN = S_PREV + _N_IN
+S_PLAUS = S_FROZEN + _N_SENSORS
+S_MOTOR = S_PLAUS + 2
+S_CHANGED_AT = S_MOTOR + 2
+S_SAT_SINCE = S_CHANGED_AT + 2
+S_SAT_SIGN = S_SAT_SINCE + 2
+S_STO_VISIBLE_PREV = S_SAT_SIGN + 2
+S_OUT = S_STO_VISIBLE_PREV + 1
+S_RESET_SEEN = S_OUT + 5
+S_A_CACHE = S_RESET_SEEN + 1
+S_X = S_A_CACHE + 3
+S_T = S_X + _N_IN
+S_FORCE = S_T + 1
+N_STATE = S_FORCE + 1 - N_PAR
+#: the sample and its time, packed into the array at S_X in one call
+_PACK_SAMPLE = __import__("struct").Struct(f"{_N_IN + 1}d").pack_into
+#: the core's return codes besides 0 (unchanged) and 1 (the outputs changed): state untouched
+_SUM_OVERFLOW, _FORCE_UNDECIDED = -1, -2
+_CORES: Dict[str, object] = {}
+
+
+def load_core(folder: str | None = None):
+    """The compiled core's ``safetysupervisor_sample`` from ``folder`` (default: this
+    module's folder), or None where it is not built or not loadable (the Python twin runs
+    then). A plain C shared object (no Python ABI) built by ``tools/build_fmus.py``; its
+    layouts are checked against this module's."""
+    import ctypes
+    import os
+    path = os.path.join(folder or os.path.dirname(os.path.abspath(__file__)), CORE_LIBRARY)
+    if path in _CORES:
+        return _CORES[path]
+    fn = None
+    if os.path.exists(path):
+        try:            # PyDLL: the call keeps the GIL (a few hundred ns of pure C; releasing
+            lib = ctypes.PyDLL(path)    # and taking it back would cost ~0.1 us a sample)
+        except OSError:
+            lib = None
+        if (lib is not None and lib.safetysupervisor_nstate() == N_STATE
+                and lib.safetysupervisor_npar() == N_PAR):
+            fn = lib.safetysupervisor_sample
+            fn.restype = ctypes.c_int
+    _CORES[path] = fn
+    return fn
+
+
+def _core_parameters(p: SupervisorParameters) -> List[float]:
+    """The parameters as the core reads them: the fields in order, booleans 1.0 / 0.0."""
+    return [(1.0 if getattr(p, f.name) else 0.0) if f.metadata["kind"] == "Boolean"
+            else float(getattr(p, f.name)) for f in fields(p)]
+
+
+def _f(v: float) -> float:
+    """A value of the state as the twin keeps it: NaN as the one ``math.nan``."""
+    return math.nan if v != v else v
+
+
+class CoreSupervisor:
+    """:class:`PythonSupervisor` with its per-sample work in the compiled core: the same
+    interface, decisions, outputs and state (tests/test_supervisor_core.py). The sample
+    is copied into the core's state array, so ``x`` may be reused by the caller."""
+
+    __slots__ = ("p", "out", "_fn", "_st")
+
+    def __init__(self, p: SupervisorParameters, fn):
+        import ctypes
+        p.validate()
+        self.p = p
+        self.out = initial_outputs()
+        self._fn = fn
+        st = self._st = (ctypes.c_double * (N_PAR + N_STATE))()
+        st[:N_PAR] = _core_parameters(p)
+        st[S_T_PREV] = math.nan
+        st[S_CHANGED_AT:S_SAT_SINCE + 2] = [math.nan] * 4
+        st[S_OUT + 2] = -1.0
+        st[S_RESET_SEEN] = p.reset
+        st[S_A_CACHE] = math.nan
+        st[S_FORCE] = -1.0
+
+    def set_parameters(self, p: SupervisorParameters) -> None:
+        """As :meth:`PythonSupervisor.set_parameters`."""
+        p.validate()
+        self.p = p
+        self._st[:N_PAR] = _core_parameters(p)
+        self._st[S_A_CACHE] = math.nan
+
+    def sample(self, t: float, x: Sequence[float], _pack=_PACK_SAMPLE,
+               _at=S_X * 8) -> Outputs:
+        """As :meth:`PythonSupervisor.sample`."""
+        _pack(self._st, _at, *x, t)
+        r = self._fn(self._st)
+        if r:
+            self._changed(r, t, x)
+        return self.out
+
+    def _changed(self, r, t, x):
+        """The outputs changed (r = 1), or the core left the sample to Python (r < 0, the
+        state untouched)."""
+        st = self._st
+        if r == _FORCE_UNDECIDED:      # |F_HM| at F_max to rounding: math.hypot decides
+            st[S_FORCE] = 1.0 if math.hypot(x[FX], x[FY]) > self.p.F_max else 0.0
+            try:
+                r = self._fn(st)
+            finally:
+                st[S_FORCE] = -1.0
+        if r == _SUM_OVERFLOW:         # every input finite, their sum not: as the twin does
+            twin = self.python_twin()
+            self.out = twin.sample(t, x)
+            self._load(twin.to_json())
+            return
+        if r:
+            self.out = Outputs(st[S_OUT], st[S_OUT + 1], st[S_OUT + 2], int(st[S_OUT + 3]),
+                               int(st[S_OUT + 4]))
+
+    # -------------------------------------------------------------------------- state
+    def to_json(self) -> dict:
+        st = self._st
+        o = self.out
+        ints = lambda a, n: [int(v) for v in st[a:a + n]]    # noqa: E731
+        floats = lambda a, n: [_f(v) for v in st[a:a + n]]  # noqa: E731
+        return dict(k=int(st[S_K]), t_prev=_f(st[S_T_PREV]),
+                    prev=floats(S_PREV, _N_IN) if st[S_HAS_PREV] else [],
+                    frozen=ints(S_FROZEN, _N_SENSORS), plaus=ints(S_PLAUS, 2),
+                    motor=ints(S_MOTOR, 2), changed_at=floats(S_CHANGED_AT, 2),
+                    sat_since=floats(S_SAT_SINCE, 2), sat_sign=floats(S_SAT_SIGN, 2),
+                    sto_visible_prev=st[S_STO_VISIBLE_PREV],
+                    out=[o.sto, o.tripped, o.trip_time, o.reason, o.reason_joint],
+                    reset_seen=int(st[S_RESET_SEEN]))
+
+    @classmethod
+    def from_json(cls, p: SupervisorParameters, d: dict, fn=None) -> "CoreSupervisor":
+        fn = fn or load_core()
+        if fn is None:
+            raise RuntimeError(f"compiled core {CORE_LIBRARY} not found or not loadable; "
+                               "run 'make fmus' to build it")
+        s = cls(p, fn)
+        s._load(d)
+        return s
+
+    def _load(self, d: dict) -> None:
+        st = self._st
+        st[S_K] = int(d["k"])
+        st[S_T_PREV] = float(d["t_prev"])
+        prev = [float(v) for v in d["prev"]]
+        st[S_HAS_PREV] = 1.0 if prev else 0.0
+        if prev:
+            st[S_PREV:S_PREV + _N_IN] = prev
+        st[S_FROZEN:S_FROZEN + _N_SENSORS] = [float(int(v)) for v in d["frozen"]]
+        for key, at in (("plaus", S_PLAUS), ("motor", S_MOTOR)):
+            st[at:at + 2] = [float(int(v)) for v in d[key]]
+        for key, at in (("changed_at", S_CHANGED_AT), ("sat_since", S_SAT_SINCE),
+                        ("sat_sign", S_SAT_SIGN)):
+            st[at:at + 2] = [float(v) for v in d[key]]
+        st[S_STO_VISIBLE_PREV] = float(d["sto_visible_prev"])
+        sto, tripped, trip_time, reason, joint = d["out"]
+        self.out = Outputs(float(sto), float(tripped), float(trip_time), int(reason), int(joint))
+        st[S_OUT:S_OUT + 5] = [float(sto), float(tripped), float(trip_time), float(int(reason)),
+                               float(int(joint))]
+        st[S_RESET_SEEN] = int(d["reset_seen"])
+
+    def python_twin(self) -> PythonSupervisor:
+        """A :class:`PythonSupervisor` in this one's state."""
+        return PythonSupervisor.from_json(self.p, self.to_json())
+
+
+class Supervisor:
+    """The supervisor: :class:`CoreSupervisor` where the compiled core is built, else
+    :class:`PythonSupervisor` (``use_core``: None that choice, True the core or
+    RuntimeError, False the twin). Both have the same interface and take the same
+    decisions."""
+
+    def __new__(cls, p: SupervisorParameters, use_core: bool | None = None,
+                folder: str | None = None):
+        fn = load_core(folder) if use_core in (None, True) else None
+        if use_core and fn is None:
+            raise RuntimeError(f"compiled core {CORE_LIBRARY} not found or not loadable; "
+                               "run 'make fmus' to build it")
+        return CoreSupervisor(p, fn) if fn is not None else PythonSupervisor(p)
+
+    @classmethod
+    def from_json(cls, p: SupervisorParameters, d: dict, use_core: bool | None = None,
+                  folder: str | None = None):
+        s = cls(p, use_core, folder)
+        if isinstance(s, CoreSupervisor):
+            s._load(d)
+            return s
+        return PythonSupervisor.from_json(p, d)
 
 
 # ------------------------------------------------------------------------------ safe state

@@ -54,7 +54,9 @@ FMUS = {
                      core=("plant_fmu/exoplant_core.c", "plant_fmu/libexoplant_core.so")),
     "SafetySupervisor": dict(script="supervisor_fmu/SafetySupervisor.py",
                              files=["supervisor_fmu/safetysupervisor_model.py"],
-                             prefix="safetysupervisor", shared=("slave_base", "model_common")),
+                             prefix="safetysupervisor", shared=("slave_base", "model_common"),
+                             core=("supervisor_fmu/safetysupervisor_core.c",
+                                   "supervisor_fmu/libsafetysupervisor_core.so")),
     # hardware-in-the-loop stand-ins for the controller (hil/PROTOCOL.md)
     "UdpBridge": dict(script="hil/bridge_fmu/UdpBridge.py",
                       files=["hil/bridge_fmu/exobridge_protocol.py"],
