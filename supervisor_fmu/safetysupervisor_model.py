@@ -265,9 +265,12 @@ class PythonSupervisor:
         p = self.p
         isfinite = math.isfinite
         if not isfinite(sum(x)):           # (S1) immediate, first of all
-            self._advance_counters(t, x, finite=False)
-            n = next(n for n, value in enumerate(x) if not isfinite(value))
-            return (NON_FINITE, INPUTS[n][3])
+            n = next((n for n, value in enumerate(x) if not isfinite(value)), None)
+            if n is not None:
+                self._advance_counters(t, x, finite=False)
+                return (NON_FINITE, INPUTS[n][3])
+            # every value finite, only their sum overflows (values near 1e308): the checks
+            # below judge each value (such a force or torque is far beyond its limit)
         q1, q2 = x[Q1], x[Q2]
         found = (0, 0)
         # (S2) the wearer's force

@@ -155,17 +155,13 @@ def test_the_state_moves_between_core_and_twin():
 
 @needs_core
 def test_a_sum_that_overflows_is_left_to_the_twin():
-    """Every input finite, their sum not: the core leaves the sample to the twin, which
-    behaves as it always did (the first non-finite input is looked for and not found)."""
+    """Every input finite, their sum not: the core leaves the sample to the twin, which judges
+    each value (a force of 1e308 N trips on the force limit); both end in the same state."""
     core, twin = both()
     x = [0.0] * len(NAMES)
     x[sm.FX] = x[sm.FY] = 1e308
-    errors = []
-    for s in (core, twin):
-        with pytest.raises(Exception) as err:
-            s.sample(0.0, list(x))
-        errors.append(type(err.value))
-    assert errors[0] is errors[1]
+    outs = [s.sample(0.0, list(x)) for s in (core, twin)]
+    assert outs[0] == outs[1] and outs[0].reason == sm.FORCE and outs[0].sto == 1.0
 
 
 def test_without_the_core_the_twin_runs(tmp_path):

@@ -92,6 +92,9 @@ def test_the_outputs_before_the_first_sample_enable_the_drives():
     (dict(Tz=math.nan), sm.NON_FINITE, 0),
     (dict(**{"elbow.iA": math.inf}), sm.NON_FINITE, 2),
     (dict(**{"shoulder.U": -math.inf}), sm.NON_FINITE, 1),
+    # finite values whose sum overflows: judged one by one, not refused as non-finite
+    (dict(Fx=1e308, Fy=1e308), sm.FORCE, 0),
+    (dict(**{"shoulder.THM": 1e308, "elbow.THM": 1e308}), sm.TORQUE, 1),
 ])
 def test_an_out_of_range_or_non_finite_sample_trips_at_once(change, code, joint):
     """Detected at the sample that shows it (trip_time = that sample's time); the outputs of
