@@ -223,6 +223,34 @@ def _validate(args) -> None:
             raise ConfigurationError(f"--jobs {args.jobs}: give a whole number of worker "
                                      "processes >= 1")
     _settings_unique(args.set)
+    _protocol_options(args)
+
+
+#: the options each protocol command reads (argparse ``dest``); it runs its own cases, so any
+#: other option given with it would be ignored: refused instead
+PROTOCOL_OPTIONS = {
+    "paper": {"scenario", "out", "system", "jobs", "progress", "sensitivity", "scheduler",
+              "list"},
+    "faults": {"scenario", "out", "system", "jobs", "progress", "short", "list"},
+}
+
+
+def _protocol_options(args) -> None:
+    used = PROTOCOL_OPTIONS.get(args.scenario)
+    if used is None:
+        return
+    defaults = _parser().parse_args([])
+    given = [k for k, v in vars(args).items()
+             if k not in used and v != getattr(defaults, k, None)]
+    if given:
+        flags = ", ".join("--" + k.replace("_", "-") for k in given)
+        what = ("the paper's protocol sets its own cases, controllers and settings"
+                if args.scenario == "paper" else
+                "the fault campaign sets its own cases, faults and settings")
+        raise ConfigurationError(
+            f"{flags}: not an option of '{args.scenario}' ({what}); it takes "
+            + ", ".join("--" + k.replace("_", "-") for k in sorted(used - {"scenario", "list"}))
+            + "; drop the rest or run a scenario instead")
 
 
 def check_out(out: Path, names=()) -> Path:

@@ -156,3 +156,16 @@ def test_a_divergence_is_reported_with_the_plants_message(standin_ssp, scenario,
             "--set", "plant.LA=1e-6", "--set", "plant.R_brake=0")   # the drive on: STO unused
     assert_one_line_error(p, 1, r"instance 'plant' failed at t = 0 s .*fmi2DoStep returned "
                                 r"fmi2Error: .*the plant state diverged")
+
+
+@pytest.mark.parametrize("command, options, flags", [
+    ("faults", ["--set", "plant.R_brake=0"], "--set"),
+    ("faults", ["--no-plots", "--algorithm", "jacobi"], "--algorithm, --no-plots"),
+    ("paper", ["--stop-time", "1", "--controller", "x.fmu"], "--controller, --stop-time"),
+])
+def test_the_protocols_refuse_options_they_would_ignore(tmp_path, command, options, flags):
+    """paper and faults run their own cases: an option of a single run is refused before any
+    work (exit 2, one line naming it and what the command takes), never silently dropped."""
+    p = run(command, "--out", tmp_path / "o", *options)
+    assert_one_line_error(p, 2, rf"{flags}: not an option of '{command}' .*it takes .*--out")
+    assert not (tmp_path / "o").exists()
