@@ -11,8 +11,8 @@ A. **The unpowered arm at rest on the wearer**: the wearer holds a pose of the m
    there at rest on its holding current, then both drives off (STO, shorted armatures): the
    peak |F_HM| while the arm settles on the interaction spring, and where it settles.
 B. **Both drives off during the motion** (what a trip does, whatever its reason): from
-   ``t_off`` on both STO; the peak |F_HM| from then to 3 s, for R_brake = 0 (shorted, the
-   default), 5 and 20 Ohm, against the nominal run's peak over the same time.
+   ``t_off`` on both STO; the peak |F_HM| from then to 3 s, for R_brake = 0 (shorted), 5 and
+   20 Ohm (the plant's default), against the nominal run's peak over the same time.
 C. **One drive dead** (its voltage 0 from 1.0 s, the armature shorted by the dead driver),
    the controller and the other drive going on (no supervisor), against both drives off at
    1.001 s (the supervisor's reaction one step later).
