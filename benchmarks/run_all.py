@@ -1,4 +1,8 @@
-"""Run every benchmark in turn (make bench); each writes its JSON under out/bench/."""
+"""Run every benchmark in turn (make bench); each writes its JSON under out/bench/.
+
+    .venv/bin/python benchmarks/run_all.py        (each benchmark's own options: its --help)
+"""
+import argparse
 import subprocess
 import sys
 from pathlib import Path
@@ -8,7 +12,8 @@ BENCHES = ["bench_plant.py", "bench_controller.py", "bench_supervisor.py", "benc
            "bench_sweep.py", "bench_realtime.py"]
 
 
-def main() -> int:
+def main(argv=None) -> int:
+    argparse.ArgumentParser(prog="run_all.py", description=__doc__.splitlines()[0]).parse_args(argv)
     status = 0
     for name in BENCHES:
         if not (HERE / name).exists():

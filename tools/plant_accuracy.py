@@ -19,7 +19,10 @@ import plant_reference as ref  # noqa: E402
 from test_plant_model import H, load_reference, run_stepper  # noqa: E402
 
 
-def main():
+def main(argv=None):
+    import argparse
+    argparse.ArgumentParser(prog="plant_accuracy.py",
+                            description=__doc__.splitlines()[0]).parse_args(argv)
     data = load_reference()
     default = em.SUBSTEPS_PER_MS
     print("sub-steps/ms | max |q - q_ref| [rad] at 0 kg, 5 kg, 10 kg")
