@@ -99,13 +99,13 @@ class PlantParameters:
                                      f"are not a joint range: q{j}_min must be < q{j}_max")
         rate = (self.RA + self.R_brake) / self.LA
         if self.R_brake > 0.0 and rate * MAX_SUBSTEP > RK4_DECAY_LIMIT:
+            top = RK4_DECAY_LIMIT * self.LA / MAX_SUBSTEP - self.RA    # the largest stable R_brake
+            fix = (f"give R_brake <= {top:.6g} Ohm" if top >= 0.0 else
+                   f"with LA = {self.LA!r} H only R_brake = 0 (shorted) is possible")
             raise ParameterError(
                 f"parameter R_brake = {self.R_brake!r} Ohm is too large for the integrator: the "
                 f"braked armature's rate (RA + R_brake)/LA = {rate:.6g} 1/s times the sub-step "
-                f"{MAX_SUBSTEP:g} s must be <= {RK4_DECAY_LIMIT:g} (RK4 stability); "
-                + (f"give R_brake <= {top:.6g} Ohm" if (top := RK4_DECAY_LIMIT * self.LA
-                                                       / MAX_SUBSTEP - self.RA) >= 0.0 else
-                   f"with LA = {self.LA!r} H only R_brake = 0 (shorted) is possible"))
+                f"{MAX_SUBSTEP:g} s must be <= {RK4_DECAY_LIMIT:g} (RK4 stability); {fix}")
         for name in ("lc1", "lc2"):
             link = "l1" if name == "lc1" else "l2"
             if getattr(self, name) > getattr(self, link):
