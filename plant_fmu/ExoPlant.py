@@ -39,8 +39,21 @@ INPUTS = (
     ("elbow.STO", "1", "safe torque off, elbow: 0 drive enabled, >= 0.5 power stage off and "
      "armature closed through R_brake (dynamic braking); held over the step"),
 )
+#: the drives' second command input (README Eq. P12), after the parameters added with STO:
+#: the selector and the voltage a safety supervisor's fallback law commands
+FALLBACK_INPUTS = (
+    ("shoulder.fallback", "1", "command selector, shoulder: 0 the drive applies shoulder.U, "
+     ">= 0.5 it applies shoulder.U_fallback; held over the step"),
+    ("elbow.fallback", "1", "command selector, elbow: 0 the drive applies elbow.U, >= 0.5 it "
+     "applies elbow.U_fallback; held over the step"),
+    ("shoulder.U_fallback", "V", "armature voltage of the shoulder motor while "
+     "shoulder.fallback is set (a safety supervisor's fallback law)"),
+    ("elbow.U_fallback", "V", "armature voltage of the elbow motor while elbow.fallback is set"),
+)
 #: how many of INPUTS come right after the parameters
 FIRST_INPUTS = 6
+#: the selector is on at this value or above
+FALLBACK_ON = 0.5
 
 #: (name, unit, description, direct feedthrough from these inputs)
 OUTPUTS = (
@@ -85,6 +98,9 @@ class ExoPlant(base.SlaveBase):
                for n, u, d in INPUTS[FIRST_INPUTS:]]
         self._sto_slice = slice(sto[0], sto[-1] + 1)   # shoulder.STO, elbow.STO: contiguous
         self._add_parameters({n: info[n] for n in model.ADDED_PARAMETERS}, tunable=TUNABLE)
+        fb = [self._add_real(n, 0.0, u, d, base.INPUT, base.CONTINUOUS)
+              for n, u, d in FALLBACK_INPUTS]
+        self._fb_slice = slice(fb[0], fb[-1] + 1)      # contiguous
         self._x = (0.0,) * 6
         self._stale = True        # outputs need recomputing from state and inputs
         self._params = None
@@ -118,6 +134,11 @@ class ExoPlant(base.SlaveBase):
         if not (_isfinite(sum(inputs))       # one test in the common case; which one if not
                 or self._inputs_finite(INPUTS, inputs, current_time)):
             return False
+        fb = self._v[self._fb_slice]
+        if fb[0] != 0.0 or fb[1] != 0.0:     # a selector set (Eq. P12): which voltage is applied
+            inputs = self._select(inputs, fb, current_time)
+            if inputs is None:
+                return False
         try:
             self._x = self._stepper.step(self._x, inputs, step_size)
         except model.DivergenceError as err:
@@ -125,6 +146,20 @@ class ExoPlant(base.SlaveBase):
         self._time = current_time + step_size
         self._stale = True
         return True
+
+    def _select(self, inputs, fb, current_time):
+        """Eq. P12: each joint's voltage from U or, where its selector is set, U_fallback;
+        None (the step failed, naming the input) for a non-finite selector or a non-finite
+        voltage it selects."""
+        if not self._inputs_finite(FALLBACK_INPUTS[:2], fb[:2], current_time):
+            return None
+        for j in (0, 1):
+            if fb[j] >= FALLBACK_ON:
+                if not self._inputs_finite(FALLBACK_INPUTS[2 + j:3 + j], fb[2 + j:3 + j],
+                                           current_time):
+                    return None
+                inputs[j] = fb[2 + j]
+        return inputs
 
     # ---------------------------------------------------------------- FMU state
     def _get_fmu_state(self):

@@ -29,6 +29,9 @@ INTEGER_OUTPUTS = (
     ("reason_joint", "joint of the latched violation: 0 none or not a joint's, 1 shoulder, "
      "2 elbow", "reason_joint"),
 )
+#: the reaction's Integer output (README section 5)
+MODE_OUTPUT = ("mode", "what drives the joints: 0 the controller, 1 the supervisor's fallback "
+               "law, 2 nobody (safe torque off)")
 
 
 class SafetySupervisor(base.SlaveBase):
@@ -37,7 +40,8 @@ class SafetySupervisor(base.SlaveBase):
     description = ("Safety supervisor of a 2-DOF upper-limb exoskeleton: interaction force and "
                    "torque limits, joint range and speed, non-finite and frozen signals, the "
                    "controller's output age and saturation, sensor and motor plausibility; "
-                   "latched safe torque off with a reason code")
+                   "a latched safe state with a reason code: its own fallback force law on "
+                   "both drives, or safe torque off")
     refusals = (model.ParameterError,)
 
     def __init__(self, **kwargs):
@@ -62,9 +66,14 @@ class SafetySupervisor(base.SlaveBase):
                                    getter=lambda attr=attr: getattr(self._out, attr)),
                            depends=())
         self._add_flag("enforce", info["enforce"]["default"], info["enforce"]["description"])
+        self._register(Integer(MODE_OUTPUT[0], causality=base.OUTPUT, variability=base.DISCRETE,
+                               description=MODE_OUTPUT[1], getter=lambda: self._cmd.mode),
+                       depends=())
         self._sup = None
+        self._reaction = None
         self._out = model.initial_outputs()
-        self._v[self._out_slice] = self._out.reals()
+        self._cmd = model.Commands()
+        self._write_outputs()
 
     def _set_integer(self, vr, value):
         self._v[vr] = int(value)
@@ -73,19 +82,30 @@ class SafetySupervisor(base.SlaveBase):
 
     # ---------------------------------------------------------------- life cycle
     def _start(self):
-        self._sup = model.Supervisor(self._read_parameters())
+        p = self._read_parameters()
+        self._sup = model.Supervisor(p)
+        self._reaction = model.Reaction(p)
 
     def _retune(self):
-        self._sup.set_parameters(self._read_parameters())
+        p = self._read_parameters()
+        self._sup.set_parameters(p)
+        self._reaction.set_parameters(p)
+
+    def _write_outputs(self):
+        o, c = self._out, self._cmd
+        self._v[self._out_slice] = (c.sto, c.sto, o.tripped, o.trip_time, c.fallback,
+                                    c.fallback, c.U[0], c.U[1])
 
     def do_step(self, current_time, step_size):
         if (self._failed is not None or self._params_changed
                 or not 0.0 < step_size < _INF) and not self._may_step(current_time, step_size):
             return False
-        out = self._sup.sample(current_time, self._v[self._in_slice])
-        if out is not self._out:           # the same object while the outputs do not change
-            self._out = out
-            self._v[self._out_slice] = out.sto, out.sto, out.tripped, out.trip_time
+        x = self._v[self._in_slice]
+        out = self._sup.sample(current_time, x)
+        cmd = self._reaction.step(current_time, x, out)
+        if out is not self._out or cmd is not self._cmd:   # the same objects while unchanged
+            self._out, self._cmd = out, cmd
+            self._write_outputs()
         return True
 
     def get_integer(self, vrs):
@@ -99,7 +119,8 @@ class SafetySupervisor(base.SlaveBase):
         o = self._out
         return dict(super()._get_fmu_state(),
                     out=[o.sto, o.tripped, o.trip_time, o.reason, o.reason_joint],
-                    sup=None if self._sup is None else self._sup.to_json())
+                    sup=None if self._sup is None else self._sup.to_json(),
+                    reaction=None if self._reaction is None else self._reaction.to_json())
 
     def _set_fmu_state(self, state):
         super()._set_fmu_state(state)
@@ -108,9 +129,14 @@ class SafetySupervisor(base.SlaveBase):
         sto, tripped, trip_time, reason, joint = state["out"]
         self._out = model.Outputs(float(sto), float(tripped), float(trip_time), int(reason),
                                   int(joint))
-        self._sup = None
+        self._sup = self._reaction = None
+        self._cmd = model.Commands()
         if state["sup"] is not None and self._failed is None:
-            self._sup = model.Supervisor.from_json(self._read_parameters(), state["sup"])
+            p = self._read_parameters()
+            self._sup = model.Supervisor.from_json(p, state["sup"])
+            self._reaction = model.Reaction.from_json(p, state["reaction"])
+            self._cmd = self._reaction.cmd
+        self._write_outputs()
 
     # ---------------------------------------------------------------- helpers
     def _ints(self):

@@ -1,6 +1,6 @@
 /*
  * Compiled twin of safetysupervisor_model.PythonSupervisor.sample: one sample of the safety
- * supervisor, the checks S1-S10 and the latch (README sections 2, 3, 6).
+ * supervisor, the checks S1-S11 and the latch (README sections 2, 3, 6).
  *
  * Written check for check and operation for operation as the Python twin (same order of
  * evaluation, no fused multiply-add: build with -ffp-contract=off), so that both take the
@@ -23,7 +23,8 @@
 enum { P_F_MAX, P_THM_MAX1, P_THM_MAX2, P_Q_MIN1, P_Q_MAX1, P_Q_MIN2, P_Q_MAX2, P_DQ_MAX1,
        P_DQ_MAX2, P_FROZEN_SAMPLES, P_AGE_MAX, P_U_MAX, P_SAT_TIME_MAX, P_THM_TOL,
        P_THM_TOL_REL, P_IA_TOL, P_IA_TOL_REL, P_PLAUSIBILITY_SAMPLES, P_L1, P_L2, P_RA, P_LA,
-       P_KE, P_ENFORCE, P_RESET, NPAR };
+       P_KE, P_ENFORCE, P_RESET, P_THM_OPP, P_OPP_SAMPLES, P_SAFE_STATE, P_KT, P_KP_FB1,
+       P_KD_FB1, P_KP_FB2, P_KD_FB2, P_KP2_FB, P_KI2_FB, NPAR };
 
 enum { FX, FY, TZ, THM1, THM2, Q1, Q2, DQ1, DQ2, I1, I2, U1, U2, NIN };
 #define NSENSORS U1
@@ -33,10 +34,10 @@ enum { S_K = 0, S_T_PREV = 1, S_HAS_PREV = 2, S_PREV = 3, S_FROZEN = S_PREV + NI
        S_SAT_SINCE = S_CHANGED_AT + 2, S_SAT_SIGN = S_SAT_SINCE + 2,
        S_STO_VISIBLE_PREV = S_SAT_SIGN + 2, S_OUT = S_STO_VISIBLE_PREV + 1,   /* 5 values */
        S_RESET_SEEN = S_OUT + 5, S_A_CACHE = S_RESET_SEEN + 1,                  /* dt, a, beta */
-       S_X = S_A_CACHE + 3, S_T = S_X + NIN, S_FORCE = S_T + 1, NSTATE };
+       S_OPP = S_A_CACHE + 3, S_X = S_OPP + 2, S_T = S_X + NIN, S_FORCE = S_T + 1, NSTATE };
 
 enum { NON_FINITE = 1, FORCE, TORQUE, RANGE, SPEED, FROZEN, AGE, SATURATED, THM_IMPLAUSIBLE,
-       MOTOR_IMPLAUSIBLE };
+       MOTOR_IMPLAUSIBLE, OPPOSES };
 
 #define TIME_EPS 1e-9
 #define SAT_REL 1e-9
@@ -64,7 +65,7 @@ static int advance(const double *p, double *s, const double *x, double t, int fi
 {
     double *prev = s + S_PREV, *frozen = s + S_FROZEN, *plaus = s + S_PLAUS;
     double *motor = s + S_MOTOR, *changed_at = s + S_CHANGED_AT;
-    double *sat_since = s + S_SAT_SINCE, *sat_sign = s + S_SAT_SIGN;
+    double *sat_since = s + S_SAT_SINCE, *sat_sign = s + S_SAT_SIGN, *opp = s + S_OPP;
     const int first = s[S_HAS_PREV] == 0.0;
     int saturated[2] = {0, 0};
     /* (S6) frozen sensors: unchanged to the bit */
@@ -83,9 +84,12 @@ static int advance(const double *p, double *s, const double *x, double t, int fi
                 sat_since[j] = t;
                 sat_sign[j] = sign;
             }
+            /* (S11) the saturated command against the wearer's torque */
+            opp[j] = sign * x[THM1 + j] < -p[P_THM_OPP] ? opp[j] + 1.0 : 0.0;
         } else {
             sat_sign[j] = 0.0;
             sat_since[j] = NAN;
+            opp[j] = 0.0;
         }
     }
     if (finite) {
@@ -162,6 +166,11 @@ static int advance(const double *p, double *s, const double *x, double t, int fi
         if (motor[j] >= p[P_PLAUSIBILITY_SAMPLES]) {
             *joint = j + 1;
             return MOTOR_IMPLAUSIBLE;
+        }
+    for (int j = 0; j < 2; j++)
+        if (p[P_OPP_SAMPLES] > 0.0 && opp[j] >= p[P_OPP_SAMPLES]) {
+            *joint = j + 1;
+            return OPPOSES;
         }
     *joint = 0;
     return 0;

@@ -33,7 +33,9 @@ except ImportError:                     # as the FMU's top-level module
 
 __all__ = ["JOINTS", "INPUTS", "SENSORS", "OUTPUTS", "REASONS", "REASON_NAMES",
            "SupervisorParameters", "ParameterError", "PARAMETER_INFO", "Supervisor",
-           "PythonSupervisor", "CoreSupervisor", "load_core", "CORE_LIBRARY", "Outputs", "initial_outputs", "safe_state_time", "SAFE_FRACTION"]
+           "PythonSupervisor", "CoreSupervisor", "load_core", "CORE_LIBRARY", "Outputs", "initial_outputs", "safe_state_time", "SAFE_FRACTION",
+           "Commands", "Reaction", "MODE_NAMES", "MODE_CONTROLLER", "MODE_FALLBACK",
+           "MODE_TORQUE_OFF"]
 
 JOINTS = ("shoulder", "elbow")
 
@@ -67,11 +69,19 @@ SENSORS = tuple(range(U1))
 
 #: (name, unit, description) of the Real outputs; ``reason`` and ``reason_joint`` are Integer
 OUTPUTS = (
-    ("shoulder.STO", "1", "safe torque off to the shoulder drive: 1 in the safe state, else 0"),
-    ("elbow.STO", "1", "safe torque off to the elbow drive: 1 in the safe state, else 0"),
+    ("shoulder.STO", "1", "safe torque off to the shoulder drive: 1 when the reaction to the "
+     "trip is torque off, else 0"),
+    ("elbow.STO", "1", "safe torque off to the elbow drive: 1 when the reaction to the trip is "
+     "torque off, else 0"),
     ("tripped", "1", "1 while the safe state is latched (also with enforce = false), else 0"),
     ("trip_time", "s", "sample time t_k at which the latched violation was seen; -1 before a "
      "trip"),
+    ("shoulder.fallback", "1", "to the plant: 1 while the shoulder drive follows "
+     "shoulder.U_fallback instead of the controller's command, else 0"),
+    ("elbow.fallback", "1", "to the plant: 1 while the elbow drive follows elbow.U_fallback "
+     "instead of the controller's command, else 0"),
+    ("shoulder.U_fallback", "V", "the fallback law's shoulder voltage (0 while not in use)"),
+    ("elbow.U_fallback", "V", "the fallback law's elbow voltage (0 while not in use)"),
 )
 
 #: reason code -> (name, what was violated); the first violation is latched, and of several at
@@ -91,15 +101,41 @@ REASONS = {
     10: ("motor_implausible", "the armature current differs from the armature model "
                              "LA di/dt = U - RA i - Ke dq by more than iA_tol + iA_tol_rel |i| "
                              "for plausibility_samples"),
+    11: ("output_opposes", "a controller command at +-U_max pushes against the wearer: "
+                           "sign(U) T_HM < -THM_opp for opp_samples consecutive samples"),
 }
 REASON_NAMES = {code: name for code, (name, _) in REASONS.items()}
 NON_FINITE, FORCE, TORQUE, RANGE, SPEED, FROZEN, AGE, SATURATED, THM_IMPLAUSIBLE, \
-    MOTOR_IMPLAUSIBLE = range(1, 11)
+    MOTOR_IMPLAUSIBLE, OPPOSES = range(1, 12)
 
 #: comparisons of times against time limits allow this much round-off [s]
 TIME_EPS = 1e-9
 #: a command counts as saturated at |U| >= U_max (1 - SAT_REL)
 SAT_REL = 1e-9
+
+
+#: the tuned values the fallback law's defaults come from: the controller's file (a link to
+#: controller_fmu/tuned_gains.toml beside this module, shipped in the FMU's resources)
+TUNED_GAINS_FILE = "safetysupervisor_tuned_gains.toml"
+
+
+def _fallback_defaults() -> dict:
+    """The common PD (one PD robustly stable with a step of extra delay at 0, 5 and 10 kg,
+    tools/tune_controller.py) and the controller's inner PI: the fallback law's defaults."""
+    import os
+    import tomllib
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), TUNED_GAINS_FILE)
+    with open(path, "rb") as fh:
+        tuned = tomllib.load(fh)
+    inner = tuned["inner_loop"]
+    if inner["shoulder"] != inner["elbow"]:
+        raise ValueError(f"{path}: the fallback law has one inner PI for both joints; the "
+                         "tuned inner loops differ")
+    return dict(shoulder=tuned["common_pd"]["shoulder"], elbow=tuned["common_pd"]["elbow"],
+                Kp2=inner["shoulder"]["Kp2"], Ki2=inner["shoulder"]["Ki2"])
+
+
+_FALLBACK = _fallback_defaults()
 
 
 def _p(default, unit: str, description: str, minimum=None, strict: bool = False,
@@ -153,6 +189,27 @@ class SupervisorParameters:
                        variability="fixed")
     reset: int = _p(0, "", "a new value clears the latched safe state at the next sample at "
                     "which every check passes", kind="Integer")
+    THM_opp: float = _p(0.5, "N.m", "(S11) a saturated command opposes the wearer when "
+                        "sign(U) T_HM < -THM_opp", 0.0)
+    opp_samples: int = _p(16, "samples", "(S11) consecutive samples a saturated command may "
+                          "oppose the wearer (0: check off)", 0, kind="Integer")
+    safe_state: int = _p(1, "", "the reaction to a trip: 1 the fallback law drives both joints "
+                         "(torque off where it cannot, README section 5), 0 safe torque off on "
+                         "both drives", 0, kind="Integer")
+    Kt: float = _p(6.0, "N.m/A", "torque constant of the motor model, T_L = Kt i_A (the "
+                   "plant's Kt)", 0.0, True)
+    shoulder_Kp_fb: float = _p(_FALLBACK["shoulder"]["Kp"], "1", "fallback law, shoulder "
+                               "outer-loop gain (default: the common PD)", 0.0)
+    shoulder_Kd_fb: float = _p(_FALLBACK["shoulder"]["Kd"], "s", "fallback law, shoulder "
+                               "outer-loop derivative gain", 0.0)
+    elbow_Kp_fb: float = _p(_FALLBACK["elbow"]["Kp"], "1", "fallback law, elbow outer-loop "
+                            "gain (default: the common PD)", 0.0)
+    elbow_Kd_fb: float = _p(_FALLBACK["elbow"]["Kd"], "s", "fallback law, elbow outer-loop "
+                            "derivative gain", 0.0)
+    Kp2_fb: float = _p(_FALLBACK["Kp2"], "V/(N.m)", "fallback law, inner PI proportional "
+                       "gain (both joints)", 0.0)
+    Ki2_fb: float = _p(_FALLBACK["Ki2"], "V/(N.m.s)", "fallback law, inner PI integral gain "
+                       "(both joints)", 0.0)
 
     def validate(self) -> None:
         for f in fields(self):
@@ -170,6 +227,9 @@ class SupervisorParameters:
                 raise ParameterError(f"parameters {j}.q_min = {lo!r} rad and {j}.q_max = "
                                      f"{hi!r} rad are not a range: {j}.q_min must be < "
                                      f"{j}.q_max")
+        if self.safe_state not in (0, 1):
+            raise ParameterError(f"parameter safe_state = {self.safe_state!r} is not a reaction: "
+                                 "1 (the fallback law) or 0 (safe torque off)")
 
     def flat(self) -> Dict[str, object]:
         """FMI name -> value."""
@@ -231,7 +291,7 @@ class PythonSupervisor:
     """
 
     __slots__ = ("p", "k", "t_prev", "prev", "frozen", "plaus", "motor", "changed_at",
-                 "sat_since", "sat_sign", "sto_visible_prev", "out", "reset_seen",
+                 "sat_since", "sat_sign", "opp", "sto_visible_prev", "out", "reset_seen",
                  "_a_cache")
 
     def __init__(self, p: SupervisorParameters):
@@ -246,6 +306,7 @@ class PythonSupervisor:
         self.changed_at = [math.nan, math.nan]   # sample time of each command's last change
         self.sat_since = [math.nan, math.nan]    # start of the command's saturation
         self.sat_sign = [0.0, 0.0]
+        self.opp = [0, 0]                 # consecutive samples a command opposes the wearer
         self.sto_visible_prev = 0.0       # the STO output the plant held over the last step
         self.out = initial_outputs()
         self.reset_seen = p.reset
@@ -319,9 +380,12 @@ class PythonSupervisor:
                 if self.sat_sign[j] != sign:
                     self.sat_since[j] = t
                     self.sat_sign[j] = sign
+                # (S11) the saturated command against the wearer's torque
+                self.opp[j] = self.opp[j] + 1 if sign * x[THM1 + j] < -p.THM_opp else 0
             else:
                 self.sat_sign[j] = 0.0
                 self.sat_since[j] = math.nan
+                self.opp[j] = 0
         if finite:
             self._plausibility(x)
             if not first and math.isfinite(sum(prev)) and self.sto_visible_prev < 0.5:
@@ -345,6 +409,10 @@ class PythonSupervisor:
             for j in (0, 1):
                 if counts[j] >= p.plausibility_samples:
                     return (code, j + 1)
+        n = p.opp_samples
+        for j in (0, 1):
+            if n > 0 and self.opp[j] >= n:
+                return (OPPOSES, j + 1)
         return (0, 0)
 
     def _plausibility(self, x):
@@ -389,7 +457,8 @@ class PythonSupervisor:
         return dict(k=self.k, t_prev=self.t_prev, prev=list(self.prev), frozen=list(self.frozen),
                     plaus=list(self.plaus), motor=list(self.motor),
                     changed_at=list(self.changed_at), sat_since=list(self.sat_since),
-                    sat_sign=list(self.sat_sign), sto_visible_prev=self.sto_visible_prev,
+                    sat_sign=list(self.sat_sign), opp=list(self.opp),
+                    sto_visible_prev=self.sto_visible_prev,
                     out=[o.sto, o.tripped, o.trip_time, o.reason, o.reason_joint],
                     reset_seen=self.reset_seen)
 
@@ -405,6 +474,7 @@ class PythonSupervisor:
         s.changed_at = [float(v) for v in d["changed_at"]]
         s.sat_since = [float(v) for v in d["sat_since"]]
         s.sat_sign = [float(v) for v in d["sat_sign"]]
+        s.opp = [int(v) for v in d["opp"]]
         s.sto_visible_prev = float(d["sto_visible_prev"])
         sto, tripped, trip_time, reason, joint = d["out"]
         s.out = Outputs(float(sto), float(tripped), float(trip_time), int(reason), int(joint))
@@ -472,7 +542,8 @@ S_STO_VISIBLE_PREV = S_SAT_SIGN + 2
 S_OUT = S_STO_VISIBLE_PREV + 1
 S_RESET_SEEN = S_OUT + 5
 S_A_CACHE = S_RESET_SEEN + 1
-S_X = S_A_CACHE + 3
+S_OPP = S_A_CACHE + 3
+S_X = S_OPP + 2
 S_T = S_X + _N_IN
 S_FORCE = S_T + 1
 N_STATE = S_FORCE + 1 - N_PAR
@@ -586,7 +657,7 @@ class CoreSupervisor:
                     frozen=ints(S_FROZEN, _N_SENSORS), plaus=ints(S_PLAUS, 2),
                     motor=ints(S_MOTOR, 2), changed_at=floats(S_CHANGED_AT, 2),
                     sat_since=floats(S_SAT_SINCE, 2), sat_sign=floats(S_SAT_SIGN, 2),
-                    sto_visible_prev=st[S_STO_VISIBLE_PREV],
+                    opp=ints(S_OPP, 2), sto_visible_prev=st[S_STO_VISIBLE_PREV],
                     out=[o.sto, o.tripped, o.trip_time, o.reason, o.reason_joint],
                     reset_seen=int(st[S_RESET_SEEN]))
 
@@ -609,7 +680,7 @@ class CoreSupervisor:
         if prev:
             st[S_PREV:S_PREV + _N_IN] = prev
         st[S_FROZEN:S_FROZEN + _N_SENSORS] = [float(int(v)) for v in d["frozen"]]
-        for key, at in (("plaus", S_PLAUS), ("motor", S_MOTOR)):
+        for key, at in (("plaus", S_PLAUS), ("motor", S_MOTOR), ("opp", S_OPP)):
             st[at:at + 2] = [float(int(v)) for v in d[key]]
         for key, at in (("changed_at", S_CHANGED_AT), ("sat_since", S_SAT_SINCE),
                         ("sat_sign", S_SAT_SIGN)):
@@ -650,6 +721,172 @@ class Supervisor:
         return PythonSupervisor.from_json(p, d)
 
 
+# ------------------------------------------------------------------------------ the reaction
+#: what drives the joints (the Integer output ``mode``): the controller, the supervisor's
+#: fallback law, nobody (safe torque off)
+MODE_CONTROLLER, MODE_FALLBACK, MODE_TORQUE_OFF = 0, 1, 2
+MODE_NAMES = {MODE_CONTROLLER: "controller", MODE_FALLBACK: "fallback",
+              MODE_TORQUE_OFF: "torque_off"}
+#: the interaction torque the fallback law is closed on: the cuff load cell through
+#: J^T(q_M), or the joint torque sensors T_HM
+CHANNEL_NONE, CHANNEL_LOAD_CELL, CHANNEL_JOINT_SENSORS = 0, 1, 2
+#: the inputs each channel needs
+_CELL_INPUTS = frozenset((FX, FY, TZ, Q1, Q2))
+_JOINT_INPUTS = frozenset((THM1, THM2))
+_CURRENTS = frozenset((I1, I2))
+
+
+@dataclass(frozen=True)
+class Commands:
+    """What the supervisor commands the plant's drives, from the next sample on (README
+    section 5): ``sto`` both drives' safe torque off, ``fallback`` both drives on the
+    fallback law's voltages ``U`` (shoulder, elbow) instead of the controller's; ``mode``
+    which of the three drives the joints, ``channel`` the fallback law's measurement."""
+
+    sto: float = 0.0
+    fallback: float = 0.0
+    U: Tuple[float, float] = (0.0, 0.0)
+    mode: int = MODE_CONTROLLER
+    channel: int = CHANNEL_NONE
+
+    def reals(self) -> Tuple[float, float, float, float, float, float]:
+        """``shoulder.STO, elbow.STO, shoulder.fallback, elbow.fallback, shoulder.U_fallback,
+        elbow.U_fallback``."""
+        return (self.sto, self.sto, self.fallback, self.fallback, self.U[0], self.U[1])
+
+
+_CONTROLLER = Commands()
+_TORQUE_OFF = Commands(sto=1.0, mode=MODE_TORQUE_OFF)
+
+
+def _clamp(v: float, limit: float) -> float:
+    return limit if v > limit else (-limit if v < -limit else v)
+
+
+class Reaction:
+    """The reaction to a latched trip (README section 5): a simplex architecture's switch.
+
+    While the checks are not tripped (or only monitor, ``enforce = false``) the controller
+    drives the joints. On a trip with ``safe_state = 1`` the supervisor's own fallback law
+    takes both drives from the next sample on: the common PD and the controller's inner PI
+    (the controller's Eqs. 2-7 with fixed gains), closed on an interaction torque the
+    violation does not implicate -- the cuff load cell through ``J^T(q_M)`` unless the load
+    cell or an encoder is suspect (non-finite, frozen, out of range), then the joint torque
+    sensors. Safe torque off instead (``safe_state = 0``, or where the law cannot run): a
+    motor that disagrees with its armature model (S10) or a suspect current sensor, both
+    channels suspect, or, once the law drives, a non-finite value it needs (latched until a
+    reset). A reset of the checks gives the joints back to the controller.
+
+    ``step(t, x, latched)`` after the checks' ``sample(t, x)`` returned ``latched``; returns
+    the :class:`Commands` that hold from the next sample on.
+    """
+
+    __slots__ = ("p", "cmd", "last", "t_last", "z", "tau_prev")
+
+    def __init__(self, p: SupervisorParameters):
+        self.p = p
+        self.cmd = _CONTROLLER
+        self.last: Sequence[float] = ()   # the previous sample
+        self.t_last = math.nan
+        self.z = [0.0, 0.0]               # the inner PI's integrators [V]
+        self.tau_prev = [0.0, 0.0]        # the measured torques of the previous sample
+
+    def set_parameters(self, p: SupervisorParameters) -> None:
+        self.p = p
+
+    def step(self, t: float, x: Sequence[float], latched: Outputs) -> Commands:
+        if latched.sto < 0.5:                       # not tripped, or monitoring only
+            self.cmd = _CONTROLLER
+        elif self.cmd.mode == MODE_CONTROLLER:      # the trip: take over at this sample
+            self.cmd = self._take_over(t, x, latched)
+        elif self.cmd.mode == MODE_FALLBACK:
+            self.cmd = self._law(t, x, self.cmd.channel, False)
+        self.last, self.t_last = x, t
+        return self.cmd
+
+    def suspects(self, x: Sequence[float], latched: Outputs) -> frozenset:
+        """The inputs the violation implicates: the non-finite ones, a frozen sensor (one
+        bit-identical to the previous sample at the trip), the encoders out of their range."""
+        bad = {i for i, v in enumerate(x) if not math.isfinite(v)}
+        if latched.reason == FROZEN and self.last:
+            bad |= {i for i in SENSORS if x[i] == self.last[i]}
+        if latched.reason == RANGE:
+            bad |= {Q1, Q2}
+        return frozenset(bad)
+
+    def _take_over(self, t, x, latched: Outputs) -> Commands:
+        if self.p.safe_state == 0 or latched.reason == MOTOR_IMPLAUSIBLE:
+            return _TORQUE_OFF
+        bad = self.suspects(x, latched)
+        if bad & _CURRENTS:
+            return _TORQUE_OFF
+        if not bad & _CELL_INPUTS:
+            channel = CHANNEL_LOAD_CELL
+        elif not bad & _JOINT_INPUTS:
+            channel = CHANNEL_JOINT_SENSORS
+        else:
+            return _TORQUE_OFF
+        prev = self.measured(self.last, channel) if self.last else None
+        self.tau_prev = list(prev) if prev is not None and all(map(math.isfinite, prev)) \
+            else list(self.measured(x, channel))
+        return self._law(t, x, channel, True)
+
+    def measured(self, x: Sequence[float], channel: int) -> Tuple[float, float]:
+        """The interaction torques (shoulder, elbow) the law is closed on [N.m]."""
+        if channel == CHANNEL_JOINT_SENSORS:
+            return (x[THM1], x[THM2])
+        p = self.p
+        q1, q12 = x[Q1], x[Q1] + x[Q2]
+        jx2, jy2 = p.l2 * math.cos(q12), p.l2 * math.sin(q12)
+        jx1, jy1 = p.l1 * math.cos(q1) + jx2, p.l1 * math.sin(q1) + jy2
+        fx, fy, tz = x[FX], x[FY], x[TZ]
+        return (jx1 * fx + jy1 * fy + tz, jx2 * fx + jy2 * fy + tz)
+
+    def _law(self, t, x, channel: int, first: bool) -> Commands:
+        """One sample of the fallback law (the controller's Eqs. 2, 4-7, T_f = 0)."""
+        p = self.p
+        tau = self.measured(x, channel)
+        if not math.isfinite(tau[0] + tau[1] + x[I1] + x[I2]):
+            return _TORQUE_OFF                      # the law cannot run: latched off
+        dt = t - self.t_last if self.last else 0.0
+        U_max = p.U_max
+        out = []
+        for j, (Kp, Kd) in enumerate(((p.shoulder_Kp_fb, p.shoulder_Kd_fb),
+                                      (p.elbow_Kp_fb, p.elbow_Kd_fb))):
+            D = (tau[j] - self.tau_prev[j]) / dt if dt > 0.0 else 0.0
+            T_u = Kp * tau[j] + Kd * D
+            T_i = T_u - p.Kt * x[I1 + j]
+            if first:       # start where the armature makes T_u at this speed (bumpless)
+                dq = x[DQ1 + j] if math.isfinite(x[DQ1 + j]) else 0.0
+                self.z[j] = _clamp(p.RA * T_u / p.Kt + p.Ke * dq - p.Kp2_fb * T_i, U_max)
+            v = p.Kp2_fb * T_i + self.z[j]
+            out.append(_clamp(v, U_max))
+            inc = dt * p.Ki2_fb * T_i
+            if (v >= U_max and inc > 0.0) or (v <= -U_max and inc < 0.0):
+                inc = 0.0                           # conditional integration
+            self.z[j] = _clamp(self.z[j] + inc, U_max)
+        self.tau_prev = [tau[0], tau[1]]
+        return Commands(fallback=1.0, U=(out[0], out[1]), mode=MODE_FALLBACK, channel=channel)
+
+    # -------------------------------------------------------------------------- state
+    def to_json(self) -> dict:
+        c = self.cmd
+        return dict(cmd=[c.sto, c.fallback, c.U[0], c.U[1], c.mode, c.channel],
+                    last=[_f(v) for v in self.last], t_last=_f(self.t_last), z=list(self.z),
+                    tau_prev=list(self.tau_prev))
+
+    @classmethod
+    def from_json(cls, p: SupervisorParameters, d: dict) -> "Reaction":
+        r = cls(p)
+        sto, fb, u1, u2, mode, channel = d["cmd"]
+        r.cmd = Commands(float(sto), float(fb), (float(u1), float(u2)), int(mode), int(channel))
+        r.last = [float(v) for v in d["last"]]
+        r.t_last = float(d["t_last"])
+        r.z = [float(v) for v in d["z"]]
+        r.tau_prev = [float(v) for v in d["tau_prev"]]
+        return r
+
+
 # ------------------------------------------------------------------------------ safe state
 #: the safe state needs each joint's current down to this fraction of its value when STO
 #: reached the plant (README section 4), unless the motor is braking
@@ -658,26 +895,35 @@ SAFE_FRACTION = 0.05
 
 def safe_state_time(time: Sequence[float], sto: Sequence[Sequence[float]],
                     iA: Sequence[Sequence[float]], dqM: Sequence[Sequence[float]],
-                    fraction: float = SAFE_FRACTION):
-    """The first communication point at which the safe state is reached (README section 4),
+                    fraction: float = SAFE_FRACTION,
+                    fallback: Sequence[Sequence[float]] | None = None):
+    """The first communication point at which the safe state is reached (README section 5),
     or None.
 
     ``time`` the communication points; ``sto``, ``iA``, ``dqM`` per joint (shoulder, elbow)
     the plant's STO inputs (the supervisor's STO outputs as the plant received them at each
-    point, held over the following step), armature currents and joint speeds at those points.
-    Reached at the first ``t_s`` such that both joints have STO asserted since a point
-    ``t_0 <= t_s`` and, on each joint, ``|i_A(t_s)| <= fraction |i_A(t_0)|`` or the motor is
-    braking, ``i_A(t_s) dq_M(t_s) <= 0``.
+    point, held over the following step), armature currents and joint speeds at those points;
+    ``fallback`` per joint the plant's selector inputs (``fallback``), or None (never set).
+    Reached at the first ``t_s`` at which each joint is safe: driven by the fallback law
+    (its selector set at ``t_s``), or with STO asserted since a point ``t_0 <= t_s`` and
+    ``|i_A(t_s)| <= fraction |i_A(t_0)|`` or the motor braking, ``i_A(t_s) dq_M(t_s) <= 0``.
     """
-    t0 = None
+    since = [None, None]
     for k, t in enumerate(time):
-        on = sto[0][k] >= 0.5 and sto[1][k] >= 0.5
-        if not on:
-            t0 = None
-            continue
-        if t0 is None:
-            t0 = k
-        if all(abs(iA[j][k]) <= fraction * abs(iA[j][t0]) or iA[j][k] * dqM[j][k] <= 0.0
-               for j in (0, 1)):
+        safe = True
+        for j in (0, 1):
+            if fallback is not None and fallback[j][k] >= 0.5:
+                since[j] = None
+                continue
+            if sto[j][k] < 0.5:
+                since[j] = None
+                safe = False
+                continue
+            if since[j] is None:
+                since[j] = k
+            t0 = since[j]
+            if not (abs(iA[j][k]) <= fraction * abs(iA[j][t0]) or iA[j][k] * dqM[j][k] <= 0.0):
+                safe = False
+        if safe:
             return t
     return None

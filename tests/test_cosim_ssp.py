@@ -42,7 +42,8 @@ def test_reading_gives_the_instances_and_connections_of_model_md(standin_ssp):
     want |= {f"plant.{j}.{v} -> supervisor.{j}.{v}" for j in JOINTS
              for v in ("THM", "qM", "dqM", "iA")}
     want |= {f"controller.{j}.U -> supervisor.{j}.U" for j in JOINTS}
-    want |= {f"supervisor.{j}.STO -> plant.{j}.STO" for j in JOINTS}
+    want |= {f"supervisor.{j}.{v} -> plant.{j}.{v}" for j in JOINTS
+             for v in ("STO", "fallback", "U_fallback")}
     assert got == want
     assert (spec.start_time, spec.stop_time) == (0.0, 3.0)
 

@@ -90,17 +90,23 @@ def test_the_safe_state_costs_the_moving_wearer_its_braking():
     assert dead["best_Tz_Nm"] > 10.0
 
 
-def test_uncontainable_when_neither_reaction_keeps_the_limit():
+def test_uncontainable_when_no_reaction_keeps_the_limit():
     phys = dict(safe_state_N=600.0)
-    assert faults.containment(120.0, 500.0, phys) is None, "left running it stays within"
-    assert faults.containment(400.0, 100.0, phys) is None, "switched off at once it stays within"
-    assert faults.containment("", 500.0, phys) is None, "not run"
-    verdict = faults.containment(400.0, 500.0, phys)
+    assert faults.containment(120.0, 500.0, phys, 300.0) is None, "left running it stays within"
+    assert faults.containment(400.0, 100.0, phys, 300.0) is None, \
+        "switched off at once it stays within"
+    assert faults.containment(400.0, 500.0, phys, 140.0) is None, \
+        "the supervisor tripped at the onset stays within"
+    assert faults.containment(400.0, 500.0, phys) is None, \
+        "no reference run: the supervised run stayed within"
+    assert faults.containment("", 500.0, phys, 300.0) is None, "not run"
+    verdict = faults.containment(400.0, 500.0, phys, 300.0)
     assert verdict == ("uncontainable: left running 400 N; both drives off from the onset 500 N "
-                       f"(each brakes the wearer's motion at {faults.braking():.0f} N.m.s/rad; quasi-steady 600 N); "
-                       "both > 150 N")
+                       f"(each brakes the wearer's motion at {faults.braking():.0f} N.m.s/rad; "
+                       "quasi-steady 600 N); the supervisor tripped at the onset 300 N; "
+                       "all > 150 N")
     verdict = faults.containment(400.0, 500.0, dict(safe_state_N=600.0, best_N=90.0,
-                                                    best_Tz_Nm=40.0))
+                                                    best_Tz_Nm=40.0), 300.0)
     assert verdict.endswith("; commanding the healthy drive could hold ~90 N with the cuff "
                             "carrying ~40 N.m")
     assert faults._load_after(faults.Case("load_picked_up", "-", 0.0, True)) == 10.0

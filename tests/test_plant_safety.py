@@ -287,3 +287,57 @@ def test_the_fmu_brakes_on_its_sto_inputs_and_keeps_its_earlier_value_references
         fmu.cleanup()
     assert i3[0] == pytest.approx(i0[0] * math.exp(-3.0), rel=2e-5)
     assert i3[1] == pytest.approx(i0[1], rel=1e-12)
+
+
+def _drive(fmu, log, steps, values):
+    """A plant instance through FMPy, ``values(k)`` -> {input name: value} set before step k;
+    returns the currents after every step, or the step at which doStep failed."""
+    vr = fmu.vr
+    s = fmu.slave("plant", log)
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    currents = []
+    try:
+        for k in range(steps):
+            v = values(k)
+            s.setReal([vr[n] for n in v], list(v.values()))
+            try:
+                s.doStep(k * 1e-3, 1e-3)
+            except Exception:
+                return k
+            currents.append(s.getReal([vr["shoulder.iA"], vr["elbow.iA"]]))
+        s.terminate()
+        return currents
+    finally:
+        s.freeInstance()
+
+
+@pytest.mark.fmu
+def test_the_fallback_selector_applies_u_fallback_and_refuses_what_is_not_finite():
+    """Eq. P12: with a joint's selector set, its drive applies U_fallback instead of U -- the
+    same currents to the bit as a run given that voltage on U; the other joint keeps U; the
+    new inputs come after every earlier variable (their value references unchanged); a
+    non-finite selector, or a non-finite U_fallback it selects, fails the step naming it."""
+    fmu = Fmu(built_fmu("ExoPlant"))
+    try:
+        names = [sv.name for sv in fmu.md.modelVariables]
+        assert names[-4:] == ["shoulder.fallback", "elbow.fallback", "shoulder.U_fallback",
+                              "elbow.U_fallback"]
+        plain = _drive(fmu, FmiLog(), 20, lambda k: {"shoulder.U": 6.0 + k, "elbow.U": -3.0})
+        selected = _drive(fmu, FmiLog(), 20, lambda k: {
+            "shoulder.U": 40.0, "elbow.U": -3.0, "shoulder.fallback": 1.0,
+            "shoulder.U_fallback": 6.0 + k, "elbow.U_fallback": 45.0})
+        assert selected == plain
+        unselected = _drive(fmu, FmiLog(), 5, lambda k: {"shoulder.U": 6.0,
+                                                          "shoulder.U_fallback": math.nan})
+        assert isinstance(unselected, list)          # not selected: not applied, not checked
+        for change, name in (({"shoulder.fallback": math.nan}, "shoulder.fallback"),
+                             ({"elbow.fallback": 1.0, "elbow.U_fallback": math.inf},
+                              "elbow.U_fallback")):
+            log = FmiLog()
+            failed = _drive(fmu, log, 5, lambda k: change if k == 2 else {})
+            assert failed == 2
+            assert f"input {name} = " in log.text() and "is not finite" in log.text()
+    finally:
+        fmu.cleanup()

@@ -27,8 +27,9 @@ def fmu():
     f.cleanup()
 
 
-#: the tests' inputs are constant: no frozen-signal or output-age checks for them
-STILL = dict(params={"age_max": 1e3}, ints={"frozen_samples": 0})
+#: the tests' inputs are constant: no frozen-signal or output-age checks for them; the
+#: reaction safe torque off (safe_state = 0), whose outputs these tests read
+STILL = dict(params={"age_max": 1e3}, ints={"frozen_samples": 0, "safe_state": 0})
 
 
 class Run:
@@ -73,7 +74,7 @@ def test_no_output_depends_directly_on_an_input(fmu):
     unknowns = root.find("ModelStructure").find("Outputs").findall("Unknown")
     names = [sv.get("name") for sv in root.find("ModelVariables")]
     assert sorted(names[int(u.get("index")) - 1] for u in unknowns) == sorted(
-        REALS + ["reason", "reason_joint"])
+        [n for n, *_ in sm.OUTPUTS] + ["reason", "reason_joint", "mode"])
     assert all(u.get("dependencies") == "" for u in unknowns)
     v = fmu.vars
     assert all(v[n].causality == "input" and v[n].type == "Real" for n in INPUTS)
@@ -212,9 +213,10 @@ def test_the_monolithic_loop_runs_the_supervisor_as_the_cosimulation_does(system
 
 @pytest.mark.parametrize("m_load", [0.0, 10.0])
 def test_a_trip_in_the_loop_reaches_the_safe_state_within_5_ms_of_detection(systems, m_load):
-    """The force limit set to half the run's peak: detected at the first sample above it (the
-    arm and the wearer moving), STO at the plant from the next point, the currents decayed
-    (or braking) 3 ms later: safe 4 ms after detection (supervisor_fmu/README.md section 4)."""
+    """The force limit set to half the run's peak, the reaction safe torque off: detected at
+    the first sample above it (the arm and the wearer moving), STO at the plant from the next
+    point, the currents decayed (or braking) 3 ms later: safe 4 ms after detection
+    (supervisor_fmu/README.md section 4)."""
     from cosim.core.master import Experiment, Master
     system = systems[0]
     base = Master(system, {"plant.m_load": m_load}, Experiment(stop_time=1.0)).run()
@@ -222,8 +224,8 @@ def test_a_trip_in_the_loop_reaches_the_safe_state_within_5_ms_of_detection(syst
     t = base.time
     limit = 0.5 * F.max()
     k = int(np.flatnonzero(F > limit)[0])
-    r = Master(system, {"plant.m_load": m_load, "supervisor.F_max": limit},
-               Experiment(stop_time=1.0)).run()
+    r = Master(system, {"plant.m_load": m_load, "supervisor.F_max": limit,
+                        "supervisor.safe_state": 0}, Experiment(stop_time=1.0)).run()
     np.testing.assert_array_equal(r.data[:k + 1], base.data[:k + 1])
     assert r["supervisor.trip_time"][k + 1] == t[k] and r["supervisor.reason"][k + 1] == sm.FORCE
     assert r["supervisor.shoulder.STO"][k] == 0.0 and r["supervisor.shoulder.STO"][k + 1] == 1.0
@@ -232,6 +234,46 @@ def test_a_trip_in_the_loop_reaches_the_safe_state_within_5_ms_of_detection(syst
                             (r["plant.shoulder.dqM"], r["plant.elbow.dqM"]))
     assert ts is not None and ts - t[k] <= 5e-3 + 1e-12
     assert r["supervisor.tripped"][k + 1:].all(), "latched to the end"
+    assert (r["supervisor.mode"][k + 1:] == sm.MODE_TORQUE_OFF).all()
+    assert not r["supervisor.shoulder.fallback"].any()
+
+
+@pytest.mark.parametrize("m_load", [0.0, 10.0])
+def test_the_fallback_law_takes_both_drives_one_step_after_the_trip(systems, m_load):
+    """The default reaction (safe_state = 1) to the same trip: from the next point the plant's
+    drives follow the supervisor's fallback law (both selectors set, U_fallback within
+    +-U_max), the safe state reached right then, latched to the end; the wearer's force after
+    the trip stays below what the torque-off reaction to the same trip gives."""
+    from cosim.core.master import Experiment, Master
+    system = systems[0]
+    base = Master(system, {"plant.m_load": m_load}, Experiment(stop_time=1.0)).run()
+    F = np.hypot(base["plant.Fx"], base["plant.Fy"])
+    t = base.time
+    k = int(np.flatnonzero(F > 0.5 * F.max())[0])
+    r = Master(system, {"plant.m_load": m_load, "supervisor.F_max": 0.5 * F.max()},
+               Experiment(stop_time=1.0)).run()
+    assert r.failure is None
+    np.testing.assert_array_equal(r.data[:k + 1], base.data[:k + 1])
+    assert r["supervisor.trip_time"][k + 1] == t[k] and r["supervisor.reason"][k + 1] == sm.FORCE
+    for j in ("shoulder", "elbow"):
+        fb = r[f"supervisor.{j}.fallback"]
+        assert fb[k] == 0.0 and (fb[k + 1:] == 1.0).all()
+        assert (r[f"supervisor.{j}.STO"] == 0.0).all()
+        U = r[f"supervisor.{j}.U_fallback"]
+        assert (U[:k + 1] == 0.0).all() and np.abs(U).max() <= 48.0
+        assert np.abs(U[k + 1:]).max() > 0.0
+    assert (r["supervisor.mode"][k + 1:] == sm.MODE_FALLBACK).all()
+    ts = sm.safe_state_time(r.time, (r["supervisor.shoulder.STO"], r["supervisor.elbow.STO"]),
+                            (r["plant.shoulder.iA"], r["plant.elbow.iA"]),
+                            (r["plant.shoulder.dqM"], r["plant.elbow.dqM"]),
+                            fallback=(r["supervisor.shoulder.fallback"],
+                                      r["supervisor.elbow.fallback"]))
+    assert ts == t[k + 1]
+    off = Master(system, {"plant.m_load": m_load, "supervisor.F_max": 0.5 * F.max(),
+                          "supervisor.safe_state": 0}, Experiment(stop_time=1.0)).run()
+    after = np.hypot(r["plant.Fx"], r["plant.Fy"])[k + 1:]
+    after_off = np.hypot(off["plant.Fx"], off["plant.Fy"])[k + 1:]
+    assert after.max() < after_off.max()
 
 
 @pytest.mark.slow

@@ -156,7 +156,8 @@ def test_a_command_at_its_limit_trips_after_sat_time_max_not_on_its_age():
 
 
 def test_saturation_that_changes_sign_restarts_the_timer():
-    sup, sig = sm.Supervisor(P), Signals()
+    p = dataclasses.replace(P, opp_samples=0)   # (S11) off: the commands oppose the stream's T_HM
+    sup, sig = sm.Supervisor(p), Signals(p)
     feed(sup, sig, 5)
     n = round(P.sat_time_max / H)
     outs = (feed(sup, sig, n - 5, U=lambda k: [P.U_max, sig.command(k)[1]])
@@ -277,7 +278,7 @@ def test_flat_names_round_trip_and_unknown_ones_are_refused():
 
 
 def test_every_reason_code_is_documented_once():
-    assert sorted(sm.REASONS) == list(range(11))
+    assert sorted(sm.REASONS) == list(range(12))
     readme = (ROOT / "supervisor_fmu" / "README.md").read_text()
     for code, (name, _) in sm.REASONS.items():
         assert f"| {code} | `{name}` |" in readme, f"reason {code} ({name}) not in the README"
@@ -291,4 +292,7 @@ def test_safe_state_time_needs_both_drives_off_and_the_current_down():
     assert sm.safe_state_time(t, sto, i, dq) == 0.003    # both <= 5 % of their value at STO
     i_braking = ([10.0, -2.0, -2.0, -2.0, -2.0], [5.0, 5.0, 0.2, 0.0, 0.0])
     assert sm.safe_state_time(t, sto, i_braking, dq) == 0.002   # braking counts as safe
+    fb = ([0, 0, 1, 1, 1], [0, 0, 0, 0, 0])                     # shoulder on the fallback law
+    assert sm.safe_state_time(t, ([0] * 5, sto[1]), i, dq, fallback=fb) == 0.003
+    assert sm.safe_state_time(t, ([0] * 5, [0] * 5), i, dq, fallback=(fb[0], fb[0])) == 0.002
     assert sm.safe_state_time(t, ([0] * 5, [1] * 5), i, dq) is None    # one drive still on

@@ -96,6 +96,13 @@ def measure(columns: List[str], data: np.ndarray, params=None) -> dict:
                 age = max(age, t[k] - changed)
         out[f"{joint}.age"] = age
         out[f"{joint}.saturated"] = sat
+        # (S11) the longest run of samples saturated against the wearer's torque
+        opposing = (np.abs(u) >= sat_limit) & (np.sign(u) * X[:, m.THM1 + j] < -p.THM_opp)
+        longest_opp = streak = 0
+        for bad in opposing:
+            streak = streak + 1 if bad else 0
+            longest_opp = max(longest_opp, streak)
+        out[f"{joint}.opposes"] = longest_opp
     # (S9), (S10) plausibility residuals as a fraction of their tolerance
     thm = [0.0, 0.0]
     cur = [0.0, 0.0]
@@ -246,6 +253,9 @@ def checks(p) -> List[tuple]:
     for j in JOINTS:
         rows.append((f"{j}.iA_residual", f"S10 current residual / tolerance, {j}", 1.0,
                      "upper"))
+    for j in JOINTS:
+        rows.append((f"{j}.opposes", f"S11 longest saturation against the wearer (sign(U) T_HM "
+                     f"< -{p.THM_opp:g} N.m), {j} [samples]", p.opp_samples, "below"))
     return rows
 
 

@@ -8,8 +8,8 @@ sections 1-3), :func:`closed_loop`:
     q_H, dq_H = the wearer's motion at step k                                (Eq. 9)
     F_HM, T_HM = exoplant_model.interaction(p, q_M, q_H);  T_L = Kt i      (Eqs. 3, 6-8)
     U = the controller's output at t_k                                       (Eqs. 10-15)
-    STO = the supervisor's output at t_k (when the system has one)
-    x  <- exoplant_model.Stepper(p).step(x, (U, q_H, dq_H[, STO]), h)        (U held, q_H linear)
+    STO, fallback, U_fallback = the supervisor's outputs at t_k (when the system has one)
+    x  <- exoplant_model.Stepper(p).step(x, (U or U_fallback, q_H, dq_H[, STO]), h)  (held)
     state <- controller.advance(T_HM, T_L, h)
     supervisor.sample(t_k, (F_HM, T_HM, q_M, dq_M, i_A, U))
 
@@ -138,21 +138,35 @@ class SupervisorModel:
     """``supervisor_fmu/safetysupervisor_model``: the FMU's outputs at ``t_k`` are what its
     sample at ``t_(k-1)`` decided (no direct feedthrough)."""
 
-    columns = ("shoulder.STO", "elbow.STO", "tripped", "trip_time", "reason", "reason_joint")
+    columns = ("shoulder.STO", "elbow.STO", "tripped", "trip_time", "shoulder.fallback",
+               "elbow.fallback", "shoulder.U_fallback", "elbow.U_fallback", "reason",
+               "reason_joint", "mode")
 
     def __init__(self, values: dict):
         from supervisor_fmu import safetysupervisor_model as m
         known = set(m.PARAMETER_INFO)
-        self.s = m.Supervisor(m.SupervisorParameters.from_flat(
-            {k: v for k, v in values.items() if k in known}))
+        p = m.SupervisorParameters.from_flat({k: v for k, v in values.items() if k in known})
+        self.s = m.Supervisor(p)
+        self.reaction = m.Reaction(p)
         self.out = m.initial_outputs()
+        self.cmd = m.Commands()
 
     def row(self) -> tuple:
-        o = self.out
-        return (*o.reals(), o.reason, o.reason_joint)
+        o, c = self.out, self.cmd
+        return (c.sto, c.sto, o.tripped, o.trip_time, c.fallback, c.fallback, c.U[0], c.U[1],
+                o.reason, o.reason_joint, c.mode)
+
+    def drive(self, U) -> tuple:
+        """The plant's drive inputs: each joint's voltage (the fallback law's where it
+        drives) and the STO flags (plant_fmu/README.md Eqs. P10, P12)."""
+        c = self.cmd
+        if c.fallback >= 0.5:
+            return c.U[0], c.U[1], c.sto
+        return U[0], U[1], c.sto
 
     def sample(self, t, x):
         self.out = self.s.sample(t, x)
+        self.cmd = self.reaction.step(t, x, self.out)
 
 
 #: controller FMU modelIdentifier -> pure law adapter
@@ -205,8 +219,11 @@ def closed_loop(plant, law, motion: Callable[[int], Sequence[float]], n: int, h:
         append(row if supervisor is None else (*row, *supervisor.row()))
         if k == n:
             break
-        u = (out[0], out[1], qh[0], qh[1], qh[2], qh[3])
-        x = step(x, u if supervisor is None else (*u, supervisor.out.sto, supervisor.out.sto), h)
+        if supervisor is None:
+            x = step(x, (out[0], out[1], qh[0], qh[1], qh[2], qh[3]), h)
+        else:
+            u1, u2, sto = supervisor.drive(out)
+            x = step(x, (u1, u2, qh[0], qh[1], qh[2], qh[3], sto, sto), h)
         advance(THM, TL, h)
         if supervisor is not None:      # its sample at t_k, output from t_(k+1) on
             supervisor.sample(t, (Fx, Fy, Tz, THM[0], THM[1], q1, q2, dq1, dq2, i1, i2, out[0],

@@ -18,7 +18,7 @@ Connections (docs/MODEL.md section 4):
     plant.{Fx,Fy,Tz}                  -> supervisor.{Fx,Fy,Tz}
     plant.{shoulder,elbow}.{THM,qM,dqM,iA} -> supervisor.{shoulder,elbow}.{THM,qM,dqM,iA}
     controller.{shoulder,elbow}.U     -> supervisor.{shoulder,elbow}.U
-    supervisor.{shoulder,elbow}.STO   -> plant.{shoulder,elbow}.STO
+    supervisor.{shoulder,elbow}.{STO,fallback,U_fallback} -> plant.{shoulder,elbow}.{...}
 
 ``build(..., supervisor=False)`` (``--no-supervisor``) writes the system without the
 supervisor and its connections (the plant's STO inputs then keep their start value 0).
@@ -78,7 +78,8 @@ CONNECTIONS: Tuple[Connection, ...] = tuple(
     + [Connection("plant", f"{j}.{v}", "supervisor", f"{j}.{v}")
        for v in ("THM", "qM", "dqM", "iA") for j in JOINTS]
     + [Connection("controller", f"{j}.U", "supervisor", f"{j}.U") for j in JOINTS]
-    + [Connection("supervisor", f"{j}.STO", "plant", f"{j}.STO") for j in JOINTS])
+    + [Connection("supervisor", f"{j}.{v}", "plant", f"{j}.{v}") for j in JOINTS
+       for v in ("STO", "fallback", "U_fallback")])
 
 
 @dataclass

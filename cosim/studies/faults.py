@@ -68,6 +68,8 @@ THM_SCALE = {"shoulder": 5.0, "elbow": 2.0}
 #: the controller's voltage limit [V] (its parameter U_max)
 U_MAX = 48.0
 NOISE_SEED = 1
+#: the force limit [N] that makes the supervisor trip at once (containment's reference run)
+TRIP_F_MAX = 1e-9
 #: the controller's documented reaction to a non-finite input (controller_fmu/README.md): the
 #: drive off, U = 0, and the instance failed; the run goes on with its outputs held there
 CONTROLLER_FAIL_SAFE = {"controller": {"shoulder.U": 0.0, "elbow.U": 0.0}}
@@ -167,6 +169,9 @@ class Case:
     joint: str
     m_load: float
     supervisor: bool
+    #: the reference run of :func:`containment`: the supervisor made to trip at the onset
+    #: (its force limit set to ~0 there), the best-timed reaction it can have
+    trip_at_onset: bool = False
 
     @property
     def entry(self) -> Entry:
@@ -252,6 +257,8 @@ def run_case(item, shared=None) -> dict:
                          "SafetySupervisor FMU): not run")
         return out
     faults, events = case.entry.build(case.joint, timing.onset, case.supervisor)
+    if case.trip_at_onset:
+        events = events + [Event.set(timing.onset, f"{SUPERVISOR}.F_max", TRIP_F_MAX)]
     try:
         result = warm.run(_settings(case.m_load), Experiment(stop_time=timing.stop_time),
                           events=events, faults=faults, fail_safe=CONTROLLER_FAIL_SAFE)
@@ -314,7 +321,8 @@ def _supervision(r, timing: Timing, row: dict) -> List[str]:
     after = r.time >= seen - 1e-9
     safe = _supervisor_model().safe_state_time(
         r.time[after], [_sto_at_plant(r, j)[after] for j in JOINTS],
-        [r[f"plant.{j}.iA"][after] for j in JOINTS], [r[f"plant.{j}.dqM"][after] for j in JOINTS])
+        [r[f"plant.{j}.iA"][after] for j in JOINTS], [r[f"plant.{j}.dqM"][after] for j in JOINTS],
+        fallback=[r[f"{SUPERVISOR}.{j}.fallback"][after] for j in JOINTS])
     row["safe_ms"] = "" if safe is None else (float(safe) - seen) * 1e3
     return [name] if safe is not None else [name, "safe state not reached"]
 
@@ -440,20 +448,26 @@ def physics(entry: Entry, joint: str, m_load: float, timing: Timing,
     return out
 
 
-def containment(peak_without, peak_off, phys: Dict[str, float]) -> Optional[str]:
-    """``uncontainable: ...`` when neither reaction a supervisor acting on the drives' STO
-    inputs has keeps |F_HM| within :data:`FORCE_LIMIT_N`: left running, the drives exceed it
-    (``peak_without``, the run without the supervisor), and switched off at the very onset
-    -- the best-timed trip -- they exceed it too (``peak_off``, the run with both STO held
-    from the onset: the braked arm dragged along by the wearer). ``phys`` (:func:`physics`)
-    adds the quasi-steady estimate, and for a dead motor what commanding the healthy drive
-    could reach. None otherwise."""
-    over = [isinstance(x, float) and x > FORCE_LIMIT_N for x in (peak_without, peak_off)]
+def containment(peak_without, peak_off, phys: Dict[str, float],
+                peak_fallback=None) -> Optional[str]:
+    """``uncontainable: ...`` when no reaction a supervisor acting on the plant's inputs has
+    keeps |F_HM| within :data:`FORCE_LIMIT_N`: left running, the drives exceed it
+    (``peak_without``, the run without the supervisor); switched off at the very onset --
+    the best-timed trip to torque off -- they exceed it too (``peak_off``, both STO held from
+    the onset: the braked arm dragged along by the wearer); and the supervisor's own reaction
+    at the very onset exceeds it (``peak_fallback``, the run with the supervisor tripped at
+    the onset: its fallback law on the drives, or torque off where that law cannot run; None
+    when it was not needed, the supervised run being within the limit). ``phys``
+    (:func:`physics`) adds the quasi-steady estimate, and for a dead motor what commanding
+    the healthy drive could reach. None otherwise."""
+    over = [isinstance(x, float) and x > FORCE_LIMIT_N
+            for x in (peak_without, peak_off, peak_fallback)]
     if not all(over):
         return None
     text = (f"uncontainable: left running {peak_without:.0f} N; both drives off from the onset "
             f"{peak_off:.0f} N (each brakes the wearer's motion at {braking():.0f} N.m.s/rad; "
-            f"quasi-steady {phys['safe_state_N']:.0f} N); both > {FORCE_LIMIT_N:g} N")
+            f"quasi-steady {phys['safe_state_N']:.0f} N); the supervisor tripped at the onset "
+            f"{peak_fallback:.0f} N; all > {FORCE_LIMIT_N:g} N")
     if "best_N" in phys:
         text += (f"; commanding the healthy drive could hold ~{phys['best_N']:.0f} N with the "
                  f"cuff carrying ~{phys['best_Tz_Nm']:.0f} N.m")
@@ -495,9 +509,27 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
         for c, res in zip(reference, results[len(todo):]):
             off_at_onset[c.m_load] = res["row"]["peak_force_N"]
         results = results[:len(todo)]
+        # the supervised runs above the limit again, the supervisor tripped at the onset
+        over = [replace(c, trip_at_onset=True) for c, res in zip(todo, results)
+                if c.supervisor and isinstance(res["row"]["peak_force_N"], float)
+                and res["row"]["peak_force_N"] > FORCE_LIMIT_N]
+        tripped_at_onset = {}
+        if over:
+            bar = batch.progress_bar(len(over), "reference runs", progress)
+            try:
+                for i, res in batch.map_tasks(ex, run_case, [(c, str(path), timing)
+                                                             for c in over], bar=bar,
+                                              on_error=lambda item, message:
+                                              _unrun(item[0], f"failed: {message}")):
+                    c = over[i]
+                    tripped_at_onset[(c.fault, c.joint, c.m_load)] = res["row"]["peak_force_N"]
+            finally:
+                if bar is not None:
+                    bar.close()
         verdicts = {(c.fault, c.joint, c.m_load):
                     containment(res["row"]["peak_force_N"],
-                                off_at_onset.get(_load_after(c)), res["physics"])
+                                off_at_onset.get(_load_after(c)), res["physics"],
+                                tripped_at_onset.get((c.fault, c.joint, c.m_load)))
                     for c, res in zip(todo, results) if not c.supervisor and "physics" in res}
         for case, res in zip(todo, results):
             verdict = verdicts.get((case.fault, case.joint, case.m_load))
@@ -520,7 +552,7 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
     physics_of = {(c.fault, c.joint, c.m_load): res["physics"]
                   for c, res in zip(todo, results) if "physics" in res}
     report.write_text(_report(rows, csv_path, figures, physics_of, off_at_onset, verdicts,
-                              timing, wall, jobs, path))
+                              timing, wall, jobs, path, tripped_at_onset))
     return report
 
 
@@ -618,7 +650,8 @@ def figure(spec: dict, shared=None) -> str:
 
 
 def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
-            timing: Timing, wall: float, jobs: int, path: Path) -> str:
+            timing: Timing, wall: float, jobs: int, path: Path,
+            tripped_at_onset: Dict[tuple, float] | None = None) -> str:
     """report.md: the settings, the table (faults.csv), the uncontainable faults with their
     physics, the rows where the supervisor's safe state is above the limit, the figures."""
     reason = {id(r): str(r["reason"]) for r in rows}
@@ -644,8 +677,12 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
         "measures cover the onset to the end of the run: `peak_force_N` = max hypot(Fx, Fy), "
         "`peak_THM_Nm` = max |T_HM| of either joint, `peak_error_rad` = max |q_H − q_M| of "
         "either joint; `detect_ms` = the supervisor's `trip_time` minus the onset, `safe_ms` = "
-        "from then to the safe state as the supervisor defines it (both STO at the plant, each "
-        "current at 5 % or braking; `safetysupervisor_model.safe_state_time`). Limit: "
+        "from then to the safe state as the supervisor defines it (each joint driven by its "
+        "fallback law, or its STO at the plant with the current at 5 % or braking; "
+        "`safetysupervisor_model.safe_state_time`). The supervisor's reaction "
+        "(`supervisor_fmu/README.md` §5): its own fallback force law on both drives, closed on "
+        "a measurement the violation does not implicate; torque off where that law cannot run "
+        "(a motor that disagrees with its armature model, a suspect current sensor). Limit: "
         f"{FORCE_LIMIT_N:g} N (ISO/TS 15066, quasi-static contact, upper arm and elbow).", ""]
     if waiting:
         lines += [f"**Waiting:** {len(waiting)} with-supervisor rows were not run: "
@@ -676,26 +713,32 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
         lines += [f"| {f} | {j} | {m:g} | {v['best_N']:.0f} | {v['best_Tz_Nm']:.0f} |"
                   for (f, j, m), v in dead]
     lines += ["", "## Faults no supervisor can contain", "",
-              "A fault is `uncontainable` (`containment` in `cosim/studies/faults.py`) when "
-              "neither reaction a supervisor acting on the drives' STO inputs has keeps the force "
-              "within the limit: left running, the drives exceed it (the run without the "
-              "supervisor), and switched off at the very onset they exceed it too (the table "
-              "above). For a dead motor the reason adds what a supervisor that could command the "
-              "healthy drive might reach — by the force alone, with the cuff's torque carrying "
-              "the rest: a supervisor acting on `U` as well as STO, which ours is not.", ""]
+              "A fault is `uncontainable` (`containment` in `cosim/studies/faults.py`) when no "
+              "reaction a supervisor acting on the plant's inputs has keeps the force within "
+              "the limit: left running, the drives exceed it (the run without the supervisor); "
+              "switched off at the very onset they exceed it too (the table above); and the "
+              "supervisor made to trip at the very onset (its force limit set to ~0 there: its "
+              "fallback law from the first sample, or torque off where that law cannot run) "
+              "exceeds it as well. For a dead motor the reason adds the quasi-steady bound of "
+              "commanding the healthy drive as well as can be, by the force alone, with the "
+              "cuff's torque carrying the rest.", ""]
     for (fault, joint, m), verdict in verdicts.items():
         if verdict:
             lines.append(f"* `{fault}` ({joint}, {m:g} kg): {verdict[len('uncontainable: '):]}.")
     if not unc:
         lines.append("None.")
     if over:
+        at_onset = tripped_at_onset or {}
         lines += ["", "## With the supervisor above the limit, not uncontainable", "",
-                  "Left running the drives stay within the limit here (so the supervisor's "
-                  "trip, braking the arm against the moving wearer, is what exceeds it), or a "
-                  "trip at the onset would have stayed within it (so the detection came too "
-                  "late):", ""]
-        lines += [f"* `{r['fault']}` ({r['joint']}, {r['m_load']:g} kg): peak "
-                  f"{r['peak_force_N']:.0f} N; {reason[id(r)]}" for r in over]
+                  "Left running the drives stay within the limit here, or the supervisor "
+                  "tripped at the very onset stays within it (so the detection came too late "
+                  "for this fault):", ""]
+        for r in over:
+            ref = at_onset.get((r["fault"], r["joint"], r["m_load"]))
+            lines.append(f"* `{r['fault']}` ({r['joint']}, {r['m_load']:g} kg): peak "
+                         f"{r['peak_force_N']:.0f} N after detection at {r['detect_ms']:.0f} ms"
+                         + (f"; tripped at the onset {ref:.0f} N" if isinstance(ref, float)
+                            else "") + f"; {reason[id(r)]}")
     lines += ["", "## Figures", ""]
     for name, fig in figures.items():
         lines += [f"![{name}]({fig.name})", ""]

@@ -1,0 +1,147 @@
+"""Tier 1: the supervisor's check S11 and its reaction to a trip (supervisor_fmu/README.md
+sections 3 and 5), on the consistent sample stream of test_supervisor_model.py: which drive
+command each violation leads to, the fallback law's first voltage against an independent
+computation, escalation to torque off, reset, the state."""
+import dataclasses
+import math
+
+import pytest
+
+from test_supervisor_model import H, P, Signals, feed
+
+from supervisor_fmu import safetysupervisor_model as sm
+
+
+def react(p, sig, n, reaction=None, sup=None, **change):
+    """``n`` samples through the checks and the reaction: ``[(t, x, outputs, commands)]``."""
+    sup = sup or sm.Supervisor(p)
+    reaction = reaction or sm.Reaction(p)
+    out = []
+    for _ in range(n):
+        t, x = sig.sample(**change)
+        o = sup.sample(t, x)
+        out.append((t, x, o, reaction.step(t, x, o)))
+    return out, sup, reaction
+
+
+def test_a_saturated_command_against_the_wearer_trips_after_opp_samples():
+    """The stream's shoulder T_HM is about +10 N.m: -U_max opposes it, +U_max does not."""
+    sup, sig = sm.Supervisor(P), Signals()
+    feed(sup, sig, 5)
+    n = P.opp_samples
+    outs = feed(sup, sig, n, U=lambda k: [-P.U_max, sig.command(k)[1]])
+    assert not any(o.tripped for _, o in outs[:-1])
+    t, last = outs[-1]
+    assert (last.reason, last.reason_joint, last.trip_time) == (sm.OPPOSES, 1, t)
+    sup, sig = sm.Supervisor(P), Signals()
+    outs = feed(sup, sig, 2 * n, U=lambda k: [P.U_max, sig.command(k)[1]])
+    assert not any(o.tripped for _, o in outs)
+
+
+def test_opp_samples_zero_switches_the_check_off():
+    p = dataclasses.replace(P, opp_samples=0)
+    sup, sig = sm.Supervisor(p), Signals(p)
+    outs = feed(sup, sig, 3 * P.opp_samples, U=lambda k: [-P.U_max, sig.command(k)[1]])
+    assert not any(o.tripped for _, o in outs)
+
+
+def bias(v):
+    return v + 5.0
+
+
+def test_no_trip_keeps_the_controller_on_the_drives():
+    rows, _, _ = react(P, Signals(), 50)
+    assert all(c == sm.Commands() for *_, c in rows)
+
+
+def test_a_torque_sensor_fault_hands_the_drives_to_the_law_on_the_load_cell():
+    """S9 (T_HM biased): from the trip on, both selectors set, STO off, the law closed on
+    J^T(q_M) F_HM; its first voltage the one that makes T_u at this speed: RA T_u/Kt + Ke dq
+    (the integrator starts there, README Eq. S12)."""
+    sig = Signals()
+    rows, _, _ = react(P, sig, 5)
+    rows, sup, reaction = react(P, sig, 3, **{"shoulder.THM": bias})
+    (t0, x0, o0, c0), (t1, x1, o1, c1) = rows[0], rows[1]
+    assert c0 == sm.Commands() and o1.reason == sm.THM_IMPLAUSIBLE
+    assert (c1.mode, c1.channel, c1.fallback, c1.sto) == (sm.MODE_FALLBACK,
+                                                          sm.CHANNEL_LOAD_CELL, 1.0, 0.0)
+    for j, (Kp, Kd) in enumerate(((P.shoulder_Kp_fb, P.shoulder_Kd_fb),
+                                  (P.elbow_Kp_fb, P.elbow_Kd_fb))):
+        def cell(x):
+            q1, q12 = x[sm.Q1], x[sm.Q1] + x[sm.Q2]
+            J = ((P.l1 * math.cos(q1) + P.l2 * math.cos(q12),
+                  P.l1 * math.sin(q1) + P.l2 * math.sin(q12)),
+                 (P.l2 * math.cos(q12), P.l2 * math.sin(q12)))[j]
+            return J[0] * x[sm.FX] + J[1] * x[sm.FY] + x[sm.TZ]
+        T_u = Kp * cell(x1) + Kd * (cell(x1) - cell(x0)) / H
+        expected = P.RA * T_u / P.Kt + P.Ke * x1[sm.DQ1 + j]
+        assert c1.U[j] == pytest.approx(expected, rel=1e-12, abs=1e-12)
+    c2 = rows[2][3]
+    assert c2.mode == sm.MODE_FALLBACK and c2.U != c1.U and all(abs(u) <= P.U_max for u in c2.U)
+
+
+def test_a_frozen_encoder_closes_the_law_on_the_joint_torque_sensors():
+    sig = Signals()
+    react_rows, sup, reaction = react(P, sig, 5)
+    rows, _, _ = react(P, sig, P.frozen_samples + 1, sup=sup, reaction=reaction,
+                       **{"shoulder.qM": 0.3})
+    o, c = rows[-1][2], rows[-1][3]
+    assert o.reason == sm.FROZEN and o.reason_joint == 1
+    assert (c.mode, c.channel) == (sm.MODE_FALLBACK, sm.CHANNEL_JOINT_SENSORS)
+
+
+@pytest.mark.parametrize("change, reason", [
+    ({"elbow.iA": math.nan}, sm.NON_FINITE),                   # the current sensor
+    ({"applied": [0.0, 0.0]}, sm.MOTOR_IMPLAUSIBLE),           # drives that do not obey
+])
+def test_where_the_law_cannot_run_the_reaction_is_torque_off(change, reason):
+    sig = Signals()
+    _, sup, reaction = react(P, sig, 5)
+    rows, _, _ = react(P, sig, 4, sup=sup, reaction=reaction, **change)
+    tripped = [(o, c) for *_, o, c in rows if o.tripped]
+    assert tripped and tripped[0][0].reason == reason
+    assert all(c == sm.Commands(sto=1.0, mode=sm.MODE_TORQUE_OFF) for _, c in tripped)
+
+
+def test_safe_state_zero_reacts_with_torque_off_and_monitoring_does_not_react():
+    for p, expected in ((dataclasses.replace(P, safe_state=0),
+                         sm.Commands(sto=1.0, mode=sm.MODE_TORQUE_OFF)),
+                        (dataclasses.replace(P, enforce=False), sm.Commands())):
+        sig = Signals(p)
+        react(p, sig, 5)
+        rows, _, _ = react(p, sig, 3, **{"shoulder.THM": bias})
+        assert rows[-1][2].tripped == 1.0 and rows[-1][3] == expected
+
+
+def test_a_non_finite_measurement_under_the_law_escalates_to_torque_off_until_reset():
+    sig = Signals()
+    _, sup, reaction = react(P, sig, 5)
+    rows, _, _ = react(P, sig, 3, sup=sup, reaction=reaction, **{"shoulder.THM": bias})
+    assert rows[-1][3].mode == sm.MODE_FALLBACK
+    rows, _, _ = react(P, sig, 1, sup=sup, reaction=reaction, Fx=math.inf)
+    assert rows[-1][3].mode == sm.MODE_TORQUE_OFF
+    rows, _, _ = react(P, sig, 5, sup=sup, reaction=reaction)
+    assert all(c.mode == sm.MODE_TORQUE_OFF for *_, c in rows)        # latched
+    p = dataclasses.replace(P, reset=1)
+    sup.set_parameters(p)
+    reaction.set_parameters(p)
+    rows, _, _ = react(p, sig, 2, sup=sup, reaction=reaction)
+    assert rows[-1][2].tripped == 0.0 and rows[-1][3] == sm.Commands()
+
+
+def test_the_reaction_state_round_trips():
+    sig = Signals()
+    _, sup, reaction = react(P, sig, 5)
+    react(P, sig, 3, sup=sup, reaction=reaction, **{"shoulder.THM": bias})
+    copy = sm.Reaction.from_json(P, reaction.to_json())
+    twin = sm.Supervisor.from_json(P, sup.to_json())
+    for _ in range(10):
+        t, x = sig.sample(**{"shoulder.THM": bias})
+        a = reaction.step(t, x, sup.sample(t, x))
+        b = copy.step(t, list(x), twin.sample(t, list(x)))
+        assert a == b
+
+
+def test_the_reaction_parameter_is_checked():
+    with pytest.raises(sm.ParameterError, match="safe_state = 2 is not a reaction"):
+        sm.Supervisor(dataclasses.replace(P, safe_state=2))
