@@ -84,8 +84,9 @@ static int advance(const double *p, double *s, const double *x, double t, int fi
                 sat_since[j] = t;
                 sat_sign[j] = sign;
             }
-            /* (S11) the saturated command against the wearer's torque */
-            opp[j] = sign * x[THM1 + j] < -p[P_THM_OPP] ? opp[j] + 1.0 : 0.0;
+            /* (S11) the saturated command against the wearer's torque, which grows */
+            opp[j] = (!first && sign * x[THM1 + j] < -p[P_THM_OPP]
+                      && sign * (x[THM1 + j] - prev[THM1 + j]) < 0.0) ? opp[j] + 1.0 : 0.0;
         } else {
             sat_sign[j] = 0.0;
             sat_since[j] = NAN;

@@ -102,7 +102,8 @@ REASONS = {
                              "LA di/dt = U - RA i - Ke dq by more than iA_tol + iA_tol_rel |i| "
                              "for plausibility_samples"),
     11: ("output_opposes", "a controller command at +-U_max pushes against the wearer: "
-                           "sign(U) T_HM < -THM_opp for opp_samples consecutive samples"),
+                           "sign(U) T_HM < -THM_opp and growing for opp_samples consecutive "
+                           "samples"),
 }
 REASON_NAMES = {code: name for code, (name, _) in REASONS.items()}
 NON_FINITE, FORCE, TORQUE, RANGE, SPEED, FROZEN, AGE, SATURATED, THM_IMPLAUSIBLE, \
@@ -190,8 +191,9 @@ class SupervisorParameters:
     reset: int = _p(0, "", "a new value clears the latched safe state at the next sample at "
                     "which every check passes", kind="Integer")
     THM_opp: float = _p(0.5, "N.m", "(S11) a saturated command opposes the wearer when "
-                        "sign(U) T_HM < -THM_opp", 0.0)
-    opp_samples: int = _p(16, "samples", "(S11) consecutive samples a saturated command may "
+                        "sign(U) T_HM < -THM_opp and that torque grew since the last sample",
+                        0.0)
+    opp_samples: int = _p(8, "samples", "(S11) consecutive samples a saturated command may "
                           "oppose the wearer (0: check off)", 0, kind="Integer")
     safe_state: int = _p(1, "", "the reaction to a trip: 1 the fallback law drives both joints "
                          "(torque off where it cannot, README section 5), 0 safe torque off on "
@@ -380,8 +382,9 @@ class PythonSupervisor:
                 if self.sat_sign[j] != sign:
                     self.sat_since[j] = t
                     self.sat_sign[j] = sign
-                # (S11) the saturated command against the wearer's torque
-                self.opp[j] = self.opp[j] + 1 if sign * x[THM1 + j] < -p.THM_opp else 0
+                # (S11) the saturated command against the wearer's torque, which grows
+                self.opp[j] = (self.opp[j] + 1 if not first and sign * x[THM1 + j] < -p.THM_opp
+                               and sign * (x[THM1 + j] - prev[THM1 + j]) < 0.0 else 0)
             else:
                 self.sat_sign[j] = 0.0
                 self.sat_since[j] = math.nan
@@ -734,6 +737,9 @@ CHANNEL_NONE, CHANNEL_LOAD_CELL, CHANNEL_JOINT_SENSORS = 0, 1, 2
 _CELL_INPUTS = frozenset((FX, FY, TZ, Q1, Q2))
 _JOINT_INPUTS = frozenset((THM1, THM2))
 _CURRENTS = frozenset((I1, I2))
+#: the inputs a limit check (S2-S5) implicates: the force's both components, else the
+#: (shoulder, elbow) pair of which the violating joint's
+_LIMITED = {FORCE: (FX, FY), TORQUE: (THM1, THM2), RANGE: (Q1, Q2), SPEED: (DQ1, DQ2)}
 
 
 @dataclass(frozen=True)
@@ -806,12 +812,16 @@ class Reaction:
 
     def suspects(self, x: Sequence[float], latched: Outputs) -> frozenset:
         """The inputs the violation implicates: the non-finite ones, a frozen sensor (one
-        bit-identical to the previous sample at the trip), the encoders out of their range."""
+        bit-identical to the previous sample at the trip), the signal beyond its limit (the
+        load cell's force, a joint torque, the encoders out of their range, a joint speed)."""
         bad = {i for i, v in enumerate(x) if not math.isfinite(v)}
-        if latched.reason == FROZEN and self.last:
+        reason = latched.reason
+        if reason == FROZEN and self.last:
             bad |= {i for i in SENSORS if x[i] == self.last[i]}
-        if latched.reason == RANGE:
-            bad |= {Q1, Q2}
+        if reason == FORCE:
+            bad |= set(_LIMITED[FORCE])
+        elif reason in _LIMITED:
+            bad.add(_LIMITED[reason][latched.reason_joint - 1])
         return frozenset(bad)
 
     def _take_over(self, t, x, latched: Outputs) -> Commands:
@@ -829,7 +839,21 @@ class Reaction:
         prev = self.measured(self.last, channel) if self.last else None
         self.tau_prev = list(prev) if prev is not None and all(map(math.isfinite, prev)) \
             else list(self.measured(x, channel))
-        return self._law(t, x, channel, True)
+        return self._law(t, x, channel, True, self._speeds(t, x, bad))
+
+    def _speeds(self, t, x, bad) -> Tuple[float, float]:
+        """The joint speeds the law starts from: the speed sensors, or where they are suspect
+        the encoders' difference over the last interval, or 0."""
+        dt = t - self.t_last if self.last else 0.0
+        out = []
+        for j in (0, 1):
+            w = x[DQ1 + j]
+            if DQ1 + j in bad or not math.isfinite(w):
+                w = (x[Q1 + j] - self.last[Q1 + j]) / dt if dt > 0.0 else 0.0
+                if Q1 + j in bad or not math.isfinite(w):
+                    w = 0.0
+            out.append(w)
+        return out[0], out[1]
 
     def measured(self, x: Sequence[float], channel: int) -> Tuple[float, float]:
         """The interaction torques (shoulder, elbow) the law is closed on [N.m]."""
@@ -842,8 +866,9 @@ class Reaction:
         fx, fy, tz = x[FX], x[FY], x[TZ]
         return (jx1 * fx + jy1 * fy + tz, jx2 * fx + jy2 * fy + tz)
 
-    def _law(self, t, x, channel: int, first: bool) -> Commands:
-        """One sample of the fallback law (the controller's Eqs. 2, 4-7, T_f = 0)."""
+    def _law(self, t, x, channel: int, first: bool, speeds=(0.0, 0.0)) -> Commands:
+        """One sample of the fallback law (the controller's Eqs. 2, 4-7, T_f = 0); on the
+        ``first`` its integrators start at the voltage that makes T_u at ``speeds``."""
         p = self.p
         tau = self.measured(x, channel)
         if not math.isfinite(tau[0] + tau[1] + x[I1] + x[I2]):
@@ -857,8 +882,8 @@ class Reaction:
             T_u = Kp * tau[j] + Kd * D
             T_i = T_u - p.Kt * x[I1 + j]
             if first:       # start where the armature makes T_u at this speed (bumpless)
-                dq = x[DQ1 + j] if math.isfinite(x[DQ1 + j]) else 0.0
-                self.z[j] = _clamp(p.RA * T_u / p.Kt + p.Ke * dq - p.Kp2_fb * T_i, U_max)
+                self.z[j] = _clamp(p.RA * T_u / p.Kt + p.Ke * speeds[j] - p.Kp2_fb * T_i,
+                                   U_max)
             v = p.Kp2_fb * T_i + self.z[j]
             out.append(_clamp(v, U_max))
             inc = dt * p.Ki2_fb * T_i

@@ -59,7 +59,17 @@ class Faults:
         if rng.random() > 0.15:
             return sig.sample()
         name = rng.choice(NAMES)
-        kind = rng.choice(["nan", "inf", "big", "zero", "bias", "hold", "hung", "sat"])
+        kind = rng.choice(["nan", "inf", "big", "zero", "bias", "hold", "hung", "sat",
+                           "oppose"])
+        if kind == "oppose":          # -U_max against a shoulder T_HM that keeps growing (S11)
+            self.left = rng.randrange(2, 12)
+            grow = {"n": 0}
+
+            def thm(v):
+                grow["n"] += 1
+                return v + 0.3 * grow["n"]
+            self.episode = {"U": lambda k: [-p.U_max, sig.command(k)[1]], "shoulder.THM": thm}
+            return sig.sample(**self.episode)
         if kind in ("hold", "hung", "sat"):
             self.left = rng.randrange(2, 12)
             value = rng.uniform(-1.0, 1.0)
@@ -79,6 +89,7 @@ class Faults:
 def test_core_and_twin_agree_sample_for_sample_on_faulty_streams(seed):
     rng = random.Random(seed)
     p = sm.SupervisorParameters(enforce=seed % 2 == 0, frozen_samples=3 + seed % 3,
+                                opp_samples=2 + seed % 3,
                                 **({"RA": 1.3, "LA": 1.1e-3, "Ke": 5.7} if seed > 2 else {}))
     core, twin = both(p)
     stream = Faults(rng, Signals(p), p)
@@ -95,6 +106,7 @@ def test_core_and_twin_agree_sample_for_sample_on_faulty_streams(seed):
             core.set_parameters(q)
             twin.set_parameters(q)
     assert len(codes - {0}) >= 7, f"the stream must trip most checks: {codes}"
+    assert sm.OPPOSES in codes or seed % 2, "the (S11) episodes trip it"
 
 
 @needs_core

@@ -24,18 +24,36 @@ def react(p, sig, n, reaction=None, sup=None, **change):
     return out, sup, reaction
 
 
-def test_a_saturated_command_against_the_wearer_trips_after_opp_samples():
-    """The stream's shoulder T_HM is about +10 N.m: -U_max opposes it, +U_max does not."""
-    sup, sig = sm.Supervisor(P), Signals()
+def growing(p, rate):
+    """A shoulder T_HM that moves by ``rate`` N.m a sample from the stream's ~+10 N.m (the
+    plausibility check S9 widened so that it stays quiet)."""
+    p = dataclasses.replace(p, THM_tol=1e6)
+    state = {"k": 0}
+
+    def thm(v):
+        state["k"] += 1
+        return v + rate * state["k"]
+    return p, thm
+
+
+def test_a_saturated_command_against_the_wearers_growing_torque_trips_after_opp_samples():
+    """-U_max against a shoulder T_HM of +10 N.m that keeps growing: tripped at the
+    opp_samples-th such sample; +U_max (with the wearer), or against a torque that shrinks,
+    never."""
+    p, thm = growing(P, 0.2)
+    sup, sig = sm.Supervisor(p), Signals(p)
     feed(sup, sig, 5)
-    n = P.opp_samples
-    outs = feed(sup, sig, n, U=lambda k: [-P.U_max, sig.command(k)[1]])
+    n = p.opp_samples
+    outs = feed(sup, sig, n, U=lambda k: [-p.U_max, sig.command(k)[1]], **{"shoulder.THM": thm})
     assert not any(o.tripped for _, o in outs[:-1])
     t, last = outs[-1]
     assert (last.reason, last.reason_joint, last.trip_time) == (sm.OPPOSES, 1, t)
-    sup, sig = sm.Supervisor(P), Signals()
-    outs = feed(sup, sig, 2 * n, U=lambda k: [P.U_max, sig.command(k)[1]])
-    assert not any(o.tripped for _, o in outs)
+    for U, rate in ((lambda k: [p.U_max, sig.command(k)[1]], 0.2),
+                    (lambda k: [-p.U_max, sig.command(k)[1]], -0.2)):
+        p, thm = growing(P, rate)
+        sup, sig = sm.Supervisor(p), Signals(p)
+        outs = feed(sup, sig, 3 * n, U=U, **{"shoulder.THM": thm})
+        assert not any(o.tripped for _, o in outs)
 
 
 def test_opp_samples_zero_switches_the_check_off():
@@ -145,3 +163,35 @@ def test_the_reaction_state_round_trips():
 def test_the_reaction_parameter_is_checked():
     with pytest.raises(sm.ParameterError, match="safe_state = 2 is not a reaction"):
         sm.Supervisor(dataclasses.replace(P, safe_state=2))
+
+
+def test_a_limit_check_closes_the_law_on_the_other_channel():
+    """S2 (the load cell reads 500 N): the law on the joint torque sensors; S3 (a joint torque
+    sensor reads 500 N.m): on the load cell."""
+    for change, channel in (({"Fx": 500.0}, sm.CHANNEL_JOINT_SENSORS),
+                            ({"elbow.THM": 500.0}, sm.CHANNEL_LOAD_CELL)):
+        sig = Signals()
+        _, sup, reaction = react(P, sig, 5)
+        rows, _, _ = react(P, sig, 1, sup=sup, reaction=reaction, **change)
+        assert rows[-1][2].reason in (sm.FORCE, sm.TORQUE)
+        assert (rows[-1][3].mode, rows[-1][3].channel) == (sm.MODE_FALLBACK, channel)
+
+
+def test_a_speed_glitch_starts_the_law_from_the_encoders_difference():
+    """S5 (the elbow's speed sensor reads 20 rad/s): the first voltage is RA T_u/Kt + Ke w
+    with w the encoder's (q_k - q_(k-1))/dt, not the glitched 20 rad/s."""
+    sig = Signals()
+    _, sup, reaction = react(P, sig, 5)
+    before = sig.sample()
+    sup.sample(*before)
+    reaction.step(*before, sup.out)
+    rows, _, _ = react(P, sig, 1, sup=sup, reaction=reaction, **{"elbow.dqM": 20.0})
+    t, x, o, c = rows[-1]
+    assert o.reason == sm.SPEED and c.mode == sm.MODE_FALLBACK
+    w = (x[sm.Q2] - before[1][sm.Q2]) / (t - before[0])
+    assert abs(w - 20.0) > 10.0
+    glitched = sm.Reaction(P)
+    glitched.last, glitched.t_last = before[1], before[0]
+    glitched.tau_prev = list(glitched.measured(before[1], sm.CHANNEL_LOAD_CELL))
+    expected = glitched._law(t, x, sm.CHANNEL_LOAD_CELL, True, (x[sm.DQ1], w))
+    assert c.U == expected.U

@@ -96,8 +96,10 @@ def measure(columns: List[str], data: np.ndarray, params=None) -> dict:
                 age = max(age, t[k] - changed)
         out[f"{joint}.age"] = age
         out[f"{joint}.saturated"] = sat
-        # (S11) the longest run of samples saturated against the wearer's torque
-        opposing = (np.abs(u) >= sat_limit) & (np.sign(u) * X[:, m.THM1 + j] < -p.THM_opp)
+        # (S11) the longest run of samples saturated against the wearer's torque, growing
+        thm = X[:, m.THM1 + j]
+        grows = np.concatenate([[False], np.sign(u[1:]) * (thm[1:] - thm[:-1]) < 0.0])
+        opposing = (np.abs(u) >= sat_limit) & (np.sign(u) * thm < -p.THM_opp) & grows
         longest_opp = streak = 0
         for bad in opposing:
             streak = streak + 1 if bad else 0
@@ -254,8 +256,9 @@ def checks(p) -> List[tuple]:
         rows.append((f"{j}.iA_residual", f"S10 current residual / tolerance, {j}", 1.0,
                      "upper"))
     for j in JOINTS:
-        rows.append((f"{j}.opposes", f"S11 longest saturation against the wearer (sign(U) T_HM "
-                     f"< -{p.THM_opp:g} N.m), {j} [samples]", p.opp_samples, "below"))
+        rows.append((f"{j}.opposes", f"S11 longest saturation against the wearer's growing "
+                     f"torque (sign(U) T_HM < -{p.THM_opp:g} N.m), {j} [samples]",
+                     p.opp_samples, "below"))
     return rows
 
 

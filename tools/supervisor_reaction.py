@@ -6,10 +6,11 @@ One fault per run, from ``--start`` on, in the default system (fuzzy PD, A = pi/
 1 ms, Gauss-Seidel) at 0 and 10 kg, the supervisor with its default parameters. A fault
 changes what the exchange sets into the consumers named (``run_with_events``'s ``corrupt``
 hook of ``cosim.testing``; the master's own fault injection is not used here).
-Per run: the reason latched, ``detect_ms`` = trip_time - fault start, ``safe_ms`` = the safe
-state (``safetysupervisor_model.safe_state_time``: both STO asserted at the plant, each current
-at 5 % of its value then, or braking) - trip_time, the peak |F_HM| before and after the fault
-start. Writes ``OUT/reaction.md`` and ``OUT/reaction.csv`` and prints the table.
+Per run: the reason latched, the reaction (the supervisor's ``mode`` at the end: its fallback
+law or torque off), ``detect_ms`` = trip_time - fault start, ``safe_ms`` = the safe state
+(``safetysupervisor_model.safe_state_time``: each joint driven by the fallback law, or its STO
+asserted at the plant and its current at 5 % of its value then, or braking) - trip_time, the
+peak |F_HM| before and after the fault start. Writes ``OUT/reaction.md`` and ``OUT/reaction.csv`` and prints the table.
 """
 from __future__ import annotations
 
@@ -98,16 +99,19 @@ def react(system, spec, m_load: float, start: float, stop: float) -> dict:
     out = dict(fault=spec[0], what=spec[1], m_load=m_load,
                peak_before_N=float(F[t < start].max()), peak_after_N=float(F[t >= start].max()))
     if tripped.max() < 0.5:
-        return dict(out, reason="none", detect_ms=math.nan, safe_ms=math.nan)
+        return dict(out, reason="none", reaction="-", detect_ms=math.nan, safe_ms=math.nan)
     k = int(np.argmax(tripped > 0.5))
     trip_time = float(get("supervisor.trip_time")[k])
     reason = int(get("supervisor.reason")[k])
     joint = int(get("supervisor.reason_joint")[k])
     ts = m.safe_state_time(t, (get("supervisor.shoulder.STO"), get("supervisor.elbow.STO")),
                            (get("plant.shoulder.iA"), get("plant.elbow.iA")),
-                           (get("plant.shoulder.dqM"), get("plant.elbow.dqM")))
+                           (get("plant.shoulder.dqM"), get("plant.elbow.dqM")),
+                           fallback=(get("supervisor.shoulder.fallback"),
+                                     get("supervisor.elbow.fallback")))
     return dict(out, reason=f"{m.REASON_NAMES[reason]}" + (f" ({('shoulder', 'elbow')[joint - 1]})"
                                                           if joint else ""),
+                reaction=m.MODE_NAMES[int(get("supervisor.mode")[-1])],
                 detect_ms=1e3 * (trip_time - start),
                 safe_ms=math.nan if ts is None else 1e3 * (ts - trip_time))
 
@@ -126,17 +130,18 @@ def main(argv=None) -> int:
     stop = round((args.start + args.duration) * 1e3) / 1e3
     rows = [react(system, spec, m_load, args.start, stop)
             for spec in FAULTS for m_load in (0.0, 10.0)]
-    keys = ["fault", "m_load", "reason", "detect_ms", "safe_ms", "peak_before_N",
+    keys = ["fault", "m_load", "reason", "reaction", "detect_ms", "safe_ms", "peak_before_N",
             "peak_after_N", "what"]
     with open(out / "reaction.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         w.writerows({k: r[k] for k in keys} for r in rows)
-    lines = ["| fault | load [kg] | reason latched | detect [ms] | safe state [ms after "
-             "detection] | peak \\|F_HM\\| before / after the fault [N] |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| fault | load [kg] | reason latched | reaction | detect [ms] | safe state [ms "
+             "after detection] | peak \\|F_HM\\| before / after the fault [N] |",
+             "|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['fault']} | {r['m_load']:g} | {r['reason']} | {r['detect_ms']:.0f} | "
+        lines.append(f"| {r['fault']} | {r['m_load']:g} | {r['reason']} | {r['reaction']} | "
+                     f"{r['detect_ms']:.0f} | "
                      f"{r['safe_ms']:.0f} | {r['peak_before_N']:.0f} / {r['peak_after_N']:.0f} |")
     text = "\n".join(lines)
     (out / "reaction.md").write_text(
