@@ -2,7 +2,7 @@
 
 Only the plant's tables and life cycle live here, on the slave base (``exoplant_slave_base``,
 fmu_common/slave_base.py: registration, values, failure handling); the physics is
-``exoplant_model`` (README Eqs. P1-P11). Variable names, causalities and units follow
+``exoplant_model`` (README Eqs. P1-P12; the command selector P12 is applied here, in do_step). Variable names, causalities and units follow
 docs/MODEL.md section 4.
 
 Bad input never becomes garbage: a NaN or infinite input, a diverging state or a refused

@@ -71,6 +71,7 @@ class SafetySupervisor(base.SlaveBase):
                        depends=())
         self._sup = None
         self._reaction = None
+        self._last = None                  # (t, x) of the previous sample, for the reaction
         self._out = model.initial_outputs()
         self._cmd = model.Commands()
         self._write_outputs()
@@ -85,6 +86,7 @@ class SafetySupervisor(base.SlaveBase):
         p = self._read_parameters()
         self._sup = model.Supervisor(p)
         self._reaction = model.Reaction(p)
+        self._last = None
 
     def _retune(self):
         p = self._read_parameters()
@@ -102,11 +104,13 @@ class SafetySupervisor(base.SlaveBase):
             return False
         x = self._v[self._in_slice]
         out = self._sup.sample(current_time, x)
-        cmd = self._reaction.step(current_time, x, out)
-        if out is not self._out or cmd is not self._cmd:   # the same objects while unchanged
-            self._out, self._cmd = out, cmd
-            self._write_outputs()
-        return True
+        if out is not self._out or self._cmd.mode:      # a trip, a reset, or reacting
+            cmd = self._reaction.step(current_time, x, out, self._last)
+            if out is not self._out or cmd is not self._cmd:
+                self._out, self._cmd = out, cmd
+                self._write_outputs()
+        self._last = (current_time, x)                  # (the checks' outputs unchanged and
+        return True                                     # the controller driving: nothing to do)
 
     def get_integer(self, vrs):
         r0, out = self._reason_vr, self._out
@@ -116,6 +120,8 @@ class SafetySupervisor(base.SlaveBase):
 
     # ---------------------------------------------------------------- FMU state
     def _get_fmu_state(self):
+        if self._reaction is not None and self._last is not None:
+            self._reaction.t_last, self._reaction.last = self._last
         o = self._out
         return dict(super()._get_fmu_state(),
                     out=[o.sto, o.tripped, o.trip_time, o.reason, o.reason_joint],
@@ -130,12 +136,15 @@ class SafetySupervisor(base.SlaveBase):
         self._out = model.Outputs(float(sto), float(tripped), float(trip_time), int(reason),
                                   int(joint))
         self._sup = self._reaction = None
+        self._last = None
         self._cmd = model.Commands()
         if state["sup"] is not None and self._failed is None:
             p = self._read_parameters()
             self._sup = model.Supervisor.from_json(p, state["sup"])
             self._reaction = model.Reaction.from_json(p, state["reaction"])
             self._cmd = self._reaction.cmd
+            r = self._reaction
+            self._last = (r.t_last, r.last) if r.last else None
         self._write_outputs()
 
     # ---------------------------------------------------------------- helpers

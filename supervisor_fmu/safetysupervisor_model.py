@@ -800,7 +800,12 @@ class Reaction:
     def set_parameters(self, p: SupervisorParameters) -> None:
         self.p = p
 
-    def step(self, t: float, x: Sequence[float], latched: Outputs) -> Commands:
+    def step(self, t: float, x: Sequence[float], latched: Outputs, last=None) -> Commands:
+        """``last``: ``(t, x)`` of the previous sample where the caller kept it instead of
+        calling ``step`` at every sample (a caller may skip the samples at which the checks are
+        not latched and the controller drives)."""
+        if last is not None:
+            self.t_last, self.last = last
         if latched.sto < 0.5:                       # not tripped, or monitoring only
             self.cmd = _CONTROLLER
         elif self.cmd.mode == MODE_CONTROLLER:      # the trip: take over at this sample

@@ -172,6 +172,47 @@ def test_the_fmu_state_round_trips(fmu):
         run.close()
 
 
+def test_the_fmu_state_round_trips_while_the_fallback_law_drives(fmu):
+    """The reaction's state (the law's integrators, the previous sample) is part of the FMU
+    state: restored mid-fallback, the same inputs give the same fallback voltages to the bit."""
+    params = dict(STILL["params"])
+    run = Run(fmu, params=params, ints={"frozen_samples": 0})
+    names = ["shoulder.fallback", "elbow.fallback", "shoulder.U_fallback", "elbow.U_fallback"]
+    vrs = [fmu.vr[n] for n in names] + [fmu.vr["shoulder.STO"]]
+
+    def sample(k):
+        x = nominal()
+        x[sm.FX], x[sm.FY] = 30.0 + k, -10.0 + 0.5 * k     # a load cell that moves
+        x[sm.THM1], x[sm.THM2] = 0.1 * k, -0.05 * k
+        x[sm.I1], x[sm.I2] = 0.2 * k, -0.1 * k
+        return x
+    try:
+        for k in range(3):
+            run.step(sample(k))
+        bad = sample(3)
+        bad[sm.DQ1] = 50.0                                  # S5: the reaction is the law
+        run.step(bad)
+        for k in range(4, 7):
+            run.step(sample(k))
+        assert run.s.getInteger([fmu.vr["mode"]]) == [sm.MODE_FALLBACK]
+        state = run.s.serializeFMUstate(run.s.getFMUstate())
+        after = []
+        for k in range(7, 12):
+            run.step(sample(k))
+            after.append(run.s.getReal(vrs))
+        run.s.setFMUstate(run.s.deSerializeFMUstate(state))
+        run.k = 7
+        again = []
+        for k in range(7, 12):
+            run.step(sample(k))
+            again.append(run.s.getReal(vrs))
+        assert again == after
+        assert all(v[0] == v[1] == 1.0 and v[4] == 0.0 for v in after)
+        assert len({v[2] for v in after}) > 1                # the law's voltage moves
+    finally:
+        run.close()
+
+
 # ------------------------------------------------------------------------------ the system
 @pytest.fixture(scope="module")
 def systems(tmp_path_factory):

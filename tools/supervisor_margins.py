@@ -19,7 +19,7 @@ default parameters), 3 s at 1 ms:
   at 1.5 s (set between two steps, ``cosim.testing.run_with_events``), fuzzy PD, optimised PD (0 kg
   gains) and Ziegler-Nichols PD (0 kg gains).
 
-The supervisor runs with ``enforce = false`` (it reports a trip but asserts no STO), so that
+The supervisor runs with ``enforce = false`` (it reports a trip but does not act on it), so that
 every trajectory is the nominal one to its end and the table also says in which runs the
 default limits would have tripped. Each recorded run is replayed through the supervisor's own
 residual functions to measure,

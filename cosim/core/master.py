@@ -22,8 +22,9 @@ descriptions (an output depends directly on an input when ``dependencies`` lists
 * ``gauss-seidel`` (default): a topological order of "read the outputs of X" and "set the
   inputs of X from Y", where reading X waits for the inputs of X its outputs depend on. For
   this system: get human, controller U (no direct feedthrough: the law of the samples at
-  ``t_{k-1}``) and supervisor STO (likewise) -> set plant qH, dqH -> get plant (T_HM has
-  direct feedthrough from qH) -> set plant U, STO -> set controller THM, TL -> set supervisor
+  ``t_{k-1}``) and supervisor STO, fallback, U_fallback (likewise) -> set plant qH, dqH ->
+  get plant (T_HM has direct feedthrough from qH) -> set plant U, STO, fallback, U_fallback
+  -> set controller THM, TL -> set supervisor
   (plant outputs, U) -> doStep human, plant, controller, supervisor. Every value at ``t_k``
   is consistent: this equals the monolithic loop of :mod:`cosim.core.monolithic`.
 * ``jacobi``: every output is read at ``t_k`` before any input at ``t_k`` is set, then all

@@ -21,7 +21,8 @@ Connections (docs/MODEL.md section 4):
     supervisor.{shoulder,elbow}.{STO,fallback,U_fallback} -> plant.{shoulder,elbow}.{...}
 
 ``build(..., supervisor=False)`` (``--no-supervisor``) writes the system without the
-supervisor and its connections (the plant's STO inputs then keep their start value 0).
+supervisor and its connections (the plant's STO and selector inputs then keep their start
+value 0: the controller's commands, drives enabled).
 """
 from __future__ import annotations
 
@@ -293,7 +294,8 @@ def main(argv=None) -> int:
     b.add_argument("--controller", help="controller FMU (default: FuzzyPDController.fmu)")
     b.add_argument("--out", default=str(DEFAULT_SSP), help="SSP file to write")
     b.add_argument("--no-supervisor", action="store_true",
-                   help="leave the safety supervisor out (the plant's STO inputs stay 0)")
+                   help="leave the safety supervisor out (the plant's STO and selector inputs "
+                   "stay 0)")
     s = sub.add_parser("show", help="print instances and connections")
     s.add_argument("ssp", nargs="?", default=str(DEFAULT_SSP))
     args = parser.parse_args(argv)

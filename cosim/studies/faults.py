@@ -428,8 +428,8 @@ def _safe_state_force(amp: float, freq: float, m_load: float, timing: Timing,
 def physics(entry: Entry, joint: str, m_load: float, timing: Timing,
             every: float = 0.05) -> Dict[str, float]:
     """Along the wearer's motion from the onset to the end (every ``every`` s), the largest
-    :func:`following_force`: ``safe_state_N`` with both drives off (what a trip of the
-    supervisor does: STO on both joints), and for a fault that leaves a joint without motor
+    :func:`following_force`: ``safe_state_N`` with both drives off (what a torque-off trip
+    of the supervisor does: STO on both joints), and for a fault that leaves a joint without motor
     torque (``entry.torque_free``) ``best_N``, with only that joint off and the other
     commanded as well as can be -- a bound for any supervisor acting on the plant's inputs,
     and ``best_Tz_Nm``, the cuff torque ``|Tz|`` that bound leaves to the wearer."""
