@@ -96,11 +96,12 @@ class ExoPlant(base.SlaveBase):
         self._add_outputs(OUTPUTS)
         sto = [self._add_real(n, 0.0, u, d, base.INPUT, base.CONTINUOUS)
                for n, u, d in INPUTS[FIRST_INPUTS:]]
-        self._sto_slice = slice(sto[0], sto[-1] + 1)   # shoulder.STO, elbow.STO: contiguous
         self._add_parameters({n: info[n] for n in model.ADDED_PARAMETERS}, tunable=TUNABLE)
         fb = [self._add_real(n, 0.0, u, d, base.INPUT, base.CONTINUOUS)
               for n, u, d in FALLBACK_INPUTS]
-        self._fb_slice = slice(fb[0], fb[-1] + 1)      # contiguous
+        # the drives' inputs after U: shoulder.STO, elbow.STO; the selectors and U_fallback
+        # (each group contiguous; one attribute: the slave keeps at most 29, tests/test_slave_base)
+        self._drive = (slice(sto[0], sto[-1] + 1), slice(fb[0], fb[-1] + 1))
         self._x = (0.0,) * 6
         self._stale = True        # outputs need recomputing from state and inputs
         self._params = None
@@ -130,11 +131,12 @@ class ExoPlant(base.SlaveBase):
         if (self._failed is not None or self._params_changed
                 or not 0.0 < step_size < _INF) and not self._may_step(current_time, step_size):
             return False
-        inputs = self._v[self._in_slice] + self._v[self._sto_slice]     # U, qH, dqH, STO
+        sto, fb = self._drive
+        inputs = self._v[self._in_slice] + self._v[sto]                 # U, qH, dqH, STO
         if not (_isfinite(sum(inputs))       # one test in the common case; which one if not
                 or self._inputs_finite(INPUTS, inputs, current_time)):
             return False
-        fb = self._v[self._fb_slice]
+        fb = self._v[fb]
         if fb[0] != 0.0 or fb[1] != 0.0:     # a selector set (Eq. P12): which voltage is applied
             inputs = self._select(inputs, fb, current_time)
             if inputs is None:

@@ -183,9 +183,9 @@ def test_settings_are_checked_against_the_model_description(system, settings, ma
 
 def test_output_columns_put_other_types_after_the_reals(system):
     cols = output_columns(system)
-    assert cols[-3:] == [("controller", "steps", "Integer"), ("supervisor", "reason", "Integer"),
-                         ("supervisor", "reason_joint", "Integer")]
-    assert all(t == "Real" for _, _, t in cols[:-3])
+    assert cols[-4:] == [("controller", "steps", "Integer"), ("supervisor", "reason", "Integer"),
+                         ("supervisor", "reason_joint", "Integer"), ("supervisor", "mode", "Integer")]
+    assert all(t == "Real" for _, _, t in cols[:-4])
 
 
 def test_a_shorter_run_at_another_step(system):
