@@ -212,6 +212,9 @@ class SupervisorParameters:
                        "gain (both joints)", 0.0)
     Ki2_fb: float = _p(_FALLBACK["Ki2"], "V/(N.m.s)", "fallback law, inner PI integral gain "
                        "(both joints)", 0.0)
+    stop_time_max: float = _p(0.05, "s", "after an S11 trip, longest the fallback law brakes "
+                              "the runaway joint at full reverse voltage (0: no such stop)",
+                              0.0)
 
     def validate(self) -> None:
         for f in fields(self):
@@ -765,6 +768,11 @@ _CONTROLLER = Commands()
 _TORQUE_OFF = Commands(sto=1.0, mode=MODE_TORQUE_OFF)
 
 
+def p_stop(p: SupervisorParameters) -> bool:
+    """Whether an S11 trip starts with the stop phase (``stop_time_max > 0``)."""
+    return p.stop_time_max > 0.0
+
+
 def _clamp(v: float, limit: float) -> float:
     return limit if v > limit else (-limit if v < -limit else v)
 
@@ -787,7 +795,7 @@ class Reaction:
     the :class:`Commands` that hold from the next sample on.
     """
 
-    __slots__ = ("p", "cmd", "last", "t_last", "z", "tau_prev")
+    __slots__ = ("p", "cmd", "last", "t_last", "z", "tau_prev", "stop", "stop_since")
 
     def __init__(self, p: SupervisorParameters):
         self.p = p
@@ -796,6 +804,8 @@ class Reaction:
         self.t_last = math.nan
         self.z = [0.0, 0.0]               # the inner PI's integrators [V]
         self.tau_prev = [0.0, 0.0]        # the measured torques of the previous sample
+        self.stop = [0.0, 0.0]            # per joint: the sign of a runaway command braked
+        self.stop_since = math.nan
 
     def set_parameters(self, p: SupervisorParameters) -> None:
         self.p = p
@@ -841,6 +851,11 @@ class Reaction:
             channel = CHANNEL_JOINT_SENSORS
         else:
             return _TORQUE_OFF
+        self.stop = [0.0, 0.0]
+        if latched.reason == OPPOSES and p_stop(self.p):     # a runaway: brake it first
+            j = latched.reason_joint - 1
+            self.stop[j] = math.copysign(1.0, x[U1 + j])
+            self.stop_since = t
         prev = self.measured(self.last, channel) if self.last else None
         self.tau_prev = list(prev) if prev is not None and all(map(math.isfinite, prev)) \
             else list(self.measured(x, channel))
@@ -886,7 +901,17 @@ class Reaction:
             D = (tau[j] - self.tau_prev[j]) / dt if dt > 0.0 else 0.0
             T_u = Kp * tau[j] + Kd * D
             T_i = T_u - p.Kt * x[I1 + j]
-            if first:       # start where the armature makes T_u at this speed (bumpless)
+            sign = self.stop[j]
+            if sign:        # the stop phase: full reverse while the joint still runs away
+                w = x[DQ1 + j] if math.isfinite(x[DQ1 + j]) else speeds[j]
+                if (first or sign * (x[THM1 + j] - self.last[THM1 + j]) < 0.0) \
+                        and sign * w > 0.0 and t - self.stop_since <= p.stop_time_max + TIME_EPS:
+                    self.z[j] = _clamp(p.RA * T_u / p.Kt + p.Ke * w - p.Kp2_fb * T_i, U_max)
+                    out.append(-sign * U_max)
+                    continue
+                self.stop[j] = 0.0          # ended: the law from here, started bumpless
+                self.z[j] = _clamp(p.RA * T_u / p.Kt + p.Ke * w - p.Kp2_fb * T_i, U_max)
+            elif first:     # start where the armature makes T_u at this speed (bumpless)
                 self.z[j] = _clamp(p.RA * T_u / p.Kt + p.Ke * speeds[j] - p.Kp2_fb * T_i,
                                    U_max)
             v = p.Kp2_fb * T_i + self.z[j]
@@ -903,7 +928,8 @@ class Reaction:
         c = self.cmd
         return dict(cmd=[c.sto, c.fallback, c.U[0], c.U[1], c.mode, c.channel],
                     last=[_f(v) for v in self.last], t_last=_f(self.t_last), z=list(self.z),
-                    tau_prev=list(self.tau_prev))
+                    tau_prev=list(self.tau_prev), stop=list(self.stop),
+                    stop_since=_f(self.stop_since))
 
     @classmethod
     def from_json(cls, p: SupervisorParameters, d: dict) -> "Reaction":
@@ -914,6 +940,8 @@ class Reaction:
         r.t_last = float(d["t_last"])
         r.z = [float(v) for v in d["z"]]
         r.tau_prev = [float(v) for v in d["tau_prev"]]
+        r.stop = [float(v) for v in d["stop"]]
+        r.stop_since = float(d["stop_since"])
         return r
 
 

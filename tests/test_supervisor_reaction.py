@@ -195,3 +195,45 @@ def test_a_speed_glitch_starts_the_law_from_the_encoders_difference():
     glitched.tau_prev = list(glitched.measured(before[1], sm.CHANNEL_LOAD_CELL))
     expected = glitched._law(t, x, sm.CHANNEL_LOAD_CELL, True, (x[sm.DQ1], w))
     assert c.U == expected.U
+
+
+def runaway(p, sig, n, reaction, sup, speed_sign=-1.0):
+    """``n`` samples of a shoulder command at -U_max against a growing T_HM of ~+10 N.m, the
+    shoulder moving the way the command drives it (dq < 0: ``speed_sign`` -1)."""
+    _, thm = growing(p, 0.2)
+    return react(p, sig, n, sup=sup, reaction=reaction,
+                 U=lambda k: [-p.U_max, sig.command(k)[1]],
+                 **{"shoulder.THM": thm, "shoulder.dqM": lambda v: speed_sign * abs(v)})
+
+
+def test_an_s11_trip_first_brakes_the_runaway_joint_at_full_reverse_voltage():
+    """README §5: after an S11 trip the runaway joint gets -sign(U) U_max while its opposing
+    torque grows and it still moves the way the command drove it, then the law (started
+    bumpless); the other joint has the law from the first sample, as without the stop."""
+    p = dataclasses.replace(P, THM_tol=1e6, iA_tol=1e6)      # S9, S10 quiet on this stream
+    sig = Signals(p)
+    _, sup, reaction = react(p, sig, 5)
+    rows, _, _ = runaway(p, sig, p.opp_samples + 3, reaction, sup)
+    tripped = [(o, c) for *_, o, c in rows if o.tripped]
+    assert tripped[0][0].reason == sm.OPPOSES and len(tripped) == 4
+    assert all(c.mode == sm.MODE_FALLBACK and c.U[0] == p.U_max for _, c in tripped)
+    assert reaction.stop == [-1.0, 0.0]
+    rows, _, _ = runaway(p, sig, 1, reaction, sup, speed_sign=1.0)   # it no longer runs away
+    assert reaction.stop == [0.0, 0.0] and rows[-1][3].mode == sm.MODE_FALLBACK
+    # the same trip without the stop phase: the law on both joints at once
+    q = dataclasses.replace(p, stop_time_max=0.0)
+    sig = Signals(q)
+    _, sup, plain = react(q, sig, 5)
+    rows2, _, _ = runaway(q, sig, q.opp_samples, plain, sup)
+    first = rows2[-1][3]
+    assert first.mode == sm.MODE_FALLBACK and first.U[0] != q.U_max
+    assert first.U[1] == tripped[0][1].U[1]
+
+
+def test_the_stop_phase_ends_after_stop_time_max():
+    p = dataclasses.replace(P, THM_tol=1e6, iA_tol=1e6, stop_time_max=0.003)
+    sig = Signals(p)
+    _, sup, reaction = react(p, sig, 5)
+    rows, _, _ = runaway(p, sig, p.opp_samples + 6, reaction, sup)
+    braked = [c.U[0] == p.U_max for *_, o, c in rows if o.tripped]
+    assert braked[:4] == [True] * 4 and not any(braked[4:])   # trip sample + 3 ms
