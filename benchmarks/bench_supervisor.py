@@ -6,9 +6,9 @@ its model in pure Python.
 The inputs are a recorded closed loop (the ``default`` scenario run by the master over
 ``--steps`` communication points, the 13 signals the supervisor samples), so every check sees
 a nominal run's signals (no trip: the benchmark says so). Per communication point the master
-does ``fmi2SetReal`` (13 inputs), ``fmi2GetReal`` (4 Real outputs) with ``fmi2GetInteger``
-(``reason``, ``reason_joint``) and ``fmi2DoStep`` (samples the inputs, runs the checks S1-S10
-and the latch). Each is timed on its own and the three together, with
+does ``fmi2SetReal`` (13 inputs), ``fmi2GetReal`` (its 8 Real outputs) with
+``fmi2GetInteger`` (``reason``, ``reason_joint``, ``mode``) and ``fmi2DoStep`` (samples the
+inputs, runs the checks S1-S11, the latch and, on a trip, the reaction). Each is timed on its own and the three together, with
 ``time.perf_counter_ns``; the median over ``--steps`` steps, then the median of those over
 ``--repeats`` runs (the runs' range beside it). Also timed: the slave's ``do_step`` called in
 Python (no FMI in between) and the model's ``Supervisor.sample`` alone. The target is a median
@@ -33,7 +33,8 @@ from supervisor_fmu import safetysupervisor_model as sm  # noqa: E402
 TARGET_US = 5.0
 H = 1e-3
 INPUTS = [n for n, *_ in sm.INPUTS]
-REALS = ["shoulder.STO", "elbow.STO", "tripped", "trip_time"]
+REALS = [n for n, *_ in sm.OUTPUTS]
+INTEGERS = ["reason", "reason_joint", "mode"]
 #: the producer's output each input is connected to
 SOURCES = [("controller." if n.endswith(".U") else "plant.") + n for n in INPUTS]
 
@@ -62,7 +63,7 @@ def bench_fmu(path: Path, rows):
     s = fmu.slave("supervisor")
     vin = [fmu.vr[n] for n in INPUTS]
     vout = [fmu.vr[n] for n in REALS]
-    vint = [fmu.vr["reason"], fmu.vr["reason_joint"]]
+    vint = [fmu.vr[n] for n in INTEGERS]
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     s.exitInitializationMode()
@@ -87,7 +88,7 @@ def bench_fmu(path: Path, rows):
     fmu.cleanup()
     assert tripped == 0.0, "the supervisor tripped on the recorded run"
     return {"FMPy fmi2SetReal (13 inputs)": median_us(t_set),
-            "FMPy fmi2GetReal (4) + fmi2GetInteger (2)": median_us(t_get),
+            f"FMPy fmi2GetReal ({len(REALS)}) + fmi2GetInteger ({len(INTEGERS)})": median_us(t_get),
             "FMPy fmi2DoStep": median_us(t_step),
             "FMPy set + get + doStep": median_us(t_all)}
 

@@ -2,7 +2,8 @@
 
 Only the supervisor's tables and life cycle live here, on the slave base
 (``safetysupervisor_slave_base``, fmu_common/slave_base.py: registration, values, failure
-handling); the checks and the latch are ``safetysupervisor_model`` (README sections 2-4).
+handling); the checks, the latch and the reaction are ``safetysupervisor_model`` (README
+sections 2-3: the checks; 5: the reaction; 7: the latch).
 Names, causalities and units follow docs/MODEL.md section 4: every input is named as the
 producer's output it is connected to.
 
@@ -35,11 +36,13 @@ MODE_OUTPUT = ("mode", "what drives the joints: 0 the controller, 1 the supervis
 
 
 class SafetySupervisor(base.SlaveBase):
-    """Watches the wearer's force, the joints and the controller; latches safe torque off."""
+    """Watches the wearer's force, the joints and the controller; latches a safe state: its
+    fallback law on both drives, or safe torque off (README section 5)."""
 
     description = ("Safety supervisor of a 2-DOF upper-limb exoskeleton: interaction force and "
                    "torque limits, joint range and speed, non-finite and frozen signals, the "
-                   "controller's output age and saturation, sensor and motor plausibility; "
+                   "controller's output age and saturation, a command driving the arm into "
+                   "the wearer, sensor and motor plausibility; "
                    "a latched safe state with a reason code: its own fallback force law on "
                    "both drives, or safe torque off")
     refusals = (model.ParameterError,)
@@ -65,13 +68,13 @@ class SafetySupervisor(base.SlaveBase):
                                    description=description,
                                    getter=lambda attr=attr: getattr(self._out, attr)),
                            depends=())
-        self._add_flag("enforce", info["enforce"]["default"], info["enforce"]["description"])
         self._register(Integer(MODE_OUTPUT[0], causality=base.OUTPUT, variability=base.DISCRETE,
                                description=MODE_OUTPUT[1], getter=lambda: self._cmd.mode),
-                       depends=())
-        self._sup = None
-        self._reaction = None
-        self._last = None                  # (t, x) of the previous sample, for the reaction
+                       depends=())      # right after reason_joint: the three read in one call
+        self._add_flag("enforce", info["enforce"]["default"], info["enforce"]["description"])
+        # (checks, reaction) once initialized: one attribute, as the slave keeps at most 29
+        # (fmu_common/README.md, tests/test_slave_base.py)
+        self._safety = None
         self._out = model.initial_outputs()
         self._cmd = model.Commands()
         self._write_outputs()
@@ -84,14 +87,12 @@ class SafetySupervisor(base.SlaveBase):
     # ---------------------------------------------------------------- life cycle
     def _start(self):
         p = self._read_parameters()
-        self._sup = model.Supervisor(p)
-        self._reaction = model.Reaction(p)
-        self._last = None
+        self._safety = (model.Supervisor(p), model.Reaction(p))
 
     def _retune(self):
         p = self._read_parameters()
-        self._sup.set_parameters(p)
-        self._reaction.set_parameters(p)
+        for part in self._safety:
+            part.set_parameters(p)
 
     def _write_outputs(self):
         o, c = self._out, self._cmd
@@ -103,30 +104,32 @@ class SafetySupervisor(base.SlaveBase):
                 or not 0.0 < step_size < _INF) and not self._may_step(current_time, step_size):
             return False
         x = self._v[self._in_slice]
-        out = self._sup.sample(current_time, x)
+        sup, reaction = self._safety
+        out = sup.sample(current_time, x)
         if out is not self._out or self._cmd.mode:      # a trip, a reset, or reacting
-            cmd = self._reaction.step(current_time, x, out, self._last)
+            cmd = reaction.step(current_time, x, out)
             if out is not self._out or cmd is not self._cmd:
                 self._out, self._cmd = out, cmd
                 self._write_outputs()
-        self._last = (current_time, x)                  # (the checks' outputs unchanged and
-        return True                                     # the controller driving: nothing to do)
+        else:       # the checks' outputs unchanged, the controller driving: the sample kept
+            reaction.last, reaction.t_last = x, current_time    # for a takeover at the next
+        return True
 
     def get_integer(self, vrs):
         r0, out = self._reason_vr, self._out
-        if vrs == [r0, r0 + 1]:            # read every step: no per-variable getter
+        if vrs == [r0, r0 + 1, r0 + 2]:    # read every step: no per-variable getter
+            return [out.reason, out.reason_joint, self._cmd.mode]
+        if vrs == [r0, r0 + 1]:
             return [out.reason, out.reason_joint]
         return super().get_integer(vrs)
 
     # ---------------------------------------------------------------- FMU state
     def _get_fmu_state(self):
-        if self._reaction is not None and self._last is not None:
-            self._reaction.t_last, self._reaction.last = self._last
         o = self._out
         return dict(super()._get_fmu_state(),
                     out=[o.sto, o.tripped, o.trip_time, o.reason, o.reason_joint],
-                    sup=None if self._sup is None else self._sup.to_json(),
-                    reaction=None if self._reaction is None else self._reaction.to_json())
+                    sup=None if self._safety is None else self._safety[0].to_json(),
+                    reaction=None if self._safety is None else self._safety[1].to_json())
 
     def _set_fmu_state(self, state):
         super()._set_fmu_state(state)
@@ -135,16 +138,13 @@ class SafetySupervisor(base.SlaveBase):
         sto, tripped, trip_time, reason, joint = state["out"]
         self._out = model.Outputs(float(sto), float(tripped), float(trip_time), int(reason),
                                   int(joint))
-        self._sup = self._reaction = None
-        self._last = None
+        self._safety = None
         self._cmd = model.Commands()
         if state["sup"] is not None and self._failed is None:
             p = self._read_parameters()
-            self._sup = model.Supervisor.from_json(p, state["sup"])
-            self._reaction = model.Reaction.from_json(p, state["reaction"])
-            self._cmd = self._reaction.cmd
-            r = self._reaction
-            self._last = (r.t_last, r.last) if r.last else None
+            self._safety = (model.Supervisor.from_json(p, state["sup"]),
+                            model.Reaction.from_json(p, state["reaction"]))
+            self._cmd = self._safety[1].cmd
         self._write_outputs()
 
     # ---------------------------------------------------------------- helpers

@@ -1,6 +1,6 @@
 /*
  * Compiled twin of safetysupervisor_model.PythonSupervisor.sample: one sample of the safety
- * supervisor, the checks S1-S11 and the latch (README sections 2, 3, 6).
+ * supervisor, the checks S1-S11 and the latch (README sections 2, 3, 7).
  *
  * Written check for check and operation for operation as the Python twin (same order of
  * evaluation, no fused multiply-add: build with -ffp-contract=off), so that both take the
@@ -59,7 +59,7 @@ static double sum13(const double *v)
     return s;
 }
 
-/* the timed violations (S6-S10), as _advance_counters; code and joint */
+/* the timed violations (S6-S11), as _advance_counters; code and joint */
 static int advance(const double *p, double *s, const double *x, double t, int finite,
                    int *joint)
 {

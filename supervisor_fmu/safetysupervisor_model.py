@@ -6,11 +6,12 @@ this module; ``cosim/core/monolithic.py`` calls it too. Equation and check numbe
 
 Timing, that of a digital controller (README section 2): :meth:`Supervisor.sample` takes the
 inputs sampled at ``t_k``, runs every check on them and returns the outputs that hold from
-``t_(k+1)`` on; no output depends directly on an input. On the first violation the supervisor
-latches its safe state: both safe-torque-off outputs asserted, ``reason`` the code of the
-violation (:data:`REASONS`), ``reason_joint`` the joint, ``trip_time`` the sample time at
-which it was seen. Only a reset (a new value of the ``reset`` parameter) at a sample where
-every check passes clears the latch.
+``t_(k+1)`` on; no output depends directly on an input. On the first violation the checks
+latch the trip: ``reason`` the code of the violation (:data:`REASONS`), ``reason_joint`` the
+joint, ``trip_time`` the sample time at which it was seen; :class:`Reaction` then drives both
+joints with the fallback law, or switches them off (STO) where that law cannot run or
+``safe_state = 0`` (README section 5). Only a reset (a new value of the ``reset`` parameter)
+at a sample where every check passes clears the latch.
 
 Written in scalar Python floats, like the plant's and the controller's models: this runs
 every communication step. :class:`PythonSupervisor` is the reference; its compiled twin
@@ -185,9 +186,9 @@ class SupervisorParameters:
     LA: float = _p(1.0e-3, "H", "armature inductance of the motor model (the plant's LA)", 0.0,
                    True)
     Ke: float = _p(6.0, "V.s/rad", "back-EMF constant of the motor model (the plant's Ke)", 0.0)
-    enforce: bool = _p(True, "", "true: a trip asserts both STO outputs; false: monitor only "
-                       "(the trip is reported, the STO outputs stay 0)", kind="Boolean",
-                       variability="fixed")
+    enforce: bool = _p(True, "", "true: a trip is acted on (the fallback law or STO, README "
+                       "section 5); false: monitor only (the trip is reported, the drives stay "
+                       "the controller's)", kind="Boolean", variability="fixed")
     reset: int = _p(0, "", "a new value clears the latched safe state at the next sample at "
                     "which every check passes", kind="Integer")
     THM_opp: float = _p(0.5, "N.m", "(S11) a saturated command opposes the wearer when "
@@ -267,14 +268,15 @@ PARAMETER_INFO: Dict[str, dict] = {
 class Outputs:
     """What the supervisor outputs (from the sample after the one that produced it)."""
 
-    sto: float = 0.0          # both joints: the safe state is one for the whole arm
+    sto: float = 0.0          # a trip acted on (enforce): the Reaction makes it STO or fallback
     tripped: float = 0.0
     trip_time: float = -1.0
     reason: int = 0
     reason_joint: int = 0
 
     def reals(self) -> Tuple[float, float, float, float]:
-        """The Real outputs in the order of :data:`OUTPUTS`."""
+        """The checks' four Real values, as the first four of :data:`OUTPUTS` read before
+        :class:`Reaction` (its STO flag for both joints, ``tripped``, ``trip_time``)."""
         return (self.sto, self.sto, self.tripped, self.trip_time)
 
 
@@ -312,7 +314,7 @@ class PythonSupervisor:
         self.sat_since = [math.nan, math.nan]    # start of the command's saturation
         self.sat_sign = [0.0, 0.0]
         self.opp = [0, 0]                 # consecutive samples a command opposes the wearer
-        self.sto_visible_prev = 0.0       # the STO output the plant held over the last step
+        self.sto_visible_prev = 0.0       # a trip acted on over the last step (STO or fallback)
         self.out = initial_outputs()
         self.reset_seen = p.reset
         self._a_cache = (math.nan, 0.0, 0.0)
@@ -361,7 +363,7 @@ class PythonSupervisor:
         return found if found != (0, 0) else timed
 
     def _advance_counters(self, t, x, finite: bool):
-        """Advance the counters and timers of (S6)-(S10) by sample ``(t, x)``; return the
+        """Advance the counters and timers of (S6)-(S11) by sample ``(t, x)``; return the
         first of their violations, ``(0, 0)`` if none."""
         p = self.p
         prev = self.prev
@@ -810,12 +812,10 @@ class Reaction:
     def set_parameters(self, p: SupervisorParameters) -> None:
         self.p = p
 
-    def step(self, t: float, x: Sequence[float], latched: Outputs, last=None) -> Commands:
-        """``last``: ``(t, x)`` of the previous sample where the caller kept it instead of
-        calling ``step`` at every sample (a caller may skip the samples at which the checks are
-        not latched and the controller drives)."""
-        if last is not None:
-            self.t_last, self.last = last
+    def step(self, t: float, x: Sequence[float], latched: Outputs) -> Commands:
+        """A caller may skip the samples at which the checks' outputs did not change and the
+        controller drives, setting ``last`` and ``t_last`` to the sample instead (the FMU's
+        slave does, to save the call)."""
         if latched.sto < 0.5:                       # not tripped, or monitoring only
             self.cmd = _CONTROLLER
         elif self.cmd.mode == MODE_CONTROLLER:      # the trip: take over at this sample
@@ -955,7 +955,7 @@ def safe_state_time(time: Sequence[float], sto: Sequence[Sequence[float]],
                     iA: Sequence[Sequence[float]], dqM: Sequence[Sequence[float]],
                     fraction: float = SAFE_FRACTION,
                     fallback: Sequence[Sequence[float]] | None = None):
-    """The first communication point at which the safe state is reached (README section 5),
+    """The first communication point at which the safe state is reached (README section 4),
     or None.
 
     ``time`` the communication points; ``sto``, ``iA``, ``dqM`` per joint (shoulder, elbow)

@@ -75,7 +75,7 @@ def test_the_following_force_balances_the_torque_free_joints():
     assert faults.following_force(*horizontal, 10.0, ("elbow",)) < held
 
 
-def test_the_safe_state_costs_the_moving_wearer_its_braking():
+def test_torque_off_costs_the_moving_wearer_its_braking():
     """Both drives off (STO, armature closed through the 20 Ohm braking resistor: 36/21
     N.m.s/rad per joint) during the full run's motion: quasi-steadily the wearer drags the
     braked arm with some 40 N at 0 kg, and carries the 10 kg load's weight (98 N) and a part

@@ -349,7 +349,7 @@ def test_fmi_library_reports_no_warning_on_our_fmus(human_plant_ssp, tmp_path):
 
 def test_full_system_description(tmp_path):
     """The four instances of fmus/ExoSystem.ssp, with the controller's contract variables and
-    the supervisor's safe-torque-off outputs (the plant's STO inputs)."""
+    the supervisor's outputs to the plant's drives (STO and the command selector)."""
     _need_libcosim()
     desc = _describe(_need_ssp())["instances"]
     assert set(desc) == {"human", "plant", "controller", "supervisor"}
@@ -360,5 +360,6 @@ def test_full_system_description(tmp_path):
         assert ctrl.get(name) == "output", name
     sup = {v["name"]: v["causality"] for v in desc["supervisor"]}
     plant = {v["name"]: v["causality"] for v in desc["plant"]}
-    for name in ("shoulder.STO", "elbow.STO"):
+    for name in ("shoulder.STO", "elbow.STO", "shoulder.fallback", "elbow.fallback",
+                 "shoulder.U_fallback", "elbow.U_fallback"):
         assert sup.get(name) == "output" and plant.get(name) == "input", name

@@ -243,7 +243,8 @@ def test_state_round_trip():
 
 @pytest.mark.parametrize("folder, name", [("plant_fmu", "ExoPlant"),
                                           ("controller_fmu", "FuzzyPDController"),
-                                          ("human_fmu", "HumanMotion")])
+                                          ("human_fmu", "HumanMotion"),
+                                          ("supervisor_fmu", "SafetySupervisor")])
 def test_the_slaves_of_the_hot_loop_keep_fast_attribute_reads_and_one_value_a_variable(
         folder, name):
     """CPython 3.11 keeps the attributes of an instance in a table shared by its class's

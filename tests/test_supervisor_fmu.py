@@ -256,8 +256,8 @@ def test_the_monolithic_loop_runs_the_supervisor_as_the_cosimulation_does(system
 def test_a_trip_in_the_loop_reaches_the_safe_state_within_5_ms_of_detection(systems, m_load):
     """The force limit set to half the run's peak, the reaction safe torque off: detected at
     the first sample above it (the arm and the wearer moving), STO at the plant from the next
-    point, the currents decayed (or braking) 3 ms later: safe 4 ms after detection
-    (supervisor_fmu/README.md section 4)."""
+    point, the currents decayed (or braking) within a step after that through the default 20
+    Ohm (3 ms shorted): safe within 5 ms of detection (supervisor_fmu/README.md section 4)."""
     from cosim.core.master import Experiment, Master
     system = systems[0]
     base = Master(system, {"plant.m_load": m_load}, Experiment(stop_time=1.0)).run()

@@ -16,8 +16,8 @@ A = {"human.amplitude": "pi/3", "human.frequency": 0.5, "plant.m_load": 5.0,
      "controller.fuzzy": True}
 B = {"human.amplitude": "pi/3", "human.frequency": 1 / 6, "plant.m_load": 0.0,
      "controller.fuzzy": False, "controller.shoulder.Kp_star": 12.0}
-# an unstable loop the plant diverges in (the supervisor only monitoring: with its safe torque
-# off the drives would be off before the state diverges)
+# an unstable loop the plant diverges in (the supervisor only monitoring: acting on its trip,
+# its fallback law or torque off, it would take the drives before the state diverges)
 DIVERGES = {"controller.fuzzy": False, "controller.shoulder.Kp_star": 3000.0,
             "controller.U_max": 1e6, "supervisor.enforce": False}
 

@@ -49,8 +49,8 @@ def test_a_grid_value_outside_the_model_description_is_refused_before_any_run(tm
 def test_failed_runs_are_recorded_and_the_sweep_goes_on(tmp_path, ssp_path):
     # a parameter the controller FMU refuses when initialization ends (U_max = 0; within the
     # model description's bounds, so not refused before the runs), and one that makes the
-    # plant diverge mid-run (the supervisor only monitoring: its safe torque off would stop
-    # the drives before the state diverges)
+    # plant diverge mid-run (the supervisor only monitoring: acting on its trip it would take
+    # the drives from the controller before the state diverges)
     spec_file = tmp_path / "fail.toml"
     spec_file.write_text(f'system = "{ssp_path}"\ncontrollers = ["pd"]\n'
                          '[experiment]\nstop_time = 0.3\n'

@@ -10,7 +10,8 @@ scenario), no FMI. Three tables (``OUT/sto_physics.md`` and printed):
 A. **The unpowered arm at rest on the wearer**: the wearer holds a pose of the motion, the arm
    there at rest on its holding current, then both drives off (STO, shorted armatures): the
    peak |F_HM| while the arm settles on the interaction spring, and where it settles.
-B. **Both drives off during the motion** (what a trip does, whatever its reason): from
+B. **Both drives off during the motion** (what a torque-off trip does, whatever its reason;
+   the supervisor's default reaction is its fallback law, supervisor_fmu/README.md section 5): from
    ``t_off`` on both STO; the peak |F_HM| from then to 3 s, for R_brake = 0 (shorted), 5 and
    20 Ohm (the plant's default), against the nominal run's peak over the same time.
 C. **One drive dead** (its voltage 0 from 1.0 s, the armature shorted by the dead driver),
@@ -38,10 +39,11 @@ def models():
     return exoplant_model, humanmotion_model, fuzzypd_model
 
 
-def at_rest(m_load: float, pose, seconds: float = 1.0):
-    """Table A: ``(peak |F|, settled |F|, settling pose)``."""
+def at_rest(m_load: float, pose, seconds: float = 1.0, R_brake: float = 0.0):
+    """Table A: ``(peak |F|, settled |F|, settling pose)``, the armatures shorted unless
+    ``R_brake`` says otherwise."""
     em, _, _ = models()
-    p = em.PlantParameters(m_load=m_load)
+    p = em.PlantParameters(m_load=m_load, R_brake=R_brake)
     stepper = em.Stepper(p)
     x = (*pose, 0.0, 0.0, *em.holding_current(p, *pose))
     peak = 0.0

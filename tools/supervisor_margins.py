@@ -25,8 +25,8 @@ default limits would have tripped. Each recorded run is replayed through the sup
 residual functions to measure,
 per check, the quantity it compares (README section 3): peak |F_HM|, |T_HM|, the q_M range,
 |dq_M|, the longest bit-identical run of each sensor, the controller commands' longest age
-(not saturated) and longest saturation, and the largest plausibility residual as a fraction
-of its tolerance. Prints one table (also ``OUT/margins.md``, ``OUT/margins.json``) with the
+(not saturated) and longest saturation, the largest plausibility residual as a fraction of
+its tolerance, and the longest saturation against the wearer's growing torque (S11). Prints one table (also ``OUT/margins.md``, ``OUT/margins.json``) with the
 worst run of each group, the threshold and the margin, and whether the supervisor FMU
 tripped in any run.
 """

@@ -194,7 +194,8 @@ def closed_loop(plant, law, motion: Callable[[int], Sequence[float]], n: int, h:
     (:class:`FuzzyPDLaw`, :class:`StandInLaw`); ``motion(k)``: the wearer's ``(q_H1, q_H2,
     dq_H1, dq_H2)`` at step ``k``; ``x0``: the plant's start (default: at the wearer's pose
     of step 0, at rest, no current); ``supervisor``: a :class:`SupervisorModel` in the loop
-    (its STO to the plant), or none. Columns: :data:`LOOP_COLUMNS`, then ``law.columns``, then
+    (its STO to the plant, and while its fallback law drives, its ``U_fallback`` instead of the
+    controller's ``U``), or none. Columns: :data:`LOOP_COLUMNS`, then ``law.columns``, then
     ``supervisor.columns``. Raises ``exoplant_model.DivergenceError`` if the plant diverges.
     """
     from plant_fmu import exoplant_model

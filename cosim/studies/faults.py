@@ -5,8 +5,9 @@
 Each fault of :data:`CATALOGUE` runs on the default system (fuzzy-PD, A = pi/3, f = 1/3 Hz,
 1 ms, Gauss-Seidel) at 0 and 10 kg, once with the safety supervisor (the instance
 ``supervisor`` of ``fmus/ExoSystem.ssp``) and once without it -- the supervisor and its
-connections *removed* from the system, so that the plant's safe-torque-off inputs keep their
-start value 0 (torque on) and nobody watches: the system as it was before the supervisor.
+connections *removed* from the system, so that the plant's safe-torque-off and selector inputs
+keep their start value 0 (torque on, the controller's commands) and nobody watches: the
+system as it was before the supervisor.
 The faults are the master's (cosim/core/manipulators.py): a sensor fault (``T_HM``, ``q_M``)
 corrupts what every consumer of that output sees (the controller and the supervisor); a
 controller-output fault acts on ``controller.U`` (the plant and the supervisor see it); a dead
@@ -27,8 +28,9 @@ the end of the run:
   ``trip_time`` (the sample at which it saw the violation) minus the onset; ``safe_ms``: from
   that sample to the first point at which both joints are in the safe state;
 * ``reason``: the supervisor's reason code (its name), or what happened without it; a fault
-  no supervisor acting on the plant's inputs can hold within 150 N starts with
-  ``uncontainable:`` (:func:`containment`).
+  that neither the drives left running, nor both switched off at the onset, nor the
+  supervisor tripped at the onset hold within 150 N starts with ``uncontainable:``
+  (:func:`containment`).
 """
 from __future__ import annotations
 
@@ -450,8 +452,8 @@ def physics(entry: Entry, joint: str, m_load: float, timing: Timing,
 
 def containment(peak_without, peak_off, phys: Dict[str, float],
                 peak_fallback=None) -> Optional[str]:
-    """``uncontainable: ...`` when no reaction a supervisor acting on the plant's inputs has
-    keeps |F_HM| within :data:`FORCE_LIMIT_N`: left running, the drives exceed it
+    """``uncontainable: ...`` when none of the reactions measured keeps |F_HM| within
+    :data:`FORCE_LIMIT_N`: left running, the drives exceed it
     (``peak_without``, the run without the supervisor); switched off at the very onset --
     the best-timed trip to torque off -- they exceed it too (``peak_off``, both STO held from
     the onset: the braked arm dragged along by the wearer); and the supervisor's own reaction
@@ -668,7 +670,7 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
         f"{jobs if jobs else 'no'} worker process{'es' if jobs != 1 else ''}. Computed, never "
         "typed in: the table is `faults.csv`.", "",
         "Without the supervisor, it and its connections are removed from the system (the "
-        "plant's STO inputs stay 0: torque on). The supervisor runs with its defaults "
+        "plant's STO and selector inputs stay 0: torque on, the controller's commands). The supervisor runs with its defaults "
         "(`supervisor_fmu/README.md` §3). Sensor faults (`T_HM`, `q_M`) corrupt what every "
         "consumer of the output sees (controller and supervisor); controller-output faults act "
         "on `controller.U` (plant and supervisor); a dead motor is its drive's STO held at 1 "
@@ -694,7 +696,7 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
               f"off brakes: its armature is closed through RA + R_brake, {c:.0f} N·m·s/rad per "
               "joint at the default R_brake. The force with which the wearer drags the arm "
               "along its motion after the onset, simulated (both STO held from the onset: the "
-              "best-timed trip any supervisor can make) and estimated (`following_force`: the "
+              "best-timed torque-off trip) and estimated (`following_force`: the "
               "torque-free joints' inertia, Coriolis, gravity and braking carried by the "
               "interaction, the arm following the wearer exactly, which overestimates it: the "
               "braked arm lags on the spring):", "",
@@ -712,16 +714,17 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
                   "[N·m] |", "|---|---|---|---|---|"]
         lines += [f"| {f} | {j} | {m:g} | {v['best_N']:.0f} | {v['best_Tz_Nm']:.0f} |"
                   for (f, j, m), v in dead]
-    lines += ["", "## Faults no supervisor can contain", "",
-              "A fault is `uncontainable` (`containment` in `cosim/studies/faults.py`) when no "
-              "reaction a supervisor acting on the plant's inputs has keeps the force within "
-              "the limit: left running, the drives exceed it (the run without the supervisor); "
+    lines += ["", "## Faults this supervisor cannot contain", "",
+              "A fault is `uncontainable` (`containment` in `cosim/studies/faults.py`) when "
+              "nothing tried here keeps the force within the limit: left running, the drives exceed it (the run without the supervisor); "
               "switched off at the very onset they exceed it too (the table above); and the "
               "supervisor made to trip at the very onset (its force limit set to ~0 there: its "
               "fallback law from the first sample, or torque off where that law cannot run) "
               "exceeds it as well. For a dead motor the reason adds the quasi-steady bound of "
               "commanding the healthy drive as well as can be, by the force alone, with the "
-              "cuff's torque carrying the rest.", ""]
+              "cuff's torque carrying the rest: where it is below the limit, a better law for "
+              "one dead joint might do what none of these reactions does, so the verdict is "
+              "about the reactions measured, not a proof that no supervisor could.", ""]
     for (fault, joint, m), verdict in verdicts.items():
         if verdict:
             lines.append(f"* `{fault}` ({joint}, {m:g} kg): {verdict[len('uncontainable: '):]}.")
