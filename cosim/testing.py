@@ -10,9 +10,6 @@ Both return None when an FMU they need is not built (tests skip with the fix).
   import them by (``exoplant_model`` is ``plant_fmu.exoplant_model``), so that a slave
   instantiated in this process (a test, a benchmark) and the master's code share one module
   object per file;
-* :func:`run_with_events` — a Gauss-Seidel loop of a system's FMUs with tunable parameters
-  set between two steps and a hook on the exchanged values (a load picked up mid-run, a fault
-  on a connection), for the supervisor's tests and tools;
 * :func:`use_test_helpers` — that, and the test suite's helper modules (``tests/fmi_helpers.py``,
   ``tests/plant_reference.py``, ...) importable, for the tools and benchmarks that reuse them:
   with ``tools/build_fmus.py`` the only place outside the tests that edits ``sys.path``.
@@ -25,7 +22,6 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
-from typing import Dict, Sequence
 
 from cosim import standin
 from cosim.core import ssp
@@ -104,74 +100,6 @@ def fmus_ssp() -> Path | None:
             controller = dest / ssp.COMPONENTS["controller"]
         _CACHE["fmus_ssp"] = ssp.build(_tmp() / "ExoSystem.ssp", controller=controller)
     return _CACHE["fmus_ssp"]
-
-
-def run_with_events(system, settings: Dict[str, object], events: Sequence[tuple] = (),
-                    stop: float = 3.0, h: float = 1e-3, corrupt=None):
-    """Gauss-Seidel co-simulation of ``system`` with ``events``: ``(t, "instance.variable",
-    value)`` set right before the ``doStep`` at the communication point ``t`` (tunable
-    parameters). ``corrupt(t, dst, src, values)``, if given, returns the values an exchange
-    sets into ``dst`` from ``src`` (``{input: value}``) instead of ``values``: a fault on those
-    connections (``tools/supervisor_reaction.py``). Returns ``(columns, data)`` named as the
-    master's (``cosim.core.master``); the rows hold the values the producers output."""
-    import numpy as np
-
-    from cosim.core.fmu import Slave
-    from cosim.core.master import Experiment, Master, output_columns, resolve_settings
-
-    master = Master(system, settings, Experiment(0.0, stop, h))
-    values = resolve_settings(system, settings)
-    cols = output_columns(system)
-    outputs = {inst: [name for i, name, _ in cols if i == inst] for inst in system.components}
-    groups: Dict[tuple, list] = {}
-    for c in system.connections:
-        groups.setdefault((c.end_element, c.start_element), []).append(
-            (c.end_connector, c.start_connector))
-    slaves = {inst: Slave(inst, a) for inst, a in system.components.items()}
-    pending = sorted(events, key=lambda e: e[0])
-    n = round(stop / h)
-    data = np.empty((n + 1, 1 + len(cols)))
-    try:
-        for inst, s in slaves.items():
-            s.instantiate()
-            s.call("setupExperiment", startTime=0.0, stopTime=stop)
-            s.set_values(values[inst])
-        for s in slaves.values():
-            s.call("enterInitializationMode")
-        latest = {}
-
-        def exchange(t):
-            for node in master.order:
-                if node[0] == "get":
-                    latest[node[1]] = dict(zip(outputs[node[1]],
-                                               slaves[node[1]].get_values(outputs[node[1]])))
-                else:
-                    _, dst, src = node
-                    values = {d: latest[src][o] for d, o in groups[(dst, src)]}
-                    if corrupt is not None and t is not None:
-                        values = corrupt(t, dst, src, values)
-                    slaves[dst].set_values(values)
-
-        exchange(None)
-        for s in slaves.values():
-            s.call("exitInitializationMode")
-        for k in range(n + 1):
-            t = k * h
-            exchange(t)
-            data[k, 0] = t
-            data[k, 1:] = [latest[i][name] for i, name, _ in cols]
-            if k == n:
-                break
-            while pending and pending[0][0] <= t + 1e-12:
-                _, name, value = pending.pop(0)
-                inst, _, var = name.partition(".")
-                slaves[inst].set_values({var: value})
-            for s in slaves.values():
-                s.call("doStep", currentCommunicationPoint=t, communicationStepSize=h)
-    finally:
-        for s in slaves.values():
-            s.close()
-    return ["time"] + [f"{i}.{name}" for i, name, _ in cols], data
 
 
 def stuck_task(item, shared=None):

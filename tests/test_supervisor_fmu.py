@@ -341,22 +341,26 @@ def test_the_paper_runs_and_the_robustness_map_never_trip_the_supervisor():
 @pytest.mark.slow
 @pytest.mark.parametrize("controller", ["fuzzy", "pd", "pd_zn"])
 def test_a_load_picked_up_mid_run_does_not_trip_the_supervisor(controller):
-    """m_load 0 -> 5 kg at 1.5 s, set between two steps (tunable): the plant follows it (the
-    run differs from the unloaded one from then on), the supervisor does not trip. The PD
-    baselines keep their gains of 0 kg."""
+    """m_load 0 -> 5 kg at 1.5 s, the master's timed event on a tunable parameter: the plant
+    follows it (the run differs from the unloaded one from then on), the supervisor does not
+    trip. The PD baselines keep their gains of 0 kg."""
+    from cosim.core.manipulators import Event
     from cosim.core.master import Experiment, Master
     from cosim.core.ssp import DEFAULT_SSP, read
     from cosim.studies import paper
-    from cosim.testing import run_with_events
     system = read(DEFAULT_SSP)
     settings = {"human.amplitude": "pi/3", "human.frequency": "1/3", "plant.m_load": 0.0,
                 "controller.fuzzy": True}
     if controller != "fuzzy":
         gains, _ = paper.tuned_pd(paper.CASES[0], "zn" if controller == "pd_zn" else "optimised")
         settings.update(gains)
-    columns, data = run_with_events(system, settings, [(1.5, "plant.m_load", 5.0)])
+    r = Master(system, settings, Experiment(), events=[Event.set(1.5, "plant.m_load", 5.0)]).run()
+    assert r.failure is None
     plain = Master(system, settings, Experiment()).run()
-    assert columns == plain.columns
+    extra = "plant.m_load"                  # the value in force, a column after the outputs
+    assert r.columns == plain.columns + [extra]
+    columns, data = plain.columns, r.data[:, :len(plain.columns)]
+    assert (r[extra][:1500] == 0.0).all() and (r[extra][1501:] == 5.0).all()
     k = 1500
     np.testing.assert_array_equal(data[:k + 1], plain.data[:k + 1])
     q = columns.index("plant.shoulder.qM")

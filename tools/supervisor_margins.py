@@ -16,8 +16,8 @@ default parameters), 3 s at 1 ms:
   on the plant, the fixed fuzzy PD} (120 runs; the re-tuning is most of the time, ~15 min
   on two workers; its gains are kept in ``OUT/sensitivity_gains.json`` and reused);
 * ``pickup``: the default motion with the load picked up mid-run, ``plant.m_load`` 0 -> 5 kg
-  at 1.5 s (set between two steps, ``cosim.testing.run_with_events``), fuzzy PD, optimised PD (0 kg
-  gains) and Ziegler-Nichols PD (0 kg gains).
+  at 1.5 s (the master's timed event, ``Event.set``), fuzzy PD, optimised PD (0 kg gains) and
+  Ziegler-Nichols PD (0 kg gains).
 
 The supervisor runs with ``enforce = false`` (it reports a trip but does not act on it), so that
 every trajectory is the nominal one to its end and the table also says in which runs the
@@ -45,7 +45,6 @@ from typing import Dict, List, Sequence
 import numpy as np
 
 from cosim.core.ssp import ROOT
-from cosim.testing import run_with_events
 from supervisor_fmu import safetysupervisor_model
 
 JOINTS = ("shoulder", "elbow")
@@ -131,19 +130,19 @@ def measure(columns: List[str], data: np.ndarray, params=None) -> dict:
 def _task(task: dict) -> dict:
     """One run (in a worker); never raises."""
     from cosim.core.errors import CosimError
+    from cosim.core.manipulators import Event
     from cosim.core.master import Experiment, Master
     from cosim.core.ssp import read
     settings = {**task["settings"], "supervisor.enforce": False}    # nominal to the end
     try:
         system = read(task["ssp"])
-        if task.get("events"):
-            columns, data = run_with_events(system, settings, task["events"])
-        else:
-            r = Master(system, settings,
-                       Experiment(0.0, STOP, STEP, task.get("algorithm", "gauss-seidel"))).run()
-            if r.failure is not None:
-                return dict(group=task["group"], label=task["label"], error=str(r.failure))
-            columns, data = r.columns, r.data
+        events = [Event.set(*e) for e in task.get("events", ())]
+        r = Master(system, settings,
+                   Experiment(0.0, STOP, STEP, task.get("algorithm", "gauss-seidel")),
+                   events=events).run()
+        if r.failure is not None:
+            return dict(group=task["group"], label=task["label"], error=str(r.failure))
+        columns, data = r.columns, r.data
     except CosimError as err:
         return dict(group=task["group"], label=task["label"], error=str(err))
     return dict(group=task["group"], label=task["label"], **measure(columns, data))

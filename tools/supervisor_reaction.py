@@ -3,9 +3,9 @@
     .venv/bin/python tools/supervisor_reaction.py [--out out/supervisor_reaction] [--start 1.0]
 
 One fault per run, from ``--start`` on, in the default system (fuzzy PD, A = pi/3, f = 1/3 Hz,
-1 ms, Gauss-Seidel) at 0 and 10 kg, the supervisor with its default parameters. A fault
-changes what the exchange sets into the consumers named (``run_with_events``'s ``corrupt``
-hook of ``cosim.testing``; the master's own fault injection is not used here).
+1 ms, Gauss-Seidel) at 0 and 10 kg, the supervisor with its default parameters. A fault is
+the master's own (``Master(faults=...)``, cosim/core/manipulators.py): it changes what the
+exchange sets into the consumers named, the producer's column keeping the true value.
 Per run: the reason latched, the reaction (the supervisor's ``mode`` at the end: its fallback
 law or torque off), ``detect_ms`` = trip_time - fault start, ``safe_ms`` = the safe state
 (``safetysupervisor_model.safe_state_time``: each joint driven by the fallback law, or its STO
@@ -22,75 +22,54 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.core.manipulators import Fault
+from cosim.core.master import Experiment, Master
 from cosim.core.ssp import ROOT
-from cosim.testing import run_with_events
 from supervisor_fmu import safetysupervisor_model
 
 U_MAX = 48.0
 
 
-def fault(consumers, src, name, change):
-    """A corrupt hook: from the fault start on, ``name`` as set into each of ``consumers`` from
-    ``src`` becomes ``change(t, value, held)`` (``held``: its value at the fault start)."""
-    held = {}
-
-    def corrupt(t, dst, source, values, start):
-        if t < start - 1e-12 or dst not in consumers or source != src or name not in values:
-            return values
-        held.setdefault(dst, values[name])
-        return {**values, name: change(t, values[name], held[dst])}
-    return corrupt
+def _on(kind: str, target: str, **params):
+    return lambda start: [Fault(kind, target, start, **params)]
 
 
-#: name, what it stands for, consumers, source, variable, change
+#: name, what it stands for, the master's faults from ``start`` on (cosim/core/manipulators.py:
+#: ``OUTPUT`` what every consumer sees, ``OUTPUT -> INPUT`` one connection)
 FAULTS = [
     ("drive U = +U_max", "the shoulder's drive applies +U_max whatever the command "
-     "(the supervisor sees the command)", ("plant",), "controller", "shoulder.U",
-     lambda t, v, h: U_MAX),
+     "(the supervisor sees the command)",
+     _on("value", "controller.shoulder.U -> plant.shoulder.U", value=U_MAX)),
     ("command U = +U_max", "the controller's shoulder command stuck at +U_max (plant and "
-     "supervisor)", ("plant", "supervisor"), "controller", "shoulder.U", lambda t, v, h: U_MAX),
+     "supervisor)", _on("value", "controller.shoulder.U", value=U_MAX)),
     ("dead drive", "the shoulder's drive applies 0 V (armature shorted) whatever the command",
-     ("plant",), "controller", "shoulder.U", lambda t, v, h: 0.0),
+     _on("value", "controller.shoulder.U -> plant.shoulder.U", value=0.0)),
     ("hung board", "both commands frozen at their last value (plant and supervisor)",
-     ("plant", "supervisor"), "controller", None, None),
+     lambda start: [Fault("stuck", f"controller.{j}.U", start) for j in ("shoulder", "elbow")]),
     ("T_HM bias", "shoulder T_HM + 5 N.m (controller and supervisor)",
-     ("controller", "supervisor"), "plant", "shoulder.THM", lambda t, v, h: v + 5.0),
+     _on("bias", "plant.shoulder.THM", bias=5.0)),
     ("T_HM gain x2", "shoulder T_HM x 2 (controller and supervisor)",
-     ("controller", "supervisor"), "plant", "shoulder.THM", lambda t, v, h: 2.0 * v),
+     _on("gain", "plant.shoulder.THM", gain=2.0)),
     ("T_HM stuck", "shoulder T_HM held at its value (controller and supervisor)",
-     ("controller", "supervisor"), "plant", "shoulder.THM", lambda t, v, h: h),
+     _on("stuck", "plant.shoulder.THM")),
     ("T_HM NaN", "shoulder T_HM NaN (supervisor only: the controller fails on a NaN input)",
-     ("supervisor",), "plant", "shoulder.THM", lambda t, v, h: math.nan),
+     _on("nan", "plant.shoulder.THM -> supervisor.shoulder.THM")),
     ("encoder frozen", "shoulder q_M held at its value (its consumer: the supervisor)",
-     ("supervisor",), "plant", "shoulder.qM", lambda t, v, h: h),
+     _on("stuck", "plant.shoulder.qM")),
     ("encoder jump", "shoulder q_M reads 2 rad (outside the soft range)",
-     ("supervisor",), "plant", "shoulder.qM", lambda t, v, h: 2.0),
-    ("speed glitch", "elbow dq_M reads 20 rad/s", ("supervisor",), "plant", "elbow.dqM",
-     lambda t, v, h: 20.0),
-    ("load cell glitch", "Fx reads 500 N (above F_max)", ("supervisor",), "plant", "Fx",
-     lambda t, v, h: 500.0),
+     _on("value", "plant.shoulder.qM", value=2.0)),
+    ("speed glitch", "elbow dq_M reads 20 rad/s", _on("value", "plant.elbow.dqM", value=20.0)),
+    ("load cell glitch", "Fx reads 500 N (above F_max)", _on("value", "plant.Fx", value=500.0)),
 ]
-
-
-def hook(spec, start):
-    _, _, consumers, src, name, change = spec
-    if name is None:                                  # every variable from src held
-        held = {}
-
-        def corrupt(t, dst, source, values):
-            if t < start - 1e-12 or dst not in consumers or source != src:
-                return values
-            held.setdefault(dst, dict(values))
-            return dict(held[dst])
-        return corrupt
-    f = fault(consumers, src, name, change)
-    return lambda t, dst, source, values: f(t, dst, source, values, start)
 
 
 def react(system, spec, m_load: float, start: float, stop: float) -> dict:
     m = safetysupervisor_model
     settings = {"human.amplitude": "pi/3", "human.frequency": "1/3", "plant.m_load": m_load}
-    columns, data = run_with_events(system, settings, stop=stop, corrupt=hook(spec, start))
+    r = Master(system, settings, Experiment(stop_time=stop), faults=spec[2](start)).run()
+    if r.failure is not None:
+        raise SystemExit(f"supervisor_reaction: the run with {spec[0]} failed: {r.failure}")
+    columns, data = r.columns, r.data
     col = {c: k for k, c in enumerate(columns)}
     t = data[:, 0]
     get = lambda c: data[:, col[c]]                # noqa: E731
