@@ -491,16 +491,21 @@ class PythonSupervisor:
 
 
 # ------------------------------------------------------------------------------ residuals
-def torque_residuals(p: SupervisorParameters, x: Sequence[float]):
-    """(S9) per joint ``(T_HM,j - J_j^T(q_M) F_HM, tolerance)``: the joint torque sensors and
-    the cuff load cell (Fx, Fy, Tz) measure the same load (README Eq. S9)."""
+def cell_torques(p: SupervisorParameters, x: Sequence[float]) -> Tuple[float, float]:
+    """The joint torques the cuff load cell gives, ``J^T(q_M) (Fx, Fy, Tz)`` (paper Eq. 7),
+    in the compiled core's order of operations."""
     q1, q12 = x[Q1], x[Q1] + x[Q2]
     c12, s12 = math.cos(q12), math.sin(q12)
     jx2, jy2 = p.l2 * c12, p.l2 * s12
     jx1, jy1 = p.l1 * math.cos(q1) + jx2, p.l1 * math.sin(q1) + jy2
     fx, fy, tz = x[FX], x[FY], x[TZ]
-    e1 = jx1 * fx + jy1 * fy + tz
-    e2 = jx2 * fx + jy2 * fy + tz
+    return jx1 * fx + jy1 * fy + tz, jx2 * fx + jy2 * fy + tz
+
+
+def torque_residuals(p: SupervisorParameters, x: Sequence[float]):
+    """(S9) per joint ``(T_HM,j - J_j^T(q_M) F_HM, tolerance)``: the joint torque sensors and
+    the cuff load cell (Fx, Fy, Tz) measure the same load (README Eq. S9)."""
+    e1, e2 = cell_torques(p, x)
     return ((x[THM1] - e1, p.THM_tol + p.THM_tol_rel * abs(e1)),
             (x[THM2] - e2, p.THM_tol + p.THM_tol_rel * abs(e2)))
 
@@ -770,11 +775,6 @@ _CONTROLLER = Commands()
 _TORQUE_OFF = Commands(sto=1.0, mode=MODE_TORQUE_OFF)
 
 
-def p_stop(p: SupervisorParameters) -> bool:
-    """Whether an S11 trip starts with the stop phase (``stop_time_max > 0``)."""
-    return p.stop_time_max > 0.0
-
-
 def _clamp(v: float, limit: float) -> float:
     return limit if v > limit else (-limit if v < -limit else v)
 
@@ -852,7 +852,7 @@ class Reaction:
         else:
             return _TORQUE_OFF
         self.stop = [0.0, 0.0]
-        if latched.reason == OPPOSES and p_stop(self.p):     # a runaway: brake it first
+        if latched.reason == OPPOSES and self.p.stop_time_max > 0.0:   # a runaway: brake it
             j = latched.reason_joint - 1
             self.stop[j] = math.copysign(1.0, x[U1 + j])
             self.stop_since = t
@@ -879,12 +879,7 @@ class Reaction:
         """The interaction torques (shoulder, elbow) the law is closed on [N.m]."""
         if channel == CHANNEL_JOINT_SENSORS:
             return (x[THM1], x[THM2])
-        p = self.p
-        q1, q12 = x[Q1], x[Q1] + x[Q2]
-        jx2, jy2 = p.l2 * math.cos(q12), p.l2 * math.sin(q12)
-        jx1, jy1 = p.l1 * math.cos(q1) + jx2, p.l1 * math.sin(q1) + jy2
-        fx, fy, tz = x[FX], x[FY], x[TZ]
-        return (jx1 * fx + jy1 * fy + tz, jx2 * fx + jy2 * fy + tz)
+        return cell_torques(self.p, x)
 
     def _law(self, t, x, channel: int, first: bool, speeds=(0.0, 0.0)) -> Commands:
         """One sample of the fallback law (the controller's Eqs. 2, 4-7, T_f = 0); on the
@@ -902,18 +897,15 @@ class Reaction:
             T_u = Kp * tau[j] + Kd * D
             T_i = T_u - p.Kt * x[I1 + j]
             sign = self.stop[j]
+            if sign or first:   # the integrator where the armature makes T_u at this speed
+                w = x[DQ1 + j] if sign and math.isfinite(x[DQ1 + j]) else speeds[j]
+                self.z[j] = _clamp(p.RA * T_u / p.Kt + p.Ke * w - p.Kp2_fb * T_i, U_max)
             if sign:        # the stop phase: full reverse while the joint still runs away
-                w = x[DQ1 + j] if math.isfinite(x[DQ1 + j]) else speeds[j]
                 if (first or sign * (x[THM1 + j] - self.last[THM1 + j]) < 0.0) \
                         and sign * w > 0.0 and t - self.stop_since <= p.stop_time_max + TIME_EPS:
-                    self.z[j] = _clamp(p.RA * T_u / p.Kt + p.Ke * w - p.Kp2_fb * T_i, U_max)
                     out.append(-sign * U_max)
                     continue
                 self.stop[j] = 0.0          # ended: the law from here, started bumpless
-                self.z[j] = _clamp(p.RA * T_u / p.Kt + p.Ke * w - p.Kp2_fb * T_i, U_max)
-            elif first:     # start where the armature makes T_u at this speed (bumpless)
-                self.z[j] = _clamp(p.RA * T_u / p.Kt + p.Ke * speeds[j] - p.Kp2_fb * T_i,
-                                   U_max)
             v = p.Kp2_fb * T_i + self.z[j]
             out.append(_clamp(v, U_max))
             inc = dt * p.Ki2_fb * T_i
