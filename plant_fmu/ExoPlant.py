@@ -2,7 +2,8 @@
 
 Only the plant's tables and life cycle live here, on the slave base (``exoplant_slave_base``,
 fmu_common/slave_base.py: registration, values, failure handling); the physics is
-``exoplant_model`` (README Eqs. P1-P12; the command selector P12 is applied here, in do_step). Variable names, causalities and units follow
+``exoplant_model`` (README Eqs. P1-P12; P12, the command selector, is applied in do_step
+before the stepper, with ``exoplant_model.selected_voltage``). Variable names, causalities and units follow
 docs/MODEL.md section 4.
 
 Bad input never becomes garbage: a NaN or infinite input, a diverging state or a refused
@@ -52,8 +53,6 @@ FALLBACK_INPUTS = (
 )
 #: how many of INPUTS come right after the parameters
 FIRST_INPUTS = 6
-#: the selector is on at this value or above
-FALLBACK_ON = 0.5
 
 #: (name, unit, description, direct feedthrough from these inputs)
 OUTPUTS = (
@@ -156,11 +155,10 @@ class ExoPlant(base.SlaveBase):
         if not self._inputs_finite(FALLBACK_INPUTS[:2], fb[:2], current_time):
             return None
         for j in (0, 1):
-            if fb[j] >= FALLBACK_ON:
-                if not self._inputs_finite(FALLBACK_INPUTS[2 + j:3 + j], fb[2 + j:3 + j],
-                                           current_time):
-                    return None
-                inputs[j] = fb[2 + j]
+            if fb[j] >= model.FALLBACK_ON and not self._inputs_finite(
+                    FALLBACK_INPUTS[2 + j:3 + j], fb[2 + j:3 + j], current_time):
+                return None
+            inputs[j] = model.selected_voltage(inputs[j], fb[j], fb[2 + j])
         return inputs
 
     # ---------------------------------------------------------------- FMU state

@@ -33,7 +33,8 @@ __all__ = [
     "end_pose", "jacobian_transpose", "interaction", "mass_matrix", "coriolis",
     "gravity", "derivatives", "energy", "holding_current", "core_constants",
     "python_step", "Stepper", "load_core", "substeps", "SUBSTEPS_PER_MS", "CORE_CONSTANTS",
-    "stop_torque", "ADDED_PARAMETERS", "STO_ON", "MAX_SUBSTEP",
+    "stop_torque", "ADDED_PARAMETERS", "STO_ON", "FALLBACK_ON", "selected_voltage",
+    "MAX_SUBSTEP",
 ]
 
 
@@ -134,6 +135,13 @@ MAX_SUBSTEP = 1e-3 / SUBSTEPS_PER_MS
 RK4_DECAY_LIMIT = 2.5
 #: a safe-torque-off input at or above this switches the joint's power stage off (Eq. P10)
 STO_ON = 0.5
+#: a command selector at or above this makes the drive apply U_fallback (Eq. P12)
+FALLBACK_ON = 0.5
+
+
+def selected_voltage(U: float, selector: float, U_fallback: float) -> float:
+    """Eq. P12: the voltage a drive applies, ``U_fallback`` where its selector is set."""
+    return U_fallback if selector >= FALLBACK_ON else U
 
 
 # --------------------------------------------------------------------------------------

@@ -95,9 +95,7 @@ class SafetySupervisor(base.SlaveBase):
             part.set_parameters(p)
 
     def _write_outputs(self):
-        o, c = self._out, self._cmd
-        self._v[self._out_slice] = (c.sto, c.sto, o.tripped, o.trip_time, c.fallback,
-                                    c.fallback, c.U[0], c.U[1])
+        self._v[self._out_slice] = model.real_outputs(self._out, self._cmd)
 
     def do_step(self, current_time, step_size):
         if (self._failed is not None or self._params_changed

@@ -35,7 +35,7 @@ except ImportError:                     # as the FMU's top-level module
 __all__ = ["JOINTS", "INPUTS", "SENSORS", "OUTPUTS", "REASONS", "REASON_NAMES",
            "SupervisorParameters", "ParameterError", "PARAMETER_INFO", "Supervisor",
            "PythonSupervisor", "CoreSupervisor", "load_core", "CORE_LIBRARY", "Outputs", "initial_outputs", "safe_state_time", "SAFE_FRACTION",
-           "Commands", "Reaction", "MODE_NAMES", "MODE_CONTROLLER", "MODE_FALLBACK",
+           "Commands", "Reaction", "real_outputs", "MODE_NAMES", "MODE_CONTROLLER", "MODE_FALLBACK",
            "MODE_TORQUE_OFF"]
 
 JOINTS = ("shoulder", "elbow")
@@ -765,10 +765,13 @@ class Commands:
     mode: int = MODE_CONTROLLER
     channel: int = CHANNEL_NONE
 
-    def reals(self) -> Tuple[float, float, float, float, float, float]:
-        """``shoulder.STO, elbow.STO, shoulder.fallback, elbow.fallback, shoulder.U_fallback,
-        elbow.U_fallback``."""
-        return (self.sto, self.sto, self.fallback, self.fallback, self.U[0], self.U[1])
+
+
+def real_outputs(out: Outputs, cmd: Commands) -> Tuple[float, ...]:
+    """The supervisor's Real outputs in the order of :data:`OUTPUTS`, from the checks'
+    ``out`` and the reaction's ``cmd`` (the FMU and the monolithic loop both write these)."""
+    return (cmd.sto, cmd.sto, out.tripped, out.trip_time, cmd.fallback, cmd.fallback,
+            cmd.U[0], cmd.U[1])
 
 
 _CONTROLLER = Commands()

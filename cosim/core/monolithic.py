@@ -146,6 +146,8 @@ class SupervisorModel:
         from supervisor_fmu import safetysupervisor_model as m
         known = set(m.PARAMETER_INFO)
         p = m.SupervisorParameters.from_flat({k: v for k, v in values.items() if k in known})
+        from plant_fmu import exoplant_model
+        self.m, self.selected = m, exoplant_model.selected_voltage
         self.s = m.Supervisor(p)
         self.reaction = m.Reaction(p)
         self.out = m.initial_outputs()
@@ -153,16 +155,13 @@ class SupervisorModel:
 
     def row(self) -> tuple:
         o, c = self.out, self.cmd
-        return (c.sto, c.sto, o.tripped, o.trip_time, c.fallback, c.fallback, c.U[0], c.U[1],
-                o.reason, o.reason_joint, c.mode)
+        return (*self.m.real_outputs(o, c), o.reason, o.reason_joint, c.mode)
 
     def drive(self, U) -> tuple:
         """The plant's drive inputs: each joint's voltage (the fallback law's where it
         drives) and the STO flags (plant_fmu/README.md Eqs. P10, P12)."""
-        c = self.cmd
-        if c.fallback >= 0.5:
-            return c.U[0], c.U[1], c.sto
-        return U[0], U[1], c.sto
+        c, selected = self.cmd, self.selected
+        return selected(U[0], c.fallback, c.U[0]), selected(U[1], c.fallback, c.U[1]), c.sto
 
     def sample(self, t, x):
         self.out = self.s.sample(t, x)
