@@ -10,7 +10,11 @@ Two sources of the joint angles ``q_H`` and velocities ``dq_H``:
 * a recording (Eq. H3): a CSV with columns ``time``, ``shoulder.qH``, ``elbow.qH`` [s, rad],
   interpolated linearly; the velocity is the slope of the segment that starts at ``t``, so a
   plant that moves ``q_H`` linearly over a step that matches the samples lands exactly on the
-  next sample. Before the first sample and after the last, the pose is held at zero velocity.
+  next sample. Before the first sample and after the last, the pose is held at zero velocity;
+* either source seen through a smooth onset (Eq. H4): from the run's start time ``t0`` the
+  motion is faded in from the pose it has at ``t0``, at rest, by a quintic smoothstep over
+  ``onset`` seconds, so that the wearer starts at rest where the arm starts (docs/MODEL.md
+  section 3); after the onset it is the source's motion, bit for bit.
 """
 from __future__ import annotations
 
@@ -24,9 +28,27 @@ try:                                    # as human_fmu.humanmotion_model (the ma
 except ImportError:                     # as the FMU's top-level module
     from humanmotion_model_common import check_series, read_series
 
-__all__ = ["MotionError", "sinusoid", "Recording", "load_recording", "CSV_COLUMNS"]
+__all__ = ["MotionError", "sinusoid", "Recording", "load_recording", "CSV_COLUMNS",
+           "PARAMETER_INFO", "ONSET", "envelope", "Onset", "paper_motion"]
 
 CSV_COLUMNS = ("time", "shoulder.qH", "elbow.qH")
+
+#: the default duration of the onset (Eq. H4) [s]: long enough that the 10 kg arm follows the
+#: wearer without the start's force peak (human_fmu/README.md, H4), short enough to end before
+#: the fault campaign's onset at 1 s
+ONSET = 0.5
+
+#: the FMU's parameters: name -> default, unit, description, min (the one home of their defaults)
+PARAMETER_INFO = {
+    "amplitude": dict(default=math.pi / 3.0, unit="rad", min=None,
+                      description="motion amplitude A of Eq. 9 [rad] (the paper prints 3/pi; "
+                                  "pi/3 is the likelier intent and the default)"),
+    "frequency": dict(default=1.0 / 3.0, unit="Hz", min=0.0,
+                      description="motion frequency f of Eq. 9 [Hz]"),
+    "onset": dict(default=ONSET, unit="s", min=0.0,
+                  description="duration of the smooth onset from rest at the start (Eq. H4) [s]; "
+                              "0 for the paper's motion from the first instant"),
+}
 
 
 class MotionError(ValueError):
@@ -78,3 +100,52 @@ def load_recording(path: str) -> Recording:
     by row; a UTF-8 byte-order mark (as spreadsheet programs write) is accepted."""
     return Recording(*read_series(path, CSV_COLUMNS, MotionError, "motion recording",
                                   min_samples=2), source=path)
+
+
+def envelope(onset: float, s: float) -> Tuple[float, float]:
+    """Eq. H4's fade ``(r, dr/ds)`` at ``s`` seconds after the start: the quintic smoothstep
+    ``r = 10 x^3 - 15 x^4 + 6 x^5``, ``x = s / onset``, 0 before the start and 1 from ``onset``
+    on (``r``, ``r'`` and ``r''`` are 0 at the start and ``r' = r'' = 0`` at the end)."""
+    if s >= onset:
+        return 1.0, 0.0
+    if s <= 0.0:
+        return 0.0, 0.0
+    x = s / onset
+    return x * x * x * (10.0 + x * (-15.0 + 6.0 * x)), 30.0 * x * x * (1.0 - x) * (1.0 - x) / onset
+
+
+def check_onset(onset: float) -> float:
+    if not (math.isfinite(onset) and onset >= 0.0):
+        raise MotionError(f"parameter onset = {onset!r} s is not usable: it must be finite and "
+                          ">= 0 (0 for no onset)")
+    return onset
+
+
+class Onset:
+    """Eq. H4: ``source`` (a function of ``t`` giving ``(q_H1, q_H2, dq_H1, dq_H2)``) faded in
+    from its pose at ``t0``, at rest::
+
+        q_H(t)  = q0 + r(t - t0) (q_src(t) - q0),   q0 = q_src(t0)
+        dq_H(t) = r(t - t0) dq_src(t) + r'(t - t0) (q_src(t) - q0)
+
+    From ``t0 + onset`` on (and for ``onset = 0``) it returns ``source(t)`` itself."""
+
+    def __init__(self, source, onset: float, t0: float = 0.0):
+        self.source, self.onset, self.t0 = source, check_onset(onset), t0
+        self.end = t0 + onset
+        self.q0 = source(t0)[:2]
+
+    def __call__(self, t: float) -> Tuple[float, float, float, float]:
+        q1, q2, d1, d2 = sample = self.source(t)
+        if t >= self.end:
+            return sample
+        r, dr = envelope(self.onset, t - self.t0)
+        a1, a2 = self.q0
+        e1, e2 = q1 - a1, q2 - a2
+        return a1 + r * e1, a2 + r * e2, r * d1 + dr * e1, r * d2 + dr * e2
+
+
+def paper_motion(amplitude: float, frequency: float, onset: float = ONSET, t0: float = 0.0):
+    """The paper's motion (Eqs. H1-H2) through the onset (Eq. H4): a function of ``t``, as the
+    HumanMotion FMU computes it for a run that starts at ``t0``."""
+    return Onset(lambda t: sinusoid(amplitude, frequency, t), onset, t0)

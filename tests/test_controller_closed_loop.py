@@ -263,13 +263,14 @@ def test_cosimulation_of_both_fmus_equals_the_monolithic_loop():
         for s in (P, C):
             s.setupExperiment(startTime=0.0)
             s.enterInitializationMode()
-        P.setReal(p_q, list(human.sinusoid(A, f, 0.0)))
+        wearer = human.paper_motion(A, f)          # with the HumanMotion FMU's onset (Eq. H4)
+        P.setReal(p_q, list(wearer(0.0)))
         for s in (P, C):
             s.exitInitializationMode()
         rows = []
         for k in range(n + 1):
             t = k * h
-            P.setReal(p_q, list(human.sinusoid(A, f, t)))
+            P.setReal(p_q, list(wearer(t)))
             THM_s, THM_e, TL_s, TL_e, qs, qe = P.getReal(p_out)
             C.setReal(c_in, [THM_s, THM_e, TL_s, TL_e])
             U = C.getReal(c_out)

@@ -154,8 +154,10 @@ def test_an_fmu_failing_mid_run_keeps_the_rows_and_says_who_when_why(standin_ssp
 def test_a_divergence_is_reported_with_the_plants_message(standin_ssp, scenario, tmp_path):
     p = run(scenario, "--system", standin_ssp, "--out", tmp_path, "--no-plots",
             "--set", "plant.LA=1e-6", "--set", "plant.R_brake=0")   # the drive on: STO unused
-    assert_one_line_error(p, 1, r"instance 'plant' failed at t = 0 s .*fmi2DoStep returned "
-                                r"fmi2Error: .*the plant state diverged")
+    # the wearer starts at rest (Eq. H4): the first step is still calm, the second diverges
+    assert_one_line_error(p, 1, r"instance 'plant' failed at t = 0.001 s .*fmi2DoStep returned "
+                                r"fmi2Error: .*the plant state diverged.*the 2 rows computed "
+                                r"before it are in")
 
 
 @pytest.mark.parametrize("command, options, flags", [

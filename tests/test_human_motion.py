@@ -32,6 +32,58 @@ def test_elbow_velocity_at_a_kink_is_the_right_hand_derivative():
     assert d2 == pytest.approx(right, rel=1e-5)
 
 
+# ------------------------------------------------------------------ Eq. H4: the onset
+def test_envelope_is_the_quintic_smoothstep():
+    T = 0.4
+    assert hm.envelope(T, 0.0) == (0.0, 0.0) and hm.envelope(T, -1.0) == (0.0, 0.0)
+    assert hm.envelope(T, T) == (1.0, 0.0) and hm.envelope(T, 5.0) == (1.0, 0.0)
+    assert hm.envelope(T, T / 2) == pytest.approx((0.5, 30 / 16 / T), rel=1e-15)
+    s = np.linspace(1e-4, T - 1e-4, 201)
+    r = np.array([hm.envelope(T, x)[0] for x in s])
+    dr = np.array([hm.envelope(T, x)[1] for x in s])
+    assert np.all(np.diff(r) > 0), "r rises monotonically from 0 to 1"
+    d = 1e-6      # r' is the derivative of r (central differences)
+    num = np.array([(hm.envelope(T, x + d)[0] - hm.envelope(T, x - d)[0]) / (2 * d) for x in s])
+    np.testing.assert_allclose(dr, num, atol=1e-7, err_msg="r' against central differences")
+    x = s / T     # and r is 10 x^3 - 15 x^4 + 6 x^5
+    np.testing.assert_allclose(r, 10 * x**3 - 15 * x**4 + 6 * x**5, rtol=1e-13)
+
+
+def test_onset_starts_at_rest_and_is_the_source_after_it():
+    A, f, T = math.pi / 3, 1 / 3, 0.5
+    m = hm.paper_motion(A, f, T)
+    assert m(0.0) == (0.0, 0.0, 0.0, 0.0), "the wearer starts at rest"
+    for t in (T, 0.5 + 1e-9, 0.77, 1.5, 2.999):      # from the onset's end: Eq. 9 bit for bit
+        assert m(t) == hm.sinusoid(A, f, t), t
+    d = 1e-7      # dq_H is the derivative of q_H through the onset (central differences)
+    for t in np.linspace(0.01, T - 0.01, 25):
+        num = [(a - b) / (2 * d) for a, b in zip(m(t + d)[:2], m(t - d)[:2])]
+        np.testing.assert_allclose(m(t)[2:], num, atol=1e-6, err_msg=f"dq_H at t = {t}")
+    qs = np.array([m(t)[:2] for t in np.linspace(0, T, 501)])
+    assert np.all(qs[:, 1] >= 0.0), "the elbow stays on its side of the kink (A |sin| >= 0)"
+
+
+def test_onset_fades_in_from_the_pose_at_the_start_time():
+    A, f, t0 = 0.8, 0.5, 0.3
+    m = hm.paper_motion(A, f, 0.25, t0)
+    q1, q2, _, _ = hm.sinusoid(A, f, t0)
+    assert m(t0) == (q1, q2, 0.0, 0.0)
+    assert m(t0 + 0.25) == hm.sinusoid(A, f, t0 + 0.25)
+
+
+def test_no_onset_is_the_paper_motion_from_the_first_instant():
+    m = hm.paper_motion(0.5, 0.5, 0.0)
+    for t in (0.0, 1e-3, 0.25, 1.0):
+        assert m(t) == hm.sinusoid(0.5, 0.5, t)
+
+
+@pytest.mark.parametrize("onset", [-0.1, math.nan, math.inf])
+def test_an_unusable_onset_is_refused(onset):
+    with pytest.raises(hm.MotionError, match=r"parameter onset = .* s is not usable: it must "
+                                             r"be finite and >= 0"):
+        hm.paper_motion(0.5, 0.5, onset)
+
+
 def write_csv(path, rows, header="time,shoulder.qH,elbow.qH"):
     path.write_text(header + "\n" + "\n".join(",".join(map(str, r)) for r in rows) + "\n")
     return str(path)
@@ -76,10 +128,10 @@ def human():
 OUT = ("shoulder.qH", "elbow.qH", "shoulder.dqH", "elbow.dqH")
 
 
-def run(fmu, params=None, strings=None, steps=100, h=1e-3, log=None):
+def run(fmu, params=None, strings=None, steps=100, h=1e-3, log=None, t0=0.0):
     s = fmu.slave("human", log)
     try:
-        s.setupExperiment(startTime=0.0)
+        s.setupExperiment(startTime=t0)
         s.enterInitializationMode()
         for name, value in (params or {}).items():
             s.setReal([fmu.vr[name]], [value])
@@ -89,7 +141,7 @@ def run(fmu, params=None, strings=None, steps=100, h=1e-3, log=None):
         vrs = [fmu.vr[n] for n in OUT]
         rows = [s.getReal(vrs)]
         for k in range(steps):
-            s.doStep(k * h, h)
+            s.doStep(t0 + k * h, h)
             rows.append(s.getReal(vrs))
         s.terminate()
         return np.array(rows)
@@ -99,7 +151,7 @@ def run(fmu, params=None, strings=None, steps=100, h=1e-3, log=None):
 
 @pytest.mark.fmu
 def test_human_fmu_gives_eq9(human):
-    rows = run(human, dict(amplitude=0.5, frequency=0.5), steps=300)
+    rows = run(human, dict(amplitude=0.5, frequency=0.5, onset=0.0), steps=300)
     expect = np.array([hm.sinusoid(0.5, 0.5, k * 1e-3) for k in range(301)])
     np.testing.assert_allclose(rows, expect, atol=1e-13)
 
@@ -108,10 +160,39 @@ def test_human_fmu_gives_eq9(human):
 def test_human_fmu_replays_a_recording(human, tmp_path):
     t = np.arange(0, 0.2001, 0.01)
     path = write_csv(tmp_path / "rec.csv", [(ti, math.sin(ti), 0.5 * ti) for ti in t])
-    rows = run(human, strings={"recording": path}, steps=200)
+    rows = run(human, dict(onset=0.0), strings={"recording": path}, steps=200)
     for k in (0, 37, 150, 200):
         expect = hm.load_recording(path).sample(k * 1e-3)
         np.testing.assert_allclose(rows[k], expect, atol=1e-13, err_msg=f"step {k}")
+
+
+@pytest.mark.fmu
+def test_human_fmu_fades_in_by_default(human):
+    onset = hm.PARAMETER_INFO["onset"]["default"]
+    rows = run(human, steps=700)
+    expect = hm.paper_motion(math.pi / 3, 1 / 3, onset)
+    np.testing.assert_allclose(rows, [expect(k * 1e-3) for k in range(701)], atol=1e-13)
+    assert list(rows[0]) == [0.0, 0.0, 0.0, 0.0]
+
+
+@pytest.mark.fmu
+def test_human_fmu_fades_in_from_its_start_time_and_a_recording(human, tmp_path):
+    t = np.arange(0, 1.0001, 0.01)
+    path = write_csv(tmp_path / "rec.csv", [(ti, math.sin(ti), 0.5 + 0.5 * ti) for ti in t])
+    rows = run(human, dict(onset=0.2), strings={"recording": path}, steps=300, t0=0.1)
+    expect = hm.Onset(hm.load_recording(path).sample, 0.2, 0.1)
+    times = [0.1] + [(0.1 + k * 1e-3) + 1e-3 for k in range(300)]   # the FMU's t + h
+    np.testing.assert_allclose(rows, [expect(t) for t in times], atol=1e-13)
+    assert rows[0][2:].tolist() == [0.0, 0.0]
+
+
+@pytest.mark.fmu
+def test_human_fmu_refuses_a_negative_onset(human):
+    from fmpy.fmi1 import FMICallException
+    log = FmiLog()
+    with pytest.raises(FMICallException, match=r"fmi2ExitInitializationMode failed"):
+        run(human, dict(onset=-1.0), log=log)
+    assert any("parameter onset = -1.0 s is not usable" in m for _, st, m in log.messages)
 
 
 @pytest.mark.fmu

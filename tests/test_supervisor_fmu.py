@@ -243,12 +243,13 @@ def test_nominal_runs_are_bit_identical_with_and_without_the_supervisor(systems,
 @pytest.mark.parametrize("safe_state, mode", [(1, sm.MODE_FALLBACK), (0, sm.MODE_TORQUE_OFF)])
 def test_the_monolithic_loop_runs_the_supervisor_as_the_cosimulation_does(systems, safe_state,
                                                                          mode):
-    """A trip at the start, both reactions: the fallback law's voltages through the plant's
-    selectors, or torque off, bit-identical in the two loops."""
+    """A trip during the onset (the force limit at 10 N, below the 17 N the first 0.5 s reach at
+    5 kg), both reactions: the fallback law's voltages through the plant's selectors, or torque
+    off, bit-identical in the two loops."""
     from cosim.core import monolithic
     from cosim.core.master import Experiment, Master
     system = systems[0]
-    settings = {"plant.m_load": 5.0, "supervisor.F_max": 60.0,
+    settings = {"plant.m_load": 5.0, "supervisor.F_max": 10.0,
                 "supervisor.safe_state": safe_state}
     gs = Master(system, settings, Experiment(stop_time=0.5)).run()
     mono = monolithic.simulate(system, settings, Experiment(stop_time=0.5))

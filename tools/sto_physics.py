@@ -63,13 +63,14 @@ def run(m_load: float, sto=lambda t: (0.0, 0.0), drive=lambda t, u: u, R_brake: 
     law = ctl.make_law(ctl.ControllerParameters())
     state, ev = ctl.initial_state(), None
     U = ctl.first_output(law).U
-    qh = hm.sinusoid(A, F, 0.0)
+    wearer = hm.paper_motion(A, F)        # with the FMU's default onset (Eq. H4)
+    qh = wearer(0.0)
     x = (qh[0], qh[1], 0.0, 0.0, 0.0, 0.0)
     times, forces = [], []
     n = round(STOP / H)
     for k in range(n + 1):
         t = k * H
-        qh = hm.sinusoid(A, F, t)
+        qh = wearer(t)
         (fx, fy, _), thm = em.interaction(p, x[:2], qh[:2])
         times.append(t)
         forces.append(math.hypot(fx, fy))

@@ -251,7 +251,8 @@ def simulate(system: SystemSpec, settings: Dict[str, object] | None = None,
     if values["human"].get("recording"):
         raise ConfigurationError("the monolithic run replays the sinusoid only")
     A, f = float(values["human"]["amplitude"]), float(values["human"]["frequency"])
-    sinusoid = humanmotion_model.sinusoid
+    t0, h = experiment.start_time, experiment.step
+    wearer = humanmotion_model.paper_motion(A, f, float(values["human"].get("onset", 0.0)), t0)
     model = system.components["controller"].model_identifier
     law = controller_law(model, values["controller"])
     supervisor = (SupervisorModel(values["supervisor"]) if "supervisor" in system.components
@@ -268,10 +269,9 @@ def simulate(system: SystemSpec, settings: Dict[str, object] | None = None,
     missing = [c for c in columns if c not in produced]
     if missing:
         raise ConfigurationError(f"the monolithic run does not compute {', '.join(missing)}")
-    t0, h = experiment.start_time, experiment.step
 
     def motion(k):         # the HumanMotion FMU's time: currentCommunicationPoint + step
-        return sinusoid(A, f, t0 if k == 0 else (t0 + (k - 1) * h) + h)
+        return wearer(t0 if k == 0 else (t0 + (k - 1) * h) + h)
 
     stepper = exoplant_model.Stepper(p)
     start = _time.perf_counter()

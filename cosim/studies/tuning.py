@@ -116,7 +116,8 @@ class Run:
 
 def simulate(params: ctl.ControllerParameters, m_load: float = 0.0, frequency: float = 1.0 / 3.0,
              amplitude: float = AMPLITUDE, stop: float = STOP, h: float = H,
-             plant_params: plant.PlantParameters | None = None) -> Run:
+             plant_params: plant.PlantParameters | None = None,
+             onset: float = human.ONSET) -> Run:
     """Run the monolithic loop; raises ``plant.DivergenceError`` if the plant diverges.
 
     The controller's timing model (``controller_fmu/README.md`` "Timing"): at ``t_k`` the plant's
@@ -127,9 +128,8 @@ def simulate(params: ctl.ControllerParameters, m_load: float = 0.0, frequency: f
     """
     pp = plant_params if plant_params is not None else plant.PlantParameters(m_load=m_load)
     law = FuzzyPDLaw(params)
-    sinusoid = human.sinusoid
-    rows = closed_loop(pp, law, lambda k: sinusoid(amplitude, frequency, k * h), round(stop / h),
-                       h)
+    wearer = human.paper_motion(amplitude, frequency, onset)
+    rows = closed_loop(pp, law, lambda k: wearer(k * h), round(stop / h), h)
     # time, q_H, q_M, T_HM, T_L, then the controller's U, Kp, Kd (closed_loop's columns)
     return Run(rows[:, 0], rows[:, 1:3], rows[:, 5:7], rows[:, 13:15], rows[:, 11:13],
                rows[:, 18:20], rows[:, [20, 22]], rows[:, [21, 23]], law.state)
