@@ -64,6 +64,8 @@ def _parser() -> argparse.ArgumentParser:
                 epilog=__doc__.split("\n\n", 1)[1])
     p.add_argument("scenario", nargs="?", help="scenario name or .toml file, 'paper' or "
                    "'faults'")
+    from cosim.entry import version
+    p.add_argument("-V", "--version", action="version", version=f"%(prog)s {version()}")
     p.add_argument("--out", help="output folder (default: out/SCENARIO)")
     p.add_argument("--controller", help="controller FMU replacing the system's")
     p.add_argument("--system", help="SSP archive (default: the scenario's, fmus/ExoSystem.ssp)")

@@ -1,8 +1,11 @@
-"""``exo-cosim``: one console command for the testbed's three command lines.
+"""``exo-cosim``: one console command for the testbed's command lines.
 
     exo-cosim run SCENARIO [OPTIONS]      # what python cosim/run.py does (scenarios, paper)
     exo-cosim sweep [SPEC] [OPTIONS]      # what python cosim/sweep.py does
     exo-cosim tune {pd,fuzzy} [OPTIONS]   # what python cosim/tune.py does
+    exo-cosim vars [PATTERN ...]          # the system's instances and variables, units, ranges
+    exo-cosim plot RESULTS [VARIABLE ...] [--compare OTHER]   # plot result files
+    exo-cosim --version
 
 Installed by ``make`` (``pip install -e .``, ``pyproject.toml``); it works from any folder:
 the scenarios, the FMUs (``fmus/``) and the default outputs (``out/``) are those of the
@@ -16,7 +19,22 @@ SUBCOMMANDS = {
     "run": ("cosim.cli", "run a scenario or the paper's protocol (cosim/run.py)"),
     "sweep": ("cosim.studies.sweep", "sweeps over parameters, on a local pool or Dask (cosim/sweep.py)"),
     "tune": ("cosim.studies.tune", "PD and fuzzy tuning at scale (cosim/tune.py)"),
+    "vars": ("cosim.commands.vars", "list the system's instances and variables: causality, "
+                                    "unit, start, range"),
+    "plot": ("cosim.commands.plot", "plot result files, other runs overlaid"),
 }
+
+
+def version() -> str:
+    """The installed package's version (pyproject.toml), or the source tree's."""
+    try:
+        from importlib.metadata import version as _v
+        return _v("exo-cosim")
+    except Exception:                     # not installed: read pyproject.toml
+        import re
+        from pathlib import Path
+        text = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
+        return re.search(r'^version = "([^"]+)"', text, re.M).group(1)
 
 
 def _usage() -> str:
@@ -30,6 +48,9 @@ def main(argv=None) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())
         return 0 if argv else 2
+    if argv[0] in ("-V", "--version"):
+        print(f"exo-cosim {version()}")
+        return 0
     name, rest = argv[0], argv[1:]
     if name not in SUBCOMMANDS:
         import difflib

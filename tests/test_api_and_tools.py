@@ -1,0 +1,157 @@
+"""The Python API (cosim/api.py, the README's example executed as written), ``exo-cosim vars``,
+``exo-cosim plot`` and ``--version``."""
+import csv
+import io
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim import api
+from cosim.commands import plot as plotcmd
+from cosim.commands import vars as varscmd
+from cosim.core.errors import ConfigurationError
+
+ROOT = Path(__file__).resolve().parents[1]
+EXO = [sys.executable, "-m", "cosim.entry"]
+
+
+def readme_python_example() -> str:
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## From Python, and the tools around a run", 1)[1]
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+def exo(*args, cwd=None):
+    return subprocess.run(EXO + [str(a) for a in args], capture_output=True, text=True,
+                          cwd=cwd or ROOT, timeout=120)
+
+
+@pytest.mark.fmu
+def test_the_readme_python_example_runs_as_written(ssp_path, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)            # its result.save("out/api") lands here
+    namespace = {}
+    exec(compile(readme_python_example(), "README.md", "exec"), namespace)
+    out = capsys.readouterr().out
+    assert "plant.m_load" in out and "'kg'" in out
+    result = namespace["result"]
+    assert result.failure is None and result.columns[0] == "time"
+    assert len(result["plant.shoulder.qM"]) == 1001
+    saved = json.loads((tmp_path / "out" / "api" / "metrics.json").read_text())
+    assert saved["ended"] == "done"
+    assert saved["parameters"]["plant.m_load"] == 5.0
+    assert saved["rms_position_error"] == pytest.approx(result.metrics["rms_position_error"])
+    for name in ("results.csv", "plots.png"):
+        assert (tmp_path / "out" / "api" / name).stat().st_size > 0
+
+
+@pytest.mark.fmu
+def test_the_api_refuses_a_bad_setting_at_once(ssp_path):
+    sim = api.load()
+    with pytest.raises(ConfigurationError, match=r"unknown variable 'plant\.m_lod'.*did you "
+                                                 r"mean plant\.m_load"):
+        sim.set("plant.m_lod", 1.0)
+    with pytest.raises(ConfigurationError, match=r"plant\.m_load = -1 kg is out of range"):
+        sim.set("plant.m_load", -1)
+    assert "plant.m_load" not in sim.settings
+
+
+@pytest.mark.fmu
+def test_the_api_runs_a_scenario_with_its_events(ssp_path):
+    sim = api.load("pickup")
+    result = sim.run(stop_time=2.0)
+    load = result["plant.m_load"]
+    assert load[0] == 0.0 and load[-1] == 5.0, "the timed event of the scenario acted"
+    assert result.metrics["events"][0]["applied"]
+
+
+@pytest.mark.fmu
+def test_vars_lists_parameters_with_units_ranges_and_starts(ssp_path, capsys):
+    assert varscmd.main(["plant", "--causality", "parameter"]) == 0
+    out = capsys.readouterr().out
+    line = next(l for l in out.splitlines() if l.startswith("plant.m_load "))
+    assert re.search(r"parameter\s+tunable\s+Real\s+kg\s+0\.0\s+\[0, inf\]", line), line
+    assert "plant.shoulder.qM" not in out, "outputs are left out by --causality parameter"
+    assert varscmd.main(["*.onset", "--format", "csv"]) == 0
+    rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
+    assert [r["name"] for r in rows] == ["human.onset"]
+    assert rows[0]["unit"] == "s" and rows[0]["start"] == "0.5" and rows[0]["min"] == "0"
+    assert varscmd.main(["controller.*.U", "--format", "json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert {r["name"] for r in got} == {"controller.shoulder.U", "controller.elbow.U"}
+    assert all(r["unit"] == "V" and r["causality"] == "output" and r["connected"] for r in got)
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("args, match", [
+    (["*.m_lod"], r"no variable matches '\*\.m_lod'; did you mean plant\.m_load\?"),
+    (["--causality", "outptu"], r"unknown causality 'outptu'"),
+    (["--system", "nothere.ssp"], r"nothere\.ssp"),
+])
+def test_vars_refuses_with_one_line(ssp_path, args, match):
+    p = exo("vars", *args)
+    assert p.returncode == 2, p
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("exo-cosim vars: error: "), p.stderr
+    assert re.search(match, lines[0]), lines[0]
+
+
+def write_results(folder: Path, t, cols: dict, units=None) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "results.csv"
+    names = ["time"] + list(cols)
+    data = np.column_stack([t] + [cols[c] for c in cols])
+    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="")
+    if units:
+        (folder / plotcmd.UNITS_SIDECAR).write_text(json.dumps({"columns": units}))
+    return path
+
+
+def test_plot_draws_the_chosen_columns_and_a_comparison(tmp_path, capsys):
+    t = np.linspace(0, 1, 101)
+    a = write_results(tmp_path / "a", t, {"plant.shoulder.qM": np.sin(t),
+                                          "plant.shoulder.THM": t}, units={"plant.shoulder.qM": "rad"})
+    write_results(tmp_path / "b", t, {"plant.shoulder.qM": np.cos(t)})
+    assert plotcmd.main([str(a.parent), "plant.*", "--compare", str(tmp_path / "b"),
+                         "--out", str(tmp_path / "x.png")]) == 0
+    out, err = capsys.readouterr()
+    assert out.strip() == f"wrote {tmp_path / 'x.png'}"
+    assert "not in" in err and "plant.shoulder.THM" in err, "a column b lacks is said"
+    assert (tmp_path / "x.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert plotcmd.units_of(a) == {"plant.shoulder.qM": "rad"}
+    assert plotcmd.main([str(a)]) == 0, "default panels: what the file has of them"
+    assert (a.parent / "plot.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("setup, args, match", [
+    (lambda d: None, ["{d}/missing"], r"missing not found"),
+    (lambda d: d.mkdir(), ["{d}"], r"holds no results\.csv or results\.parquet"),
+    (lambda d: write_results(d, np.arange(3.0), {"y": np.arange(3.0)}), ["{d}", "z"],
+     r"no column matches 'z'; the file has y \(names or patterns"),
+    (lambda d: write_results(d, np.arange(3.0), {"plant.qM": np.arange(3.0)}), ["{d}", "plant.qm"],
+     r"no column matches 'plant\.qm'; did you mean plant\.qM\?"),
+    (lambda d: (d.mkdir(), (d / "r.txt").write_text("x")), ["{d}/r.txt"],
+     r"not a \.csv or \.parquet results file"),
+])
+def test_plot_refuses_with_one_line(tmp_path, setup, args, match):
+    d = tmp_path / "run"
+    setup(d)
+    p = exo("plot", *[a.format(d=d) for a in args])
+    assert p.returncode == 2, p
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("exo-cosim plot: error: "), p.stderr
+    assert re.search(match, lines[0]), lines[0]
+
+
+def test_version_is_the_packages():
+    import tomllib
+    want = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    p = exo("--version")
+    assert p.returncode == 0 and p.stdout.strip() == f"exo-cosim {want}"
+    p = subprocess.run([sys.executable, str(ROOT / "cosim" / "run.py"), "--version"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0 and p.stdout.strip() == f"run.py {want}"
