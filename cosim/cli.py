@@ -326,29 +326,34 @@ def main(argv=None) -> int:
                 raise ConfigurationError("--sensitivity and --scheduler go with 'paper'")
             if args.jobs < 1 and not args.scheduler:
                 raise ConfigurationError(f"--jobs {args.jobs}: give at least 1 worker")
-            from cosim.studies import sensitivity
+            if args.system:
+                raise ConfigurationError("--system: paper --sensitivity runs the monolithic "
+                                         "loop of the model modules and reads no SSP; drop "
+                                         "--system")
+            from cosim.studies import sensitivity, stopping
             out = Path(args.out) if args.out else ROOT / "out" / "paper_sensitivity"
-            report = sensitivity.run_sensitivity(out, workers=args.jobs,
-                                                 scheduler=args.scheduler)
-            print(f"paper --sensitivity: wrote {report}")
-            return 0
+            return stopping.run_study(PROG, lambda say: "paper --sensitivity: wrote " + str(
+                sensitivity.run_sensitivity(out, workers=args.jobs, scheduler=args.scheduler,
+                                            progress=args.progress, say=say)))
         if args.scenario == "faults":
-            from cosim.studies import faults
+            from cosim.studies import faults, stopping
             out = check_out(Path(args.out) if args.out else ROOT / "out" / "faults",
                             ("faults.csv", "report.md"))
-            report = faults.run_campaign(out, faults.SHORT if args.short else faults.FULL,
-                                         jobs=args.jobs, progress=args.progress,
-                                         ssp_path=Path(args.system) if args.system else None)
-            print(f"faults: wrote {report} and {report.parent / 'faults.csv'}")
-            return 0
+
+            def campaign(say):
+                report = faults.run_campaign(out, faults.SHORT if args.short else faults.FULL,
+                                             jobs=args.jobs, progress=args.progress,
+                                             ssp_path=Path(args.system) if args.system else
+                                             None, say=say)
+                return f"faults: wrote {report} and {report.parent / 'faults.csv'}"
+            return stopping.run_study(PROG, campaign)
         if args.scenario == "paper":
-            from cosim.studies import paper
+            from cosim.studies import paper, stopping
             out = check_out(Path(args.out) if args.out else ROOT / "out" / "paper")
-            report = paper.run_protocol(out, jobs=args.jobs, progress=args.progress,
-                                        ssp=Path(args.system) if args.system else
-                                        paper.DEFAULT_SSP)
-            print(f"paper: wrote {report}")
-            return 0
+            return stopping.run_study(PROG, lambda say: "paper: wrote " + str(
+                paper.run_protocol(out, jobs=args.jobs, progress=args.progress,
+                                   ssp=Path(args.system) if args.system else paper.DEFAULT_SSP,
+                                   say=say)))
         scenario = scenarios.load(args.scenario).with_options(
             stop_time=args.stop_time, step=args.step, algorithm=args.algorithm,
             start_time=args.start_time, controller=args.controller, system=args.system,

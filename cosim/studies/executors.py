@@ -126,14 +126,15 @@ class Executor:
     def describe(self) -> str:
         return self.name
 
-    def close(self) -> None:
-        pass
+    def close(self, abort: bool = False) -> None:
+        """Release the workers: after the runs in flight, or at once (``abort``: the batch
+        stopped on an exception or a signal)."""
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
-        self.close()
+    def __exit__(self, exc_type, *exc):
+        self.close(abort=exc_type is not None)
 
 
 def _error(on_error, item, message) -> dict:
@@ -148,11 +149,14 @@ class InlineExecutor(Executor):
     name = "inline"
 
     def map(self, fn, items, shared=None, on_error=None):
+        from cosim.studies import stopping
         for k, item in enumerate(items):
-            try:
-                res = fn(item, shared)
-            except Exception as err:   # noqa: BLE001 - recorded, the batch goes on
-                res = _error(on_error, item, f"{type(err).__name__}: {err}")
+            stopping.check()
+            with stopping.held(raise_after=False):   # a signal acts after the run
+                try:
+                    res = fn(item, shared)
+                except Exception as err:   # noqa: BLE001 - recorded, the batch goes on
+                    res = _error(on_error, item, f"{type(err).__name__}: {err}")
             yield k, res
 
     def describe(self):
@@ -316,6 +320,26 @@ class LocalExecutor(Executor):
                     else:
                         queue.appendleft(idx)
 
+    #: seconds a worker is given to end on SIGTERM before SIGKILL
+    grace = 1.0
+
+    def _terminate(self) -> None:
+        pool = self._pool
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+        deadline = _time.monotonic() + self.grace
+        for p in procs:
+            p.join(max(0.0, deadline - _time.monotonic()))
+            if p.is_alive():
+                p.kill()
+                p.join()
+        manager = getattr(pool, "_executor_manager_thread", None)
+        if manager is not None:
+            manager.join(self.grace)
+
     @staticmethod
     def _tag(res, lost: int):
         if isinstance(res, dict):
@@ -329,9 +353,15 @@ class LocalExecutor(Executor):
             return fut.result()
         return _error(on_error, item, f"{type(err).__name__}: {err}")
 
-    def close(self):
+    def close(self, abort: bool = False):
+        """Shut the pool down after the runs in flight; with ``abort`` end its worker
+        processes now (SIGTERM, then SIGKILL after :attr:`grace` s), so that none outlives
+        a batch stopped by an exception or a signal."""
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            if abort:
+                self._terminate()
+            else:
+                self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
         if self._dumps is not None:
             shutil.rmtree(self._dumps, ignore_errors=True)
@@ -525,7 +555,7 @@ class DaskExecutor(Executor):
                 if not fut.done():
                     fut.cancel()
 
-    def close(self):
+    def close(self, abort: bool = False):
         for fut in self._scattered.values():
             fut.release()
         self._scattered = {}

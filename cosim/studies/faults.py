@@ -39,7 +39,7 @@ import functools
 import math
 import re
 import time as _time
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -477,13 +477,50 @@ def containment(peak_without, peak_off, phys: Dict[str, float],
 
 
 # ============================================================================ campaign
+#: the campaign's runs table (``DIR/runs.csv``, appended as each run ends): the case of each
+#: run and whether it failed; its whole record (the row of faults.csv, |F_HM| over time, the
+#: physics) in ``DIR/records/KEY.npz`` (:class:`cosim.studies.batch.RunsTable`)
+RUN_COLUMNS = ("key", "status", "message", "fault", "joint", "m_load", "supervisor",
+               "trip_at_onset")
+
+
+def _run_row(case: Case, res: dict) -> dict:
+    """A run's row of runs.csv: its case; failed when its reason says the run failed or was
+    refused (a failed run is run again when the campaign resumes)."""
+    reason = str(res["row"]["reason"])
+    failed = reason.startswith(("failed: ", "refused: "))
+    return dict(status="failed" if failed else "ok",
+                message=reason.removeprefix("failed: ") if failed else "", fault=case.fault,
+                joint=case.joint, m_load=case.m_load, supervisor=case.supervisor,
+                trip_at_onset=case.trip_at_onset)
+
+
+def _recorded(ex, todo: List[Case], path: Path, timing: Timing, system, table, progress,
+              desc: str, say) -> List[dict]:
+    """The runs of ``todo`` (in order): those of the runs table reused, the others run on
+    the executor, each recorded as it ends (:func:`cosim.studies.batch.run_records`)."""
+    from cosim.studies import batch
+    keys = [batch.item_key("faults", asdict(c), asdict(timing), system.sha256, list(COLUMNS))
+            for c in todo]
+    return batch.run_records(ex, run_case, [(c, str(path), timing) for c in todo], keys, table,
+                             lambda i, res: _run_row(todo[i], res),
+                             on_error=lambda item, message: _unrun(item[0], f"failed: {message}"),
+                             warn=say, say=say, progress=progress, desc=desc)
+
+
 def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path | None = None,
-                 progress=None) -> Path:
+                 progress=None, say=None) -> Path:
     """Every case of :func:`cases` on a pool of ``jobs`` processes (0: this one), through the
     batch capability's executor (:mod:`cosim.studies.batch`), the figures rendered on it
     (:func:`cosim.studies.report.render`); writes faults.csv, the figures and report.md into
-    ``out``; returns the report's path."""
-    from cosim.studies import batch, report as _report_tools
+    ``out``; returns the report's path.
+
+    Each run is written as it ends (``out/runs.csv`` and ``out/records/``, :data:`RUN_COLUMNS`);
+    a rerun into the same ``out`` reuses them (``say`` gets a line saying how many) and the
+    outputs are written from them. A signal stops the campaign with them kept
+    (:class:`cosim.studies.stopping.StudyStopped`); every run failed for one reason is
+    :class:`cosim.studies.batch.StudyFailed`."""
+    from cosim.studies import batch, report as _report_tools, stopping
     from cosim.studies.executors import make_executor
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -491,23 +528,24 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
     if not path.exists():
         from cosim.core.errors import FMUFileError
         raise FMUFileError(f"{path} not found; build it with 'make fmus'")
+    system = batch.System(path)            # an unreadable archive refused before any run
+    table = batch.RunsTable(out / "runs.csv", columns=RUN_COLUMNS, records=out / "records",
+                            what="the fault campaign")
     todo = cases()
     reference = [Case(SAFE_AT_ONSET.name, "both", m, False) for m in LOADS]
-    items = [(c, str(path), timing) for c in todo + reference]
     start = _time.perf_counter()
-    results: List[dict] = [None] * len(items)
     off_at_onset: Dict[float, float] = {}
 
-    with make_executor(jobs) as ex:
-        bar = batch.progress_bar(len(items), "fault campaign", progress)
-        try:
-            for i, res in batch.map_tasks(ex, run_case, items, bar=bar,
-                                          on_error=lambda item, message:
-                                          _unrun(item[0], f"failed: {message}")):
-                results[i] = res
-        finally:
-            if bar is not None:
-                bar.close()
+    with make_executor(jobs) as ex, stopping.keeping(table):
+        results = _recorded(ex, todo + reference, path, timing, system, table, progress,
+                            "fault campaign", say)
+        reason = batch.common_failure([(row["status"], row["message"]) for row in
+                                       (_run_row(c, r) for c, r in zip(todo + reference,
+                                                                       results))])
+        if reason is not None:
+            raise batch.StudyFailed(f"every one of the {len(results)} runs of the fault "
+                                    f"campaign failed: {reason} (recorded in {table.path}; "
+                                    "they are run again next time)")
         for c, res in zip(reference, results[len(todo):]):
             off_at_onset[c.m_load] = res["row"]["peak_force_N"]
         results = results[:len(todo)]
@@ -517,17 +555,9 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
                 and res["row"]["peak_force_N"] > FORCE_LIMIT_N]
         tripped_at_onset = {}
         if over:
-            bar = batch.progress_bar(len(over), "reference runs", progress)
-            try:
-                for i, res in batch.map_tasks(ex, run_case, [(c, str(path), timing)
-                                                             for c in over], bar=bar,
-                                              on_error=lambda item, message:
-                                              _unrun(item[0], f"failed: {message}")):
-                    c = over[i]
-                    tripped_at_onset[(c.fault, c.joint, c.m_load)] = res["row"]["peak_force_N"]
-            finally:
-                if bar is not None:
-                    bar.close()
+            for c, res in zip(over, _recorded(ex, over, path, timing, system, table, progress,
+                                              "reference runs", say)):
+                tripped_at_onset[(c.fault, c.joint, c.m_load)] = res["row"]["peak_force_N"]
         verdicts = {(c.fault, c.joint, c.m_load):
                     containment(res["row"]["peak_force_N"],
                                 off_at_onset.get(_load_after(c)), res["physics"],

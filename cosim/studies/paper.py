@@ -169,10 +169,11 @@ def zn_lines() -> List[str]:
     return out
 
 
-def plan(ssp: Path = DEFAULT_SSP) -> Tuple[List[batch.Run], Dict[str, str]]:
+def plan(ssp: Path = DEFAULT_SSP, system_sha: str = "") -> Tuple[List[batch.Run], Dict[str, str]]:
     """Every run of the protocol (a batch: the cases x the controllers x both amplitudes and
-    exchange orders; each run's ``label`` is ``(amplitude, case, controller, algorithm)``),
-    and the PD tuning note per (baseline, case)."""
+    exchange orders; each run's ``label`` is ``(amplitude, case, controller, algorithm)``;
+    its key hashes the system's ``system_sha`` too, when given), and the PD tuning note per
+    (baseline, case)."""
     runs, notes = [], {}
     pd_settings = {}
     for baseline, (ctrl, _, _) in BASELINES.items():
@@ -186,7 +187,7 @@ def plan(ssp: Path = DEFAULT_SSP) -> Tuple[List[batch.Run], Dict[str, str]]:
     def run(label, settings, algo, kind="cosim"):
         exp = Experiment(EXPERIMENT.start_time, EXPERIMENT.stop_time, EXPERIMENT.step, algo)
         ctrl = label[2] if kind == "cosim" else f"{label[2]} ({kind})"
-        return batch.Run(batch.run_key(ctrl, settings, exp), ctrl,
+        return batch.Run(batch.run_key(ctrl, settings, exp, system_sha), ctrl,
                          {k: settings[k] for k in PARAMETERS}, settings, "", exp, kind, label)
 
     for amp_key, (amp, _) in AMPLITUDES.items():
@@ -225,23 +226,14 @@ def _figure_job(spec: dict, shared=None) -> str:
     return Path(spec["path"]).name
 
 
-def run_batch(runs: List[batch.Run], system: batch.System, executor,
-              progress: bool | None = None, csv_for=None,
-              table: Optional[batch.RunsTable] = None) -> Dict[tuple, dict]:
-    """Run the protocol's batch on the executor (each run a row of ``table``, the batches'
-    runs.csv, when given); the records by label, in the plan's order."""
-    bar = _progress.bar(len(runs), "paper runs", progress)
-    got = {}
-    try:
-        for run, res in batch.execute(runs, system, executor, rows=True, csv_for=csv_for,
-                                      bar=bar):
-            got[run.label] = _as_result(run, res)
-            if table is not None:
-                table.append(run, res)
-    finally:
-        if bar is not None:
-            bar.close()
-    return {run.label: got[run.label] for run in runs}
+def run_batch(runs: List[batch.Run], system: batch.System, executor, table: batch.RunsTable,
+              progress: bool | None = None, csv_for=None, say=None) -> Dict[tuple, dict]:
+    """Run the protocol's batch on the executor, each run a row of ``table`` (the batch's
+    runs.csv, with the runs' records) as it ends, those it holds already reused; the records
+    by label, in the plan's order."""
+    records = batch.execute_recorded(runs, system, executor, table, rows=True, csv_for=csv_for,
+                                     warn=say, say=say, progress=progress, desc="paper runs")
+    return {run.label: _as_result(run, res) for run, res in zip(runs, records)}
 
 
 # =============================================================================== analysis
@@ -663,10 +655,13 @@ def _trends(A, baseline: str) -> str:
 
 
 def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
-                 ssp: Path = DEFAULT_SSP) -> Path:
+                 ssp: Path = DEFAULT_SSP, say=None) -> Path:
     """Run every case, write report.md, the figures, paper_metrics.json, runs.csv (the batch's
-    runs table: one row a run, its metrics) and the CSVs; the runs and the figures on a local
-    pool of ``jobs`` processes (1: in this process)."""
+    runs table: one row a run, its metrics, appended as each run ends; each run's rows and
+    metrics in ``records/``) and the CSVs; the runs and the figures on a local pool of
+    ``jobs`` processes (1: in this process). A rerun into the same folder reuses the runs
+    recorded there (``say`` gets a line saying how many); a signal stops it with them kept."""
+    from cosim.studies import stopping
     from cosim.studies.executors import make_executor
     out = Path(out_dir)
     if not Path(ssp).exists():
@@ -674,7 +669,7 @@ def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
         raise FMUFileError(f"system structure {ssp} not found; build it with 'python -m "
                            "cosim.core.ssp build' (make fmus/ExoSystem.ssp)")
     system = batch.System(ssp)        # refuse a broken SSP before starting workers
-    runs, notes = plan(Path(ssp))
+    runs, notes = plan(Path(ssp), system.sha256)
     if not runs:
         raise ScenarioError("the protocol has no runs")
     out.mkdir(parents=True, exist_ok=True)
@@ -686,12 +681,18 @@ def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
             return str(csv_dir / ("_".join(k.replace("/", "") for k in run.label[:3]) + ".csv"))
         return None
 
-    table = batch.RunsTable(out / "runs.csv", PARAMETERS)
-    if table.path.exists():
-        table.path.unlink()             # the protocol is run whole every time
+    table = batch.RunsTable(out / "runs.csv", PARAMETERS, records=out / "records",
+                            what="the paper's protocol")
     start = _time.perf_counter()
-    with make_executor(jobs if jobs > 1 else 0) as executor, table:
-        results = run_batch(runs, system, executor, progress, csv_for, table)
+    with make_executor(jobs if jobs > 1 else 0) as executor, stopping.keeping(table):
+        results = run_batch(runs, system, executor, table, progress, csv_for, say)
+        reason = batch.common_failure([("failed", r["error"] if "error" in r else r["failure"])
+                                       if r.get("error") or r.get("failure") else ("ok", "")
+                                       for r in results.values()])
+        if reason is not None:
+            raise batch.StudyFailed(f"every one of the {len(results)} runs of the paper's "
+                                    f"protocol failed: {reason} (recorded in {table.path}; "
+                                    "they are run again next time)")
         A = analyse(results, notes)
         figs = report.render(_figure_job, figure_specs(results, out), executor, progress,
                              "paper figures")

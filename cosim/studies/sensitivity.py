@@ -246,22 +246,49 @@ def _heatmap_job(fig_spec: dict, shared=None) -> str:
     return path.name
 
 
+#: the study's runs table (``DIR/tasks.csv``, appended as each task ends); each task's
+#: whole record in ``DIR/records/KEY.npz`` (:class:`cosim.studies.batch.RunsTable`)
+TASK_COLUMNS = ("key", "status", "message", "task")
+
+
 def run_sensitivity(out_dir, workers: int = 2, scheduler: str | None = None,
-                    progress: bool | None = None) -> Path:
-    """Every (plant, case) task on the executor, then the outputs; returns sensitivity.md."""
+                    progress: bool | None = None, say=None) -> Path:
+    """Every (plant, case) task on the executor, then the outputs; returns sensitivity.md.
+
+    Each task is written as it ends (``DIR/tasks.csv``, ``DIR/records/``); a rerun into the
+    same folder reuses them (``say`` gets a line saying how many) and the outputs are written
+    from them; a signal stops the study with them kept."""
+    from . import stopping
     from .executors import make_executor
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise CosimError(f"--out {out} is a file; give a folder")
     out.mkdir(parents=True, exist_ok=True)
     items = tasks()
+    gains = report.sha12(_gains_file())
+    keys = [batch.item_key("sensitivity", t, gains) for t in items]
+    table = batch.RunsTable(out / "tasks.csv", columns=TASK_COLUMNS, records=out / "records",
+                            what="the sensitivity study")
     start = _time.perf_counter()
-    results: List[dict] = [None] * len(items)
-    with make_executor(workers, scheduler) as ex:
-        for idx, res in batch.map_tasks(ex, sensitivity_task, items, on_error=_error):
-            results[idx] = res
+    with make_executor(workers, scheduler) as ex, stopping.keeping(table):
+        results = batch.run_records(
+            ex, sensitivity_task, items, keys, table,
+            lambda i, res: dict(status=res.get("status", "failed"), message=res.get("message", ""),
+                                task=items[i]["key"]),
+            on_error=_error, warn=say, say=say, progress=progress, desc="sensitivity tasks")
         how = ex.describe()
+    reason = batch.common_failure([(r.get("status"), r.get("message", "")) for r in results])
+    if reason is not None:
+        raise batch.StudyFailed(f"every one of the {len(results)} tasks of the sensitivity "
+                                f"study failed: {reason} (recorded in {table.path}; they are "
+                                "run again next time)")
     wall = _time.perf_counter() - start
     (out / "results.json").write_text(json.dumps(dict(results=results, wall_s=wall,
                                                       executor=how), indent=1) + "\n")
     return write_outputs(results, out, wall, how)
+
+
+def _gains_file() -> Path:
+    """The tuned-gains file every task starts from (its sha256 is part of a task's key)."""
+    from . import tuning
+    return Path(tuning.ctl.TUNED_GAINS_FILE)

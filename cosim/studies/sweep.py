@@ -439,8 +439,9 @@ class SweepReport:
 def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = None,
               progress: bool | None = False, plots: bool = True, retry_failed: bool = False,
               executor=None, command: str | None = None, timeout: float = 10.0,
-              run_timeout: float | None = DEFAULT_RUN_TIMEOUT) -> SweepReport:
-    """Run (or resume) a sweep into ``out``; see the module docstring."""
+              run_timeout: float | None = DEFAULT_RUN_TIMEOUT, warn=None) -> SweepReport:
+    """Run (or resume) a sweep into ``out``; see the module docstring. ``warn`` gets a line
+    about runs.csv (a run recorded twice), by default printed on stderr."""
     from cosim.studies.executors import make_executor
 
     out = Path(out)
@@ -452,7 +453,7 @@ def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = No
     out.mkdir(parents=True, exist_ok=True)
     table = batch.RunsTable(out / "runs.csv", spec.parameters)
     csv_path, columns = table.path, table.columns
-    old_cols, old_rows = table.existing()
+    old_cols, old_rows = table.existing(warn or _warn)
     if old_cols and old_cols != columns:
         raise SweepError(f"{csv_path} was written by a sweep over other parameters (columns "
                          f"{', '.join(c for c in old_cols if c not in COLUMNS) or 'none'}; this "
@@ -501,7 +502,7 @@ def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = No
             if bar is not None:
                 bar.close()
             if own:
-                executor.close()
+                executor.close(abort=sys.exc_info()[0] is not None)
     wall = _time.perf_counter() - t0
     rows = {}
     for r in runs:
@@ -653,17 +654,26 @@ def step_warning(prog: str, experiment: Experiment) -> None:
               "tracking", file=sys.stderr)
 
 
+def _warn(line: str) -> None:
+    print(f"{PROG}: warning: {line}", file=sys.stderr, flush=True)
+
+
 def run_command(prog: str, body, interrupted: str = "interrupted") -> int:
     """A study command's body: what it refuses (CosimError) is one line on stderr and exit
-    status 2, Ctrl-C one line and 130 (sweep.py and tune.py)."""
+    status 2, Ctrl-C one line and 130, SIGTERM the same line and 143 (sweep.py and tune.py;
+    the worker processes are ended first, :mod:`cosim.studies.stopping`)."""
+    from cosim.studies import stopping
     try:
-        return body()
+        with stopping.Signals():
+            return body()
     except CosimError as err:
         print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"{prog}: {interrupted}", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as err:
+        sig = getattr(err, "signal", "SIGINT")
+        verb = "interrupted" if sig == "SIGINT" else f"terminated ({sig})"
+        print(f"{prog}: {interrupted.replace('interrupted', verb, 1)}", file=sys.stderr)
+        return stopping.STATUS.get(sig, 130)
 
 
 def main(argv=None) -> int:

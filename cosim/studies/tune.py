@@ -599,7 +599,7 @@ def _main(args, command) -> int:
                                     executor.describe())
             what = "[fuzzy_pd] (" + ", ".join(rec["names"]) + ")"
     finally:
-        executor.close()
+        executor.close(abort=sys.exc_info()[0] is not None)
     header = [f"Written by cosim/tune.py {args.what} on {date} (not by hand): {what} by",
               f"    {command}",
               f"the other values from {sw_rel(spec.gains)} (sha256 {gains_sha}).", ""]
