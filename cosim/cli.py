@@ -34,6 +34,10 @@ longer than --time-limit S of wall-clock time (counted from the start of the com
 initialization and every wait included), the rows computed until then written; 130 Ctrl-C
 (SIGINT), 143 SIGTERM: stopped between two chunks of steps, the rows kept. Every error is
 one line on stderr, without a traceback; a step coarser than 10 ms is warned about.
+
+paper, paper --sensitivity and faults record each run as it ends (DIR/runs.csv or tasks.csv,
+DIR/records/) and a rerun with the same --out resumes; Ctrl-C or SIGTERM stops them at once
+with the finished runs kept (130, 143); every run failed for one reason: exit 1.
 """
 from __future__ import annotations
 

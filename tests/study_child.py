@@ -3,12 +3,14 @@
 
     python tests/study_child.py faults --short --out DIR ...
     python tests/study_child.py paper --sensitivity --out DIR ...
+    python tests/study_child.py sweep SPEC --out DIR ...
 
 runs the command line (``cosim/cli.py``) on a small study: the fault campaign with the first
-two faults of the catalogue, or the sensitivity study with a stand-in task (the same records,
-made up from the task's plant and case, no tuning). While the file named by
-``$EXO_STUDY_GATE`` does not exist, only the study's first runs finish (the faults' first
-fault with the supervisor, the sensitivity's first plant) and the others wait: the study is
+two faults of the catalogue, the sensitivity study with a stand-in task (the same records,
+made up from the task's plant and case, no tuning), or a sweep (``cosim/sweep.py``). While
+the file named by ``$EXO_STUDY_GATE`` does not exist, only the study's first runs finish (the
+faults' first fault with the supervisor, the sensitivity's first plant, the sweep's fuzzy
+runs) and the others wait: the study is
 still running when the test signals it, however fast or slow the machine is. Without the
 variable every run goes through.
 """
@@ -16,10 +18,11 @@ import os
 import sys
 import time
 
-from cosim.studies import faults, sensitivity
+from cosim.studies import faults, reuse, sensitivity
 
 GATE = "EXO_STUDY_GATE"
 _run_case = faults.run_case
+_run_task = reuse.run_task
 
 
 def _wait_unless(free: bool) -> None:
@@ -33,6 +36,11 @@ def gated_case(item, shared=None):
     case = item[0]
     _wait_unless(case.fault == faults.CATALOGUE[0].name and case.supervisor)
     return _run_case(item, shared)
+
+
+def gated_task(task, shared=None):
+    _wait_unless(task["settings"].get("controller.fuzzy") is True)
+    return _run_task(task, shared)
 
 
 def stand_in_task(task, shared=None):
@@ -53,5 +61,9 @@ if __name__ == "__main__":
     faults.CATALOGUE = faults.CATALOGUE[:2]
     faults.run_case = gated_case
     sensitivity.sensitivity_task = stand_in_task
+    reuse.run_task = gated_task
+    if sys.argv[1] == "sweep":
+        from cosim.studies import sweep
+        sys.exit(sweep.main(sys.argv[2:]))
     from cosim import cli
     sys.exit(cli.main(sys.argv[1:]))

@@ -94,3 +94,15 @@ def test_the_papers_protocol_writes_its_report(ssp_path, tmp_path):
     runs = json.loads((tmp_path / "paper_metrics.json").read_text())["runs"]
     m = runs["pi3/0kg/pd/gauss-seidel"]["metrics"]["rms_position_error"]["elbow"]
     assert float(cell["pd"]) == m
+    # a rerun into the same folder resumes: the runs recorded there are reused (three lost,
+    # as if it had been stopped) and the numbers are those of the whole run
+    verdicts = (tmp_path / "verdicts.csv").read_text()
+    lines = (tmp_path / "runs.csv").read_text().splitlines(keepends=True)
+    assert len(lines) == 42
+    (tmp_path / "runs.csv").write_text("".join(lines[:-3]))
+    said = []
+    paper.run_protocol(tmp_path, jobs=2, progress=False, ssp=ssp_path, say=said.append)
+    assert said == [f"paper runs: 38 of 41 runs reused from {tmp_path / 'runs.csv'}, 3 to run"]
+    assert (tmp_path / "verdicts.csv").read_text() == verdicts
+    again = json.loads((tmp_path / "paper_metrics.json").read_text())["analysis"]
+    assert again["claims"] == A["claims"] and again["jacobi"] == A["jacobi"]

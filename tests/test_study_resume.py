@@ -332,3 +332,20 @@ def test_a_stopped_fault_campaign_keeps_its_runs_and_resumes(tmp_path, ssp_path)
     assert (out / "faults.csv").read_text() == (ref / "faults.csv").read_text()
     assert len(_rows(out / "faults.csv")) == 16
     assert len(_rows(out / "runs.csv")) == len(_rows(ref / "runs.csv"))
+
+
+@pytest.mark.fmu
+@pytest.mark.slow
+def test_a_sweep_stopped_by_sigterm_says_so_and_leaves_no_worker(tmp_path, ssp_path):
+    out = tmp_path / "o"
+    spec = tmp_path / "s.toml"
+    spec.write_text(f'system = "{ssp_path}"\n[experiment]\nstop_time = 0.2\n'
+                    '[grid]\n"plant.m_load" = [0.0, 5.0]\n')
+    args = ["sweep", str(spec), "--workers", "2", "--no-plots", "--out", str(out)]
+    code, err, rows = _stop(args, out / "runs.csv", signal.SIGTERM, tmp_path)
+    assert code == 143, err
+    assert err.splitlines() == ["sweep.py: terminated (SIGTERM); rerun the same command to "
+                                "resume"]
+    assert 1 <= len(rows) <= 2 and {r["controller"] for r in rows} == {"fuzzy"}
+    stdout, _ = _finish(args)
+    assert f"4 runs ({len(rows)} already in runs.csv, {4 - len(rows)} run now" in stdout

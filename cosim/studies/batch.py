@@ -486,6 +486,8 @@ def run_records(executor, fn, items: Sequence[object], keys: Sequence[str], tabl
     (what the study's report is written from)."""
     if len(set(keys)) != len(keys):
         raise ValueError("two runs of the study have the same key")
+    from cosim.studies import stopping
+    stopping.track(table)
     done = table.resume(keys, warn)
     todo = [i for i, k in enumerate(keys) if k not in done]
     if done and say is not None:

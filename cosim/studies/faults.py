@@ -18,8 +18,9 @@ whatever the supervisor commands); the load events set ``plant.m_load``. Every f
 Writes ``DIR/faults.csv`` (:data:`COLUMNS`, one row per run, none dropped), ``DIR/report.md``
 (the table, the faults no supervisor can contain with the physics of why, a figure per
 fault: ``|F_HM| = hypot(Fx, Fy)`` over time with and without the supervisor and the 150 N
-line of ISO/TS 15066) and ``DIR/fault_<name>.png``. The measures are taken from the onset to
-the end of the run:
+line of ISO/TS 15066) and ``DIR/fault_<name>.png``, all from the runs recorded as they end
+(``DIR/runs.csv``, :data:`RUN_COLUMNS`, and ``DIR/records/``): a rerun into the same ``DIR``
+reuses them. The measures are taken from the onset to the end of the run:
 
 * ``peak_force_N``: max ``hypot(plant.Fx, plant.Fy)``; ``peak_THM_Nm``: max ``|T_HM|`` of
   either joint (the true torque, the plant's output); ``peak_error_rad``: max ``|q_H - q_M|``
@@ -517,10 +518,9 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
 
     Each run is written as it ends (``out/runs.csv`` and ``out/records/``, :data:`RUN_COLUMNS`);
     a rerun into the same ``out`` reuses them (``say`` gets a line saying how many) and the
-    outputs are written from them. A signal stops the campaign with them kept
-    (:class:`cosim.studies.stopping.StudyStopped`); every run failed for one reason is
-    :class:`cosim.studies.batch.StudyFailed`."""
-    from cosim.studies import batch, report as _report_tools, stopping
+    outputs are written from them; a stop (Ctrl-C) keeps them. Every run failed for one
+    reason is :class:`cosim.studies.batch.StudyFailed`."""
+    from cosim.studies import batch, report as _report_tools
     from cosim.studies.executors import make_executor
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -536,7 +536,7 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
     start = _time.perf_counter()
     off_at_onset: Dict[float, float] = {}
 
-    with make_executor(jobs) as ex, stopping.keeping(table):
+    with make_executor(jobs) as ex:
         results = _recorded(ex, todo + reference, path, timing, system, table, progress,
                             "fault campaign", say)
         reason = batch.common_failure([(row["status"], row["message"]) for row in

@@ -16,7 +16,8 @@ both: the tuned file keys them by load and frequency). Every run is 3 s at 1 ms 
 Gauss-Seidel order; the pi/3 runs are repeated in Jacobi order to quantify its delay, and the
 default case is checked against the monolithic loop. The runs are one batch
 (:mod:`cosim.studies.batch`) on a local pool of ``jobs`` processes (spawned; each keeps the
-SSP's FMU instances across its runs), which renders the figures too.
+SSP's FMU instances across its runs), which renders the figures too. Each run is recorded as
+it ends (``runs.csv`` and ``records/``); a rerun into the same folder reuses the runs there.
 
 The report (``report.md`` + PNG) puts our numbers beside the paper's and states, from the
 numbers computed here, where we agree with the paper's claim and where not.
@@ -661,7 +662,6 @@ def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
     metrics in ``records/``) and the CSVs; the runs and the figures on a local pool of
     ``jobs`` processes (1: in this process). A rerun into the same folder reuses the runs
     recorded there (``say`` gets a line saying how many); a signal stops it with them kept."""
-    from cosim.studies import stopping
     from cosim.studies.executors import make_executor
     out = Path(out_dir)
     if not Path(ssp).exists():
@@ -684,7 +684,7 @@ def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
     table = batch.RunsTable(out / "runs.csv", PARAMETERS, records=out / "records",
                             what="the paper's protocol")
     start = _time.perf_counter()
-    with make_executor(jobs if jobs > 1 else 0) as executor, stopping.keeping(table):
+    with make_executor(jobs if jobs > 1 else 0) as executor:
         results = run_batch(runs, system, executor, table, progress, csv_for, say)
         reason = batch.common_failure([("failed", r["error"] if "error" in r else r["failure"])
                                        if r.get("error") or r.get("failure") else ("ok", "")

@@ -19,8 +19,9 @@ is one task on the local pool or a Dask cluster (``cosim.studies.executors``). W
 ``DIR/sensitivity.csv`` (``b,Jr,baseline,table,cells,fuzzy_better``: Tables 4, 5, 7, 8, six
 cells each), ``DIR/runs.csv`` (every case's gains and RMS), ``DIR/results.json`` (the same,
 as the tasks returned it), ``DIR/sensitivity.md`` and
-``DIR/heatmap_sensitivity.png`` (cells the fuzzy PD wins out of 24, per baseline). About 5
-minutes on two workers.
+``DIR/heatmap_sensitivity.png`` (cells the fuzzy PD wins out of 24, per baseline), all from
+the tasks recorded as they end (``DIR/tasks.csv``, ``DIR/records/``): a rerun into the same
+``DIR`` reuses them. About 5 minutes on two workers.
 """
 from __future__ import annotations
 
@@ -258,7 +259,6 @@ def run_sensitivity(out_dir, workers: int = 2, scheduler: str | None = None,
     Each task is written as it ends (``DIR/tasks.csv``, ``DIR/records/``); a rerun into the
     same folder reuses them (``say`` gets a line saying how many) and the outputs are written
     from them; a signal stops the study with them kept."""
-    from . import stopping
     from .executors import make_executor
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -270,7 +270,7 @@ def run_sensitivity(out_dir, workers: int = 2, scheduler: str | None = None,
     table = batch.RunsTable(out / "tasks.csv", columns=TASK_COLUMNS, records=out / "records",
                             what="the sensitivity study")
     start = _time.perf_counter()
-    with make_executor(workers, scheduler) as ex, stopping.keeping(table):
+    with make_executor(workers, scheduler) as ex:
         results = batch.run_records(
             ex, sensitivity_task, items, keys, table,
             lambda i, res: dict(status=res.get("status", "failed"), message=res.get("message", ""),

@@ -4,8 +4,8 @@ finished runs kept, with one line and exit status 130 or 143.
 A study command holds :class:`Signals` while it runs (:func:`run_study`). The first SIGINT or
 SIGTERM raises :class:`Stopped` (a ``KeyboardInterrupt``) in the main thread, which only
 waits for the workers' results there; the executor then ends its worker processes
-(:meth:`cosim.studies.executors.LocalExecutor.close`), and the study turns it into
-:class:`StudyStopped`, which counts the runs its runs table keeps. A signal that arrives
+(:meth:`cosim.studies.executors.LocalExecutor.close`), and the command says how many runs the
+study's runs table (:func:`track`) keeps (:class:`StudyStopped`). A signal that arrives
 while a run's row is being written (:func:`held`) acts right after the row; a run in this
 process (``--jobs 0``) is never interrupted inside an FMU: the signal acts when that run
 ends. Further signals while stopping are ignored, so that the cleanup finishes.
@@ -20,7 +20,7 @@ from typing import Callable, Optional
 
 from cosim.core.errors import CosimError
 
-__all__ = ["Stopped", "StudyStopped", "Signals", "held", "check", "keeping", "run_study",
+__all__ = ["Stopped", "StudyStopped", "Signals", "held", "check", "track", "run_study",
            "STATUS"]
 
 #: the exit status of each signal (128 + its number)
@@ -55,6 +55,7 @@ class Signals:
 
     def __init__(self):
         self.caught: Optional[str] = None
+        self.table = None                 # the study's runs table (track)
         self._held = 0
         self._old = {}
 
@@ -102,13 +103,11 @@ def check() -> None:
         raise Stopped(active.caught)
 
 
-@contextmanager
-def keeping(table):
-    """Turn a stop inside the block into :class:`StudyStopped` counting ``table.kept``."""
-    try:
-        yield
-    except KeyboardInterrupt as err:
-        raise StudyStopped(getattr(err, "signal", "SIGINT"), table.kept, table.path) from None
+def track(table) -> None:
+    """Name the runs table of the study now running (its ``kept`` and ``path`` make the
+    line of a stop); nothing without :class:`Signals`."""
+    if _ACTIVE:
+        _ACTIVE[-1].table = table
 
 
 def run_study(prog: str, body: Callable[[Callable[[str], None]], str]) -> int:
@@ -118,15 +117,17 @@ def run_study(prog: str, body: Callable[[Callable[[str], None]], str]) -> int:
     def say(line: str) -> None:
         print(f"{prog}: {line}", file=sys.stderr, flush=True)
 
-    with Signals():
+    with Signals() as signals:
         try:
             line = body(say)
-        except StudyStopped as err:
-            say(str(err))
-            return err.exit_status
-        except Stopped as err:
-            say(f"{'interrupted' if err.signal == 'SIGINT' else f'terminated ({err.signal})'}"
-                " before the first run; nothing written")
-            return STATUS.get(err.signal, 130)
+        except KeyboardInterrupt as err:
+            sig = getattr(err, "signal", "SIGINT")
+            if signals.table is None:
+                say(f"{'interrupted' if sig == 'SIGINT' else f'terminated ({sig})'} before "
+                    "the first run; nothing written")
+                return STATUS.get(sig, 130)
+            stop = StudyStopped(sig, signals.table.kept, signals.table.path)
+            say(str(stop))
+            return stop.exit_status
     print(line, flush=True)
     return 0

@@ -71,8 +71,11 @@ variable, bad --grid, the same variable in two --grid/--set options (both named)
 value or sample bound that is not a number or is outside the model description's min/max,
 --workers < 0, --timeout outside (0, 3600] s, --run-timeout outside [0, a week], a step the
 time base cannot represent, DIR a file or under one, bad or unreachable scheduler, runs.csv
-of another sweep in DIR, or a runs.csv that is not one: refused and left untouched), one
-line on stderr without a traceback; 130 Ctrl-C (rerun the command to resume). A step coarser
+of another sweep in DIR, or a runs.csv that is not one: refused and left untouched; a line
+of runs.csv with a status other than ok/failed, the wrong number of fields or no key: refused
+naming the line), one line on stderr without a traceback; 130 Ctrl-C, 143 SIGTERM (the worker
+processes ended; rerun the command to resume). A run recorded twice in runs.csv counts by its
+last row (a warning, unless the earlier one failed and was retried). A step coarser
 than 10 ms is warned about. A fixed value of the spec that the command line sweeps (--grid)
 is replaced by the grid.
 """
