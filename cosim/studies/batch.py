@@ -103,7 +103,7 @@ def _canon(v):
 def run_key(controller: str, settings: Dict[str, object], experiment: Experiment,
             system: str = "") -> str:
     """A stable hash of what defines a run: controller, every setting, the experiment (and
-    the system's sha256, when given)."""
+    ``system``, when given: the system's and the code's sha256)."""
     doc = dict(controller=controller, settings={k: _canon(v) for k, v in sorted(settings.items())},
                experiment=[repr(float(experiment.start_time)), repr(float(experiment.stop_time)),
                            repr(float(experiment.step)), experiment.algorithm])
@@ -114,7 +114,7 @@ def run_key(controller: str, settings: Dict[str, object], experiment: Experiment
 
 def item_key(*parts) -> str:
     """A stable hash of what defines one run of a study (JSON-able parts: its case, its
-    timing, the system's sha256, the record's columns)."""
+    timing, the system's and the code's sha256)."""
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()
                           ).hexdigest()[:16]
 

@@ -33,6 +33,7 @@ used by one run at a time.
 """
 from __future__ import annotations
 
+import functools
 import os
 import re
 import shutil
@@ -386,6 +387,32 @@ CLUSTER_NEEDS = {"scheduler": ("numpy",), "workers": ("numpy", "fmpy", "pythonfm
 SHIPPED_PACKAGES = ("cosim", "plant_fmu", "human_fmu", "controller_fmu", "hil")
 
 
+def code_files(packages=SHIPPED_PACKAGES) -> List[Tuple[str, bytes]]:
+    """``(path, bytes)`` of the modules and TOML files of this project's ``packages``, sorted."""
+    from cosim.core.ssp import ROOT
+    files = []
+    for package in packages:
+        for path in sorted((ROOT / package).rglob("*")):
+            rel = path.relative_to(ROOT)
+            if path.is_file() and "__pycache__" not in rel.parts and path.suffix in (
+                    ".py", ".toml") and all((ROOT / Path(*rel.parts[:k]) / "__init__.py").exists()
+                                            for k in range(1, len(rel.parts))):
+                files.append((rel.as_posix(), path.read_bytes()))
+    return files
+
+
+@functools.lru_cache(maxsize=1)
+def code_sha() -> str:
+    """The sha256 of every package's :func:`code_files` (the studies' run keys hash it, so
+    that changed code runs afresh instead of reusing what older code recorded)."""
+    import hashlib
+    h = hashlib.sha256()
+    for name, data in code_files(SHIPPED_PACKAGES + ("supervisor_fmu", "fmu_common")):
+        h.update(f"{name}\0{len(data)}\0".encode())
+        h.update(data)
+    return h.hexdigest()
+
+
 def code_archive() -> Tuple[str, bytes]:
     """``(file name, zip bytes)`` of this project's Python packages as they are here, for a
     Dask cluster that has only the pinned requirements (``Client.upload_file``: the scheduler
@@ -394,15 +421,7 @@ def code_archive() -> Tuple[str, bytes]:
     import hashlib
     import io
     import zipfile
-    from cosim.core.ssp import ROOT
-    files = []
-    for package in SHIPPED_PACKAGES:
-        for path in sorted((ROOT / package).rglob("*")):
-            rel = path.relative_to(ROOT)
-            if path.is_file() and "__pycache__" not in rel.parts and path.suffix in (
-                    ".py", ".toml") and all((ROOT / Path(*rel.parts[:k]) / "__init__.py").exists()
-                                            for k in range(1, len(rel.parts))):
-                files.append((rel.as_posix(), path.read_bytes()))
+    files = code_files()
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
         for name, data in files:

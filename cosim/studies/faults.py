@@ -501,7 +501,8 @@ def _recorded(ex, todo: List[Case], path: Path, timing: Timing, system, table, p
     """The runs of ``todo`` (in order): those of the runs table reused, the others run on
     the executor, each recorded as it ends (:func:`cosim.studies.batch.run_records`)."""
     from cosim.studies import batch
-    keys = [batch.item_key("faults", asdict(c), asdict(timing), system.sha256, list(COLUMNS))
+    from cosim.studies.executors import code_sha
+    keys = [batch.item_key("faults", asdict(c), asdict(timing), system.sha256, code_sha())
             for c in todo]
     return batch.run_records(ex, run_case, [(c, str(path), timing) for c in todo], keys, table,
                              lambda i, res: _run_row(todo[i], res),

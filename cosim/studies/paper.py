@@ -170,11 +170,11 @@ def zn_lines() -> List[str]:
     return out
 
 
-def plan(ssp: Path = DEFAULT_SSP, system_sha: str = "") -> Tuple[List[batch.Run], Dict[str, str]]:
+def plan(ssp: Path = DEFAULT_SSP, version: str = "") -> Tuple[List[batch.Run], Dict[str, str]]:
     """Every run of the protocol (a batch: the cases x the controllers x both amplitudes and
     exchange orders; each run's ``label`` is ``(amplitude, case, controller, algorithm)``;
-    its key hashes the system's ``system_sha`` too, when given), and the PD tuning note per
-    (baseline, case)."""
+    its key hashes ``version`` too, when given: the system's and the code's sha256), and
+    the PD tuning note per (baseline, case)."""
     runs, notes = [], {}
     pd_settings = {}
     for baseline, (ctrl, _, _) in BASELINES.items():
@@ -188,7 +188,7 @@ def plan(ssp: Path = DEFAULT_SSP, system_sha: str = "") -> Tuple[List[batch.Run]
     def run(label, settings, algo, kind="cosim"):
         exp = Experiment(EXPERIMENT.start_time, EXPERIMENT.stop_time, EXPERIMENT.step, algo)
         ctrl = label[2] if kind == "cosim" else f"{label[2]} ({kind})"
-        return batch.Run(batch.run_key(ctrl, settings, exp, system_sha), ctrl,
+        return batch.Run(batch.run_key(ctrl, settings, exp, version), ctrl,
                          {k: settings[k] for k in PARAMETERS}, settings, "", exp, kind, label)
 
     for amp_key, (amp, _) in AMPLITUDES.items():
@@ -669,7 +669,8 @@ def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
         raise FMUFileError(f"system structure {ssp} not found; build it with 'python -m "
                            "cosim.core.ssp build' (make fmus/ExoSystem.ssp)")
     system = batch.System(ssp)        # refuse a broken SSP before starting workers
-    runs, notes = plan(Path(ssp), system.sha256)
+    from cosim.studies.executors import code_sha
+    runs, notes = plan(Path(ssp), system.sha256 + code_sha())
     if not runs:
         raise ScenarioError("the protocol has no runs")
     out.mkdir(parents=True, exist_ok=True)

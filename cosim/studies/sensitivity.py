@@ -265,8 +265,8 @@ def run_sensitivity(out_dir, workers: int = 2, scheduler: str | None = None,
         raise CosimError(f"--out {out} is a file; give a folder")
     out.mkdir(parents=True, exist_ok=True)
     items = tasks()
-    gains = report.sha12(_gains_file())
-    keys = [batch.item_key("sensitivity", t, gains) for t in items]
+    from .executors import code_sha
+    keys = [batch.item_key("sensitivity", t, code_sha()) for t in items]
     table = batch.RunsTable(out / "tasks.csv", columns=TASK_COLUMNS, records=out / "records",
                             what="the sensitivity study")
     start = _time.perf_counter()
@@ -287,8 +287,3 @@ def run_sensitivity(out_dir, workers: int = 2, scheduler: str | None = None,
                                                       executor=how), indent=1) + "\n")
     return write_outputs(results, out, wall, how)
 
-
-def _gains_file() -> Path:
-    """The tuned-gains file every task starts from (its sha256 is part of a task's key)."""
-    from . import tuning
-    return Path(tuning.ctl.TUNED_GAINS_FILE)
