@@ -141,6 +141,21 @@ def test_a_rerun_reuses_the_finished_runs_and_runs_the_failed_ones_again(tmp_pat
     np.testing.assert_array_equal(out2[0]["value"], out[0]["value"])
 
 
+def test_a_record_that_cannot_be_written_stops_the_study_with_one_line(tmp_path,
+                                                                      monkeypatch):
+    def full(self, key, record):
+        raise OSError(28, "No space left on device")
+
+    _records(tmp_path, [1], InlineExecutor(), [])
+    monkeypatch.setattr(batch.Records, "save", full)
+    with pytest.raises(batch.CosimError, match=r"writing run k2 into .*runs.csv failed \(No "
+                                               r"space left on device\); the finished runs "
+                                               r"before it \(1\) are kept there: free space "
+                                               r"and rerun") as err:
+        _records(tmp_path, [1, 2], InlineExecutor(), [])
+    assert err.value.exit_status == 1
+
+
 def test_a_table_of_other_columns_is_refused(tmp_path):
     (tmp_path / "runs.csv").write_text("key,status,message,y\n")
     with pytest.raises(SweepError, match="written by another version of a test"):

@@ -455,11 +455,19 @@ class RunsTable:
         from cosim.studies import stopping
         row = {c: _cell(row.get(c, "")) for c in self.columns}
         with stopping.held():
-            if record is not None and self.records is not None:
-                self.records.save(row["key"], record)
-            self._writer.writerow(row)
-            self._fh.flush()
-            os.fsync(self._fh.fileno())
+            try:
+                if record is not None and self.records is not None:
+                    self.records.save(row["key"], record)
+                self._writer.writerow(row)
+                self._fh.flush()
+                os.fsync(self._fh.fileno())
+            except OSError as err:
+                failed = CosimError(f"writing run {row['key']} into {self.path} failed "
+                                    f"({err.strerror or err}); the finished runs before it "
+                                    f"({self.kept}) are kept there: free space and rerun the "
+                                    "same command to resume")
+                failed.exit_status = 1
+                raise failed from None
             self.appended += 1
         return row
 
