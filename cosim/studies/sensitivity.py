@@ -19,8 +19,9 @@ is one task on the local pool or a Dask cluster (``cosim.studies.executors``). W
 ``DIR/sensitivity.csv`` (``b,Jr,baseline,table,cells,fuzzy_better``: Tables 4, 5, 7, 8, six
 cells each), ``DIR/runs.csv`` (every case's gains and RMS), ``DIR/results.json`` (the same,
 as the tasks returned it), ``DIR/sensitivity.md`` and
-``DIR/heatmap_sensitivity.png`` (cells the fuzzy PD wins out of 24, per baseline). About 5
-minutes on two workers.
+``DIR/heatmap_sensitivity.png`` (cells the fuzzy PD wins out of 24, per baseline), all from
+the tasks recorded as they end (``DIR/tasks.csv``, ``DIR/records/``): a rerun into the same
+``DIR`` reuses them. About 5 minutes on two workers.
 """
 from __future__ import annotations
 
@@ -246,22 +247,43 @@ def _heatmap_job(fig_spec: dict, shared=None) -> str:
     return path.name
 
 
+#: the study's runs table (``DIR/tasks.csv``, appended as each task ends); each task's
+#: whole record in ``DIR/records/KEY.npz`` (:class:`cosim.studies.batch.RunsTable`)
+TASK_COLUMNS = ("key", "status", "message", "task")
+
+
 def run_sensitivity(out_dir, workers: int = 2, scheduler: str | None = None,
-                    progress: bool | None = None) -> Path:
-    """Every (plant, case) task on the executor, then the outputs; returns sensitivity.md."""
+                    progress: bool | None = None, say=None) -> Path:
+    """Every (plant, case) task on the executor, then the outputs; returns sensitivity.md.
+
+    Each task is written as it ends (``DIR/tasks.csv``, ``DIR/records/``); a rerun into the
+    same folder reuses them (``say`` gets a line saying how many) and the outputs are written
+    from them; a signal stops the study with them kept."""
     from .executors import make_executor
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise CosimError(f"--out {out} is a file; give a folder")
     out.mkdir(parents=True, exist_ok=True)
     items = tasks()
+    from .executors import code_sha
+    keys = [batch.item_key("sensitivity", t, code_sha()) for t in items]
+    table = batch.RunsTable(out / "tasks.csv", columns=TASK_COLUMNS, records=out / "records",
+                            what="the sensitivity study")
     start = _time.perf_counter()
-    results: List[dict] = [None] * len(items)
     with make_executor(workers, scheduler) as ex:
-        for idx, res in batch.map_tasks(ex, sensitivity_task, items, on_error=_error):
-            results[idx] = res
+        results = batch.run_records(
+            ex, sensitivity_task, items, keys, table,
+            lambda i, res: dict(status=res.get("status", "failed"), message=res.get("message", ""),
+                                task=items[i]["key"]),
+            on_error=_error, warn=say, say=say, progress=progress, desc="sensitivity tasks")
         how = ex.describe()
+    reason = batch.common_failure([(r.get("status"), r.get("message", "")) for r in results])
+    if reason is not None:
+        raise batch.StudyFailed(f"every one of the {len(results)} tasks of the sensitivity "
+                                f"study failed: {reason} (recorded in {table.path}; they are "
+                                "run again next time)")
     wall = _time.perf_counter() - start
     (out / "results.json").write_text(json.dumps(dict(results=results, wall_s=wall,
                                                       executor=how), indent=1) + "\n")
     return write_outputs(results, out, wall, how)
+
