@@ -392,14 +392,22 @@ def main(argv=None) -> int:
         return 130
 
 
+#: rows of a real-time run handed to the results writer at once (its process writes them)
+REALTIME_SINK_ROWS = 50
+
+
 def _run(master, scenario, args, results_path: Path, every: int, stale: str, signals) -> int:
     from cosim.core.errors import TimeLimitExceeded
     from cosim.core.master import RunResult
     from cosim.core.output import ResultWriter, metrics, plot_run, read_results, write_metrics
+    from cosim.core.writer_process import WriterProcess
     import numpy as np
     out = results_path.parent
     try:
-        writer = ResultWriter(results_path, master.columns, args.format, every)
+        if args.realtime:          # rows handed over every 50 ms, not 500 (the live view's rate)
+            master.SINK_ROWS = REALTIME_SINK_ROWS
+        writer = WriterProcess(lambda: ResultWriter(results_path, master.columns, args.format,
+                                                    every), master.SINK_ROWS, len(master.columns))
     except OSError as err:
         raise ConfigurationError(f"--out {out}: cannot write {results_path.name} "
                                  f"({err.strerror}); give another folder") from None
@@ -407,6 +415,7 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     try:
         try:
             result = master.run(sink=writer)
+            writer.drain()                     # the rows still with the writer process
         except TimeLimitExceeded as err:       # during initialization: no row
             result = RunResult(columns=list(master.columns),
                                data=np.zeros((0, len(master.columns))),
