@@ -100,6 +100,14 @@ def _parser() -> argparse.ArgumentParser:
                    help="results.csv (default, %%.17g text) or results.parquet (binary, "
                         "float64, zstd; read with pyarrow or pandas)")
     p.add_argument("--no-plots", action="store_true", help="skip plots.png")
+    p.add_argument("--live", action="store_true",
+                   help="serve a live view of the run (a Bokeh page: joint angles, |F_HM| "
+                        "against the supervisor's F_max, voltages, lateness, the supervisor's "
+                        "state) at http://127.0.0.1:5006/, this machine only; best with "
+                        "--realtime")
+    p.add_argument("--live-bind", metavar="HOST:PORT",
+                   help="serve the live view there instead (implies --live), e.g. "
+                        "0.0.0.0:5006 to reach it from other machines")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: on long runs in a terminal, off when CI=true)")
     p.add_argument("--jobs", type=int, default=2, help="paper, faults: worker processes "
@@ -224,6 +232,9 @@ def _validate(args) -> None:
                                      "processes >= 1")
     _settings_unique(args.set)
     _protocol_options(args)
+    if args.live_bind is not None:
+        from cosim.live.view import parse_bind
+        parse_bind(args.live_bind)
 
 
 #: the options each protocol command reads (argparse ``dest``); it runs its own cases, so any
@@ -383,7 +394,13 @@ def main(argv=None) -> int:
                                        time_limit_since=t_start, should_stop=signals,
                                        scheduling=scheduling, on_scheduling_refused=_warn)
             stale = _stale(scenario.system)
-            return _run(master, scenario, args, out / results_name, every, stale, signals)
+            live = _live(master, scenario, args)
+            try:
+                return _run(master, scenario, args, out / results_name, every, stale, signals,
+                            live)
+            finally:
+                if live is not None:
+                    live.close()
     except CosimError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return err.exit_status
@@ -396,7 +413,19 @@ def main(argv=None) -> int:
 REALTIME_SINK_ROWS = 50
 
 
-def _run(master, scenario, args, results_path: Path, every: int, stale: str, signals) -> int:
+def _live(master, scenario, args):
+    """The live view (``--live``, ``--live-bind``), serving before the first step, or None."""
+    if not (args.live or args.live_bind):
+        return None
+    from cosim.live.view import DEFAULT_BIND, LiveView, parse_bind
+    host, port = parse_bind(args.live_bind) if args.live_bind else DEFAULT_BIND
+    live = LiveView(master, host, port, f"{scenario.name}: {scenario.description}")
+    print(f"{PROG}: live view at {live.url}", file=sys.stderr, flush=True)
+    return live
+
+
+def _run(master, scenario, args, results_path: Path, every: int, stale: str, signals,
+         live=None) -> int:
     from cosim.core.errors import TimeLimitExceeded
     from cosim.core.master import RunResult
     from cosim.core.output import ResultWriter, metrics, plot_run, read_results, write_metrics
@@ -414,7 +443,7 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     refused = None
     try:
         try:
-            result = master.run(sink=writer)
+            result = master.run(sink=writer if live is None else live.tee(writer))
             writer.drain()                     # the rows still with the writer process
         except TimeLimitExceeded as err:       # during initialization: no row
             result = RunResult(columns=list(master.columns),
@@ -442,6 +471,8 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     if refused is not None:
         m["ended"] = "failed"
     files = {"results": results_path, "metrics": write_metrics(m, out / "metrics.json")}
+    if live is not None:
+        live.end(m)
     if refused is not None:
         raise refused
     if (not args.no_plots and writer.rows_written > 1 and "rms_position_error" in m and

@@ -472,6 +472,8 @@ class Master:
     # ------------------------------------------------------------------ run
     #: rows of the buffer a streamed run (``sink``) records into before handing them over
     SINK_ROWS = CHUNK
+    #: real-time mode, while it steps: the pacer (``pacer.late[k]``: lateness of point k [s])
+    pacer = None
 
     def deadline(self) -> float | None:
         """The ``time.perf_counter()`` value at which the time limit ends, once known."""
@@ -798,6 +800,7 @@ class Master:
             self._check(failed.status, op.slave, op.function, during=during, cls=FMUFailure)
 
         pacer = None if self.realtime is None else _Pacer(h / self.realtime, n, self.on_overrun)
+        self.pacer = pacer          # a sink may read the lateness of the rows it is handed
         bar = None
         if self.progress and pacer is None:
             from tqdm import tqdm

@@ -42,7 +42,7 @@ import struct
 
 import numpy as np
 
-__all__ = ["WriterProcess"]
+__all__ = ["WriterProcess", "close_other_fds"]
 
 _TASK = struct.Struct("qqq")         # slot (or _CLOSE, _SYNC), rows, k0
 _REPLY = struct.Struct("qq")         # kind, slot or payload length
@@ -58,6 +58,21 @@ def _read_exactly(fd: int, n: int) -> bytes:
             raise EOFError
         out += part
     return out
+
+
+def close_other_fds(keep) -> None:
+    """In a forked child: close every descriptor but stdin, stdout, stderr and ``keep`` (the
+    parent's pipes to its other children among them, so that those see the parent go)."""
+    try:
+        fds = [int(fd) for fd in os.listdir("/proc/self/fd")]
+    except OSError:
+        fds = range(3, 1024)
+    for fd in fds:
+        if fd > 2 and fd not in keep:
+            try:
+                os.close(fd)
+            except OSError:
+                pass
 
 
 class WriterProcess:
@@ -90,8 +105,7 @@ class WriterProcess:
         if self._pid == 0:                                       # the writer process
             status = 1
             try:
-                os.close(self._task_w)
-                os.close(self._reply_r)
+                close_other_fds((task_r, reply_w))
                 status = self._serve(factory, task_r, reply_w)
             finally:
                 os._exit(status)
