@@ -42,7 +42,7 @@ import struct
 
 import numpy as np
 
-__all__ = ["WriterProcess", "close_other_fds"]
+__all__ = ["WriterProcess", "close_other_fds", "read_exactly"]
 
 _TASK = struct.Struct("qqq")         # slot (or _CLOSE, _SYNC), rows, k0
 _REPLY = struct.Struct("qq")         # kind, slot or payload length
@@ -50,7 +50,8 @@ _CLOSE, _SYNC = -1, -2
 _FREED, _STATE, _ERROR = 0, 1, 2
 
 
-def _read_exactly(fd: int, n: int) -> bytes:
+def read_exactly(fd: int, n: int) -> bytes:
+    """``n`` bytes from ``fd`` (EOFError when it closes first)."""
     out = b""
     while len(out) < n:
         part = os.read(fd, n - len(out))
@@ -176,10 +177,10 @@ class WriterProcess:
         if not block and not select.select([fd], [], [], 0)[0]:
             return None
         try:
-            kind, value = _REPLY.unpack(_read_exactly(fd, _REPLY.size))
+            kind, value = _REPLY.unpack(read_exactly(fd, _REPLY.size))
             if kind == _FREED:
                 return kind, value
-            return kind, pickle.loads(_read_exactly(fd, value))
+            return kind, pickle.loads(read_exactly(fd, value))
         except EOFError:
             self._dead = True
             return _ERROR, (OSError("the results writer process ended unexpectedly"), {})
@@ -229,9 +230,15 @@ class WriterProcess:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_IGN)
 
+        def reply(data):              # the stepping process may be gone: write what is left
+            try:
+                os.write(reply_w, data)
+            except OSError:
+                pass
+
         def send(kind, obj):
             data = pickle.dumps(obj)
-            os.write(reply_w, _REPLY.pack(kind, len(data)) + data)
+            reply(_REPLY.pack(kind, len(data)) + data)
 
         def attributes():
             return {a: getattr(writer, a, None) for a in self.attributes}
@@ -258,7 +265,7 @@ class WriterProcess:
         try:
             while True:
                 try:
-                    slot, n, k0 = _TASK.unpack(_read_exactly(task_r, _TASK.size))
+                    slot, n, k0 = _TASK.unpack(read_exactly(task_r, _TASK.size))
                 except EOFError:          # the stepping process is gone: close the file
                     closing = True
                     break
@@ -274,7 +281,7 @@ class WriterProcess:
                     except BaseException as err:
                         failed = True
                         error(err)
-                os.write(reply_w, _REPLY.pack(_FREED, slot))
+                reply(_REPLY.pack(_FREED, slot))
         finally:
             if closing:
                 try:
@@ -282,8 +289,5 @@ class WriterProcess:
                 except BaseException as err:
                     if not failed:
                         error(err)
-                try:
-                    state()
-                except OSError:
-                    pass
+                state()
         return 0

@@ -25,6 +25,8 @@ import select
 import signal
 import struct
 
+from cosim.core.writer_process import read_exactly
+
 from .feed import NAMES
 
 __all__ = ["LiveServer", "REFRESH_MS", "KEEP"]
@@ -47,17 +49,8 @@ def _receive(fd, timeout=None):
     """One message, None on a timeout; EOFError when the other side is gone."""
     if not select.select([fd], [], [], timeout)[0]:
         return None
-    head = os.read(fd, _MSG.size)
-    if len(head) < _MSG.size:
-        raise EOFError
-    n, = _MSG.unpack(head)
-    data = b""
-    while len(data) < n:
-        part = os.read(fd, n - len(data))
-        if not part:
-            raise EOFError
-        data += part
-    return json.loads(data)
+    n, = _MSG.unpack(read_exactly(fd, _MSG.size))
+    return json.loads(read_exactly(fd, n))
 
 
 class LiveServer:
