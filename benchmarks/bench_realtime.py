@@ -3,7 +3,7 @@ optionally under a background load (target: p99 lateness <= 0.5 ms; under
 `--load 4` at real-time priority p99 <= 0.1 ms, overruns <= 1 %, missed deadlines <= 3).
 
     .venv/bin/python benchmarks/bench_realtime.py [--repeats 3] [--load N] [--rt-priority 50]
-        [--cpu N] [--peer-cpu N] [--json out/bench/realtime.json]
+        [--cpu N] [--peer-cpu N] [--only-cli] [--json out/bench/realtime.json]
 
 The default scenario (3 s at 1 ms) at real-time factor 1, its controller replaced by
 fmus/UdpBridge.fmu talking over loopback UDP to hil/peer.py (the fuzzy-PD law in another
@@ -16,6 +16,11 @@ against its frame (median, p99, max per run); reported as the median over the re
 overruns, the bridge's missed deadlines and how many bridge runs without a missed deadline gave
 the in-process (unpaced) trajectory bit for bit.
 
+Then the path users run, `cosim/run.py default --realtime` in a process of its own with its
+results file written: without and with `--live` (the live view served, no page open),
+alternating, and with the bridge + peer; each run's p99 and overruns are printed with the load
+average at its start (`--only-cli`: these runs only).
+
 `--load N` starts N background processes, each working 1 ms and sleeping 4 ms (together about
 N/5 of a core), before the first run; each ends by itself after `--load-seconds` or when the
 benchmark is gone, and the benchmark ends them on every way out (done, error, Ctrl-C, SIGTERM).
@@ -23,6 +28,7 @@ The table printed last is the one in README.md ("Measured figures").
 """
 import argparse
 import json
+import math
 import os
 import signal
 import statistics
@@ -93,6 +99,34 @@ def one(scheduling, warn, reference, controller=None, settings=None):
                 scheduling=rtsched.describe(m["scheduling"]))
 
 
+def cli(rt_priority, live=False, port=None):
+    """One paced run the way users run it: ``cosim/run.py default --realtime`` in a process of
+    its own, its results file written (and with ``live`` its live view served, no page open);
+    the lateness and overruns from its metrics.json, the load average at its start."""
+    import tempfile
+    with tempfile.TemporaryDirectory() as out:
+        cmd = [sys.executable, str(ROOT / "cosim" / "run.py"), "default", "--realtime",
+               "--rt-priority", rt_priority, "--no-plots", "--out", out]
+        if live:
+            cmd += ["--live-bind", f"127.0.0.1:{free_port()}"]
+        if port is not None:
+            cmd += ["--controller", str(ROOT / "fmus" / "UdpBridge.fmu"), "--set",
+                    f"controller.port={port}"]
+        load = os.getloadavg()[0]
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        m = json.loads((Path(out) / "metrics.json").read_text())
+        misses = 0.0
+        if port is not None:
+            from cosim.core.output import read_results
+            names, data = read_results(Path(out) / "results.csv",
+                                       ["controller.missed_deadlines"])
+            misses = float(data[-1, 0]) if len(data) else math.nan
+    return dict(p99=m["lateness_ms"]["p99"], median=m["lateness_ms"]["median"],
+                max=m["lateness_ms"]["max"], overruns=m["overruns"], misses=misses,
+                failed=p.returncode != 0, identical=False, loadavg=load,
+                scheduling=rtsched.describe(m["scheduling"]))
+
+
 def summary(runs):
     s = {k: statistics.median(r[k] for r in runs) for k in ("median", "p99", "max",
                                                               "overruns", "misses")}
@@ -127,6 +161,8 @@ def main():
     ap.add_argument("--cpu", help="CPU set of the master's real-time runs")
     ap.add_argument("--peer-cpu", help="CPU set of the peer's real-time runs")
     ap.add_argument("--json", default=str(ROOT / "out" / "bench" / "realtime.json"))
+    ap.add_argument("--only-cli", action="store_true",
+                    help="only the runs through cosim/run.py (with and without --live)")
     args = ap.parse_args()
     try:
         prio = rtsched.parse_priority(args.rt_priority)
@@ -159,7 +195,7 @@ def main():
         load = start_load(args.load, args.load_seconds)
         time.sleep(0.5 if load else 0.0)                  # let the load settle
         res["loadavg_start"] = os.getloadavg()
-        for name, sched, peer_prio, peer_cpu in modes:
+        for name, sched, peer_prio, peer_cpu in modes if not args.only_cli else ():
             port = free_port()
             peer, peer_sched = start_peer(port, peer_prio, peer_cpu)
             bridge = [one(sched, warn, reference, ROOT / "fmus" / "UdpBridge.fmu",
@@ -170,6 +206,18 @@ def main():
             res["modes"][name] = dict(bridge=summary(bridge), in_process=summary(local),
                                       peer=peer_sched, runs=dict(bridge=bridge, in_process=local),
                                       failed_runs=sum(r["failed"] for r in bridge + local))
+        # the path users run: cosim/run.py default --realtime, its output written, with and
+        # without --live, interleaved so that both see the same machine; and with the bridge
+        runs = {"run.py": [], "run.py --live": [], "run.py, bridge + peer": []}
+        for _ in range(args.repeats):
+            runs["run.py"].append(cli(str(prio)))
+            runs["run.py --live"].append(cli(str(prio), live=True))
+        port = free_port()
+        peer, _ = start_peer(port, prio, args.peer_cpu)
+        runs["run.py, bridge + peer"] = [cli(str(prio), port=port) for _ in range(args.repeats)]
+        stop([peer])
+        peer = None
+        res["cli"] = {k: dict(summary=summary(v), runs=v) for k, v in runs.items()}
         res["loadavg_end"] = os.getloadavg()
     finally:
         stop(([peer] if peer is not None else []) + load)
@@ -185,7 +233,19 @@ def main():
                   f"3000; missed deadlines {s['misses']:g}"
                   + (f"; trajectory = in-process in {s['identical']} of {s['without_miss']} "
                      "runs without a miss" if what == "bridge + peer" else ""))
+    for name, r in res["cli"].items():
+        s = r["summary"]
+        print(f"{name:24s} ({s['scheduling']}) lateness median {s['median']:.3f} ms, p99 "
+              f"{s['p99']:.3f} ms, max {s['max']:.3f} ms; overruns {s['overruns']:g} of 3000"
+              + (f"; missed deadlines {s['misses']:g}" if "bridge" in name else "")
+              + "; per run (load average at its start): "
+              + ", ".join(f"p99 {x['p99']:.3f} ms / {x['overruns']} overruns ({x['loadavg']:.2f})"
+                          for x in r["runs"]))
     print()
+    if not res["modes"]:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
+        return 0
     print("| background load | scheduling: master; peer | bridge + peer: p99 lateness, "
           "max, overruns / 3000, missed deadlines | bridge runs without a miss = in-process "
           "trajectory | in-process controller: p99, max, overruns |")

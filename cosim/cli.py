@@ -5,6 +5,7 @@
                         [--realtime [FACTOR]] [--rt-priority P|off] [--rt-policy fifo|rr]
                         [--cpu N] [--no-mlock] [--time-base float|ns] [--time-limit S]
                         [--output-interval S] [--format csv|parquet] [--no-plots]
+                        [--live] [--live-bind HOST:PORT]
     python cosim/run.py paper [--out DIR] [--jobs 2]
     python cosim/run.py paper --sensitivity [--out DIR] [--jobs 2] [--scheduler tcp://HOST:PORT]
     python cosim/run.py faults [--out DIR] [--jobs 2] [--short]
@@ -17,6 +18,10 @@ DIR: out/SCENARIO). DIR is created (and checked) before the first step; the rows
 streamed to the results file as they are computed (memory does not grow with the run) and
 flushed on every way the run ends; metrics.json is written atomically and says how it ended
 ("ended": done, failed, time-limit or interrupted).
+
+--live serves a live view of the run at http://127.0.0.1:5006/ (this machine only; --live-bind
+HOST:PORT to serve elsewhere, e.g. 0.0.0.0:5006): joint angles, |F_HM| against the
+supervisor's F_max, voltages, lateness, overruns, the supervisor's state by name, the end.
 
 --realtime runs the paced stepping loop at real-time priority (SCHED_FIFO 50 unless
 --rt-priority/--rt-policy say otherwise), with the process's memory locked (mlockall, unless
