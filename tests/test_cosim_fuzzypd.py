@@ -77,17 +77,26 @@ def test_the_papers_protocol_writes_its_report(ssp_path, tmp_path):
     A = json.loads((tmp_path / "paper_metrics.json").read_text())["analysis"]
     assert A["monolithic"]["max_qM"] <= 1e-9, "GS must equal the monolithic loop"
     assert not A["failures"], A["failures"]
-    assert len(list((tmp_path / "runs").glob("*.csv"))) == 30      # 5 cases x 3 x 2 readings
+    # 5 cases x 2 readings x (2 PDs, the fuzzy PD, its scheduler frozen at the initial and at
+    # the mean gains, the ZN-initialised fuzzy PD and that frozen at its mean gains)
+    assert len(list((tmp_path / "runs").glob("*.csv"))) == 70
     for heading in ("Against PD (Ziegler–Nichols)", "Against PD (optimised)", "Ku = "):
         assert heading in text, heading
     import csv
     with open(tmp_path / "verdicts.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert list(rows[0]) == ["baseline", "amplitude", "table", "case", "joint", "pd", "fuzzy"]
-    for baseline in ("zn", "optimised"):
-        mine = [r for r in rows if r["baseline"] == baseline]
+    assert list(rows[0]) == list(paper.VERDICT_COLUMNS)
+    assert rows[0]["baseline"] == "frozen_init", "the ablation's rows first"
+    for baseline, design in (("zn", "fuzzy"), ("optimised", "fuzzy"), ("zn", "fuzzy_zn"),
+                             ("frozen_init", "fuzzy"), ("frozen_mean", "fuzzy"),
+                             ("frozen_init", "fuzzy_zn"), ("frozen_mean", "fuzzy_zn")):
+        mine = [r for r in rows if (r["baseline"], r["design"]) == (baseline, design)
+                and r["table"] != "peak_force"]
         assert len(mine) == 48, baseline        # 4 tables x 3 cases x 2 joints x 2 readings
         assert len({(r["amplitude"], r["table"], r["case"], r["joint"]) for r in mine}) == 48
+    assert "## Verdicts" in text and text.index("## Verdicts") < text.index("Where we agree")
+    assert "1. **What the adaptation adds**" in text
+    assert "## Peak interaction force and safety" in text
     # the cells are the report's tables: the optimised PD's default-case cell is its run's RMS
     cell = next(r for r in rows if (r["baseline"], r["amplitude"], r["table"], r["case"],
                                     r["joint"]) == ("optimised", "pi3", "table4", "0kg", "elbow"))

@@ -156,7 +156,7 @@ def test_analysis_counts_the_cells_where_the_fuzzy_pd_wins_per_baseline():
             assert c["ratio_median"] == pytest.approx(0.5, rel=1e-12)
     e = A["events"][("zn", "pi3", "0kg", "shoulder")]
     assert e["ratio_events"] == pytest.approx(2.0) and e["ratio_smooth"] == pytest.approx(2.0)
-    rows = paper.verdict_rows(A)
+    rows = [r for r in paper.verdict_rows(A) if r[2] != "peak_force"]
     assert len(rows) == 96 and {r[0] for r in rows} == {"zn", "optimised"}
     zn = next(r for r in rows if r[:5] == ("zn", "pi3", "table4", "5kg", "elbow"))
     assert zn[5] == pytest.approx(2.0 * zn[6], rel=1e-12)

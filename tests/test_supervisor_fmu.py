@@ -324,8 +324,9 @@ def test_the_fallback_law_takes_both_drives_one_step_after_the_trip(systems, m_l
 
 @pytest.mark.slow
 def test_the_paper_runs_and_the_robustness_map_never_trip_the_supervisor():
-    """Every co-simulation run of the paper's protocol (40) and of the robustness map (60),
-    with the supervisor's defaults (enforce = true): no trip."""
+    """Every co-simulation run of the paper's protocol planned before its runs (60: the
+    frozen-at-mean runs are planned from those) and of the robustness map (60), with the
+    supervisor's defaults (enforce = true): no trip."""
     from cosim.core.master import Master
     from cosim.core.ssp import DEFAULT_SSP, read
     from cosim.studies import paper, sweep
@@ -333,7 +334,7 @@ def test_the_paper_runs_and_the_robustness_map_never_trip_the_supervisor():
     spec = sweep.load_spec("robustness")
     runs = [r for r in paper.plan(DEFAULT_SSP)[0] if r.kind == "cosim"]
     runs += sweep.plan(spec, system, sweep.load_gains(spec.gains))
-    assert len(runs) == 100
+    assert len(runs) == 120
     tripped = []
     for run in runs:
         r = Master(system, run.settings, run.experiment).run()

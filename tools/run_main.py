@@ -6,7 +6,9 @@
    one of them (``python -m cosim.core.ssp build``);
 2. ``python cosim/run.py default --out out/default``: results.csv, metrics.json, plots.png;
 3. ``python cosim/run.py paper --out out/paper``: report.md with Tables 4, 5, 7, 8 and our
-   Figs. 7-12, the cases in a pool of ``--jobs`` processes (both cores by default);
+   Figs. 7-12, the cases in a pool of ``--jobs`` processes (both cores by default); its
+   verdict sentences written into README.md between the markers of
+   ``cosim.studies.paper_report.README_BEGIN`` / ``README_END`` (from verdicts.csv);
 4. ``python cosim/sweep.py robustness --out out/paper/robustness``: the load x frequency map
    (PD with the tuned gains of the nearest of the paper's cases, against the fixed fuzzy PD),
    appended to report.md with its heatmaps (``--no-map`` skips it);
@@ -92,6 +94,20 @@ def append_masters(paper_dir: Path) -> int:
     return 0
 
 
+def paper_verdicts(paper_dir: Path) -> None:
+    """The paper report's verdict sentences (from its verdicts.csv) into README.md, between
+    the markers of ``cosim.studies.paper_report.README_BEGIN`` / ``README_END``."""
+    import json
+    from cosim.studies import paper_report
+    f_max = json.loads((paper_dir / "paper_metrics.json").read_text())["analysis"]["f_max"]
+    readme = ROOT / "README.md"
+    if paper_report.update_readme(readme, paper_dir / "verdicts.csv", f_max):
+        print(f"paper verdicts written into {readme}")
+    else:
+        print("run_main: warning: README.md has no paper verdict markers; the verdicts are in "
+              f"{paper_dir / 'report.md'}", file=sys.stderr)
+
+
 def fault_campaign(out: Path, jobs: int) -> int:
     """The short fault campaign, and its table in README.md (computed, never typed)."""
     from cosim import cli
@@ -132,6 +148,8 @@ def main(argv=None) -> int:
     if status != 0:
         return status
     status = cli.main(["paper", "--out", str(out / "paper"), "--jobs", str(args.jobs)])
+    if status == 0:
+        paper_verdicts(out / "paper")
     if status == 0 and not args.no_map:
         status = append_map(out / "paper", args.jobs)
     if status == 0 and not args.no_masters:

@@ -36,13 +36,15 @@ from cosim.core import progress as _progress
 from cosim.core.errors import ScenarioError
 from cosim.core.master import Experiment, RunResult
 from cosim.core.ssp import DEFAULT_SSP, ROOT, read
-from cosim.studies import batch, report
+from cosim.studies import batch, paper_ablation, report
 
 __all__ = ["Case", "CASES", "AMPLITUDES", "PAPER_TABLES", "plan", "run_batch",
            "analyse", "write_report", "run_protocol"]
 
 JOINTS = ("shoulder", "elbow")
-CONTROLLERS = ("pd", "pd_zn", "fuzzy")
+#: the baselines, the fuzzy PD, and the ablation's controllers (:mod:`.paper_ablation`: the
+#: scheduler frozen at the initial and at the run-mean gains, the ZN-initialised fuzzy PD)
+CONTROLLERS = ("pd", "pd_zn", "fuzzy") + paper_ablation.CONTROLLERS
 #: baseline -> (its PD's controller key, label, what it is)
 BASELINES = {
     "zn": ("pd_zn", "PD (Ziegler–Nichols)",
@@ -51,6 +53,11 @@ BASELINES = {
                   "the PD optimised for each case: least position RMS under a gain margin and "
                   "one step of extra delay (`controller_fmu/tuned_gains.toml`)"),
 }
+#: controller -> its name in the report's tables
+CONTROLLER_LABELS = {"pd_zn": "PD (ZN)", "pd": "PD (optimised)", "fuzzy": "fuzzy (shipped)",
+                     "fuzzy_init": "fuzzy frozen at Kp*, Kd*", "fuzzy_mean": "fuzzy frozen at mean",
+                     "fuzzy_zn": "fuzzy (ZN-initialised)",
+                     "fuzzy_zn_mean": "fuzzy (ZN-initialised) frozen at mean"}
 EXPERIMENT = Experiment(start_time=0.0, stop_time=3.0, step=1e-3)
 #: the case's values of each run (the columns of runs.csv after ``controller``)
 PARAMETERS = ("human.amplitude", "human.frequency", "plant.m_load")
@@ -182,6 +189,12 @@ def plan(ssp: Path = DEFAULT_SSP) -> Tuple[List[batch.Run], Dict[str, str]]:
             if s is None:   # not tuned: the PD keeps the initial gains (said in the report)
                 s = {"controller.fuzzy": False}
             pd_settings[(ctrl, case.key)] = s
+    for case in CASES:
+        pd_settings[("fuzzy", case.key)] = {"controller.fuzzy": True}
+        pd_settings[("fuzzy_init", case.key)] = {"controller.fuzzy": False}
+        s, note = paper_ablation.zn_fuzzy_settings(case.m_load, case.frequency)
+        notes[("fuzzy_zn", case.key)] = note
+        pd_settings[("fuzzy_zn", case.key)] = s     # None: not run (said in the report)
 
     def run(label, settings, algo, kind="cosim"):
         exp = Experiment(EXPERIMENT.start_time, EXPERIMENT.stop_time, EXPERIMENT.step, algo)
@@ -194,9 +207,11 @@ def plan(ssp: Path = DEFAULT_SSP) -> Tuple[List[batch.Run], Dict[str, str]]:
             for ctrl in CONTROLLERS:
                 settings = {"human.amplitude": amp, "human.frequency": case.frequency,
                             "plant.m_load": case.m_load}
-                settings.update(pd_settings[(ctrl, case.key)] if ctrl != "fuzzy" else
-                                {"controller.fuzzy": True})
-                algos = (("gauss-seidel", "jacobi") if amp_key == "pi3" and ctrl != "pd_zn"
+                if ctrl in paper_ablation.SECOND_STAGE or pd_settings[(ctrl, case.key)] is None:
+                    continue                    # after the fuzzy runs (frozen_mean_runs)
+                else:
+                    settings.update(pd_settings[(ctrl, case.key)])
+                algos = (("gauss-seidel", "jacobi") if amp_key == "pi3" and ctrl in ("pd", "fuzzy")
                          else ("gauss-seidel",))
                 for algo in algos:
                     runs.append(run((amp_key, case.key, ctrl, algo), settings, algo))
@@ -204,6 +219,27 @@ def plan(ssp: Path = DEFAULT_SSP) -> Tuple[List[batch.Run], Dict[str, str]]:
                     runs.append(run((amp_key, case.key, ctrl, "monolithic"), settings,
                                     "gauss-seidel", "monolithic"))
     return runs, notes
+
+
+def frozen_mean_runs(runs: List[batch.Run], results: Dict[tuple, dict]) -> List[batch.Run]:
+    """The second stage of the protocol: each fuzzy design's Gauss-Seidel run frozen at the
+    mean of the gains it used (:func:`paper_ablation.frozen_mean_settings`), labelled
+    ``(amplitude, case, "<design>_mean", "gauss-seidel")``."""
+    out = []
+    for run in runs:
+        amp, case, ctrl, algo = run.label
+        if ctrl not in paper_ablation.DESIGNS or algo != "gauss-seidel" or run.kind != "cosim":
+            continue
+        res = results.get(run.label)
+        if not res or res.get("error") or res.get("failure"):
+            continue
+        settings = paper_ablation.frozen_mean_settings(run.settings, res["columns"],
+                                                       res["data"])
+        name = f"{ctrl}_mean"
+        out.append(batch.Run(batch.run_key(name, settings, run.experiment), name,
+                             {k: settings[k] for k in PARAMETERS}, settings, "",
+                             run.experiment, "cosim", (amp, case, name, algo)))
+    return out
 
 
 def _as_result(run: batch.Run, res: dict) -> dict:
@@ -278,14 +314,17 @@ def _rms(x):
     return float(np.sqrt(np.mean(np.square(x)))) if len(x) else math.nan
 
 
-def _claims(A: dict, baseline: str, pd_key: str, amp: str, m, cases) -> None:
-    """Tables 4, 5, 7, 8 of one baseline and amplitude, and the verdict per table."""
+def _claims(A: dict, baseline: str, pd_key: str, amp: str, m, cases,
+            design: str = "fuzzy") -> None:
+    """Tables 4, 5, 7, 8 of one baseline and amplitude, and the verdict per table (keyed
+    ``(baseline, amp, table)`` for the shipped design, with the design appended otherwise)."""
     for tkey, (_, metric, _, rows, _) in TABLES.items():
         table = {}
         for case in rows:
             table[case] = tuple(m(amp, case, ctrl, metric, j) for j in JOINTS
-                                for ctrl in (pd_key, "fuzzy"))
-        A["tables"][(baseline, amp, tkey)] = table
+                                for ctrl in (pd_key, design))
+        key = (baseline, amp, tkey) if design == "fuzzy" else (baseline, amp, tkey, design)
+        A["tables"][key] = table
         cells = [(case, j) for case in rows for j in range(2)]
         wins = [(c, j) for c, j in cells if table[c][2 * j + 1] < table[c][2 * j]]
         ratios = [table[c][2 * j] / table[c][2 * j + 1] for c, j in cells
@@ -295,7 +334,7 @@ def _claims(A: dict, baseline: str, pd_key: str, amp: str, m, cases) -> None:
                    if paper else [])
         mag = ([table[c][k] / paper[c][k] for c in rows for k in range(4)
                 if paper and paper[c][k] > 0 and table[c][k] > 0])
-        A["claims"][(baseline, amp, tkey)] = dict(
+        A["claims"][key] = dict(
             cells=len(cells), fuzzy_better=len(wins),
             exceptions=[f"{_label(cases[c])} {JOINTS[j]}" for c, j in cells
                         if (c, j) not in wins],
@@ -327,18 +366,44 @@ def _events(A: dict, baseline: str, pd_key: str, amp: str, results, cases) -> No
                 share_events=float(mask.mean()))
 
 
-def verdict_rows(A: dict) -> List[Tuple[str, str, str, str, str, float, float]]:
-    """``(baseline, amplitude, table, case, joint, pd, fuzzy)``: one row per cell of Tables 4,
-    5, 7 and 8, per amplitude reading and baseline (``verdicts.csv``)."""
-    out = []
-    for baseline in BASELINES:
-        for amp in AMPLITUDES:
-            for tkey, (_, _, _, rows, _) in TABLES.items():
-                table = A["tables"][(baseline, amp, tkey)]
-                for case in rows:
-                    for j, joint in enumerate(JOINTS):
-                        out.append((baseline, amp, tkey, case, joint, table[case][2 * j],
-                                    table[case][2 * j + 1]))
+#: verdicts.csv: one row a cell; ``pd`` is the reference's value (a PD baseline, or the fuzzy
+#: design's own scheduler frozen), ``ratio = pd / fuzzy``, ``difference = pd - fuzzy``, the
+#: ``*_unsafe`` flags those of the two runs (peak force over the supervisor's F_max, or a trip)
+VERDICT_COLUMNS = ("baseline", "amplitude", "table", "case", "joint", "pd", "fuzzy", "design",
+                   "ratio", "difference", "pd_unsafe", "fuzzy_unsafe")
+
+
+def verdict_rows(A: dict) -> List[tuple]:
+    """The rows of ``verdicts.csv`` (:data:`VERDICT_COLUMNS`): first what the adaptation adds
+    (baselines ``frozen_init``, ``frozen_mean``, each fuzzy design; peak force as table
+    ``peak_force``), then the ZN-initialised fuzzy PD against the ZN PD, then the shipped
+    design against both PD baselines, per cell of Tables 4, 5, 7 and 8 and amplitude."""
+    safe = A.get("safety", {})
+    tables = {t: (metric, rows) for t, (_, metric, _, rows, _) in TABLES.items()}
+    out = list(paper_ablation.verdict_rows(A.get("ablation", {}), tables, safe))
+    for baseline, (pd_key, _, _) in BASELINES.items():
+        for design in ("fuzzy_zn", "fuzzy") if baseline == "zn" else ("fuzzy",):
+            for amp in AMPLITUDES:
+                for tkey, (_, _, _, rows, _) in TABLES.items():
+                    table = A["tables"].get((baseline, amp, tkey, design) if design != "fuzzy"
+                                            else (baseline, amp, tkey))
+                    if table is None:
+                        continue
+                    for case in rows:
+                        unsafe = tuple(safe.get((amp, case, c), {}).get("unsafe", False)
+                                       for c in (pd_key, design))
+                        for j, joint in enumerate(JOINTS):
+                            a, b = table[case][2 * j], table[case][2 * j + 1]
+                            out.append((baseline, amp, tkey, case, joint, a, b, design,
+                                        a / b if b > 0 else math.nan, a - b, *unsafe))
+                for case in CASES:          # the peak force of each run of the comparison
+                    runs = [safe.get((amp, case.key, c)) for c in (pd_key, design)]
+                    if None in runs:
+                        continue
+                    a, b = runs[0]["peak"], runs[1]["peak"]
+                    out.append((baseline, amp, "peak_force", case.key, "cuff", a, b, design,
+                                a / b if b > 0 else math.nan, a - b, runs[0]["unsafe"],
+                                runs[1]["unsafe"]))
     return out
 
 
@@ -346,16 +411,21 @@ def write_verdicts(A: dict, path: Path) -> Path:
     import csv
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["baseline", "amplitude", "table", "case", "joint", "pd", "fuzzy"])
+        w.writerow(VERDICT_COLUMNS)
         for row in verdict_rows(A):
-            w.writerow([*row[:5], repr(float(row[5])), repr(float(row[6]))])
+            w.writerow([*row[:5], *(repr(float(v)) for v in row[5:7]), row[7],
+                        *(repr(float(v)) for v in row[8:10]),
+                        *("true" if v else "false" for v in row[10:12])])
     return path
 
 
-def analyse(results: Dict[tuple, dict], notes: Dict[str, str]) -> dict:
-    """All numbers of the report, computed from the runs."""
+def analyse(results: Dict[tuple, dict], notes: Dict[str, str],
+            f_max: Optional[float] = None) -> dict:
+    """All numbers of the report, computed from the runs; ``f_max`` the system's force limit
+    [N] (the supervisor's ``F_max``) the runs' peak forces are judged by."""
     cases = {c.key: c for c in CASES}
-    A: dict = dict(tables={}, claims={}, events={}, jacobi={}, failures=[], notes=notes)
+    A: dict = dict(tables={}, claims={}, events={}, jacobi={}, failures=[], notes=notes,
+                   f_max=f_max)
     for key, res in results.items():
         if res.get("error") or res.get("failure"):
             A["failures"].append(f"{'/'.join(key)}: {res.get('error') or res.get('failure')}")
@@ -370,6 +440,12 @@ def analyse(results: Dict[tuple, dict], notes: Dict[str, str]) -> dict:
         for amp in AMPLITUDES:
             _claims(A, baseline, pd_key, amp, m, cases)
             _events(A, baseline, pd_key, amp, results, cases)
+    for amp in AMPLITUDES:      # the paper's protocol as printed: the ZN-initialised fuzzy PD
+        if any((amp, c.key, "fuzzy_zn", "gauss-seidel") in results for c in CASES):
+            _claims(A, "zn", "pd_zn", amp, m, cases, design="fuzzy_zn")
+    A["safety"] = paper_ablation.safety(results, f_max)
+    A["ablation"] = paper_ablation.analyse(results, AMPLITUDES, [c.key for c in CASES],
+                                           A["safety"])
     # Jacobi against Gauss-Seidel (pi/3 runs)
     for case in CASES:
         for ctrl in ("pd", "fuzzy"):
@@ -506,15 +582,26 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
       "linearised loop) is:")
     for line in delay_margin_lines():
         w(f"  - {line}")
-    w("- Every cell of Tables 4, 5, 7 and 8, per baseline and amplitude: `verdicts.csv` "
-      "(columns baseline, amplitude, table, case, joint, pd, fuzzy).")
+    w("- Every cell of Tables 4, 5, 7 and 8 and every run's peak force, per comparison and "
+      "amplitude: `verdicts.csv` (columns " + ", ".join(VERDICT_COLUMNS) + "; `pd` is the "
+      "reference: a PD baseline, or the fuzzy design's own scheduler frozen).")
     if A["failures"]:
         w("\n**Runs that failed** (their rows up to the failure are used):\n")
         for f in A["failures"]:
             w(f"- {f}")
     w("")
+    # ---------------------------------------------------------------- verdicts, ablation
+    from cosim.studies import paper_report
+    verdicts = paper_report.as_dicts(verdict_rows(A))
+    w.extend(paper_report.lead_section(A, verdicts))
+    w.extend(paper_report.ablation_section(A, CASES, AMPLITUDES))
+    w.extend(paper_report.zn_section(_controller_module().ZN_GAINS_FILE))
+    w.extend(paper_report.safety_section(A, CASES, AMPLITUDES, CONTROLLER_LABELS))
     # ---------------------------------------------------------------- summary
-    w("## Where we agree with the paper and where not\n")
+    w("## Where we agree with the paper and where not: the shipped design (optimised base "
+      "gains)\n")
+    w("The shipped fuzzy PD's base gains come from an optimisation, not from Ziegler–Nichols: "
+      "a different design from the paper's (its protocol as printed is above).\n")
     for baseline, (_, plabel, _) in BASELINES.items():
         w(f"### Against {plabel}\n")
         for amp, (_, label) in AMPLITUDES.items():
@@ -523,7 +610,8 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
                 c = A["claims"][(baseline, amp, tkey)]
                 what = "position" if metric == "rms_position_error" else "interaction-torque"
                 verdict = ("agrees" if c["fuzzy_better"] == c["cells"] else
-                           "disagrees" if c["fuzzy_better"] == 0 else "agrees in part")
+                           "disagrees" if c["fuzzy_better"] == 0 else
+                           f"holds in {c['fuzzy_better']} of {c['cells']} cells")
                 text = (f"- {title.split(':')[0]}: the fuzzy PD has the lower {what} RMS in "
                         f"{c['fuzzy_better']} of {c['cells']} cells — the paper's claim (all "
                         f"cells) **{verdict}**")
@@ -544,7 +632,8 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
               f"of the run in {len(larger)} of {len(ev)}; both (the paper's \"better, most "
               f"clearly at motion start and direction changes\") in {len(both)} of {len(ev)} "
               "— **" + ("agrees" if ev and len(both) == len(ev) else
-                        "disagrees" if not both else "agrees in part") + "**.")
+                        "disagrees" if not both else
+                        f"holds in {len(both)} of {len(ev)} case-joints") + "**.")
             w("")
         dist = {amp: np.nanmean([A["claims"][(baseline, amp, t)]["log_distance"]
                                  for t in TABLES if PAPER_TABLES[t]]) for amp in AMPLITUDES}
@@ -623,23 +712,37 @@ def write_report(results: Dict[tuple, dict], analysis: dict, out: Path, ssp: Pat
     w("- Jacobi against Gauss-Seidel (A = π/3). Jacobi reads every output at t_k before "
       "setting any input; the controller has no direct feedthrough, so the only edge this "
       "delays is the plant's T_HM, computed from q_H(t_k−1) instead of q_H(t_k) (a measurement "
-      "of the wearer 1 ms old, outside the feedback loop). Δ = Jacobi − Gauss-Seidel.\n")
-    w("| case | controller | RMS q_H−q_M shoulder GS → Jacobi [rad] | elbow | max abs Δq_M "
-      "shoulder / elbow [rad] | RMS T_HM shoulder GS → Jacobi [N·m] | elbow | max abs ΔT_HM "
-      "shoulder / elbow [N·m] |")
+      "of the wearer 1 ms old, outside the feedback loop). Δ = Jacobi − Gauss-Seidel. (The "
+      "largest |ΔT_HM| is left out: it is the spring's response to the one-step-old q_H, the "
+      "same for every controller, not a property of the controller.)\n")
+    w("| case | controller | RMS q_H−q_M shoulder GS → Jacobi [rad] | elbow | ratio (worse "
+      "joint) | max abs Δq_M shoulder / elbow [rad] | RMS T_HM shoulder GS → Jacobi [N·m] | "
+      "elbow |")
     w("|---|---|---|---|---|---|---|---|")
     for (case, ctrl), e in A["jacobi"].items():
         fail = " (Jacobi run failed)" if e.get("failed") else ""
         w(f"| {_label(next(c for c in CASES if c.key == case))} | {ctrl}{fail} | {_f(e['rms_pos_gs_shoulder'])} → "
           f"{_f(e['rms_pos_ja_shoulder'])} | {_f(e['rms_pos_gs_elbow'])} → "
-          f"{_f(e['rms_pos_ja_elbow'])} | {_f(e['max_pos_shoulder'], 3)} / "
+          f"{_f(e['rms_pos_ja_elbow'])} | {_f(_jacobi_ratio(e), 3)} | "
+          f"{_f(e['max_pos_shoulder'], 3)} / "
           f"{_f(e['max_pos_elbow'], 3)} | {_f(e['rms_trq_gs_shoulder'])} → "
           f"{_f(e['rms_trq_ja_shoulder'])} | {_f(e['rms_trq_gs_elbow'])} → "
-          f"{_f(e['rms_trq_ja_elbow'])} | {_f(e['max_trq_shoulder'], 3)} / "
-          f"{_f(e['max_trq_elbow'], 3)} |")
+          f"{_f(e['rms_trq_ja_elbow'])} |")
+    ratios = [(_jacobi_ratio(e), key) for key, e in A["jacobi"].items()]
+    ratios = [(r, k) for r, k in ratios if math.isfinite(r)]
+    if ratios:
+        r, (case, ctrl) = max(ratios)
+        w(f"\nLargest Jacobi / Gauss-Seidel position-RMS ratio (worse joint): {_f(r, 3)} "
+          f"({_label(next(c for c in CASES if c.key == case))}, {ctrl}).")
     if ("pi3", "jacobi") in figs:
         w(f"\n![Jacobi against Gauss-Seidel]({figs[('pi3', 'jacobi')]})\n")
     return w.write(out / "report.md")
+
+
+def _jacobi_ratio(e: dict) -> float:
+    """Jacobi / Gauss-Seidel position RMS of the worse joint."""
+    r = [e[f"rms_pos_ja_{j}"] / e[f"rms_pos_gs_{j}"] for j in JOINTS if e[f"rms_pos_gs_{j}"] > 0]
+    return max(r) if r else math.nan
 
 
 def _trends(A, baseline: str) -> str:
@@ -692,7 +795,9 @@ def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
     start = _time.perf_counter()
     with make_executor(jobs if jobs > 1 else 0) as executor, table:
         results = run_batch(runs, system, executor, progress, csv_for, table)
-        A = analyse(results, notes)
+        results.update(run_batch(frozen_mean_runs(runs, results), system, executor, progress,
+                                 csv_for, table))
+        A = analyse(results, notes, paper_ablation.force_limit(system.spec))
         figs = report.render(_figure_job, figure_specs(results, out), executor, progress,
                              "paper figures")
     wall = _time.perf_counter() - start

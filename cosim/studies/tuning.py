@@ -442,6 +442,61 @@ def ultimate_gain(p, Kp2, Ki2, lo: float = 1e-3, hi: float = 1e3):
     return Ku, 2.0 * math.pi * H / angle, pose
 
 
+def growth_rate(p, Kp: float, Kp2, Ki2) -> float:
+    """``ln(rho) / h`` [1/s] of the P-only loop (equal gains, Kd = 0, the controller's delay),
+    ``rho`` its worst spectral radius over the poses: > 0 the oscillation grows, < 0 it dies."""
+    return math.log(spectral_radius(p, (Kp, Kp), (0.0, 0.0), Kp2, Ki2)) / H
+
+
+def least_damping(p, Kp: float, Kp2, Ki2) -> float:
+    """The damping ratio of the least damped oscillatory mode of the P-only loop over the
+    poses: ``zeta = -Re(s) / |s|`` of ``s = ln(lambda) / h`` over the eigenvalues with an
+    imaginary part."""
+    zeta = math.inf
+    for loop in linear_loops(p):
+        for lam in np.linalg.eigvals(loop.matrix((Kp, Kp), (0.0, 0.0), Kp2, Ki2)):
+            if abs(lam.imag) > 1e-9 and abs(lam) > 0.0:
+                s = np.log(lam) / H
+                zeta = min(zeta, float(-s.real / abs(s)))
+    return zeta
+
+
+def conditioning(p, Kp2, Ki2, spread: float = 0.04) -> dict | None:
+    """How well the ZN experiment is conditioned on plant ``p``: ``Ku``, ``Tu``, the growth
+    rate at ``(1 -+ spread) Ku`` and the least damping ratio with the outer gain at zero (the
+    P-only loop's own damping); None without an ultimate gain."""
+    found = ultimate_gain(p, Kp2, Ki2)
+    if found is None:
+        return None
+    Ku, Tu, _ = found
+    return dict(Ku=Ku, Tu=Tu, growth_below=growth_rate(p, (1.0 - spread) * Ku, Kp2, Ki2),
+                growth_above=growth_rate(p, (1.0 + spread) * Ku, Kp2, Ki2),
+                zeta_zero=least_damping(p, 0.0, Kp2, Ki2))
+
+
+def stable_output_scale(p, Kp: Sequence[float], Kd: Sequence[float], Kp2, Ki2,
+                        tol: float = 0.02) -> float:
+    """The largest ``s <= 1`` (to ``tol`` relative) such that the fuzzy PD with initial gains
+    ``Kp, Kd`` (per joint) and both output universes scaled by ``s`` (``dKp_scale =
+    dKd_scale = s``) is robustly stable (:func:`robust_radius` of every gain it can reach <
+    1); 0 when not even the initial gains are."""
+    def ok(s):
+        g = (Kp[0], Kd[0], Kp[1], Kd[1], s, s, s, s)
+        return robust_radius(p, fuzzy_box(g), Kp2, Ki2) < 1.0
+
+    if ok(1.0):
+        return 1.0
+    if not ok(0.0):
+        return 0.0
+    lo, hi = 1e-6, 1.0
+    if not ok(lo):
+        return 0.0
+    while hi / lo - 1.0 > tol:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
 def zn_pd(Ku: float, Tu: float) -> Tuple[float, float]:
     """The classic Ziegler-Nichols PD rule: ``Kp = 0.8 Ku``, ``Kd = Kp Tu / 8``."""
     Kp = 0.8 * Ku
@@ -846,16 +901,44 @@ def tune_zn(base: ctl.ControllerParameters, pp: plant.PlantParameters | None = N
             sim_Tu, _ = oscillation_experiment(p_case, Ku, poses()[pose], Kp2, Ki2,
                                                stop=max(3.0, 30.0 * Tu))
             Kp, Kd = zn_pd(Ku, Tu)
-            by_load[m] = dict(Ku=Ku, Tu=Tu, Tu_simulated=sim_Tu, pose=poses()[pose], Kp=Kp, Kd=Kd)
+            scale = stable_output_scale(p_case, (Kp, Kp), (Kd, Kd), Kp2, Ki2)
+            by_load[m] = dict(Ku=Ku, Tu=Tu, Tu_simulated=sim_Tu, pose=poses()[pose], Kp=Kp, Kd=Kd,
+                              fuzzy_output_scale=scale)
             log(f"  {m:g} kg: Ku = {Ku:.6g}, Tu = {1e3 * Tu:.5g} ms (simulated {1e3 * sim_Tu:.5g} "
-                f"ms) -> Kp = {Kp:.6g}, Kd = {Kd:.6g}")
+                f"ms) -> Kp = {Kp:.6g}, Kd = {Kd:.6g}; the ZN-initialised fuzzy PD's output "
+                f"universes scaled by {scale:.4g}")
         out.append(dict(case=case, **by_load[m]))
     return out
 
 
+#: joint frictions [N.m.s/rad] at which zn_gains.toml records how well ZN is conditioned
+#: (those of the sensitivity study, cosim/studies/sensitivity.py)
+CONDITIONING_B = (0.0, 0.5, 1.0, 2.0)
+
+
+def conditioning_table(pp: plant.PlantParameters, base: ctl.ControllerParameters,
+                       log=print) -> List[dict]:
+    """:func:`conditioning` at 0, 5, 10 kg on ``pp`` with each joint friction of
+    :data:`CONDITIONING_B`."""
+    Kp2, Ki2 = pi_gains(base)
+    out = []
+    for b in CONDITIONING_B:
+        for m in (0.0, 5.0, 10.0):
+            c = conditioning(pp.with_(m_load=m, b=b), Kp2, Ki2)
+            if c is None:
+                continue
+            out.append(dict(b=b, m_load=m, **c))
+            log(f"  b = {b:g}, {m:g} kg: Ku = {c['Ku']:.4g}, Tu = {1e3 * c['Tu']:.4g} ms, growth "
+                f"rate {c['growth_below']:.3g} / {c['growth_above']:.3g} 1/s at Ku -/+ 4 %, "
+                f"damping ratio at Kp = 0: {c['zeta_zero']:.3g}")
+    return out
+
+
 def write_zn(path: Path, entries: List[dict], pp: plant.PlantParameters,
-             base: ctl.ControllerParameters) -> None:
-    """The Ziegler-Nichols baseline in the tuned-gains layout (``[[conventional_pd]]``)."""
+             base: ctl.ControllerParameters, cond: Sequence[dict] = ()) -> None:
+    """The Ziegler-Nichols baseline in the tuned-gains layout (``[[conventional_pd]]``), the
+    ZN-initialised fuzzy PD's output scaling per case and, with ``cond``, how well the
+    experiment is conditioned (``[[conditioning]]``)."""
     Kp2, Ki2 = pi_gains(base)
     defaults = plant.PlantParameters()
     changed = {k: v for k, v in vars(pp).items() if k != "m_load" and v != getattr(defaults, k)}
@@ -875,6 +958,15 @@ def write_zn(path: Path, entries: List[dict], pp: plant.PlantParameters,
         "come from ZN, so the cases at 0 kg (1/2, 1/3, 1/6 Hz) share the gains of 0 kg.",
         f"Plant: the default parameters{' with ' + ', '.join(f'{k} = {v:g}' for k, v in changed.items()) if changed else ''}; "
         f"PI Kp2 = {Kp2[0]:.6g}, Ki2 = {Ki2[0]:.6g}.",
+        "",
+        "fuzzy_output_scale: the paper's protocol as printed (its section 3.2.2) takes the fuzzy",
+        "PD's initial gains from the same experiment: Kp* = Kp, Kd* = Kd of the case; both output",
+        "universes (dKp, dKd) are then scaled by the largest factor s <= 1 at which every gain",
+        "the scheduler can reach is robustly stable (gain margin 1.25, one step of extra delay),",
+        "the paper report's ZN-initialised fuzzy PD.",
+        "conditioning: Ku, Tu with the joint friction b, the growth rate ln(rho)/h of the P-only",
+        "loop at Ku -/+ 4 % [1/s] and the least damping ratio of its oscillatory modes with the",
+        "outer gain at zero (tools/tune_controller.py --zn; the paper report quotes them).",
     ]
     sections = [([], {"method": {"rule": "ziegler-nichols PD: Kp = 0.8 Ku, Kd = Kp Tu / 8",
                                  "communication_step": float(H)},
@@ -884,7 +976,11 @@ def write_zn(path: Path, entries: List[dict], pp: plant.PlantParameters,
         sections.append(([], {"conventional_pd": [dict(
             case=c["name"], m_load=float(c["m_load"]), frequency=float(c["frequency"]),
             Ku=float(e["Ku"]), Tu=float(e["Tu"]), Tu_simulated=float(e["Tu_simulated"]),
+            fuzzy_output_scale=float(e["fuzzy_output_scale"]),
             **_joints((e["Kp"], e["Kd"], e["Kp"], e["Kd"])))]}))
+    if cond:
+        sections.append((["how well the experiment is conditioned (header)"], {"conditioning": [
+            {k: float(v) for k, v in c.items()} for c in cond]}))
     report.write_toml(path, header, sections)
 
 
@@ -924,8 +1020,10 @@ def main(argv=None) -> int:
         base = base_from(ctl.load_tuned_gains())
         print("Ziegler-Nichols PD per case")
         entries = tune_zn(base, pp)
+        print("how well Ziegler-Nichols is conditioned, with joint friction")
+        cond = conditioning_table(pp, base)
         out = Path(args.out or ctl.ZN_GAINS_FILE)
-        write_zn(out, entries, pp, base)
+        write_zn(out, entries, pp, base, cond)
         print(f"wrote {out}")
         return 0
     if args.plant:
