@@ -110,6 +110,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sensitivity", action="store_true",
                    help="paper: the verdict on plants with joint friction and rotor inertia, "
                         "both baselines re-tuned on each (cosim/studies/sensitivity.py; ~5 min)")
+    p.add_argument("--adaptation", action="store_true",
+                   help="paper: the best adaptive (fuzzy) design against the best fixed PD, "
+                        "both robust over 0-10 kg and the load pick-up, tuned by the same DE "
+                        "(cosim/studies/adaptation.py; ~15 min on 2 cores)")
+    p.add_argument("--write-tuned", action="store_true",
+                   help="paper --adaptation: write the adaptive design into "
+                        "controller_fmu/tuned_gains.toml")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="paper --sensitivity: run the tasks on this Dask scheduler")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
@@ -230,7 +237,7 @@ def _validate(args) -> None:
 #: other option given with it would be ignored: refused instead
 PROTOCOL_OPTIONS = {
     "paper": {"scenario", "out", "system", "jobs", "progress", "sensitivity", "scheduler",
-              "list"},
+              "adaptation", "write_tuned", "list"},
     "faults": {"scenario", "out", "system", "jobs", "progress", "short", "list"},
 }
 
@@ -321,6 +328,19 @@ def main(argv=None) -> int:
         if not args.scenario:
             raise ConfigurationError("give a scenario (e.g. default) or 'paper'; "
                                      "--list shows them")
+        if args.adaptation or args.write_tuned:
+            if args.scenario != "paper" or not args.adaptation or args.sensitivity:
+                raise ConfigurationError("--adaptation goes with 'paper' (not with "
+                                         "--sensitivity); --write-tuned with --adaptation")
+            if args.jobs < 1:
+                raise ConfigurationError(f"--jobs {args.jobs}: give at least 1 worker")
+            from cosim.studies import adaptation
+            out = check_out(Path(args.out) if args.out else ROOT / "out" / "adaptation",
+                            ("adaptation.md", "adaptation.json"))
+            report = adaptation.run_study(out, jobs=args.jobs, progress=args.progress,
+                                          write_tuned=args.write_tuned)
+            print(f"paper --adaptation: wrote {report}")
+            return 0
         if args.sensitivity or args.scheduler:
             if args.scenario != "paper":
                 raise ConfigurationError("--sensitivity and --scheduler go with 'paper'")

@@ -102,6 +102,7 @@ class Run:
     Kp: np.ndarray            # (n, 2) gain in use [1]
     Kd: np.ndarray            # (n, 2) [s]
     state: ctl.ControllerState
+    F: np.ndarray | None = None   # (n, 2) the cuff force (Fx, Fy) [N]
 
     @property
     def rms_position(self) -> np.ndarray:
@@ -116,8 +117,11 @@ class Run:
 
 def simulate(params: ctl.ControllerParameters, m_load: float = 0.0, frequency: float = 1.0 / 3.0,
              amplitude: float = AMPLITUDE, stop: float = STOP, h: float = H,
-             plant_params: plant.PlantParameters | None = None) -> Run:
+             plant_params: plant.PlantParameters | None = None,
+             pickup: Tuple[float, float] | None = None) -> Run:
     """Run the monolithic loop; raises ``plant.DivergenceError`` if the plant diverges.
+    ``pickup = (t, m)``: the load becomes ``m`` [kg] at ``t`` (the ``pickup`` scenario's
+    timed event: the plant's parameter changes before the step from ``t``).
 
     The controller's timing model (``controller_fmu/README.md`` "Timing"): at ``t_k`` the plant's
     outputs (``T_HM`` from the state and ``q_H(t_k)``, ``T_L = Kt i``) are sampled, the law is
@@ -128,11 +132,22 @@ def simulate(params: ctl.ControllerParameters, m_load: float = 0.0, frequency: f
     pp = plant_params if plant_params is not None else plant.PlantParameters(m_load=m_load)
     law = FuzzyPDLaw(params)
     sinusoid = human.sinusoid
-    rows = closed_loop(pp, law, lambda k: sinusoid(amplitude, frequency, k * h), round(stop / h),
-                       h)
+
+    def motion(k):
+        return sinusoid(amplitude, frequency, k * h)
+
+    n = round(stop / h)
+    if pickup is None:
+        rows = closed_loop(pp, law, motion, n, h)
+    else:                       # two segments: the state and the law carry over at t_pick
+        k_pick = round(pickup[0] / h)
+        first = closed_loop(pp, law, motion, k_pick, h)
+        rows = np.vstack([first[:-1], closed_loop(
+            pp.with_(m_load=pickup[1]), law, lambda k: motion(k + k_pick), n - k_pick, h,
+            t0=k_pick * h, x0=tuple(first[-1, 5:11]))])
     # time, q_H, q_M, T_HM, T_L, then the controller's U, Kp, Kd (closed_loop's columns)
     return Run(rows[:, 0], rows[:, 1:3], rows[:, 5:7], rows[:, 13:15], rows[:, 11:13],
-               rows[:, 18:20], rows[:, [20, 22]], rows[:, [21, 23]], law.state)
+               rows[:, 18:20], rows[:, [20, 22]], rows[:, [21, 23]], law.state, rows[:, 15:17])
 
 
 def rms_cost(params: ctl.ControllerParameters, case: dict,
@@ -362,22 +377,25 @@ def _corners(box):
 
 
 def robust_radius(m_load: float, box: Sequence[Tuple[float, float]], Kp2, Ki2,
-                  margin: float = GAIN_MARGIN) -> float:
+                  margin: float = GAIN_MARGIN, stop_at: float = math.inf) -> float:
     """Worst spectral radius over the corners of a gain box, each scaled by 1/GM, 1 and GM,
     at the controller's own delay and at ``EXTRA_DELAY_STEPS`` communication steps more.
 
     ``box = ((Kp_s lo, hi), (Kd_s lo, hi), (Kp_e lo, hi), (Kd_e lo, hi))``: the gains the
     controller can use (a point for a PD, lo = hi). Every corner is a gain vector the fuzzy
     scheduler can produce; the gain margin scales the whole vector (all four gains), as a loop
-    gain uncertainty does.
+    gain uncertainty does. ``stop_at``: return as soon as the worst radius reaches it (a
+    search that only needs to know whether the box is robustly stable passes 1).
     """
     worst = 0.0
-    for kps, kds, kpe, kde in _corners(box):
-        for s in (1.0 / margin, 1.0, margin):
-            for extra in (0, EXTRA_DELAY_STEPS):
+    for s in (margin, 1.0, 1.0 / margin):            # the likeliest to fail first
+        for extra in (EXTRA_DELAY_STEPS, 0):
+            for kps, kds, kpe, kde in _corners(box):
                 worst = max(worst, spectral_radius(m_load, (s * kps, s * kpe),
                                                    (s * kds, s * kde), Kp2, Ki2,
                                                    delay=(1 + extra) * H))
+                if worst >= stop_at:
+                    return worst
     return worst
 
 
