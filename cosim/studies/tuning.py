@@ -118,6 +118,7 @@ class Run:
 def simulate(params: ctl.ControllerParameters, m_load: float = 0.0, frequency: float = 1.0 / 3.0,
              amplitude: float = AMPLITUDE, stop: float = STOP, h: float = H,
              plant_params: plant.PlantParameters | None = None,
+             onset: float = human.ONSET,
              pickup: Tuple[float, float] | None = None) -> Run:
     """Run the monolithic loop; raises ``plant.DivergenceError`` if the plant diverges.
     ``pickup = (t, m)``: the load becomes ``m`` [kg] at ``t`` (the ``pickup`` scenario's
@@ -131,10 +132,10 @@ def simulate(params: ctl.ControllerParameters, m_load: float = 0.0, frequency: f
     """
     pp = plant_params if plant_params is not None else plant.PlantParameters(m_load=m_load)
     law = FuzzyPDLaw(params)
-    sinusoid = human.sinusoid
+    wearer = human.paper_motion(amplitude, frequency, onset)
 
     def motion(k):
-        return sinusoid(amplitude, frequency, k * h)
+        return wearer(k * h)
 
     n = round(stop / h)
     if pickup is None:
