@@ -28,6 +28,12 @@ def test_one_task_tunes_both_baselines_on_its_own_plant():
     fz = tc.simulate(tc.ctl.ControllerParameters.from_flat({"fuzzy": True}, base), 0.0,
                      case["frequency"], sens.AMPLITUDE, plant_params=pp)
     assert r["fuzzy"]["torque"] == [float(v) for v in fz.rms_torque]
+    # the ablation: the scheduler frozen at the initial gains and at the run's mean gains
+    init = tc.simulate(tc.ctl.ControllerParameters.from_flat({"fuzzy": False}, base), 0.0,
+                       case["frequency"], sens.AMPLITUDE, plant_params=pp)
+    assert r["fuzzy_init"]["position"] == [float(v) for v in init.rms_position]
+    mean = [float(v) for j in (0, 1) for v in (fz.Kp[:, j].mean(), fz.Kd[:, j].mean())]
+    assert r["fuzzy_mean"]["gains"] == mean
 
 
 def _fake(b, jr, name, zn, opt):
@@ -35,7 +41,9 @@ def _fake(b, jr, name, zn, opt):
     return dict(status="ok", b=b, Jr=jr, case=name, Ku=1.0, Tu=0.05,
                 zn=dict(position=[zn, zn], torque=[zn, zn], gains=[1, 1, 1, 1]),
                 optimised=dict(position=[opt, opt], torque=[opt, opt], gains=[2, 2, 2, 2]),
-                fuzzy=dict(position=[1.0, 1.0], torque=[1.0, 1.0], gains=[]))
+                fuzzy=dict(position=[1.0, 1.0], torque=[1.0, 1.0], gains=[]),
+                fuzzy_init=dict(position=[1.1, 1.1], torque=[1.0, 1.0], gains=[]),
+                fuzzy_mean=dict(position=[0.9, 0.9], torque=[1.0, 1.0], gains=[1, 1, 1, 1]))
 
 
 def test_counts_and_outputs(tmp_path):
@@ -56,7 +64,10 @@ def test_counts_and_outputs(tmp_path):
     assert len(got) == len(rows)
     text = report.read_text()
     assert "Failed: b=9,x: diverged" in text
-    assert "| 1 | 0 | 24 of 24 | 0 of 24 |" in text
+    assert "| 1 | 0 | 20 of 20 | 0 of 20 | 1.1 | 0.9 |" in text, "distinct cells, the ablation"
+    with open(tmp_path / "runs.csv") as fh:
+        assert {r["controller"] for r in csv.DictReader(fh) if r["status"] == "ok"} == \
+            set(sens.CONTROLLERS)
     assert (tmp_path / "heatmap_sensitivity.png").stat().st_size > 1000
 
 

@@ -50,14 +50,16 @@ MIN_AUTHORITY = 1.4          # r = 10 s_p / Kp*: the reachable Kp spans at least
 MIN_SPAN = 2.0               # the scheduled Kp over the 0 kg run, max / min, per joint
 SPAN_PENALTY = 0.05          # J added per unit of span shortfall
 #: DE budget per design: (popsize, maxiter); population = popsize x parameters
-BUDGET = {"fixed": (4, 6), "adaptive": (3, 5)}
+BUDGET = {"fixed": (6, 10), "adaptive": (5, 10)}
 #: the adaptive design's start (a member of DE's first population): Kp*, Kd* per joint at the
 #: least authority, the box of least worst robust radius (0.9982) that a Nelder-Mead on that
 #: radius found from the shipped fuzzy design's gains (80 evaluations, by hand, once)
 ADAPTIVE_START = {"shoulder": (0.6738, 0.02057), "elbow": (1.2729, 0.01478)}
 #: log10 bounds
-BOUNDS = {"Kp": (0.3, 30.0), "Kd": (1e-3, 0.5), "Kp_star": (0.3, 10.0), "Kd_star": (1e-3, 0.5),
-          "authority": (MIN_AUTHORITY, 20.0), "dKd_scale": (1e-3, 1.0)}
+#: log10 bounds, around the thin robustly stable region (the delayed loop tolerates a Kd of
+#: about 0.01-0.03 s over 0-10 kg with the gain margin; outside it no candidate is stable)
+BOUNDS = {"Kp": (0.5, 12.0), "Kd": (5e-3, 0.05), "Kp_star": (0.3, 6.0), "Kd_star": (5e-3, 0.04),
+          "authority": (MIN_AUTHORITY, 6.0), "dKd_scale": (1e-3, 0.2)}
 
 
 # ================================================================================ designs

@@ -19,7 +19,9 @@ is one task on the local pool or a Dask cluster (``cosim.studies.executors``). W
 ``DIR/sensitivity.csv`` (``b,Jr,baseline,table,cells,fuzzy_better``: Tables 4, 5, 7, 8, six
 cells each), ``DIR/runs.csv`` (every case's gains and RMS), ``DIR/results.json`` (the same,
 as the tasks returned it), ``DIR/sensitivity.md`` and
-``DIR/heatmap_sensitivity.png`` (cells the fuzzy PD wins out of 24, per baseline). About 5
+``DIR/heatmap_sensitivity.png`` (distinct cells the fuzzy PD wins out of 20, per baseline;
+the fuzzy PD's ablation, its scheduler frozen at the initial and at the mean gains, in
+``sensitivity.md`` and ``runs.csv``). About 5
 minutes on two workers.
 """
 from __future__ import annotations
@@ -73,12 +75,22 @@ def sensitivity_task(task: dict, shared=None) -> dict:
                Ku=Ku, Tu=Tu)
     runs = {name: tc.pd_params(base, g) for name, g in gains.items()}
     runs["fuzzy"] = tc.ctl.ControllerParameters.from_flat({"fuzzy": True}, base)
-    for name, params in runs.items():
+    # the ablation: the fuzzy PD's scheduler frozen at its initial gains, then at the mean of
+    # the gains its run used (planned from that run)
+    runs["fuzzy_init"] = tc.ctl.ControllerParameters.from_flat({"fuzzy": False}, base)
+    runs["fuzzy_mean"] = None
+    for name in list(runs):
+        params = runs[name]
+        if name == "fuzzy_mean":
+            gains[name] = tuple(float(v) for j in (0, 1) for v in (mean_kp[j], mean_kd[j]))
+            params = tc.pd_params(base, gains[name])
         try:
             run = tc.simulate(params, case["m_load"], case["frequency"], AMPLITUDE,
                               plant_params=pp)
         except tc.plant.DivergenceError as err:
             return dict(key=task["key"], status="failed", message=f"{name}: {err}")
+        if name == "fuzzy":
+            mean_kp, mean_kd = run.Kp.mean(axis=0), run.Kd.mean(axis=0)
         out[name] = dict(position=[float(v) for v in run.rms_position],
                          torque=[float(v) for v in run.rms_torque],
                          gains=[float(v) for v in gains.get(name, ())])
@@ -111,6 +123,35 @@ def counts(results: List[dict]) -> List[dict]:
     return rows
 
 
+#: the controllers of each task: the baselines, the fuzzy PD and its ablation
+CONTROLLERS = ("zn", "optimised", "fuzzy", "fuzzy_init", "fuzzy_mean")
+
+
+def distinct_wins(results: List[dict], reference: str) -> dict:
+    """``(b, Jr) -> (cells where the fuzzy PD is lower, cells)`` over the distinct cells of
+    Tables 4, 5, 7, 8 (the 0 kg, 1/3 Hz case once: 10 position + 10 torque cells)."""
+    out = {}
+    for r in results:
+        if r.get("status") != "ok" or reference not in r:
+            continue
+        won, n = out.get((r["b"], r["Jr"]), (0, 0))
+        for metric in ("position", "torque"):
+            for j in range(2):
+                n += 1
+                won += r["fuzzy"][metric][j] < r[reference][metric][j]
+        out[(r["b"], r["Jr"])] = (won, n)
+    return out
+
+
+def ablation_ratio(results: List[dict], b: float, jr: float, reference: str) -> float:
+    """Median over the plant's cases and joints of ``reference / fuzzy`` position RMS."""
+    import numpy as np
+    v = [r[reference]["position"][j] / r["fuzzy"]["position"][j] for r in results
+         if r.get("status") == "ok" and (r["b"], r["Jr"]) == (b, jr) and reference in r
+         for j in range(2)]
+    return float(np.median(v)) if v else math.nan
+
+
 def write_outputs(results: List[dict], out: Path, wall: float, executor: str) -> Path:
     rows = counts(results)
     with open(out / "sensitivity.csv", "w", newline="") as fh:
@@ -128,16 +169,16 @@ def write_outputs(results: List[dict], out: Path, wall: float, executor: str) ->
                 w.writerow(["", "", r.get("key"), "failed", "", "", "", "", "", "", "", "",
                             r.get("message", "")])
                 continue
-            for name in ("zn", "optimised", "fuzzy"):
+            for name in (c for c in CONTROLLERS if c in r):
                 e = r[name]
                 w.writerow([r["b"], r["Jr"], r["case"], "ok", repr(r["Ku"]), repr(r["Tu"]), name,
                             " ".join(repr(g) for g in e["gains"]), *map(repr, e["position"]),
                             *map(repr, e["torque"]), ""])
     total = {(r["b"], r["Jr"], r["baseline"]): 0 for r in rows}
     cells = dict(total)
-    for r in rows:
-        total[(r["b"], r["Jr"], r["baseline"])] += r["fuzzy_better"]
-        cells[(r["b"], r["Jr"], r["baseline"])] += r["cells"]
+    for ref in ("zn", "optimised"):      # distinct cells (the tables share 0 kg, 1/3 Hz)
+        for (b, jr), (won, n) in distinct_wins(results, ref).items():
+            total[(b, jr, ref)], cells[(b, jr, ref)] = won, n
     report.render(_heatmap_job, [dict(key="heatmap_sensitivity", total=total,
                                       path=str(out / "heatmap_sensitivity.png"))], None, False)
     failed = [r for r in results if r.get("status") != "ok"]
@@ -155,16 +196,24 @@ def write_outputs(results: List[dict], out: Path, wall: float, executor: str) ->
          f"{executor}." + (" Failed: " + "; ".join(f"{r['key']}: {r.get('message')}"
                                                     for r in failed) if failed else "") + "\n",
          "![fuzzy-PD wins](heatmap_sensitivity.png)\n",
-         "Cells where the fuzzy PD has the lower RMS, of 24 (Tables 4, 5, 7, 8):\n",
-         "| b [N·m·s/rad] | Jr [kg·m²] | against ZN PD | against optimised PD | Ku at 0 / 5 / 10 kg |",
-         "|---|---|---|---|---|"]
+         "Distinct cells where the fuzzy PD has the lower RMS (Tables 4, 5, 7, 8: 20 cells, "
+         "the 0 kg, 1/3 Hz case once), and what its adaptation adds: the median over the "
+         "plant's cells of the position RMS of the same controller with its scheduler frozen "
+         "at the initial gains, and at the run-mean gains, over the fuzzy PD's (> 1: the "
+         "adaptation helps):\n",
+         "| b [N·m·s/rad] | Jr [kg·m²] | against ZN PD | against optimised PD | frozen at Kp*, "
+         "Kd* / fuzzy | frozen at mean / fuzzy | Ku at 0 / 5 / 10 kg |",
+         "|---|---|---|---|---|---|---|"]
     ku = {(r["b"], r["Jr"], r["case"]): r["Ku"] for r in results if r.get("status") == "ok"}
+    wins = {ref: distinct_wins(results, ref) for ref in ("zn", "optimised")}
     for b in B:
         for jr in JR:
             kus = " / ".join(f"{ku[(b, jr, n)]:.3g}" if (b, jr, n) in ku else "–"
                              for n in TABLES["table4"][1])
-            L.append(f"| {b:g} | {jr:g} | {total[(b, jr, 'zn')]} of {cells[(b, jr, 'zn')]} | "
-                     f"{total[(b, jr, 'optimised')]} of {cells[(b, jr, 'optimised')]} | {kus} |")
+            won = {ref: "{} of {}".format(*wins[ref].get((b, jr), (0, 0))) for ref in wins}
+            L.append(f"| {b:g} | {jr:g} | {won['zn']} | {won['optimised']} | "
+                     f"{ablation_ratio(results, b, jr, 'fuzzy_init'):.3g} | "
+                     f"{ablation_ratio(results, b, jr, 'fuzzy_mean'):.3g} | {kus} |")
     L += ["", "## Under which conditions the paper's claim holds\n", _paragraph(total, cells, ku, results),
           "", "Per table (`sensitivity.csv`):\n",
           "| b | Jr | baseline | Table 4 | Table 5 | Table 7 | Table 8 |", "|---|---|---|---|---|---|---|"]
@@ -231,7 +280,7 @@ def _heatmap_job(fig_spec: dict, shared=None) -> str:
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), constrained_layout=True)
     for ax, baseline in zip(axes, ("zn", "optimised")):
         M = np.array([[total[(b, jr, baseline)] for b in B] for jr in JR], dtype=float)
-        im = ax.imshow(M, vmin=0, vmax=24, cmap="viridis", origin="lower", aspect="auto")
+        im = ax.imshow(M, vmin=0, vmax=20, cmap="viridis", origin="lower", aspect="auto")
         ax.set_xticks(range(len(B)), [f"{b:g}" for b in B])
         ax.set_yticks(range(len(JR)), [f"{j:g}" for j in JR])
         ax.set_xlabel("joint friction b [N·m·s/rad]")
@@ -240,7 +289,7 @@ def _heatmap_job(fig_spec: dict, shared=None) -> str:
         for i in range(len(JR)):
             for k in range(len(B)):
                 ax.text(k, i, f"{int(M[i, k])}", ha="center", va="center", color="w")
-    fig.colorbar(im, ax=axes, label="cells of 24")
+    fig.colorbar(im, ax=axes, label="distinct cells of 20")
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path.name

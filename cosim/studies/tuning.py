@@ -146,6 +146,7 @@ def simulate(params: ctl.ControllerParameters, m_load: float = 0.0, frequency: f
         rows = np.vstack([first[:-1], closed_loop(
             pp.with_(m_load=pickup[1]), law, lambda k: motion(k + k_pick), n - k_pick, h,
             t0=k_pick * h, x0=tuple(first[-1, 5:11]))])
+        rows[:, 0] = np.arange(n + 1) * h       # the time from the step count, as before
     # time, q_H, q_M, T_HM, T_L, then the controller's U, Kp, Kd (closed_loop's columns)
     return Run(rows[:, 0], rows[:, 1:3], rows[:, 5:7], rows[:, 13:15], rows[:, 11:13],
                rows[:, 18:20], rows[:, [20, 22]], rows[:, [21, 23]], law.state, rows[:, 15:17])
@@ -786,6 +787,14 @@ def format_report(rows: List[dict]) -> str:
                 cells.append(f"{joint} " + " / ".join(fmt.format(r[k][quantity][j])
                                                       for k in labels))
             lines.append(f"  {r['case']['name']:14s} " + "   ".join(cells))
+    if "fuzzy" in rows[0]:
+        lines.append("share of the fuzzy PD's steps with a fuzzy input clipped (saturation_count "
+                     "/ steps):")
+        for r in rows:
+            steps = round(STOP / H)
+            lines.append(f"  {r['case']['name']:14s} " + "   ".join(
+                f"{joint} {100 * r['fuzzy']['saturation_count'][j] / steps:.2f} %"
+                for j, joint in enumerate(ctl.JOINTS)))
     return "\n".join(lines)
 
 
