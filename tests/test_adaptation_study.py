@@ -80,8 +80,13 @@ def test_the_study_writes_the_adaptive_design_and_keeps_the_rest(tmp_path):
     assert new["fuzzy_pd"]["shoulder"]["Kp_star"] == g[0]
     assert new["fuzzy_pd"]["elbow"]["dKp_scale"] == g[6]
     assert new["fuzzy_pd"]["shoulder"]["Te_scale"] == old["fuzzy_pd"]["shoulder"]["Te_scale"]
-    for key in ("common_pd", "conventional_pd", "inner_loop", "method"):
+    for key in ("common_pd", "inner_loop", "method"):
         assert new[key] == old[key], f"{key} kept (the supervisor's fallback reads common_pd)"
+    for a, b in zip(new["conventional_pd"], old["conventional_pd"]):   # gains kept, RMS anew
+        assert {k: v for k, v in a.items() if k != "rms"} == \
+            {k: v for k, v in b.items() if k != "rms"}
+    fz = tc.simulate(tc.fuzzy_params(tc.base_from(new), g), 0.0)
+    assert new["conventional_pd"][0]["rms"]["position_fuzzy"] == fz.rms_position.tolist()
     assert new["adaptation"]["fixed_pd"]["elbow"] == {"Kp": 1.5, "Kd": 0.015}
     margins = new["delay_margin_ms"]["fuzzy"]
     assert len(margins) == 3 and min(margins) > 1.0, "robust with one step more: > 1 ms"

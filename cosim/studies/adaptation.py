@@ -285,6 +285,13 @@ def write_tuned_gains(rec: dict, path: Optional[Path] = None) -> Path:
                   f"{m:g} kg {v:.3f} ms" for m, v in zip(LOADS, margins))
               + " (goal >= 1 step = 1 ms).", ""]
     header += [ln for ln in report.leading_comments(path)]
+    report.write_toml(path, header, [((), new)])
+    # the per-case RMS the file records (tests reproduce them) of the new fuzzy design
+    for entry, row in zip(new["conventional_pd"], tc.evaluate(path)):
+        for kind, key in (("fuzzy", "fuzzy"), ("pd", "pd"), ("common", "common_pd")):
+            if kind in row and "rms" in entry:
+                entry["rms"][f"position_{key}"] = [float(v) for v in row[kind]["rms_position"]]
+                entry["rms"][f"torque_{key}"] = [float(v) for v in row[kind]["rms_torque"]]
     return report.write_toml(path, header, [((), new)])
 
 
