@@ -45,7 +45,7 @@ import sys
 import time
 from pathlib import Path
 
-from cosim.core import rtsched
+from cosim.core import outdir, rtsched
 from cosim.core.errors import ConfigurationError, CosimError
 from cosim.core.ssp import ROOT
 
@@ -224,6 +224,7 @@ def _validate(args) -> None:
                                      "processes >= 1")
     _settings_unique(args.set)
     _protocol_options(args)
+    outdir.out_option(args.out, "out/SCENARIO")
 
 
 #: the options each protocol command reads (argparse ``dest``); it runs its own cases, so any
@@ -255,7 +256,9 @@ def _protocol_options(args) -> None:
 
 def check_out(out: Path, names=()) -> Path:
     """Create the output folder ``out`` (and its parents) now, before any step; refuse a
-    path that is a file, under a file, not writable, or whose ``names`` are folders."""
+    path that is a file, under a file, not writable, or whose ``names`` are folders; take
+    its lock (:func:`cosim.core.outdir.lock`: one command per folder, refused naming the
+    other), held until the command ends."""
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -276,7 +279,7 @@ def check_out(out: Path, names=()) -> Path:
     if not os.access(out, os.W_OK | os.X_OK):
         raise ConfigurationError(f"--out {out}: the folder is not writable; give another "
                                  "folder")
-    return out
+    return outdir.lock(out)
 
 
 class _Signals:
@@ -307,6 +310,11 @@ class _Signals:
 def main(argv=None) -> int:
     t_start = time.perf_counter()          # --time-limit counts the whole run from here
     args = _parser().parse_args(argv)
+    with outdir.session():                 # the output folder's lock, released on every path
+        return _main(args, t_start)
+
+
+def _main(args, t_start) -> int:
     try:
         _validate(args)
         scheduling = _scheduling(args)
@@ -327,14 +335,14 @@ def main(argv=None) -> int:
             if args.jobs < 1 and not args.scheduler:
                 raise ConfigurationError(f"--jobs {args.jobs}: give at least 1 worker")
             from cosim.studies import sensitivity
-            out = Path(args.out) if args.out else ROOT / "out" / "paper_sensitivity"
+            out = check_out(outdir.out_option(args.out, ROOT / "out" / "paper_sensitivity"))
             report = sensitivity.run_sensitivity(out, workers=args.jobs,
                                                  scheduler=args.scheduler)
             print(f"paper --sensitivity: wrote {report}")
             return 0
         if args.scenario == "faults":
             from cosim.studies import faults
-            out = check_out(Path(args.out) if args.out else ROOT / "out" / "faults",
+            out = check_out(outdir.out_option(args.out, ROOT / "out" / "faults"),
                             ("faults.csv", "report.md"))
             report = faults.run_campaign(out, faults.SHORT if args.short else faults.FULL,
                                          jobs=args.jobs, progress=args.progress,
@@ -343,7 +351,7 @@ def main(argv=None) -> int:
             return 0
         if args.scenario == "paper":
             from cosim.studies import paper
-            out = check_out(Path(args.out) if args.out else ROOT / "out" / "paper")
+            out = check_out(outdir.out_option(args.out, ROOT / "out" / "paper"))
             report = paper.run_protocol(out, jobs=args.jobs, progress=args.progress,
                                         ssp=Path(args.system) if args.system else
                                         paper.DEFAULT_SSP)
@@ -363,8 +371,14 @@ def main(argv=None) -> int:
                 raise ConfigurationError(f"--output-interval {args.output_interval!r} s is not "
                                          f"a whole multiple of the step {exp.step!r} s; give "
                                          f"e.g. {exp.step * max(1, every):g}")
+            if every > exp.steps():            # only the row at the start would be written
+                length = exp.stop_time - exp.start_time
+                raise ConfigurationError(f"--output-interval {args.output_interval!r} s is "
+                                         f"longer than the run ({length:g} s, {exp.start_time:g} "
+                                         f"to {exp.stop_time:g} s): only its first row would "
+                                         f"be written; give at most {length:g} s")
         results_name = f"results.{args.format}"
-        out = check_out(Path(args.out) if args.out else ROOT / "out" / scenario.name,
+        out = check_out(outdir.out_option(args.out, ROOT / "out" / scenario.name),
                         (results_name, "metrics.json", "plots.png"))
         warnings = []
         from cosim.core.master import DESIGN_STEP
@@ -392,38 +406,87 @@ def main(argv=None) -> int:
         return 130
 
 
+def _summary(m: dict, path: Path):
+    """Write metrics.json; on a full disk (where even the running marker's space is not
+    enough), remove the marker, say so in one line and return the exit status 1."""
+    from cosim.core.output import write_metrics
+    try:
+        write_metrics(m, path)
+    except OSError as err:
+        path.unlink(missing_ok=True)
+        print(f"{PROG}: error: {path} could not be written ({err.strerror or err}); "
+              f"{m['results_file']} holds the run's {m['rows_written']} rows; free space or "
+              "give another --out", file=sys.stderr)
+        return 1
+    return None
+
+
+def _disk_full(writer, results_path: Path, m: dict) -> int:
+    """The one line of a results file that filled the disk: the whole rows it keeps."""
+    from cosim.core.errors import OutputWriteError
+    from cosim.core.output import write_metrics
+    err, n = writer.failure, writer.rows_written
+    rows = f"{n} {'row' if n == 1 else 'rows'}"
+    if n:
+        rows += f" (t = {m['start_time']:g} to {writer.written_until:.6g} s)"
+    if writer.footer_error is not None:
+        kept = (f"its footer did not fit either ({writer.footer_error.strerror}): no row is "
+                "readable")
+    elif writer.format == "parquet":
+        kept = f"it holds {rows}, in whole row groups of {writer.GROUP_ROWS} rows"
+    else:
+        kept = f"it holds {rows}, the last one whole"
+    text = f"writing {results_path} failed ({err.strerror or err}); {kept}"
+    failure = OutputWriteError(text)
+    m.update(status="failed", ended="failed",
+             failure=dict(instance=None, function=None, status=None, time=None,
+                          message=err.strerror or str(err), text=text))
+    try:
+        write_metrics(m, results_path.parent / "metrics.json")
+        said = "metrics.json says so"
+    except OSError as merr:
+        (results_path.parent / "metrics.json").unlink(missing_ok=True)
+        said = f"metrics.json could not be written either ({merr.strerror or merr})"
+    print(f"{PROG}: error: {failure}; {said}; free space or give another --out",
+          file=sys.stderr)
+    return failure.exit_status
+
+
 def _run(master, scenario, args, results_path: Path, every: int, stale: str, signals) -> int:
     from cosim.core.errors import TimeLimitExceeded
     from cosim.core.master import RunResult
-    from cosim.core.output import ResultWriter, metrics, plot_run, read_results, write_metrics
+    from cosim.core.output import ResultWriter, metrics, plot_run, read_results
     import numpy as np
     out = results_path.parent
-    try:
+    name = "metrics.json"
+    try:       # the earlier run's metrics.json and plots.png go before the first step
+        outdir.mark_running(out, results_path)
+        name = results_path.name
         writer = ResultWriter(results_path, master.columns, args.format, every)
     except OSError as err:
-        raise ConfigurationError(f"--out {out}: cannot write {results_path.name} "
-                                 f"({err.strerror}); give another folder") from None
+        (out / "metrics.json").unlink(missing_ok=True)
+        raise ConfigurationError(f"--out {out}: cannot write {name} ({err.strerror}); free "
+                                 "space or give another folder") from None
+
+    def no_rows(failure):
+        return RunResult(columns=list(master.columns), data=np.zeros((0, len(master.columns))),
+                         experiment=master.experiment, parameters=master.parameters,
+                         failure=failure, sources=dict(master.system.sources))
+
     refused = None
     try:
         try:
             result = master.run(sink=writer)
         except TimeLimitExceeded as err:       # during initialization: no row
-            result = RunResult(columns=list(master.columns),
-                               data=np.zeros((0, len(master.columns))),
-                               experiment=master.experiment, parameters=master.parameters,
-                               failure=err, sources=dict(master.system.sources))
+            result = no_rows(err)
         except CosimError as err:              # refused at initialization (exit 2)
             refused = err
-            result = RunResult(columns=list(master.columns),
-                               data=np.zeros((0, len(master.columns))),
-                               experiment=master.experiment, parameters=master.parameters,
-                               failure=err, sources=dict(master.system.sources))
-        except OSError as err:                 # the results file could not be written
-            failed = CosimError(f"writing {results_path} failed ({err.strerror or err}); "
-                                f"{writer.rows_written} rows are in it; free space or give "
-                                "another --out")
-            failed.exit_status = 1
-            raise failed from None
+            result = no_rows(err)
+        except OSError:                        # the results file could not be written
+            if writer.failure is None:
+                raise
+            result = no_rows(None)
+            result.steps = max(writer.stats.count - 1, 0)
     finally:
         writer.close()
     m = metrics(result, writer.stats)
@@ -432,7 +495,12 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     m["output_interval_s"] = every * master.experiment.step
     if refused is not None:
         m["ended"] = "failed"
-    files = {"results": results_path, "metrics": write_metrics(m, out / "metrics.json")}
+    if writer.failure is not None:             # a full disk: the whole rows are kept
+        return _disk_full(writer, results_path, m)
+    written = _summary(m, out / "metrics.json")
+    if written is not None:
+        return written
+    files = {"results": results_path, "metrics": out / "metrics.json"}
     if refused is not None:
         raise refused
     if (not args.no_plots and writer.rows_written > 1 and "rms_position_error" in m and
@@ -442,8 +510,15 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
         names, data = read_results(results_path, cols)
         shown = RunResult(columns=names, data=data, experiment=master.experiment,
                           parameters=master.parameters)
-        files["plots"] = plot_run(shown, out / "plots.png",
-                                  f"{scenario.name}: {scenario.description}")
+        try:
+            files["plots"] = plot_run(shown, out / "plots.png",
+                                      f"{scenario.name}: {scenario.description}")
+        except OSError as err:
+            (out / "plots.png").unlink(missing_ok=True)
+            print(f"{PROG}: error: writing {out / 'plots.png'} failed "
+                  f"({err.strerror or err}); {results_path} and metrics.json are complete; "
+                  "free space, or give --no-plots", file=sys.stderr)
+            return 1
     n_rows = writer.stats.count
     plural = "row" if n_rows == 1 else "rows"
     where = (f"{n_rows} {plural}" if every == 1 else

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 __all__ = ["CosimError", "ScenarioError", "ConfigurationError", "FMUFileError",
            "SystemStructureError", "FMUCallError", "FMUFailure", "TimeLimitExceeded",
-           "Interrupted", "check_keys"]
+           "Interrupted", "OutputWriteError", "check_keys"]
 
 
 class CosimError(Exception):
@@ -111,6 +111,13 @@ class Interrupted(CosimError, InterruptedError):
         self.exit_status = 128 + self.NUMBERS.get(self.signal, 2)
         super().__init__(f"interrupted ({self.signal}) at t = {time:.6g} s ({steps} of "
                          f"{n_steps} steps recorded)")
+
+
+class OutputWriteError(CosimError, OSError):
+    """A results file could not be written to the end (a full disk): the whole rows it
+    holds are kept and counted (exit status 1)."""
+
+    exit_status = 1
 
 
 def check_keys(where: str, table: dict, allowed, error=ScenarioError) -> None:

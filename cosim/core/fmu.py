@@ -178,6 +178,20 @@ _REGISTRY: Dict[int, "Slave"] = {}
 _ENV_IDS = itertools.count(1)
 
 
+def _binary_problem(archive: FmuArchive, name: str, err: Exception) -> str:
+    """The one line of an FMU whose binary for this platform is missing or does not load."""
+    from fmpy import platform, sharedLibraryExtension
+    lib = f"binaries/{platform}/{archive.model_identifier}{sharedLibraryExtension}"
+    fix = (f"give an FMU built for {platform} (the project's: rebuild them with 'make fmus')")
+    if not (Path(archive.unzip_dir) / lib).is_file():
+        return (f"{archive.path}: the FMU has no {lib}, the binary of this platform, for "
+                f"instance '{name}'; {fix}")
+    why = str(err).replace(str(archive.unzip_dir), "").strip().rstrip(".")
+    why = why.rsplit(": ", 1)[-1] if ": " in why else why
+    return (f"{archive.path}: its {lib} cannot be loaded for instance '{name}' ({why}); "
+            f"{fix}")
+
+
 class Slave:
     """One FMI 2.0 co-simulation instance of an :class:`FmuArchive`."""
 
@@ -195,9 +209,7 @@ class Slave:
             self.fmu = FMU2Slave(guid=archive.md.guid, unzipDirectory=archive.unzip_dir,
                                  modelIdentifier=archive.model_identifier, instanceName=name)
         except Exception as err:    # FMPy: "Cannot find shared library ..." (bare Exception)
-            raise FMUFileError(f"cannot load the binary of {archive.path.name} for instance "
-                               f"'{name}': {err} (an FMU built for this platform is needed)"
-                               ) from None
+            raise FMUFileError(_binary_problem(archive, name, err)) from None
         # One Python logger for the process; the instance is told apart by the
         # componentEnvironment. FMPy's addLoggerProxy is not used: its C proxy keeps one
         # process-wide pointer to the last Python callback registered (a dangling one once

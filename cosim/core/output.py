@@ -23,6 +23,9 @@
 """
 from __future__ import annotations
 
+import contextlib
+import errno
+import io
 import json
 import math
 import os
@@ -106,9 +109,12 @@ def metrics(result: RunResult, stats: "RunningStats | None" = None) -> Dict[str,
         m["continued"] = result.continued
     if result.failure is not None:
         f = result.failure
-        m["failure"] = dict(instance=f.instance, function=f.function,
-                            status=f.STATUS.get(f.status, f.status), time=f.time,
-                            message=f.logged, text=str(f))
+        status = getattr(f, "status", None)     # a refusal (FMUFileError, ...) has none
+        m["failure"] = dict(instance=getattr(f, "instance", None),
+                            function=getattr(f, "function", None),
+                            status=getattr(f, "STATUS", {}).get(status, status),
+                            time=getattr(f, "time", None), message=getattr(f, "logged", ""),
+                            text=str(f))
     warnings = [f"{inst}: {text}" for inst, msgs in result.messages.items()
                 for status, _, text in msgs if status == 1]
     if warnings:
@@ -129,20 +135,72 @@ def _json_default(x):
     raise TypeError(f"not JSON serialisable: {type(x).__name__}")
 
 
+def strict_json(m: Dict[str, object]) -> Dict[str, object]:
+    """``m`` with every non-finite number (NaN, inf) replaced by null, so that any JSON
+    parser reads it; what each null stood for is listed under ``"not_finite"`` (e.g.
+    ``{"rms_position_error.shoulder": "nan"}``: a run without rows has no RMS)."""
+    found: Dict[str, str] = {}
+
+    def clean(x, where):
+        if isinstance(x, (np.floating, np.integer)):
+            x = x.item()
+        if isinstance(x, float) and not math.isfinite(x):
+            found[where] = repr(x)
+            return None
+        if isinstance(x, dict):
+            return {k: clean(v, f"{where}.{k}" if where else str(k)) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v, f"{where}[{i}]") for i, v in enumerate(x)]
+        return x
+
+    out = clean(dict(m), "")
+    if found:
+        out["not_finite"] = found
+    return out
+
+
 def write_metrics(m: Dict[str, object], path: Path) -> Path:
-    """Atomically: a reader sees the old file or the whole new one, never a part."""
+    """Atomically: a reader sees the old file or the whole new one, never a part. Strict
+    JSON (:func:`strict_json`). When the disk is full, the file is written over the running
+    marker instead (cosim.core.outdir.mark_running: space kept for it), if it fits there;
+    else OSError."""
     path = Path(path)
+    data = (json.dumps(strict_json(m), indent=2, default=_json_default, allow_nan=False)
+            + "\n").encode()
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        with open(tmp, "w") as fh:
-            fh.write(json.dumps(m, indent=2, default=_json_default, allow_nan=True) + "\n")
+        with open(tmp, "wb") as fh:
+            fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+    except OSError as err:
+        if err.errno not in (errno.ENOSPC, errno.EDQUOT):
+            raise
+        tmp.unlink(missing_ok=True)
+        _write_in_place(path, data, err)
     finally:
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+def _write_in_place(path: Path, data: bytes, err: OSError) -> None:
+    """Over the blocks of an existing, large enough file (no new space needed)."""
+    try:
+        size = path.stat().st_size
+    except OSError:
+        raise err from None
+    if size < len(data):
+        raise err
+    fd = os.open(path, os.O_WRONLY)
+    try:
+        os.lseek(fd, 0, os.SEEK_SET)
+        _write_all(fd, data)
+        os.ftruncate(fd, len(data))
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 # ============================================================================ streaming
@@ -204,16 +262,84 @@ class RunningStats:
         return m
 
 
+#: the one call that puts bytes of a results file on disk (tests inject a full disk here)
+_write = os.write
+
+
+def _write_all(fd: int, data) -> int:
+    """All of ``data`` to ``fd``; on an error, the OSError carries ``written``, the bytes
+    that did reach the file."""
+    view = memoryview(data).cast("B")
+    done = 0
+    while done < len(view):
+        try:
+            n = _write(fd, view[done:])
+        except OSError as err:
+            err.written = done
+            raise
+        if n == 0:                       # never: a full disk raises ENOSPC
+            err = OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            err.written = done
+            raise err
+        done += n
+    return done
+
+
+class _Sink:
+    """The file object the Parquet writers write to: ``fd`` (None: bytes only counted, or
+    kept in :attr:`kept` once that is a bytearray). After :attr:`broken` is set, writes
+    are dropped (an abandoned writer's last words)."""
+
+    def __init__(self, fd=None):
+        self.fd, self.pos, self.kept, self.broken, self.closed = fd, 0, None, False, False
+
+    def write(self, data):
+        n = len(memoryview(data).cast("B"))
+        if self.broken:
+            return n
+        if self.fd is not None:
+            _write_all(self.fd, data)
+        elif self.kept is not None:
+            self.kept += bytes(data)
+        self.pos += n
+        return n
+
+    def tell(self):
+        return self.pos
+
+    def flush(self):
+        pass
+
+    def close(self):
+        self.closed = True
+
+    def writable(self):
+        return True
+
+    def seekable(self):
+        return False
+
+
 class ResultWriter:
     """Rows streamed to ``path`` as they are computed (``writer(block, k0)``, the
     ``sink`` of :meth:`cosim.core.master.Master.run`), every ``every``-th row kept (row k when
     ``k % every == 0``), the statistics of *every* row kept in :attr:`stats`.
 
     CSV: the header, then ``%.17g`` rows, byte for byte what :func:`write_results` writes,
-    flushed after each block; Parquet: row groups of :data:`GROUP_ROWS` rows, the footer
-    written by :meth:`close` (call it on every path: a killed process leaves no footer)."""
+    each block written straight to the file (no buffer to flush); Parquet: row groups of
+    :data:`GROUP_ROWS` rows written as they fill, the footer by :meth:`close` (call it on
+    every path: a killed process leaves no footer).
+
+    A write that fails (a full disk) raises its OSError, which is kept in :attr:`failure`;
+    the file then holds whole rows only and :attr:`rows_written` counts them: a CSV is cut
+    after its last complete line, a Parquet file after its last complete row group and
+    given its footer (space for it is kept in a reserve file beside it,
+    ``.results.parquet.reserve``, removed by :meth:`close`; :attr:`footer_error` says if it
+    could not be written all the same). Later blocks are ignored. Usable from any thread."""
 
     GROUP_ROWS = 65536
+    #: reserve for the Parquet footer: a base, and bytes per column and row group
+    RESERVE_BASE, RESERVE_PER_CHUNK = 16384, 256
 
     def __init__(self, path: Path, columns, fmt: str = "csv", every: int = 1):
         if fmt not in FORMATS:
@@ -222,20 +348,46 @@ class ResultWriter:
         self.stats = RunningStats(self.columns)
         self.rows_written = 0
         self.last_time = math.nan
+        #: the time of the last row :attr:`rows_written` counts
+        self.written_until = self._groups_until = math.nan
+        self.failure: OSError | None = None
+        self.footer_error: OSError | None = None
         self._pending = []
         self._pending_rows = 0
-        if fmt == "csv":
-            self._fh = open(self.path, "w")
-            self._fh.write(",".join(self.columns) + "\n")
-            self._fh.flush()
-        else:
-            import pyarrow as pa
-            import pyarrow.parquet as pq
-            self._pa = pa
-            self._schema = pa.schema([(c, pa.float64()) for c in self.columns])
-            self._fh = pq.ParquetWriter(str(self.path), self._schema, compression="zstd")
+        self._fd = None
+        self._reserve = self._reserve_fd = None
+        self._reserved = self._groups = 0
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o644)
+        try:
+            if fmt == "csv":
+                _write_all(fd, (",".join(self.columns) + "\n").encode())
+            else:
+                import pyarrow as pa
+                import pyarrow.parquet as pq
+                self._pa = pa
+                self._schema = pa.schema([(c, pa.float64()) for c in self.columns])
+                self._reserve = self.path.with_name(f".{self.path.name}.reserve")
+                self._reserve_fd = os.open(self._reserve, os.O_WRONLY | os.O_CREAT |
+                                           os.O_TRUNC | os.O_CLOEXEC, 0o644)
+                self._grow_reserve(1)
+                self._sink, self._shadow_sink = _Sink(fd), _Sink()
+                self._pq = pq.ParquetWriter(self._sink, self._schema, compression="zstd")
+                # the same row groups, only counted: its footer is the one of the groups
+                # on disk when the disk fills in the middle of the next
+                self._shadow = pq.ParquetWriter(self._shadow_sink, self._schema,
+                                                compression="zstd")
+        except BaseException:
+            os.close(fd)
+            with contextlib.suppress(OSError):
+                self.path.unlink()
+            self._drop_reserve()
+            raise
+        self._fd = fd
+        self._size = os.lseek(fd, 0, os.SEEK_CUR)
 
     def __call__(self, block: np.ndarray, k0: int) -> None:
+        if self.failure is not None or self._fd is None:
+            return                 # the disk was full: the file keeps its whole rows
         self.stats.update(block)
         if len(block):
             self.last_time = float(block[-1, 0])
@@ -243,15 +395,48 @@ class ResultWriter:
             block = block[(-k0) % self.every::self.every]
         if not len(block):
             return
-        self.rows_written += len(block)
         if self.format == "csv":
-            np.savetxt(self._fh, block, fmt="%.17g", delimiter=",")
-            self._fh.flush()
+            buf = io.BytesIO()
+            np.savetxt(buf, block, fmt="%.17g", delimiter=",")
+            data = buf.getvalue()
+            try:
+                _write_all(self._fd, data)
+            except OSError as err:
+                done = getattr(err, "written", 0)
+                cut = data.rfind(b"\n", 0, done) + 1        # after the last whole line
+                whole = data.count(b"\n", 0, cut)
+                self.rows_written += whole
+                if whole:
+                    self.written_until = float(block[whole - 1, 0])
+                self._size += cut
+                with contextlib.suppress(OSError):
+                    os.ftruncate(self._fd, self._size)
+                self.failure = err
+                raise
+            self._size += len(data)
+            self.rows_written += len(block)
+            self.written_until = float(block[-1, 0])
         else:
             self._pending.append(np.array(block))
             self._pending_rows += len(block)
+            self.rows_written += len(block)
+            self.written_until = float(block[-1, 0])
             if self._pending_rows >= self.GROUP_ROWS:
                 self._write_group()
+
+    # ------------------------------------------------------------------ Parquet
+    def _grow_reserve(self, groups: int) -> None:
+        want = self.RESERVE_BASE + groups * len(self.columns) * self.RESERVE_PER_CHUNK
+        if want > self._reserved:
+            _write_all(self._reserve_fd, bytes(want - self._reserved))
+            self._reserved = want
+
+    def _drop_reserve(self) -> None:
+        if self._reserve_fd is not None:
+            os.close(self._reserve_fd)
+            self._reserve_fd = None
+            with contextlib.suppress(OSError):
+                self._reserve.unlink()
 
     def _write_group(self):
         if not self._pending:
@@ -259,18 +444,60 @@ class ResultWriter:
         data = np.concatenate(self._pending)
         self._pending, self._pending_rows = [], 0
         pa = self._pa
-        self._fh.write_table(pa.Table.from_arrays([pa.array(data[:, i]) for i in
-                                                   range(data.shape[1])], schema=self._schema))
+        table = pa.Table.from_arrays([pa.array(data[:, i]) for i in range(data.shape[1])],
+                                     schema=self._schema)
+        try:
+            self._grow_reserve(self._groups + 2)   # room for the footer after this group
+            self._pq.write_table(table)
+        except OSError as err:
+            self.rows_written -= len(data)
+            self.written_until = self._groups_until
+            self.failure = err
+            self._end_at_last_group()
+            raise
+        self._shadow.write_table(table)
+        self._groups += 1
+        self._groups_until = float(data[-1, 0])
+
+    def _end_at_last_group(self) -> None:
+        """The disk is full: cut the file after its last complete row group and write the
+        footer of the groups before it (the shadow writer's), in the space of the reserve."""
+        self._sink.broken = True
+        with contextlib.suppress(Exception):
+            self._pq.close()                  # its writes are dropped
+        self._pending, self._pending_rows = [], 0
+        self._drop_reserve()
+        start = self._shadow_sink.pos
+        self._shadow_sink.kept = bytearray()
+        self._shadow.close()
+        try:
+            os.ftruncate(self._fd, start)
+            os.lseek(self._fd, start, os.SEEK_SET)
+            _write_all(self._fd, self._shadow_sink.kept)
+        except OSError as err:
+            self.footer_error = err
+            self.rows_written, self.written_until = 0, math.nan
 
     def close(self) -> None:
-        if self._fh is None:
+        if self._fd is None:
             return
         try:
-            if self.format == "parquet":
-                self._write_group()
+            if self.format == "parquet" and self.failure is None:
+                try:
+                    self._write_group()
+                except OSError:
+                    pass                      # kept in self.failure: the caller reports it
+                if self.failure is None:
+                    try:
+                        self._pq.close()
+                    except OSError as err:    # the footer did not fit: the shadow's, in
+                        self.failure = err    # the reserve's space
+                        self._end_at_last_group()
         finally:
-            self._fh.close()
-            self._fh = None
+            if self.format == "parquet":
+                self._drop_reserve()
+            os.close(self._fd)
+            self._fd = None
 
 
 def read_results(path: Path, columns=None):

@@ -636,10 +636,20 @@ def check_common(prog: str, workers, timeout: float, scheduler=None) -> None:
 
 
 def check_out(out: Path) -> Path:
-    """The output folder, created now (before any run); a file or a path under one refused."""
+    """The output folder, created now (before any run) and locked for this command
+    (:func:`cosim.core.outdir.lock`); a file or a path under one refused."""
     from cosim.cli import check_out as _check
     try:
         return _check(out)
+    except ConfigurationError as err:
+        raise SweepError(str(err)) from None
+
+
+def out_option(value, default) -> Path:
+    """``--out`` (``default`` when not given); ``--out ""`` refused."""
+    from cosim.core.outdir import out_option as _out
+    try:
+        return _out(value, default)
     except ConfigurationError as err:
         raise SweepError(str(err)) from None
 
@@ -655,9 +665,12 @@ def step_warning(prog: str, experiment: Experiment) -> None:
 
 def run_command(prog: str, body, interrupted: str = "interrupted") -> int:
     """A study command's body: what it refuses (CosimError) is one line on stderr and exit
-    status 2, Ctrl-C one line and 130 (sweep.py and tune.py)."""
+    status 2, Ctrl-C one line and 130 (sweep.py and tune.py); the output folder's lock
+    (taken by :func:`check_out`) released on every path."""
+    from cosim.core import outdir
     try:
-        return body()
+        with outdir.session():
+            return body()
     except CosimError as err:
         print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
@@ -677,7 +690,7 @@ def main(argv=None) -> int:
         spec = spec_from_args(args)
         spec.experiment.steps()
         workers = DEFAULT_WORKERS if args.workers is None else args.workers
-        out = check_out(Path(args.out) if args.out else ROOT / "out" / "sweeps" / spec.name)
+        out = check_out(out_option(args.out, ROOT / "out" / "sweeps" / spec.name))
         step_warning(PROG, spec.experiment)
         report = run_sweep(spec, out, workers=workers, scheduler=args.scheduler,
                            progress=args.progress, plots=not args.no_plots,

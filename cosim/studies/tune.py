@@ -559,7 +559,7 @@ def _main(args, command) -> int:
     workers = sw.DEFAULT_WORKERS if args.workers is None else args.workers
     gains = sw.load_gains(spec.gains)
     gains_sha = report.sha12(spec.gains)          # of what was read (the file may change meanwhile)
-    out = sw.check_out(Path(args.out) if args.out else ROOT / "out" / "tune" / args.what)
+    out = sw.check_out(sw.out_option(args.out, ROOT / "out" / "tune" / args.what))
     sw.step_warning(PROG, spec.experiment)
     executor = make_executor(workers, args.scheduler, args.timeout)
     t0 = _time.perf_counter()
