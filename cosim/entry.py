@@ -39,9 +39,11 @@ def main(argv=None) -> int:
               f"{', '.join(SUBCOMMANDS)}; see exo-cosim --help)", file=sys.stderr)
         return 2
     import importlib
-    module = importlib.import_module(SUBCOMMANDS[name][0])
+    from cosim import startup
+    with startup.starting(f"exo-cosim {name}"):      # a Ctrl-C while importing: one line
+        module = importlib.import_module(SUBCOMMANDS[name][0])
     module.PROG = f"exo-cosim {name}"      # messages and --help name the command typed
-    return int(module.main(rest) or 0)
+    return int(startup.run(module.main, rest) or 0)
 
 
 if __name__ == "__main__":

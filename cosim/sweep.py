@@ -4,7 +4,10 @@
 """
 import sys
 
-from cosim.studies.sweep import main
+from cosim import startup
+
+startup.guard(__name__, "sweep.py")   # a Ctrl-C while importing: one line, 130
+from cosim.studies.sweep import main  # noqa: E402
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(startup.run(main))

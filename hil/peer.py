@@ -43,6 +43,9 @@ import signal
 import socket
 import sys
 
+from cosim import startup
+
+startup.guard(__name__, "peer.py")   # a Ctrl-C while importing: one line, 130
 from controller_fmu import fuzzypd_model as law
 from cosim.core import rtsched
 from cosim.core.errors import ConfigurationError
@@ -216,4 +219,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(startup.run(main))

@@ -39,6 +39,9 @@ from xml.etree import ElementTree as ET
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+from cosim import startup
+
+startup.guard(__name__, "build_fmus.py")   # a Ctrl-C while importing: one line, 130
 from interop import fmu_frontend  # noqa: E402
 
 #: name -> script, helper files, the shared modules it ships (``shared``: modules of
@@ -258,4 +261,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(startup.run(main))

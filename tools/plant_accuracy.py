@@ -8,6 +8,9 @@ RK4 at several sub-step counts and prints the largest joint-angle error of each.
 """
 from pathlib import Path
 
+from cosim import startup
+
+startup.guard(__name__, "plant_accuracy.py")   # a Ctrl-C while importing: one line, 130
 import numpy as np
 
 from cosim.testing import use_test_helpers
@@ -39,4 +42,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(startup.run(main))

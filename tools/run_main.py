@@ -25,6 +25,9 @@ import sys
 import time
 from pathlib import Path
 
+from cosim import startup
+
+startup.guard(__name__, "run_main.py")   # a Ctrl-C while importing: one line, 130
 from cosim.core import ssp
 from cosim.core.errors import CosimError
 
@@ -145,4 +148,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(startup.run(main))

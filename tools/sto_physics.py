@@ -25,6 +25,9 @@ import math
 import sys
 from pathlib import Path
 
+from cosim import startup
+
+startup.guard(__name__, "sto_physics.py")   # a Ctrl-C while importing: one line, 130
 from controller_fmu import fuzzypd_model
 from cosim.core.ssp import ROOT
 from human_fmu import humanmotion_model
@@ -149,4 +152,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(startup.run(main))

@@ -42,6 +42,9 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Dict, List, Sequence
 
+from cosim import startup
+
+startup.guard(__name__, "supervisor_margins.py")   # a Ctrl-C while importing: one line, 130
 import numpy as np
 
 from cosim.core.ssp import ROOT
@@ -339,4 +342,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(startup.run(main))

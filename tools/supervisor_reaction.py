@@ -20,6 +20,9 @@ import math
 import sys
 from pathlib import Path
 
+from cosim import startup
+
+startup.guard(__name__, "supervisor_reaction.py")   # a Ctrl-C while importing: one line, 130
 import numpy as np
 
 from cosim.core.manipulators import Fault
@@ -133,4 +136,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(startup.run(main))

@@ -12,7 +12,10 @@ line.
 """
 import sys
 
+from cosim import startup
+
+startup.guard(__name__, "tune_controller.py")   # a Ctrl-C while importing: one line, 130
 from cosim.studies.tuning import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(startup.run(main))
