@@ -14,6 +14,7 @@ import pytest
 
 from conftest import ROOT, built_fmu
 import fmi_helpers
+from fake_clock import FakeClock, patch_time
 from fmi_helpers import FmiLog, Fmu, free_port
 
 from controller_fmu import fuzzypd_model as law
@@ -164,7 +165,7 @@ def test_bridge_against_the_peer_equals_the_in_process_law(bridge, peer):
 
 
 @pytest.mark.fmu
-def test_a_peer_that_dies_is_detected_within_one_deadline(bridge, peer):
+def test_a_peer_that_dies_is_detected_within_one_deadline(bridge, peer, monkeypatch):
     port, proc = peer
     log = FmiLog()
     run = BridgeRun(bridge, port, log=log, deadline=0.2)
@@ -173,17 +174,19 @@ def test_a_peer_that_dies_is_detected_within_one_deadline(bridge, peer):
             run.step(inputs)
         proc.kill()
         proc.wait()
-        t0 = time.perf_counter()
+        clock = patch_time(monkeypatch, FakeClock())      # the bridge's waits, counted
+        t0 = clock.now
         with pytest.raises(FMICallException, match="fmi2DoStep"):
             run.step((0.1, 0.1, 0.0, 0.0))
-        assert time.perf_counter() - t0 < 0.2 + 0.1
+        assert clock.now - t0 < 0.2                       # within its one deadline
         assert "is gone at t = 0.02 s" in log.text() and "connection refused" in log.text()
     finally:
+        monkeypatch.undo()
         run.close()
 
 
 @pytest.mark.fmu
-def test_an_unreachable_peer_fails_initialization_in_bounded_time(bridge):
+def test_an_unreachable_peer_fails_initialization_in_bounded_time(bridge, monkeypatch):
     log = FmiLog()
     s = bridge.slave("controller", log)
     try:
@@ -191,11 +194,14 @@ def test_an_unreachable_peer_fails_initialization_in_bounded_time(bridge):
         s.enterInitializationMode()
         s.setInteger([bridge.vr["port"]], [free_port()])
         s.setReal([bridge.vr["connect_timeout"]], [0.3])
-        t0 = time.perf_counter()
+        clock = patch_time(monkeypatch, FakeClock())      # its pings and waits, counted
+        t0 = clock.now
         with pytest.raises(FMICallException, match="fmi2ExitInitializationMode failed with "
                                                    "status 3"):
             s.exitInitializationMode()          # refused: fmi2Error, never hangs
-        assert time.perf_counter() - t0 < 1.0
+        monkeypatch.undo()
+        # it gave up when its whole connect_timeout had passed on its clock, not later
+        assert 0.3 <= clock.now - t0 < 0.3 + 1e-3
         assert "no answer from the external controller at 127.0.0.1:" in log.text()
         assert "within connect_timeout = 0.3 s" in log.text()
         assert any(st == 3 for _, st, _ in log.messages)

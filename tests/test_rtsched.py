@@ -14,6 +14,7 @@ import pytest
 
 import fmi_helpers
 import unprivileged
+from fake_clock import FakeClock
 from conftest import ROOT
 from cosim.core import master as master_module
 from cosim.core import rtsched
@@ -110,28 +111,6 @@ def test_old_overruns_leave_the_window():
 
 
 # ------------------------------------------------------------------ the pacer, fake clock
-class FakeClock:
-    """perf_counter advances by ``tick`` per reading (a spin iteration); sleep(d) by d plus
-    ``oversleep``; ``work(s)`` is the time the exchange takes."""
-
-    def __init__(self, tick=1e-6, oversleep=5e-5):
-        self.now, self.tick, self.oversleep = 100.0, tick, oversleep
-        self.sleeps, self.readings = [], 0
-
-    def perf_counter(self):
-        self.now += self.tick
-        self.readings += 1
-        return self.now
-
-    def sleep(self, d):
-        assert d >= 0
-        self.sleeps.append(d)
-        self.now += d + self.oversleep
-
-    def work(self, s):
-        self.now += s
-
-
 def paced(monkeypatch, frame, works, oversleep=5e-5):
     clock = FakeClock(oversleep=oversleep)
     monkeypatch.setattr(master_module, "_time", clock)

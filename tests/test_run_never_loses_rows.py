@@ -19,6 +19,7 @@ from cosim.studies import scenarios
 from cosim.core import ssp
 from cosim import testing
 from cosim.core.output import read_results
+from cli_helpers import strict_json
 
 pytestmark = pytest.mark.fmu
 
@@ -52,7 +53,8 @@ def data_rows(path):
 
 
 def metrics(folder):
-    return json.loads((Path(folder) / "metrics.json").read_text())
+    """metrics.json, read as a strict JSON parser does (no NaN, no Infinity)."""
+    return strict_json((Path(folder) / "metrics.json").read_text())
 
 
 @pytest.fixture(scope="module")
@@ -244,13 +246,24 @@ def test_a_time_limit_outside_the_sane_range_is_refused(system, tmp_path, limit)
              r"--time-limit .*: give seconds of wall-clock time > 0 and at most a week")
 
 
-def test_the_time_limit_bounds_real_time_frames(system, tmp_path):
-    # factor 0.001: one frame a second; the limit ends the run before a frame starts past it
-    p = call(RUN, "default", "--realtime", "0.001", "--time-limit", "1.5", "--no-plots",
-             "--out", tmp_path)
+def test_the_time_limit_bounds_real_time_frames(system, tmp_path, monkeypatch, capsys):
+    # factor 0.001: one frame a second; the limit ends the run before a frame starts past it.
+    # The command in this process on a fake clock (its start, the master's limit and frames):
+    # however long the start-up really takes, it costs the 1.5 s budget nothing
+    from cosim import cli
+    from cosim.core import master as master_module
+    from fake_clock import FakeClock
+    clock = FakeClock()
+    monkeypatch.setattr(cli, "time", clock)
+    monkeypatch.setattr(master_module, "_time", clock)
+    code = cli.main(["default", "--realtime", "0.001", "--rt-priority", "off", "--time-limit",
+                     "1.5", "--no-plots", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    p = subprocess.CompletedProcess([], code, "", err)
     one_line(p, 1, "run.py", r"would pass its wall-clock limit of 1.5 s before its real-time frame 1 "
                              r"starts .*the 1 row computed before it is in")
     assert metrics(tmp_path)["ended"] == "time-limit" and data_rows(tmp_path / "results.csv") == 1
+    assert len(clock.sleeps) == 1               # it waited for frame 0, not for frame 1
 
 
 def test_the_bridge_handshake_ends_at_the_time_limit(system, tmp_path):

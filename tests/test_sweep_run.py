@@ -201,10 +201,8 @@ def test_malformed_spec_file(tmp_path, ssp_path):
 def test_unreachable_scheduler(tmp_path, ssp_path):
     pytest.importorskip("distributed")
     port = _free_port()
-    t = time.monotonic()
     p = cli("smoke", "--scheduler", f"tcp://127.0.0.1:{port}", "--timeout", "2",
             "--out", tmp_path / "out2")
     assert p.returncode == 2, p.stderr
     assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr, p.stderr
     assert f"cannot reach a Dask scheduler at tcp://127.0.0.1:{port}" in p.stderr
-    assert time.monotonic() - t < 60

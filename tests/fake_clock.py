@@ -1,0 +1,54 @@
+"""A fake clock for the tests of timing logic: no test depends on how fast the machine is."""
+import socket
+import time
+
+
+class FakeClock:
+    """perf_counter advances by ``tick`` per reading (a spin iteration); sleep(d) by d plus
+    ``oversleep``; ``work(s)`` is the time the exchange takes. ``monotonic`` is the same
+    clock."""
+
+    def __init__(self, tick=1e-6, oversleep=5e-5):
+        self.now, self.tick, self.oversleep = 100.0, tick, oversleep
+        self.sleeps, self.readings = [], 0
+
+    def perf_counter(self):
+        self.now += self.tick
+        self.readings += 1
+        return self.now
+
+    monotonic = perf_counter
+
+    def sleep(self, d):
+        assert d >= 0
+        self.sleeps.append(d)
+        self.now += d + self.oversleep
+
+    def work(self, s):
+        self.now += s
+
+
+def patch_time(monkeypatch, clock: FakeClock) -> FakeClock:
+    """``time.perf_counter``, ``monotonic`` and ``sleep`` of this process (an FMU's Python
+    code in it too) on ``clock``; a socket's ``recv`` that times out advances it by the
+    socket's timeout (what the wait would have lasted), after a real wait of 1 ms at most."""
+    monkeypatch.setattr(time, "perf_counter", clock.perf_counter)
+    monkeypatch.setattr(time, "monotonic", clock.monotonic)
+    monkeypatch.setattr(time, "sleep", clock.sleep)
+    real_recv, real_settimeout = socket.socket.recv, socket.socket.settimeout
+    timeouts = {}
+
+    def settimeout(sock, value):
+        timeouts[id(sock)] = value
+        real_settimeout(sock, None if value is None else min(value, 1e-3))
+
+    def recv(sock, *args):
+        try:
+            return real_recv(sock, *args)
+        except socket.timeout:
+            clock.work(timeouts.get(id(sock)) or 0.0)
+            raise
+
+    monkeypatch.setattr(socket.socket, "settimeout", settimeout)
+    monkeypatch.setattr(socket.socket, "recv", recv)
+    return clock
