@@ -13,10 +13,12 @@
 SCENARIO is a name in cosim/studies/scenarios/ (default, jacobi, pd, load10, long, pickup) or a
 .toml path; its [[event]] and [[fault]] tables are applied by the master (cosim/README.md 9).
 Writes DIR/results.csv (or results.parquet), DIR/metrics.json and DIR/plots.png (default
-DIR: out/SCENARIO). DIR is created (and checked) before the first step; the rows are
-streamed to the results file as they are computed (memory does not grow with the run) and
-flushed on every way the run ends; metrics.json is written atomically and says how it ended
-("ended": done, failed, time-limit or interrupted).
+DIR: out/SCENARIO). DIR is created (and checked) before the first step and locked for the
+command (a second command on it is refused, naming the first); metrics.json says "running"
+from then on; the rows are streamed to the results file as they are computed (memory does
+not grow with the run) and kept on every way the run ends, a full disk included (whole rows,
+counted); metrics.json is written atomically, strict JSON, and says how it ended ("ended":
+done, failed, time-limit or interrupted).
 
 --realtime runs the paced stepping loop at real-time priority (SCHED_FIFO 50 unless
 --rt-priority/--rt-policy say otherwise), with the process's memory locked (mlockall, unless
@@ -28,10 +30,12 @@ Exit status: 0 done; 2 refused before the first step (unknown scenario, malforme
 TOML, unknown variable, the same --set twice, value out of range, missing FMU, step <= 0,
 stop before start, a step the time base cannot represent, a real-time factor outside
 [0.001, 1000], a time limit outside (0 s, a week], an --output-interval that is not a
-multiple of the step, an unusable --out, a controller that breaks the contract, a parameter
-an FMU refused when initialization ended); 1 an FMU failed during the run, or the run took
+multiple of the step or is longer than the run, an unusable, empty or busy --out, an FMU
+without a binary that loads, a controller that breaks the contract, a parameter an FMU
+refused when initialization ended); 1 an FMU failed during the run, or the run took
 longer than --time-limit S of wall-clock time (counted from the start of the command,
-initialization and every wait included), the rows computed until then written; 130 Ctrl-C
+initialization and every wait included), the rows computed until then written, or the disk
+had no room for the results (the whole rows kept, counted in the line); 130 Ctrl-C
 (SIGINT), 143 SIGTERM: stopped between two chunks of steps, the rows kept. Every error is
 one line on stderr, without a traceback; a step coarser than 10 ms is warned about.
 """

@@ -28,10 +28,14 @@ class FakeClock:
         self.now += s
 
 
-def patch_time(monkeypatch, clock: FakeClock) -> FakeClock:
+def patch_time(monkeypatch, clock: FakeClock, ready=None) -> FakeClock:
     """``time.perf_counter``, ``monotonic`` and ``sleep`` of this process (an FMU's Python
     code in it too) on ``clock``; a socket's ``recv`` that times out advances it by the
-    socket's timeout (what the wait would have lasted), after a real wait of 1 ms at most."""
+    socket's timeout (what the wait would have lasted), after a real wait of 1 ms at most.
+
+    ``ready()`` -- when given, a wait only times out once it says that nothing more will come
+    (a scripted peer has answered everything sent to it), and then only if nothing is queued:
+    whether an answer makes its deadline no longer depends on how loaded the machine is."""
     monkeypatch.setattr(time, "perf_counter", clock.perf_counter)
     monkeypatch.setattr(time, "monotonic", clock.monotonic)
     monkeypatch.setattr(time, "sleep", clock.sleep)
@@ -43,11 +47,22 @@ def patch_time(monkeypatch, clock: FakeClock) -> FakeClock:
         real_settimeout(sock, None if value is None else min(value, 1e-3))
 
     def recv(sock, *args):
-        try:
-            return real_recv(sock, *args)
-        except socket.timeout:
-            clock.work(timeouts.get(id(sock)) or 0.0)
-            raise
+        while True:
+            try:
+                return real_recv(sock, *args)
+            except socket.timeout:
+                if ready is None or ready():
+                    break
+        if ready is not None:            # everything sent to us is queued by now
+            real_settimeout(sock, 0.0)
+            try:
+                return real_recv(sock, *args)
+            except BlockingIOError:
+                pass
+            finally:
+                real_settimeout(sock, min(timeouts.get(id(sock)) or 1e-3, 1e-3))
+        clock.work(timeouts.get(id(sock)) or 0.0)
+        raise socket.timeout("timed out")
 
     monkeypatch.setattr(socket.socket, "settimeout", settimeout)
     monkeypatch.setattr(socket.socket, "recv", recv)

@@ -8,7 +8,6 @@ import os
 import socket
 import sys
 import threading
-import time
 
 import pytest
 
@@ -212,7 +211,13 @@ def test_an_unreachable_peer_fails_initialization_in_bounded_time(bridge, monkey
 
 
 class FakeBoard(threading.Thread):
-    """A board that answers pings, then follows a script: seq -> list of (delay, datagram)."""
+    """A board that answers pings, then follows a script: seq -> list of (late, datagram).
+    A late datagram goes out just before the board's answers to the next request, that is
+    after the bridge gave up waiting for it.
+
+    Used with :meth:`lockstep`: the bridge's clock is fake and its wait for an answer ends
+    as a missed deadline only once the board has served every datagram the bridge sent and
+    nothing is queued, so the script, not the machine's load, decides what is late."""
 
     def __init__(self, script):
         super().__init__(daemon=True)
@@ -222,6 +227,19 @@ class FakeBoard(threading.Thread):
         self.port = self.sock.getsockname()[1]
         self.script = script
         self.running = True
+        self.served = self.sent = 0       # datagrams from the bridge: served, sent to it
+        self.held = []
+
+    def lockstep(self, monkeypatch):
+        real_send = socket.socket.send
+
+        def send(sock, data, *args):      # the bridge's requests and pings (connected)
+            self.sent += 1
+            return real_send(sock, data, *args)
+
+        monkeypatch.setattr(socket.socket, "send", send)
+        patch_time(monkeypatch, FakeClock(), ready=lambda: self.served >= self.sent)
+        return self
 
     def run(self):
         while self.running:
@@ -234,12 +252,16 @@ class FakeBoard(threading.Thread):
             kind, _, seq, _, _, _ = proto.unpack_request(data)
             if kind == proto.PING:
                 self.sock.sendto(proto.pack_reply(seq, 0, 0, kind=proto.PONG), addr)
-                continue
-            for delay, datagram in self.script(seq):
-                if delay:     # late answers go out on their own timer: the board keeps serving
-                    threading.Timer(delay, self.sock.sendto, (datagram, addr)).start()
-                else:
+            else:
+                for datagram in self.held:
                     self.sock.sendto(datagram, addr)
+                self.held = []
+                for late, datagram in self.script(seq):
+                    if late:
+                        self.held.append(datagram)
+                    else:
+                        self.sock.sendto(datagram, addr)
+            self.served += 1
 
     def stop(self):
         self.running = False
@@ -267,7 +289,7 @@ def misbehaving(seq):
     if fault == 3:            # reordered: an old answer first
         return [(0, good(seq - 1, (99.0, 99.0))), (0, good(seq, (6.0, 6.0)))]
     if fault == 4:            # late: after the deadline -> a miss (and a stale packet later)
-        return [(0.03, good(seq, (7.0, 7.0)))]
+        return [(True, good(seq, (7.0, 7.0)))]
     if fault == 5:            # out-of-range voltage
         return [(0, good(seq, (1e6, 0.0))), (0, good(seq, (8.0, 8.0)))]
     return []                 # silence: a miss
@@ -275,8 +297,9 @@ def misbehaving(seq):
 
 @pytest.mark.fmu
 @pytest.mark.parametrize("hold_last", [True, False])
-def test_bad_packets_are_rejected_and_counted_while_the_plant_stays_safe(bridge, hold_last):
-    board = FakeBoard(misbehaving)
+def test_bad_packets_are_rejected_and_counted_while_the_plant_stays_safe(bridge, hold_last,
+                                                                        monkeypatch):
+    board = FakeBoard(misbehaving).lockstep(monkeypatch)
     board.start()
     run = BridgeRun(bridge, board.port, deadline=0.01, hold_last=hold_last)
     try:
@@ -294,28 +317,27 @@ def test_bad_packets_are_rejected_and_counted_while_the_plant_stays_safe(bridge,
 
 
 @pytest.mark.fmu
-def test_counters_of_rejected_packets(bridge):
-    board = FakeBoard(misbehaving)
+def test_counters_of_rejected_packets(bridge, monkeypatch):
+    board = FakeBoard(misbehaving).lockstep(monkeypatch)
     board.start()
     run = BridgeRun(bridge, board.port, deadline=0.01)
     try:
         for _ in range(8):                 # seq 1..8: one of each fault kind
             run.step((0.0, 0.0, 0.0, 0.0))
-        time.sleep(0.05)                   # let the late answer of seq 6 arrive
         run.step((0.0, 0.0, 0.0, 0.0))     # seq 9: short datagram + good
         counters = run.counters()
     finally:
         run.close()
         board.stop()
     # malformed: short (seq 2), bad CRC (seq 3), out of range (seq 7), short (seq 9)
-    # stale: duplicate (seq 4), reordered (seq 5), late answer of seq 6 read at seq 9
+    # stale: duplicate (seq 4), reordered (seq 5), late answer of seq 6 read at seq 7
     # missed: late (seq 6), silence (seq 8)
     assert counters == dict(missed_deadlines=2, stale_packets=3, malformed_packets=4)
 
 
 @pytest.mark.fmu
-def test_a_silent_peer_ends_the_run_after_max_consecutive_misses(bridge):
-    board = FakeBoard(lambda seq: [(0, good(seq))] if seq < 5 else [])
+def test_a_silent_peer_ends_the_run_after_max_consecutive_misses(bridge, monkeypatch):
+    board = FakeBoard(lambda seq: [(0, good(seq))] if seq < 5 else []).lockstep(monkeypatch)
     board.start()
     log = FmiLog()
     run = BridgeRun(bridge, board.port, log=log, deadline=0.005, max_consecutive_misses=3)
@@ -350,8 +372,8 @@ def pong_then_good(seq):
 
 
 @pytest.mark.fmu
-def test_a_pong_answering_a_request_is_counted_as_malformed_not_stale(bridge):
-    board = FakeBoard(pong_then_good)
+def test_a_pong_answering_a_request_is_counted_as_malformed_not_stale(bridge, monkeypatch):
+    board = FakeBoard(pong_then_good).lockstep(monkeypatch)
     board.start()
     run = BridgeRun(bridge, board.port, deadline=0.05)
     try:

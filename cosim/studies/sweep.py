@@ -70,7 +70,8 @@ Exit status: 0 the sweep ran (failed runs are rows of runs.csv, counted on stdou
 variable, bad --grid, the same variable in two --grid/--set options (both named), a grid
 value or sample bound that is not a number or is outside the model description's min/max,
 --workers < 0, --timeout outside (0, 3600] s, --run-timeout outside [0, a week], a step the
-time base cannot represent, DIR a file or under one, bad or unreachable scheduler, runs.csv
+time base cannot represent, DIR a file or under one or in use by another command (its lock,
+cosim/core/outdir.py), an empty --out, bad or unreachable scheduler, runs.csv
 of another sweep in DIR, or a runs.csv that is not one: refused and left untouched), one
 line on stderr without a traceback; 130 Ctrl-C (rerun the command to resume). A step coarser
 than 10 ms is warned about. A fixed value of the spec that the command line sweeps (--grid)
