@@ -58,8 +58,20 @@ def guard(name: str, prog: str) -> None:
         signal.signal(signal.SIGINT, _on_sigint)
     fifo = os.environ.get(FIFO_ENV)
     if fifo:
-        with open(fifo, "rb") as fh:
-            fh.read()
+        _wait_for(fifo)
+
+
+def _wait_for(fifo: str) -> None:
+    """Until the writer of ``fifo`` closes it. In short waits: a SIGINT that came just
+    before a wait began interrupts nothing, and its handler runs between two waits."""
+    import select
+    fd = os.open(fifo, os.O_RDONLY)
+    try:
+        while True:
+            if select.select([fd], [], [], 0.05)[0] and not os.read(fd, 4096):
+                return
+    finally:
+        os.close(fd)
 
 
 def _restore() -> None:
