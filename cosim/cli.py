@@ -14,10 +14,12 @@
 SCENARIO is a name in cosim/studies/scenarios/ (default, jacobi, pd, load10, long, pickup) or a
 .toml path; its [[event]] and [[fault]] tables are applied by the master (cosim/README.md 9).
 Writes DIR/results.csv (or results.parquet), DIR/metrics.json and DIR/plots.png (default
-DIR: out/SCENARIO). DIR is created (and checked) before the first step; the rows are
-streamed to the results file as they are computed (memory does not grow with the run) and
-flushed on every way the run ends; metrics.json is written atomically and says how it ended
-("ended": done, failed, time-limit or interrupted).
+DIR: out/SCENARIO). DIR is created (and checked) before the first step and locked for the
+command (a second command on it is refused, naming the first); metrics.json says "running"
+from then on; the rows are streamed to the results file as they are computed (memory does
+not grow with the run) and kept on every way the run ends, a full disk included (whole rows,
+counted); metrics.json is written atomically, strict JSON, and says how it ended ("ended":
+done, failed, time-limit or interrupted).
 
 --live serves a live view of the run at http://127.0.0.1:5006/ (this machine only; --live-bind
 HOST:PORT to serve elsewhere, e.g. 0.0.0.0:5006): joint angles, |F_HM| against the
@@ -33,10 +35,12 @@ Exit status: 0 done; 2 refused before the first step (unknown scenario, malforme
 TOML, unknown variable, the same --set twice, value out of range, missing FMU, step <= 0,
 stop before start, a step the time base cannot represent, a real-time factor outside
 [0.001, 1000], a time limit outside (0 s, a week], an --output-interval that is not a
-multiple of the step, an unusable --out, a controller that breaks the contract, a parameter
-an FMU refused when initialization ended); 1 an FMU failed during the run, or the run took
+multiple of the step or is longer than the run, an unusable, empty or busy --out, an FMU
+without a binary that loads, a controller that breaks the contract, a parameter an FMU
+refused when initialization ended); 1 an FMU failed during the run, or the run took
 longer than --time-limit S of wall-clock time (counted from the start of the command,
-initialization and every wait included), the rows computed until then written; 130 Ctrl-C
+initialization and every wait included), the rows computed until then written, or the disk
+had no room for the results (the whole rows kept, counted in the line); 130 Ctrl-C
 (SIGINT), 143 SIGTERM: stopped between two chunks of steps, the rows kept. Every error is
 one line on stderr, without a traceback; a step coarser than 10 ms is warned about.
 
@@ -54,7 +58,7 @@ import sys
 import time
 from pathlib import Path
 
-from cosim.core import rtsched
+from cosim.core import outdir, rtsched
 from cosim.core.errors import ConfigurationError, CosimError
 from cosim.core.ssp import ROOT
 
@@ -253,6 +257,7 @@ def _validate(args) -> None:
     if args.live_bind is not None:
         from cosim.live.view import parse_bind
         parse_bind(args.live_bind)
+    outdir.out_option(args.out, "out/SCENARIO")
 
 
 #: the options each protocol command reads (argparse ``dest``); it runs its own cases, so any
@@ -284,7 +289,9 @@ def _protocol_options(args) -> None:
 
 def check_out(out: Path, names=()) -> Path:
     """Create the output folder ``out`` (and its parents) now, before any step; refuse a
-    path that is a file, under a file, not writable, or whose ``names`` are folders."""
+    path that is a file, under a file, not writable, or whose ``names`` are folders; take
+    its lock (:func:`cosim.core.outdir.lock`: one command per folder, refused naming the
+    other), held until the command ends."""
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -305,7 +312,7 @@ def check_out(out: Path, names=()) -> Path:
     if not os.access(out, os.W_OK | os.X_OK):
         raise ConfigurationError(f"--out {out}: the folder is not writable; give another "
                                  "folder")
-    return out
+    return outdir.lock(out)
 
 
 class _Signals:
@@ -336,6 +343,11 @@ class _Signals:
 def main(argv=None) -> int:
     t_start = time.perf_counter()          # --time-limit counts the whole run from here
     args = _parser().parse_args(argv)
+    with outdir.session():                 # the output folder's lock, released on every path
+        return _main(args, t_start)
+
+
+def _main(args, t_start) -> int:
     try:
         _validate(args)
         scheduling = _scheduling(args)
@@ -373,13 +385,13 @@ def main(argv=None) -> int:
                                          "loop of the model modules and reads no SSP; drop "
                                          "--system")
             from cosim.studies import sensitivity, stopping
-            out = Path(args.out) if args.out else ROOT / "out" / "paper_sensitivity"
+            out = check_out(outdir.out_option(args.out, ROOT / "out" / "paper_sensitivity"))
             return stopping.run_study(PROG, lambda say: "paper --sensitivity: wrote " + str(
                 sensitivity.run_sensitivity(out, workers=args.jobs, scheduler=args.scheduler,
                                             progress=args.progress, say=say)))
         if args.scenario == "faults":
             from cosim.studies import faults, stopping
-            out = check_out(Path(args.out) if args.out else ROOT / "out" / "faults",
+            out = check_out(outdir.out_option(args.out, ROOT / "out" / "faults"),
                             ("faults.csv", "report.md"))
 
             def campaign(say):
@@ -391,7 +403,7 @@ def main(argv=None) -> int:
             return stopping.run_study(PROG, campaign)
         if args.scenario == "paper":
             from cosim.studies import paper, stopping
-            out = check_out(Path(args.out) if args.out else ROOT / "out" / "paper")
+            out = check_out(outdir.out_option(args.out, ROOT / "out" / "paper"))
             return stopping.run_study(PROG, lambda say: "paper: wrote " + str(
                 paper.run_protocol(out, jobs=args.jobs, progress=args.progress,
                                    ssp=Path(args.system) if args.system else paper.DEFAULT_SSP,
@@ -410,8 +422,14 @@ def main(argv=None) -> int:
                 raise ConfigurationError(f"--output-interval {args.output_interval!r} s is not "
                                          f"a whole multiple of the step {exp.step!r} s; give "
                                          f"e.g. {exp.step * max(1, every):g}")
+            if every > exp.steps():            # only the row at the start would be written
+                length = exp.stop_time - exp.start_time
+                raise ConfigurationError(f"--output-interval {args.output_interval!r} s is "
+                                         f"longer than the run ({length:g} s, {exp.start_time:g} "
+                                         f"to {exp.stop_time:g} s): only its first row would "
+                                         f"be written; give at most {length:g} s")
         results_name = f"results.{args.format}"
-        out = check_out(Path(args.out) if args.out else ROOT / "out" / scenario.name,
+        out = check_out(outdir.out_option(args.out, ROOT / "out" / scenario.name),
                         (results_name, "metrics.json", "plots.png"))
         warnings = []
         from cosim.core.master import DESIGN_STEP
@@ -447,6 +465,9 @@ def main(argv=None) -> int:
 
 #: rows of a real-time run handed to the results writer at once (its process writes them)
 REALTIME_SINK_ROWS = 50
+#: what the command line reads of the results writer (in its process) after close()
+WRITER_ATTRIBUTES = ("stats", "rows_written", "last_time", "failure", "footer_error",
+                     "written_until", "format", "GROUP_ROWS")
 
 
 def _live(master, scenario, args):
@@ -460,55 +481,114 @@ def _live(master, scenario, args):
     return live
 
 
+def _summary(m: dict, path: Path):
+    """Write metrics.json; on a full disk (where even the running marker's space is not
+    enough), remove the marker, say so in one line and return the exit status 1."""
+    from cosim.core.output import write_metrics
+    try:
+        write_metrics(m, path)
+    except OSError as err:
+        path.unlink(missing_ok=True)
+        print(f"{PROG}: error: {path} could not be written ({err.strerror or err}); "
+              f"{m['results_file']} holds the run's {m['rows_written']} rows; free space or "
+              "give another --out", file=sys.stderr)
+        return 1
+    return None
+
+
+def _disk_full(writer, results_path: Path, m: dict) -> int:
+    """The one line of a results file that filled the disk: the whole rows it keeps."""
+    from cosim.core.errors import OutputWriteError
+    from cosim.core.output import write_metrics
+    err, n = writer.failure, writer.rows_written
+    rows = f"{n} {'row' if n == 1 else 'rows'}"
+    if n:
+        rows += f" (t = {m['start_time']:g} to {writer.written_until:.6g} s)"
+    if writer.footer_error is not None:
+        kept = (f"its footer did not fit either ({writer.footer_error.strerror}): no row is "
+                "readable")
+    elif writer.format == "parquet":
+        kept = f"it holds {rows}, in whole row groups of {writer.GROUP_ROWS} rows"
+    else:
+        kept = f"it holds {rows}, the last one whole"
+    text = f"writing {results_path} failed ({err.strerror or err}); {kept}"
+    failure = OutputWriteError(text)
+    m.update(status="failed", ended="failed",
+             failure=dict(instance=None, function=None, status=None, time=None,
+                          message=err.strerror or str(err), text=text))
+    try:
+        write_metrics(m, results_path.parent / "metrics.json")
+        said = "metrics.json says so"
+    except OSError as merr:
+        (results_path.parent / "metrics.json").unlink(missing_ok=True)
+        said = f"metrics.json could not be written either ({merr.strerror or merr})"
+    print(f"{PROG}: error: {failure}; {said}; free space or give another --out",
+          file=sys.stderr)
+    return failure.exit_status
+
+
 def _run(master, scenario, args, results_path: Path, every: int, stale: str, signals,
          live=None) -> int:
     from cosim.core.errors import TimeLimitExceeded
     from cosim.core.master import RunResult
-    from cosim.core.output import ResultWriter, metrics, plot_run, read_results, write_metrics
+    from cosim.core.output import ResultWriter, metrics, plot_run, read_results
     from cosim.core.writer_process import WriterProcess
     import numpy as np
     out = results_path.parent
-    try:
+    name = "metrics.json"
+    try:       # the earlier run's metrics.json and plots.png go before the first step
+        outdir.mark_running(out, results_path)
+        name = results_path.name
         if args.realtime:          # rows handed over every 50 ms, not 500 (the live view's rate)
             master.SINK_ROWS = REALTIME_SINK_ROWS
         writer = WriterProcess(lambda: ResultWriter(results_path, master.columns, args.format,
-                                                    every), master.SINK_ROWS, len(master.columns))
+                                                    every), master.SINK_ROWS, len(master.columns),
+                               attributes=WRITER_ATTRIBUTES)
     except OSError as err:
-        raise ConfigurationError(f"--out {out}: cannot write {results_path.name} "
-                                 f"({err.strerror}); give another folder") from None
+        (out / "metrics.json").unlink(missing_ok=True)
+        raise ConfigurationError(f"--out {out}: cannot write {name} ({err.strerror}); free "
+                                 "space or give another folder") from None
+
+    def no_rows(failure):
+        return RunResult(columns=list(master.columns), data=np.zeros((0, len(master.columns))),
+                         experiment=master.experiment, parameters=master.parameters,
+                         failure=failure, sources=dict(master.system.sources))
+
     refused = None
     try:
         try:
             result = master.run(sink=writer if live is None else live.tee(writer))
             writer.drain()                     # the rows still with the writer process
         except TimeLimitExceeded as err:       # during initialization: no row
-            result = RunResult(columns=list(master.columns),
-                               data=np.zeros((0, len(master.columns))),
-                               experiment=master.experiment, parameters=master.parameters,
-                               failure=err, sources=dict(master.system.sources))
+            result = no_rows(err)
         except CosimError as err:              # refused at initialization (exit 2)
             refused = err
-            result = RunResult(columns=list(master.columns),
-                               data=np.zeros((0, len(master.columns))),
-                               experiment=master.experiment, parameters=master.parameters,
-                               failure=err, sources=dict(master.system.sources))
-        except OSError as err:                 # the results file could not be written
-            failed = CosimError(f"writing {results_path} failed ({err.strerror or err}); "
-                                f"{writer.rows_written} rows are in it; free space or give "
-                                "another --out")
-            failed.exit_status = 1
-            raise failed from None
+            result = no_rows(err)
+        except OSError:                        # the results file could not be written
+            if writer.failure is None:
+                raise
+            result = no_rows(None)
+            result.steps = max(writer.stats.count - 1, 0)
     finally:
-        writer.close()
+        try:
+            writer.close()
+        except OSError:                        # a full disk that the close found: said below
+            if writer.failure is None:
+                raise
     m = metrics(result, writer.stats)
     m["results_file"] = str(results_path)
     m["rows_written"] = writer.rows_written
     m["output_interval_s"] = every * master.experiment.step
     if refused is not None:
         m["ended"] = "failed"
-    files = {"results": results_path, "metrics": write_metrics(m, out / "metrics.json")}
     if live is not None:
         live.end(m)
+    if writer.failure is not None:             # a full disk: the whole rows are kept
+        return _disk_full(writer, results_path, m)
+    written = _summary(m, out / "metrics.json")
+    if written is not None:
+        return written
+    files = {"results": results_path, "metrics": out / "metrics.json"}
     if refused is not None:
         raise refused
     if (not args.no_plots and writer.rows_written > 1 and "rms_position_error" in m and
@@ -518,8 +598,15 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
         names, data = read_results(results_path, cols)
         shown = RunResult(columns=names, data=data, experiment=master.experiment,
                           parameters=master.parameters)
-        files["plots"] = plot_run(shown, out / "plots.png",
-                                  f"{scenario.name}: {scenario.description}")
+        try:
+            files["plots"] = plot_run(shown, out / "plots.png",
+                                      f"{scenario.name}: {scenario.description}")
+        except OSError as err:
+            (out / "plots.png").unlink(missing_ok=True)
+            print(f"{PROG}: error: writing {out / 'plots.png'} failed "
+                  f"({err.strerror or err}); {results_path} and metrics.json are complete; "
+                  "free space, or give --no-plots", file=sys.stderr)
+            return 1
     n_rows = writer.stats.count
     plural = "row" if n_rows == 1 else "rows"
     where = (f"{n_rows} {plural}" if every == 1 else

@@ -8,12 +8,12 @@ import os
 import socket
 import sys
 import threading
-import time
 
 import pytest
 
 from conftest import ROOT, built_fmu
 import fmi_helpers
+from fake_clock import FakeClock, patch_time
 from fmi_helpers import FmiLog, Fmu, free_port
 
 from controller_fmu import fuzzypd_model as law
@@ -164,7 +164,7 @@ def test_bridge_against_the_peer_equals_the_in_process_law(bridge, peer):
 
 
 @pytest.mark.fmu
-def test_a_peer_that_dies_is_detected_within_one_deadline(bridge, peer):
+def test_a_peer_that_dies_is_detected_within_one_deadline(bridge, peer, monkeypatch):
     port, proc = peer
     log = FmiLog()
     run = BridgeRun(bridge, port, log=log, deadline=0.2)
@@ -173,17 +173,19 @@ def test_a_peer_that_dies_is_detected_within_one_deadline(bridge, peer):
             run.step(inputs)
         proc.kill()
         proc.wait()
-        t0 = time.perf_counter()
+        clock = patch_time(monkeypatch, FakeClock())      # the bridge's waits, counted
+        t0 = clock.now
         with pytest.raises(FMICallException, match="fmi2DoStep"):
             run.step((0.1, 0.1, 0.0, 0.0))
-        assert time.perf_counter() - t0 < 0.2 + 0.1
+        assert clock.now - t0 < 0.2                       # within its one deadline
         assert "is gone at t = 0.02 s" in log.text() and "connection refused" in log.text()
     finally:
+        monkeypatch.undo()
         run.close()
 
 
 @pytest.mark.fmu
-def test_an_unreachable_peer_fails_initialization_in_bounded_time(bridge):
+def test_an_unreachable_peer_fails_initialization_in_bounded_time(bridge, monkeypatch):
     log = FmiLog()
     s = bridge.slave("controller", log)
     try:
@@ -191,11 +193,14 @@ def test_an_unreachable_peer_fails_initialization_in_bounded_time(bridge):
         s.enterInitializationMode()
         s.setInteger([bridge.vr["port"]], [free_port()])
         s.setReal([bridge.vr["connect_timeout"]], [0.3])
-        t0 = time.perf_counter()
+        clock = patch_time(monkeypatch, FakeClock())      # its pings and waits, counted
+        t0 = clock.now
         with pytest.raises(FMICallException, match="fmi2ExitInitializationMode failed with "
                                                    "status 3"):
             s.exitInitializationMode()          # refused: fmi2Error, never hangs
-        assert time.perf_counter() - t0 < 1.0
+        monkeypatch.undo()
+        # it gave up when its whole connect_timeout had passed on its clock, not later
+        assert 0.3 <= clock.now - t0 < 0.3 + 1e-3
         assert "no answer from the external controller at 127.0.0.1:" in log.text()
         assert "within connect_timeout = 0.3 s" in log.text()
         assert any(st == 3 for _, st, _ in log.messages)
@@ -206,7 +211,13 @@ def test_an_unreachable_peer_fails_initialization_in_bounded_time(bridge):
 
 
 class FakeBoard(threading.Thread):
-    """A board that answers pings, then follows a script: seq -> list of (delay, datagram)."""
+    """A board that answers pings, then follows a script: seq -> list of (late, datagram).
+    A late datagram goes out just before the board's answers to the next request, that is
+    after the bridge gave up waiting for it.
+
+    Used with :meth:`lockstep`: the bridge's clock is fake and its wait for an answer ends
+    as a missed deadline only once the board has served every datagram the bridge sent and
+    nothing is queued, so the script, not the machine's load, decides what is late."""
 
     def __init__(self, script):
         super().__init__(daemon=True)
@@ -216,6 +227,19 @@ class FakeBoard(threading.Thread):
         self.port = self.sock.getsockname()[1]
         self.script = script
         self.running = True
+        self.served = self.sent = 0       # datagrams from the bridge: served, sent to it
+        self.held = []
+
+    def lockstep(self, monkeypatch):
+        real_send = socket.socket.send
+
+        def send(sock, data, *args):      # the bridge's requests and pings (connected)
+            self.sent += 1
+            return real_send(sock, data, *args)
+
+        monkeypatch.setattr(socket.socket, "send", send)
+        patch_time(monkeypatch, FakeClock(), ready=lambda: self.served >= self.sent)
+        return self
 
     def run(self):
         while self.running:
@@ -228,12 +252,16 @@ class FakeBoard(threading.Thread):
             kind, _, seq, _, _, _ = proto.unpack_request(data)
             if kind == proto.PING:
                 self.sock.sendto(proto.pack_reply(seq, 0, 0, kind=proto.PONG), addr)
-                continue
-            for delay, datagram in self.script(seq):
-                if delay:     # late answers go out on their own timer: the board keeps serving
-                    threading.Timer(delay, self.sock.sendto, (datagram, addr)).start()
-                else:
+            else:
+                for datagram in self.held:
                     self.sock.sendto(datagram, addr)
+                self.held = []
+                for late, datagram in self.script(seq):
+                    if late:
+                        self.held.append(datagram)
+                    else:
+                        self.sock.sendto(datagram, addr)
+            self.served += 1
 
     def stop(self):
         self.running = False
@@ -261,7 +289,7 @@ def misbehaving(seq):
     if fault == 3:            # reordered: an old answer first
         return [(0, good(seq - 1, (99.0, 99.0))), (0, good(seq, (6.0, 6.0)))]
     if fault == 4:            # late: after the deadline -> a miss (and a stale packet later)
-        return [(0.03, good(seq, (7.0, 7.0)))]
+        return [(True, good(seq, (7.0, 7.0)))]
     if fault == 5:            # out-of-range voltage
         return [(0, good(seq, (1e6, 0.0))), (0, good(seq, (8.0, 8.0)))]
     return []                 # silence: a miss
@@ -269,8 +297,9 @@ def misbehaving(seq):
 
 @pytest.mark.fmu
 @pytest.mark.parametrize("hold_last", [True, False])
-def test_bad_packets_are_rejected_and_counted_while_the_plant_stays_safe(bridge, hold_last):
-    board = FakeBoard(misbehaving)
+def test_bad_packets_are_rejected_and_counted_while_the_plant_stays_safe(bridge, hold_last,
+                                                                        monkeypatch):
+    board = FakeBoard(misbehaving).lockstep(monkeypatch)
     board.start()
     run = BridgeRun(bridge, board.port, deadline=0.01, hold_last=hold_last)
     try:
@@ -288,28 +317,27 @@ def test_bad_packets_are_rejected_and_counted_while_the_plant_stays_safe(bridge,
 
 
 @pytest.mark.fmu
-def test_counters_of_rejected_packets(bridge):
-    board = FakeBoard(misbehaving)
+def test_counters_of_rejected_packets(bridge, monkeypatch):
+    board = FakeBoard(misbehaving).lockstep(monkeypatch)
     board.start()
     run = BridgeRun(bridge, board.port, deadline=0.01)
     try:
         for _ in range(8):                 # seq 1..8: one of each fault kind
             run.step((0.0, 0.0, 0.0, 0.0))
-        time.sleep(0.05)                   # let the late answer of seq 6 arrive
         run.step((0.0, 0.0, 0.0, 0.0))     # seq 9: short datagram + good
         counters = run.counters()
     finally:
         run.close()
         board.stop()
     # malformed: short (seq 2), bad CRC (seq 3), out of range (seq 7), short (seq 9)
-    # stale: duplicate (seq 4), reordered (seq 5), late answer of seq 6 read at seq 9
+    # stale: duplicate (seq 4), reordered (seq 5), late answer of seq 6 read at seq 7
     # missed: late (seq 6), silence (seq 8)
     assert counters == dict(missed_deadlines=2, stale_packets=3, malformed_packets=4)
 
 
 @pytest.mark.fmu
-def test_a_silent_peer_ends_the_run_after_max_consecutive_misses(bridge):
-    board = FakeBoard(lambda seq: [(0, good(seq))] if seq < 5 else [])
+def test_a_silent_peer_ends_the_run_after_max_consecutive_misses(bridge, monkeypatch):
+    board = FakeBoard(lambda seq: [(0, good(seq))] if seq < 5 else []).lockstep(monkeypatch)
     board.start()
     log = FmiLog()
     run = BridgeRun(bridge, board.port, log=log, deadline=0.005, max_consecutive_misses=3)
@@ -344,8 +372,8 @@ def pong_then_good(seq):
 
 
 @pytest.mark.fmu
-def test_a_pong_answering_a_request_is_counted_as_malformed_not_stale(bridge):
-    board = FakeBoard(pong_then_good)
+def test_a_pong_answering_a_request_is_counted_as_malformed_not_stale(bridge, monkeypatch):
+    board = FakeBoard(pong_then_good).lockstep(monkeypatch)
     board.start()
     run = BridgeRun(bridge, board.port, deadline=0.05)
     try:

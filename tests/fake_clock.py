@@ -1,0 +1,69 @@
+"""A fake clock for the tests of timing logic: no test depends on how fast the machine is."""
+import socket
+import time
+
+
+class FakeClock:
+    """perf_counter advances by ``tick`` per reading (a spin iteration); sleep(d) by d plus
+    ``oversleep``; ``work(s)`` is the time the exchange takes. ``monotonic`` is the same
+    clock."""
+
+    def __init__(self, tick=1e-6, oversleep=5e-5):
+        self.now, self.tick, self.oversleep = 100.0, tick, oversleep
+        self.sleeps, self.readings = [], 0
+
+    def perf_counter(self):
+        self.now += self.tick
+        self.readings += 1
+        return self.now
+
+    monotonic = perf_counter
+
+    def sleep(self, d):
+        assert d >= 0
+        self.sleeps.append(d)
+        self.now += d + self.oversleep
+
+    def work(self, s):
+        self.now += s
+
+
+def patch_time(monkeypatch, clock: FakeClock, ready=None) -> FakeClock:
+    """``time.perf_counter``, ``monotonic`` and ``sleep`` of this process (an FMU's Python
+    code in it too) on ``clock``; a socket's ``recv`` that times out advances it by the
+    socket's timeout (what the wait would have lasted), after a real wait of 1 ms at most.
+
+    ``ready()`` -- when given, a wait only times out once it says that nothing more will come
+    (a scripted peer has answered everything sent to it), and then only if nothing is queued:
+    whether an answer makes its deadline no longer depends on how loaded the machine is."""
+    monkeypatch.setattr(time, "perf_counter", clock.perf_counter)
+    monkeypatch.setattr(time, "monotonic", clock.monotonic)
+    monkeypatch.setattr(time, "sleep", clock.sleep)
+    real_recv, real_settimeout = socket.socket.recv, socket.socket.settimeout
+    timeouts = {}
+
+    def settimeout(sock, value):
+        timeouts[id(sock)] = value
+        real_settimeout(sock, None if value is None else min(value, 1e-3))
+
+    def recv(sock, *args):
+        while True:
+            try:
+                return real_recv(sock, *args)
+            except socket.timeout:
+                if ready is None or ready():
+                    break
+        if ready is not None:            # everything sent to us is queued by now
+            real_settimeout(sock, 0.0)
+            try:
+                return real_recv(sock, *args)
+            except BlockingIOError:
+                pass
+            finally:
+                real_settimeout(sock, min(timeouts.get(id(sock)) or 1e-3, 1e-3))
+        clock.work(timeouts.get(id(sock)) or 0.0)
+        raise socket.timeout("timed out")
+
+    monkeypatch.setattr(socket.socket, "settimeout", settimeout)
+    monkeypatch.setattr(socket.socket, "recv", recv)
+    return clock
