@@ -88,8 +88,8 @@ def parse_number(text: str) -> float:
     try:
         return expr.evaluate(text)
     except ValueError:
-        raise UsageError(f"{text!r} is not a number (a float, or an expression of numbers and "
-                         "pi such as pi/3)") from None
+        raise UsageError(expr.too_long(text) or f"{expr.shown(text)} is not a number (a float, "
+                         "or an expression of numbers and pi such as pi/3)") from None
 
 
 # ------------------------------------------------------------------ the execution

@@ -120,6 +120,11 @@ def test_results_are_bit_identical_run_to_run(standin_ssp, scenario, tmp_path):
                                        r"fmi2Error: fmi2ExitInitializationMode: the slave raised "
                                        r"ValueError\('parameter U_max = -1.0 V must be > 0'\)"),
     (["--controller", "nope/Missing.fmu"], r"FMU nope/Missing.fmu not found"),
+    (["--set", "plant.m_load=" + "+".join(["1"] * 3000)],       # issue 24, case 9
+     r"plant.m_load is Real \[kg\]; '1\+1\+.*'\.\.\. \(5999 characters\) is longer than "
+     r"the 200 characters a number or expression may have; give the number itself$"),
+    (["--set", "plant.m_load=" + "-" * 3000 + "1"],
+     r"plant.m_load is Real \[kg\]; '-+'\.\.\. \(3001 characters\) is longer than the 200"),
     (["--algorithm", "newton"], r"argument --algorithm: invalid choice: 'newton'"),
 ])
 def test_bad_input_is_refused_with_one_line(standin_ssp, scenario, tmp_path, args, match):

@@ -168,6 +168,11 @@ def _close(word: str, candidates) -> str:
     return f"; did you mean {' or '.join(close)}?" if close else ""
 
 
+def _not_a(raw, what: str) -> str:
+    """Why ``raw`` is not ``what`` (a number, a whole number), the text cut if it is long."""
+    return _expr.too_long(raw) or f"{_expr.shown(raw)} is not a {what}"
+
+
 def resolve_settings(system: SystemSpec, settings: Dict[str, object]) -> Dict[str, Dict[str, object]]:
     """Check ``{"instance.variable": value}`` against the model descriptions.
 
@@ -208,7 +213,7 @@ def resolve_settings(system: SystemSpec, settings: Dict[str, object]) -> Dict[st
         if v.type == "Real":
             if isinstance(value, bool) or not isinstance(value, float | int):
                 raise ConfigurationError(f"{key} is Real{unit and ' [' + unit.strip() + ']'}; "
-                                         f"{raw!r} is not a number")
+                                         f"{_not_a(raw, 'number')}")
             value = float(value)
             if not math.isfinite(value):
                 raise ConfigurationError(f"{key} = {value!r} is not finite; give a finite "
@@ -227,7 +232,7 @@ def resolve_settings(system: SystemSpec, settings: Dict[str, object]) -> Dict[st
                 raise ConfigurationError(f"{key} is Boolean; give true or false, not {raw!r}")
         elif v.type in ("Integer", "Enumeration"):
             if isinstance(value, bool) or not isinstance(value, float | int) or value != int(value):
-                raise ConfigurationError(f"{key} is {v.type}; {raw!r} is not a whole number")
+                raise ConfigurationError(f"{key} is {v.type}; {_not_a(raw, 'whole number')}")
             value = int(value)
         elif v.type == "String":
             value = str(raw)
