@@ -59,6 +59,9 @@ def test_cpu_sets_are_parsed_and_checked_against_the_cpus_this_process_may_use()
         rtsched.parse_cpus("one")
     with pytest.raises(ConfigurationError, match=r"expected a CPU number"):
         rtsched.parse_cpus("3-1")
+    with pytest.raises(ConfigurationError, match=rf"^--cpu 0-99999999999: a range of more than "
+                                                 rf"1024 CPUs \(CPUs here: {here}\)$"):
+        rtsched.parse_cpus("0-99999999999")      # issue 24: not a set of 10^11 numbers
 
 
 def test_cpu_lists_are_formatted_as_ranges():

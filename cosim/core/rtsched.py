@@ -111,6 +111,10 @@ def parse_priority(text: str, option: str = "--rt-priority") -> Optional[int]:
     return p
 
 
+#: more CPUs than any machine this runs on has (Linux's default CPU_SETSIZE)
+MAX_CPUS = 1024
+
+
 def parse_cpus(text: str, option: str = "--cpu") -> Tuple[int, ...]:
     """``"1"``, ``"0,1"`` or ``"0-1"`` -> the CPU numbers, each one this process may run on."""
     cpus = set()
@@ -120,7 +124,12 @@ def parse_cpus(text: str, option: str = "--cpu") -> Tuple[int, ...]:
             lo, hi = int(a), int(b) if sep else int(a)
             if lo < 0 or hi < lo:
                 raise ValueError
+            if hi - lo >= MAX_CPUS:       # 0-99999999999: not a set of 10^11 numbers
+                raise OverflowError
             cpus.update(range(lo, hi + 1))
+    except OverflowError:
+        raise ConfigurationError(f"{option} {text}: a range of more than {MAX_CPUS} CPUs (CPUs "
+                                 f"here: {format_cpus(os.sched_getaffinity(0))})") from None
     except ValueError:
         raise ConfigurationError(f"{option} {text}: expected a CPU number, a list or a range "
                                  f"(e.g. 1, 0,1 or 0-1; CPUs here: "
