@@ -16,7 +16,9 @@ committed steps.
 
 Bad input never becomes garbage: a NaN or infinite input turns the drive off (``U = 0``, the
 gains NaN) and makes ``doStep`` fail (returns False) with a message at fmi2Error status naming
-the variable; the instance then stays failed. An inadmissible tunable parameter fails the next
+the variable; the instance then stays failed. So do finite inputs so large that the law
+overflows (``U`` or ``dT_HM/dt`` not finite: ``|T_HM|`` near 1e305 N.m), the message naming
+the four inputs. An inadmissible tunable parameter fails the next
 ``doStep`` the same way (a fixed one set after initialization is refused by the FMU's
 front-end before it gets here). An inadmissible parameter is refused when initialization
 ends, as the plant does: logged at fmi2Error status, naming it and its bound, and every
@@ -30,6 +32,7 @@ import fuzzypd_slave_base as base
 from pythonfmu import Integer
 
 _INF = math.inf
+_isfinite = math.isfinite
 JOINTS = model.JOINTS
 
 #: Outputs when the law cannot be evaluated (non-finite input, refused parameters): the drive
@@ -91,13 +94,24 @@ class FuzzyPDController(base.SlaveBase):
         try:
             ev = self._law.evaluate(self._state, THM, TL)
         except model.NonFiniteInputError as err:
-            v[self._out_slice] = _NO_LAW
-            self._stale = False
-            return self._fail(f"at t = {current_time:.6g} s: {err}; the step was rejected")
+            return self._no_law(current_time, str(err))
+        except ValueError:                # the fuzzy inference given the NaN of an overflow
+            ev = None
+        if ev is None or not _isfinite(ev.U[0] + ev.U[1] + ev.dTHM[0] + ev.dTHM[1]):
+            sent = self._values_text(model.INPUTS, (THM0, THM1, TL0, TL1))
+            return self._no_law(current_time, f"the inputs {sent} overflow the law (U or "
+                                "dT_HM/dt is not finite): no torque of the system is this "
+                                "large; check what feeds them")
         self._state = self._law.commit(self._state, ev, THM, step_size)
         v[self._out_slice] = _output_values(ev)
         self._stale = False
         return True
+
+    def _no_law(self, current_time, why):
+        """Fail the step on inputs the law cannot take: the drive off (``_NO_LAW``)."""
+        self._v[self._out_slice] = _NO_LAW
+        self._stale = False
+        return self._fail(f"at t = {current_time:.6g} s: {why}; the step was rejected")
 
     def get_integer(self, vrs):
         counts, index = self._state.saturation_count, self._count_index

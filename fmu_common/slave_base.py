@@ -272,6 +272,12 @@ class SlaveBase(Fmi2Slave):
                 return False
         return True
 
+    @staticmethod
+    def _values_text(table, values):
+        """``"name = value unit, ..."`` for rows ``(name, unit, ...)`` of ``table`` (a
+        message naming the inputs a step was given)."""
+        return ", ".join(f"{row[0]} = {value!r} {row[1]}" for row, value in zip(table, values))
+
     def _fixed_set_late(self, name):
         self._failed = f"fixed parameter {name} was set after initialization"
         self.log(f"parameter {name} has variability 'fixed': it can only be set before "

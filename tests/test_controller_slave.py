@@ -146,6 +146,27 @@ def test_non_finite_input_fails_the_step_with_the_variable_named():
     assert "stays failed" in slave.errors()[-1]
 
 
+def test_inputs_that_overflow_the_law_fail_the_step_with_the_inputs_named():
+    """Issue 24, case 12: finite inputs near 1e306 N.m (a gain fault of 1e305) made dT_HM/dt
+    infinite, then NaN, and the fuzzy inference raised ValueError('cannot convert float NaN
+    to integer') out of doStep; now the step fails with the documented error."""
+    slave = Slave()
+    slave.output((0.0, 0.0, 0.0, 0.0))
+    assert slave.step()
+    slave.output((1e306, 0.0, 0.0, 0.0))
+    assert slave.step() is False                 # D = 1e306 / (T_f + h) overflows
+    out = slave.outputs()
+    assert out[:2] == [0.0, 0.0] and all(math.isnan(v) for v in out[2:])   # drive off
+    assert slave.errors() == [
+        "controller: at t = 0.001 s: the inputs shoulder.THM = 1e+306 N.m, elbow.THM = 0.0 "
+        "N.m, shoulder.TL = 0.0 N.m, elbow.TL = 0.0 N.m overflow the law (U or dT_HM/dt is not "
+        "finite): no torque of the system is this large; check what feeds them; the step was "
+        "rejected"]
+    slave.output((-1e306, 0.0, 0.0, 0.0))
+    assert slave.step() is False                 # stays failed, raises nothing
+    assert "stays failed" in slave.errors()[-1]
+
+
 def test_fixed_parameter_after_initialization_fails_the_instance():
     slave = Slave()
     slave.s.set_real([slave.vr["U_max"]], [24.0])
