@@ -6,6 +6,7 @@ both exchange orders, and the refusals (one line naming the problem and the fix)
 """
 import dataclasses
 import json
+import re
 import subprocess
 import sys
 
@@ -326,8 +327,60 @@ def test_a_failing_manipulator_stops_the_run_with_its_name(system, monkeypatch):
         assert len(r.data) == 100
 
 
+def test_a_fault_that_makes_a_value_not_finite_stops_the_run_naming_it(system, monkeypatch):
+    """Issue 24, case 12: four gains of 1e100 (each within the limit) on one target make
+    inf; the run stops at that point naming the fault and its target, not with the
+    controller's ValueError of a NaN."""
+    gains = [Fault("gain", "plant.elbow.THM", 0.1, gain=1e100) for _ in range(4)]
+    for python in (False, True):
+        r = run(system, faults=gains, python=python, monkeypatch=monkeypatch)
+        assert isinstance(r.failure, FMUFailure)
+        assert re.match(r"instance 'master' failed at t = 0\.1 s: manipulator "
+                        r"fault:plant\.elbow\.THM returned fmi2Error: fault gain on "
+                        r"plant\.elbow\.THM from 0\.1 s gain = 1e\+100 made -?inf of "
+                        r"-?[0-9.e+]+ at t = 0\.1 s; give a smaller parameter \(kind nan "
+                        r"injects NaN\)", str(r.failure)), str(r.failure)
+        assert len(r.data) == 100
+
+
+def test_events_and_faults_that_compose_are_accepted(system):
+    """What is legitimate (cosim/README.md section 9): one parameter set at two times, two
+    holds of one input one after the other, a bias and a gain on one target together (in
+    the order written)."""
+    events = [Event.set(0.1, "plant.m_load", 2.0), Event.set(0.2, "plant.m_load", 4.0),
+              Event.override(0.1, "plant.elbow.U", 0.0, end=0.2),
+              Event.override(0.2, "plant.elbow.U", 1.0, end=0.3)]
+    r = run(system, events=events, faults=[Fault("bias", "plant.shoulder.THM", 0.1, 0.3, bias=0.5),
+                                           Fault("gain", "plant.shoulder.THM", 0.2, gain=2.0)])
+    assert r.failure is None
+    x, y = r["plant.shoulder.THM"], r["fault:plant.shoulder.THM"]
+    assert same(y[250], (x[250] + 0.5) * 2.0) and same(y[350], x[350] * 2.0)
+    U = r["override:plant.elbow.U"]
+    assert (U[100:200] == 0.0).all() and (U[200:300] == 1.0).all()
+
+
 # ------------------------------------------------------------------ refusals
 @pytest.mark.parametrize("kw, match", [
+    (dict(faults=[Fault("gain", "plant.Fx", 0.1, gain=1e308)]),     # issue 24, case 12
+     r"^fault gain on plant.Fx from 0.1 s gain = 1e\+308: gain 1e\+308 is beyond 1e\+100 in "
+     r"magnitude: the corrupted signal would overflow to inf or NaN; give at most 1e\+100"),
+    (dict(faults=[Fault("noise", "plant.Fx", 0.1, sigma=1e300)]), r"sigma 1e\+300 is beyond"),
+    (dict(faults=[Fault("bias", "plant.Fx", 0.1, bias=-1e101)]), r"bias -1e\+101 is beyond"),
+    (dict(faults=[Fault("value", "plant.Fx", 0.1, value=1e200)]), r"value 1e\+200 is beyond"),
+    # issue 24, case 14: what would silently hide another is refused
+    (dict(events=[Event.set(0.1001, "plant.m_load", 2.0), Event.set(0.1004, "plant.m_load", 4.0)]),
+     r"^events\[0\] and events\[1\] both set plant.m_load at t = 0.101 s \(communication "
+     r"point 101\): one would silently win; give one event, or different times$"),
+    (dict(events=[Event.override(0.1, "plant.elbow.U", 0.0),
+                  Event.override(0.2, "plant.elbow.U", 1.0, end=0.3)]),
+     r"^events\[0\] and events\[1\] both hold plant.elbow.U from 0.2 s to 0.3 s: the later "
+     r"hold would silently hide the other there; end the first before the second starts "
+     r"\(give it an end\), or drop one$"),
+    (dict(faults=[Fault("bias", "plant.Fx", 0.1, bias=1.0),
+                  Fault("nan", "plant.Fx", 0.2, 0.3)]),
+     r"^faults\[0\] and faults\[1\] both corrupt plant.Fx from 0.2 s to 0.3 s: the nan fault "
+     r"would silently hide the other there; end the first before the second starts \(give it "
+     r"a stop\), or drop one$"),
     (dict(events=[Event.set(0.1, "plant.Kt", 5.0)]),
      r"plant.Kt is a fixed parameter: it cannot change during a run; set it before the run "
      r"\(\[parameters\] or --set plant.Kt=...\), or change a tunable parameter \(plant's "
@@ -392,6 +445,22 @@ def test_malformed_tables_are_refused(tmp_path, text, match):
     path.write_text('description = "x"\n' + text)
     with pytest.raises(ScenarioError, match=match):
         scenarios.load(path)
+
+
+def test_two_tables_setting_one_parameter_at_one_time_are_refused_naming_both(tmp_path):
+    """Issue 24, case 14: the last one won without a word."""
+    path = tmp_path / "twice.toml"
+    path.write_text('[experiment]\nstop_time = 0.1\n'
+                    '[[event]]\ntime = 0.05\nset = "plant.m_load"\nvalue = 5.0\n'
+                    '[[event]]\ntime = 0.02\noverride = "plant.elbow.U"\nvalue = 0.0\n'
+                    '[[event]]\ntime = 0.05\nset = "plant.m_load"\nvalue = 2.0\n')
+    p = subprocess.run([sys.executable, str(ssp.ROOT / "cosim" / "run.py"), str(path),
+                        "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert p.stderr == (f"run.py: error: {path} [[event]] #1 and #3 both set plant.m_load at "
+                        "t = 0.05 s (communication point 50): one would silently win; give one "
+                        "event, or different times\n")
 
 
 def test_the_command_line_refuses_with_one_line_and_exit_2(tmp_path):

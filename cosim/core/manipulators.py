@@ -65,6 +65,11 @@ _FAULT_PARAMETERS = ("bias", "gain", "sigma", "value", "probability", "seed")
 _MEANING = {"bias": "the offset added", "gain": "the factor", "sigma": "the standard deviation",
             "value": "the value", "probability": "of each sample being lost", "seed": "of the draws"}
 
+#: the largest |bias|, |gain|, |value| and sigma of a fault: a sensor's fault, not an
+#: overflow (any signal of the system below 1e200 stays finite through it; the noise's draws
+#: too); what is still not finite at run time stops the run naming the fault
+FAULT_PARAMETER_LIMIT = 1e100
+
 #: the manipulators' signature: that of fmi2GetReal / fmi2SetReal (exchange.c's fmi2_values_fn)
 CALLBACK = ctypes.CFUNCTYPE(c_int, c_void_p, c_void_p, c_size_t, c_void_p)
 
@@ -80,6 +85,8 @@ class Event:
     value: float
     action: str = "set"
     end: Optional[float] = None
+    #: where it was written (``FILE [[event]] #N``), for messages; not part of its value
+    origin: Optional[str] = field(default=None, compare=False, repr=False)
 
     @classmethod
     def set(cls, time: float, variable: str, value: float) -> "Event":
@@ -113,6 +120,8 @@ class Fault:
     value: Optional[float] = None
     probability: Optional[float] = None
     seed: Optional[int] = None
+    #: where it was written (``FILE [[fault]] #N``), for messages; not part of its value
+    origin: Optional[str] = field(default=None, compare=False, repr=False)
 
     def parameters(self) -> Dict[str, object]:
         """The kind's parameters, defaults filled in."""
@@ -168,7 +177,8 @@ def events_from_tables(tables, where: str = "scenario") -> Tuple[Event, ...]:
             raise ScenarioError(f"{at}: {action} must be a string \"INSTANCE.VARIABLE\"")
         out.append(Event(_number(at, "time", table["time"]), table[action],
                          _number(at, "value", table["value"]), action,
-                         _number(at, "end", table["end"]) if "end" in table else None))
+                         _number(at, "end", table["end"]) if "end" in table else None,
+                         origin=at))
     return tuple(out)
 
 
@@ -190,7 +200,7 @@ def faults_from_tables(tables, where: str = "scenario") -> Tuple[Fault, ...]:
                 raise ScenarioError(f"{at}: {key} must be a string")
         kw = {k: _number(at, k, table[k], integer=(k == "seed"))
               for k in ("start", "stop") + _FAULT_PARAMETERS if k in table}
-        out.append(Fault(table["kind"], table["target"], **kw))
+        out.append(Fault(table["kind"], table["target"], **kw, origin=at))
     return tuple(out)
 
 
@@ -204,6 +214,13 @@ def _close(word: str, candidates) -> str:
     return f"; did you mean {' or '.join(close)}?" if close else ""
 
 
+def _both(a: str, b: str) -> str:
+    """``"FILE [[event]] #1 and #2"`` for two tables of one file, else ``"A and B"``."""
+    head_a, sep, _ = a.rpartition(" #")
+    head_b, _, tail_b = b.rpartition(" #")
+    return f"{a} and #{tail_b}" if sep and head_a == head_b else f"{a} and {b}"
+
+
 @dataclass
 class _Window:
     """A stage of a manipulated column: ``kind`` over points ``ka <= k < kb``."""
@@ -213,6 +230,7 @@ class _Window:
     kb: int
     params: Dict[str, object]
     what: str                       # the Fault or Event it came from, described
+    label: str = ""                 # where that was written (FILE [[fault]] #N, faults[i])
 
 
 @dataclass
@@ -267,6 +285,8 @@ class _Resolver:
         self.parameters = parameters
         self.time_of = time_of
         self.plan = Plan()
+        #: id(Event or Fault) -> where it was written, for the refusals of two that collide
+        self.labels: Dict[int, str] = {}
         self.by_name: Dict[str, ColumnSpec] = {}
         self.feeds = {(c.end_element, c.end_connector): c for c in system.connections}
 
@@ -356,6 +376,26 @@ class _Resolver:
                 return self.by_name[name].column
         return self.col[(src, out)]
 
+    def stage(self, spec: ColumnSpec, w: _Window, target: str) -> None:
+        """Add ``w`` to ``spec``'s stages, refusing one that would hide another where their
+        windows overlap: a second hold of one input, or a fault of kind value or nan over an
+        earlier fault of the same target. Other faults on one target compose in the order
+        written (bias then gain: ``(x + bias) * gain``), which is legitimate."""
+        if w.kind in ("value", "nan"):
+            for other in spec.stages:
+                lo, hi = max(other.ka, w.ka), min(other.kb, w.kb)
+                if lo < hi:
+                    held = spec.name.startswith("override:")
+                    until = (f"{self.time_of(hi):g} s" if hi <= self.n else "the end")
+                    raise ConfigurationError(
+                        f"{_both(other.label, w.label)} both "
+                        f"{'hold' if held else 'corrupt'} {target} from "
+                        f"{self.time_of(lo):g} s to {until}: "
+                        f"{'the later hold' if held else 'the ' + w.kind + ' fault'} would "
+                        "silently hide the other there; end the first before the second "
+                        f"starts (give it {'an end' if held else 'a stop'}), or drop one")
+        spec.stages.append(w)
+
     # --------------------------------------------------------------- events
     def event(self, ev: Event) -> None:
         what = ev.describe()
@@ -383,6 +423,12 @@ class _Resolver:
                     f"during a run; set it before the run ([parameters] or --set "
                     f"{ev.variable}=...), or change a tunable parameter{which}")
             k = self.index(ev.time, what, "time")
+            for other in self.plan.sets.get(k, ()):
+                if other[:2] == (inst, var):
+                    raise ConfigurationError(
+                        f"{_both(self.labels[id(other[3])], self.labels[id(ev)])} both set "
+                        f"{inst}.{var} at t = {self.time_of(k):g} s (communication point {k}):"
+                        " one would silently win; give one event, or different times")
             self.plan.sets.setdefault(k, []).append((inst, var, value, ev))
             name = f"{inst}.{var}"
             if not any(r[0] == inst and r[1] == var for r in self.plan.recorded):
@@ -404,7 +450,8 @@ class _Resolver:
             src = self.source_of(feed.start_element, feed.start_connector, inst, var)
             spec = self.column(name, source=src, producer=feed.start_element)
             self.plan.reads[(inst, var)] = spec.column
-        spec.stages.append(_Window("value", ka, kb, {"value": value}, what))
+        self.stage(spec, _Window("value", ka, kb, {"value": value}, what,
+                                 self.labels[id(ev)]), f"{inst}.{var}")
         self.plan.described.append(dict(
             event="override", variable=f"{inst}.{var}", value=value, time=ev.time,
             end=ev.end, step=ka, time_applied=self.time_of(ka),
@@ -432,6 +479,11 @@ class _Resolver:
             if key in params and not math.isfinite(float(params[key])):
                 raise ConfigurationError(f"{what}: {key} {params[key]!r} is not finite; give a "
                                          "finite number (kind nan injects NaN)")
+            if key in params and abs(float(params[key])) > FAULT_PARAMETER_LIMIT:
+                raise ConfigurationError(
+                    f"{what}: {key} {params[key]!r} is beyond {FAULT_PARAMETER_LIMIT:g} in "
+                    "magnitude: the corrupted signal would overflow to inf or NaN; give at "
+                    f"most {FAULT_PARAMETER_LIMIT:g} (kind nan injects NaN)")
         if "sigma" in params and not params["sigma"] > 0:
             raise ConfigurationError(f"{what}: sigma {params['sigma']!r} must be > 0 (the "
                                      "noise's standard deviation)")
@@ -466,7 +518,8 @@ class _Resolver:
             for c in consumers:
                 self.plan.reads.setdefault((c.end_element, c.end_connector), spec.column)
         ka, kb = self.window(what, f.start, f.stop)
-        spec.stages.append(_Window(f.kind, ka, kb, params, what))
+        self.stage(spec, _Window(f.kind, ka, kb, params, what, self.labels[id(f)]),
+                   f.target)
         self.plan.described.append(dict(
             fault=f.kind, target=f.target, **params, start=f.start, stop=f.stop, step=ka,
             start_applied=self.time_of(ka), stop_applied=None if kb > self.n else
@@ -480,8 +533,14 @@ def plan(system, experiment, n_steps: int, col: Dict[Tuple[str, str], int], ncol
     ``ncolumns`` recorded ones. ``time_of(k)``: the time of communication point ``k``.
 
     Faults come first (in the order given: several on one target act one after the other),
-    then the overrides, so that an override of an input holds whatever reaches it."""
+    then the overrides, so that an override of an input holds whatever reaches it. Refused
+    as ambiguous: two sets of one parameter at one communication point, two holds of one
+    input that overlap, a value or nan fault overlapping an earlier fault of its target
+    (:meth:`_Resolver.stage`)."""
     r = _Resolver(system, experiment, n_steps, col, ncolumns, parameters, time_of)
+    for name, items in (("faults", faults), ("events", events)):
+        for i, item in enumerate(items):
+            r.labels[id(item)] = getattr(item, "origin", None) or f"{name}[{i}]"
     # a fault on an output before one on a connection from it: the latter then acts on what
     # the former made (a sensor fault and a wiring fault together)
     faults = sorted(faults, key=lambda f: "->" in str(getattr(f, "target", "")))
@@ -504,6 +563,7 @@ class _Stage:
 
     def __init__(self, w: _Window):
         self.kind, self.ka, self.kb, p = w.kind, w.ka, w.kb, w.params
+        self.what = w.what
         self.last: Optional[float] = None       # the last value before the window / delivered
         self.held: Optional[float] = None
         self.constant = {"nan": math.nan, "value": p.get("value")}.get(w.kind)
@@ -540,6 +600,13 @@ class _Stage:
         return self.constant             # nan, value (and an override)
 
 
+_isfinite = math.isfinite
+
+
+class NotFinite(ArithmeticError):
+    """A fault's stage made a finite value inf or NaN (its message names the fault)."""
+
+
 class _Column:
     """The manipulator of one column: ``callback`` is what the loops call."""
 
@@ -562,7 +629,11 @@ class _Column:
             k = round((t - self.t0) / self.h)
             x = self.base if self.src is None else c_double.from_address(row + self.src).value
             for stage in self.stages:
-                x = stage(k, x)
+                y = stage(k, x)
+                if not _isfinite(y) and _isfinite(x) and stage.kind != "nan":
+                    raise NotFinite(f"{stage.what} made {y!r} of {x!r} at t = {t:.6g} s; give "
+                                    "a smaller parameter (kind nan injects NaN)")
+                x = y
             c_double.from_address(row + self.dst).value = x
             return 0
         except BaseException as err:     # noqa: BLE001 - never across the C frame
@@ -571,7 +642,8 @@ class _Column:
 
     def fail(self, function: str, status: int, during=None, cls=FMUFailure):
         """As :meth:`cosim.core.fmu.Slave.fail`: the error to raise (``cls``)."""
-        why = f"{type(self.error).__name__}: {self.error}" if self.error else "no reason given"
+        why = (str(self.error) if isinstance(self.error, NotFinite) else
+               f"{type(self.error).__name__}: {self.error}" if self.error else "no reason given")
         return cls("master", function, status, self.time, why, during or "")
 
 
