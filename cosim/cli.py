@@ -393,7 +393,7 @@ def main(argv=None) -> int:
 
 
 def _run(master, scenario, args, results_path: Path, every: int, stale: str, signals) -> int:
-    from cosim.core.errors import TimeLimitExceeded
+    from cosim.core.errors import Interrupted, TimeLimitExceeded
     from cosim.core.master import RunResult
     from cosim.core.output import ResultWriter, metrics, plot_run, read_results, write_metrics
     import numpy as np
@@ -407,7 +407,7 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     try:
         try:
             result = master.run(sink=writer)
-        except TimeLimitExceeded as err:       # during initialization: no row
+        except (TimeLimitExceeded, Interrupted) as err:       # during initialization: no row
             result = RunResult(columns=list(master.columns),
                                data=np.zeros((0, len(master.columns))),
                                experiment=master.experiment, parameters=master.parameters,

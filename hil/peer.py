@@ -17,7 +17,11 @@ run with the in-process controller when no deadline is missed. Semantics a board
 * a request with the sequence number already answered is a duplicate: the cached answer is
   sent again, nothing is recomputed;
 * the reset flag (first request of a run) starts from the initial state;
-* a malformed datagram is dropped (counted), never answered;
+* a malformed datagram is dropped (counted), never answered: also a well-formed request with
+  a NaN or infinite ``t``, ``h`` or input, or one for a new point with ``h <= 0`` (nothing of
+  the state changes);
+* finite inputs the law overflows on (``U`` or ``dT_HM/dt`` not finite) are answered with
+  status bit 1, controller fault, and ``U = 0`` (counted in ``faults``; the state unchanged);
 * ``--latency-steps N`` makes a slower board: the answer to the request of point ``k`` carries
   the voltages computed for point ``k - N`` (0 V and NaN gains for the first ``N``), in time
   and with the request's own sequence number: the loop gets ``N`` more steps of delay and the
@@ -30,7 +34,7 @@ limited to the objects made while serving (``gc.freeze``). Where that is refused
 normal priority after one warning line. The startup line says what it obtained.
 
 Stops on SIGINT/SIGTERM (the real-time class dropped first) and prints its counters. Bad
-options: one line, exit 2. ``--die-after N`` closes its port after answering N requests, as a
+options (a port outside 1..65535, ``--latency-steps`` beyond 1000, ...): one line, exit 2. ``--die-after N`` closes its port after answering N requests, as a
 board that dies mid-run (for tests: after a known number of steps, whatever the machine's
 speed).
 """
@@ -39,25 +43,31 @@ from __future__ import annotations
 import argparse
 import collections
 import gc
+import math
 import signal
 import socket
 import sys
 
 from controller_fmu import fuzzypd_model as law
-from cosim.core import rtsched
+from cosim.core import expr, rtsched
 from cosim.core.errors import ConfigurationError
 from hil.bridge_fmu import exobridge_protocol as proto
+
+
+#: the longest delay a board may play [steps]: a second at 1 kHz
+MAX_LATENCY_STEPS = 1000
 
 
 class BoardController:
     """The board's side of the protocol around the pure control law."""
 
     def __init__(self, params, latency_steps: int = 0):
-        if int(latency_steps) != latency_steps or latency_steps < 0:
-            raise ValueError(f"latency_steps = {latency_steps!r} must be a whole number >= 0")
+        if int(latency_steps) != latency_steps or not 0 <= latency_steps <= MAX_LATENCY_STEPS:
+            raise ValueError(f"latency_steps = {latency_steps!r} must be a whole number in "
+                             f"0..{MAX_LATENCY_STEPS}")
         self.params = params
         self.latency_steps = int(latency_steps)
-        self.counters = dict(requests=0, duplicates=0, malformed=0, pings=0)
+        self.counters = dict(requests=0, duplicates=0, malformed=0, faults=0, pings=0)
         self.reset()
 
     def reset(self):
@@ -78,22 +88,32 @@ class BoardController:
         if kind == proto.PING:
             self.counters["pings"] += 1
             return proto.pack_reply(seq, 0.0, 0.0, kind=proto.PONG)
+        reset = flags & proto.FLAG_RESET
+        duplicate = not reset and seq == self.last_seq
+        commit = not (reset or duplicate) and self.point is not None and t > self.point[0]
+        if not math.isfinite(t + h + THM1 + THM2 + TL1 + TL2) or (commit and not h > 0.0):
+            self.counters["malformed"] += 1   # NaN, inf, no step to a new point: dropped,
+            return None                       # nothing changed
         self.counters["requests"] += 1
-        if flags & proto.FLAG_RESET:
+        if reset:
             self.reset()
-        elif seq == self.last_seq:
+        elif duplicate:
             self.counters["duplicates"] += 1
             return self.last_reply
         THM, TL = (THM1, THM2), (TL1, TL2)
-        if self.point is not None and t > self.point[0]:
-            _, THM0, TL0 = self.point         # commit the previous point with the step size
-            self.state = law.advance(self.params, self.state, THM0, TL0, h)   # that led here
-        self.point = (t, THM, TL)
+        state = self.state
         try:
-            ev = law.output(self.params, self.state, THM, TL)
-        except law.NonFiniteInputError:
-            self.counters["malformed"] += 1
-            return None
+            if commit:
+                _, THM0, TL0 = self.point     # commit the previous point with the step size
+                state = law.advance(self.params, state, THM0, TL0, h)     # that led here
+            ev = law.output(self.params, state, THM, TL)
+            finite = math.isfinite(ev.U[0] + ev.U[1] + ev.dTHM[0] + ev.dTHM[1])
+        except ValueError:                    # the fuzzy inference given a NaN
+            finite = False
+        if not finite:       # finite inputs so large that the law overflows: a fault answer,
+            self.counters["faults"] += 1      # the drive off, the state as it was
+            return proto.pack_reply(seq, 0.0, 0.0, status=proto.STATUS_FAULT)
+        self.state, self.point = state, (t, THM, TL)
         status = proto.STATUS_SATURATED if any(ev.saturated) else 0
         gains = (ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1])
         self.pipeline.append((ev.U[0], ev.U[1], gains, status))
@@ -112,12 +132,16 @@ def parameters(pd: bool, settings) -> "law.ControllerParameters":
             raise law.ParameterError(f"--set {item!r}: expected NAME=VALUE, e.g. "
                                      "shoulder.Kp_star=30")
         if name == "fuzzy":
-            values[name] = value.strip().lower() in ("1", "true", "yes")
+            word = value.strip().lower()
+            if word not in ("1", "true", "yes", "0", "false", "no"):
+                raise law.ParameterError(f"--set fuzzy: {expr.shown(value)} is not true or "
+                                         "false")
+            values[name] = word in ("1", "true", "yes")
         else:
             try:
-                values[name] = float(value)
-            except ValueError:
-                raise law.ParameterError(f"--set {name}: {value!r} is not a number") from None
+                values[name] = expr.evaluate(value)
+            except ValueError as err:
+                raise law.ParameterError(f"--set {name}: {err}") from None
     p = law.ControllerParameters.from_flat(values)
     p.validate()
     return p
@@ -155,6 +179,20 @@ def serve_realtime(sock, board, scheduling: rtsched.Request, stop=lambda: False,
     return obtained
 
 
+def _whole(lo: int, hi: int | None = None):
+    """An argparse type: a whole number in ``lo..hi`` (no upper bound if ``hi`` is None)."""
+    def whole(text):
+        try:
+            n = int(text)
+        except ValueError:
+            n = None
+        if n is None or n < lo or (hi is not None and n > hi):
+            span = f"in {lo}..{hi}" if hi is not None else f">= {lo}"
+            raise argparse.ArgumentTypeError(f"{expr.shown(text)} is not a whole number {span}")
+        return n
+    return whole
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):          # one line, exit status 2
         print(f"peer: error: {message} (see --help)", file=sys.stderr)
@@ -164,11 +202,12 @@ class _Parser(argparse.ArgumentParser):
 def main(argv=None) -> int:
     ap = _Parser(prog="peer", description=__doc__.splitlines()[0])
     ap.add_argument("--host", default="127.0.0.1")
-    ap.add_argument("--port", type=int, default=50700)
+    ap.add_argument("--port", type=_whole(1, 65535), default=50700,
+                    help="UDP port to serve on (default 50700)")
     ap.add_argument("--pd", action="store_true", help="conventional PD (fuzzy = false)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="controller parameter by its FMI name, e.g. shoulder.Kp_star=30")
-    ap.add_argument("--latency-steps", type=int, default=0, metavar="N",
+    ap.add_argument("--latency-steps", type=_whole(0, MAX_LATENCY_STEPS), default=0, metavar="N",
                     help="answer each request with the voltages of N requests earlier (a slower "
                          "board: N more steps of delay in the loop; default 0)")
     ap.add_argument("--rt-priority", metavar="P|off", default=str(rtsched.DEFAULT_PRIORITY),
@@ -178,7 +217,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cpu", metavar="N", help="serve on CPU N (a list 0,1 or range 0-1 too)")
     ap.add_argument("--no-mlock", action="store_true", help="do not lock memory (mlockall)")
     ap.add_argument("--quiet", action="store_true")
-    ap.add_argument("--die-after", type=int, default=0, metavar="N",
+    ap.add_argument("--die-after", type=_whole(0), default=0, metavar="N",
                     help="close the port after answering N requests (a board dying mid-run)")
     args = ap.parse_args(argv)
     try:

@@ -94,8 +94,87 @@ def test_a_late_board_answers_each_point_with_the_voltages_of_n_points_earlier(l
 
 
 def test_a_board_latency_must_be_a_whole_number_of_steps():
-    with pytest.raises(ValueError, match="latency_steps = -1 must be a whole number >= 0"):
+    with pytest.raises(ValueError, match=r"latency_steps = -1 must be a whole number in "
+                                         r"0\.\.1000"):
         peer_program.BoardController(law.ControllerParameters(), latency_steps=-1)
+
+
+def answers(board, requests):
+    """The board's replies to ``(seq, t, h, THM1, THM2, TL1, TL2)`` requests, unpacked (None:
+    not answered)."""
+    out = []
+    for k, (seq, t, h, *inputs) in enumerate(requests):
+        reply = board.handle(proto.pack_request(seq, t, h, *inputs,
+                                                flags=proto.FLAG_RESET if k == 0 else 0))
+        out.append(None if reply is None else proto.unpack_reply(reply))
+    return out
+
+
+@pytest.mark.parametrize("bad", [
+    (math.nan, 0.0, 0.0, 0.0), (0.0, math.inf, 0.0, 0.0), (0.0, 0.0, -math.inf, 0.0),
+    (0.0, 0.0, 0.0, math.nan)])
+def test_a_board_drops_and_counts_non_finite_inputs_and_keeps_its_state(bad):
+    """Issue 24, case 5: a well-formed request (valid CRC) with NaN or inf inputs killed the
+    peer (NonFiniteInputError from law.advance at the next point). It is malformed: dropped,
+    counted, nothing committed; the next requests are answered as if it never came."""
+    good = [(k + 1, k * H, H, *x) for k, x in enumerate(torque_sequence(6))]
+    bad_request = (3, 2 * H, H, *bad)        # seq 3 at t_2, then seq 4 sets t_2 again
+    clean = answers(peer_program.BoardController(law.ControllerParameters()), good)
+    board = peer_program.BoardController(law.ControllerParameters())
+    got = answers(board, good[:2] + [bad_request, (4, 2 * H, H, *good[2][3:])] + [
+        (seq + 1, t, h, *x) for seq, t, h, *x in good[3:]])
+    assert got[2] is None
+    assert [a[3] for a in got[:2] + got[3:]] == [a[3] for a in clean]
+    assert board.counters == dict(requests=6, duplicates=0, malformed=1, faults=0, pings=0)
+
+
+def test_a_board_drops_a_request_for_a_new_point_without_a_step_or_time():
+    board = peer_program.BoardController(law.ControllerParameters())
+    got = answers(board, [(1, 0.0, 0.0, 1, 0, 0, 0), (2, H, 0.0, 1, 0, 0, 0),
+                          (3, H, -H, 1, 0, 0, 0), (4, math.nan, H, 1, 0, 0, 0),
+                          (5, H, math.inf, 1, 0, 0, 0), (6, H, H, 1, 0, 0, 0)])
+    assert got[0] is not None and got[1:5] == [None] * 4 and got[5][0] == proto.REPLY
+    assert board.counters["malformed"] == 4 and board.counters["requests"] == 2
+
+
+def test_a_board_answers_inputs_that_overflow_its_law_with_a_fault():
+    """Finite inputs so large that the law overflows (dT_HM/dt = inf): the answer says
+    controller fault (status bit 1) with the drive off, and the state stays as it was."""
+    board = peer_program.BoardController(law.ControllerParameters())
+    got = answers(board, [(1, 0.0, 0.0, 0, 0, 0, 0), (2, H, H, 1e306, 0, 0, 0),
+                          (3, H, H, 1.0, 0, 0, 0)])
+    kind, status, seq, U, gains = got[1]
+    assert (kind, status, seq, U) == (proto.REPLY, proto.STATUS_FAULT, 2, (0.0, 0.0))
+    state = law.advance(law.ControllerParameters(), law.initial_state(), (0, 0), (0, 0), H)
+    assert got[2][3] == law.output(law.ControllerParameters(), state, (1.0, 0), (0, 0)).U
+    assert board.counters["faults"] == 1
+
+
+def test_the_peer_program_survives_a_non_finite_datagram_and_counts_it():
+    """Through a real UDP socket to hil/peer.py in its own process: the NaN request gets no
+    answer (the pong sent after it is the first datagram back), the peer serves on, and its
+    counters say so when it stops."""
+    import signal
+    import subprocess
+    from conftest import start_peer
+    port, proc = start_peer("--rt-priority", "off")
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.settimeout(30.0)                  # a hang guard only: the answers come at once
+            s.connect(("127.0.0.1", port))
+            s.send(proto.pack_request(1, 0.0, 0.0, math.nan, 0, 0, 0, flags=proto.FLAG_RESET))
+            s.send(proto.pack_request(0, 0.0, 0.0, 0, 0, 0, 0, kind=proto.PING))
+            assert proto.unpack_reply(s.recv(256))[:3] == (proto.PONG, 0, 0)
+            s.send(proto.pack_request(2, 0.0, 0.0, 0.5, 0, 0, 0, flags=proto.FLAG_RESET))
+            kind, _, seq, U, _ = proto.unpack_reply(s.recv(256))
+            assert (kind, seq) == (proto.REPLY, 2)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 0 and "Traceback" not in err, err
+    assert out.splitlines()[-1] == "peer: requests 1, duplicates 0, malformed 1, faults 0, pings 1"
 
 # ------------------------------------------------------------------ the bridge FMU
 @pytest.fixture(scope="module")
@@ -338,6 +417,43 @@ def test_non_finite_input_is_not_sent_and_fails_the_step(bridge, peer):
         run.close()
 
 
+@pytest.mark.fmu
+def test_a_peer_answering_a_fault_fails_the_step_naming_the_inputs(bridge, peer):
+    """Inputs the peer's law overflows on (finite, so the bridge sends them): the peer
+    answers controller fault, and the bridge fails the step saying so, the drive off."""
+    port, _ = peer
+    log = FmiLog()
+    run = BridgeRun(bridge, port, log=log, deadline=0.5)
+    try:
+        run.step((0.0, 0.0, 0.0, 0.0))
+        with pytest.raises(FMICallException, match="fmi2DoStep"):
+            run.step((1e306, 0.0, 0.0, 0.0))
+        assert run.s.getReal(run.vU) == [0.0, 0.0]
+        assert ("reports a fault at t = 0.001 s (reply status bit 1): it could not compute U "
+                "from the inputs sent (shoulder.THM = 1e+306 N.m, elbow.THM = 0.0 N.m, "
+                "shoulder.TL = 0.0 N.m, elbow.TL = 0.0 N.m); check what feeds them"
+                in log.text()), log.text()
+        assert sum(run.counters().values()) == 0, "a fault answer is neither malformed nor late"
+    finally:
+        run.close()
+
+
+@pytest.mark.fmu
+def test_a_bridge_refuses_max_consecutive_misses_below_one(bridge, peer):
+    port, _ = peer
+    log = FmiLog()
+    s = bridge.slave("controller", log)
+    try:
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.setInteger([bridge.vr["port"], bridge.vr["max_consecutive_misses"]], [port, 0])
+        with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
+            s.exitInitializationMode()
+        assert "parameter max_consecutive_misses = 0 must be >= 1" in log.text()
+    finally:
+        s.freeInstance()
+
+
 def pong_then_good(seq):
     """A pong (wrong type during a request: malformed, hil/PROTOCOL.md 4), then the answer."""
     return [(0, proto.pack_reply(seq, 0, 0, kind=proto.PONG)), (0, good(seq, (2.5, -2.5)))]
@@ -390,10 +506,25 @@ def test_the_peer_serves_at_real_time_priority_and_drops_it_when_it_stops():
                           r"run on \(CPUs here: "),
     (["--rt-policy", "deadline"], r"^peer: error: argument --rt-policy: invalid choice: "
                                   r"'deadline'"),
+    # issue 24, case 10: --port 70000 was an OverflowError traceback
+    (["--port", "70000"], r"^peer: error: argument --port: '70000' is not a whole number in "
+                          r"1\.\.65535 \(see --help\)$"),
+    (["--port", "0"], r"^peer: error: argument --port: '0' is not a whole number in 1\.\.65535"),
+    (["--latency-steps", "100000000000"], r"^peer: error: argument --latency-steps: "
+                                          r"'100000000000' is not a whole number in 0\.\.1000"),
+    (["--die-after", "-5"], r"^peer: error: argument --die-after: '-5' is not a whole number "
+                            r">= 0 \(see --help\)$"),
+    (["--set", "fuzzy=maybe"], r"^peer: error: --set fuzzy: 'maybe' is not true or false$"),
+    (["--set", "T_f=" + "+".join(["1"] * 3000)], r"^peer: error: --set T_f: '1\+1.*'\.\.\. "
+                                                r"\(5999 characters\) is longer than the 200"),
+    (["--cpu", "0-99999999999"], r"^peer: error: --cpu 0-99999999999: a range of more than "
+                                 r"1024 CPUs"),
 ])
-def test_bad_peer_options_are_refused_in_one_line(capsys, args, match):
+def test_bad_peer_options_are_refused_in_one_line(capsys, monkeypatch, args, match):
     import re
     beyond = str(max(os.sched_getaffinity(0)) + 1)      # --cpu 7 on a 2-core machine
+    monkeypatch.setattr(peer_program, "serve_realtime",   # accepted: fail, do not serve
+                        lambda *a, **k: pytest.fail(f"{args} were accepted"))
     try:                  # argparse's own errors exit, ours return the status
         status = peer_program.main([a.replace("BEYOND", beyond) for a in args])
     except SystemExit as stop:

@@ -333,3 +333,68 @@ def test_bridge_and_peer_at_real_time_priority_give_the_in_process_trajectory(pe
     np.testing.assert_array_equal(plant_columns(bridged), plant_columns(inproc))
     np.testing.assert_array_equal(bridged["controller.shoulder.U"], inproc["controller.shoulder.U"])
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
+
+
+def test_ctrl_c_during_the_bridge_handshake_stops_the_run_at_once(tmp_path):
+    """Issue 24, case 6: Ctrl-C while the UdpBridge waits for the peer's pong (inside
+    fmi2ExitInitializationMode, connect_timeout = 60 s) was ignored until the timeout, then
+    the run said "no answer" (exit 2). A stand-in peer here reads the first ping (the bridge
+    is then waiting), the test sends SIGINT, and from then on the stand-in answers every
+    ping: a bridge that went on waiting would get its pong and step, so only a wait ended
+    by the signal gives the interrupted line before the first step (no timing involved)."""
+    import signal
+    import socket
+    from hil.bridge_fmu import exobridge_protocol as proto
+    board = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    board.bind(("127.0.0.1", 0))
+    board.settimeout(120.0)                   # a hang guard only
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        RUN + ["default", "--controller", str(built_fmu("UdpBridge")),
+               "--set", f"controller.port={board.getsockname()[1]}",
+               "--set", "controller.connect_timeout=60", "--no-plots", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        # a background job of a non-interactive shell inherits SIGINT ignored: Ctrl-C's
+        # disposition is restored, as a terminal gives it
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        data, addr = board.recvfrom(256)
+        assert proto.unpack_request(data)[0] == proto.PING
+        proc.send_signal(signal.SIGINT)
+        board.settimeout(0.05)
+        while proc.poll() is None:            # pong every ping that still comes
+            try:
+                data, addr = board.recvfrom(256)
+            except socket.timeout:
+                continue
+            if proto.unpack_request(data)[0] == proto.PING:
+                board.sendto(proto.pack_reply(0, 0.0, 0.0, kind=proto.PONG), addr)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+        proc.wait()
+        board.close()
+    assert proc.returncode == 130, err
+    assert err == (f"run.py: interrupted before the first step; 0 rows written to "
+                   f"{out / 'results.csv'}\n")
+    assert json.loads((out / "metrics.json").read_text())["ended"] == "interrupted"
+
+
+@pytest.mark.parametrize("setting, match", [
+    ("controller.port=70000", r"controller.port = 70000 is out of range: the model description "
+                              r"allows \[1, 65535\] \(UDP port of the external controller\)$"),
+    ("controller.port=1e10", r"controller.port = 10000000000 is out of range"),   # not wrapped
+    ("controller.max_consecutive_misses=0", r"controller.max_consecutive_misses = 0 is out of "
+                                            r"range: the model description allows "
+                                            r"\[1, 2147483647\]"),
+])
+def test_bridge_parameters_out_of_range_are_refused_in_one_line(tmp_path, setting, match):
+    """Issue 24, case 10 on the master's side: whole-number parameters are checked against
+    the model description (and fmi2Integer's 32 bits) before any FMU is loaded."""
+    import re
+    run = subprocess.run(RUN + ["default", "--controller", str(built_fmu("UdpBridge")),
+                                "--set", setting, "--out", str(tmp_path / "run")],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2
+    lines = run.stderr.splitlines()
+    assert len(lines) == 1 and re.match(r"run\.py: error: " + match, lines[0]), run.stderr

@@ -231,9 +231,16 @@ def resolve_settings(system: SystemSpec, settings: Dict[str, object]) -> Dict[st
             if not isinstance(value, bool):
                 raise ConfigurationError(f"{key} is Boolean; give true or false, not {raw!r}")
         elif v.type in ("Integer", "Enumeration"):
-            if isinstance(value, bool) or not isinstance(value, float | int) or value != int(value):
+            if isinstance(value, bool) or not isinstance(value, float | int) or \
+                    not math.isfinite(value) or value != int(value):
                 raise ConfigurationError(f"{key} is {v.type}; {_not_a(raw, 'whole number')}")
             value = int(value)
+            lo = int(v.min) if v.min is not None else -2 ** 31     # fmi2Integer is 32-bit
+            hi = int(v.max) if v.max is not None else 2 ** 31 - 1
+            if not max(lo, -2 ** 31) <= value <= min(hi, 2 ** 31 - 1):
+                raise ConfigurationError(
+                    f"{key} = {value} is out of range: the model description allows "
+                    f"[{lo}, {hi}] ({(v.description or '').strip()})")
         elif v.type == "String":
             value = str(raw)
         out[inst][name] = value
@@ -338,7 +345,9 @@ class Master:
             raise ConfigurationError(f"the time limit {time_limit:g} s is more than a week "
                                      f"({MAX_TIME_LIMIT:g} s); give a smaller one, or none")
         #: called between chunks of steps; a true value (e.g. "SIGINT") stops the run there
-        #: with :class:`~cosim.core.errors.Interrupted` (the rows so far kept)
+        #: with :class:`~cosim.core.errors.Interrupted` (the rows so far kept); also when an
+        #: FMU fails to leave initialization (a wait inside it ended by the signal): then
+        #: raised, as a time limit during initialization is
         self.should_stop = should_stop
         #: wall-clock seconds the stepping loop may take; checked between chunks of steps
         self.time_limit = None if time_limit is None else float(time_limit)
@@ -546,6 +555,9 @@ class Master:
                     if end is not None and _time.perf_counter() >= end:
                         raise TimeLimitExceeded(self.time_limit, exp.start_time, 0, n,
                                                 during=" during initialization") from None
+                    why = self.should_stop() if self.should_stop is not None else None
+                    if why:        # a wait inside the FMU ended by Ctrl-C (the UdpBridge's)
+                        raise Interrupted(why, exp.start_time, 0, n) from None
                     raise
             for s in slaves.values():
                 s.during = ""

@@ -14,11 +14,15 @@ wall-clock time for the answer with the same sequence number:
   dropped and counted in ``malformed_packets``; answers with another sequence number
   (duplicated, reordered, late) are dropped and counted in ``stale_packets``;
 * a controller whose port is closed (ICMP port unreachable on loopback: the process died) is
-  detected at once: the step fails, naming the peer, the time and the reason.
+  detected at once: the step fails, naming the peer, the time and the reason;
+* an answer with status bit 1 (controller fault: it could not compute ``U`` from the inputs,
+  e.g. inputs so large that its law overflows) fails the step, naming the inputs sent; ``U``
+  goes to zero.
 
 When initialization ends the bridge pings the controller and refuses to run if no answer
 comes within ``connect_timeout`` seconds (logged at fmi2Error; every doStep then fails): an
-unreachable peer fails in bounded time.
+unreachable peer fails in bounded time. SIGINT or SIGTERM (Ctrl-C) ends that wait at once,
+with the same refusal saying so (:class:`_Interrupts`).
 
 Timing, as the in-process controller's (a digital controller's): ``doStep(t_k, h)`` sends the
 inputs set at ``t_k`` and waits for the answer; the answer is output from ``t_(k+1)`` on. No
@@ -26,7 +30,11 @@ output depends directly on an input, so every master sees the same bridge whatev
 exchange order. Before the first step ``U = 0`` and the gains are NaN.
 """
 import math
+import os
+import select
+import signal
 import socket
+import threading
 import time
 
 import exobridge_protocol as proto
@@ -58,6 +66,65 @@ COUNTERS = (("missed_deadlines", "steps whose answer did not come within the dea
                                   "type, non-finite or out-of-range U)"))
 #: the Real parameters, read into attributes of the same names when initialization ends
 REAL_PARAMETERS = ("deadline", "connect_timeout", "wall_deadline", "U_max")
+
+
+class _Interrupts:
+    """While the handshake waits: SIGINT or SIGTERM ends the wait at once (``caught``: the
+    signal's name). The master's handler only sets a flag it reads between steps, and the wait
+    runs inside ``fmi2ExitInitializationMode``; so the signal is seen here through the wakeup
+    fd (``signal.set_wakeup_fd``: Python's C-level handler writes each signal's number to it),
+    which the wait selects on beside the socket. In the main thread only (the one that may set
+    it); elsewhere ``fd`` is None and the wait is the plain one. The previous wakeup fd is put
+    back on the way out and given the bytes read meanwhile."""
+
+    WATCHED = {int(signal.SIGINT): "SIGINT", int(signal.SIGTERM): "SIGTERM"}
+
+    def __init__(self):
+        self.fd = None
+        self.caught = None
+        self._pair = ()
+        self._old = -1
+        self._seen = b""
+
+    def __enter__(self):
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        r, w = socket.socketpair()
+        r.setblocking(False)
+        w.setblocking(False)
+        try:
+            self._old = signal.set_wakeup_fd(w.fileno(), warn_on_full_buffer=False)
+        except (ValueError, OSError):
+            r.close()
+            w.close()
+            return self
+        self._pair, self.fd = (r, w), r
+        return self
+
+    def check(self):
+        """The name of a watched signal received since the last check, else None."""
+        try:
+            data = self.fd.recv(64)
+        except (BlockingIOError, InterruptedError):
+            return self.caught
+        self._seen += data
+        for number in data:
+            if number in self.WATCHED:
+                self.caught = self.caught or self.WATCHED[number]
+        return self.caught
+
+    def __exit__(self, *exc):
+        if not self._pair:
+            return False
+        signal.set_wakeup_fd(self._old)
+        if self._old != -1 and self._seen:
+            try:
+                os.write(self._old, self._seen)
+            except OSError:
+                pass
+        for sock in self._pair:
+            sock.close()
+        return False
 
 
 class UdpBridge(base.SlaveBase):
@@ -133,6 +200,9 @@ class UdpBridge(base.SlaveBase):
                                  f"{high:g} s")
         if not 1 <= int(self.port) <= 65535:
             raise ValueError(f"parameter port = {self.port} must be in 1..65535")
+        if int(self.max_consecutive_misses) < 1:
+            raise ValueError(f"parameter max_consecutive_misses = {self.max_consecutive_misses} "
+                             "must be >= 1")
         try:
             addr = socket.getaddrinfo(self.host, int(self.port), socket.AF_INET,
                                       socket.SOCK_DGRAM)[0][4]
@@ -150,8 +220,24 @@ class UdpBridge(base.SlaveBase):
         return end
 
     def _ping(self, addr):
+        with _Interrupts() as interrupts:
+            try:
+                self._handshake(addr, interrupts)
+            except KeyboardInterrupt:      # a master that left SIGINT to Python's default
+                interrupts.caught = "SIGINT"
+            if interrupts.caught:
+                self._sock.close()
+                self._sock = None
+                raise ConnectionError(
+                    f"interrupted ({interrupts.caught}) while waiting for the external "
+                    f"controller at {addr[0]}:{addr[1]}; the handshake was stopped")
+
+    def _handshake(self, addr, interrupts):
+        """Ping until the pong (hil/PROTOCOL.md 1), at most connect_timeout; return at once
+        when ``interrupts`` catches a signal."""
         full = time.perf_counter() + self.connect_timeout
         end = self._wall_end(full)
+        watched = () if interrupts.fd is None else (interrupts.fd,)
         while True:
             next_ping = min(time.perf_counter() + PING_PERIOD, end)
             try:
@@ -163,13 +249,18 @@ class UdpBridge(base.SlaveBase):
                 remaining = next_ping - time.perf_counter()
                 if remaining <= 0:
                     break
-                self._sock.settimeout(remaining)
+                ready = select.select((self._sock, *watched), (), (), remaining)[0]
+                if watched and watched[0] in ready and interrupts.check():
+                    return
+                if self._sock not in ready:
+                    continue
                 try:
                     kind, _, seq, _, _ = proto.unpack_reply(self._sock.recv(256))
-                except socket.timeout:
-                    break
                 except ConnectionRefusedError:   # no peer yet: wait for the next ping, no spin
-                    time.sleep(max(0.0, next_ping - time.perf_counter()))
+                    ready = select.select(watched, (), (),
+                                          max(0.0, next_ping - time.perf_counter()))[0]
+                    if ready and interrupts.check():
+                        return
                     break
                 except proto.ProtocolError:
                     self._count["malformed_packets"] += 1
@@ -250,6 +341,8 @@ class UdpBridge(base.SlaveBase):
             if rseq != seq:
                 self._count["stale_packets"] += 1
                 continue
+            if status & proto.STATUS_FAULT:  # the controller could not compute U: stop
+                return self._faulted(inputs)
             if not all(math.isfinite(u) and abs(u) <= self.U_max for u in U):
                 self._count["malformed_packets"] += 1
                 continue
@@ -271,6 +364,14 @@ class UdpBridge(base.SlaveBase):
                             f"{self.host}:{self.port} for {self._consecutive} steps in a row "
                             f"(deadline {self.deadline:g} s), at t = {self._time:.6g} s; "
                             "it is taken to be gone")
+
+    def _faulted(self, inputs):
+        sent = self._values_text(INPUTS, inputs)
+        self._failed = (f"the external controller at {self.host}:{self.port} reports a fault "
+                        f"at t = {self._time:.6g} s (reply status bit 1): it could not compute "
+                        f"U from the inputs sent ({sent}); check what feeds them")
+        o = self._out_slice.start            # the drive off and no gains, as the in-process
+        self._v[o:o + 6] = (0.0, 0.0, math.nan, math.nan, math.nan, math.nan)   # controller's
 
     def _gone(self, why):
         self._failed = (f"the external controller at {self.host}:{self.port} is gone at "
