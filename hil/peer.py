@@ -159,7 +159,10 @@ def serve(sock: socket.socket, board: BoardController, stop=lambda: False) -> No
             return
         reply = board.handle(data)
         if reply is not None:
-            sock.sendto(reply, addr)
+            try:
+                sock.sendto(reply, addr)
+            except OSError:          # a sender that cannot be answered (port 0, gone): the
+                pass                 # board serves on, as a board would
 
 
 def serve_realtime(sock, board, scheduling: rtsched.Request, stop=lambda: False, warn=None,

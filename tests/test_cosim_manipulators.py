@@ -394,6 +394,8 @@ def test_events_and_faults_that_compose_are_accepted(system):
     (dict(events=[Event.set(0.4, "plant.m_load", 5.0)]),
      r"time 0.4 s is outside the run \[0, 0.4\) s \(it acts before the doStep from its time"),
     (dict(events=[Event.set(-0.1, "plant.m_load", 5.0)]), r"time -0.1 s is outside the run"),
+    (dict(events=[Event.set(1e308, "plant.m_load", 5.0)]),           # was an OverflowError
+     r"time 1e\+308 s is outside the run \[0, 0.4\) s"),
     (dict(events=[Event.set(0.1, "plant.m_load", -1.0)]),
      r"plant.m_load = -1 kg is out of range: the model description allows \[0, inf\] kg"),
     (dict(events=[Event.set(0.1, "plant.shoulder.U", 1.0)]),
@@ -439,6 +441,11 @@ def test_refusals_name_the_problem_and_the_fix(system, kw, match):
     ('[[fault]]\nkind = "noise"\ntarget = "plant.Fx"\nstart = 1\nsigma = 1\nseed = 0.5\n',
      r"seed must be a whole number, got 0.5"),
     ('event = 3\n', r"event must be an array of tables, written \[\[event\]\]"),
+    # issue 24's spirit: these were TypeError tracebacks
+    ('system = 5\n', r"bad.toml: system must be a path in quotes, e.g. \"fmus/ExoSystem.ssp\", "
+                    r"got 5$"),
+    ('[components]\ncontroller = 5\n', r"components.controller must be a path in quotes, e.g. "
+                                       r"\"fmus/FuzzyPDController.fmu\", got 5$"),
 ])
 def test_malformed_tables_are_refused(tmp_path, text, match):
     path = tmp_path / "bad.toml"

@@ -298,7 +298,8 @@ class _Resolver:
         t_stop = exp.stop_time
         if not (isinstance(t, (int, float)) and math.isfinite(t)):
             raise ConfigurationError(f"{what}: {key} {t!r} is not a finite number of seconds")
-        k = max(0, math.ceil((t - exp.start_time) / exp.step - 1e-9))
+        q = (t - exp.start_time) / exp.step              # inf for t = 1e308: past the run
+        k = max(0, math.ceil(q - 1e-9)) if math.isfinite(q) else self.n + 1
         if t < exp.start_time - 1e-9 * exp.step or k > self.n or (not allow_stop and
                                                                    k >= self.n):
             span = (f"[{exp.start_time:g}, {t_stop:g}]" if allow_stop else

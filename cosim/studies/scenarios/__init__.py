@@ -173,6 +173,11 @@ def load(name_or_path) -> Scenario:
         if isinstance(value, dict):
             raise ScenarioError(f"{where}: parameter names must be quoted, e.g. "
                                 f"\"plant.m_load\" = 5.0 (found a table at {key!r})")
+    for key, value, e_g in [("system", data.get("system", ""), "fmus/ExoSystem.ssp")] + [
+            (f"components.{k}", v, "fmus/FuzzyPDController.fmu") for k, v in comps.items()]:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{where}: {key} must be a path in quotes, e.g. \"{e_g}\", "
+                                f"got {value!r}")
     system = data.get("system")
     return Scenario(
         name=path.stem, description=str(data.get("description", "")),
