@@ -396,6 +396,9 @@ def test_events_and_faults_that_compose_are_accepted(system):
     (dict(events=[Event.set(-0.1, "plant.m_load", 5.0)]), r"time -0.1 s is outside the run"),
     (dict(events=[Event.set(1e308, "plant.m_load", 5.0)]),           # was an OverflowError
      r"time 1e\+308 s is outside the run \[0, 0.4\) s"),
+    (dict(events=[Event.set(0.1, "plant.m_load", "heavy")]),         # these were TypeErrors
+     r"set plant.m_load = 'heavy'\): the value must be a number, got 'heavy'$"),
+    (dict(faults=[Fault("gain", "plant.Fx", 0.1, gain="2")]), r"gain must be a number, got '2'"),
     (dict(events=[Event.set(0.1, "plant.m_load", -1.0)]),
      r"plant.m_load = -1 kg is out of range: the model description allows \[0, inf\] kg"),
     (dict(events=[Event.set(0.1, "plant.shoulder.U", 1.0)]),

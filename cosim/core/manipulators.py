@@ -346,6 +346,8 @@ class _Resolver:
         return inst, var, v
 
     def value(self, what: str, name: str, v, value: float) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigurationError(f"{what}: the value must be a number, got {value!r}")
         value = float(value)
         if not math.isfinite(value):
             raise ConfigurationError(f"{what}: the value {value!r} is not finite; give a finite "
@@ -476,6 +478,11 @@ class _Resolver:
                 raise ConfigurationError(f"{what}: {key} does not go with kind {f.kind} (it "
                                          f"takes {takes})")
         params = f.parameters()
+        for key in ("bias", "gain", "sigma", "value", "probability"):
+            if key in params and (isinstance(params[key], bool) or
+                                  not isinstance(params[key], (int, float))):
+                raise ConfigurationError(f"{what}: {key} must be a number, got "
+                                         f"{params[key]!r}")
         for key in ("bias", "gain", "sigma", "value"):
             if key in params and not math.isfinite(float(params[key])):
                 raise ConfigurationError(f"{what}: {key} {params[key]!r} is not finite; give a "
@@ -539,6 +546,7 @@ def plan(system, experiment, n_steps: int, col: Dict[Tuple[str, str], int], ncol
     input that overlap, a value or nan fault overlapping an earlier fault of its target
     (:meth:`_Resolver.stage`)."""
     r = _Resolver(system, experiment, n_steps, col, ncolumns, parameters, time_of)
+    faults, events = tuple(faults), tuple(events)       # read twice (a generator once)
     for name, items in (("faults", faults), ("events", events)):
         for i, item in enumerate(items):
             r.labels[id(item)] = getattr(item, "origin", None) or f"{name}[{i}]"
