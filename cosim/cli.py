@@ -529,7 +529,7 @@ def _disk_full(writer, results_path: Path, m: dict) -> int:
 
 def _run(master, scenario, args, results_path: Path, every: int, stale: str, signals,
          live=None) -> int:
-    from cosim.core.errors import TimeLimitExceeded
+    from cosim.core.errors import Interrupted, TimeLimitExceeded
     from cosim.core.master import RunResult
     from cosim.core.output import ResultWriter, metrics, plot_run, read_results
     from cosim.core.writer_process import WriterProcess
@@ -559,7 +559,7 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
         try:
             result = master.run(sink=writer if live is None else live.tee(writer))
             writer.drain()                     # the rows still with the writer process
-        except TimeLimitExceeded as err:       # during initialization: no row
+        except (TimeLimitExceeded, Interrupted) as err:   # during initialization: no row
             result = no_rows(err)
         except CosimError as err:              # refused at initialization (exit 2)
             refused = err

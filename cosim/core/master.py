@@ -168,6 +168,11 @@ def _close(word: str, candidates) -> str:
     return f"; did you mean {' or '.join(close)}?" if close else ""
 
 
+def _not_a(raw, what: str) -> str:
+    """Why ``raw`` is not ``what`` (a number, a whole number), the text cut if it is long."""
+    return _expr.too_long(raw) or f"{_expr.shown(raw)} is not a {what}"
+
+
 def resolve_settings(system: SystemSpec, settings: Dict[str, object]) -> Dict[str, Dict[str, object]]:
     """Check ``{"instance.variable": value}`` against the model descriptions.
 
@@ -208,7 +213,7 @@ def resolve_settings(system: SystemSpec, settings: Dict[str, object]) -> Dict[st
         if v.type == "Real":
             if isinstance(value, bool) or not isinstance(value, float | int):
                 raise ConfigurationError(f"{key} is Real{unit and ' [' + unit.strip() + ']'}; "
-                                         f"{raw!r} is not a number")
+                                         f"{_not_a(raw, 'number')}")
             value = float(value)
             if not math.isfinite(value):
                 raise ConfigurationError(f"{key} = {value!r} is not finite; give a finite "
@@ -226,9 +231,16 @@ def resolve_settings(system: SystemSpec, settings: Dict[str, object]) -> Dict[st
             if not isinstance(value, bool):
                 raise ConfigurationError(f"{key} is Boolean; give true or false, not {raw!r}")
         elif v.type in ("Integer", "Enumeration"):
-            if isinstance(value, bool) or not isinstance(value, float | int) or value != int(value):
-                raise ConfigurationError(f"{key} is {v.type}; {raw!r} is not a whole number")
+            if isinstance(value, bool) or not isinstance(value, float | int) or \
+                    not math.isfinite(value) or value != int(value):
+                raise ConfigurationError(f"{key} is {v.type}; {_not_a(raw, 'whole number')}")
             value = int(value)
+            lo = int(v.min) if v.min is not None else -2 ** 31     # fmi2Integer is 32-bit
+            hi = int(v.max) if v.max is not None else 2 ** 31 - 1
+            if not max(lo, -2 ** 31) <= value <= min(hi, 2 ** 31 - 1):
+                raise ConfigurationError(
+                    f"{key} = {value} is out of range: the model description allows "
+                    f"[{lo}, {hi}] ({(v.description or '').strip()})")
         elif v.type == "String":
             value = str(raw)
         out[inst][name] = value
@@ -333,7 +345,9 @@ class Master:
             raise ConfigurationError(f"the time limit {time_limit:g} s is more than a week "
                                      f"({MAX_TIME_LIMIT:g} s); give a smaller one, or none")
         #: called between chunks of steps; a true value (e.g. "SIGINT") stops the run there
-        #: with :class:`~cosim.core.errors.Interrupted` (the rows so far kept)
+        #: with :class:`~cosim.core.errors.Interrupted` (the rows so far kept); also when an
+        #: FMU fails to leave initialization (a wait inside it ended by the signal): then
+        #: raised, as a time limit during initialization is
         self.should_stop = should_stop
         #: wall-clock seconds the stepping loop may take; checked between chunks of steps
         self.time_limit = None if time_limit is None else float(time_limit)
@@ -543,6 +557,9 @@ class Master:
                     if end is not None and _time.perf_counter() >= end:
                         raise TimeLimitExceeded(self.time_limit, exp.start_time, 0, n,
                                                 during=" during initialization") from None
+                    why = self.should_stop() if self.should_stop is not None else None
+                    if why:        # a wait inside the FMU ended by Ctrl-C (the UdpBridge's)
+                        raise Interrupted(why, exp.start_time, 0, n) from None
                     raise
             for s in slaves.values():
                 s.during = ""
