@@ -1,4 +1,5 @@
 """A fake clock for the tests of timing logic: no test depends on how fast the machine is."""
+import select
 import socket
 import time
 
@@ -31,7 +32,8 @@ class FakeClock:
 def patch_time(monkeypatch, clock: FakeClock, ready=None) -> FakeClock:
     """``time.perf_counter``, ``monotonic`` and ``sleep`` of this process (an FMU's Python
     code in it too) on ``clock``; a socket's ``recv`` that times out advances it by the
-    socket's timeout (what the wait would have lasted), after a real wait of 1 ms at most.
+    socket's timeout (what the wait would have lasted), after a real wait of 1 ms at most,
+    and so does a ``select.select`` that times out.
 
     ``ready()`` -- when given, a wait only times out once it says that nothing more will come
     (a scripted peer has answered everything sent to it), and then only if nothing is queued:
@@ -64,6 +66,28 @@ def patch_time(monkeypatch, clock: FakeClock, ready=None) -> FakeClock:
         clock.work(timeouts.get(id(sock)) or 0.0)
         raise socket.timeout("timed out")
 
+    real_select = select.select
+
+    def fake_select(rlist, wlist, xlist, timeout=None):
+        """``select.select`` on the clock: ready descriptors at once; a wait that times out
+        (after real waits of 1 ms at most, and with ``ready``, only once it says nothing
+        more will come) advances the clock by the timeout."""
+        if timeout is None:
+            return real_select(rlist, wlist, xlist)
+        while True:
+            got = real_select(rlist, wlist, xlist, min(timeout, 1e-3))
+            if any(got):
+                return got
+            if ready is None or ready():
+                break
+        if ready is not None:
+            got = real_select(rlist, wlist, xlist, 0.0)
+            if any(got):
+                return got
+        clock.work(timeout)
+        return got
+
     monkeypatch.setattr(socket.socket, "settimeout", settimeout)
     monkeypatch.setattr(socket.socket, "recv", recv)
+    monkeypatch.setattr(select, "select", fake_select)
     return clock
