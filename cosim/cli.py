@@ -476,7 +476,7 @@ def _live(master, scenario, args):
         return None
     from cosim.live.view import DEFAULT_BIND, LiveView, parse_bind
     host, port = parse_bind(args.live_bind) if args.live_bind else DEFAULT_BIND
-    live = LiveView(master, host, port, f"{scenario.name}: {scenario.description}")
+    live = LiveView(master, host, port, title(scenario, args))
     print(f"{PROG}: live view at {live.url}", file=sys.stderr, flush=True)
     return live
 
@@ -541,8 +541,10 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
         name = results_path.name
         if args.realtime:          # rows handed over every 50 ms, not 500 (the live view's rate)
             master.SINK_ROWS = REALTIME_SINK_ROWS
+        from cosim.exo import story
         writer = WriterProcess(lambda: ResultWriter(results_path, master.columns, args.format,
-                                                    every), master.SINK_ROWS, len(master.columns),
+                                                    every, story.observers(master.columns)),
+                               master.SINK_ROWS, len(master.columns),
                                attributes=WRITER_ATTRIBUTES)
     except OSError as err:
         (out / "metrics.json").unlink(missing_ok=True)
@@ -599,8 +601,8 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
         shown = RunResult(columns=names, data=data, experiment=master.experiment,
                           parameters=master.parameters)
         try:
-            files["plots"] = plot_run(shown, out / "plots.png",
-                                      f"{scenario.name}: {scenario.description}")
+            files["plots"] = plot_run(shown, out / "plots.png", title(scenario, args),
+                                      story.plot_marks(m))
         except OSError as err:
             (out / "plots.png").unlink(missing_ok=True)
             print(f"{PROG}: error: writing {out / 'plots.png'} failed "
@@ -638,12 +640,30 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     if stale:
         print(f"{PROG}: warning: {scenario.system.name} is older than {stale}; rebuild it "
               "with 'python -m cosim.core.ssp build'", file=sys.stderr)
-    pos, trq = m.get("rms_position_error", {}), m.get("rms_interaction_torque", {})
     listed = ", ".join(str(p) for p in files.values())
-    print(f"{scenario.name}: {m['steps']} steps ({scenario.experiment.algorithm}) in "
-          f"{m['wall_time_s']:.3f} s, {m['real_time_factor']:.1f}x real time; RMS q_H - q_M "
-          f"shoulder {pos.get('shoulder', float('nan')):.4g} rad, elbow "
-          f"{pos.get('elbow', float('nan')):.4g} rad; RMS T_HM shoulder "
-          f"{trq.get('shoulder', float('nan')):.4g} N.m, elbow "
-          f"{trq.get('elbow', float('nan')):.4g} N.m; wrote {listed}")
+    parts = [f"{m['steps']} steps ({scenario.experiment.algorithm}) in {m['wall_time_s']:.3f} s, "
+             f"{m['real_time_factor']:.1f}x real time"]
+    pos, trq = m.get("rms_position_error"), m.get("rms_interaction_torque")
+    if pos:       # the exoskeleton system's figures; any other system: its rows alone
+        parts.append(f"RMS q_H - q_M shoulder {pos['shoulder']:.4g} rad, elbow "
+                     f"{pos['elbow']:.4g} rad")
+    if trq:
+        parts.append(f"RMS T_HM shoulder {trq['shoulder']:.4g} N.m, elbow "
+                     f"{trq['elbow']:.4g} N.m")
+    parts += story.summary_parts(m)
+    print(f"{scenario.name}: {'; '.join(parts)}; wrote {listed}")
     return 0
+
+
+def title(scenario, args) -> str:
+    """The run as its plots and live view name it: the scenario's own description, or what
+    the command line changed of it (a swapped controller or system, the --set settings)."""
+    changes = []
+    if args.controller:
+        changes.append(f"controller {Path(args.controller).name}")
+    if args.system:
+        changes.append(f"system {Path(args.system).name}")
+    changes += list(args.set)
+    if changes:
+        return f"{scenario.name} with {', '.join(changes)}"
+    return f"{scenario.name}: {scenario.description}"

@@ -59,11 +59,17 @@ def ended(result: RunResult) -> str:
             "interrupted" if isinstance(f, Interrupted) else "failed")
 
 
-def metrics(result: RunResult, stats: "RunningStats | None" = None) -> Dict[str, object]:
+def metrics(result: RunResult, stats: "RunningStats | None" = None,
+            observers=()) -> Dict[str, object]:
     """The metrics of one run (Eq. 16 per joint, timing, settings, failure if any); from
-    ``stats`` (a :class:`RunningStats` over the streamed rows) when the rows were streamed."""
+    ``stats`` (a :class:`RunningStats` over the streamed rows, with its observers) when the
+    rows were streamed, else from the result's rows (and ``observers`` told them)."""
     m: Dict[str, object] = {}
     cols = set(result.columns)
+    if stats is None and observers:
+        for o in observers:
+            o.update(result.data)
+            m.update(o.metrics())
     if stats is not None:
         m.update(stats.metrics())
     elif all(f"human.{j}.qH" in cols and f"plant.{j}.qM" in cols for j in JOINTS):
@@ -213,9 +219,12 @@ class RunningStats:
     """Eq. 16 and the largest magnitudes of q_H - q_M and T_HM per joint over every row,
     accumulated block by block (compensated sums: memory does not grow with the run)."""
 
-    def __init__(self, columns):
+    def __init__(self, columns, observers=()):
         cols = list(columns)
         self.count = 0
+        #: more watchers of every row (``update(block)``, ``metrics() -> dict``): what a system
+        #: on top of the core tells about a run (e.g. :class:`cosim.exo.story.Story`)
+        self.observers = list(observers)
         self._pos = self._trq = None
         if all(f"human.{j}.qH" in cols and f"plant.{j}.qM" in cols for j in JOINTS):
             self._pos = {j: (cols.index(f"human.{j}.qH"), cols.index(f"plant.{j}.qM"))
@@ -238,6 +247,8 @@ class RunningStats:
         if not len(block):
             return
         self.count += len(block)
+        for o in self.observers:
+            o.update(block)
         if self._pos:
             for j, (a, b) in self._pos.items():
                 self._add(("pos", j), block[:, a] - block[:, b])
@@ -259,6 +270,8 @@ class RunningStats:
             else:
                 m[rms_key] = {j: math.nan for j in JOINTS}
                 m[max_key] = {j: math.nan for j in JOINTS}
+        for o in self.observers:
+            m.update(o.metrics())
         return m
 
 
@@ -341,11 +354,11 @@ class ResultWriter:
     #: reserve for the Parquet footer: a base, and bytes per column and row group
     RESERVE_BASE, RESERVE_PER_CHUNK = 16384, 256
 
-    def __init__(self, path: Path, columns, fmt: str = "csv", every: int = 1):
+    def __init__(self, path: Path, columns, fmt: str = "csv", every: int = 1, observers=()):
         if fmt not in FORMATS:
             raise ValueError(f"unknown format {fmt!r}")
         self.path, self.columns, self.format, self.every = Path(path), list(columns), fmt, every
-        self.stats = RunningStats(self.columns)
+        self.stats = RunningStats(self.columns, observers)
         self.rows_written = 0
         self.last_time = math.nan
         #: the time of the last row :attr:`rows_written` counts
@@ -550,9 +563,34 @@ def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_PLOT_POINTS):
     return np.concatenate([tt, t[m:]]), np.concatenate([yy, y[m:]])
 
 
-def plot_runs(runs: Dict[str, RunResult], path: Path, title: str = "") -> Path:
+#: how :func:`mark_axes` draws a mark of each kind
+MARK_STYLE = {"event": dict(color="tab:green", ls="--"), "fault": dict(color="tab:orange"),
+              "trip": dict(color="tab:red", ls="-")}
+
+
+def mark_axes(axes, marks) -> None:
+    """Draw ``marks`` (``{"kind", "start", "stop", "label"}``: timed events, fault windows, a
+    trip) on every axis: a line at the start, a shaded window to the stop; each labelled once
+    (on the first axis' legend)."""
+    for i, ax in enumerate(axes):
+        lo, hi = ax.get_xlim()
+        for mk in marks:
+            style = MARK_STYLE.get(mk["kind"], dict(color="grey"))
+            label = mk["label"] if i == 0 else None
+            stop = mk.get("stop")
+            if stop is None and mk["kind"] == "fault":    # a fault to the end of the run
+                stop = hi
+            if stop is not None and stop > mk["start"]:
+                ax.axvspan(mk["start"], stop, alpha=0.12, color=style["color"], label=label)
+            else:
+                ax.axvline(mk["start"], lw=1.0, alpha=0.8, label=label, **style)
+        ax.set_xlim(lo, hi)
+
+
+def plot_runs(runs: Dict[str, RunResult], path: Path, title: str = "", marks=()) -> Path:
     """Tracking, position error and interaction torque (rows) for shoulder and elbow
-    (columns), one line per run in ``runs`` (label -> result), as in the paper's Figs. 7-12."""
+    (columns), one line per run in ``runs`` (label -> result), as in the paper's Figs. 7-12;
+    ``marks`` (:func:`mark_axes`) drawn on every panel."""
     plt = _pyplot()
     fig, axes = plt.subplots(3, 2, figsize=(11, 8.5), sharex=True)
     styles = ["-", "--", "-.", ":"]
@@ -575,6 +613,9 @@ def plot_runs(runs: Dict[str, RunResult], path: Path, title: str = "") -> Path:
         axes[2, c].set_xlabel("time [s]")
         for ax in axes[:, c]:
             ax.grid(True, lw=0.3)
+    if marks:
+        mark_axes(axes.ravel(), marks)
+    for c in range(len(JOINTS)):
         axes[0, c].legend(fontsize=7, loc="best")
         axes[1, c].legend(fontsize=7, loc="best")
     if title:
@@ -586,8 +627,8 @@ def plot_runs(runs: Dict[str, RunResult], path: Path, title: str = "") -> Path:
     return Path(path)
 
 
-def plot_run(result: RunResult, path: Path, title: str = "") -> Path:
-    return plot_runs({result.experiment.algorithm: result}, path, title)
+def plot_run(result: RunResult, path: Path, title: str = "", marks=()) -> Path:
+    return plot_runs({result.experiment.algorithm: result}, path, title, marks)
 
 
 def write_all(result: RunResult, out_dir: Path, plot: bool = True, title: str = "") -> dict:
