@@ -9,7 +9,7 @@ FRONTEND := interop/fmu_frontend.c interop/fmu_frontend.py
 SHARED  := $(wildcard fmu_common/*.py)
 PYTEST_ARGS ?=
 
-.PHONY: all venv fmus test test-fast run bench sweep clean
+.PHONY: all venv fmus test test-fast run readme bench sweep clean
 
 all: fmus
 
@@ -61,6 +61,10 @@ test-fast: fmus
 
 run: fmus
 	$(PYTHON) tools/run_main.py
+
+# README.md's computed blocks (paper verdicts, short fault campaign) from what make run wrote
+readme: venv
+	$(PYTHON) tools/update_readme.py
 
 bench: fmus
 	$(PYTHON) benchmarks/run_all.py

@@ -14,7 +14,9 @@
 SCENARIO is a name in cosim/studies/scenarios/ (default, jacobi, pd, load10, long, pickup) or a
 .toml path; its [[event]] and [[fault]] tables are applied by the master (cosim/README.md 9).
 Writes DIR/results.csv (or results.parquet), DIR/metrics.json and DIR/plots.png (default
-DIR: out/SCENARIO). DIR is created (and checked) before the first step and locked for the
+DIR: out/SCENARIO under the current folder, or out/SCENARIO-2, -3, ... when that holds an
+earlier run: a run without --out never replaces one; with --out an earlier run there is
+replaced, and that is said). DIR is created (and checked) before the first step and locked for the
 command (a second command on it is refused, naming the first); metrics.json says "running"
 from then on; the rows are streamed to the results file as they are computed (memory does
 not grow with the run) and kept on every way the run ends, a full disk included (whole rows,
@@ -79,7 +81,8 @@ def _parser() -> argparse.ArgumentParser:
                    "'faults'")
     from cosim.entry import version
     p.add_argument("-V", "--version", action="version", version=f"%(prog)s {version()}")
-    p.add_argument("--out", help="output folder (default: out/SCENARIO)")
+    p.add_argument("--out", help="output folder (default: out/SCENARIO under the current "
+                                 "folder, a new out/SCENARIO-N if that holds a run)")
     p.add_argument("--controller", help="controller FMU replacing the system's")
     p.add_argument("--system", help="SSP archive (default: the scenario's, fmus/ExoSystem.ssp)")
     p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"),
@@ -369,7 +372,7 @@ def _main(args, t_start) -> int:
             if args.jobs < 1:
                 raise ConfigurationError(f"--jobs {args.jobs}: give at least 1 worker")
             from cosim.studies import adaptation
-            out = check_out(Path(args.out) if args.out else ROOT / "out" / "adaptation",
+            out = check_out(Path(args.out) if args.out else outdir.default_root() / "adaptation",
                             ("adaptation.md", "adaptation.json"))
             report = adaptation.run_study(out, jobs=args.jobs, progress=args.progress,
                                           write_tuned=args.write_tuned)
@@ -385,13 +388,13 @@ def _main(args, t_start) -> int:
                                          "loop of the model modules and reads no SSP; drop "
                                          "--system")
             from cosim.studies import sensitivity, stopping
-            out = check_out(outdir.out_option(args.out, ROOT / "out" / "paper_sensitivity"))
+            out = check_out(outdir.out_option(args.out, outdir.default_root() / "paper_sensitivity"))
             return stopping.run_study(PROG, lambda say: "paper --sensitivity: wrote " + str(
                 sensitivity.run_sensitivity(out, workers=args.jobs, scheduler=args.scheduler,
                                             progress=args.progress, say=say)))
         if args.scenario == "faults":
             from cosim.studies import faults, stopping
-            out = check_out(outdir.out_option(args.out, ROOT / "out" / "faults"),
+            out = check_out(outdir.out_option(args.out, outdir.default_root() / "faults"),
                             ("faults.csv", "report.md"))
 
             def campaign(say):
@@ -403,7 +406,7 @@ def _main(args, t_start) -> int:
             return stopping.run_study(PROG, campaign)
         if args.scenario == "paper":
             from cosim.studies import paper, stopping
-            out = check_out(outdir.out_option(args.out, ROOT / "out" / "paper"))
+            out = check_out(outdir.out_option(args.out, outdir.default_root() / "paper"))
             return stopping.run_study(PROG, lambda say: "paper: wrote " + str(
                 paper.run_protocol(out, jobs=args.jobs, progress=args.progress,
                                    ssp=Path(args.system) if args.system else paper.DEFAULT_SSP,
@@ -429,7 +432,8 @@ def _main(args, t_start) -> int:
                                          f"to {exp.stop_time:g} s): only its first row would "
                                          f"be written; give at most {length:g} s")
         results_name = f"results.{args.format}"
-        out = check_out(outdir.out_option(args.out, ROOT / "out" / scenario.name),
+        out = _single_run_folder(args.out, scenario.name)
+        out = check_out(out,
                         (results_name, "metrics.json", "plots.png"))
         warnings = []
         from cosim.core.master import DESIGN_STEP
@@ -653,6 +657,23 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     parts += story.summary_parts(m)
     print(f"{scenario.name}: {'; '.join(parts)}; wrote {listed}")
     return 0
+
+
+def _single_run_folder(option, name: str) -> Path:
+    """The folder of one run: ``--out``, where an earlier run is replaced (said), or
+    ``out/NAME`` under the current folder, or the next free ``out/NAME-2``, ... when that
+    holds an earlier run (said): without ``--out`` nothing is ever replaced."""
+    if option is None:
+        wanted = outdir.default_root() / name
+        out = outdir.fresh(wanted)
+        if out != wanted:
+            print(f"{PROG}: note: {wanted} holds an earlier run; writing to {out} (give --out "
+                  "to choose the folder)", file=sys.stderr)
+        return out
+    out = outdir.out_option(option, outdir.default_root() / name)
+    if outdir.holds_run(out):
+        print(f"{PROG}: note: replacing the earlier run in {out}", file=sys.stderr)
+    return out
 
 
 def title(scenario, args) -> str:

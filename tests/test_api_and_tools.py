@@ -155,3 +155,32 @@ def test_version_is_the_packages():
     p = subprocess.run([sys.executable, str(ROOT / "cosim" / "run.py"), "--version"],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 0 and p.stdout.strip() == f"run.py {want}"
+
+
+@pytest.mark.fmu
+def test_a_run_without_out_writes_under_the_current_folder_and_never_replaces(ssp_path,
+                                                                            tmp_path):
+    def run_here(*extra):
+        return exo("run", "default", "--stop-time", "0.05", "--no-plots", *extra, cwd=tmp_path)
+    first = run_here()
+    assert first.returncode == 0, first.stderr
+    assert (tmp_path / "out" / "default" / "metrics.json").is_file()
+    before = (tmp_path / "out" / "default" / "results.csv").read_bytes()
+    second = run_here()
+    assert second.returncode == 0, second.stderr
+    assert (f"note: {tmp_path / 'out' / 'default'} holds an earlier run; writing to "
+            f"{tmp_path / 'out' / 'default-2'}") in second.stderr
+    assert (tmp_path / "out" / "default" / "results.csv").read_bytes() == before
+    assert (tmp_path / "out" / "default-2" / "metrics.json").is_file()
+    third = run_here("--out", str(tmp_path / "out" / "default"))
+    assert third.returncode == 0
+    assert f"note: replacing the earlier run in {tmp_path / 'out' / 'default'}" in third.stderr
+
+
+def test_update_readme_refuses_without_make_runs_outputs(tmp_path):
+    p = subprocess.run([sys.executable, str(ROOT / "tools" / "update_readme.py"), "--out",
+                        str(tmp_path), "--readme", str(tmp_path / "README.md")],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert p.stderr.strip().endswith("not found; run 'make run' first"), p.stderr
+    assert not (tmp_path / "README.md").exists()

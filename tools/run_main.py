@@ -6,9 +6,7 @@
    one of them (``python -m cosim.core.ssp build``);
 2. ``python cosim/run.py default --out out/default``: results.csv, metrics.json, plots.png;
 3. ``python cosim/run.py paper --out out/paper``: report.md with Tables 4, 5, 7, 8 and our
-   Figs. 7-12, the cases in a pool of ``--jobs`` processes (both cores by default); its
-   verdict sentences written into README.md between the markers of
-   ``cosim.studies.paper_report.README_BEGIN`` / ``README_END`` (from verdicts.csv);
+   Figs. 7-12, the cases in a pool of ``--jobs`` processes (both cores by default);
 4. ``python cosim/sweep.py robustness --out out/paper/robustness``: the load x frequency map
    (PD with the tuned gains of the nearest of the paper's cases, against the fixed fuzzy PD),
    appended to report.md with its heatmaps (``--no-map`` skips it);
@@ -16,9 +14,11 @@
    FMPy's simulate_ssp and behind the UDP bridge with a board one step late, appended to
    report.md (``--no-masters`` skips it);
 6. ``python cosim/run.py faults --short --out out/faults``: the fault campaign in 1 s runs
-   (faults.csv, report.md, a figure per fault), its table written into README.md between
-   the markers of ``cosim.studies.faults.README_BEGIN`` / ``README_END`` (``--no-faults``
-   skips it).
+   (faults.csv, report.md, a figure per fault; ``--no-faults`` skips it).
+
+It writes under ``--out`` only: the tracked tree (README.md) is left as it is. The README's
+computed blocks (the paper's verdict sentences, the short campaign's table) are written from
+these outputs by ``make readme`` (``tools/update_readme.py``), on purpose.
 """
 from __future__ import annotations
 
@@ -55,8 +55,8 @@ def append_map(paper_dir: Path, jobs: int) -> int:
     from cosim.studies import sweep
     try:
         report = sweep.run_sweep(sweep.load_spec("robustness"), paper_dir / "robustness",
-                                 workers=jobs, command="python cosim/sweep.py robustness "
-                                 f"--out {paper_dir / 'robustness'}")
+                                 workers=jobs, command=f"cd {ROOT} && exo-cosim sweep "
+                                 f"robustness --out {paper_dir / 'robustness'}")
     except CosimError as err:
         print(f"run_main: error: robustness map: {err}", file=sys.stderr)
         return 2
@@ -97,36 +97,14 @@ def append_masters(paper_dir: Path) -> int:
     return 0
 
 
-def paper_verdicts(paper_dir: Path) -> None:
-    """The paper report's verdict sentences (from its verdicts.csv) into README.md, between
-    the markers of ``cosim.studies.paper_report.README_BEGIN`` / ``README_END``."""
-    import json
-    from cosim.studies import paper_report
-    f_max = json.loads((paper_dir / "paper_metrics.json").read_text())["analysis"]["f_max"]
-    readme = ROOT / "README.md"
-    if paper_report.update_readme(readme, paper_dir / "verdicts.csv", f_max):
-        print(f"paper verdicts written into {readme}")
-    else:
-        print("run_main: warning: README.md has no paper verdict markers; the verdicts are in "
-              f"{paper_dir / 'report.md'}", file=sys.stderr)
-
-
 def fault_campaign(out: Path, jobs: int) -> int:
-    """The short fault campaign, and its table in README.md (computed, never typed)."""
+    """The short fault campaign (its table goes into README.md by ``make readme``)."""
     from cosim import cli
-    from cosim.studies import faults
     start = time.perf_counter()
     status = cli.main(["faults", "--short", "--out", str(out), "--jobs", str(jobs)])
-    if status != 0:
-        return status
-    wall = time.perf_counter() - start
-    readme = ROOT / "README.md"
-    if faults.update_readme(readme, out / "faults.csv"):
-        print(f"fault campaign (short): {wall:.1f} s; its table written into {readme}")
-    else:
-        print(f"run_main: warning: README.md has no fault campaign markers; its table is in "
-              f"{out / 'report.md'}", file=sys.stderr)
-    return 0
+    if status == 0:
+        print(f"fault campaign (short): {time.perf_counter() - start:.1f} s")
+    return status
 
 
 def main(argv=None) -> int:
@@ -137,7 +115,7 @@ def main(argv=None) -> int:
     parser.add_argument("--no-masters", action="store_true",
                         help="skip the table of the system in every master")
     parser.add_argument("--no-faults", action="store_true",
-                        help="skip the short fault campaign (and its table in README.md)")
+                        help="skip the short fault campaign")
     args = parser.parse_args(argv)
     from cosim import cli          # what python cosim/run.py runs
     try:
@@ -151,8 +129,6 @@ def main(argv=None) -> int:
     if status != 0:
         return status
     status = cli.main(["paper", "--out", str(out / "paper"), "--jobs", str(args.jobs)])
-    if status == 0:
-        paper_verdicts(out / "paper")
     if status == 0 and not args.no_map:
         status = append_map(out / "paper", args.jobs)
     if status == 0 and not args.no_masters:
@@ -161,7 +137,8 @@ def main(argv=None) -> int:
         status = fault_campaign(out / "faults", args.jobs)
     if status == 0:
         print(f"make run: done in {time.perf_counter() - start:.1f} s; see "
-              f"{(out / 'paper' / 'report.md')}")
+              f"{(out / 'paper' / 'report.md')}; 'make readme' writes the computed blocks of "
+              "README.md from these outputs")
     return status
 
 

@@ -12,6 +12,9 @@
   SIGKILL never leaves an earlier run's summary beside its rows. The marker is padded with
   spaces (still JSON) to :data:`MARKER_BYTES`: space the final ``metrics.json`` can be
   written into when the disk is full (``cosim.core.output.write_metrics``).
+* :func:`default_root`, :func:`fresh`: without ``--out`` a command writes under ``out/`` of
+  the current folder, and a single run that would land in a folder holding an earlier run
+  takes the next free ``NAME-2``, ``NAME-3``, ... instead (said on stderr).
 """
 from __future__ import annotations
 
@@ -29,7 +32,7 @@ from pathlib import Path
 from .errors import ConfigurationError
 
 __all__ = ["LOCK_NAME", "FolderBusy", "lock", "release", "session", "mark_running",
-           "MARKER_BYTES", "out_option"]
+           "MARKER_BYTES", "out_option", "default_root", "holds_run", "fresh"]
 
 LOCK_NAME = ".cosim.lock"
 #: the size of the running marker: room for the final metrics.json on a full disk
@@ -167,3 +170,31 @@ def out_option(value, default, option: str = "--out") -> Path:
                                  f"shell variable?); give a folder, or leave {option} out to "
                                  f"write into {default}")
     return Path(value)
+
+
+#: the files that say a folder holds a run's results
+RUN_FILES = ("metrics.json", "results.csv", "results.parquet")
+
+
+def default_root() -> Path:
+    """Where outputs go when no ``--out`` is given: ``out/`` under the current folder (the
+    user's, not the installed package's)."""
+    return Path.cwd() / "out"
+
+
+def holds_run(folder) -> bool:
+    folder = Path(folder)
+    return any((folder / name).exists() for name in RUN_FILES)
+
+
+def fresh(folder, most: int = 10000) -> Path:
+    """``folder`` if it holds no run yet, else the first of ``folder-2``, ``folder-3``, ...
+    that does not: a run without ``--out`` never replaces an earlier one."""
+    folder = Path(folder)
+    if not holds_run(folder):
+        return folder
+    for k in range(2, most):
+        other = folder.with_name(f"{folder.name}-{k}")
+        if not holds_run(other):
+            return other
+    raise ConfigurationError(f"{folder}-2 to -{most - 1} all hold runs; give --out")

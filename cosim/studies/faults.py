@@ -609,7 +609,7 @@ def write_csv(rows: List[dict], path: Path) -> Path:
 
 
 #: the lines that enclose the campaign's table in README.md (tools/run_main.py rewrites it)
-README_BEGIN = "<!-- fault campaign table: written by tools/run_main.py from out/faults/faults.csv -->"
+README_BEGIN = "<!-- fault campaign table: written by make readme (tools/update_readme.py) from out/faults/faults.csv -->"
 README_END = "<!-- end of the fault campaign table -->"
 
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from cosim.studies import report
 
-README_BEGIN = "<!-- paper verdicts: written by tools/run_main.py from out/paper/verdicts.csv -->"
+README_BEGIN = "<!-- paper verdicts: written by make readme (tools/update_readme.py) from out/paper/verdicts.csv -->"
 README_END = "<!-- end of the paper verdicts -->"
 
 #: table -> metric of its cells

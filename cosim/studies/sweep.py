@@ -97,7 +97,7 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from typing import Dict, List, Optional, Sequence, Tuple
 
-from cosim.core import progress as _progress
+from cosim.core import outdir, progress as _progress
 from cosim.core.errors import ConfigurationError, CosimError, ScenarioError
 from cosim.core.master import Experiment, parse_value, resolve_settings
 from cosim.core.ssp import COMPONENTS, DEFAULT_SSP, ROOT
@@ -695,7 +695,9 @@ def run_command(prog: str, body, interrupted: str = "interrupted") -> int:
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     argv = sys.argv[1:] if argv is None else list(argv)
-    command = "python cosim/sweep.py " + " ".join(shlex.quote(a) for a in argv)
+    # what reproduces it from anywhere: the folder it ran in, then the installed command
+    command = (f"cd {shlex.quote(os.getcwd())} && exo-cosim sweep "
+               + " ".join(shlex.quote(a) for a in argv))
 
     def body() -> int:
         check_common(PROG, args.workers, args.timeout, args.scheduler)
@@ -703,7 +705,7 @@ def main(argv=None) -> int:
         spec = spec_from_args(args)
         spec.experiment.steps()
         workers = DEFAULT_WORKERS if args.workers is None else args.workers
-        out = check_out(out_option(args.out, ROOT / "out" / "sweeps" / spec.name))
+        out = check_out(out_option(args.out, outdir.default_root() / "sweeps" / spec.name))
         step_warning(PROG, spec.experiment)
         report = run_sweep(spec, out, workers=workers, scheduler=args.scheduler,
                            progress=args.progress, plots=not args.no_plots,

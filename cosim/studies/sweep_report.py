@@ -256,7 +256,7 @@ def write_summary(spec, report, meta: dict) -> Path:
     if spec.description:
         w(f"{spec.description}\n")
     if meta.get("command"):
-        w("Produced by (from the repository root):\n")
+        w("Produced by:\n")
         w(f"    {meta['command']}\n")
     e = spec.experiment
     gh = _report.first_comment(spec.gains)

@@ -52,6 +52,7 @@ import copy
 import datetime
 import json
 import math
+import os
 import shlex
 import sys
 import time as _time
@@ -63,7 +64,7 @@ import numpy as np
 
 from cosim.core.errors import ConfigurationError
 from cosim.core.ssp import ROOT
-from cosim.core import progress as _progress
+from cosim.core import outdir, progress as _progress
 from cosim.studies import batch, report
 from cosim.studies import sweep as sw
 from cosim.studies import tuning
@@ -414,7 +415,7 @@ def _r(x) -> str:
 def pd_summary(out: Path, spec, results, command, gains_path, gains_sha, method, iterations,
                wall, executor_desc) -> Path:
     L = [f"# Conventional PD re-tuned per case (`{spec.name}` map)\n",
-         "Produced by (from the repository root):\n", f"    {command}\n",
+         "Produced by:\n", f"    {command}\n",
          f"- Method: `{method}` — " + ("tools/tune_controller.py `tune_pd`: coarse grid, then "
                                        "Nelder-Mead on the case's position RMS (shoulder + "
                                        "elbow), robust stability with gain margin 1.25"
@@ -452,7 +453,7 @@ def fuzzy_summary(out: Path, spec, rec: dict, command, gains_path, gains_sha,
     w = rec["weights"]
     objective = " + ".join(f"{v:g}·{k}" for k, v in w.items() if v)
     L = [f"# Fuzzy PD initial gains tuned over the `{spec.name}` map\n",
-         "Produced by (from the repository root):\n", f"    {command}\n",
+         "Produced by:\n", f"    {command}\n",
          f"- Objective: J = mean over the {len(map_cases(spec))} cells of ({objective}); "
          f"every run {spec.experiment.stop_time:g} s at {spec.experiment.step:g} s; a failed "
          f"run costs {FAILED_COST:g}" + ("; robust stability of the scheduler's gain box "
@@ -536,7 +537,9 @@ def _positive(name, v, minimum=1):
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     argv = sys.argv[1:] if argv is None else list(argv)
-    command = "python cosim/tune.py " + " ".join(shlex.quote(a) for a in argv)
+    # what reproduces it from anywhere: the folder it ran in, then the installed command
+    command = (f"cd {shlex.quote(os.getcwd())} && exo-cosim tune "
+               + " ".join(shlex.quote(a) for a in argv))
     return sw.run_command(PROG, lambda: _main(args, command))
 
 
@@ -559,7 +562,7 @@ def _main(args, command) -> int:
     workers = sw.DEFAULT_WORKERS if args.workers is None else args.workers
     gains = sw.load_gains(spec.gains)
     gains_sha = report.sha12(spec.gains)          # of what was read (the file may change meanwhile)
-    out = sw.check_out(sw.out_option(args.out, ROOT / "out" / "tune" / args.what))
+    out = sw.check_out(sw.out_option(args.out, outdir.default_root() / "tune" / args.what))
     sw.step_warning(PROG, spec.experiment)
     executor = make_executor(workers, args.scheduler, args.timeout)
     t0 = _time.perf_counter()
