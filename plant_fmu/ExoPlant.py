@@ -180,20 +180,18 @@ class ExoPlant(base.SlaveBase):
         return p
 
     def _update_outputs(self):
+        """The 13 outputs from the state and the wearer's pose (``exoplant_model.outputs``):
+        once per step, by the compiled core when the stepper has it, into the output slice
+        that ``get_real`` hands over as one list."""
         v = self._v
         j = self._in_slice.start + 2    # shoulder.qH, elbow.qH
-        qH = (v[j], v[j + 1])
-        if self._initialized:
-            q1, q2, dq1, dq2, i1, i2 = self._x
-        else:   # initialization mode: the state the arm will start from (at the wearer's pose)
-            q1, q2, dq1, dq2, i1, i2 = qH[0], qH[1], 0.0, 0.0, 0.0, 0.0
-        p = self._params or self._read_parameters_unchecked()
-        if _isfinite(qH[0] + qH[1]) and _isfinite(q1 + q2):   # also no sin(inf) of a sum
-            (Fx, Fy, Tz), (T1, T2) = model.interaction(p, (q1, q2), qH)
-        else:   # a non-finite wearer pose has no interaction force: say so, do not crash
-            Fx = Fy = Tz = T1 = T2 = math.nan
-        Kt = p.Kt
-        v[self._out_slice] = q1, q2, dq1, dq2, i1, i2, Kt * i1, Kt * i2, T1, T2, Fx, Fy, Tz
+        if self._initialized and self._stepper is not None:
+            v[self._out_slice] = self._stepper.outputs(self._x, v[j], v[j + 1])
+        else:   # before initialization ends (or refused): the pose the arm starts from
+            qH = (v[j], v[j + 1])
+            x = self._x if self._initialized else (qH[0], qH[1], 0.0, 0.0, 0.0, 0.0)
+            p = self._params or self._read_parameters_unchecked()
+            v[self._out_slice] = model.outputs(p, x, qH)
         self._stale = False
 
     def _read_parameters_unchecked(self):

@@ -11,7 +11,10 @@
  * x    state q1, q2, dq1, dq2, i1, i2 (in/out)
  * in   u1, u2, qh1, qh2, dqh1, dqh2, sto1, sto2 (sto >= 0.5: that joint's power stage off,
  *      Eq. P10)
- * Returns 0, or 1 when the state is no longer finite.
+ * exoplant_step returns 0, or 1 when the state is no longer finite; exoplant_advance also
+ * returns 1 when |x_j| exceeds limits[j] (exoplant_model.Stepper.LIMITS). exoplant_outputs
+ * is the compiled twin of exoplant_model.outputs: the plant's 13 outputs (Eqs. P3, P6, P8)
+ * from the state and the wearer's pose.
  */
 #include <math.h>
 
@@ -88,4 +91,42 @@ int exoplant_step(const double *p, double *x, const double *in, double h, int n)
     for (j = 0; j < 6; ++j)
         if (!isfinite(x[j])) return 1;
     return 0;
+}
+
+int exoplant_advance(const double *p, double *x, const double *in, double h, int n,
+                     const double *limits)
+{
+    if (exoplant_step(p, x, in, h, n)) return 1;
+    for (int j = 0; j < 6; ++j)
+        if (fabs(x[j]) > limits[j]) return 1;
+    return 0;
+}
+
+/* exoplant_model.outputs operation for operation: end_pose (Eqs. P4/P5) of the arm and of the
+ * wearer, F_HM (Eq. P3), T_HM = J^T F_HM (Eq. P6: Python's sum, 0 + a + b + c), T_L = Kt i
+ * (Eq. P8); the forces NaN where the poses are not finite. */
+void exoplant_outputs(const double *p, const double *x, const double *qh, double *out)
+{
+    const double q1 = x[0], q2 = x[1], i1 = x[4], i2 = x[5];
+    const double qh1 = qh[0], qh2 = qh[1];
+    const double l1 = p[L1], l2 = p[L2];
+    double Fx = NAN, Fy = NAN, Tz = NAN, T1 = NAN, T2 = NAN;
+    if (isfinite(qh1 + qh2) && isfinite(q1 + q2)) {
+        const double xM = l1 * sin(q1) + l2 * sin(q1 + q2);
+        const double yM = -l1 * cos(q1) - l2 * cos(q1 + q2);
+        const double phiM = q1 + q2;
+        const double xH = l1 * sin(qh1) + l2 * sin(qh1 + qh2);
+        const double yH = -l1 * cos(qh1) - l2 * cos(qh1 + qh2);
+        const double phiH = qh1 + qh2;
+        Fx = p[KFX] * (xH - xM);
+        Fy = p[KFY] * (yH - yM);
+        Tz = p[KFZ] * (phiH - phiM);
+        const double c1 = cos(q1), s1 = sin(q1);
+        const double c12 = cos(q1 + q2), s12 = sin(q1 + q2);
+        T1 = 0.0 + (l1 * c1 + l2 * c12) * Fx + (l1 * s1 + l2 * s12) * Fy + 1.0 * Tz;
+        T2 = 0.0 + (l2 * c12) * Fx + (l2 * s12) * Fy + 1.0 * Tz;
+    }
+    out[0] = q1; out[1] = q2; out[2] = x[2]; out[3] = x[3]; out[4] = i1; out[5] = i2;
+    out[6] = p[KT] * i1; out[7] = p[KT] * i2;
+    out[8] = T1; out[9] = T2; out[10] = Fx; out[11] = Fy; out[12] = Tz;
 }

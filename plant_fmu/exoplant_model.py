@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
-from typing import Dict, Tuple
+from typing import Dict, NamedTuple, Tuple
 
 try:                                    # as plant_fmu.exoplant_model (the master process)
     from .exoplant_model_common import check_bounds
@@ -34,7 +34,7 @@ __all__ = [
     "gravity", "derivatives", "energy", "holding_current", "core_constants",
     "python_step", "Stepper", "load_core", "substeps", "SUBSTEPS_PER_MS", "CORE_CONSTANTS",
     "stop_torque", "ADDED_PARAMETERS", "STO_ON", "FALLBACK_ON", "selected_voltage",
-    "MAX_SUBSTEP",
+    "MAX_SUBSTEP", "outputs", "OUTPUT_NAMES",
 ]
 
 
@@ -174,6 +174,25 @@ def interaction(p: PlantParameters, qM: Tuple[float, float], qH: Tuple[float, fl
     JT = jacobian_transpose(p, *qM)
     T = tuple(sum(JT[j][k] * F[k] for k in range(3)) for j in range(2))
     return F, T
+
+
+#: the plant's outputs in the order :func:`outputs` returns them (the slave's OUTPUTS)
+OUTPUT_NAMES = ("q1", "q2", "dq1", "dq2", "i1", "i2", "T_L1", "T_L2", "T_HM1", "T_HM2",
+                "Fx", "Fy", "Tz")
+
+
+def outputs(p: PlantParameters, x, qH) -> Tuple[float, ...]:
+    """The plant's outputs (:data:`OUTPUT_NAMES`) at state ``x`` and the wearer's pose ``qH``:
+    the state, ``T_L = Kt i`` (Eq. P8), ``T_HM`` and ``F_HM`` (Eqs. P3, P6; NaN where either
+    pose is not finite: no interaction force, and no sin of an infinite sum). The compiled
+    twin is ``exoplant_outputs`` of exoplant_core.c (:meth:`Stepper.outputs`)."""
+    q1, q2, dq1, dq2, i1, i2 = x
+    if math.isfinite(qH[0] + qH[1]) and math.isfinite(q1 + q2):
+        (Fx, Fy, Tz), (T1, T2) = interaction(p, (q1, q2), qH)
+    else:
+        Fx = Fy = Tz = T1 = T2 = math.nan
+    Kt = p.Kt
+    return (q1, q2, dq1, dq2, i1, i2, Kt * i1, Kt * i2, T1, T2, Fx, Fy, Tz)
 
 
 def mass_matrix(p: PlantParameters, q2: float):
@@ -372,8 +391,17 @@ def python_step(c: Tuple[float, ...], x, inputs, h: float, n: int):
 CORE_LIBRARY = "libexoplant_core.so"
 
 
+class Core(NamedTuple):
+    """The compiled core's functions (exoplant_core.c)."""
+
+    step: object            # exoplant_step(par, x, in, h, n)
+    advance: object         # exoplant_advance(par, x, in, h, n, limits): step, limits checked
+    outputs: object         # exoplant_outputs(par, x, qh, out)
+
+
 def load_core(folder: str | None = None):
-    """Load the compiled core from ``folder`` (default: this module's folder) or return None.
+    """Load the compiled core (:class:`Core`) from ``folder`` (default: this module's folder)
+    or return None.
 
     The library is a plain C shared object (no Python ABI), built by ``tools/build_fmus.py``
     for the build machine's platform; elsewhere the Python twin runs instead.
@@ -385,13 +413,16 @@ def load_core(folder: str | None = None):
         return None
     try:
         lib = ctypes.CDLL(path)
-    except OSError:
+        core = Core(lib.exoplant_step, lib.exoplant_advance, lib.exoplant_outputs)
+    except (OSError, AttributeError):   # not loadable, or built from an older source
         return None
-    fn = lib.exoplant_step
     dptr = ctypes.POINTER(ctypes.c_double)
-    fn.argtypes = [dptr, dptr, dptr, ctypes.c_double, ctypes.c_int]
-    fn.restype = ctypes.c_int
-    return fn
+    core.step.argtypes = [dptr, dptr, dptr, ctypes.c_double, ctypes.c_int]
+    core.advance.argtypes = [dptr, dptr, dptr, ctypes.c_double, ctypes.c_int, dptr]
+    core.outputs.argtypes = [dptr, dptr, dptr, dptr]
+    core.step.restype = core.advance.restype = ctypes.c_int
+    core.outputs.restype = None
+    return core
 
 
 class Stepper:
@@ -412,33 +443,61 @@ class Stepper:
         p.validate()
         self.params = p
         self.constants = core_constants(p)
-        fn = load_core(folder) if use_core in (None, True) else None
-        if use_core and fn is None:
+        core = load_core(folder) if use_core in (None, True) else None
+        if use_core and core is None:
             raise RuntimeError(f"compiled core {CORE_LIBRARY} not found or not loadable; "
                                "run 'make fmus' to build it")
-        self._fn = fn
-        self.compiled = fn is not None
-        if fn is not None:
-            self._c = (ctypes.c_double * len(self.constants))(*self.constants)
-            self._x = (ctypes.c_double * 6)()
-            self._in = (ctypes.c_double * 8)()
+        self._core = core
+        self.compiled = core is not None
+        self._h = self._n = None          # the last step size and its sub-steps
+        #: the state tuple the compiled core's ``_x`` holds (the last one returned)
+        self._last = None
+        if core is not None:
+            array = ctypes.c_double
+            self._c = (array * len(self.constants))(*self.constants)
+            self._x = (array * 6)()
+            self._in = (array * 8)()
+            self._qh = (array * 2)()
+            self._out = (array * len(OUTPUT_NAMES))()
+            self._limits = (array * 6)(*self.LIMITS)
 
     def step(self, x, inputs, h: float):
-        n = substeps(h)
+        if h != self._h:
+            self._h, self._n = h, substeps(h)
+        n = self._n
         if len(inputs) == 6:
             inputs = (*inputs, 0.0, 0.0)
-        if self._fn is not None:
-            self._x[:] = x
+        if self._core is not None:
+            if x is not self._last:        # the state the core holds is x already
+                self._x[:] = x
+            self._last = None
             self._in[:] = inputs
-            bad = self._fn(self._c, self._x, self._in, h, n)
+            bad = self._core.advance(self._c, self._x, self._in, h, n, self._limits)
             new = tuple(self._x)
         else:
             new = python_step(self.constants, x, inputs, h, n)
-            bad = not all(map(math.isfinite, new))
-        if bad or any(abs(v) > lim for v, lim in zip(new, self.LIMITS)):
+            bad = not all(map(math.isfinite, new)) or any(
+                abs(v) > lim for v, lim in zip(new, self.LIMITS))
+        if bad:
             names = ("q1", "q2", "dq1", "dq2", "i1", "i2")
             worst = ", ".join(f"{n_}={v:.6g}" for n_, v in zip(names, new))
             raise DivergenceError(f"the plant state diverged ({worst}); the step was "
                                   "rejected. Check the controller's gains and U_max, "
                                   "or the step size")
+        self._last = new
         return new
+
+    def outputs(self, x, qh1: float, qh2: float) -> list:
+        """:func:`outputs` of this stepper's parameters at state ``x`` and the wearer's pose
+        ``(qh1, qh2)``, as a list; the compiled core's ``exoplant_outputs`` when loaded (the
+        same values to the bit)."""
+        if self._core is None:
+            return list(outputs(self.params, x, (qh1, qh2)))
+        if x is not self._last:
+            self._x[:] = x
+            self._last = x if type(x) is tuple else None
+        qh = self._qh
+        qh[0] = qh1
+        qh[1] = qh2
+        self._core.outputs(self._c, self._x, qh, self._out)
+        return self._out[:]

@@ -1,6 +1,7 @@
 """Tier 1: the plant's pure physics (exoplant_model) against analytic and independent references."""
 import gzip
 import math
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +71,62 @@ def test_compiled_core_is_bit_identical_to_python_twin():
         xc, xp = c.step(x, u, H), py.step(x, u, H)
         assert xc == xp
         x = xc
+
+
+def _bits(values):
+    return [struct.pack("<d", float(v)) for v in values]
+
+
+def test_compiled_outputs_are_bit_identical_to_python_twin():
+    """exoplant_outputs (exoplant_core.c) is exoplant_model.outputs to the bit: random poses
+    and states, signed zeros, and the non-finite poses whose forces are NaN."""
+    rng = np.random.default_rng(11)
+    p = em.PlantParameters(m_load=3.0, b=0.2, Jr=0.01)
+    c = em.Stepper(p, use_core=True)
+    assert c.compiled
+    special = [(0.0, -0.0), (-0.0, -0.0), (math.nan, 0.1), (math.inf, 0.2), (0.3, -math.inf),
+               (1e300, 1e300)]
+    for k in range(400):
+        x = tuple(rng.normal(size=6) * rng.choice([1e-3, 1.0, 50.0]))
+        qH = tuple(rng.normal(size=2)) if k >= 2 * len(special) else special[k % len(special)]
+        if k % len(special) == 0 and k < 2 * len(special):
+            x = (-0.0, -0.0, -0.0, 0.0, -0.0, 0.0)
+        if k == 3:
+            x = (math.nan, 0.2) + x[2:]
+        want = em.outputs(p, x, qH)
+        assert len(want) == len(em.OUTPUT_NAMES)
+        assert _bits(c.outputs(x, *qH)) == _bits(want), (x, qH)
+        assert _bits(em.Stepper(p, use_core=False).outputs(x, *qH)) == _bits(want)
+
+
+def test_stepper_outputs_follow_its_state_and_any_state_given():
+    """The compiled stepper keeps the last state it returned in its core; outputs of that
+    state, of another state, and after a step from another state are all the twin's."""
+    p = em.PlantParameters()
+    c = em.Stepper(p, use_core=True)
+    x0 = (0.3, 0.8, 0.1, -0.2, 0.5, -0.5)
+    x1 = c.step(x0, (1.0, -1.0, 0.3, 0.8, 0.1, 0.0), H)
+    assert _bits(c.outputs(x1, 0.3, 0.8)) == _bits(em.outputs(p, x1, (0.3, 0.8)))
+    assert _bits(c.outputs(x0, 0.3, 0.8)) == _bits(em.outputs(p, x0, (0.3, 0.8)))
+    assert _bits(c.outputs(list(x1), 0.2, 0.8)) == _bits(em.outputs(p, x1, (0.2, 0.8)))
+    py = em.Stepper(p, use_core=False)
+    assert c.step(x1, (1.0, -1.0, 0.3, 0.8, 0.1, 0.0), H) == py.step(
+        x1, (1.0, -1.0, 0.3, 0.8, 0.1, 0.0), H)
+
+
+def test_divergence_beyond_the_limits_is_refused_alike():
+    """A step that ends beyond Stepper.LIMITS, still finite (q1 > 1000 rad), is refused by
+    both back ends (the compiled one checks the limits in C) with the same message."""
+    p = em.PlantParameters(K_stop=0.0, D_stop=0.0)
+    messages = []
+    for use_core in (True, False):
+        s = em.Stepper(p, use_core=use_core)
+        with pytest.raises(em.DivergenceError, match=r"diverged \(q1=1000\.\d+, q2=") as err:
+            s.step((1000.5, 0.8, 0.0, 0.0, 0.0, 0.0), (0.0,) * 6, H)
+        messages.append(str(err.value))
+        x = s.step((0.3, 0.8, 0.0, 0.0, 0.0, 0.0), (0.0,) * 6, H)     # goes on from any state
+        assert abs(x[0] - 0.3) < 1e-2
+    assert messages[0] == messages[1]
 
 
 def test_derivatives_match_first_principles():

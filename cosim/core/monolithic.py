@@ -6,7 +6,7 @@ the baseline of the FMI-overhead benchmark, and the loop the controller is tuned
 sections 1-3), :func:`closed_loop`:
 
     q_H, dq_H = the wearer's motion at step k                                (Eq. 9)
-    F_HM, T_HM = exoplant_model.interaction(p, q_M, q_H);  T_L = Kt i      (Eqs. 3, 6-8)
+    F_HM, T_HM, T_L = exoplant_model.outputs(p, x, q_H)  (Eqs. 3, 6-8; the FMU's compiled twin)
     U = the controller's output at t_k                                       (Eqs. 10-15)
     STO, fallback, U_fallback = the supervisor's outputs at t_k (when the system has one)
     x  <- exoplant_model.Stepper(p).step(x, (U or U_fallback, q_H, dq_H[, STO]), h)  (held)
@@ -198,24 +198,23 @@ def closed_loop(plant, law, motion: Callable[[int], Sequence[float]], n: int, h:
     ``supervisor.columns``. Raises ``exoplant_model.DivergenceError`` if the plant diverges.
     """
     from plant_fmu import exoplant_model
-    step = (stepper if stepper is not None else exoplant_model.Stepper(plant)).step
-    interaction = exoplant_model.interaction
+    stepper = stepper if stepper is not None else exoplant_model.Stepper(plant)
+    step, plant_outputs = stepper.step, stepper.outputs     # the FMU's own (compiled) code
     output, advance = law.output, law.advance
     if x0 is None:
         qh = motion(0)
         x0 = (qh[0], qh[1], 0.0, 0.0, 0.0, 0.0)       # docs/MODEL.md section 1
     x = x0
-    Kt = plant.Kt
     rows = []
     append = rows.append
     for k in range(n + 1):
         t = t0 + k * h                                 # as the master: t0 + k*h
         qh = motion(k)
-        q1, q2, dq1, dq2, i1, i2 = x
-        (Fx, Fy, Tz), THM = interaction(plant, (q1, q2), (qh[0], qh[1]))
-        TL = (Kt * i1, Kt * i2)
+        y = plant_outputs(x, qh[0], qh[1])
+        q1, q2, dq1, dq2, i1, i2, TL1, TL2, THM1, THM2, Fx, Fy, Tz = y
+        THM, TL = (THM1, THM2), (TL1, TL2)
         out = output(THM, TL)
-        row = (t, *qh, q1, q2, dq1, dq2, i1, i2, TL[0], TL[1], THM[0], THM[1], Fx, Fy, Tz, *out)
+        row = (t, *qh, *y, *out)
         append(row if supervisor is None else (*row, *supervisor.row()))
         if k == n:
             break
