@@ -13,20 +13,34 @@
  *
  * Built by `python -m cosim.core.exchange build` (make fmus) with -ffp-contract=off, as the
  * plant's core: t = t0 + k*h must round exactly as Python's float arithmetic does.
+ *
+ * A set with a `last` buffer (Master(skip_unchanged=True), the default) is skipped when the
+ * values it would set equal, byte for byte, those of its last call that returned fmi2OK
+ * (memcmp: -0.0 differs from 0.0, a NaN equals only the same NaN). The records are bound
+ * afresh for every run (exchange.py, Rows), none primed: the first point after
+ * initialization sets every input (cosim/README.md section 3).
  */
 #include <stddef.h>
 #include <stdint.h>
+#include <string.h>
 
 typedef int (*fmi2_values_fn)(void *, const unsigned int *, size_t, void *);
 typedef int (*fmi2_do_step_fn)(void *, double, double, int);
 
-/* fmi2GetReal / fmi2SetReal on a run of the record's columns. */
+/* fmi2GetReal / fmi2SetReal on a run of the record's columns, or a set of scattered columns
+ * gathered into values first; a set with last != NULL is skipped when its values equal, bit
+ * for bit, those it last set (FMI 2.0: an input keeps its value until it is set again). */
 typedef struct {
     fmi2_values_fn fn;
     void *component;
     const unsigned int *vr;
     size_t n;
     size_t offset;              /* first column of the run, in doubles from the row start */
+    const size_t *columns;      /* NULL: the run from offset; else the n columns to gather */
+    double *values;             /* the gathered values (n), when columns != NULL */
+    double *last;               /* NULL: always called; else the values last set (n) */
+    int64_t primed;             /* last holds the values of a call that returned fmi2OK */
+    int64_t skipped;            /* calls skipped so far */
 } exo_real_op;
 
 /* fmi2GetInteger / fmi2GetBoolean (both fill int arrays), copied to columns as doubles. */
@@ -57,7 +71,7 @@ typedef struct {
 /* Returns k1 when every row is complete, n + 1 after the last row, or -1 after a call
  * returned a status other than fmi2OK (0) and fmi2Warning (1) -- a negative one too, as the
  * Python loop's test -- ; *failure says which. */
-int64_t exo_rows(const exo_real_op *ops, int n_ops, const exo_int_op *others, int n_others,
+int64_t exo_rows(exo_real_op *ops, int n_ops, const exo_int_op *others, int n_others,
                  const exo_step *steps, int n_steps, int64_t k0, int64_t k1, int64_t n,
                  double *record, size_t ncols, int ns_time_base, double t0, double h,
                  int64_t t0_ns, int64_t h_ns, exo_failure *failure)
@@ -74,8 +88,26 @@ int64_t exo_rows(const exo_real_op *ops, int n_ops, const exo_int_op *others, in
         double *row = record + (size_t)k * ncols;
         row[0] = t;
         for (int i = 0; i < n_ops; ++i) {
-            const exo_real_op *op = &ops[i];
-            int st = op->fn(op->component, op->vr, op->n, row + op->offset);
+            exo_real_op *op = &ops[i];
+            double *values = row + op->offset;
+            if (op->columns != NULL) {
+                values = op->values;
+                for (size_t j = 0; j < op->n; ++j)
+                    values[j] = row[op->columns[j]];
+            }
+            if (op->last != NULL) {
+                size_t bytes = op->n * sizeof(double);
+                if (op->primed && memcmp(values, op->last, bytes) == 0) {
+                    ++op->skipped;
+                    continue;
+                }
+                op->primed = 0;
+            }
+            int st = op->fn(op->component, op->vr, op->n, values);
+            if (op->last != NULL && st == 0) {
+                memcpy(op->last, values, op->n * sizeof(double));
+                op->primed = 1;
+            }
             if (st != 0 && st != 1) {
                 failure->kind = 0; failure->index = i; failure->status = st;
                 failure->t = t; failure->k = k;

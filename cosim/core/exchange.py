@@ -47,7 +47,11 @@ ENV = "EXO_COSIM_EXCHANGE"
 class RealOp(NamedTuple):
     """``fn(component, vr, n, row + column)``: ``fmi2GetReal`` / ``fmi2SetReal`` of ``n``
     consecutive record columns from ``column`` (their value references at address ``vr``),
-    or a master manipulator with that signature (``slave`` None)."""
+    or a master manipulator with that signature (``slave`` None).
+
+    A set may instead name its ``columns`` (any ``n``, in the order of its value references):
+    they are gathered into a buffer and set in one call. With ``skip`` the set is not made
+    when its values equal, byte for byte, those of its last call that returned fmi2OK."""
 
     fn: Any                 # ctypes function (void *, const unsigned *, size_t, double *) -> int
     component: int          # the fmi2Component's address
@@ -56,6 +60,8 @@ class RealOp(NamedTuple):
     column: int             # first column of the run, in the row
     slave: Any              # the Slave called (None: a manipulator of the master)
     function: str           # "fmi2GetReal", "fmi2SetReal" or the manipulator's name
+    columns: Tuple[int, ...] = ()     # a set of scattered columns (gathered); () a run
+    skip: bool = False      # a set skipped while its values are those it last set
 
 
 class IntOp(NamedTuple):
@@ -94,7 +100,8 @@ class Failed(NamedTuple):
 # ============================================================================ compiled
 class _RealOp(ctypes.Structure):
     _fields_ = [("fn", c_void_p), ("component", c_void_p), ("vr", c_void_p), ("n", c_size_t),
-                ("offset", c_size_t)]
+                ("offset", c_size_t), ("columns", c_void_p), ("values", c_void_p),
+                ("last", c_void_p), ("primed", c_int64), ("skipped", c_int64)]
 
 
 class _IntOp(ctypes.Structure):
@@ -166,8 +173,20 @@ class Rows:
                                "build' (make fmus does)")
         # exo_failure.kind: 0 a real op, 1 a doStep, 2 an integer op (exchange.c)
         self._records = (list(ops), list(steps), list(others))
-        self._ops = (_RealOp * max(1, len(ops)))(*[
-            _RealOp(_address(op.fn), op.component, op.vr, op.n, op.column) for op in ops])
+        self._buffers = []          # the gathers' columns and values, the skips' last values
+
+        def buffer(kind, values):
+            array = (kind * max(1, len(values)))(*values)
+            self._buffers.append(array)
+            return ctypes.addressof(array)
+
+        def real_op(op):
+            gather = (buffer(c_size_t, op.columns), buffer(c_double, [0.0] * op.n)) \
+                if op.columns else (None, None)
+            last = buffer(c_double, [0.0] * op.n) if op.skip else None
+            return _RealOp(_address(op.fn), op.component, op.vr, op.n, op.column, *gather, last)
+
+        self._ops = (_RealOp * max(1, len(ops)))(*[real_op(op) for op in ops])
         self._cols = [(c_size_t * len(op.columns))(*op.columns) for op in others]
         self._others = (_IntOp * max(1, len(others)))(*[
             _IntOp(_address(op.fn), op.component, op.vr, op.n, ctypes.addressof(op.buffer),
@@ -201,6 +220,10 @@ class Rows:
             self.failure = Failed(self._records[f.kind][f.index], f.status, f.t, f.k)
         return done
 
+    def skipped(self) -> int:
+        """The sets skipped so far (their values unchanged)."""
+        return sum(self._ops[i].skipped for i in range(self._n_ops))
+
 
 # ============================================================================ Python
 class PythonRows:
@@ -216,7 +239,10 @@ class PythonRows:
         def args(op):
             return ctypes.c_void_p(op.component), ctypes.c_void_p(op.vr), ctypes.c_size_t(op.n)
 
-        self._ops = [(op.fn, *args(op), op.column * 8, op) for op in ops]
+        #: per op: the plain call's arguments, then None (a run, always called) or, for a
+        #: gathered or skipped set, [values address, the gathered (destination, source)
+        #: byte offsets, the bytes last set or None, skipped count, the buffer]
+        self._ops = [(op.fn, *args(op), op.column * 8, op, self._special(op)) for op in ops]
         self._others = [(op.fn, *args(op), ctypes.c_void_p(ctypes.addressof(op.buffer)),
                          op.buffer, tuple(enumerate(op.columns)), op) for op in others]
         self._steps = [(op.fn, ctypes.c_void_p(op.component), op) for op in steps]
@@ -230,6 +256,7 @@ class PythonRows:
     def __call__(self, k0: int, k1: int, n: int, kb: int = 0) -> int:
         """As :meth:`Rows.__call__`."""
         ops, others, steps, flat = self._ops, self._others, self._steps, self._flat
+        memmove, string_at = ctypes.memmove, ctypes.string_at
         ncols, rowbytes, t0, h, ns = self._ncols, self._ncols * 8, self._t0, self._h, self._ns
         base = self._base - kb * rowbytes
         for k in range(k0, k1):
@@ -242,8 +269,25 @@ class PythonRows:
             row = base + k * rowbytes
             first = (k - kb) * ncols
             flat[first] = t
-            for fn, component, vr, m, offset, op in ops:
-                status = fn(component, vr, m, row + offset)
+            for fn, component, vr, m, offset, op, special in ops:
+                if special is None:
+                    status = fn(component, vr, m, row + offset)
+                else:
+                    address, gather, skip = special[0], special[1], op.skip
+                    if gather:
+                        for dst, src in gather:
+                            memmove(address + dst, row + src, 8)
+                    else:
+                        address = row + offset
+                    if skip:
+                        values = string_at(address, 8 * op.n)
+                        if values == special[2]:
+                            special[3] += 1
+                            continue
+                        special[2] = None
+                    status = fn(component, vr, m, address)
+                    if skip and status == 0:
+                        special[2] = values
                 if status and status != 1:
                     return self._failed(op, status, t, k)
             for fn, component, vr, m, buffer_address, buffer, columns, op in others:
@@ -259,6 +303,18 @@ class PythonRows:
                 if status and status != 1:
                     return self._failed(op, status, t, k)
         return k1
+
+    @staticmethod
+    def _special(op):
+        if not (op.columns or op.skip):
+            return None
+        buffer = (c_double * max(1, op.n))()
+        gather = tuple((8 * j, 8 * c) for j, c in enumerate(op.columns))
+        return [ctypes.addressof(buffer), gather, None, 0, buffer]
+
+    def skipped(self) -> int:
+        """As :meth:`Rows.skipped`."""
+        return sum(special[3] for *_, special in self._ops if special is not None)
 
     def _failed(self, op, status: int, t: float, k: int) -> int:
         self.failure = Failed(op, status, t, k)

@@ -35,10 +35,12 @@ descriptions (an output depends directly on an input when ``dependencies`` lists
 
 **The stepping loop** runs on raw ctypes ``fmi2GetReal`` / ``fmi2SetReal`` / ``fmi2DoStep``
 with precomputed value-reference arrays: outputs are read straight into the row of a
-preallocated numpy record and inputs are set straight from it (connections are grouped into
-runs of consecutive source columns, so no copy is made). Status codes are checked inline.
-The exchange is a list of named records (:mod:`cosim.core.exchange`) run by the compiled loop
-or, as its fallback, by the same loop in plain Python.
+preallocated numpy record and inputs are set from it, one call per connection group (one
+destination, one source; straight from the row when its columns are consecutive, else
+gathered). Status codes are checked inline. The exchange is a list of named records
+(:mod:`cosim.core.exchange`) run by the compiled loop or, as its fallback, by the same loop in
+plain Python. ``skip_unchanged`` (default on): a set whose values are, bit for bit, those of its
+last successful call is not made (FMI 2.0 inputs keep their values; cosim/README.md section 3).
 
 **Events and faults** (``events=``, ``faults=``; :mod:`cosim.core.manipulators`): a parameter
 event is an ``fmi2SetReal`` between two chunks of the loop, a chunk starting at its point; a
@@ -52,6 +54,7 @@ import ctypes
 import difflib
 import gc
 import math
+import os
 import sys
 import time as _time
 from dataclasses import dataclass, field
@@ -70,7 +73,7 @@ from .fmu import Slave
 from .ssp import SystemSpec
 
 __all__ = ["Experiment", "RunResult", "Master", "ALGORITHMS", "resolve_settings",
-           "parse_value", "run_system", "WALL_DEADLINE"]
+           "parse_value", "run_system", "WALL_DEADLINE", "SKIP_ENV", "skip_unchanged_default"]
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 #: a parameter an FMU may have (the UdpBridge does): the ``time.monotonic()`` value at which
@@ -262,6 +265,9 @@ class RunResult:
     #: which stepping loop ran: "compiled" (cosim/core/exchange.c; "compiled, GIL released" when
     #: an FMU is not a pythonfmu FMU) or "python" (the fallback)
     exchange: str = ""
+    #: fmi2SetReal calls not made because the input held those values already
+    #: (``Master(skip_unchanged=True)``), over the stepping loop
+    sets_skipped: int = 0
     #: complete rows computed (``len(data)`` unless the rows were streamed to a sink)
     rows: int = 0
     #: the timed events and the faults of the run (cosim/core/manipulators.py), as
@@ -292,6 +298,15 @@ class RunResult:
 _GS_ERRORS = "the Gauss-Seidel order needs an acyclic direct-feedthrough graph"
 
 
+#: EXO_COSIM_SKIP_UNCHANGED=0 turns the skipping of unchanged sets off by default (to compare)
+SKIP_ENV = "EXO_COSIM_SKIP_UNCHANGED"
+
+
+def skip_unchanged_default() -> bool:
+    """``Master(skip_unchanged=None)``: on, unless the environment says ``0``/``off``/``no``."""
+    return os.environ.get(SKIP_ENV, "1").strip().lower() not in ("0", "off", "no", "false")
+
+
 def output_columns(system: SystemSpec) -> List[Tuple[str, str, str]]:
     """``(instance, variable, FMI type)`` of the recorded columns after ``time``: every Real
     output of every instance (system order, model-description order), then the Integer and
@@ -314,7 +329,8 @@ class Master:
                  realtime: float | None = None, on_overrun=None,
                  time_limit: float | None = None, time_limit_since: float | None = None,
                  scheduling: rtsched.Request = rtsched.OFF, on_scheduling_refused=None,
-                 should_stop=None, events=(), faults=(), fail_safe=None):
+                 should_stop=None, events=(), faults=(), fail_safe=None,
+                 skip_unchanged: bool | None = None):
         if realtime is not None and not (isinstance(realtime, (int, float)) and
                                          math.isfinite(realtime) and realtime > 0):
             raise ConfigurationError(f"the real-time factor must be a number > 0, got "
@@ -349,6 +365,10 @@ class Master:
                                      f"{type(scheduling).__name__}")
         self.scheduling = scheduling
         self.on_scheduling_refused = on_scheduling_refused
+        #: skip an fmi2SetReal whose values are, bit for bit, those that input already holds
+        #: (cosim/README.md section 3); None: on unless EXO_COSIM_SKIP_UNCHANGED=0
+        self.skip_unchanged = skip_unchanged_default() if skip_unchanged is None \
+            else bool(skip_unchanged)
         self.system = system
         self.experiment = experiment
         self.n_steps = experiment.steps()
@@ -611,6 +631,7 @@ class Master:
         self._keep = keep = []     # ctypes arrays must outlive the loop
         fast = {inst: s.fast_functions() for inst, s in slaves.items()}
         plan, manip = self.plan, self._manip.columns
+        skip = self.skip_unchanged
 
         def vr_array(vrs):
             arr = (ctypes.c_uint * len(vrs))(*vrs)
@@ -628,7 +649,7 @@ class Master:
                 vr = self.system.components[inst].variables[spec.consumer[1]].valueReference
                 ops.append(manipulator(spec))
                 ops.append(RealOp(set_, comp, vr_array([vr]), 1, spec.column, slaves[inst],
-                                  "fmi2SetReal"))
+                                  "fmi2SetReal", (), skip))
 
         ops: List[RealOp] = []
         groups = self._groups()
@@ -657,14 +678,13 @@ class Master:
                 dvars = self.system.components[dst].variables
                 pairs = sorted(((plan.reads.get((dst, di), self._col[(src, so)]),
                                  dvars[di].valueReference) for di, so in groups[(dst, src)]))
-                run: List[Tuple[int, int]] = []
-                for col, vr in pairs + [(None, None)]:
-                    if run and (col is None or col != run[-1][0] + 1):
-                        ops.append(RealOp(set_, comp, vr_array([r[1] for r in run]), len(run),
-                                          run[0][0], slaves[dst], "fmi2SetReal"))
-                        run = []
-                    if col is not None:
-                        run.append((col, vr))
+                cols = [col for col, _ in pairs]
+                # one call per connection group: a run of consecutive columns as it is, any
+                # other columns gathered (exchange.RealOp.columns)
+                run = cols == list(range(cols[0], cols[0] + len(cols)))
+                ops.append(RealOp(set_, comp, vr_array([vr for _, vr in pairs]), len(pairs),
+                                  cols[0], slaves[dst], "fmi2SetReal",
+                                  () if run else tuple(cols), skip))
         if jacobi_sets:                   # a system without connections
             for inst in self.instances:
                 held_inputs(inst)
@@ -685,9 +705,12 @@ class Master:
         return ops, steps
 
     def _exchange(self, ops, record, k, slaves):
+        """The exchange of row ``k`` in initialization mode: every op called (no skip)."""
         row = record.ctypes.data + k * record.shape[1] * 8
         for op in ops:
-            status = op.fn(op.component, op.vr, op.n, row + op.column * 8)
+            values = np.ascontiguousarray(record[k, list(op.columns)]) if op.columns else None
+            status = op.fn(op.component, op.vr, op.n,
+                           row + op.column * 8 if values is None else values.ctypes.data)
             if status:
                 self._check(status, op.slave, op.function, during=None)
 
@@ -769,6 +792,7 @@ class Master:
             return _exchange.PythonRows(ops, others, steps, record, exp.time_base, t0, h)
 
         loop = [bind(ops, self._others, steps), ops, self._others, steps]
+        skipped_before = [0]          # by the loops bound before a fail-safe continuation
 
         def rows(k0, k1, kb):
             while True:
@@ -779,6 +803,7 @@ class Master:
                 if not (isinstance(failed.op, StepOp) and failed.op.slave.name in self.fail_safe):
                     fail(failed)                  # raises FMUFailure
                 loop[1:] = self._without(failed, *loop[1:], result)
+                skipped_before[0] += loop[0].skipped()
                 loop[0] = bind(*loop[1:])
                 k0 = failed.k + 1                 # row k is complete, its doSteps done
                 if k0 >= k1:
@@ -852,6 +877,7 @@ class Master:
             result.steps = max(complete - 1, 0)
         finally:
             wall = perf() - start
+            result.sets_skipped = skipped_before[0] + loop[0].skipped()
             if bar is not None:
                 bar.close()
             result.rows = complete

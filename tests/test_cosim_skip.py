@@ -1,0 +1,268 @@
+"""The exchange moves only what changed: a set skipped while its values are those the input
+holds (cosim/README.md section 3, ``Master(skip_unchanged=...)``).
+
+Two tiers: the loops themselves (compiled and Python) on fake FMI functions that log every
+call, for the rule -- the first point sets everything, a set is skipped only when its values
+equal the last ones set to the bit (-0.0 is not 0.0, a NaN is only its own payload), a call
+that did not return fmi2OK is made again, gathered columns arrive in the order of their value
+references --; and the built system, whose records are bit-identical with skipping on and
+off in both orders and both loops, with events (a tunable parameter, an override), faults and
+a supervisor trip.
+"""
+import ctypes
+import struct
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+sys.path.insert(0, str(ROOT))
+from cosim.core import exchange, fmu, ssp  # noqa: E402
+from cosim.core.exchange import RealOp, StepOp  # noqa: E402
+from cosim.core.manipulators import CALLBACK, Event, Fault  # noqa: E402
+from cosim.core.master import SKIP_ENV, Master  # noqa: E402
+from cosim.studies import scenarios  # noqa: E402
+
+STEP = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double,
+                        ctypes.c_int)
+NAN = struct.unpack("<d", struct.pack("<Q", 0x7FF8000000000000))[0]
+NAN2 = struct.unpack("<d", struct.pack("<Q", 0x7FF8000000000123))[0]     # another payload
+H = 0.5
+
+#: what the fake get writes into columns 1..3 at each point, and what each set should do
+SCRIPT = [
+    ((1.0, 2.0, 0.0), "set"),           # the first point: always set
+    ((1.0, 2.0, 0.0), "skip"),
+    ((1.0, 2.0, -0.0), "set"),          # -0.0 is not 0.0
+    ((1.0, 2.0, -0.0), "skip"),
+    ((NAN, 2.0, -0.0), "set"),
+    ((NAN, 2.0, -0.0), "skip"),         # the same NaN
+    ((NAN2, 2.0, -0.0), "set"),         # another NaN
+    ((NAN2, 3.0, 0.0), "set"),          # 0.0 again (column 2 changes too)
+    ((NAN2, 3.0, 0.0), "set"),          # the call before returned fmi2Warning: set again
+    ((NAN2, 3.0, 0.0), "skip"),
+]
+WARN_AT = 7                             # the gathered set returns fmi2Warning at this point
+
+
+def bits(values):
+    return tuple(struct.pack("<d", v) for v in values)
+
+
+def fake_system():
+    """Ops on fake functions: a get writing SCRIPT, a gathered skipped set of columns (3, 1),
+    a run of columns 1..2 never skipped, a skipped run of column 2; the calls they log."""
+    log = []
+
+    @CALLBACK
+    def get(component, vr, n, values):
+        t = ctypes.c_double.from_address(values - 8).value        # column 0 of the row
+        k = round(t / H)
+        for j, v in enumerate(SCRIPT[k][0]):
+            ctypes.c_double.from_address(values + 8 * j).value = v
+        return 0
+
+    def setter(name, warn_at=None):
+        @CALLBACK
+        def set_(component, vr, n, values):
+            t = ctypes.c_double.from_address(log_time[0]).value
+            raw = ctypes.string_at(values, 8 * n)
+            log.append((name, round(t / H), raw))
+            return 1 if round(t / H) == warn_at else 0
+        return set_
+
+    @STEP
+    def step(component, t, h, flag):
+        return 0
+
+    log_time = [0]
+    functions = dict(get=get, gathered=setter("gathered", WARN_AT), run=setter("run"),
+                     single=setter("single"), step=step)
+    ops = [RealOp(get, 0, 0, 3, 1, None, "get"),
+           RealOp(functions["gathered"], 0, 0, 2, 3, "slave", "fmi2SetReal", (3, 1), True),
+           RealOp(functions["run"], 0, 0, 2, 1, "slave", "fmi2SetReal"),
+           RealOp(functions["single"], 0, 0, 1, 2, "slave", "fmi2SetReal", (), True)]
+    steps = [StepOp(step, 0, "slave")]
+    return ops, steps, log, log_time, functions
+
+
+def run_loop(kind):
+    ops, steps, log, log_time, keep = fake_system()
+    n = len(SCRIPT) - 1
+    record = np.full((n + 1, 4), np.nan)
+    log_time[0] = record.ctypes.data        # the fake sets read the time of the row...
+    loop_cls = exchange.Rows if kind == "compiled" else exchange.PythonRows
+    loop = loop_cls(ops, [], steps, record, "float", 0.0, H)
+    done = 0
+    for k in range(n + 1):                  # ...one point per chunk, so row k's time is known
+        log_time[0] = record.ctypes.data + k * 4 * 8
+        done = loop(k, k + 1, n)
+        assert done >= 0, loop.failure
+    assert done == n + 1
+    return log, loop.skipped(), record
+
+
+@pytest.mark.parametrize("kind", ["compiled", "python"])
+def test_a_set_is_skipped_only_when_its_values_are_those_last_set_to_the_bit(kind):
+    if kind == "compiled" and not exchange.available():
+        pytest.skip("cosim/core/libexoexchange.so is not built: run 'make fmus'")
+    log, skipped, record = run_loop(kind)
+    gathered = [(k, raw) for name, k, raw in log if name == "gathered"]
+    want = [k for k, (_, what) in enumerate(SCRIPT) if what == "set"]
+    assert [k for k, _ in gathered] == want
+    for k, raw in gathered:                 # columns 3 then 1, as the value references
+        assert raw == b"".join(bits((SCRIPT[k][0][2], SCRIPT[k][0][0])))
+    # never skipped: a set without skip is made at every point
+    assert [k for name, k, _ in log if name == "run"] == list(range(len(SCRIPT)))
+    # column 2 alone: 2.0 until point 7, then 3.0 (the first point sets it, as every input)
+    assert [k for name, k, _ in log if name == "single"] == [0, 7]
+    assert skipped == (len(SCRIPT) - len(want)) + (len(SCRIPT) - 2)
+    np.testing.assert_array_equal(record[:, 0], np.arange(len(SCRIPT)) * H)
+
+
+@pytest.mark.skipif(not exchange.available(), reason="libexoexchange.so is not built")
+def test_both_loops_make_the_same_calls():
+    compiled, python = run_loop("compiled"), run_loop("python")
+    assert compiled[0] == python[0]
+    assert compiled[1] == python[1]
+    assert compiled[2].tobytes() == python[2].tobytes()
+
+
+# ============================================================================ built system
+def _master(sc, system, skip, **kw):
+    return Master(system, sc.parameters, sc.experiment, progress=False, skip_unchanged=skip,
+                  **kw)
+
+
+CASES = {
+    "nominal": dict(),
+    # a tunable parameter by an event, an input override on a drive input the supervisor
+    # holds constant (set, then released), a fault on the supervisor's STO and one on T_HM
+    "events and faults": dict(
+        events=[Event.set(0.4, "plant.m_load", 5.0),
+                Event.override(0.3, "plant.shoulder.fallback", 1.0, end=0.35),
+                Event.override(0.5, "plant.elbow.U_fallback", -2.0, end=0.6)],
+        faults=[Fault("value", "supervisor.elbow.STO", 0.2, 0.25, value=1.0),
+                Fault("bias", "plant.shoulder.THM -> controller.shoulder.THM", 0.45, 0.55,
+                      bias=0.5)]),
+    # a fault the supervisor trips on: from then on its drive outputs change
+    "supervisor trip": dict(faults=[Fault("value", "plant.shoulder.iA", 0.3, value=1e3)]),
+}
+
+
+@pytest.fixture(scope="module")
+def default_system():
+    sc = scenarios.load("default").with_options(stop_time=0.8)
+    return sc, ssp.read(sc.system)
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize("loop", ["compiled", "python"])
+def test_records_are_bit_identical_with_skipping_on_and_off(monkeypatch, default_system,
+                                                            case, algorithm, loop):
+    sc, system = default_system
+    sc = sc.with_options(algorithm=algorithm)
+    if loop == "python":
+        monkeypatch.setenv(exchange.ENV, "python")
+    elif not exchange.available():
+        pytest.skip("cosim/core/libexoexchange.so is not built: run 'make fmus'")
+    on = _master(sc, system, True, **CASES[case]).run()
+    off = _master(sc, system, False, **CASES[case]).run()
+    assert on.exchange == off.exchange == ("python" if loop == "python" else "compiled")
+    assert on.failure is None and off.failure is None, (on.failure, off.failure)
+    assert on.columns == off.columns
+    assert on.data.tobytes() == off.data.tobytes(), [
+        c for c, a, b in zip(on.columns, on.data.T, off.data.T) if a.tobytes() != b.tobytes()]
+    assert off.sets_skipped == 0
+    assert on.sets_skipped >= len(on.data) - 2      # at least the supervisor's drive outputs
+    if case == "supervisor trip":
+        assert on["supervisor.tripped"][-1] == 1.0
+        assert on["supervisor.shoulder.fallback"][-1] + on["supervisor.shoulder.STO"][-1] > 0
+
+
+@pytest.mark.fmu
+def test_the_first_point_sets_every_input_and_later_points_only_changed_ones(default_system,
+                                                                             monkeypatch):
+    """Every fmi2SetReal the master makes, logged through wrapped FMU functions: at the
+    first point after initialization each connected input is set; afterwards the
+    supervisor's drive outputs to the plant (constant without a trip) are not, the others
+    are at every point; with skipping off every input is set at every point."""
+    sc, system = default_system
+    sc = sc.with_options(stop_time=0.01)
+    log = []
+    original = fmu.Slave.fast_functions
+    keep = []
+
+    def fast_functions(self):
+        comp, get, set_, step = original(self)
+        name = self.name
+
+        @CALLBACK
+        def logged_set(component, vr, n, values):
+            log.append((name, tuple(ctypes.cast(vr, ctypes.POINTER(ctypes.c_uint))[:n])))
+            return set_(component, vr, n, values)
+
+        @STEP
+        def logged_step(component, t, h, flag):
+            log.append((name, "doStep"))
+            return step(component, t, h, flag)
+        keep.extend((logged_set, logged_step))
+        return comp, get, logged_set, logged_step
+
+    monkeypatch.setattr(fmu.Slave, "fast_functions", fast_functions)
+    loop = Master._loop
+
+    def marked_loop(self, *args):           # the stepping loop starts: initialization is over
+        log.append(("master", "loop"))
+        return loop(self, *args)
+    monkeypatch.setattr(Master, "_loop", marked_loop)
+    plant = system.components["plant"].variables
+    drive = {plant[f"{j}.{v}"].valueReference for j in ("shoulder", "elbow")
+             for v in ("STO", "fallback", "U_fallback")}
+    wearer = {plant[f"{j}.{v}"].valueReference for j in ("shoulder", "elbow")
+              for v in ("qH", "dqH")}
+    connected = {}
+    for c in system.connections:
+        connected.setdefault(c.end_element, set()).add(
+            system.components[c.end_element].variables[c.end_connector].valueReference)
+
+    def points():
+        """The inputs set at each communication point of the stepping loop."""
+        out, current = [], {}
+        for inst, what in log[log.index(("master", "loop")) + 1:]:
+            if what == "doStep":
+                if inst == "supervisor":         # the last instance to step
+                    out.append(current)
+                    current = {}
+                continue
+            current.setdefault(inst, set()).update(what)
+        return out + [current]
+
+    for skip in (True, False):
+        log.clear()
+        r = _master(sc, system, skip).run()
+        assert r.failure is None
+        by_point = points()
+        assert len(by_point) == len(r.data) == 11
+        assert by_point[0] == connected, "the first point must set every connected input"
+        for k, sets in enumerate(by_point[1:], 1):
+            if skip:
+                assert not sets["plant"] & drive, k        # unchanged: not set again
+                assert wearer <= sets["plant"], k          # the wearer moves: set
+            else:
+                assert sets == connected, k
+
+
+@pytest.mark.fmu
+def test_skipping_can_be_turned_off_by_the_environment(monkeypatch, default_system):
+    sc, system = default_system
+    monkeypatch.setenv(SKIP_ENV, "0")
+    assert Master(system, sc.parameters, sc.experiment, progress=False).skip_unchanged is False
+    monkeypatch.setenv(SKIP_ENV, "1")
+    assert Master(system, sc.parameters, sc.experiment, progress=False).skip_unchanged is True
+    monkeypatch.delenv(SKIP_ENV)
+    assert Master(system, sc.parameters, sc.experiment, progress=False).skip_unchanged is True
