@@ -4,13 +4,16 @@
                                                [--json out/bench/cosim.json]
 
 1. Real-time factor of the ``default`` scenario's stepping loop (3 s at 1 ms, Gauss-Seidel),
-   median over ``--repeats`` runs; target >= 10 (3 s in <= 0.3 s).
-2. The monolithic loop over the same model code (``cosim/core/monolithic.py``), run alternately
-   with (1) so that both see the same machine; the ratio co-simulation / monolithic of the
-   medians; target <= 1.5. The co-simulation runs the compiled stepping loop
-   (``cosim/core/exchange.c``); the same ratio with the master's Python loop is reported beside it.
-3. Where the co-simulation's time goes: the median cost of each FMI call of the exchange
-   (instrumented run, a Python loop with a timer around each call), the master's own loop
+   median over ``--repeats`` rounds; target >= 30 on a quiet machine. The 1-minute load
+   average is printed beside it (the machine is shared: read the ratios, not the seconds).
+2. The monolithic loop over the same model code (``cosim/core/monolithic.py``), run in the
+   same rounds as (1) so that both see the same machine; the ratio co-simulation / monolithic
+   of each round, their median; target <= 1.3. The co-simulation runs the compiled stepping
+   loop (``cosim/core/exchange.c``); beside it the same with skipping unchanged sets off
+   (``Master(skip_unchanged=False)``) and with the master's Python loop.
+3. Where the co-simulation's time goes: the FMI calls per step, counted, and the median cost
+   of each FMI call of the exchange (an instrumented run of the Python loop's calls with a
+   timer around each; a skipped set is counted, not timed), the master's own loop
    (the compiled one, and the Python fallback) with every FMI call replaced by a C no-op, and
    pythonfmu's per-call cost: ``fmi2GetReal`` of one variable through
    the FMU against the same slave method called in Python, and a ctypes call of a C no-op.
@@ -45,17 +48,28 @@ def default_master(system_path):
     return scenarios.prepare(sc, progress=False), sc
 
 
+def load_average() -> float:
+    """The 1-minute load average (the machine is shared: read ratios beside it)."""
+    return os.getloadavg()[0]
+
+
 def side_by_side(system_path, repeats):
-    """Alternately: the co-simulation with the compiled loop, with the Python loop, and the
-    monolithic loop; wall times of the stepping loops."""
+    """Alternately: the co-simulation with the compiled loop (skipping unchanged sets, and
+    with skipping off), with the Python loop, and the monolithic loop; wall times of the
+    stepping loops, and the load average before each round."""
     master, sc = default_master(system_path)
     system = master.system
-    co, co_python, mono = [], [], []
+    co, co_noskip, co_python, mono, load = [], [], [], [], []
     compiled = exchange.available()
     for _ in range(repeats):
+        load.append(load_average())
         r = Master(system, sc.parameters, sc.experiment, progress=False).run()
         assert r.failure is None, r.failure
         co.append(r.wall_time_s)
+        r = Master(system, sc.parameters, sc.experiment, progress=False,
+                   skip_unchanged=False).run()
+        assert r.failure is None and r.inputs_skipped == 0, r.failure
+        co_noskip.append(r.wall_time_s)
         os.environ[exchange.ENV] = "python"
         try:
             r = Master(system, sc.parameters, sc.experiment, progress=False).run()
@@ -65,47 +79,62 @@ def side_by_side(system_path, repeats):
         co_python.append(r.wall_time_s)
         m = monolithic.simulate(system, sc.parameters, sc.experiment)
         mono.append(m.wall_time_s)
-    return co, co_python, mono, sc.experiment, compiled
+    load.append(load_average())
+    return dict(co=co, co_noskip=co_noskip, co_python=co_python, mono=mono, load=load,
+                experiment=sc.experiment, compiled=compiled)
+
+
+def _label(master, op):
+    """``fmi2SetReal plant <- supervisor (6 values)``: the call, its instance, its source."""
+    if op.function != "fmi2SetReal":
+        return f"{op.function} {op.slave.name} ({op.n} values)"
+    sources = sorted({master.columns[c].split(".")[0].split(":")[-1]
+                      for c in (op.columns or range(op.column, op.column + op.n))})
+    return f"fmi2SetReal {op.slave.name} <- {'+'.join(sources)} ({op.n} values)"
 
 
 def call_breakdown(system_path):
-    """Median cost per call of each step of the exchange, from one instrumented run."""
+    """Median cost per call of each FMI call of the exchange and the calls made per step,
+    counted, from one run of the master's Python loop (``exchange.PythonRows``, the same calls
+    as the compiled one) with every FMI function wrapped in a timer; a set whose inputs are all
+    unchanged is not made, so it is neither timed nor counted."""
     master, _ = default_master(system_path)
-    costs = {}
     pc = time.perf_counter_ns
+    timed = []
 
-    def loop(self, ops, steps, record, slaves, result):
-        n = self.n_steps
-        base, rowbytes = record.ctypes.data, record.shape[1] * 8
-        h = self.experiment.step
-        samples = [[] for _ in ops] + [[] for _ in steps]
-        t_all = pc()
-        for k in range(n + 1):
-            row = base + k * rowbytes
-            for i, op in enumerate(ops):
-                a = pc()
-                op.fn(op.component, op.vr, op.n, row + op.column * 8)
-                samples[i].append(pc() - a)
-            if k == n:
-                break
-            for i, op in enumerate(steps):
-                a = pc()
-                op.fn(op.component, k * h, h, 1)
-                samples[len(ops) + i].append(pc() - a)
-        wall = (pc() - t_all) * 1e-9
-        labels = [f"{op.function} {op.slave.name} ({op.n} values)" for op in ops]
-        labels += [f"fmi2DoStep {op.slave.name}" for op in steps]
-        for label, s in zip(labels, samples):
-            costs[label] = statistics.median(s) / 1000.0
-        result.data, result.steps = record, n
-        return wall
+    def wrap(op, label):
+        samples, fn = [], op.fn
+
+        def call(*args):
+            a = pc()
+            status = fn(*args)
+            samples.append(pc() - a)
+            return status
+        timed.append((label, samples))
+        return op._replace(fn=call)
 
     original = Master._loop
+
+    def loop(self, ops, steps, record, slaves, result):
+        ops = [wrap(op, _label(self, op)) if op.function.startswith("fmi2") else op
+               for op in ops]
+        self._others = [wrap(op, f"{op.function} {op.slave.name} ({op.n} values)")
+                        for op in self._others]
+        steps = [wrap(op, f"fmi2DoStep {op.slave.name}") for op in steps]
+        return original(self, ops, steps, record, slaves, result)
+
     Master._loop = loop
+    os.environ[exchange.ENV] = "python"
     try:
-        master.run()
+        r = master.run()
     finally:
         Master._loop = original
+        del os.environ[exchange.ENV]
+    assert r.failure is None and r.exchange == "python", r.failure
+    n = master.n_steps
+    costs = {label: dict(median_us=statistics.median(s) / 1000.0 if s else None,
+                         calls_per_step=len(s) / n) for label, s in timed}
+    costs["calls per step"] = sum(len(s) for _, s in timed) / n
     return costs
 
 
@@ -299,25 +328,36 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     repeats = max(5, args.repeats)
-    co, co_python, mono, exp, compiled = side_by_side(system_path, repeats)
+    sbs = side_by_side(system_path, repeats)
+    co, co_noskip, co_python, mono = (sbs[k] for k in ("co", "co_noskip", "co_python", "mono"))
+    exp, compiled, load = sbs["experiment"], sbs["compiled"], sbs["load"]
     sim = exp.stop_time - exp.start_time
     co_med, mono_med = statistics.median(co), statistics.median(mono)
-    py_med = statistics.median(co_python)
+    py_med, noskip_med = statistics.median(co_python), statistics.median(co_noskip)
+    # the ratio of each round (the runs side by side), then their median: the machine is shared
+    ratios = [c / m for c, m in zip(co, mono)]
     res = dict(repeats=repeats, simulated_s=sim, exchange_loop="compiled" if compiled
                else "python (cosim/core/libexoexchange.so not built)",
-               cosim_loop_s=co, cosim_python_loop_s=co_python, monolithic_loop_s=mono,
-               cosim_loop_median_s=co_med, cosim_python_loop_median_s=py_med,
+               load_average_1min=load,
+               cosim_loop_s=co, cosim_no_skip_loop_s=co_noskip, cosim_python_loop_s=co_python,
+               monolithic_loop_s=mono,
+               cosim_loop_median_s=co_med, cosim_no_skip_loop_median_s=noskip_med,
+               cosim_python_loop_median_s=py_med,
                monolithic_loop_median_s=mono_med,
                real_time_factor_median=sim / co_med,
                monolithic_real_time_factor_median=sim / mono_med,
                ratio_cosim_over_monolithic=co_med / mono_med,
+               ratio_cosim_over_monolithic_per_round=ratios,
+               ratio_cosim_over_monolithic_per_round_median=statistics.median(ratios),
+               ratio_no_skip_over_skip_per_round_median=statistics.median(
+                   [a / b for a, b in zip(co_noskip, co)]),
                ratio_cosim_python_loop_over_monolithic=py_med / mono_med,
                fmi_overhead_per_step_us=(co_med - mono_med) / exp.steps() * 1e6)
-    res["call_median_us"] = call_breakdown(system_path)
+    calls = call_breakdown(system_path)
+    res["fmi_calls_per_step"] = calls.pop("calls per step")
+    res["call_median_us"] = calls
     res["master_loop_overhead_per_step_us"] = master_overhead(system_path)
     res["master_python_loop_overhead_per_step_us"] = master_overhead(system_path, python=True)
-    res["fmi_calls_per_step"] = len(res["call_median_us"]) + sum(
-        1 for inst in default_master(system_path)[0]._other_outputs.values() for _ in inst)
     res["pythonfmu"] = pythonfmu_call_cost(system_path)
     res["front_end"] = frontend_call_cost(system_path)
     if not args.skip_process:
@@ -325,24 +365,33 @@ def main(argv=None) -> int:
             wall, loop = whole_process(system_path, plots)
             res[f"process_30s_{'with' if plots else 'without'}_plots"] = dict(
                 wall_s=wall, real_time_factor=30.0 / wall, loop_s=loop)
-    print(f"default (3 s at 1 ms, Gauss-Seidel), median of {repeats}:")
+    ratio = statistics.median(ratios)
+    print(f"default (3 s at 1 ms, Gauss-Seidel), median of {repeats} rounds side by side, "
+          f"load average {min(load):.2f}..{max(load):.2f} (1 min; read the ratios):")
     print(f"  stepping loop      {co_med:.3f} s   real-time factor {sim / co_med:6.1f}x   "
-          f"(target >= 10x: {'met' if sim / co_med >= 10 else 'NOT met'})")
+          f"(target >= 30x on a quiet machine: {'met' if sim / co_med >= 30 else 'NOT met'})")
     print(f"  monolithic loop    {mono_med:.3f} s   real-time factor {sim / mono_med:6.1f}x")
-    ratio = co_med / mono_med
-    print(f"  co-sim/monolithic  {ratio:.2f}    (target <= 1.5: "
-          f"{'met' if ratio <= 1.5 else 'NOT met'}); FMI overhead "
+    print(f"  co-sim/monolithic  {ratio:.2f} (median of the rounds' ratios, range "
+          f"{min(ratios):.2f}..{max(ratios):.2f}; target <= 1.3: "
+          f"{'met' if ratio <= 1.3 else 'NOT met'}); FMI overhead "
           f"{res['fmi_overhead_per_step_us']:.1f} us per step; stepping loop: "
           f"{res['exchange_loop']}")
+    print(f"  skipping unchanged sets off (Master(skip_unchanged=False)): {noskip_med:.3f} s, "
+          f"{res['ratio_no_skip_over_skip_per_round_median']:.3f} x the run with it on")
     print(f"  the same with the master's Python loop (EXO_COSIM_EXCHANGE=python): "
           f"{py_med:.3f} s, {py_med / mono_med:.2f} x the monolithic loop")
     print(f"  the master's own loop (FMI calls replaced by a C no-op): "
           f"{res['master_loop_overhead_per_step_us']:.2f} us per step (the Python loop "
-          f"{res['master_python_loop_overhead_per_step_us']:.2f} us); "
-          f"{res['fmi_calls_per_step']} FMI calls per step")
-    print("  median cost per call of the exchange [us]:")
-    for label, us in res["call_median_us"].items():
-        print(f"    {label:45s} {us:7.2f}")
+          f"{res['master_python_loop_overhead_per_step_us']:.2f} us)")
+    print(f"  FMI calls per step, counted: {res['fmi_calls_per_step']:.3f}; median cost per "
+          f"call [us] and calls per step (an instrumented Python loop):")
+    for label, c in res["call_median_us"].items():
+        us = "skipped" if c["median_us"] is None else f"{c['median_us']:7.2f}"
+        print(f"    {label:50s} {us:>7s}  {c['calls_per_step']:6.3f}")
+    ctrl = res["call_median_us"].get("fmi2DoStep controller")
+    if ctrl:
+        print(f"  controller doStep {ctrl['median_us']:.2f} us (target <= 5: "
+              f"{'met' if ctrl['median_us'] <= 5 else 'NOT met'})")
     p = res["pythonfmu"]
     print(f"  pythonfmu: fmi2GetReal(1 value) {p['fmi2GetReal_1_value_us']:.2f} us through the "
           f"FMU, {p['python_get_real_us']:.2f} us for the slave's get_real in Python, "

@@ -418,8 +418,8 @@ def load_core(folder: str | None = None):
         return None
     dptr = ctypes.POINTER(ctypes.c_double)
     core.step.argtypes = [dptr, dptr, dptr, ctypes.c_double, ctypes.c_int]
-    core.advance.argtypes = [dptr, dptr, dptr, ctypes.c_double, ctypes.c_int, dptr]
-    core.outputs.argtypes = [dptr, dptr, dptr, dptr]
+    # advance and outputs are called by the Stepper with ctypes objects only (arrays,
+    # c_double, c_int): without argtypes a call costs about half as much
     core.step.restype = core.advance.restype = ctypes.c_int
     core.outputs.restype = None
     return core
@@ -449,7 +449,7 @@ class Stepper:
                                "run 'make fmus' to build it")
         self._core = core
         self.compiled = core is not None
-        self._h = self._n = None          # the last step size and its sub-steps
+        self._h = self._n = self._h_n = None   # the last step size, its sub-steps (and as C)
         #: the state tuple the compiled core's ``_x`` holds (the last one returned)
         self._last = None
         if core is not None:
@@ -463,7 +463,9 @@ class Stepper:
 
     def step(self, x, inputs, h: float):
         if h != self._h:
+            import ctypes
             self._h, self._n = h, substeps(h)
+            self._h_n = (ctypes.c_double(h), ctypes.c_int(self._n))
         n = self._n
         if len(inputs) == 6:
             inputs = (*inputs, 0.0, 0.0)
@@ -472,7 +474,7 @@ class Stepper:
                 self._x[:] = x
             self._last = None
             self._in[:] = inputs
-            bad = self._core.advance(self._c, self._x, self._in, h, n, self._limits)
+            bad = self._core.advance(self._c, self._x, self._in, *self._h_n, self._limits)
             new = tuple(self._x)
         else:
             new = python_step(self.constants, x, inputs, h, n)

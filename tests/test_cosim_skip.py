@@ -10,7 +10,9 @@ off in both orders and both loops, with events (a tunable parameter, an override
 a supervisor trip.
 """
 import ctypes
+import os
 import struct
+import subprocess
 import sys
 
 import numpy as np
@@ -31,18 +33,19 @@ NAN = struct.unpack("<d", struct.pack("<Q", 0x7FF8000000000000))[0]
 NAN2 = struct.unpack("<d", struct.pack("<Q", 0x7FF8000000000123))[0]     # another payload
 H = 0.5
 
-#: what the fake get writes into columns 1..3 at each point, and what each set should do
+#: what the fake get writes into columns 1..3 at each point, and what the gathered set of
+#: columns (3, 1) -- value references (30, 10) -- sends then
 SCRIPT = [
-    ((1.0, 2.0, 0.0), "set"),           # the first point: always set
-    ((1.0, 2.0, 0.0), "skip"),
-    ((1.0, 2.0, -0.0), "set"),          # -0.0 is not 0.0
-    ((1.0, 2.0, -0.0), "skip"),
-    ((NAN, 2.0, -0.0), "set"),
-    ((NAN, 2.0, -0.0), "skip"),         # the same NaN
-    ((NAN2, 2.0, -0.0), "set"),         # another NaN
-    ((NAN2, 3.0, 0.0), "set"),          # 0.0 again (column 2 changes too)
-    ((NAN2, 3.0, 0.0), "set"),          # the call before returned fmi2Warning: set again
-    ((NAN2, 3.0, 0.0), "skip"),
+    ((1.0, 2.0, 0.0), [(30, 0.0), (10, 1.0)]),      # the first point: every input
+    ((1.0, 2.0, 0.0), []),                          # nothing changed: no call
+    ((1.0, 2.0, -0.0), [(30, -0.0)]),               # -0.0 is not 0.0
+    ((1.0, 2.0, -0.0), []),
+    ((NAN, 2.0, -0.0), [(10, NAN)]),
+    ((NAN, 2.0, -0.0), []),                         # the same NaN
+    ((NAN2, 2.0, -0.0), [(10, NAN2)]),              # another NaN
+    ((NAN2, 3.0, 0.0), [(30, 0.0)]),                # (this call returns fmi2Warning)
+    ((NAN2, 3.0, 0.0), [(30, 0.0), (10, NAN2)]),    # after a warning: every input again
+    ((NAN2, 3.0, 0.0), []),
 ]
 WARN_AT = 7                             # the gathered set returns fmi2Warning at this point
 
@@ -51,52 +54,61 @@ def bits(values):
     return tuple(struct.pack("<d", v) for v in values)
 
 
+def sent(pairs):
+    return [(vr, struct.pack("<d", v)) for vr, v in pairs]
+
+
 def fake_system():
-    """Ops on fake functions: a get writing SCRIPT, a gathered skipped set of columns (3, 1),
-    a run of columns 1..2 never skipped, a skipped run of column 2; the calls they log."""
+    """Ops on fake functions: a get writing SCRIPT, a gathered skipping set of columns (3, 1),
+    a run of columns 1..2 that never skips, a skipping run of column 2; the calls they log."""
     log = []
+    keep = []
 
     @CALLBACK
     def get(component, vr, n, values):
         t = ctypes.c_double.from_address(values - 8).value        # column 0 of the row
-        k = round(t / H)
-        for j, v in enumerate(SCRIPT[k][0]):
+        for j, v in enumerate(SCRIPT[round(t / H)][0]):
             ctypes.c_double.from_address(values + 8 * j).value = v
         return 0
 
     def setter(name, warn_at=None):
         @CALLBACK
         def set_(component, vr, n, values):
-            t = ctypes.c_double.from_address(log_time[0]).value
-            raw = ctypes.string_at(values, 8 * n)
-            log.append((name, round(t / H), raw))
-            return 1 if round(t / H) == warn_at else 0
+            k = round(ctypes.c_double.from_address(log_time[0]).value / H)
+            vrs = ctypes.cast(vr, ctypes.POINTER(ctypes.c_uint))[:n]
+            log.append((name, k, [(r, ctypes.string_at(values + 8 * j, 8))
+                                  for j, r in enumerate(vrs)]))
+            return 1 if k == warn_at else 0
         return set_
+
+    def vr_array(*vrs):
+        array = (ctypes.c_uint * len(vrs))(*vrs)
+        keep.append(array)
+        return ctypes.addressof(array)
 
     @STEP
     def step(component, t, h, flag):
         return 0
 
     log_time = [0]
-    functions = dict(get=get, gathered=setter("gathered", WARN_AT), run=setter("run"),
-                     single=setter("single"), step=step)
+    functions = [get, setter("gathered", WARN_AT), setter("run"), setter("single"), step]
+    keep.extend(functions)
     ops = [RealOp(get, 0, 0, 3, 1, None, "get"),
-           RealOp(functions["gathered"], 0, 0, 2, 3, "slave", "fmi2SetReal", (3, 1), True),
-           RealOp(functions["run"], 0, 0, 2, 1, "slave", "fmi2SetReal"),
-           RealOp(functions["single"], 0, 0, 1, 2, "slave", "fmi2SetReal", (), True)]
-    steps = [StepOp(step, 0, "slave")]
-    return ops, steps, log, log_time, functions
+           RealOp(functions[1], 0, vr_array(30, 10), 2, 3, "slave", "fmi2SetReal", (3, 1),
+                  True),
+           RealOp(functions[2], 0, vr_array(10, 20), 2, 1, "slave", "fmi2SetReal"),
+           RealOp(functions[3], 0, vr_array(20), 1, 2, "slave", "fmi2SetReal", (), True)]
+    return ops, [StepOp(step, 0, "slave")], log, log_time, keep
 
 
 def run_loop(kind):
     ops, steps, log, log_time, keep = fake_system()
     n = len(SCRIPT) - 1
     record = np.full((n + 1, 4), np.nan)
-    log_time[0] = record.ctypes.data        # the fake sets read the time of the row...
     loop_cls = exchange.Rows if kind == "compiled" else exchange.PythonRows
     loop = loop_cls(ops, [], steps, record, "float", 0.0, H)
     done = 0
-    for k in range(n + 1):                  # ...one point per chunk, so row k's time is known
+    for k in range(n + 1):      # one point per chunk: the fake sets read row k's time
         log_time[0] = record.ctypes.data + k * 4 * 8
         done = loop(k, k + 1, n)
         assert done >= 0, loop.failure
@@ -105,20 +117,20 @@ def run_loop(kind):
 
 
 @pytest.mark.parametrize("kind", ["compiled", "python"])
-def test_a_set_is_skipped_only_when_its_values_are_those_last_set_to_the_bit(kind):
+def test_a_set_sends_only_the_inputs_whose_values_changed_to_the_bit(kind):
     if kind == "compiled" and not exchange.available():
         pytest.skip("cosim/core/libexoexchange.so is not built: run 'make fmus'")
     log, skipped, record = run_loop(kind)
-    gathered = [(k, raw) for name, k, raw in log if name == "gathered"]
-    want = [k for k, (_, what) in enumerate(SCRIPT) if what == "set"]
-    assert [k for k, _ in gathered] == want
-    for k, raw in gathered:                 # columns 3 then 1, as the value references
-        assert raw == b"".join(bits((SCRIPT[k][0][2], SCRIPT[k][0][0])))
-    # never skipped: a set without skip is made at every point
-    assert [k for name, k, _ in log if name == "run"] == list(range(len(SCRIPT)))
+    gathered = {k: pairs for name, k, pairs in log if name == "gathered"}
+    assert gathered == {k: sent(want) for k, (_, want) in enumerate(SCRIPT) if want}
+    # without skip: every input at every point
+    assert [(k, pairs) for name, k, pairs in log if name == "run"] == [
+        (k, sent([(10, c[0]), (20, c[1])])) for k, (c, _) in enumerate(SCRIPT)]
     # column 2 alone: 2.0 until point 7, then 3.0 (the first point sets it, as every input)
-    assert [k for name, k, _ in log if name == "single"] == [0, 7]
-    assert skipped == (len(SCRIPT) - len(want)) + (len(SCRIPT) - 2)
+    assert [(k, pairs) for name, k, pairs in log if name == "single"] == [
+        (0, sent([(20, 2.0)])), (7, sent([(20, 3.0)]))]
+    not_sent = sum(2 - len(want) for _, want in SCRIPT) + (len(SCRIPT) - 2)
+    assert skipped == not_sent == 20
     np.testing.assert_array_equal(record[:, 0], np.arange(len(SCRIPT)) * H)
 
 
@@ -177,8 +189,8 @@ def test_records_are_bit_identical_with_skipping_on_and_off(monkeypatch, default
     assert on.columns == off.columns
     assert on.data.tobytes() == off.data.tobytes(), [
         c for c, a, b in zip(on.columns, on.data.T, off.data.T) if a.tobytes() != b.tobytes()]
-    assert off.sets_skipped == 0
-    assert on.sets_skipped >= len(on.data) - 2      # at least the supervisor's drive outputs
+    assert off.inputs_skipped == 0
+    assert on.inputs_skipped >= 6 * (len(on.data) - 50)   # the supervisor's drive outputs
     if case == "supervisor trip":
         assert on["supervisor.tripped"][-1] == 1.0
         assert on["supervisor.shoulder.fallback"][-1] + on["supervisor.shoulder.STO"][-1] > 0
@@ -189,8 +201,9 @@ def test_the_first_point_sets_every_input_and_later_points_only_changed_ones(def
                                                                              monkeypatch):
     """Every fmi2SetReal the master makes, logged through wrapped FMU functions: at the
     first point after initialization each connected input is set; afterwards the
-    supervisor's drive outputs to the plant (constant without a trip) are not, the others
-    are at every point; with skipping off every input is set at every point."""
+    supervisor's drive outputs to the plant (constant without a trip) are not, the wearer's
+    pose is at every point; with skipping off every input is set at every point. The
+    consecutive sets of one destination are one call."""
     sc, system = default_system
     sc = sc.with_options(stop_time=0.01)
     log = []
@@ -231,23 +244,28 @@ def test_the_first_point_sets_every_input_and_later_points_only_changed_ones(def
             system.components[c.end_element].variables[c.end_connector].valueReference)
 
     def points():
-        """The inputs set at each communication point of the stepping loop."""
-        out, current = [], {}
+        """The inputs set at each communication point of the stepping loop; the number of
+        fmi2SetReal calls to the supervisor at each."""
+        out, current, calls = [], {}, [0]
         for inst, what in log[log.index(("master", "loop")) + 1:]:
             if what == "doStep":
                 if inst == "supervisor":         # the last instance to step
                     out.append(current)
                     current = {}
+                    calls.append(0)
                 continue
             current.setdefault(inst, set()).update(what)
-        return out + [current]
+            calls[-1] += inst == "supervisor"
+        return out + [current], calls
 
     for skip in (True, False):
         log.clear()
         r = _master(sc, system, skip).run()
         assert r.failure is None
-        by_point = points()
+        by_point, supervisor_calls = points()
         assert len(by_point) == len(r.data) == 11
+        # its inputs from the plant (two runs of columns) and the controller: one call
+        assert supervisor_calls == [1] * 11
         assert by_point[0] == connected, "the first point must set every connected input"
         for k, sets in enumerate(by_point[1:], 1):
             if skip:
@@ -266,3 +284,21 @@ def test_skipping_can_be_turned_off_by_the_environment(monkeypatch, default_syst
     assert Master(system, sc.parameters, sc.experiment, progress=False).skip_unchanged is True
     monkeypatch.delenv(SKIP_ENV)
     assert Master(system, sc.parameters, sc.experiment, progress=False).skip_unchanged is True
+
+
+@pytest.mark.fmu
+@pytest.mark.slow
+def test_run_py_default_results_are_byte_identical_with_skipping_on_and_off(tmp_path):
+    """``cosim/run.py default``'s results.csv, skipping on (the default) and off
+    (EXO_COSIM_SKIP_UNCHANGED=0): the same bytes."""
+    import os
+    import subprocess
+    out = {}
+    for skip in ("1", "0"):
+        folder = tmp_path / f"skip{skip}"
+        p = subprocess.run([sys.executable, str(ROOT / "cosim" / "run.py"), "default",
+                            "--no-plots", "--out", str(folder)], capture_output=True, text=True,
+                           env={**os.environ, SKIP_ENV: skip, "CI": "true"}, timeout=300)
+        assert p.returncode == 0, p.stderr
+        out[skip] = (folder / "results.csv").read_bytes()
+    assert len(out["1"]) > 1_000_000 and out["1"] == out["0"]

@@ -14,9 +14,10 @@
  * Built by `python -m cosim.core.exchange build` (make fmus) with -ffp-contract=off, as the
  * plant's core: t = t0 + k*h must round exactly as Python's float arithmetic does.
  *
- * A set with a `last` buffer (Master(skip_unchanged=True), the default) is skipped when the
- * values it would set equal, byte for byte, those of its last call that returned fmi2OK
- * (memcmp: -0.0 differs from 0.0, a NaN equals only the same NaN). The records are bound
+ * A set with a `last` buffer (Master(skip_unchanged=True), the default) sends only the inputs
+ * whose values differ, byte for byte, from those its last call that returned fmi2OK left them
+ * at (memcmp: -0.0 differs from 0.0, a NaN equals only the same NaN), and is not made when
+ * none does; after any other status it sends all of them again. The records are bound
  * afresh for every run (exchange.py, Rows), none primed: the first point after
  * initialization sets every input (cosim/README.md section 3).
  */
@@ -28,8 +29,9 @@ typedef int (*fmi2_values_fn)(void *, const unsigned int *, size_t, void *);
 typedef int (*fmi2_do_step_fn)(void *, double, double, int);
 
 /* fmi2GetReal / fmi2SetReal on a run of the record's columns, or a set of scattered columns
- * gathered into values first; a set with last != NULL is skipped when its values equal, bit
- * for bit, those it last set (FMI 2.0: an input keeps its value until it is set again). */
+ * gathered into values first. A set with last != NULL sends only the inputs whose values
+ * differ, bit for bit, from those it last set (FMI 2.0: an input keeps its value until it is
+ * set again), and is not called when none does. */
 typedef struct {
     fmi2_values_fn fn;
     void *component;
@@ -38,9 +40,11 @@ typedef struct {
     size_t offset;              /* first column of the run, in doubles from the row start */
     const size_t *columns;      /* NULL: the run from offset; else the n columns to gather */
     double *values;             /* the gathered values (n), when columns != NULL */
-    double *last;               /* NULL: always called; else the values last set (n) */
+    double *last;               /* NULL: always called with all n; else the values last set */
+    unsigned int *sent_vr;      /* (n) the value references of the inputs sent, with last */
+    double *sent;               /* (n) their values */
     int64_t primed;             /* last holds the values of a call that returned fmi2OK */
-    int64_t skipped;            /* calls skipped so far */
+    int64_t skipped;            /* inputs not set so far (their values unchanged) */
 } exo_real_op;
 
 /* fmi2GetInteger / fmi2GetBoolean (both fill int arrays), copied to columns as doubles. */
@@ -95,18 +99,31 @@ int64_t exo_rows(exo_real_op *ops, int n_ops, const exo_int_op *others, int n_ot
                 for (size_t j = 0; j < op->n; ++j)
                     values[j] = row[op->columns[j]];
             }
-            if (op->last != NULL) {
-                size_t bytes = op->n * sizeof(double);
-                if (op->primed && memcmp(values, op->last, bytes) == 0) {
-                    ++op->skipped;
-                    continue;
+            const unsigned int *vr = op->vr;
+            const double *send = values;
+            size_t m = op->n;
+            if (op->last != NULL && op->primed) {   /* only the inputs that changed */
+                m = 0;
+                for (size_t j = 0; j < op->n; ++j) {
+                    if (memcmp(&values[j], &op->last[j], sizeof(double)) != 0) {
+                        op->sent_vr[m] = op->vr[j];
+                        memcpy(&op->sent[m], &values[j], sizeof(double));
+                        ++m;
+                    }
                 }
-                op->primed = 0;
+                op->skipped += (int64_t)(op->n - m);
+                if (m == 0)
+                    continue;
+                if (m < op->n) {
+                    vr = op->sent_vr;
+                    send = op->sent;
+                }
             }
-            int st = op->fn(op->component, op->vr, op->n, values);
-            if (op->last != NULL && st == 0) {
-                memcpy(op->last, values, op->n * sizeof(double));
-                op->primed = 1;
+            int st = op->fn(op->component, vr, m, (void *)send);
+            if (op->last != NULL) {     /* what the inputs hold now, when the call says so */
+                op->primed = st == 0;
+                if (st == 0)
+                    memcpy(op->last, values, op->n * sizeof(double));
             }
             if (st != 0 && st != 1) {
                 failure->kind = 0; failure->index = i; failure->status = st;

@@ -50,8 +50,9 @@ class RealOp(NamedTuple):
     or a master manipulator with that signature (``slave`` None).
 
     A set may instead name its ``columns`` (any ``n``, in the order of its value references):
-    they are gathered into a buffer and set in one call. With ``skip`` the set is not made
-    when its values equal, byte for byte, those of its last call that returned fmi2OK."""
+    they are gathered into a buffer and set in one call. With ``skip`` it sends only the
+    inputs whose values differ, byte for byte, from those its last call that returned fmi2OK
+    left them at, and is not made when none does."""
 
     fn: Any                 # ctypes function (void *, const unsigned *, size_t, double *) -> int
     component: int          # the fmi2Component's address
@@ -61,7 +62,7 @@ class RealOp(NamedTuple):
     slave: Any              # the Slave called (None: a manipulator of the master)
     function: str           # "fmi2GetReal", "fmi2SetReal" or the manipulator's name
     columns: Tuple[int, ...] = ()     # a set of scattered columns (gathered); () a run
-    skip: bool = False      # a set skipped while its values are those it last set
+    skip: bool = False      # a set sends only the inputs whose values changed
 
 
 class IntOp(NamedTuple):
@@ -101,7 +102,8 @@ class Failed(NamedTuple):
 class _RealOp(ctypes.Structure):
     _fields_ = [("fn", c_void_p), ("component", c_void_p), ("vr", c_void_p), ("n", c_size_t),
                 ("offset", c_size_t), ("columns", c_void_p), ("values", c_void_p),
-                ("last", c_void_p), ("primed", c_int64), ("skipped", c_int64)]
+                ("last", c_void_p), ("sent_vr", c_void_p), ("sent", c_void_p),
+                ("primed", c_int64), ("skipped", c_int64)]
 
 
 class _IntOp(ctypes.Structure):
@@ -183,8 +185,10 @@ class Rows:
         def real_op(op):
             gather = (buffer(c_size_t, op.columns), buffer(c_double, [0.0] * op.n)) \
                 if op.columns else (None, None)
-            last = buffer(c_double, [0.0] * op.n) if op.skip else None
-            return _RealOp(_address(op.fn), op.component, op.vr, op.n, op.column, *gather, last)
+            skip = (buffer(c_double, [0.0] * op.n), buffer(ctypes.c_uint, [0] * op.n),
+                    buffer(c_double, [0.0] * op.n)) if op.skip else (None, None, None)
+            return _RealOp(_address(op.fn), op.component, op.vr, op.n, op.column, *gather,
+                           *skip)
 
         self._ops = (_RealOp * max(1, len(ops)))(*[real_op(op) for op in ops])
         self._cols = [(c_size_t * len(op.columns))(*op.columns) for op in others]
@@ -221,7 +225,7 @@ class Rows:
         return done
 
     def skipped(self) -> int:
-        """The sets skipped so far (their values unchanged)."""
+        """The inputs not set so far, their values unchanged (of the ops with ``skip``)."""
         return sum(self._ops[i].skipped for i in range(self._n_ops))
 
 
@@ -241,7 +245,8 @@ class PythonRows:
 
         #: per op: the plain call's arguments, then None (a run, always called) or, for a
         #: gathered or skipped set, [values address, the gathered (destination, source)
-        #: byte offsets, the bytes last set or None, skipped count, the buffer]
+        #: byte offsets, the bytes last set or None, inputs skipped, the value references,
+        #: the sent value references' and values' buffers, the buffers]
         self._ops = [(op.fn, *args(op), op.column * 8, op, self._special(op)) for op in ops]
         self._others = [(op.fn, *args(op), ctypes.c_void_p(ctypes.addressof(op.buffer)),
                          op.buffer, tuple(enumerate(op.columns)), op) for op in others]
@@ -256,7 +261,7 @@ class PythonRows:
     def __call__(self, k0: int, k1: int, n: int, kb: int = 0) -> int:
         """As :meth:`Rows.__call__`."""
         ops, others, steps, flat = self._ops, self._others, self._steps, self._flat
-        memmove, string_at = ctypes.memmove, ctypes.string_at
+        memmove, string_at, addressof = ctypes.memmove, ctypes.string_at, ctypes.addressof
         ncols, rowbytes, t0, h, ns = self._ncols, self._ncols * 8, self._t0, self._h, self._ns
         base = self._base - kb * rowbytes
         for k in range(k0, k1):
@@ -273,21 +278,33 @@ class PythonRows:
                 if special is None:
                     status = fn(component, vr, m, row + offset)
                 else:
-                    address, gather, skip = special[0], special[1], op.skip
+                    address, gather = special[0], special[1]
                     if gather:
                         for dst, src in gather:
                             memmove(address + dst, row + src, 8)
                     else:
                         address = row + offset
-                    if skip:
-                        values = string_at(address, 8 * op.n)
-                        if values == special[2]:
-                            special[3] += 1
+                    if not op.skip:
+                        status = fn(component, vr, m, address)
+                    else:
+                        values, last = string_at(address, 8 * op.n), special[2]
+                        if last is None:            # not primed: every input
+                            status = fn(component, vr, m, address)
+                        elif values == last:
+                            special[3] += op.n
                             continue
-                        special[2] = None
-                    status = fn(component, vr, m, address)
-                    if skip and status == 0:
-                        special[2] = values
+                        else:                       # only the inputs that changed
+                            vrs, sent_vr, sent = special[4], special[5], special[6]
+                            j = 0
+                            for i in range(op.n):
+                                if values[8 * i:8 * i + 8] != last[8 * i:8 * i + 8]:
+                                    sent_vr[j] = vrs[i]
+                                    memmove(addressof(sent) + 8 * j, address + 8 * i, 8)
+                                    j += 1
+                            special[3] += op.n - j
+                            status = fn(component, c_void_p(addressof(sent_vr)), c_size_t(j),
+                                        addressof(sent))
+                        special[2] = values if status == 0 else None
                 if status and status != 1:
                     return self._failed(op, status, t, k)
             for fn, component, vr, m, buffer_address, buffer, columns, op in others:
@@ -308,9 +325,12 @@ class PythonRows:
     def _special(op):
         if not (op.columns or op.skip):
             return None
-        buffer = (c_double * max(1, op.n))()
+        n = max(1, op.n)
+        buffer = (c_double * n)()
         gather = tuple((8 * j, 8 * c) for j, c in enumerate(op.columns))
-        return [ctypes.addressof(buffer), gather, None, 0, buffer]
+        vrs = list((ctypes.c_uint * op.n).from_address(op.vr)) if op.skip and op.n else []
+        return [ctypes.addressof(buffer), gather, None, 0, vrs, (ctypes.c_uint * n)(),
+                (c_double * n)(), buffer]
 
     def skipped(self) -> int:
         """As :meth:`Rows.skipped`."""

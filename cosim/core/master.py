@@ -35,12 +35,13 @@ descriptions (an output depends directly on an input when ``dependencies`` lists
 
 **The stepping loop** runs on raw ctypes ``fmi2GetReal`` / ``fmi2SetReal`` / ``fmi2DoStep``
 with precomputed value-reference arrays: outputs are read straight into the row of a
-preallocated numpy record and inputs are set from it, one call per connection group (one
-destination, one source; straight from the row when its columns are consecutive, else
-gathered). Status codes are checked inline. The exchange is a list of named records
-(:mod:`cosim.core.exchange`) run by the compiled loop or, as its fallback, by the same loop in
-plain Python. ``skip_unchanged`` (default on): a set whose values are, bit for bit, those of its
-last successful call is not made (FMI 2.0 inputs keep their values; cosim/README.md section 3).
+preallocated numpy record and inputs are set from it, one call for the consecutive sets of one
+destination (straight from the row when their columns are consecutive, else gathered). Status
+codes are checked inline. The exchange is a list of named records (:mod:`cosim.core.exchange`)
+run by the compiled loop or, as its fallback, by the same loop in plain Python.
+``skip_unchanged`` (default on): a set sends only the inputs whose values are not, bit for bit,
+those its last successful call left them at, and is not made when none changed (FMI 2.0 inputs
+keep their values; cosim/README.md section 3).
 
 **Events and faults** (``events=``, ``faults=``; :mod:`cosim.core.manipulators`): a parameter
 event is an ``fmi2SetReal`` between two chunks of the loop, a chunk starting at its point; a
@@ -265,9 +266,9 @@ class RunResult:
     #: which stepping loop ran: "compiled" (cosim/core/exchange.c; "compiled, GIL released" when
     #: an FMU is not a pythonfmu FMU) or "python" (the fallback)
     exchange: str = ""
-    #: fmi2SetReal calls not made because the input held those values already
-    #: (``Master(skip_unchanged=True)``), over the stepping loop
-    sets_skipped: int = 0
+    #: inputs not set because they held those values already (``Master(skip_unchanged=True)``),
+    #: over the stepping loop
+    inputs_skipped: int = 0
     #: complete rows computed (``len(data)`` unless the rows were streamed to a sink)
     rows: int = 0
     #: the timed events and the faults of the run (cosim/core/manipulators.py), as
@@ -365,7 +366,7 @@ class Master:
                                      f"{type(scheduling).__name__}")
         self.scheduling = scheduling
         self.on_scheduling_refused = on_scheduling_refused
-        #: skip an fmi2SetReal whose values are, bit for bit, those that input already holds
+        #: set only the inputs whose values are not, bit for bit, those they already hold
         #: (cosim/README.md section 3); None: on unless EXO_COSIM_SKIP_UNCHANGED=0
         self.skip_unchanged = skip_unchanged_default() if skip_unchanged is None \
             else bool(skip_unchanged)
@@ -656,8 +657,26 @@ class Master:
         order = self.order if algorithm == self.experiment.algorithm else \
             self._exchange_order(algorithm)
         jacobi_sets = algorithm == "jacobi"
+        pending: List[Tuple[str, List[Tuple[int, int]]]] = []   # the sets not yet made
+
+        def flush():
+            """One fmi2SetReal for consecutive sets of one destination (the connections from
+            several sources): a run of consecutive columns as it is, any other columns
+            gathered (exchange.RealOp.columns)."""
+            if not pending:
+                return
+            dst, pairs = pending[0][0], sorted(p for _, ps in pending for p in ps)
+            pending.clear()
+            comp, _, set_, _ = fast[dst]
+            cols = [col for col, _ in pairs]
+            run = cols == list(range(cols[0], cols[0] + len(cols)))
+            ops.append(RealOp(set_, comp, vr_array([vr for _, vr in pairs]), len(pairs),
+                              cols[0], slaves[dst], "fmi2SetReal", () if run else tuple(cols),
+                              skip))
+
         for node in order:
             if node[0] == "get":
+                flush()
                 inst = node[1]
                 if not jacobi_sets:
                     held_inputs(inst)
@@ -674,17 +693,13 @@ class Master:
                         held_inputs(inst)
                     jacobi_sets = False
                 _, dst, src = node
-                comp, _, set_, _ = fast[dst]
+                if pending and pending[0][0] != dst:
+                    flush()
                 dvars = self.system.components[dst].variables
-                pairs = sorted(((plan.reads.get((dst, di), self._col[(src, so)]),
-                                 dvars[di].valueReference) for di, so in groups[(dst, src)]))
-                cols = [col for col, _ in pairs]
-                # one call per connection group: a run of consecutive columns as it is, any
-                # other columns gathered (exchange.RealOp.columns)
-                run = cols == list(range(cols[0], cols[0] + len(cols)))
-                ops.append(RealOp(set_, comp, vr_array([vr for _, vr in pairs]), len(pairs),
-                                  cols[0], slaves[dst], "fmi2SetReal",
-                                  () if run else tuple(cols), skip))
+                pending.append((dst, [(plan.reads.get((dst, di), self._col[(src, so)]),
+                                       dvars[di].valueReference)
+                                      for di, so in groups[(dst, src)]]))
+        flush()
         if jacobi_sets:                   # a system without connections
             for inst in self.instances:
                 held_inputs(inst)
@@ -877,7 +892,7 @@ class Master:
             result.steps = max(complete - 1, 0)
         finally:
             wall = perf() - start
-            result.sets_skipped = skipped_before[0] + loop[0].skipped()
+            result.inputs_skipped = skipped_before[0] + loop[0].skipped()
             if bar is not None:
                 bar.close()
             result.rows = complete
