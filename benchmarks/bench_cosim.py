@@ -90,7 +90,7 @@ def _label(master, op):
         return f"{op.function} {op.slave.name} ({op.n} values)"
     sources = sorted({master.columns[c].split(".")[0].split(":")[-1]
                       for c in (op.columns or range(op.column, op.column + op.n))})
-    return f"fmi2SetReal {op.slave.name} <- {'+'.join(sources)} ({op.n} values)"
+    return f"fmi2SetReal {op.slave.name} <- {'+'.join(sources)} ({op.n} inputs)"
 
 
 def call_breakdown(system_path):
@@ -387,7 +387,7 @@ def main(argv=None) -> int:
           f"call [us] and calls per step (an instrumented Python loop):")
     for label, c in res["call_median_us"].items():
         us = "skipped" if c["median_us"] is None else f"{c['median_us']:7.2f}"
-        print(f"    {label:50s} {us:>7s}  {c['calls_per_step']:6.3f}")
+        print(f"    {label:58s} {us:>7s}  {c['calls_per_step']:6.3f}")
     ctrl = res["call_median_us"].get("fmi2DoStep controller")
     if ctrl:
         print(f"  controller doStep {ctrl['median_us']:.2f} us (target <= 5: "
