@@ -27,7 +27,7 @@ fmus/HumanMotion.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildc
 fmus/ExoPlant.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard plant_fmu/*.py plant_fmu/*.c)
 	$(PYTHON) tools/build_fmus.py ExoPlant
 
-fmus/FuzzyPDController.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard controller_fmu/*.py controller_fmu/*.toml)
+fmus/FuzzyPDController.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard controller_fmu/*.py controller_fmu/*.c controller_fmu/*.toml)
 	$(PYTHON) tools/build_fmus.py FuzzyPDController
 
 fmus/SafetySupervisor.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard supervisor_fmu/*.py supervisor_fmu/*.c)
@@ -69,5 +69,6 @@ sweep: fmus
 	$(PYTHON) cosim/sweep.py robustness --out out/sweeps/robustness
 
 clean:
-	rm -rf fmus/*.fmu fmus/*.ssp plant_fmu/libexoplant_core.so supervisor_fmu/libsafetysupervisor_core.so cosim/core/libexoexchange.so out \
+	rm -rf fmus/*.fmu fmus/*.ssp plant_fmu/libexoplant_core.so supervisor_fmu/libsafetysupervisor_core.so \
+	       controller_fmu/libfuzzypd_core.so cosim/core/libexoexchange.so out \
 	       .pytest_cache

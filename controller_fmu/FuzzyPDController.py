@@ -3,8 +3,10 @@
 Only the controller's tables and life cycle live here, on the slave base (``fuzzypd_slave_base``,
 fmu_common/slave_base.py: registration, values, failure handling); the law is
 ``fuzzypd_model`` (README Eqs. 1-7)
-and the fuzzy scheduler ``fuzzypd_rules`` (README Eqs. F1-F9). Names, causalities and units
-follow docs/MODEL.md section 4.
+and the fuzzy scheduler ``fuzzypd_rules`` (README Eqs. F1-F9), stepped with its state by
+``fuzzypd_core``: the compiled core shipped in ``resources/``, or where it cannot be loaded the
+Python twin (same results, slower; a warning is logged when initialization ends). Names,
+causalities and units follow docs/MODEL.md section 4.
 
 Timing (README "Timing"), that of a digital controller: ``doStep(t_k, h)`` samples the inputs
 set at ``t_k``, evaluates the law on them, commits the step (PI integral with anti-windup,
@@ -25,9 +27,11 @@ front-end (interop/fmu_frontend.c) returns fmi2Error from the call that logged t
 """
 import math
 
+import fuzzypd_core as core
 import fuzzypd_model as model
 import fuzzypd_slave_base as base
 from pythonfmu import Integer
+from pythonfmu.enums import Fmi2Status
 
 _INF = math.inf
 JOINTS = model.JOINTS
@@ -64,22 +68,24 @@ class FuzzyPDController(base.SlaveBase):
                 f"{joint}.saturation_count", causality=base.OUTPUT, variability=base.DISCRETE,
                 description=(f"{joint}: committed steps at which T_e or dT_e/dt lay outside its "
                              "universe and was clipped to it (Eq. F1); 0 when fuzzy = false"),
-                getter=(lambda k=k: self._state.saturation_count[k])), depends=())
+                getter=(lambda k=k: self._law.saturation_count[k])), depends=())
             self._count_index[vr] = k
         self._fuzzy_vr = self._add_flag("fuzzy", defaults["fuzzy"],
                                         model.PARAMETER_INFO["fuzzy"]["description"])
-        self._state = model.initial_state()
         self._stale = True        # outputs not yet computed (before the first doStep only)
-        self._law = None
+        # the law with its state (fuzzypd_core); no law until the parameters are read
+        self._law = core.TwinStepper(None)
 
     # ---------------------------------------------------------------- life cycle
     def _start(self):
-        self._state = model.initial_state()
-        self._law = None
-        self._law = model.make_law(self._read_parameters())
+        self._law = core.stepper(None, folder=self.resources)
+        if not self._law.compiled:
+            self.log("compiled core not available for this platform: running the Python "
+                     "twin of the control law (same results, slower)", Fmi2Status.warning)
+        self._law.retune(model.make_law(self._read_parameters()))
 
     def _retune(self):
-        self._law = model.make_law(self._read_parameters())
+        self._law.retune(model.make_law(self._read_parameters()))
 
     def do_step(self, current_time, step_size):
         if (self._failed is not None or self._params_changed
@@ -87,20 +93,18 @@ class FuzzyPDController(base.SlaveBase):
             return False
         v = self._v
         THM0, THM1, TL0, TL1 = v[self._in_slice]
-        THM, TL = (THM0, THM1), (TL0, TL1)
-        try:
-            ev = self._law.evaluate(self._state, THM, TL)
+        try:               # evaluates and commits (fuzzypd_core), the state untouched if raised
+            out = self._law.step(THM0, THM1, TL0, TL1, step_size)
         except model.NonFiniteInputError as err:
             v[self._out_slice] = _NO_LAW
             self._stale = False
             return self._fail(f"at t = {current_time:.6g} s: {err}; the step was rejected")
-        self._state = self._law.commit(self._state, ev, THM, step_size)
-        v[self._out_slice] = _output_values(ev)
+        v[self._out_slice] = out
         self._stale = False
         return True
 
     def get_integer(self, vrs):
-        counts, index = self._state.saturation_count, self._count_index
+        counts, index = self._law.saturation_count, self._count_index
         try:                       # the counters, read every step: no per-variable getter
             return [counts[index[r]] for r in vrs]
         except KeyError:
@@ -108,15 +112,15 @@ class FuzzyPDController(base.SlaveBase):
 
     # ---------------------------------------------------------------- FMU state
     def _get_fmu_state(self):
-        return dict(super()._get_fmu_state(), state=self._state.to_json())
+        return dict(super()._get_fmu_state(), state=self._law.state.to_json())
 
     def _set_fmu_state(self, state):
         super()._set_fmu_state(state)
-        self._state = model.ControllerState.from_json(state["state"])
-        self._law = None
+        self._law = core.stepper(None, model.ControllerState.from_json(state["state"]),
+                                 folder=self.resources)
         if self._initialized and not self._params_changed:
             try:
-                self._law = model.make_law(self._read_parameters())
+                self._law.retune(model.make_law(self._read_parameters()))
             except model.ParameterError:
                 pass                    # a refused instance: _failed says why
 
@@ -131,7 +135,7 @@ class FuzzyPDController(base.SlaveBase):
     def _update_outputs(self):
         """The outputs before the first doStep: the law at zero inputs (``first_output``)."""
         try:
-            law = self._law if self._law is not None else model.make_law(self._read_parameters())
+            law = self._law.law or model.make_law(self._read_parameters())
             ev = model.first_output(law)
             out = _output_values(ev)
         except model.ParameterError:

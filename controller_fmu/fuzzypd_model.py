@@ -297,11 +297,16 @@ def initial_state() -> ControllerState:
 class Law:
     """The law compiled for one parameter value: flat, scalar Python for the 1 kHz step."""
 
-    def __init__(self, p: ControllerParameters):
+    def __init__(self, p: ControllerParameters, specs=None, points: int = rules.UNIVERSE_POINTS):
+        """``specs``: the joints' universes (default ``rules.FUZZY_SPECS``), ``points`` their
+        resolution; the compiled core (``fuzzypd_core``) reads both from here."""
         p.validate()
         self.params = p
         self.fuzzy = bool(p.fuzzy)
-        self.infer = tuple(rules.make_fast_inference(rules.FUZZY_SPECS[j]) for j in JOINTS)
+        self.specs = tuple(specs) if specs is not None else tuple(rules.FUZZY_SPECS[j]
+                                                                  for j in JOINTS)
+        self.points = points
+        self.infer = tuple(rules.make_fast_inference(s, points) for s in self.specs)
         self.gains = tuple(getattr(p, j) for j in JOINTS)
 
     def joint(self, k: int, THM: float, TL: float, z: float, THM_prev: float,

@@ -33,13 +33,13 @@ def alias_models() -> None:
     """Register the model modules' packages under their plain names (see the docstring);
     :mod:`cosim.core.fmu` takes them out of ``sys.modules`` while a built FMU is
     instantiated, so an FMU still imports its own copies."""
-    from controller_fmu import fuzzypd_model, fuzzypd_rules
+    from controller_fmu import fuzzypd_core, fuzzypd_model, fuzzypd_rules
     from hil.bridge_fmu import exobridge_protocol
     from human_fmu import humanmotion_model
     from plant_fmu import exoplant_model
     from supervisor_fmu import safetysupervisor_model
     for module in (exoplant_model, humanmotion_model, fuzzypd_model, fuzzypd_rules,
-                   exobridge_protocol, safetysupervisor_model):
+                   fuzzypd_core, exobridge_protocol, safetysupervisor_model):
         sys.modules.setdefault(module.__name__.rpartition(".")[2], module)
 
 

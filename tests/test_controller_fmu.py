@@ -267,3 +267,46 @@ def test_inadmissible_parameter_is_refused_at_initialization(controller):
         assert "fmi2DoStep: not allowed in state error" in log.messages[-1][2]
     finally:
         s.freeInstance()
+
+
+def test_the_fmu_steps_in_its_compiled_core_and_without_it_in_the_python_twin(controller):
+    """The built FMU ships libfuzzypd_core.so and steps in it (no warning); the same FMU
+    without the library (a platform it was not built for) logs a warning and runs the
+    Python twin: the same outputs and counters to the bit, and a state saved by the one
+    restores in the other."""
+    import os
+    rows = inputs(400, seed=8)
+    bare = Fmu(controller.path)
+    os.remove(os.path.join(bare.dir, "resources", "libfuzzypd_core.so"))
+    logs = (FmiLog(), FmiLog())
+    runs = (ControllerRun(controller, "compiled", log=logs[0]), ControllerRun(bare, "twin",
+                                                                             log=logs[1]))
+    try:
+        got = ([], [])
+        for k, row in enumerate(rows):
+            for run, out in zip(runs, got):
+                out.append(run.output(row) + run.counts())
+                run.step()
+            if k == 200:
+                blob = runs[0].s.serializeFMUstate(runs[0].s.getFMUstate())
+                after = [run.output(row) for run in runs]
+        assert got[0] == got[1]
+        assert got[0][-1][6:] != [0, 0], "the inputs must saturate the scheduler"
+        warning = "compiled core not available for this platform: running the Python twin"
+        assert warning not in logs[0].text()
+        assert [(s, warning in msg) for _, s, msg in logs[1].messages] == [(1, True)]
+        ref, _ = law_trajectory(m.ControllerParameters(), rows)
+        np.testing.assert_array_equal(np.array(got[0])[:, :6], ref)
+        # the compiled instance's state at k = 201, restored into the twin
+        runs[1].s.setFMUstate(runs[1].s.deSerializeFMUstate(blob))
+        assert runs[1].s.getReal(runs[1].vout) == after[0]
+        runs[1].k = 201
+        again = []
+        for row in rows[201:]:
+            again.append(runs[1].output(row) + runs[1].counts())
+            runs[1].step()
+        assert again == got[0][201:]
+    finally:
+        for run in runs:
+            run.close()
+        bare.cleanup()

@@ -16,8 +16,8 @@ OUTPUTS = ("shoulder.U", "elbow.U", "shoulder.Kp", "shoulder.Kd", "elbow.Kp", "e
 class Slave:
     """The slave as pythonfmu's C++ layer drives it: by value references."""
 
-    def __init__(self, name="controller", **params):
-        self.s = FuzzyPDController(instance_name=name, resources=str(ROOT / "controller_fmu"))
+    def __init__(self, name="controller", resources=ROOT / "controller_fmu", **params):
+        self.s = FuzzyPDController(instance_name=name, resources=str(resources))
         self.vr = {v.name: vr for vr, v in self.s.vars.items()}
         self.vin = [self.vr[n] for n in INPUTS]
         self.vout = [self.vr[n] for n in OUTPUTS]
@@ -94,6 +94,24 @@ def test_slave_reproduces_the_pure_law_step_by_step():
                                        ev.Kd1[1]]
         assert slave.counts() == list(state.saturation_count)
         assert (state.saturation_count[0] > 0) == fuzzy
+
+
+def test_without_its_compiled_core_the_slave_warns_and_steps_the_python_twin(tmp_path):
+    """resources/ without libfuzzypd_core.so (the FMU on a platform it was not built for):
+    one warning when initialization ends, and the same outputs and counters to the bit."""
+    core_ = Slave("compiled")
+    twin = Slave("twin", resources=tmp_path)
+    assert type(core_.s._law).__name__ == "CoreStepper", "make fmus builds the core"
+    assert type(twin.s._law).__name__ == "TwinStepper"
+    warnings = [(q.status, q.msg) for q in twin.s.log_queue]
+    assert warnings == [(Fmi2Status.warning, "compiled core not available for this platform: "
+                         "running the Python twin of the control law (same results, slower)")]
+    assert not core_.s.log_queue
+    for row in random_inputs(500, seed=6):
+        assert core_.output(row) == twin.output(row)
+        assert core_.step() and twin.step()
+        assert core_.counts() == twin.counts()
+    assert core_.counts()[0] > 0
 
 
 def test_outputs_do_not_follow_inputs_set_again_at_the_same_point():

@@ -70,18 +70,27 @@ class FuzzyPDLaw:
     law of the samples at ``t_k`` is output from ``t_(k+1)`` (no direct feedthrough).
 
     ``state`` and ``first`` (an ``Evaluation``: what is output before the first sample) default
-    to the FMU's: the initial state and :func:`fuzzypd_model.first_output`."""
+    to the FMU's: the initial state and :func:`fuzzypd_model.first_output`. Stepped as the FMU
+    steps it (``fuzzypd_core``: the compiled core where built, else the Python twin; the same
+    bits either way)."""
 
     columns = ("shoulder.U", "elbow.U", "shoulder.Kp", "shoulder.Kd", "elbow.Kp", "elbow.Kd",
                "shoulder.saturation_count", "elbow.saturation_count")
 
     def __init__(self, params, state=None, first=None):
+        from controller_fmu import fuzzypd_core
         from controller_fmu import fuzzypd_model as m
         self.m = m
         self.p = params
         self.law = m.make_law(params)        # the compiled law the FMU calls, once
-        self.state = m.initial_state() if state is None else state
-        self.ev = m.first_output(self.law) if first is None else first
+        self.stepper = fuzzypd_core.stepper(self.law, state)
+        ev = m.first_output(self.law) if first is None else first
+        self.out = (ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1])
+
+    @property
+    def state(self):
+        """The law's ``ControllerState`` now."""
+        return self.stepper.state
 
     @classmethod
     def from_values(cls, values: dict) -> "FuzzyPDLaw":
@@ -92,15 +101,11 @@ class FuzzyPDLaw:
                                                       if k in known}))
 
     def output(self, THM, TL) -> tuple:
-        ev = self.ev
-        count = self.state.saturation_count
-        return (ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1], count[0],
-                count[1])
+        count = self.stepper.saturation_count
+        return (*self.out, count[0], count[1])
 
     def advance(self, THM, TL, h):
-        ev = self.law.evaluate(self.state, THM, TL)
-        self.state = self.law.commit(self.state, ev, THM, h)
-        self.ev = ev
+        self.out = self.stepper.step(THM[0], THM[1], TL[0], TL[1], h)
 
 
 class StandInLaw:

@@ -1,0 +1,223 @@
+"""The controller's step with its state: the compiled core (``fuzzypd_core.c``) or its twin.
+
+One step is ``Law.evaluate`` then ``Law.commit`` on the samples of ``t_k`` (README Eqs. 1-7,
+F1-F9, "Timing"). Two steppers give it with one interface:
+
+* :class:`TwinStepper`, the Python law of ``fuzzypd_model`` and its ``ControllerState``: the
+  reference, and what runs where the core is not built (no C compiler);
+* :class:`CoreStepper`, the same step in ``libfuzzypd_core.so`` (built by ``make fmus``,
+  shipped in the FMU), called through ctypes with one array per call that holds the
+  parameters, the state, the samples and the evaluation. Bit-identical to the twin
+  (tests/test_controller_core.py); every number it uses (gains, scalings, universes,
+  resolution, Table 1) is written into the array from the :class:`fuzzypd_model.Law`. Steps
+  it cannot take exactly as the twin (an input or the step size not finite, a NaN reaching
+  the fuzzy inference) it leaves to the twin, which raises what it always raised.
+
+:func:`stepper` picks the core where it is built. No FMI in here.
+"""
+from __future__ import annotations
+
+import os
+import struct
+from typing import Dict, List
+
+try:                                    # as controller_fmu.fuzzypd_core (the master process)
+    from . import fuzzypd_model as model
+    from . import fuzzypd_rules as rules
+except ImportError:                     # as the FMU's top-level module, beside the law
+    import fuzzypd_model as model
+    import fuzzypd_rules as rules
+
+__all__ = ["CORE_LIBRARY", "load_core", "core_parameters", "TwinStepper", "CoreStepper",
+           "stepper"]
+
+#: File name of the compiled core next to this module (built by ``make fmus``).
+CORE_LIBRARY = "libfuzzypd_core.so"
+
+#: layout of the core's one array (fuzzypd_core.c, enums P_*, J_*, S_*, I_*, O_*)
+P_FUZZY, P_U_MAX, P_T_F, P_KP_RULES = 0, 1, 2, 3
+P_KD_RULES = P_KP_RULES + 25
+P_JOINT = P_KD_RULES + 25
+N_JOINT = 17                    # gains and scalings (8), universes (8), resolution (1)
+N_PAR = P_JOINT + 2 * N_JOINT
+S_STEPS, S_H_PREV, S_Z = N_PAR, N_PAR + 1, N_PAR + 2
+S_THM_PREV = S_Z + 2
+S_D_PREV = S_THM_PREV + 2
+S_COUNT = S_D_PREV + 2
+I_THM = S_COUNT + 2             # THM0, THM1, TL0, TL1, h: the slave's inputs, then the step
+I_H = I_THM + 4
+O_OUT = I_H + 1                 # U0, U1, Kp1_0, Kd1_0, Kp1_1, Kd1_1: the FMU's output order
+O_D = O_OUT + 6
+O_TU, O_TI, O_V, O_SAT = O_D + 2, O_D + 4, O_D + 6, O_D + 8
+N_BUF = O_SAT + 2
+#: the samples and the step size, packed into the array at I_THM in one call
+_PACK_STEP = struct.Struct("5d").pack_into
+_CORES: Dict[str, object] = {}
+
+
+def load_core(folder: str | None = None):
+    """The compiled core's ``fuzzypd_step`` from ``folder`` (default: this module's folder),
+    or None where it is not built or not loadable (the twin runs then). A plain C shared
+    object (no Python ABI) built by ``tools/build_fmus.py``; its layout is checked against
+    this module's."""
+    import ctypes
+    path = os.path.join(folder or os.path.dirname(os.path.abspath(__file__)), CORE_LIBRARY)
+    if path in _CORES:
+        return _CORES[path]
+    fn = None
+    if os.path.exists(path):
+        try:            # PyDLL: the call keeps the GIL (a few hundred ns of pure C)
+            lib = ctypes.PyDLL(path)
+        except OSError:
+            lib = None
+        if (lib is not None and lib.fuzzypd_npar() == N_PAR
+                and lib.fuzzypd_nbuf() == N_BUF):
+            fn = lib.fuzzypd_step
+            fn.restype = ctypes.c_int
+    _CORES[path] = fn
+    return fn
+
+
+def core_parameters(law: "model.Law") -> List[float]:
+    """The law's numbers as the core reads them (enum P_*, J_*): ``fuzzy`` 1.0 / 0.0,
+    ``U_max``, ``T_f``, Table 1 (term indices), then per joint its gains, scalings, universes
+    ``(lo, hi)`` of ``T_e, dT_e, dKp, dKd`` and their resolution."""
+    p = law.params
+    out = [1.0 if law.fuzzy else 0.0, float(p.U_max), float(p.T_f)]
+    for table in (rules.DELTA_KP_RULES, rules.DELTA_KD_RULES):
+        out += [float(t) for row in table for t in row]
+    for g, spec in zip(law.gains, law.specs):
+        out += [float(g.Kp_star), float(g.Kd_star), float(g.Kp2), float(g.Ki2),
+                float(g.Te_scale), float(g.dTe_scale), float(g.dKp_scale), float(g.dKd_scale),
+                *map(float, (*spec.T_e, *spec.dT_e, *spec.dKp, *spec.dKd)), float(law.points)]
+    assert len(out) == N_PAR
+    return out
+
+
+def _outputs(ev) -> List[float]:
+    """The FMU's outputs of an evaluation, in its order (U, then Kp1, Kd1 per joint)."""
+    return [ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1]]
+
+
+class TwinStepper:
+    """The step in Python: ``Law.evaluate`` and ``Law.commit`` on a ``ControllerState``.
+
+    ``law`` may be None until :meth:`retune` gives one (a slave whose parameters are not
+    read yet); ``state`` defaults to the initial state."""
+
+    __slots__ = ("law", "state", "ev")
+    compiled = False
+
+    def __init__(self, law, state=None):
+        self.law = law
+        self.state = model.initial_state() if state is None else state
+        self.ev = None
+
+    def retune(self, law) -> None:
+        """Other parameters from the next step on; the state stays."""
+        self.law = law
+
+    def step(self, THM0, THM1, TL0, TL1, h) -> List[float]:
+        """Evaluate the law on the samples of ``t_k`` and commit the step ``h``; the outputs
+        ``[U0, U1, Kp1_0, Kd1_0, Kp1_1, Kd1_1]``. Raises what the law raises
+        (``NonFiniteInputError``, ``ValueError``), the state then untouched."""
+        law = self.law
+        THM = (THM0, THM1)
+        ev = law.evaluate(self.state, THM, (TL0, TL1))
+        self.state = law.commit(self.state, ev, THM, h)
+        self.ev = ev
+        return _outputs(ev)
+
+    @property
+    def saturation_count(self):
+        return self.state.saturation_count
+
+    def evaluation(self):
+        """The ``Evaluation`` of the last step (None before the first)."""
+        return self.ev
+
+
+class CoreStepper:
+    """:class:`TwinStepper` with the step in the compiled core: the same interface, outputs
+    and state, to the bit (tests/test_controller_core.py)."""
+
+    __slots__ = ("law", "_fn", "_buf", "_stepped")
+    compiled = True
+
+    def __init__(self, law, fn, state=None):
+        import ctypes
+        self._fn = fn
+        self._buf = (ctypes.c_double * N_BUF)()
+        self._stepped = False
+        self.law = None
+        if law is not None:
+            self.retune(law)
+        self.state = model.initial_state() if state is None else state
+
+    def retune(self, law) -> None:
+        self.law = law
+        self._buf[:N_PAR] = core_parameters(law)
+
+    def step(self, THM0, THM1, TL0, TL1, h, _pack=_PACK_STEP, _at=I_THM * 8) -> List[float]:
+        buf = self._buf
+        _pack(buf, _at, THM0, THM1, TL0, TL1, h)
+        if self._fn(buf):
+            return self._twin_step(THM0, THM1, TL0, TL1, h)
+        self._stepped = True
+        return buf[O_OUT:O_OUT + 6]
+
+    def _twin_step(self, THM0, THM1, TL0, TL1, h) -> List[float]:
+        """A step the core left to the twin: the twin takes it (or raises) from this state."""
+        twin = TwinStepper(self.law, self.state)
+        out = twin.step(THM0, THM1, TL0, TL1, h)
+        self.state = twin.state
+        ev, buf = twin.ev, self._buf
+        buf[O_OUT:O_OUT + 6] = out
+        for at, pair in ((O_D, ev.dTHM), (O_TU, ev.T_u), (O_TI, ev.T_i), (O_V, ev.v),
+                         (O_SAT, ev.saturated)):
+            buf[at:at + 2] = [float(pair[0]), float(pair[1])]
+        self._stepped = True
+        return out
+
+    @property
+    def state(self):
+        b = self._buf
+        return model.ControllerState(
+            int(b[S_STEPS]), b[S_H_PREV], (b[S_Z], b[S_Z + 1]),
+            (b[S_THM_PREV], b[S_THM_PREV + 1]), (b[S_D_PREV], b[S_D_PREV + 1]),
+            (int(b[S_COUNT]), int(b[S_COUNT + 1])))
+
+    @state.setter
+    def state(self, s) -> None:
+        b = self._buf
+        b[S_STEPS], b[S_H_PREV] = float(s.steps), float(s.h_prev)
+        b[S_Z:S_Z + 2] = [float(v) for v in s.z]
+        b[S_THM_PREV:S_THM_PREV + 2] = [float(v) for v in s.THM_prev]
+        b[S_D_PREV:S_D_PREV + 2] = [float(v) for v in s.dTHM_prev]
+        b[S_COUNT:S_COUNT + 2] = [float(int(v)) for v in s.saturation_count]
+
+    @property
+    def saturation_count(self):
+        b = self._buf
+        return (int(b[S_COUNT]), int(b[S_COUNT + 1]))
+
+    def evaluation(self):
+        if not self._stepped:
+            return None
+        b = self._buf
+        pair = lambda at: (b[at], b[at + 1])        # noqa: E731
+        return model.Evaluation(U=pair(O_OUT), Kp1=(b[O_OUT + 2], b[O_OUT + 4]),
+                                Kd1=(b[O_OUT + 3], b[O_OUT + 5]), T_u=pair(O_TU),
+                                T_i=pair(O_TI), v=pair(O_V), dTHM=pair(O_D),
+                                saturated=(b[O_SAT] != 0.0, b[O_SAT + 1] != 0.0))
+
+
+def stepper(law, state=None, use_core: bool | None = None, folder: str | None = None):
+    """The step of ``law`` from ``state``: :class:`CoreStepper` where the compiled core is
+    built (in ``folder``, default this module's), else :class:`TwinStepper`; ``use_core``
+    None that choice, True the core or RuntimeError, False the twin."""
+    fn = load_core(folder) if use_core in (None, True) else None
+    if use_core and fn is None:
+        raise RuntimeError(f"compiled core {CORE_LIBRARY} not found or not loadable; "
+                           "run 'make fmus' to build it")
+    return CoreStepper(law, fn, state) if fn is not None else TwinStepper(law, state)
