@@ -1,23 +1,38 @@
-"""Step time of the FuzzyPDController: through FMPy (the built FMU) and in pure Python.
+"""Step time of the FuzzyPDController, compiled core against its Python twin, side by side.
 
-    .venv/bin/python benchmarks/bench_controller.py [--steps 5000] [--fmu FMU]
+    .venv/bin/python benchmarks/bench_controller.py [--steps 5000] [--repeats 3] [--fmu FMU]
     .venv/bin/python benchmarks/bench_controller.py --fast-path-error   # vs skfuzzy, 10,081 points
 
 The inputs are a recorded closed loop (the default case, fuzzy PD, monolithic loop), so the
-fuzzy scheduler sees the signals it sees in a run. Per communication point the master does
-``fmi2SetReal`` (4 inputs), ``fmi2GetReal`` (6 outputs: U, Kp, Kd, computed at the last step)
-and ``fmi2DoStep`` (samples the inputs, evaluates the law and commits the step). Each is timed on its own and
-the three together, with ``time.perf_counter_ns``; medians over ``--steps`` repetitions
-(>= 1000). The target is a median of 40 us for the controller's step, both joints.
+fuzzy scheduler sees the signals it sees in a run. Three layers, each with the compiled core
+(``controller_fmu/fuzzypd_core.c``) and with the Python twin, fuzzy PD and conventional PD:
+
+* through FMPy, the built FMU as a master drives it: per communication point ``fmi2SetReal``
+  (4 inputs), ``fmi2GetReal`` (6 outputs: U, Kp, Kd, computed at the last step) and
+  ``fmi2DoStep`` (samples the inputs, evaluates the law and commits the step), each timed on
+  its own and the three together; the twin is the same FMU with ``resources/
+  libfuzzypd_core.so`` removed (as on a platform the core was not built for);
+* the slave's ``do_step`` called in Python (no FMI in between);
+* the law alone: ``fuzzypd_core`` stepper's ``step`` (evaluate and commit, both joints).
+
+Timed with ``time.perf_counter_ns``: the median over ``--steps`` steps, then the median of
+those over ``--repeats`` runs (their range beside it), core and twin alternating in each run,
+so that their ratio is measured under the same load; the load average is printed at the start
+and the end (the machine is shared). The target: the compiled FMU's ``fmi2DoStep`` median
+<= 5 us (fuzzy PD). Writes ``--json`` (default out/bench/controller.json).
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
 import sys
 import time
 from pathlib import Path
 
+from bench_common import slave_step_ns
+from controller_fmu import fuzzypd_core as core
 from controller_fmu import fuzzypd_model as ctl
 from controller_fmu import fuzzypd_rules as rules
 from cosim.testing import use_test_helpers
@@ -25,7 +40,9 @@ from cosim.testing import use_test_helpers
 ROOT = Path(__file__).resolve().parents[1]
 use_test_helpers()                   # tests/fmi_helpers.py, tests/test_controller_fuzzy.py
 
-TARGET_US = 40.0
+TARGET_US = 5.0
+H = 1e-3
+IMPLS = ("core", "twin")
 
 
 def recorded_inputs(steps: int):
@@ -37,15 +54,20 @@ def recorded_inputs(steps: int):
     return [rows[k % len(rows)] for k in range(steps)]
 
 
-def stats(ns):
-    us = sorted(v / 1e3 for v in ns)
-    return dict(median=statistics.median(us), p90=us[int(0.9 * len(us))],
-                p99=us[int(0.99 * len(us))])
+def median_us(ns):
+    return statistics.median(ns) / 1e3
 
 
-def bench_fmu(path: Path, rows, fuzzy: bool):
+def open_fmu(path: Path, impl: str):
+    """The built FMU extracted; for the twin without its compiled core."""
     from fmi_helpers import Fmu
     fmu = Fmu(path)
+    if impl == "twin":
+        os.remove(os.path.join(fmu.dir, "resources", core.CORE_LIBRARY))
+    return fmu
+
+
+def bench_fmu(fmu, rows, fuzzy: bool):
     s = fmu.slave("controller")
     vin = [fmu.vr[n] for n in ("shoulder.THM", "elbow.THM", "shoulder.TL", "elbow.TL")]
     vout = [fmu.vr[n] for n in ("shoulder.U", "elbow.U", "shoulder.Kp", "shoulder.Kd",
@@ -56,14 +78,13 @@ def bench_fmu(path: Path, rows, fuzzy: bool):
     s.exitInitializationMode()
     t_set, t_get, t_step, t_all = [], [], [], []
     clock = time.perf_counter_ns
-    h = 1e-3
     for k, row in enumerate(rows):
         a = clock()
         s.setReal(vin, row)
         b = clock()
         s.getReal(vout)
         c = clock()
-        s.doStep(k * h, h)
+        s.doStep(k * H, H)
         d = clock()
         t_set.append(b - a)
         t_get.append(c - b)
@@ -71,27 +92,42 @@ def bench_fmu(path: Path, rows, fuzzy: bool):
         t_all.append(d - a)
     s.terminate()
     s.freeInstance()
-    fmu.cleanup()
-    return dict(setReal=stats(t_set), getReal=stats(t_get), doStep=stats(t_step),
-                cycle=stats(t_all))
+    return {"FMPy fmi2SetReal (4 inputs)": median_us(t_set),
+            "FMPy fmi2GetReal (6 outputs)": median_us(t_get),
+            "FMPy fmi2DoStep": median_us(t_step),
+            "FMPy set + get + doStep": median_us(t_all)}
 
 
-def bench_pure(rows, fuzzy: bool):
+def bench_slave(rows, fuzzy: bool, resources: str):
+    """The slave's ``do_step`` called in Python, as pythonfmu's C++ layer calls it."""
+    sys.path.insert(0, str(ROOT / "controller_fmu"))
+    from FuzzyPDController import FuzzyPDController
+    s = FuzzyPDController(instance_name="controller", resources=resources)
+    vr = {v.name: r for r, v in s.vars.items()}
+    vin = [vr[n] for n in ("shoulder.THM", "elbow.THM", "shoulder.TL", "elbow.TL")]
+    s.setup_experiment(0.0, None, None)
+    s.enter_initialization_mode()
+    s.set_boolean([vr["fuzzy"]], [fuzzy])
+    s.exit_initialization_mode()
+    return {"slave do_step in-process": median_us(slave_step_ns(s, vin, rows, H))}
+
+
+def bench_law(rows, fuzzy: bool, impl: str):
     law = ctl.make_law(ctl.ControllerParameters.from_flat({"fuzzy": fuzzy}))
-    state = ctl.initial_state()
-    t_out, t_commit = [], []
+    step = core.stepper(law, use_core=impl == "core").step
+    ts = []
     clock = time.perf_counter_ns
-    for row in rows:
-        THM, TL = row[:2], row[2:]
+    for THM0, THM1, TL0, TL1 in rows:
         a = clock()
-        ev = law.evaluate(state, THM, TL)
-        b = clock()
-        state = law.commit(state, ev, THM, 1e-3)
-        c = clock()
-        t_out.append(b - a)
-        t_commit.append(c - b)
-    return dict(output=stats(t_out), advance=stats(t_commit),
-                step=stats([a + b for a, b in zip(t_out, t_commit)]))
+        step(THM0, THM1, TL0, TL1, H)
+        ts.append(clock() - a)
+    return {"law step (evaluate + commit)": median_us(ts)}
+
+
+def stats(ns):
+    us = sorted(v / 1e3 for v in ns)
+    return dict(median=statistics.median(us), p90=us[int(0.9 * len(us))],
+                p99=us[int(0.99 * len(us))])
 
 
 def bench_inference(rows):
@@ -145,46 +181,92 @@ def fast_path_error() -> None:
               f"max |dKd error| {np.abs(out[:, 1] - kd).max():.3g}")
 
 
+def load_average() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=5000, help="repetitions (>= 1000)")
+    parser.add_argument("--steps", type=int, default=5000, help="steps per run (>= 1000)")
+    parser.add_argument("--repeats", type=int, default=3, help="runs (>= 1)")
     parser.add_argument("--fmu", default=str(ROOT / "fmus" / "FuzzyPDController.fmu"))
+    parser.add_argument("--json", default=str(ROOT / "out" / "bench" / "controller.json"))
     parser.add_argument("--fast-path-error", action="store_true",
                         help="only measure the fast path's error against skfuzzy")
     args = parser.parse_args(argv)
     if args.fast_path_error:
         fast_path_error()
         return 0
-    if args.steps < 1000:
-        parser.error("--steps must be >= 1000")
+    if args.steps < 1000 or args.repeats < 1:
+        parser.error("--steps must be >= 1000 and --repeats >= 1")
+    if core.load_core() is None:
+        print(f"bench_controller: {core.CORE_LIBRARY} is not built; run 'make fmus'",
+              file=sys.stderr)
+        return 2
     rows = recorded_inputs(args.steps)
     fmu_path = Path(args.fmu)
-    print(f"FuzzyPDController step time, {args.steps} steps, medians [us] (p90, p99)")
-    ok = True
+    load_start = load_average()
+    fmus = {impl: open_fmu(fmu_path, impl) for impl in IMPLS} if fmu_path.exists() else {}
+    import tempfile
+    bare = tempfile.mkdtemp(prefix="bench_controller_")     # resources/ without the core
+    resources = {"core": str(ROOT / "controller_fmu"), "twin": bare}
+    runs = []              # per run: {fuzzy: {impl: {measure: us}}}
+    try:
+        for _ in range(args.repeats):
+            run = {}
+            for fuzzy in (True, False):
+                run[fuzzy] = {}
+                for impl in IMPLS:
+                    r = {}
+                    if fmus:
+                        r.update(bench_fmu(fmus[impl], rows, fuzzy))
+                    r.update(bench_slave(rows, fuzzy, resources[impl]))
+                    r.update(bench_law(rows, fuzzy, impl))
+                    run[fuzzy][impl] = r
+            runs.append(run)
+    finally:
+        for fmu in fmus.values():
+            fmu.cleanup()
+        os.rmdir(bare)
+    load_end = load_average()
+    if not fmus:
+        print(f"FMPy: {fmu_path} not built (make fmus); skipped")
+    print(f"FuzzyPDController step time, {args.steps} steps x {args.repeats} runs: median of "
+          f"the runs' medians [us] (range over the runs); load average {load_start} at the "
+          f"start, {load_end} at the end")
+    print(f"  {'':34s} {'compiled core':>20s} {'Python twin':>20s} {'twin/core':>9s}")
+    summary = {}
     for fuzzy in (True, False):
         label = "fuzzy PD" if fuzzy else "conventional PD"
-        if fmu_path.exists():
-            r = bench_fmu(fmu_path, rows, fuzzy)
-            for key in ("setReal", "getReal", "doStep", "cycle"):
-                v = r[key]
-                print(f"  FMPy  {label:16s} {key:8s} {v['median']:7.2f}  "
-                      f"({v['p90']:.2f}, {v['p99']:.2f})")
-            ok &= r["doStep"]["median"] <= TARGET_US and r["cycle"]["median"] <= TARGET_US
-        else:
-            print(f"  FMPy: {fmu_path} not built (make fmus); skipped")
-        r = bench_pure(rows, fuzzy)
-        for key in ("output", "advance", "step"):
-            v = r[key]
-            print(f"  pure  {label:16s} {key:8s} {v['median']:7.2f}  "
-                  f"({v['p90']:.2f}, {v['p99']:.2f})")
+        print(f" {label}")
+        summary[label] = {}
+        for key in runs[0][fuzzy]["core"]:
+            cell = {}
+            for impl in IMPLS:
+                values = [r[fuzzy][impl][key] for r in runs]
+                cell[impl] = dict(median=statistics.median(values), min=min(values),
+                                  max=max(values))
+            summary[label][key] = cell
+            c, t = cell["core"], cell["twin"]
+            print(f"  {key:34s} {c['median']:7.2f} ({c['min']:5.2f}-{c['max']:5.2f}) "
+                  f"{t['median']:7.2f} ({t['min']:5.2f}-{t['max']:5.2f}) "
+                  f"{t['median'] / c['median']:8.1f}x")
     for joint, v in bench_inference(rows).items():
-        print(f"  fast fuzzy inference, {joint:8s}  {v['median']:7.2f}  ({v['p90']:.2f}, "
-              f"{v['p99']:.2f})")
+        print(f"  fast fuzzy inference (Python), {joint:8s}  {v['median']:7.2f}  "
+              f"({v['p90']:.2f}, {v['p99']:.2f})")
     v = bench_skfuzzy()
     print(f"  skfuzzy ControlSystemSimulation.compute, shoulder, 20 calls: median "
           f"{v['median'] / 1e3:.2f} ms")
-    print(f"target: FMPy doStep and full cycle medians <= {TARGET_US:g} us: "
-          f"{'met' if ok else 'NOT met'}")
+    ok = None
+    if fmus:
+        ok = summary["fuzzy PD"]["FMPy fmi2DoStep"]["core"]["median"] <= TARGET_US
+        print(f"target: FMPy fmi2DoStep median (compiled core, fuzzy PD) <= {TARGET_US:g} us: "
+              f"{'met' if ok else 'NOT met'}")
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(dict(steps=args.steps, repeats=args.repeats, summary=summary,
+                                   load_average=[load_start, load_end], target_us=TARGET_US,
+                                   met=ok), indent=1))
     return 0
 
 

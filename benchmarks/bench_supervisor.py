@@ -23,6 +23,7 @@ import sys
 import time
 from pathlib import Path
 
+from bench_common import slave_step_ns
 from cosim.testing import use_test_helpers
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -103,15 +104,7 @@ def bench_slave(rows):
     s.setup_experiment(0.0, None, None)
     s.enter_initialization_mode()
     s.exit_initialization_mode()
-    ts = []
-    clock = time.perf_counter_ns
-    set_real, do_step = s.set_real, s.do_step
-    for k, row in enumerate(rows):
-        set_real(vin, row)
-        a = clock()
-        ok = do_step(k * H, H)
-        ts.append(clock() - a)
-        assert ok
+    ts = slave_step_ns(s, vin, rows, H)
     assert s.get_real([vr["tripped"]])[0] == 0.0
     return {"slave do_step in-process": median_us(ts)}
 

@@ -10,7 +10,8 @@
  * C, no Python headers: loaded with ctypes, independent of the Python version.
  *
  * buf  the parameters (enum P_*: Table 1 as term indices, then J_* per joint from
- *      P_JOINT + k * NJ), the state
+ *      P_JOINT + k * NJ; the constants derived from them, X_* from P_DERIVED, written by
+ *      fuzzypd_prepare), the state
  *      (S_*), the inputs of the step (I_*) and its evaluation (O_*), offsets from buf
  *
  * Returns 0: evaluated and committed (the outputs at O_*, the state at S_* advanced); 1: the
@@ -25,9 +26,14 @@ enum { J_KP_STAR, J_KD_STAR, J_KP2, J_KI2, J_TE_SCALE, J_DTE_SCALE, J_DKP_SCALE,
        J_DKD_SCALE, J_E_LO, J_E_HI, J_D_LO, J_D_HI, J_KP_LO, J_KP_HI, J_KD_LO, J_KD_HI,
        J_POINTS, NJ };
 #define NPAR (P_JOINT + 2 * NJ)
+/* per joint, derived from its parameters by fuzzypd_prepare as the twin derives them once
+ * (make_fast_inference, _make_centroid): 4 / (hi - lo) of T_e and dT_e, the segment width
+ * (hi - lo) / 4 of dKp and dKd, M = (points - 1) // 4 and 1 / M */
+enum { X_INV_E, X_INV_D, X_S_KP, X_S_KD, X_M, X_INV_M, NX };
+#define P_DERIVED NPAR
 
 /* the state (ControllerState), the inputs of the step, its evaluation (Evaluation) */
-enum { S_STEPS = NPAR, S_H_PREV, S_Z, S_THM_PREV = S_Z + 2, S_D_PREV = S_THM_PREV + 2,
+enum { S_STEPS = P_DERIVED + 2 * NX, S_H_PREV, S_Z, S_THM_PREV = S_Z + 2, S_D_PREV = S_THM_PREV + 2,
        S_COUNT = S_D_PREV + 2,
        I_THM = S_COUNT + 2, I_TL = I_THM + 2, I_H = I_TL + 2,
        O_OUT = I_H + 1,                 /* U0, U1, Kp1_0, Kd1_0, Kp1_1, Kd1_1: the FMU's order */
@@ -37,12 +43,24 @@ enum { S_STEPS = NPAR, S_H_PREV, S_Z, S_THM_PREV = S_Z + 2, S_D_PREV = S_THM_PRE
 int fuzzypd_npar(void) { return NPAR; }
 int fuzzypd_nbuf(void) { return NBUF; }
 
-/* _make_centroid's centroid: Eqs. F6-F9 on the output universe [lo, hi] */
-static double centroid(const double *c, double lo, double hi, double points)
+/* the derived constants (X_*) of both joints from the parameters; after every change of them */
+void fuzzypd_prepare(double *buf)
 {
-    const double s = (hi - lo) / 4.0;
-    const double M = floor((points - 1.0) / 4.0);        /* (points - 1) // 4 */
-    const double inv_M = 1.0 / M;
+    for (int k = 0; k < 2; k++) {
+        const double *g = buf + P_JOINT + k * NJ;
+        double *x = buf + P_DERIVED + k * NX;
+        x[X_INV_E] = 4.0 / (g[J_E_HI] - g[J_E_LO]);
+        x[X_INV_D] = 4.0 / (g[J_D_HI] - g[J_D_LO]);
+        x[X_S_KP] = (g[J_KP_HI] - g[J_KP_LO]) / 4.0;
+        x[X_S_KD] = (g[J_KD_HI] - g[J_KD_LO]) / 4.0;
+        x[X_M] = floor((g[J_POINTS] - 1.0) / 4.0);
+        x[X_INV_M] = 1.0 / x[X_M];
+    }
+}
+
+/* _make_centroid's centroid: Eqs. F6-F9 on the output universe from lo, segments of s */
+static double centroid(const double *c, double lo, double s, double M, double inv_M)
+{
     double area = 0.0, moment = 0.0;
     for (int k = 0; k < 4; k++) {
         const double a = c[k], b = c[k + 1];
@@ -85,11 +103,12 @@ static double centroid(const double *c, double lo, double hi, double points)
 }
 
 /* make_fast_inference's infer (Eqs. F1-F5); 0, or 1 when an input is NaN (the twin raises) */
-static int infer(const double *buf, const double *g, double T_e, double dT_e, double *dKp,
+static int infer(const double *buf, int joint, double T_e, double dT_e, double *dKp,
                  double *dKd, int *saturated)
 {
+    const double *g = buf + P_JOINT + joint * NJ, *x = buf + P_DERIVED + joint * NX;
     const double e_lo = g[J_E_LO], e_hi = g[J_E_HI], d_lo = g[J_D_LO], d_hi = g[J_D_HI];
-    const double inv_e = 4.0 / (e_hi - e_lo), inv_d = 4.0 / (d_hi - d_lo);
+    const double inv_e = x[X_INV_E], inv_d = x[X_INV_D];
     int sat = 0;
     if (T_e < e_lo) {                                                                /* F1 */
         T_e = e_lo;
@@ -131,8 +150,8 @@ static int infer(const double *buf, const double *g, double T_e, double dT_e, do
     for (int r = 0; r < 4; r++)
         if (w[r] > ckd[kd[r]])
             ckd[kd[r]] = w[r];
-    *dKp = centroid(ckp, g[J_KP_LO], g[J_KP_HI], g[J_POINTS]);
-    *dKd = centroid(ckd, g[J_KD_LO], g[J_KD_HI], g[J_POINTS]);
+    *dKp = centroid(ckp, g[J_KP_LO], x[X_S_KP], x[X_M], x[X_INV_M]);
+    *dKd = centroid(ckd, g[J_KD_LO], x[X_S_KD], x[X_M], x[X_INV_M]);
     *saturated = sat;
     return 0;
 }
@@ -152,7 +171,7 @@ static int joint(const double *buf, int k, double *e)
         D = 0.0;
     }
     if (buf[P_FUZZY] != 0.0) {                                                /* Eqs. 1, 3 */
-        if (infer(buf, g, -g[J_TE_SCALE] * THM, -g[J_DTE_SCALE] * D, &dKp, &dKd, &sat))
+        if (infer(buf, k, -g[J_TE_SCALE] * THM, -g[J_DTE_SCALE] * D, &dKp, &dKd, &sat))
             return 1;
     } else {
         dKp = dKd = 0.0;

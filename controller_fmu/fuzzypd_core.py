@@ -40,7 +40,9 @@ P_KD_RULES = P_KP_RULES + 25
 P_JOINT = P_KD_RULES + 25
 N_JOINT = 17                    # gains and scalings (8), universes (8), resolution (1)
 N_PAR = P_JOINT + 2 * N_JOINT
-S_STEPS, S_H_PREV, S_Z = N_PAR, N_PAR + 1, N_PAR + 2
+N_DERIVED = 6                   # per joint, written by the core's fuzzypd_prepare (X_*)
+S_STEPS = N_PAR + 2 * N_DERIVED
+S_H_PREV, S_Z = S_STEPS + 1, S_STEPS + 2
 S_THM_PREV = S_Z + 2
 S_D_PREV = S_THM_PREV + 2
 S_COUNT = S_D_PREV + 2
@@ -56,8 +58,8 @@ _CORES: Dict[str, object] = {}
 
 
 def load_core(folder: str | None = None):
-    """The compiled core's ``fuzzypd_step`` from ``folder`` (default: this module's folder),
-    or None where it is not built or not loadable (the twin runs then). A plain C shared
+    """The compiled core's ``(fuzzypd_step, fuzzypd_prepare)`` from ``folder`` (default: this
+    module's folder), or None where it is not built or not loadable (the twin runs then). A plain C shared
     object (no Python ABI) built by ``tools/build_fmus.py``; its layout is checked against
     this module's."""
     import ctypes
@@ -72,8 +74,9 @@ def load_core(folder: str | None = None):
             lib = None
         if (lib is not None and lib.fuzzypd_npar() == N_PAR
                 and lib.fuzzypd_nbuf() == N_BUF):
-            fn = lib.fuzzypd_step
-            fn.restype = ctypes.c_int
+            fn = (lib.fuzzypd_step, lib.fuzzypd_prepare)
+            fn[0].restype = ctypes.c_int
+            fn[1].restype = None
     _CORES[path] = fn
     return fn
 
@@ -141,13 +144,14 @@ class CoreStepper:
     """:class:`TwinStepper` with the step in the compiled core: the same interface, outputs
     and state, to the bit (tests/test_controller_core.py)."""
 
-    __slots__ = ("law", "_fn", "_buf", "_stepped")
+    __slots__ = ("law", "_fn", "_prepare", "_buf", "_out", "_stepped")
     compiled = True
 
     def __init__(self, law, fn, state=None):
         import ctypes
-        self._fn = fn
+        self._fn, self._prepare = fn
         self._buf = (ctypes.c_double * N_BUF)()
+        self._out = memoryview(self._buf).cast("B").cast("d")[O_OUT:O_OUT + 6]   # the outputs
         self._stepped = False
         self.law = None
         if law is not None:
@@ -157,6 +161,7 @@ class CoreStepper:
     def retune(self, law) -> None:
         self.law = law
         self._buf[:N_PAR] = core_parameters(law)
+        self._prepare(self._buf)
 
     def step(self, THM0, THM1, TL0, TL1, h, _pack=_PACK_STEP, _at=I_THM * 8) -> List[float]:
         buf = self._buf
@@ -164,7 +169,7 @@ class CoreStepper:
         if self._fn(buf):
             return self._twin_step(THM0, THM1, TL0, TL1, h)
         self._stepped = True
-        return buf[O_OUT:O_OUT + 6]
+        return self._out.tolist()
 
     def _twin_step(self, THM0, THM1, TL0, TL1, h) -> List[float]:
         """A step the core left to the twin: the twin takes it (or raises) from this state."""

@@ -290,3 +290,24 @@ def test_without_the_core_the_twin_steps(tmp_path):
     assert isinstance(core.stepper(law, folder=str(tmp_path)), core.TwinStepper)
     with pytest.raises(RuntimeError, match=r"libfuzzypd_core.so not found .* run 'make fmus'"):
         core.stepper(law, use_core=True, folder=str(tmp_path))
+
+
+@needs_core
+@pytest.mark.parametrize("fuzzy", [True, False])
+def test_the_monolithic_loop_gives_the_same_bits_with_the_core_and_with_the_twin(
+        fuzzy, monkeypatch):
+    """The tuning's loop (monolithic.FuzzyPDLaw) steps the core where it is built: the same
+    run to the bit as with the twin, at 10 kg (the fuzzy inputs saturate there)."""
+    import numpy as np
+    from cosim.core import monolithic
+    from cosim.studies import tuning
+    p = m.ControllerParameters.from_flat({"fuzzy": fuzzy})
+    runs = []
+    for use in (True, False):
+        if not use:
+            monkeypatch.setattr(core, "load_core", lambda folder=None: None)
+        assert isinstance(monolithic.FuzzyPDLaw(p).stepper, core.CoreStepper) == use
+        r = tuning.simulate(p, 10.0, 1.0 / 3.0, stop=1.0)
+        runs.append((np.concatenate([r.qM, r.U, r.Kp, r.Kd, r.THM, r.TL]).tobytes(),
+                     r.state.to_json()))
+    assert runs[0] == runs[1]
