@@ -38,7 +38,8 @@ enum { S_STEPS = P_DERIVED + 2 * NX, S_H_PREV, S_Z, S_THM_PREV = S_Z + 2, S_D_PR
        I_THM = S_COUNT + 2, I_TL = I_THM + 2, I_H = I_TL + 2,
        O_OUT = I_H + 1,                 /* U0, U1, Kp1_0, Kd1_0, Kp1_1, Kd1_1: the FMU's order */
        O_D = O_OUT + 6, O_TU = O_D + 2, O_TI = O_TU + 2, O_V = O_TI + 2, O_SAT = O_V + 2,
-       NBUF = O_SAT + 2 };
+       O_OVERFLOW = O_SAT + 2,         /* 1: U0 + U1 + D0 + D1 is not finite (the law overflowed) */
+       NBUF = O_OVERFLOW + 1 };
 
 int fuzzypd_npar(void) { return NPAR; }
 int fuzzypd_nbuf(void) { return NBUF; }
@@ -215,6 +216,7 @@ int fuzzypd_step(double *buf)
         buf[O_V + k] = e[k][6];
         buf[O_SAT + k] = e[k][7];
     }
+    buf[O_OVERFLOW] = !isfinite(e[0][0] + e[1][0] + e[0][3] + e[1][3]);
     const double U_max = buf[P_U_MAX];
     for (int k = 0; k < 2; k++) {                                                    /* Eq. 7 */
         double inc = h * buf[P_JOINT + k * NJ + J_KI2] * buf[O_TI + k];

@@ -17,6 +17,7 @@ F1-F9, "Timing"). Two steppers give it with one interface:
 """
 from __future__ import annotations
 
+import math
 import os
 import struct
 from typing import Dict, List
@@ -51,7 +52,8 @@ I_H = I_THM + 4
 O_OUT = I_H + 1                 # U0, U1, Kp1_0, Kd1_0, Kp1_1, Kd1_1: the FMU's output order
 O_D = O_OUT + 6
 O_TU, O_TI, O_V, O_SAT = O_D + 2, O_D + 4, O_D + 6, O_D + 8
-N_BUF = O_SAT + 2
+O_OVERFLOW = O_SAT + 2          # 1.0: the last step's U0 + U1 + D0 + D1 is not finite
+N_BUF = O_OVERFLOW + 1
 #: the samples and the step size, packed into the array at I_THM in one call
 _PACK_STEP = struct.Struct("5d").pack_into
 _CORES: Dict[str, object] = {}
@@ -139,6 +141,12 @@ class TwinStepper:
         """The ``Evaluation`` of the last step (None before the first)."""
         return self.ev
 
+    def overflowed(self) -> bool:
+        """Whether the last step's law overflowed: ``U`` or ``dT_HM/dt`` of a joint not finite
+        (``U0 + U1 + D0 + D1``), from finite inputs near 1e306 N.m (the slave refuses them)."""
+        ev = self.ev
+        return ev is not None and not math.isfinite(ev.U[0] + ev.U[1] + ev.dTHM[0] + ev.dTHM[1])
+
 
 class CoreStepper:
     """:class:`TwinStepper` with the step in the compiled core: the same interface, outputs
@@ -181,6 +189,7 @@ class CoreStepper:
         for at, pair in ((O_D, ev.dTHM), (O_TU, ev.T_u), (O_TI, ev.T_i), (O_V, ev.v),
                          (O_SAT, ev.saturated)):
             buf[at:at + 2] = [float(pair[0]), float(pair[1])]
+        buf[O_OVERFLOW] = 1.0 if twin.overflowed() else 0.0
         self._stepped = True
         return out
 
@@ -205,6 +214,9 @@ class CoreStepper:
     def saturation_count(self):
         b = self._buf
         return (int(b[S_COUNT]), int(b[S_COUNT + 1]))
+
+    def overflowed(self) -> bool:
+        return self._buf[O_OVERFLOW] != 0.0
 
     def evaluation(self):
         if not self._stepped:

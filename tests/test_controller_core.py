@@ -63,6 +63,7 @@ def agree(c, t, row, h, what):
         same(got[0][1], got[1][1], what)
     else:
         assert got[0] == got[1], what
+    assert c.overflowed() == t.overflowed(), what
     same_state(c, t, what)
     same_evaluation(c, t, what)
     return got[1][0]
@@ -238,8 +239,9 @@ def test_an_overflowing_input_is_committed_as_the_twin_commits_it():
     step), and the NaN it makes next reaches the inference, which raises in both."""
     c, t = both(m.make_law(m.ControllerParameters()))
     agree(c, t, [0.0, 0.0, 0.0, 0.0], H, 0)
+    assert not c.overflowed()
     assert agree(c, t, [1e306, 0.0, 0.0, 0.0], H, 1) == "ok"
-    assert math.isinf(c.state.dTHM_prev[0])
+    assert math.isinf(c.state.dTHM_prev[0]) and c.overflowed()
     with pytest.raises(ValueError, match="cannot convert float NaN to integer"):
         c.step(1e306, 0.0, 0.0, 0.0, H)
     assert agree(c, t, [1e306, 0.0, 0.0, 0.0], H, 2) is ValueError
