@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cosim.core import monolithic, ssp
-from cosim.studies import paper, scenarios
+from cosim.studies import paper, paper_ablation, scenarios
 from cosim.core.master import Experiment, Master
 
 pytestmark = pytest.mark.fmu
@@ -107,11 +107,17 @@ def test_the_papers_protocol_writes_its_report(ssp_path, tmp_path):
     # as if it had been stopped) and the numbers are those of the whole run
     verdicts = (tmp_path / "verdicts.csv").read_text()
     lines = (tmp_path / "runs.csv").read_text().splitlines(keepends=True)
-    assert len(lines) == 42
-    (tmp_path / "runs.csv").write_text("".join(lines[:-3]))
+    first, _ = paper.plan(ssp_path)
+    second = [r for r in first if r.label[2] in paper_ablation.DESIGNS and
+              r.label[3] == "gauss-seidel" and r.kind == "cosim"]     # frozen at the mean
+    assert len(lines) == 1 + len(first) + len(second)
+    (tmp_path / "runs.csv").write_text("".join(lines[:-3]))   # three of the second stage lost
     said = []
     paper.run_protocol(tmp_path, jobs=2, progress=False, ssp=ssp_path, say=said.append)
-    assert said == [f"paper runs: 38 of 41 runs reused from {tmp_path / 'runs.csv'}, 3 to run"]
+    assert said == [f"paper runs: {len(first)} of {len(first)} runs reused from "
+                    f"{tmp_path / 'runs.csv'}, 0 to run",
+                    f"paper runs: {len(second) - 3} of {len(second)} runs reused from "
+                    f"{tmp_path / 'runs.csv'}, 3 to run"], said
     assert (tmp_path / "verdicts.csv").read_text() == verdicts
     again = json.loads((tmp_path / "paper_metrics.json").read_text())["analysis"]
     assert again["claims"] == A["claims"] and again["jacobi"] == A["jacobi"]

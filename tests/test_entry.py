@@ -46,6 +46,6 @@ def test_an_unknown_subcommand_is_one_line_with_the_close_match(exo, tmp_path):
     p = subprocess.run([exo, "swep"], cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert p.returncode == 2
     assert p.stderr.splitlines() == ["exo-cosim: error: unknown subcommand 'swep'; did you mean "
-                                     "sweep? (one of run, sweep, tune; see exo-cosim --help)"]
+                                     "sweep? (one of run, sweep, tune, vars, plot; see exo-cosim --help)"]
     p = subprocess.run([exo], cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "usage: exo-cosim SUBCOMMAND" in p.stdout
