@@ -432,9 +432,11 @@ def _main(args, t_start) -> int:
                                          f"to {exp.stop_time:g} s): only its first row would "
                                          f"be written; give at most {length:g} s")
         results_name = f"results.{args.format}"
-        out = _single_run_folder(args.out, scenario.name)
+        out, note = _single_run_folder(args.out, scenario.name)
         out = check_out(out,
                         (results_name, "metrics.json", "plots.png"))
+        if note:                # said once the folder is ours (checked and locked)
+            print(f"{PROG}: note: {note}", file=sys.stderr)
         warnings = []
         from cosim.core.master import DESIGN_STEP
         if exp.step > 10 * DESIGN_STEP:
@@ -659,21 +661,18 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     return 0
 
 
-def _single_run_folder(option, name: str) -> Path:
-    """The folder of one run: ``--out``, where an earlier run is replaced (said), or
-    ``out/NAME`` under the current folder, or the next free ``out/NAME-2``, ... when that
-    holds an earlier run (said): without ``--out`` nothing is ever replaced."""
+def _single_run_folder(option, name: str):
+    """``(folder, note)`` of one run: ``--out``, where an earlier run is replaced (the note
+    says so), or ``out/NAME`` under the current folder, or the next free ``out/NAME-2``, ...
+    when that holds an earlier run (said): without ``--out`` nothing is ever replaced."""
     if option is None:
         wanted = outdir.default_root() / name
         out = outdir.fresh(wanted)
-        if out != wanted:
-            print(f"{PROG}: note: {wanted} holds an earlier run; writing to {out} (give --out "
-                  "to choose the folder)", file=sys.stderr)
-        return out
+        return out, (None if out == wanted else
+                     f"{wanted} holds an earlier run; writing to {out} (give --out to choose "
+                     "the folder)")
     out = outdir.out_option(option, outdir.default_root() / name)
-    if outdir.holds_run(out):
-        print(f"{PROG}: note: replacing the earlier run in {out}", file=sys.stderr)
-    return out
+    return out, (f"replacing the earlier run in {out}" if outdir.holds_run(out) else None)
 
 
 def title(scenario, args) -> str:

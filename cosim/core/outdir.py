@@ -184,7 +184,7 @@ def default_root() -> Path:
 
 def holds_run(folder) -> bool:
     folder = Path(folder)
-    return any((folder / name).exists() for name in RUN_FILES)
+    return any((folder / name).is_file() for name in RUN_FILES)
 
 
 def fresh(folder, most: int = 10000) -> Path:
