@@ -233,17 +233,9 @@ def _seconds(option: str, value, low: float, high: float, what: str) -> None:
 
 def _validate(args) -> None:
     """The checks that need no file: one pass before any work."""
-    from cosim.core.master import MAX_TIME_LIMIT, REALTIME_RANGE
-    lo, hi = REALTIME_RANGE
-    if args.realtime is not None and not (math.isfinite(args.realtime) and args.realtime > 0):
-        raise ConfigurationError(f"--realtime: the real-time factor must be a number > 0, got "
-                                 f"{args.realtime!r} (1 = wall-clock pace, 2 = twice as fast)")
-    if args.realtime is not None and not lo <= args.realtime <= hi:
-        raise ConfigurationError(f"--realtime {args.realtime!r}: give a factor in [{lo:g}, "
-                                 f"{hi:g}] (1 = wall-clock pace, 2 = twice as fast; {lo:g}: a "
-                                 "1 ms step lasts 1 s)")
-    _seconds("--time-limit", args.time_limit, 0.0, MAX_TIME_LIMIT,
-             f"seconds of wall-clock time > 0 and at most a week ({MAX_TIME_LIMIT:g})")
+    from cosim.core.master import check_realtime, check_time_limit
+    check_realtime(args.realtime, "--realtime")      # the master's own checks, named
+    check_time_limit(args.time_limit, "--time-limit")
     _seconds("--output-interval", args.output_interval, 0.0, math.inf,
              "seconds > 0, a whole multiple of the step (e.g. 0.01)")
     if args.scenario == "faults" and args.jobs < 0:

@@ -92,6 +92,44 @@ MAX_TIME_LIMIT = 7 * 86400.0
 DESIGN_STEP = 1e-3
 
 
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and \
+        math.isfinite(value)
+
+
+def check_realtime(value, option: str | None = None) -> float | None:
+    """The real-time factor, None or a number in :data:`REALTIME_RANGE` (the one check of it:
+    the master's and the command line's, whose message names ``option``)."""
+    if value is None:
+        return None
+    label = f"{option} {value!r}: " if option else ""
+    if not (_number(value) and value > 0):
+        raise ConfigurationError(f"{label}the real-time factor must be a number > 0, got "
+                                 f"{value!r} (1 = wall-clock pace, 2 = twice as fast)")
+    lo, hi = REALTIME_RANGE
+    if not lo <= value <= hi:
+        raise ConfigurationError(f"{label or f'the real-time factor {value!r}: '}give a factor "
+                                 f"in [{lo:g}, {hi:g}] (1 = wall-clock pace, 2 = twice as fast; "
+                                 f"{lo:g}: a 1 ms step lasts 1 s)")
+    return float(value)
+
+
+def check_time_limit(value, option: str | None = None) -> float | None:
+    """The wall-clock limit, None or seconds in (0, :data:`MAX_TIME_LIMIT`] (the one check of
+    it: the master's and the command line's, whose message names ``option``)."""
+    if value is None:
+        return None
+    label = f"{option} {value!r}: " if option else ""
+    fix = (f"give seconds of wall-clock time > 0 and at most a week ({MAX_TIME_LIMIT:g} s), "
+           "or none")
+    if not (_number(value) and value > 0):
+        raise ConfigurationError(f"{label}the time limit must be a number of seconds > 0, got "
+                                 f"{value!r}: {fix}")
+    if value > MAX_TIME_LIMIT:
+        raise ConfigurationError(f"{label}the time limit {value:g} s is more than a week: {fix}")
+    return float(value)
+
+
 # ============================================================================ settings
 @dataclass(frozen=True)
 class Experiment:
@@ -344,23 +382,8 @@ class Master:
                  scheduling: rtsched.Request = rtsched.OFF, on_scheduling_refused=None,
                  should_stop=None, events=(), faults=(), fail_safe=None,
                  skip_unchanged: bool | None = None):
-        if realtime is not None and not (isinstance(realtime, (int, float)) and
-                                         math.isfinite(realtime) and realtime > 0):
-            raise ConfigurationError(f"the real-time factor must be a number > 0, got "
-                                     f"{realtime!r} (1 = wall-clock pace, 2 = twice as fast)")
-        lo, hi = REALTIME_RANGE
-        if realtime is not None and not lo <= realtime <= hi:
-            raise ConfigurationError(f"the real-time factor {realtime!r} is outside "
-                                     f"[{lo:g}, {hi:g}] (1 = wall-clock pace, 2 = twice as "
-                                     f"fast; {lo:g}: a 1 ms step lasts 1 s)")
-        self.realtime = None if realtime is None else float(realtime)
-        if time_limit is not None and not (isinstance(time_limit, (int, float)) and
-                                           math.isfinite(time_limit) and time_limit > 0):
-            raise ConfigurationError(f"the time limit must be a number of seconds > 0, got "
-                                     f"{time_limit!r}")
-        if time_limit is not None and time_limit > MAX_TIME_LIMIT:
-            raise ConfigurationError(f"the time limit {time_limit:g} s is more than a week "
-                                     f"({MAX_TIME_LIMIT:g} s); give a smaller one, or none")
+        self.realtime = check_realtime(realtime)
+        time_limit = check_time_limit(time_limit)
         #: called between chunks of steps; a true value (e.g. "SIGINT") stops the run there
         #: with :class:`~cosim.core.errors.Interrupted` (the rows so far kept); also when an
         #: FMU fails to leave initialization (a wait inside it ended by the signal): then
