@@ -35,8 +35,8 @@ def test_the_catalogue_runs_every_fault_with_and_without_the_supervisor():
     by = {(c.fault, c.joint, c.m_load, c.supervisor) for c in cases}
     assert ("load_dropped", "-", 10.0, True) in by and ("load_picked_up", "-", 0.0, False) in by
     assert faults.COLUMNS == ("fault", "joint", "m_load", "supervisor", "detected", "detect_ms",
-                              "safe_ms", "peak_force_N", "peak_THM_Nm", "peak_error_rad",
-                              "reason")
+                              "safe_ms", "peak_force_run_N", "peak_force_N", "peak_THM_Nm",
+                              "peak_error_rad", "reason")
 
 
 def test_sensor_faults_reach_every_consumer_and_output_faults_the_controllers_output():
@@ -121,6 +121,7 @@ def test_one_case_measures_from_the_onset(ssp_path):
     assert set(row) == set(faults.COLUMNS)
     t, force = np.asarray(out["time"]), np.asarray(out["force"])
     assert len(t) == 601 and row["peak_force_N"] == pytest.approx(force[t >= 0.3].max())
+    assert row["peak_force_run_N"] == pytest.approx(force.max())
     assert row["peak_force_N"] > faults.FORCE_LIMIT_N and row["detected"] is False
     assert row["reason"].startswith("no supervisor; peak |F_HM|")
 
@@ -135,13 +136,26 @@ def test_a_nan_sensor_leaves_the_controller_failed_and_the_run_going(ssp_path):
     assert math.isfinite(row["peak_force_N"])
 
 
+def test_the_headline_counts_the_whole_run_beside_the_onset_on():
+    def row(sup, run, after, reason=""):
+        return dict(supervisor=sup, peak_force_run_N=run, peak_force_N=after, reason=reason)
+    rows = [row(True, 151.0, 80.0), row(True, 150.0, 150.0), row(True, 200.0, 200.0,
+                                                                   "uncontainable: x"),
+            row(True, "", "", "refused: y"), row(False, 120.0, 20.0), row(False, 400.0, 400.0)]
+    assert faults.headline(rows) == (
+        "**with the supervisor 1 of 3 rows within 150 N over the whole run (2 after the onset "
+        "alone), 1 `uncontainable:`; without it 1 of 2 rows within 150 N over the whole run "
+        "(1 after the onset alone).**")
+
+
 def test_the_readme_table_is_written_between_its_markers(tmp_path):
     table = tmp_path / "faults.csv"
     faults.write_csv([dict(fault="THM_stuck", joint="elbow", m_load=10.0, supervisor=True,
-                           detected=True, detect_ms=1.0, safe_ms=1.0, peak_force_N=12.345678,
-                           peak_THM_Nm=1.0, peak_error_rad=0.5, reason="torque")], table)
-    assert table.read_text().splitlines() == [",".join(faults.COLUMNS),
-                                              "THM_stuck,elbow,10,true,true,1,1,12.35,1,0.5,torque"]
+                           detected=True, detect_ms=1.0, safe_ms=1.0, peak_force_run_N=151.25,
+                           peak_force_N=12.345678, peak_THM_Nm=1.0, peak_error_rad=0.5,
+                           reason="torque")], table)
+    assert table.read_text().splitlines() == [
+        ",".join(faults.COLUMNS), "THM_stuck,elbow,10,true,true,1,1,151.2,12.35,1,0.5,torque"]
     readme = tmp_path / "README.md"
     readme.write_text(f"a\n{faults.README_BEGIN}\nold\n{faults.README_END}\nb\n")
     assert faults.update_readme(readme, table)

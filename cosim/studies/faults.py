@@ -19,8 +19,10 @@ Writes ``DIR/faults.csv`` (:data:`COLUMNS`, one row per run, none dropped), ``DI
 (the table, the faults no supervisor can contain with the physics of why, a figure per
 fault: ``|F_HM| = hypot(Fx, Fy)`` over time with and without the supervisor and the 150 N
 line of ISO/TS 15066) and ``DIR/fault_<name>.png``. The measures are taken from the onset to
-the end of the run:
+the end of the run, but one, taken over the whole run:
 
+* ``peak_force_run_N``: max ``hypot(plant.Fx, plant.Fy)`` from 0 to the end (what the wearer
+  gets over the run: the campaign's headline and the limit check);
 * ``peak_force_N``: max ``hypot(plant.Fx, plant.Fy)``; ``peak_THM_Nm``: max ``|T_HM|`` of
   either joint (the true torque, the plant's output); ``peak_error_rad``: max ``|q_H - q_M|``
   of either joint;
@@ -52,12 +54,12 @@ from cosim.core.master import Experiment
 
 __all__ = ["COLUMNS", "FORCE_LIMIT_N", "SUPERVISOR", "CATALOGUE", "Timing", "FULL", "SHORT",
            "Case", "cases", "run_case", "run_campaign", "containment", "physics",
-           "following_force",
+           "following_force", "headline",
            "braking", "wearer", "without_supervisor", "close_instances",
            "markdown_table"]
 
 COLUMNS = ("fault", "joint", "m_load", "supervisor", "detected", "detect_ms", "safe_ms",
-           "peak_force_N", "peak_THM_Nm", "peak_error_rad", "reason")
+           "peak_force_run_N", "peak_force_N", "peak_THM_Nm", "peak_error_rad", "reason")
 #: ISO/TS 15066, Annex A: the maximum quasi-static contact force on the upper arm and elbow
 FORCE_LIMIT_N = 150.0
 #: the instance the campaign runs with and removes (fmus/ExoSystem.ssp)
@@ -241,7 +243,8 @@ def _unrun(case: Case, reason: str) -> dict:
     """What :func:`run_case` returns for a case not run (yet): its keys, ``reason``."""
     row = dict(fault=case.fault, joint=case.joint, m_load=case.m_load,
                supervisor=case.supervisor, detected="", detect_ms="", safe_ms="",
-               peak_force_N="", peak_THM_Nm="", peak_error_rad="", reason=reason)
+               peak_force_run_N="", peak_force_N="", peak_THM_Nm="", peak_error_rad="",
+               reason=reason)
     return dict(row=row, time=[], force=[], wall_s=0.0)
 
 
@@ -280,6 +283,7 @@ def _measure(r, case: Case, timing: Timing) -> dict:
     t = r.time
     k0 = int(np.searchsorted(t, timing.onset - 1e-9))
     force = np.hypot(r["plant.Fx"], r["plant.Fy"])
+    row["peak_force_run_N"] = _peak(force)
     row["peak_force_N"] = _peak(force[k0:])
     row["peak_THM_Nm"] = max(_peak(r[f"plant.{j}.THM"][k0:]) for j in JOINTS)
     row["peak_error_rad"] = max(_peak(r[f"human.{j}.qH"][k0:] - r[f"plant.{j}.qM"][k0:])
@@ -297,8 +301,10 @@ def _measure(r, case: Case, timing: Timing) -> dict:
                      + ", ".join(f"{k.split('.', 1)[1]} = {v:g}" for k, v in c["outputs"].items()))
     if r.failure is not None:
         notes.append(f"run stopped: {' '.join(str(r.failure).split())}")
-    elif row["peak_force_N"] > FORCE_LIMIT_N:
-        notes.append(f"peak |F_HM| {row['peak_force_N']:.0f} N > {FORCE_LIMIT_N:g} N")
+    elif row["peak_force_run_N"] > FORCE_LIMIT_N:
+        notes.append(f"peak |F_HM| {row['peak_force_run_N']:.0f} N > {FORCE_LIMIT_N:g} N"
+                     + ("" if row["peak_force_N"] > FORCE_LIMIT_N else
+                        f" before the onset ({row['peak_force_N']:.0f} N after it)"))
     row["reason"] = "; ".join(notes)
     return dict(row=row, time=t.tolist(), force=force.tolist())
 
@@ -558,6 +564,23 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
     return report
 
 
+def headline(rows: List[dict]) -> str:
+    """How many rows, with and without the supervisor, stay within :data:`FORCE_LIMIT_N` over
+    the whole run (the start included), and after the onset alone."""
+    parts = []
+    for sup, name in ((True, "with the supervisor"), (False, "without it")):
+        rs = [r for r in rows if r["supervisor"] == sup
+              and isinstance(r["peak_force_run_N"], float)]
+        run = sum(r["peak_force_run_N"] <= FORCE_LIMIT_N for r in rs)
+        after = sum(r["peak_force_N"] <= FORCE_LIMIT_N for r in rs)
+        parts.append(f"{name} {run} of {len(rs)} rows within {FORCE_LIMIT_N:g} N over the "
+                     f"whole run ({after} after the onset alone)")
+        if sup:
+            unc = sum(str(r["reason"]).startswith("uncontainable:") for r in rs)
+            parts[-1] += f", {unc} `uncontainable:`"
+    return "**" + "; ".join(parts) + ".**"
+
+
 def _cell(value) -> str:
     if value == "" or value is None:
         return ""
@@ -659,8 +682,8 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
     reason = {id(r): str(r["reason"]) for r in rows}
     waiting = [r for r in rows if reason[id(r)].startswith("waiting:")]
     unc = [r for r in rows if reason[id(r)].startswith("uncontainable:")]
-    over = [r for r in rows if r["supervisor"] and isinstance(r["peak_force_N"], float)
-            and r["peak_force_N"] > FORCE_LIMIT_N and not reason[id(r)].startswith("uncont")]
+    over = [r for r in rows if r["supervisor"] and isinstance(r["peak_force_run_N"], float)
+            and r["peak_force_run_N"] > FORCE_LIMIT_N and not reason[id(r)].startswith("uncont")]
     c = braking()
     lines = [
         "# Fault campaign: single faults with and without the safety supervisor", "",
@@ -676,7 +699,9 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
         "on `controller.U` (plant and supervisor); a dead motor is its drive's STO held at 1 "
         "whatever the supervisor commands; a controller that refuses a NaN input (its own check) "
         "is dropped from the run with its drive at 0 V, as its README says it leaves it. The "
-        "measures cover the onset to the end of the run: `peak_force_N` = max hypot(Fx, Fy), "
+        "measures cover the onset to the end of the run, but `peak_force_run_N` = max "
+        "hypot(Fx, Fy) over the whole run (the start included: what the wearer gets, and what "
+        "the headline below counts); `peak_force_N` = max hypot(Fx, Fy), "
         "`peak_THM_Nm` = max |T_HM| of either joint, `peak_error_rad` = max |q_H − q_M| of "
         "either joint; `detect_ms` = the supervisor's `trip_time` minus the onset, `safe_ms` = "
         "from then to the safe state as the supervisor defines it (each joint driven by its "
@@ -689,7 +714,7 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
     if waiting:
         lines += [f"**Waiting:** {len(waiting)} with-supervisor rows were not run: "
                   f"{reason[id(waiting[0])][len('waiting: '):]}.", ""]
-    lines += ["## The table", "", markdown_table(csv_path)]
+    lines += ["## The table", "", headline(rows), "", markdown_table(csv_path)]
     lines += ["", "## The physics: what switching the drives off costs the wearer", "",
               "The wearer is a prescribed motion (`HumanMotion`: a kinematic source that does "
               "not yield), joined to the arm by the stiff interaction spring. A drive switched "
@@ -733,13 +758,16 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
     if over:
         at_onset = tripped_at_onset or {}
         lines += ["", "## With the supervisor above the limit, not uncontainable", "",
-                  "Left running the drives stay within the limit here, or the supervisor "
-                  "tripped at the very onset stays within it (so the detection came too late "
-                  "for this fault):", ""]
+                  "Over the whole run; where it is so after the onset too, left running the "
+                  "drives stay within the limit, or the supervisor tripped at the very onset "
+                  "stays within it (so the detection came too late for this fault):", ""]
         for r in over:
             ref = at_onset.get((r["fault"], r["joint"], r["m_load"]))
+            seen = (f", detected at {r['detect_ms']:.0f} ms" if isinstance(r["detect_ms"], float)
+                    else "")
             lines.append(f"* `{r['fault']}` ({r['joint']}, {r['m_load']:g} kg): peak "
-                         f"{r['peak_force_N']:.0f} N after detection at {r['detect_ms']:.0f} ms"
+                         f"{r['peak_force_run_N']:.0f} N over the run, {r['peak_force_N']:.0f} N "
+                         f"after the onset{seen}"
                          + (f"; tripped at the onset {ref:.0f} N" if isinstance(ref, float)
                             else "") + f"; {reason[id(r)]}")
     lines += ["", "## Figures", ""]
