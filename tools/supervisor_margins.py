@@ -28,7 +28,10 @@ per check, the quantity it compares (README section 3): peak |F_HM|, |T_HM|, the
 (not saturated) and longest saturation, the largest plausibility residual as a fraction of
 its tolerance, and the longest saturation against the wearer's growing torque (S11). Prints one table (also ``OUT/margins.md``, ``OUT/margins.json``) with the
 worst run of each group, the threshold and the margin, and whether the supervisor FMU
-tripped in any run.
+tripped in any run. The shipped controller (the fuzzy PD) and the PD baselines get a table
+each: the limits are set for the shipped controller, with no trip in its runs; a baseline's
+trip says that baseline exceeds a limit (ISO/TS 15066's force at 10 kg, the
+Ziegler-Nichols PD), which the paper report calls unsafe, not a reason to raise the limit.
 """
 from __future__ import annotations
 
@@ -141,11 +144,20 @@ def _task(task: dict) -> dict:
                    Experiment(0.0, STOP, STEP, task.get("algorithm", "gauss-seidel")),
                    events=events).run()
         if r.failure is not None:
-            return dict(group=task["group"], label=task["label"], error=str(r.failure))
+            return dict(group=task["group"], label=task["label"], shipped=shipped(task),
+                        error=str(r.failure))
         columns, data = r.columns, r.data
     except CosimError as err:
-        return dict(group=task["group"], label=task["label"], error=str(err))
-    return dict(group=task["group"], label=task["label"], **measure(columns, data))
+        return dict(group=task["group"], label=task["label"], shipped=shipped(task),
+                    error=str(err))
+    return dict(group=task["group"], label=task["label"], shipped=shipped(task),
+                **measure(columns, data))
+
+
+def shipped(task: dict) -> bool:
+    """The run is of the shipped controller, the fuzzy PD (``controller.fuzzy`` true, the
+    FMU's default), not of a PD baseline: the limits must hold for it with no trip."""
+    return task["settings"].get("controller.fuzzy", True) not in (False, "false", 0)
 
 
 def paper_tasks(ssp: str) -> List[dict]:
@@ -261,6 +273,10 @@ def checks(p) -> List[tuple]:
     return rows
 
 
+def _reason(code: int) -> str:
+    return safetysupervisor_model.REASON_NAMES.get(code, str(code))
+
+
 def margin(value: float, limit: float, kind: str) -> str:
     if kind == "lower":
         return f"{value - limit:+.3g} (inside by {value - limit:.3g})"
@@ -272,6 +288,20 @@ def margin(value: float, limit: float, kind: str) -> str:
 
 
 def table(results: List[dict], p) -> str:
+    """The margins of the shipped controller's runs (the fuzzy PD: the limits are set for
+    them, with no trip), then the same for the PD baselines (a trip there says the baseline
+    exceeds a limit: ISO/TS 15066's force, for one), each with the runs that tripped."""
+    ours = [r for r in results if r.get("shipped", True)]
+    base = [r for r in results if not r.get("shipped", True)]
+    text = ("**The shipped controller (fuzzy PD)**\n\n" + _table(ours, p, "of the shipped "
+                                                                 "controller"))
+    if base:
+        text += ("\n\n**The PD baselines (optimised, Ziegler-Nichols)**\n\n"
+                 + _table(base, p, "of the PD baselines"))
+    return text
+
+
+def _table(results: List[dict], p, whose: str) -> str:
     groups = [g for g in ("paper", "map", "sensitivity", "pickup")
               if any(r["group"] == g for r in results)]
     ok = {g: [r for r in results if r["group"] == g and "error" not in r] for g in groups}
@@ -295,8 +325,8 @@ def table(results: List[dict], p) -> str:
     tripped = [r for r in results if r.get("tripped")]
     failed = [r for r in results if "error" in r]
     lines += ["", f"the supervisor FMU (monitoring) tripped in {len(tripped)} of {len(results)} "
-              "runs"
-              + (": " + "; ".join(f"{r['group']} {r['label']} (reason {r['reason']})"
+              f"runs {whose}"
+              + (": " + "; ".join(f"{r['group']} {r['label']} (reason {_reason(r['reason'])})"
                                   for r in tripped) if tripped else "")]
     if failed:
         lines.append(f"{len(failed)} runs failed: " + "; ".join(
