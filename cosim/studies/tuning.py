@@ -225,7 +225,9 @@ def inner_loop_radius(pp: plant.PlantParameters, Kp2: float, Ki2: float, delay_s
 # --------------------------------------------------------------------------------------
 
 class LinearLoop:
-    """The closed loop linearised at one pose (arm at rest, holding current), any PD gains.
+    """The closed loop linearised at one pose (arm at rest, holding current), any PD gains;
+    ``sto``: the drives' safe-torque-off inputs (a drive off brakes, its command has no
+    effect: ``B``'s column 0).
 
     Plant: ``dx/dt = A x + B u``, ``T_HM = Cs x``, ``T_L = CL x`` by central differences of the
     plant's own right-hand side and interaction, ``x = [q1 q2 dq1 dq2 i1 i2]``. Controller:
@@ -237,14 +239,16 @@ class LinearLoop:
     the matrix exponential). State ``[x, z (2), T_HM,prev (2), D_prev (2), c_(k-1) .. c_(k-m)]``.
     """
 
-    def __init__(self, pp: plant.PlantParameters, pose: Tuple[float, float], h: float = H):
+    def __init__(self, pp: plant.PlantParameters, pose: Tuple[float, float], h: float = H,
+                 sto: Tuple[float, float] = (0.0, 0.0)):
         self.h = h
         G = plant.gravity(pp, *pose)
-        x0 = np.array([pose[0], pose[1], 0.0, 0.0, G[0] / pp.Kt, G[1] / pp.Kt])
+        on = [s < plant.STO_ON for s in sto]          # a drive off (Eq. P10) holds nothing
+        x0 = np.array([pose[0], pose[1], 0.0, 0.0, on[0] * G[0] / pp.Kt, on[1] * G[1] / pp.Kt])
         u0 = np.array(G) * pp.RA / pp.Kt
 
         def rhs(x, u):
-            return np.array(plant.derivatives(pp, tuple(x), tuple(u), pose))
+            return np.array(plant.derivatives(pp, tuple(x), tuple(u), pose, sto))
 
         def thm(x):
             return np.array(plant.interaction(pp, (x[0], x[1]), pose)[1])
