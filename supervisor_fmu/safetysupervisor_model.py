@@ -29,14 +29,16 @@ from typing import Dict, List, Sequence, Tuple
 
 try:                                    # as supervisor_fmu.safetysupervisor_model (the master)
     from .safetysupervisor_model_common import check_bounds
+    from .safetysupervisor_onedrive import OneDriveLaw, bumpless_z, clamp as _clamp, inner_pi
 except ImportError:                     # as the FMU's top-level module
     from safetysupervisor_model_common import check_bounds
+    from safetysupervisor_onedrive import OneDriveLaw, bumpless_z, clamp as _clamp, inner_pi
 
 __all__ = ["JOINTS", "INPUTS", "SENSORS", "OUTPUTS", "REASONS", "REASON_NAMES",
            "SupervisorParameters", "ParameterError", "PARAMETER_INFO", "Supervisor",
            "PythonSupervisor", "CoreSupervisor", "load_core", "CORE_LIBRARY", "Outputs", "initial_outputs", "safe_state_time", "SAFE_FRACTION",
            "Commands", "Reaction", "real_outputs", "MODE_NAMES", "MODE_CONTROLLER", "MODE_FALLBACK",
-           "MODE_TORQUE_OFF"]
+           "MODE_TORQUE_OFF", "MODE_ONE_DRIVE"]
 
 JOINTS = ("shoulder", "elbow")
 
@@ -139,6 +141,12 @@ def _fallback_defaults() -> dict:
 
 _FALLBACK = _fallback_defaults()
 
+#: Eq. S13's defaults, per healthy drive (the other one off): designed by
+#: cosim/studies/one_drive.py (least peak |F_HM| of the fault campaign's dead-motor runs at 0
+#: and 10 kg, robustly stable with one drive off at 0-10 kg with a step of extra delay)
+_ONE = dict(shoulder=dict(Kp=0.2887, Kd=0.0852, Ki=1.054, kappa=2.397, kappa_d=1.242),
+            elbow=dict(Kp=0.7133, Kd=0.01613, Ki=0.9997, kappa=0.690, kappa_d=0.671))
+
 
 def _p(default, unit: str, description: str, minimum=None, strict: bool = False,
        kind: str = "Real", variability: str = "tunable"):
@@ -154,7 +162,9 @@ class SupervisorParameters:
     Attribute names use ``_`` where the FMI name has a joint prefix: ``shoulder_q_min`` is
     ``shoulder.q_min`` (:meth:`flat`, :meth:`from_flat`)."""
 
-    F_max: float = _p(460.0, "N", "limit of |F_HM| = hypot(Fx, Fy)", 0.0, True)
+    F_max: float = _p(150.0, "N", "limit of |F_HM| = hypot(Fx, Fy): ISO/TS 15066 Table A.2, "
+                      "quasi-static contact, upper arm and elbow joint (README section 3; set "
+                      "another body region's value with the cuff elsewhere)", 0.0, True)
     shoulder_THM_max: float = _p(260.0, "N.m", "limit of |T_HM| at the shoulder", 0.0, True)
     elbow_THM_max: float = _p(160.0, "N.m", "limit of |T_HM| at the elbow", 0.0, True)
     shoulder_q_min: float = _p(-1.45, "rad", "soft range of the shoulder, lower end")
@@ -216,6 +226,32 @@ class SupervisorParameters:
     stop_time_max: float = _p(0.05, "s", "after an S11 trip, longest the fallback law brakes "
                               "the runaway joint at full reverse voltage (0: no such stop)",
                               0.0)
+    # Eq. S13: the one-drive law, on a joint's drive when the other joint's drive is off (its
+    # motor implausible, S10); defaults from cosim/studies/one_drive.py (README section 5)
+    shoulder_Kp_one: float = _p(_ONE["shoulder"]["Kp"], "1", "one-drive law on the shoulder "
+                                "(the elbow's drive off): gain on T_e = tau_s - kappa tau_e",
+                                0.0)
+    shoulder_Kd_one: float = _p(_ONE["shoulder"]["Kd"], "s", "one-drive law on the shoulder: "
+                                "derivative gain on tau_s - kappa_d tau_e", 0.0)
+    shoulder_Ki_one: float = _p(_ONE["shoulder"]["Ki"], "1/s", "one-drive law on the shoulder: "
+                                "integral gain on T_e", 0.0)
+    shoulder_kappa_one: float = _p(_ONE["shoulder"]["kappa"], "1", "one-drive law on the "
+                                   "shoulder: share kappa of the dead elbow's torque the "
+                                   "shoulder's is held to")
+    shoulder_kappa_d_one: float = _p(_ONE["shoulder"]["kappa_d"], "1", "one-drive law on the "
+                                     "shoulder: share kappa_d of the dead elbow's torque in "
+                                     "the derivative term (its damping)")
+    elbow_Kp_one: float = _p(_ONE["elbow"]["Kp"], "1", "one-drive law on the elbow (the "
+                             "shoulder's drive off): gain on T_e = tau_e - kappa tau_s", 0.0)
+    elbow_Kd_one: float = _p(_ONE["elbow"]["Kd"], "s", "one-drive law on the elbow: derivative "
+                             "gain on tau_e - kappa_d tau_s", 0.0)
+    elbow_Ki_one: float = _p(_ONE["elbow"]["Ki"], "1/s", "one-drive law on the elbow: integral "
+                             "gain on T_e", 0.0)
+    elbow_kappa_one: float = _p(_ONE["elbow"]["kappa"], "1", "one-drive law on the elbow: share "
+                                "kappa of the dead shoulder's torque the elbow's is held to")
+    elbow_kappa_d_one: float = _p(_ONE["elbow"]["kappa_d"], "1", "one-drive law on the elbow: "
+                                  "share kappa_d of the dead shoulder's torque in the "
+                                  "derivative term (its damping)")
 
     def validate(self) -> None:
         for f in fields(self):
@@ -736,10 +772,11 @@ class Supervisor:
 
 # ------------------------------------------------------------------------------ the reaction
 #: what drives the joints (the Integer output ``mode``): the controller, the supervisor's
-#: fallback law, nobody (safe torque off)
-MODE_CONTROLLER, MODE_FALLBACK, MODE_TORQUE_OFF = 0, 1, 2
+#: fallback law, nobody (safe torque off), the one-drive law on one joint with the other's
+#: drive off (Eq. S13)
+MODE_CONTROLLER, MODE_FALLBACK, MODE_TORQUE_OFF, MODE_ONE_DRIVE = 0, 1, 2, 3
 MODE_NAMES = {MODE_CONTROLLER: "controller", MODE_FALLBACK: "fallback",
-              MODE_TORQUE_OFF: "torque_off"}
+              MODE_TORQUE_OFF: "torque_off", MODE_ONE_DRIVE: "one_drive"}
 #: the interaction torque the fallback law is closed on: the cuff load cell through
 #: J^T(q_M), or the joint torque sensors T_HM
 CHANNEL_NONE, CHANNEL_LOAD_CELL, CHANNEL_JOINT_SENSORS = 0, 1, 2
@@ -757,29 +794,32 @@ class Commands:
     """What the supervisor commands the plant's drives, from the next sample on (README
     section 5): ``sto`` both drives' safe torque off, ``fallback`` both drives on the
     fallback law's voltages ``U`` (shoulder, elbow) instead of the controller's; ``mode``
-    which of the three drives the joints, ``channel`` the fallback law's measurement."""
+    what drives the joints, ``channel`` the fallback law's measurement; ``off`` the joint (1
+    shoulder, 2 elbow) whose drive alone is off (its STO set, its selector not) while the
+    one-drive law drives the other, 0 none."""
 
     sto: float = 0.0
     fallback: float = 0.0
     U: Tuple[float, float] = (0.0, 0.0)
     mode: int = MODE_CONTROLLER
     channel: int = CHANNEL_NONE
+    off: int = 0
 
 
 
 def real_outputs(out: Outputs, cmd: Commands) -> Tuple[float, ...]:
     """The supervisor's Real outputs in the order of :data:`OUTPUTS`, from the checks'
     ``out`` and the reaction's ``cmd`` (the FMU and the monolithic loop both write these)."""
+    if cmd.off:                 # one drive off, the one-drive law on the other
+        sto = (1.0, 0.0) if cmd.off == 1 else (0.0, 1.0)
+        return (*sto, out.tripped, out.trip_time, 1.0 - sto[0], 1.0 - sto[1], cmd.U[0],
+                cmd.U[1])
     return (cmd.sto, cmd.sto, out.tripped, out.trip_time, cmd.fallback, cmd.fallback,
             cmd.U[0], cmd.U[1])
 
 
 _CONTROLLER = Commands()
 _TORQUE_OFF = Commands(sto=1.0, mode=MODE_TORQUE_OFF)
-
-
-def _clamp(v: float, limit: float) -> float:
-    return limit if v > limit else (-limit if v < -limit else v)
 
 
 class Reaction:
@@ -791,16 +831,19 @@ class Reaction:
     (the controller's Eqs. 2-7 with fixed gains), closed on an interaction torque the
     violation does not implicate -- the cuff load cell through ``J^T(q_M)`` unless the load
     cell or an encoder is suspect (non-finite, frozen, out of range), then the joint torque
-    sensors. Safe torque off instead (``safe_state = 0``, or where the law cannot run): a
-    motor that disagrees with its armature model (S10) or a suspect current sensor, both
-    channels suspect, or, once the law drives, a non-finite value it needs (latched until a
-    reset). A reset of the checks gives the joints back to the controller.
+    sensors. A motor that disagrees with its armature model (S10) has its drive switched
+    off alone, and the one-drive law (Eq. S13, :class:`OneDriveLaw`) drives the other joint
+    -- unless the other motor disagrees with its model at that sample too. Safe torque off
+    on both instead (``safe_state = 0``, or where no law can run): both motors implausible,
+    a suspect current sensor, both channels suspect, or, once a law drives, a non-finite
+    value it needs (latched until a reset). A reset of the checks gives the joints back to
+    the controller.
 
     ``step(t, x, latched)`` after the checks' ``sample(t, x)`` returned ``latched``; returns
     the :class:`Commands` that hold from the next sample on.
     """
 
-    __slots__ = ("p", "cmd", "last", "t_last", "z", "tau_prev", "stop", "stop_since")
+    __slots__ = ("p", "cmd", "last", "t_last", "z", "tau_prev", "stop", "stop_since", "one")
 
     def __init__(self, p: SupervisorParameters):
         self.p = p
@@ -811,6 +854,7 @@ class Reaction:
         self.tau_prev = [0.0, 0.0]        # the measured torques of the previous sample
         self.stop = [0.0, 0.0]            # per joint: the sign of a runaway command braked
         self.stop_since = math.nan
+        self.one: OneDriveLaw | None = None   # Eq. S13, while one drive is off
 
     def set_parameters(self, p: SupervisorParameters) -> None:
         self.p = p
@@ -825,6 +869,8 @@ class Reaction:
             self.cmd = self._take_over(t, x, latched)
         elif self.cmd.mode == MODE_FALLBACK:
             self.cmd = self._law(t, x, self.cmd.channel, False)
+        elif self.cmd.mode == MODE_ONE_DRIVE:
+            self.cmd = self._one_drive(t, x, self.cmd.channel, self.cmd.off)
         self.last, self.t_last = x, t
         return self.cmd
 
@@ -843,8 +889,11 @@ class Reaction:
         return frozenset(bad)
 
     def _take_over(self, t, x, latched: Outputs) -> Commands:
-        if self.p.safe_state == 0 or latched.reason == MOTOR_IMPLAUSIBLE:
+        if self.p.safe_state == 0:
             return _TORQUE_OFF
+        dead = latched.reason_joint if latched.reason == MOTOR_IMPLAUSIBLE else 0
+        if dead and (not self.last or self._implausible(t, x, 2 - dead)):
+            return _TORQUE_OFF          # the other motor disagrees with its model too
         bad = self.suspects(x, latched)
         if bad & _CURRENTS:
             return _TORQUE_OFF
@@ -862,7 +911,36 @@ class Reaction:
         prev = self.measured(self.last, channel) if self.last else None
         self.tau_prev = list(prev) if prev is not None and all(map(math.isfinite, prev)) \
             else list(self.measured(x, channel))
+        if dead:                        # that drive off, Eq. S13 on the other
+            i = 2 - dead
+            tau = self.measured(x, channel)
+            if not math.isfinite(tau[0] + tau[1] + x[I1 + i]):
+                return _TORQUE_OFF
+            self.one = OneDriveLaw(i)
+            self.one.start(self.p, self.tau_prev, tau, x[I1 + i], self._speeds(t, x, bad)[i],
+                           t - self.t_last)
+            return self._one_drive(t, x, channel, dead)
         return self._law(t, x, channel, True, self._speeds(t, x, bad))
+
+    def _implausible(self, t, x, j: int) -> bool:
+        """Joint ``j``'s current against its armature model over the last interval (S10's
+        residual) beyond its tolerance."""
+        dt = t - self.t_last
+        if not dt > 0.0 or not math.isfinite(sum(self.last)):
+            return True
+        a, beta = armature_factors(self.p, dt)
+        residual, bound = current_residuals(self.p, a, beta, self.last, x)[j]
+        return not abs(residual) <= bound
+
+    def _one_drive(self, t, x, channel: int, off: int) -> Commands:
+        """One sample of Eq. S13 on the joint whose drive is on; joint ``off`` (1, 2) off."""
+        i = 2 - off
+        tau = self.measured(x, channel)
+        if not math.isfinite(tau[0] + tau[1] + x[I1 + i]):
+            return _TORQUE_OFF                      # the law cannot run: latched off
+        U = self.one.step(self.p, tau, x[I1 + i], t - self.t_last if self.last else 0.0)
+        return Commands(fallback=1.0, U=(U, 0.0) if i == 0 else (0.0, U),
+                        mode=MODE_ONE_DRIVE, channel=channel, off=off)
 
     def _speeds(self, t, x, bad) -> Tuple[float, float]:
         """The joint speeds the law starts from: the speed sensors, or where they are suspect
@@ -898,39 +976,37 @@ class Reaction:
                                       (p.elbow_Kp_fb, p.elbow_Kd_fb))):
             D = (tau[j] - self.tau_prev[j]) / dt if dt > 0.0 else 0.0
             T_u = Kp * tau[j] + Kd * D
-            T_i = T_u - p.Kt * x[I1 + j]
             sign = self.stop[j]
             if sign or first:   # the integrator where the armature makes T_u at this speed
                 w = x[DQ1 + j] if sign and math.isfinite(x[DQ1 + j]) else speeds[j]
-                self.z[j] = _clamp(p.RA * T_u / p.Kt + p.Ke * w - p.Kp2_fb * T_i, U_max)
+                self.z[j] = bumpless_z(p, T_u, x[I1 + j], w)
             if sign:        # the stop phase: full reverse while the joint still runs away
                 if (first or sign * (x[THM1 + j] - self.last[THM1 + j]) < 0.0) \
                         and sign * w > 0.0 and t - self.stop_since <= p.stop_time_max + TIME_EPS:
                     out.append(-sign * U_max)
                     continue
                 self.stop[j] = 0.0          # ended: the law from here, started bumpless
-            v = p.Kp2_fb * T_i + self.z[j]
-            out.append(_clamp(v, U_max))
-            inc = dt * p.Ki2_fb * T_i
-            if (v >= U_max and inc > 0.0) or (v <= -U_max and inc < 0.0):
-                inc = 0.0                           # conditional integration
-            self.z[j] = _clamp(self.z[j] + inc, U_max)
+            U, self.z[j] = inner_pi(p, self.z[j], T_u, x[I1 + j], dt)
+            out.append(U)
         self.tau_prev = [tau[0], tau[1]]
         return Commands(fallback=1.0, U=(out[0], out[1]), mode=MODE_FALLBACK, channel=channel)
 
     # -------------------------------------------------------------------------- state
     def to_json(self) -> dict:
         c = self.cmd
-        return dict(cmd=[c.sto, c.fallback, c.U[0], c.U[1], c.mode, c.channel],
+        return dict(cmd=[c.sto, c.fallback, c.U[0], c.U[1], c.mode, c.channel, c.off],
                     last=[_f(v) for v in self.last], t_last=_f(self.t_last), z=list(self.z),
                     tau_prev=list(self.tau_prev), stop=list(self.stop),
-                    stop_since=_f(self.stop_since))
+                    stop_since=_f(self.stop_since),
+                    one=None if self.one is None else self.one.to_json())
 
     @classmethod
     def from_json(cls, p: SupervisorParameters, d: dict) -> "Reaction":
         r = cls(p)
-        sto, fb, u1, u2, mode, channel = d["cmd"]
-        r.cmd = Commands(float(sto), float(fb), (float(u1), float(u2)), int(mode), int(channel))
+        sto, fb, u1, u2, mode, channel, off = d["cmd"]
+        r.cmd = Commands(float(sto), float(fb), (float(u1), float(u2)), int(mode), int(channel),
+                         int(off))
+        r.one = None if d.get("one") is None else OneDriveLaw.from_json(d["one"])
         r.last = [float(v) for v in d["last"]]
         r.t_last = float(d["t_last"])
         r.z = [float(v) for v in d["z"]]

@@ -110,7 +110,7 @@ def test_a_frozen_encoder_closes_the_law_on_the_joint_torque_sensors():
 
 @pytest.mark.parametrize("change, reason", [
     ({"elbow.iA": math.nan}, sm.NON_FINITE),                   # the current sensor
-    ({"applied": [0.0, 0.0]}, sm.MOTOR_IMPLAUSIBLE),           # drives that do not obey
+    ({"U": [4.0, -4.0], "applied": [0.0, 0.0]}, sm.MOTOR_IMPLAUSIBLE),   # both drives disobey
 ])
 def test_where_the_law_cannot_run_the_reaction_is_torque_off(change, reason):
     sig = Signals()
@@ -119,6 +119,98 @@ def test_where_the_law_cannot_run_the_reaction_is_torque_off(change, reason):
     tripped = [(o, c) for *_, o, c in rows if o.tripped]
     assert tripped and tripped[0][0].reason == reason
     assert all(c == sm.Commands(sto=1.0, mode=sm.MODE_TORQUE_OFF) for _, c in tripped)
+
+
+def one_drive_reference(p, i, samples):
+    """Eq. S13 of supervisor_fmu/README.md written out from the README, independently of
+    safetysupervisor_onedrive: the healthy joint ``i``'s voltages over ``samples`` (``[(t,
+    x)]``, the first the takeover, preceded by one sample), the torques from the load cell."""
+    j = ("shoulder", "elbow")[i]
+    Kp, Kd, Ki = (getattr(p, f"{j}_{n}_one") for n in ("Kp", "Kd", "Ki"))
+    kappa, kappa_d = getattr(p, f"{j}_kappa_one"), getattr(p, f"{j}_kappa_d_one")
+
+    def tau(x):
+        q1, q12 = x[sm.Q1], x[sm.Q1] + x[sm.Q2]
+        shoulder = ((p.l1 * math.cos(q1) + p.l2 * math.cos(q12)) * x[sm.FX]
+                    + (p.l1 * math.sin(q1) + p.l2 * math.sin(q12)) * x[sm.FY] + x[sm.TZ])
+        elbow = p.l2 * math.cos(q12) * x[sm.FX] + p.l2 * math.sin(q12) * x[sm.FY] + x[sm.TZ]
+        return (shoulder, elbow)[i], (shoulder, elbow)[1 - i]
+
+    (t0, x0), (t1, x1) = samples[0], samples[1]
+    ti, td = tau(x1)
+    pi, pd = tau(x0)
+    dt = t1 - t0
+    e, s_prev = ti - kappa * td, pi - kappa_d * pd
+    D = ((ti - kappa_d * td) - s_prev) / dt
+    held = p.Kt * x1[sm.I1 + i]                 # the motor torque at the takeover
+    w = (held - Kp * e - Kd * D) / Ki           # so that T_u = held
+    z = p.RA * x1[sm.I1 + i] + p.Ke * x1[sm.DQ1 + i]    # U = RA i + Ke dq: the current kept
+    out = []
+    for (ta, xa), (tb, xb) in zip(samples[:-1], samples[1:]):
+        ti, td = tau(xb)
+        pi, pd = tau(xa)
+        dt = tb - ta
+        e = ti - kappa * td
+        T_u = Kp * e + Kd * ((ti - kappa_d * td) - (pi - kappa_d * pd)) / dt + Ki * w
+        T_i = T_u - p.Kt * xb[sm.I1 + i]
+        v = p.Kp2_fb * T_i + z
+        out.append(max(-p.U_max, min(p.U_max, v)))
+        if abs(v) < p.U_max:
+            z += dt * p.Ki2_fb * T_i
+            w += dt * e
+    return out
+
+
+@pytest.mark.parametrize("dead", [1, 2])
+def test_a_dead_drive_is_switched_off_alone_and_the_other_runs_the_one_drive_law(dead):
+    """S10 on one joint (its drive applies 0 V whatever it is told): that drive's STO alone,
+    the other's selector set, Eq. S13 on the load cell; its voltages those of the README's
+    equations computed independently (and at the takeover the one that keeps the current:
+    no jump in the motor torque)."""
+    sig = Signals()
+    react(P, sig, 5)
+    healthy = 2 - dead
+    U = lambda k: [3.0 * u for u in sig.command(k)]        # noqa: E731  (6 V, -3 V)
+    applied = lambda k: [0.0 if j == dead - 1 else U(k)[j] for j in (0, 1)]    # noqa: E731
+    rows, sup, reaction = react(P, sig, 3, U=U, applied=applied)
+    tripped = [r for r in rows if r[2].tripped]
+    assert tripped and tripped[0][2].reason == sm.MOTOR_IMPLAUSIBLE
+    assert tripped[0][2].reason_joint == dead
+    before = rows[rows.index(tripped[0]) - 1]
+    more, _, _ = react(P, sig, 6, sup=sup, reaction=reaction, U=U, applied=applied)
+    seq = [(before[0], before[1])] + [(t, x) for t, x, *_ in tripped + more]
+    cmds = [c for *_, c in tripped + more]
+    assert all((c.mode, c.channel, c.off) == (sm.MODE_ONE_DRIVE, sm.CHANNEL_LOAD_CELL, dead)
+               for c in cmds)
+    assert all(c.U[dead - 1] == 0.0 for c in cmds)
+    expected = one_drive_reference(P, healthy, seq)
+    got = [c.U[healthy] for c in cmds]
+    assert got == pytest.approx(expected, rel=1e-12, abs=1e-12)
+    x = seq[1][1]
+    assert got[0] == pytest.approx(P.RA * x[sm.I1 + healthy] + P.Ke * x[sm.DQ1 + healthy],
+                                   rel=1e-12)
+    assert len(set(got)) == len(got), "the law moves the voltage every sample"
+    reals = sm.real_outputs(tripped[0][2], cmds[0])
+    sto = (1.0, 0.0) if dead == 1 else (0.0, 1.0)
+    assert reals[:2] == sto and reals[4:6] == (1.0 - sto[0], 1.0 - sto[1])
+    assert reals[6 + dead - 1] == 0.0 and reals[6 + healthy] == got[0]
+    copy = sm.Reaction.from_json(P, reaction.to_json())
+    twin = sm.Supervisor.from_json(P, sup.to_json())
+    for _ in range(5):
+        t, x = sig.sample(U=U, applied=applied)
+        assert reaction.step(t, x, sup.sample(t, x)) == copy.step(t, list(x),
+                                                                  twin.sample(t, list(x)))
+
+
+def test_the_one_drive_law_escalates_to_torque_off_when_its_current_turns_non_finite():
+    sig = Signals()
+    react(P, sig, 5)
+    applied = lambda k: [0.0, sig.command(k)[1]]    # noqa: E731  the shoulder dead
+    rows, sup, reaction = react(P, sig, 3, applied=applied)
+    assert rows[-1][3].mode == sm.MODE_ONE_DRIVE
+    rows, _, _ = react(P, sig, 2, sup=sup, reaction=reaction, applied=applied,
+                       **{"elbow.iA": math.nan})
+    assert rows[-1][3] == sm.Commands(sto=1.0, mode=sm.MODE_TORQUE_OFF)
 
 
 def test_safe_state_zero_reacts_with_torque_off_and_monitoring_does_not_react():

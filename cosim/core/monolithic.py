@@ -159,9 +159,10 @@ class SupervisorModel:
 
     def drive(self, U) -> tuple:
         """The plant's drive inputs: each joint's voltage (the fallback law's where it
-        drives) and the STO flags (plant_fmu/README.md Eqs. P10, P12)."""
-        c, selected = self.cmd, self.selected
-        return selected(U[0], c.fallback, c.U[0]), selected(U[1], c.fallback, c.U[1]), c.sto
+        drives) and STO flag (plant_fmu/README.md Eqs. P10, P12), as the FMU's outputs."""
+        sto1, sto2, _, _, fb1, fb2, uf1, uf2 = self.m.real_outputs(self.out, self.cmd)
+        selected = self.selected
+        return selected(U[0], fb1, uf1), selected(U[1], fb2, uf2), sto1, sto2
 
     def sample(self, t, x):
         self.out = self.s.sample(t, x)
@@ -222,8 +223,8 @@ def closed_loop(plant, law, motion: Callable[[int], Sequence[float]], n: int, h:
         if supervisor is None:
             x = step(x, (out[0], out[1], qh[0], qh[1], qh[2], qh[3]), h)
         else:
-            u1, u2, sto = supervisor.drive(out)
-            x = step(x, (u1, u2, qh[0], qh[1], qh[2], qh[3], sto, sto), h)
+            u1, u2, sto1, sto2 = supervisor.drive(out)
+            x = step(x, (u1, u2, qh[0], qh[1], qh[2], qh[3], sto1, sto2), h)
         advance(THM, TL, h)
         if supervisor is not None:      # its sample at t_k, output from t_(k+1) on
             supervisor.sample(t, (Fx, Fy, Tz, THM[0], THM[1], q1, q2, dq1, dq2, i1, i2, out[0],
