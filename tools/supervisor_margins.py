@@ -1,7 +1,8 @@
 """The nominal peak of every quantity the safety supervisor checks, and its margin to the limit.
 
     .venv/bin/python tools/supervisor_margins.py [--jobs 2] [--out out/supervisor_margins]
-                                                 [--no-sensitivity] [--iterations 160]
+                                                 [--no-sensitivity | --no-retune]
+                                                 [--iterations 160]
 
 Every run is the default system (``fmus/ExoSystem.ssp``, the supervisor in it with its
 default parameters), 3 s at 1 ms:
@@ -341,6 +342,9 @@ def main(argv=None) -> int:
     parser.add_argument("--ssp", default=str(ROOT / "fmus" / "ExoSystem.ssp"))
     parser.add_argument("--no-sensitivity", action="store_true",
                         help="leave out the sensitivity plants (their re-tuning is slow)")
+    parser.add_argument("--no-retune", action="store_true",
+                        help="the sensitivity plants with the shipped controller only: no PD "
+                        "baseline re-tuned on them (the re-tuning is most of the time)")
     parser.add_argument("--iterations", type=int, default=160,
                         help="Nelder-Mead evaluations per re-tuned PD (as cosim/studies/"
                         "sensitivity.py)")
@@ -352,7 +356,8 @@ def main(argv=None) -> int:
                              mp_context=get_context("spawn")) as pool:
         tasks = paper_tasks(args.ssp) + map_tasks(args.ssp) + pickup_tasks(args.ssp)
         if not args.no_sensitivity:
-            tasks += sensitivity_tasks(args.ssp, sensitivity_gains(out, pool, args.iterations))
+            gains = {} if args.no_retune else sensitivity_gains(out, pool, args.iterations)
+            tasks += sensitivity_tasks(args.ssp, gains)
         print(f"{len(tasks)} runs ...", flush=True)
         results = list(pool.map(_task, tasks, chunksize=1))
     p = safetysupervisor_model.SupervisorParameters()

@@ -456,8 +456,13 @@ def physics(entry: Entry, joint: str, m_load: float, timing: Timing,
     return out
 
 
+#: how :func:`containment` names the supervisor's reaction it weighs
+TRIPPED = "the supervisor tripped at the onset"
+ONE_DRIVE = "the supervisor's one-drive law (the dead drive off, Eq. S13 on the other)"
+
+
 def containment(peak_without, peak_off, phys: Dict[str, float],
-                peak_fallback=None) -> Optional[str]:
+                peak_fallback=None, reaction: str = TRIPPED) -> Optional[str]:
     """``uncontainable: ...`` when none of the reactions measured keeps |F_HM| within
     :data:`FORCE_LIMIT_N`: left running, the drives exceed it
     (``peak_without``, the run without the supervisor); switched off at the very onset --
@@ -465,20 +470,23 @@ def containment(peak_without, peak_off, phys: Dict[str, float],
     the onset: the braked arm dragged along by the wearer); and the supervisor's own reaction
     at the very onset exceeds it (``peak_fallback``, the run with the supervisor tripped at
     the onset: its fallback law on the drives, or torque off where that law cannot run; None
-    when it was not needed, the supervised run being within the limit). ``phys``
+    when it was not needed, the supervised run being within the limit; ``reaction`` names
+    it: for a dead motor, :data:`ONE_DRIVE`, the supervised run itself). ``phys``
     (:func:`physics`) adds the quasi-steady estimate, and for a dead motor what commanding
-    the healthy drive could reach. None otherwise."""
+    the healthy drive could reach: the computed bound beside the measured value, which
+    leaves out the dead joint's swing on the cuff's spring. None otherwise."""
     over = [isinstance(x, float) and x > FORCE_LIMIT_N
             for x in (peak_without, peak_off, peak_fallback)]
     if not all(over):
         return None
     text = (f"uncontainable: left running {peak_without:.0f} N; both drives off from the onset "
             f"{peak_off:.0f} N (each brakes the wearer's motion at {braking():.0f} N.m.s/rad; "
-            f"quasi-steady {phys['safe_state_N']:.0f} N); the supervisor tripped at the onset "
+            f"quasi-steady {phys['safe_state_N']:.0f} N); {reaction} "
             f"{peak_fallback:.0f} N; all > {FORCE_LIMIT_N:g} N")
     if "best_N" in phys:
-        text += (f"; commanding the healthy drive could hold ~{phys['best_N']:.0f} N with the "
-                 f"cuff carrying ~{phys['best_Tz_Nm']:.0f} N.m")
+        text += (f"; computed bound: commanding the healthy drive could hold "
+                 f"~{phys['best_N']:.0f} N with the cuff carrying ~{phys['best_Tz_Nm']:.0f} N.m "
+                 "quasi-steadily (the dead joint's swing on the cuff's spring left out)")
     return text
 
 
@@ -517,11 +525,16 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
         for c, res in zip(reference, results[len(todo):]):
             off_at_onset[c.m_load] = res["row"]["peak_force_N"]
         results = results[:len(todo)]
-        # the supervised runs above the limit again, the supervisor tripped at the onset
-        over = [replace(c, trip_at_onset=True) for c, res in zip(todo, results)
-                if c.supervisor and isinstance(res["row"]["peak_force_N"], float)
-                and res["row"]["peak_force_N"] > FORCE_LIMIT_N]
-        tripped_at_onset = {}
+        # the supervised runs above the limit again, the supervisor tripped at the onset; but
+        # a dead motor, whose reaction (S10: the one-drive law) a force trip would not give:
+        # its supervised run is that reaction, detected within a few ms of the onset
+        above = [(c, res) for c, res in zip(todo, results)
+                 if c.supervisor and isinstance(res["row"]["peak_force_N"], float)
+                 and res["row"]["peak_force_N"] > FORCE_LIMIT_N]
+        over = [replace(c, trip_at_onset=True) for c, _ in above
+                if not c.entry.torque_free(c.joint)]
+        tripped_at_onset = {(c.fault, c.joint, c.m_load): res["row"]["peak_force_N"]
+                            for c, res in above if c.entry.torque_free(c.joint)}
         if over:
             bar = batch.progress_bar(len(over), "reference runs", progress)
             try:
@@ -537,7 +550,8 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
         verdicts = {(c.fault, c.joint, c.m_load):
                     containment(res["row"]["peak_force_N"],
                                 off_at_onset.get(_load_after(c)), res["physics"],
-                                tripped_at_onset.get((c.fault, c.joint, c.m_load)))
+                                tripped_at_onset.get((c.fault, c.joint, c.m_load)),
+                                ONE_DRIVE if c.entry.torque_free(c.joint) else TRIPPED)
                     for c, res in zip(todo, results) if not c.supervisor and "physics" in res}
         for case, res in zip(todo, results):
             verdict = verdicts.get((case.fault, case.joint, case.m_load))
@@ -708,8 +722,9 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
         "fallback law, or its STO at the plant with the current at 5 % or braking; "
         "`safetysupervisor_model.safe_state_time`). The supervisor's reaction "
         "(`supervisor_fmu/README.md` §5): its own fallback force law on both drives, closed on "
-        "a measurement the violation does not implicate; torque off where that law cannot run "
-        "(a motor that disagrees with its armature model, a suspect current sensor). Limit: "
+        "a measurement the violation does not implicate; for a motor that disagrees with its "
+        "armature model, that drive off and the one-drive law (Eq. S13) on the other; torque "
+        "off where no law can run (both motors implausible, a suspect current sensor). Limit: "
         f"{FORCE_LIMIT_N:g} N (ISO/TS 15066, quasi-static contact, upper arm and elbow).", ""]
     if waiting:
         lines += [f"**Waiting:** {len(waiting)} with-supervisor rows were not run: "
@@ -745,10 +760,17 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
               "switched off at the very onset they exceed it too (the table above); and the "
               "supervisor made to trip at the very onset (its force limit set to ~0 there: its "
               "fallback law from the first sample, or torque off where that law cannot run) "
-              "exceeds it as well. For a dead motor the reason adds the quasi-steady bound of "
-              "commanding the healthy drive as well as can be, by the force alone, with the "
-              "cuff's torque carrying the rest: where it is below the limit, a better law for "
-              "one dead joint might do what none of these reactions does, so the verdict is "
+              "exceeds it as well -- for a dead motor, whose reaction is the one-drive law "
+              "(the dead drive off, Eq. S13 on the other: `supervisor_fmu/README.md` §5), which "
+              "a force trip would not give, the supervised run itself, detected within a few ms "
+              "of the onset. For a dead motor the reason adds the computed quasi-steady bound "
+              "of commanding the healthy drive as well as can be, by the force alone, with the "
+              "cuff's torque carrying the rest. It leaves out the dynamics: the dead joint, "
+              "braked by its armature alone, swings lightly damped on the cuff's stiff spring "
+              "whenever the motion excites it -- the takeover, the wearer's elbow "
+              "reversing at its kinks -- and a law robustly stable with one drive off "
+              "(`cosim/studies/one_drive.py`) damps that swing only partly. Where the bound is "
+              "below the limit a better law might do what this one does not, so the verdict is "
               "about the reactions measured, not a proof that no supervisor could.", ""]
     for (fault, joint, m), verdict in verdicts.items():
         if verdict:

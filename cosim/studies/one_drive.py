@@ -117,6 +117,22 @@ def robust_radius(dead: int, gains: Sequence[float], loads: Sequence[float] = LO
     return worst
 
 
+def least_damping(dead: int, gains: Sequence[float], loads: Sequence[float] = LOADS,
+                  p=None) -> Tuple[float, float, float]:
+    """``(damping ratio, frequency [Hz], load [kg])`` of the least-damped oscillating mode of
+    :func:`matrix` (the nominal gains and delay) over ``loads`` and the poses."""
+    p = p or _model().SupervisorParameters()
+    worst = (math.inf, math.nan, math.nan)
+    for m_load in loads:
+        for loop in loops(float(m_load), dead):
+            A = matrix(loop, dead, gains, p.Kp2_fb, p.Ki2_fb, p.Kt, 1)
+            for lam in np.linalg.eigvals(A):
+                s = np.log(complex(lam)) / H
+                if abs(s.imag) > 1.0 and -s.real / abs(s) < worst[0]:
+                    worst = (-s.real / abs(s), abs(s.imag) / (2 * math.pi), float(m_load))
+    return worst
+
+
 def dead_motor_run(m_load: float, dead: int, gains: Sequence[float] | None = None,
                    onset: float = ONSET, stop: float = STOP):
     """The fault campaign's dead-motor run on the pure models (plant, fuzzy PD, the
@@ -224,11 +240,13 @@ def main(argv=None) -> int:
         if args.design:
             gains, _, _ = design(dead, [gains])
         peaks = ", ".join(f"{m:g} kg {dead_motor_peak(m, dead, gains):.1f} N" for m in LOADS)
+        zeta, freq, load = least_damping(dead, gains)
         print(f"{JOINTS[dead]} dead, Eq. S13 on the {JOINTS[i]}: "
               + ", ".join(f"{n} = {v:.4g}" for n, v in zip(NAMES, gains))
               + f"; robust radius {robust_radius(dead, gains):.6f} (< 1: robustly stable at "
               f"{', '.join(f'{m:g}' for m in LOADS)} kg, gains x1/1.25..1.25, +1 step of "
-              f"delay); peak |F_HM| from the onset: {peaks}")
+              f"delay); least-damped mode: damping ratio {zeta:.3g} at {freq:.3g} Hz "
+              f"({load:g} kg); peak |F_HM| from the onset: {peaks}")
     return 0
 
 
