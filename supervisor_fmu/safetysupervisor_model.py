@@ -142,10 +142,12 @@ def _fallback_defaults() -> dict:
 _FALLBACK = _fallback_defaults()
 
 #: Eq. S13's defaults, per healthy drive (the other one off): designed by
-#: cosim/studies/one_drive.py (least peak |F_HM| of the fault campaign's dead-motor runs at 0
-#: and 10 kg, robustly stable with one drive off at 0-10 kg with a step of extra delay)
-_ONE = dict(shoulder=dict(Kp=0.2887, Kd=0.0852, Ki=1.054, kappa=2.397, kappa_d=1.242),
-            elbow=dict(Kp=0.7133, Kd=0.01613, Ki=0.9997, kappa=0.690, kappa_d=0.671))
+#: cosim/studies/one_drive.py (least peak |F_HM| of a dead and of a runaway drive at 0 and
+#: 10 kg, robustly stable with one drive off at 0-10 kg with a step of extra delay); none on
+#: the elbow (gains 0: a dead shoulder gets torque off, which keeps more cases within the
+#: limit than the best law found: README section 5)
+_ONE = dict(shoulder=dict(Kp=0.2972, Kd=0.08173, Ki=1.054, kappa=2.496, kappa_d=1.285),
+            elbow=dict(Kp=0.0, Kd=0.0, Ki=0.0, kappa=0.0, kappa_d=0.0))
 
 
 def _p(default, unit: str, description: str, minimum=None, strict: bool = False,
@@ -204,7 +206,7 @@ class SupervisorParameters:
     THM_opp: float = _p(0.5, "N.m", "(S11) a saturated command opposes the wearer when "
                         "sign(U) T_HM < -THM_opp and that torque grew since the last sample",
                         0.0)
-    opp_samples: int = _p(8, "samples", "(S11) consecutive samples a saturated command may "
+    opp_samples: int = _p(4, "samples", "(S11) consecutive samples a saturated command may "
                           "oppose the wearer (0: check off)", 0, kind="Integer")
     safe_state: int = _p(1, "", "the reaction to a trip: 1 the fallback law drives both joints "
                          "(torque off where it cannot, README section 5), 0 safe torque off on "
@@ -892,8 +894,10 @@ class Reaction:
         if self.p.safe_state == 0:
             return _TORQUE_OFF
         dead = latched.reason_joint if latched.reason == MOTOR_IMPLAUSIBLE else 0
-        if dead and (not self.last or self._implausible(t, x, 2 - dead)):
-            return _TORQUE_OFF          # the other motor disagrees with its model too
+        if dead and (not self.last or self._implausible(t, x, 2 - dead)
+                     or not any(OneDriveLaw.gains(self.p, 2 - dead)[:3])):
+            return _TORQUE_OFF          # the other motor disagrees with its model too, or no
+                                        # one-drive law on it (its gains 0)
         bad = self.suspects(x, latched)
         if bad & _CURRENTS:
             return _TORQUE_OFF

@@ -53,10 +53,14 @@ def loop_plant(m_load):
 @pytest.mark.parametrize("healthy", [0, 1])
 def test_the_shipped_gains_are_robustly_stable_with_one_drive_off(healthy):
     """Every eigenvalue inside the unit circle at 0-10 kg, every pose, the gains x1/1.25 ..
-    1.25, with the controller's delay and one step more; the quasi-steady force optimum as
-    the share (kappa = 1: the torques equal, the cuff carrying a pure torque) is not."""
+    1.25, with the controller's delay and one step more (the shoulder's shipped law; on the
+    elbow, where torque off is shipped, the law found); the quasi-steady force optimum as the
+    share (kappa = 1: the torques equal, the cuff carrying a pure torque) is not."""
     dead = 1 - healthy
     gains = one_drive.shipped(healthy)
+    if healthy == 1:
+        assert gains == one_drive.TORQUE_OFF
+        gains = one_drive.ELBOW_FOUND
     assert one_drive.robust_radius(dead, gains) < 1.0
     Kp, Kd, Ki, _, _ = gains
     assert one_drive.robust_radius(dead, (2.0, 0.01, Ki, 1.0, 1.0), loads=(0.0,)) > 1.0 or \

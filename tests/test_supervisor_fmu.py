@@ -324,24 +324,30 @@ def test_the_fallback_law_takes_both_drives_one_step_after_the_trip(systems, m_l
 
 
 @pytest.mark.slow
-def test_the_paper_runs_and_the_robustness_map_never_trip_the_supervisor():
+def test_the_paper_runs_and_the_robustness_map_trip_the_supervisor_only_beyond_iso():
     """Every co-simulation run of the paper's protocol (40) and of the robustness map (60),
-    with the supervisor's defaults (enforce = true): no trip."""
+    with the supervisor's defaults (enforce = true, F_max the ISO/TS 15066 limit): the
+    shipped controller's runs of the paper's protocol never trip; a trip anywhere is the
+    force limit (S2), a controller pressing more than 150 N into the wearer (the
+    Ziegler-Nichols PD at 5 and 10 kg; the corner of the map beyond the paper's cases), never
+    another check."""
     from cosim.core.master import Master
     from cosim.core.ssp import DEFAULT_SSP, read
     from cosim.studies import paper, sweep
     system = read(DEFAULT_SSP)
     spec = sweep.load_spec("robustness")
-    runs = [r for r in paper.plan(DEFAULT_SSP)[0] if r.kind == "cosim"]
-    runs += sweep.plan(spec, system, sweep.load_gains(spec.gains))
+    runs = [("paper", r) for r in paper.plan(DEFAULT_SSP)[0] if r.kind == "cosim"]
+    runs += [("map", r) for r in sweep.plan(spec, system, sweep.load_gains(spec.gains))]
     assert len(runs) == 100
     tripped = []
-    for run in runs:
+    for group, run in runs:
         r = Master(system, run.settings, run.experiment).run()
         assert r.failure is None, run.label or run.params
         if r["supervisor.tripped"].any():
-            tripped.append((run.label or run.params, int(r["supervisor.reason"][-1])))
-    assert tripped == []
+            tripped.append((group, run.label or run.params, int(r["supervisor.reason"][-1]),
+                            run.settings.get("controller.fuzzy", True)))
+    assert all(reason == sm.FORCE for _, _, reason, _ in tripped), tripped
+    assert not [t for t in tripped if t[0] == "paper" and t[3] is True], tripped
 
 
 @pytest.mark.slow

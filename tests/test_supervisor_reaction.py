@@ -161,12 +161,18 @@ def one_drive_reference(p, i, samples):
     return out
 
 
+#: Eq. S13 on the elbow (not shipped: a dead shoulder gets torque off by default)
+ELBOW_LAW = dataclasses.replace(P, elbow_Kp_one=0.7, elbow_Kd_one=0.02, elbow_Ki_one=1.0,
+                                elbow_kappa_one=0.7, elbow_kappa_d_one=0.65)
+
+
 @pytest.mark.parametrize("dead", [1, 2])
 def test_a_dead_drive_is_switched_off_alone_and_the_other_runs_the_one_drive_law(dead):
     """S10 on one joint (its drive applies 0 V whatever it is told): that drive's STO alone,
     the other's selector set, Eq. S13 on the load cell; its voltages those of the README's
     equations computed independently (and at the takeover the one that keeps the current:
-    no jump in the motor torque)."""
+    no jump in the motor torque). The shoulder's law is shipped; the elbow's is given."""
+    P = ELBOW_LAW if dead == 1 else globals()["P"]
     sig = Signals()
     react(P, sig, 5)
     healthy = 2 - dead
@@ -205,12 +211,25 @@ def test_a_dead_drive_is_switched_off_alone_and_the_other_runs_the_one_drive_law
 def test_the_one_drive_law_escalates_to_torque_off_when_its_current_turns_non_finite():
     sig = Signals()
     react(P, sig, 5)
-    applied = lambda k: [0.0, sig.command(k)[1]]    # noqa: E731  the shoulder dead
-    rows, sup, reaction = react(P, sig, 3, applied=applied)
+    U = lambda k: [3.0 * u for u in sig.command(k)]    # noqa: E731
+    applied = lambda k: [U(k)[0], 0.0]                 # noqa: E731  the elbow dead
+    rows, sup, reaction = react(P, sig, 3, U=U, applied=applied)
     assert rows[-1][3].mode == sm.MODE_ONE_DRIVE
-    rows, _, _ = react(P, sig, 2, sup=sup, reaction=reaction, applied=applied,
-                       **{"elbow.iA": math.nan})
+    rows, _, _ = react(P, sig, 2, sup=sup, reaction=reaction, U=U, applied=applied,
+                       **{"shoulder.iA": math.nan})
     assert rows[-1][3] == sm.Commands(sto=1.0, mode=sm.MODE_TORQUE_OFF)
+
+
+def test_a_dead_shoulder_gets_torque_off_by_default():
+    """The elbow's one-drive gains are 0 by default: no law on the elbow, both drives off."""
+    assert sm.OneDriveLaw.gains(P, 1) == (0.0,) * 5
+    sig = Signals()
+    react(P, sig, 5)
+    U = lambda k: [3.0 * u for u in sig.command(k)]    # noqa: E731
+    rows, _, _ = react(P, sig, 3, U=U, applied=lambda k: [0.0, U(k)[1]])
+    tripped = [(o, c) for *_, o, c in rows if o.tripped]
+    assert tripped and tripped[0][0].reason_joint == 1
+    assert all(c == sm.Commands(sto=1.0, mode=sm.MODE_TORQUE_OFF) for _, c in tripped)
 
 
 def test_safe_state_zero_reacts_with_torque_off_and_monitoring_does_not_react():

@@ -46,6 +46,13 @@ ONSET, STOP = 1.0, 3.0
 JOINTS = ("shoulder", "elbow")
 #: the law's gains in the order of OneDriveLaw.gains
 NAMES = ("Kp", "Kd", "Ki", "kappa", "kappa_d")
+#: the best law :func:`design` found on the elbow for a dead shoulder, not shipped: lower
+#: than torque off for a dead shoulder at 10 kg, above the limit after a runaway shoulder
+#: drive where torque off stays within it (``python -m cosim.studies.one_drive``, README
+#: section 5)
+ELBOW_FOUND = (0.7044, 0.01879, 0.9997, 0.688, 0.6563)
+#: no law on that joint: torque off on both drives (Reaction, README section 5)
+TORQUE_OFF = (0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def _model():
@@ -134,10 +141,12 @@ def least_damping(dead: int, gains: Sequence[float], loads: Sequence[float] = LO
 
 
 def dead_motor_run(m_load: float, dead: int, gains: Sequence[float] | None = None,
-                   onset: float = ONSET, stop: float = STOP):
+                   onset: float = ONSET, stop: float = STOP, runaway: bool = False):
     """The fault campaign's dead-motor run on the pure models (plant, fuzzy PD, the
     supervisor's checks and reaction, the wearer's motion with its onset): joint ``dead``'s
-    drive off from ``onset``; ``gains`` of Eq. S13 on the other joint (default: the shipped).
+    drive off from ``onset`` (``runaway``: instead it applies +U_max whatever it is told,
+    until the supervisor's STO); ``gains`` of Eq. S13 on the other joint (default: the
+    shipped), all 0 for torque off on both.
     Returns ``(time, |F_HM|, mode)`` arrays from 0 to ``stop``."""
     from controller_fmu import fuzzypd_model as ctl
     from cosim.core.monolithic import FuzzyPDLaw
@@ -176,10 +185,12 @@ def dead_motor_run(m_load: float, dead: int, gains: Sequence[float] | None = Non
         U = law.output(THM, TL)
         sto1, sto2, _, _, fb1, fb2, uf1, uf2 = m.real_outputs(out, cmd)
         sto = [sto1, sto2]
-        if k >= k_on:
+        u = [plant.selected_voltage(U[0], fb1, uf1), plant.selected_voltage(U[1], fb2, uf2)]
+        if k >= k_on and runaway:
+            u[dead] = p.U_max                        # the drive applies +U_max, STO aside
+        elif k >= k_on:
             sto[dead] = 1.0                          # the dead drive, whatever is commanded
-        u1 = plant.selected_voltage(U[0], fb1, uf1)
-        u2 = plant.selected_voltage(U[1], fb2, uf2)
+        u1, u2 = u
         x = stepper.step(x, (u1, u2, qh[0], qh[1], qh[2], qh[3], sto[0], sto[1]), H)
         law.advance(THM, TL, H)
         sample = (Fx, Fy, Tz, THM[0], THM[1], q1, q2, dq1, dq2, i1, i2, U[0], U[1])
@@ -188,19 +199,28 @@ def dead_motor_run(m_load: float, dead: int, gains: Sequence[float] | None = Non
     return np.asarray(time), np.asarray(force), np.asarray(mode)
 
 
-def dead_motor_peak(m_load: float, dead: int, gains: Sequence[float] | None = None) -> float:
+def dead_motor_peak(m_load: float, dead: int, gains: Sequence[float] | None = None,
+                    runaway: bool = False, stop: float = STOP) -> float:
     """Peak |F_HM| of :func:`dead_motor_run` from the onset on (inf if the plant diverges)."""
     try:
-        t, force, _ = dead_motor_run(m_load, dead, gains)
+        t, force, _ = dead_motor_run(m_load, dead, gains, stop=stop, runaway=runaway)
     except plant.DivergenceError:
         return math.inf
     return float(force[t >= ONSET - 1e-9].max())
 
 
+def worst_peak(dead: int, gains: Sequence[float], loads: Sequence[float] = (0.0, 10.0)):
+    """The peaks |F_HM| :func:`design` weighs: the dead-motor run and the runaway drive (+U_max
+    until the supervisor switches it off; to 0.3 s after the onset, as
+    tools/supervisor_reaction.py) at each load."""
+    return ([dead_motor_peak(m, dead, gains) for m in loads]
+            + [dead_motor_peak(m, dead, gains, runaway=True, stop=ONSET + 0.3) for m in loads])
+
+
 def design(dead: int, starts: Sequence[Sequence[float]], iterations: int = 90,
            loads: Sequence[float] = (0.0, 10.0), limit: float = 0.9999, log=print):
-    """Eq. S13's gains on the healthy joint (``1 - dead``): the least of the larger
-    :func:`dead_motor_peak` over ``loads``, with :func:`robust_radius` below ``limit``
+    """Eq. S13's gains on the healthy joint (``1 - dead``): the least of the largest
+    :func:`worst_peak` over ``loads``, with :func:`robust_radius` below ``limit``
     (Nelder-Mead over ``(log Kp, log Kd, kappa_d, log Ki, kappa)`` from each start, a gain
     vector in the order of :data:`NAMES`). Returns ``(gains, peak, radius)``."""
     from scipy.optimize import minimize
@@ -213,7 +233,7 @@ def design(dead: int, starts: Sequence[Sequence[float]], iterations: int = 90,
         r = robust_radius(dead, gains)
         if r >= limit:
             return 1e4 + 1e5 * (r - limit)
-        return max(dead_motor_peak(m_load, dead, gains) for m_load in loads)
+        return max(worst_peak(dead, gains, loads))
 
     best = None
     for g in starts:
@@ -238,16 +258,31 @@ def main(argv=None) -> int:
         i = 1 - dead
         gains = shipped(i)
         if args.design:
-            gains, _, _ = design(dead, [gains])
-        peaks = ", ".join(f"{m:g} kg {dead_motor_peak(m, dead, gains):.1f} N" for m in LOADS)
-        zeta, freq, load = least_damping(dead, gains)
-        print(f"{JOINTS[dead]} dead, Eq. S13 on the {JOINTS[i]}: "
-              + ", ".join(f"{n} = {v:.4g}" for n, v in zip(NAMES, gains))
-              + f"; robust radius {robust_radius(dead, gains):.6f} (< 1: robustly stable at "
-              f"{', '.join(f'{m:g}' for m in LOADS)} kg, gains x1/1.25..1.25, +1 step of "
-              f"delay); least-damped mode: damping ratio {zeta:.3g} at {freq:.3g} Hz "
-              f"({load:g} kg); peak |F_HM| from the onset: {peaks}")
+            gains, _, _ = design(dead, [gains if any(gains) else ELBOW_FOUND])
+        candidates = [("shipped", gains)] if any(gains) else [("shipped: torque off", gains),
+                                                              ("found, not shipped",
+                                                               ELBOW_FOUND)]
+        for name, g in candidates:
+            print(f"{JOINTS[dead]} dead, {name}: {describe(dead, g)}")
     return 0
+
+
+def describe(dead: int, gains: Sequence[float]) -> str:
+    """One line: the gains, their robust radius and least-damped mode (none for torque off),
+    the peaks :func:`worst_peak` weighs and the dead-motor peaks at every load."""
+    text = ""
+    if any(gains):
+        zeta, freq, load = least_damping(dead, gains)
+        text = (f"Eq. S13 on the {JOINTS[1 - dead]}, "
+                + ", ".join(f"{n} = {v:.4g}" for n, v in zip(NAMES, gains))
+                + f"; robust radius {robust_radius(dead, gains):.6f} (< 1: robustly stable at "
+                f"{', '.join(f'{m:g}' for m in LOADS)} kg, gains x1/1.25..1.25, +1 step of "
+                f"delay); least-damped mode: damping ratio {zeta:.3g} at {freq:.3g} Hz "
+                f"({load:g} kg); ")
+    dead0, dead10, run0, run10 = worst_peak(dead, gains)
+    peaks = ", ".join(f"{m:g} kg {dead_motor_peak(m, dead, gains):.1f} N" for m in LOADS)
+    return (text + f"peak |F_HM| from the onset: dead motor {peaks}; runaway drive (to 0.3 s "
+            f"after) 0 kg {run0:.1f} N, 10 kg {run10:.1f} N")
 
 
 if __name__ == "__main__":
