@@ -112,8 +112,8 @@ def test_uncontainable_when_no_reaction_keeps_the_limit():
                             "swing on the cuff's spring left out)")
     verdict = faults.containment(400.0, 500.0, dict(safe_state_N=600.0, best_N=90.0,
                                                     best_Tz_Nm=40.0), 178.0, faults.ONE_DRIVE)
-    assert ("; the supervisor's one-drive law (the dead drive off, Eq. S13 on the other) 178 N; "
-            "all > 150 N; computed bound:") in verdict
+    assert (f"; {faults.ONE_DRIVE} 178 N; all > 150 N; computed bound:") in verdict
+    assert faults.ONE_DRIVE.startswith("the supervisor's own reaction (S10")
     assert faults._load_after(faults.Case("load_picked_up", "-", 0.0, True)) == 10.0
     assert faults._load_after(faults.Case("THM_stuck", "elbow", 10.0, True)) == 10.0
 

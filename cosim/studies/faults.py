@@ -458,7 +458,8 @@ def physics(entry: Entry, joint: str, m_load: float, timing: Timing,
 
 #: how :func:`containment` names the supervisor's reaction it weighs
 TRIPPED = "the supervisor tripped at the onset"
-ONE_DRIVE = "the supervisor's one-drive law (the dead drive off, Eq. S13 on the other)"
+ONE_DRIVE = ("the supervisor's own reaction (S10: the dead drive off, the one-drive law on "
+             "the other, or both off where it has none)")
 
 
 def containment(peak_without, peak_off, phys: Dict[str, float],
