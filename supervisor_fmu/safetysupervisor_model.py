@@ -9,8 +9,9 @@ inputs sampled at ``t_k``, runs every check on them and returns the outputs that
 ``t_(k+1)`` on; no output depends directly on an input. On the first violation the checks
 latch the trip: ``reason`` the code of the violation (:data:`REASONS`), ``reason_joint`` the
 joint, ``trip_time`` the sample time at which it was seen; :class:`Reaction` then drives both
-joints with the fallback law, or switches them off (STO) where that law cannot run or
-``safe_state = 0`` (README section 5). Only a reset (a new value of the ``reset`` parameter)
+joints with the fallback law -- or, for a drive that disagrees with its armature model, that
+drive off and the other on the one-drive law (Eq. S13, ``safetysupervisor_onedrive``) -- or
+switches them off (STO) where no law can run or ``safe_state = 0`` (README section 5). Only a reset (a new value of the ``reset`` parameter)
 at a sample where every check passes clears the latch.
 
 Written in scalar Python floats, like the plant's and the controller's models: this runs
