@@ -16,13 +16,17 @@ both delays (:func:`robust_radius`) -- the project's criterion (``tuning.robust_
 dead joint swings on the cuff's spring braked only by its armature (damping ratio ~0.01), so
 the margin is small: the radius stays close to 1 whatever the law.
 
-The gains (:func:`design`) minimise the larger peak ``|F_HM|`` of the fault campaign's
-dead-motor run (``cosim/studies/faults.py``: the default scenario, the motor dead at 1 s, the
-run to 3 s) at 0 and 10 kg, simulated on the pure models with the supervisor's own checks
-and reaction (:func:`dead_motor_peak`), under that robust stability (Nelder-Mead in log gains
-from a few starts). ``kappa`` is a design variable, not the quasi-steady optimum of the force
-(0.8-1.2): at that share the healthy joint's own torque barely moves the error and the loop
-loses stability; the search trades it against the damping term ``kappa_d``.
+The gains (:func:`design`) minimise the largest peak ``|F_HM|`` (:func:`worst_peak`) of the
+fault campaign's dead-motor run (``cosim/studies/faults.py``: the default scenario, the motor
+dead at 1 s, the run to 3 s) and of a runaway drive (+U_max until the supervisor switches it
+off, as ``tools/supervisor_reaction.py``) at 0 and 10 kg, simulated on the pure models with
+the supervisor's own checks and reaction (:func:`dead_motor_run`), under that robust
+stability (Nelder-Mead in log gains from a few starts). ``kappa`` is a design variable, not
+the quasi-steady optimum of the force (0.8-1.2): at that share the healthy joint's own torque
+barely moves the error and the loop loses stability; the search trades it against the
+damping term ``kappa_d``. The shoulder's law is shipped (a dead elbow); on the elbow the best
+law found (:data:`ELBOW_FOUND`) is not: torque off keeps a runaway shoulder drive within the
+limit where it does not (supervisor_fmu/README.md section 5).
 """
 from __future__ import annotations
 
