@@ -16,8 +16,8 @@ OUTPUTS = ("shoulder.U", "elbow.U", "shoulder.Kp", "shoulder.Kd", "elbow.Kp", "e
 class Slave:
     """The slave as pythonfmu's C++ layer drives it: by value references."""
 
-    def __init__(self, name="controller", **params):
-        self.s = FuzzyPDController(instance_name=name, resources=str(ROOT / "controller_fmu"))
+    def __init__(self, name="controller", resources=ROOT / "controller_fmu", **params):
+        self.s = FuzzyPDController(instance_name=name, resources=str(resources))
         self.vr = {v.name: vr for vr, v in self.s.vars.items()}
         self.vin = [self.vr[n] for n in INPUTS]
         self.vout = [self.vr[n] for n in OUTPUTS]
@@ -96,6 +96,24 @@ def test_slave_reproduces_the_pure_law_step_by_step():
         assert (state.saturation_count[0] > 0) == fuzzy
 
 
+def test_without_its_compiled_core_the_slave_warns_and_steps_the_python_twin(tmp_path):
+    """resources/ without libfuzzypd_core.so (the FMU on a platform it was not built for):
+    one warning when initialization ends, and the same outputs and counters to the bit."""
+    core_ = Slave("compiled")
+    twin = Slave("twin", resources=tmp_path)
+    assert type(core_.s._law).__name__ == "CoreStepper", "make fmus builds the core"
+    assert type(twin.s._law).__name__ == "TwinStepper"
+    warnings = [(q.status, q.msg) for q in twin.s.log_queue]
+    assert warnings == [(Fmi2Status.warning, "compiled core not available for this platform: "
+                         "running the Python twin of the control law (same results, slower)")]
+    assert not core_.s.log_queue
+    for row in random_inputs(500, seed=6):
+        assert core_.output(row) == twin.output(row)
+        assert core_.step() and twin.step()
+        assert core_.counts() == twin.counts()
+    assert core_.counts()[0] > 0
+
+
 def test_outputs_do_not_follow_inputs_set_again_at_the_same_point():
     slave = Slave()
     a = slave.output((1.0, 0.2, 0.0, 0.0))
@@ -143,6 +161,27 @@ def test_non_finite_input_fails_the_step_with_the_variable_named():
                for e in slave.errors())
     slave.output((0.5, 0.0, 0.0, 0.0))
     assert slave.step() is False                     # stays failed
+    assert "stays failed" in slave.errors()[-1]
+
+
+def test_inputs_that_overflow_the_law_fail_the_step_with_the_inputs_named():
+    """Issue 24, case 12: finite inputs near 1e306 N.m (a gain fault of 1e305) made dT_HM/dt
+    infinite, then NaN, and the fuzzy inference raised ValueError('cannot convert float NaN
+    to integer') out of doStep; now the step fails with the documented error."""
+    slave = Slave()
+    slave.output((0.0, 0.0, 0.0, 0.0))
+    assert slave.step()
+    slave.output((1e306, 0.0, 0.0, 0.0))
+    assert slave.step() is False                 # D = 1e306 / (T_f + h) overflows
+    out = slave.outputs()
+    assert out[:2] == [0.0, 0.0] and all(math.isnan(v) for v in out[2:])   # drive off
+    assert slave.errors() == [
+        "controller: at t = 0.001 s: the inputs shoulder.THM = 1e+306 N.m, elbow.THM = 0.0 "
+        "N.m, shoulder.TL = 0.0 N.m, elbow.TL = 0.0 N.m overflow the law (U or dT_HM/dt is not "
+        "finite): no torque of the system is this large; check what feeds them; the step was "
+        "rejected"]
+    slave.output((-1e306, 0.0, 0.0, 0.0))
+    assert slave.step() is False                 # stays failed, raises nothing
     assert "stays failed" in slave.errors()[-1]
 
 

@@ -14,6 +14,7 @@ import pytest
 
 import fmi_helpers
 import unprivileged
+from fake_clock import FakeClock
 from conftest import ROOT
 from cosim.core import master as master_module
 from cosim.core import rtsched
@@ -59,6 +60,9 @@ def test_cpu_sets_are_parsed_and_checked_against_the_cpus_this_process_may_use()
         rtsched.parse_cpus("one")
     with pytest.raises(ConfigurationError, match=r"expected a CPU number"):
         rtsched.parse_cpus("3-1")
+    with pytest.raises(ConfigurationError, match=rf"^--cpu 0-99999999999: a range of more than "
+                                                 rf"1024 CPUs \(CPUs here: {here}\)$"):
+        rtsched.parse_cpus("0-99999999999")      # issue 24: not a set of 10^11 numbers
 
 
 def test_cpu_lists_are_formatted_as_ranges():
@@ -110,28 +114,6 @@ def test_old_overruns_leave_the_window():
 
 
 # ------------------------------------------------------------------ the pacer, fake clock
-class FakeClock:
-    """perf_counter advances by ``tick`` per reading (a spin iteration); sleep(d) by d plus
-    ``oversleep``; ``work(s)`` is the time the exchange takes."""
-
-    def __init__(self, tick=1e-6, oversleep=5e-5):
-        self.now, self.tick, self.oversleep = 100.0, tick, oversleep
-        self.sleeps, self.readings = [], 0
-
-    def perf_counter(self):
-        self.now += self.tick
-        self.readings += 1
-        return self.now
-
-    def sleep(self, d):
-        assert d >= 0
-        self.sleeps.append(d)
-        self.now += d + self.oversleep
-
-    def work(self, s):
-        self.now += s
-
-
 def paced(monkeypatch, frame, works, oversleep=5e-5):
     clock = FakeClock(oversleep=oversleep)
     monkeypatch.setattr(master_module, "_time", clock)

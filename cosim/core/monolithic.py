@@ -6,7 +6,7 @@ the baseline of the FMI-overhead benchmark, and the loop the controller is tuned
 sections 1-3), :func:`closed_loop`:
 
     q_H, dq_H = the wearer's motion at step k                                (Eq. 9)
-    F_HM, T_HM = exoplant_model.interaction(p, q_M, q_H);  T_L = Kt i      (Eqs. 3, 6-8)
+    F_HM, T_HM, T_L = exoplant_model.outputs(p, x, q_H)  (Eqs. 3, 6-8; the FMU's compiled twin)
     U = the controller's output at t_k                                       (Eqs. 10-15)
     STO, fallback, U_fallback = the supervisor's outputs at t_k (when the system has one)
     x  <- exoplant_model.Stepper(p).step(x, (U or U_fallback, q_H, dq_H[, STO]), h)  (held)
@@ -70,18 +70,27 @@ class FuzzyPDLaw:
     law of the samples at ``t_k`` is output from ``t_(k+1)`` (no direct feedthrough).
 
     ``state`` and ``first`` (an ``Evaluation``: what is output before the first sample) default
-    to the FMU's: the initial state and :func:`fuzzypd_model.first_output`."""
+    to the FMU's: the initial state and :func:`fuzzypd_model.first_output`. Stepped as the FMU
+    steps it (``fuzzypd_core``: the compiled core where built, else the Python twin; the same
+    bits either way)."""
 
     columns = ("shoulder.U", "elbow.U", "shoulder.Kp", "shoulder.Kd", "elbow.Kp", "elbow.Kd",
                "shoulder.saturation_count", "elbow.saturation_count")
 
     def __init__(self, params, state=None, first=None):
+        from controller_fmu import fuzzypd_core
         from controller_fmu import fuzzypd_model as m
         self.m = m
         self.p = params
         self.law = m.make_law(params)        # the compiled law the FMU calls, once
-        self.state = m.initial_state() if state is None else state
-        self.ev = m.first_output(self.law) if first is None else first
+        self.stepper = fuzzypd_core.stepper(self.law, state)
+        ev = m.first_output(self.law) if first is None else first
+        self.out = (ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1])
+
+    @property
+    def state(self):
+        """The law's ``ControllerState`` now."""
+        return self.stepper.state
 
     @classmethod
     def from_values(cls, values: dict) -> "FuzzyPDLaw":
@@ -92,15 +101,11 @@ class FuzzyPDLaw:
                                                       if k in known}))
 
     def output(self, THM, TL) -> tuple:
-        ev = self.ev
-        count = self.state.saturation_count
-        return (ev.U[0], ev.U[1], ev.Kp1[0], ev.Kd1[0], ev.Kp1[1], ev.Kd1[1], count[0],
-                count[1])
+        count = self.stepper.saturation_count
+        return (*self.out, count[0], count[1])
 
     def advance(self, THM, TL, h):
-        ev = self.law.evaluate(self.state, THM, TL)
-        self.state = self.law.commit(self.state, ev, THM, h)
-        self.ev = ev
+        self.out = self.stepper.step(THM[0], THM[1], TL[0], TL[1], h)
 
 
 class StandInLaw:
@@ -199,24 +204,23 @@ def closed_loop(plant, law, motion: Callable[[int], Sequence[float]], n: int, h:
     ``supervisor.columns``. Raises ``exoplant_model.DivergenceError`` if the plant diverges.
     """
     from plant_fmu import exoplant_model
-    step = (stepper if stepper is not None else exoplant_model.Stepper(plant)).step
-    interaction = exoplant_model.interaction
+    stepper = stepper if stepper is not None else exoplant_model.Stepper(plant)
+    step, plant_outputs = stepper.step, stepper.outputs     # the FMU's own (compiled) code
     output, advance = law.output, law.advance
     if x0 is None:
         qh = motion(0)
         x0 = (qh[0], qh[1], 0.0, 0.0, 0.0, 0.0)       # docs/MODEL.md section 1
     x = x0
-    Kt = plant.Kt
     rows = []
     append = rows.append
     for k in range(n + 1):
         t = t0 + k * h                                 # as the master: t0 + k*h
         qh = motion(k)
-        q1, q2, dq1, dq2, i1, i2 = x
-        (Fx, Fy, Tz), THM = interaction(plant, (q1, q2), (qh[0], qh[1]))
-        TL = (Kt * i1, Kt * i2)
+        y = plant_outputs(x, qh[0], qh[1])
+        q1, q2, dq1, dq2, i1, i2, TL1, TL2, THM1, THM2, Fx, Fy, Tz = y
+        THM, TL = (THM1, THM2), (TL1, TL2)
         out = output(THM, TL)
-        row = (t, *qh, q1, q2, dq1, dq2, i1, i2, TL[0], TL[1], THM[0], THM[1], Fx, Fy, Tz, *out)
+        row = (t, *qh, *y, *out)
         append(row if supervisor is None else (*row, *supervisor.row()))
         if k == n:
             break

@@ -70,9 +70,13 @@ Exit status: 0 the sweep ran (failed runs are rows of runs.csv, counted on stdou
 variable, bad --grid, the same variable in two --grid/--set options (both named), a grid
 value or sample bound that is not a number or is outside the model description's min/max,
 --workers < 0, --timeout outside (0, 3600] s, --run-timeout outside [0, a week], a step the
-time base cannot represent, DIR a file or under one, bad or unreachable scheduler, runs.csv
-of another sweep in DIR, or a runs.csv that is not one: refused and left untouched), one
-line on stderr without a traceback; 130 Ctrl-C (rerun the command to resume). A step coarser
+time base cannot represent, DIR a file or under one or in use by another command (its lock,
+cosim/core/outdir.py), an empty --out, bad or unreachable scheduler, runs.csv
+of another sweep in DIR, or a runs.csv that is not one: refused and left untouched; a line
+of runs.csv with a status other than ok/failed, the wrong number of fields or no key: refused
+naming the line), one line on stderr without a traceback; 130 Ctrl-C, 143 SIGTERM (the worker
+processes ended; rerun the command to resume). A run recorded twice in runs.csv counts by its
+last row (a warning, unless the earlier one failed and was retried). A step coarser
 than 10 ms is warned about. A fixed value of the spec that the command line sweeps (--grid)
 is replaced by the grid.
 """
@@ -93,7 +97,7 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from typing import Dict, List, Optional, Sequence, Tuple
 
-from cosim.core import progress as _progress
+from cosim.core import outdir, progress as _progress
 from cosim.core.errors import ConfigurationError, CosimError, ScenarioError
 from cosim.core.master import Experiment, parse_value, resolve_settings
 from cosim.core.ssp import COMPONENTS, DEFAULT_SSP, ROOT
@@ -439,8 +443,9 @@ class SweepReport:
 def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = None,
               progress: bool | None = False, plots: bool = True, retry_failed: bool = False,
               executor=None, command: str | None = None, timeout: float = 10.0,
-              run_timeout: float | None = DEFAULT_RUN_TIMEOUT) -> SweepReport:
-    """Run (or resume) a sweep into ``out``; see the module docstring."""
+              run_timeout: float | None = DEFAULT_RUN_TIMEOUT, warn=None) -> SweepReport:
+    """Run (or resume) a sweep into ``out``; see the module docstring. ``warn`` gets a line
+    about runs.csv (a run recorded twice), by default printed on stderr."""
     from cosim.studies.executors import make_executor
 
     out = Path(out)
@@ -452,7 +457,7 @@ def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = No
     out.mkdir(parents=True, exist_ok=True)
     table = batch.RunsTable(out / "runs.csv", spec.parameters)
     csv_path, columns = table.path, table.columns
-    old_cols, old_rows = table.existing()
+    old_cols, old_rows = table.existing(warn or _warn)
     if old_cols and old_cols != columns:
         raise SweepError(f"{csv_path} was written by a sweep over other parameters (columns "
                          f"{', '.join(c for c in old_cols if c not in COLUMNS) or 'none'}; this "
@@ -501,7 +506,7 @@ def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = No
             if bar is not None:
                 bar.close()
             if own:
-                executor.close()
+                executor.close(abort=sys.exc_info()[0] is not None)
     wall = _time.perf_counter() - t0
     rows = {}
     for r in runs:
@@ -636,10 +641,20 @@ def check_common(prog: str, workers, timeout: float, scheduler=None) -> None:
 
 
 def check_out(out: Path) -> Path:
-    """The output folder, created now (before any run); a file or a path under one refused."""
+    """The output folder, created now (before any run) and locked for this command
+    (:func:`cosim.core.outdir.lock`); a file or a path under one refused."""
     from cosim.cli import check_out as _check
     try:
         return _check(out)
+    except ConfigurationError as err:
+        raise SweepError(str(err)) from None
+
+
+def out_option(value, default) -> Path:
+    """``--out`` (``default`` when not given); ``--out ""`` refused."""
+    from cosim.core.outdir import out_option as _out
+    try:
+        return _out(value, default)
     except ConfigurationError as err:
         raise SweepError(str(err)) from None
 
@@ -653,23 +668,36 @@ def step_warning(prog: str, experiment: Experiment) -> None:
               "tracking", file=sys.stderr)
 
 
+def _warn(line: str) -> None:
+    print(f"{PROG}: warning: {line}", file=sys.stderr, flush=True)
+
+
 def run_command(prog: str, body, interrupted: str = "interrupted") -> int:
     """A study command's body: what it refuses (CosimError) is one line on stderr and exit
-    status 2, Ctrl-C one line and 130 (sweep.py and tune.py)."""
+    status 2, Ctrl-C one line and 130, SIGTERM the same line and 143 (sweep.py and tune.py;
+    the worker processes are ended first, :mod:`cosim.studies.stopping`); the output folder's
+    lock (taken by :func:`check_out`) released on every path."""
+    from cosim.core import outdir
+    from cosim.studies import stopping
     try:
-        return body()
+        with outdir.session(), stopping.Signals():
+            return body()
     except CosimError as err:
         print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"{prog}: {interrupted}", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as err:
+        sig = getattr(err, "signal", "SIGINT")
+        verb = "interrupted" if sig == "SIGINT" else f"terminated ({sig})"
+        print(f"{prog}: {interrupted.replace('interrupted', verb, 1)}", file=sys.stderr)
+        return stopping.STATUS.get(sig, 130)
 
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     argv = sys.argv[1:] if argv is None else list(argv)
-    command = "python cosim/sweep.py " + " ".join(shlex.quote(a) for a in argv)
+    # what reproduces it from anywhere: the folder it ran in, then the installed command
+    command = (f"cd {shlex.quote(os.getcwd())} && exo-cosim sweep "
+               + " ".join(shlex.quote(a) for a in argv))
 
     def body() -> int:
         check_common(PROG, args.workers, args.timeout, args.scheduler)
@@ -677,7 +705,7 @@ def main(argv=None) -> int:
         spec = spec_from_args(args)
         spec.experiment.steps()
         workers = DEFAULT_WORKERS if args.workers is None else args.workers
-        out = check_out(Path(args.out) if args.out else ROOT / "out" / "sweeps" / spec.name)
+        out = check_out(out_option(args.out, outdir.default_root() / "sweeps" / spec.name))
         step_warning(PROG, spec.experiment)
         report = run_sweep(spec, out, workers=workers, scheduler=args.scheduler,
                            progress=args.progress, plots=not args.no_plots,

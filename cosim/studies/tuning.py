@@ -102,6 +102,7 @@ class Run:
     Kp: np.ndarray            # (n, 2) gain in use [1]
     Kd: np.ndarray            # (n, 2) [s]
     state: ctl.ControllerState
+    F: np.ndarray | None = None   # (n, 2) the cuff force (Fx, Fy) [N]
 
     @property
     def rms_position(self) -> np.ndarray:
@@ -117,8 +118,11 @@ class Run:
 def simulate(params: ctl.ControllerParameters, m_load: float = 0.0, frequency: float = 1.0 / 3.0,
              amplitude: float = AMPLITUDE, stop: float = STOP, h: float = H,
              plant_params: plant.PlantParameters | None = None,
-             onset: float = human.ONSET) -> Run:
+             onset: float = human.ONSET,
+             pickup: Tuple[float, float] | None = None) -> Run:
     """Run the monolithic loop; raises ``plant.DivergenceError`` if the plant diverges.
+    ``pickup = (t, m)``: the load becomes ``m`` [kg] at ``t`` (the ``pickup`` scenario's
+    timed event: the plant's parameter changes before the step from ``t``).
 
     The controller's timing model (``controller_fmu/README.md`` "Timing"): at ``t_k`` the plant's
     outputs (``T_HM`` from the state and ``q_H(t_k)``, ``T_L = Kt i``) are sampled, the law is
@@ -129,10 +133,23 @@ def simulate(params: ctl.ControllerParameters, m_load: float = 0.0, frequency: f
     pp = plant_params if plant_params is not None else plant.PlantParameters(m_load=m_load)
     law = FuzzyPDLaw(params)
     wearer = human.paper_motion(amplitude, frequency, onset)
-    rows = closed_loop(pp, law, lambda k: wearer(k * h), round(stop / h), h)
+
+    def motion(k):
+        return wearer(k * h)
+
+    n = round(stop / h)
+    if pickup is None:
+        rows = closed_loop(pp, law, motion, n, h)
+    else:                       # two segments: the state and the law carry over at t_pick
+        k_pick = round(pickup[0] / h)
+        first = closed_loop(pp, law, motion, k_pick, h)
+        rows = np.vstack([first[:-1], closed_loop(
+            pp.with_(m_load=pickup[1]), law, lambda k: motion(k + k_pick), n - k_pick, h,
+            t0=k_pick * h, x0=tuple(first[-1, 5:11]))])
+        rows[:, 0] = np.arange(n + 1) * h       # the time from the step count, as before
     # time, q_H, q_M, T_HM, T_L, then the controller's U, Kp, Kd (closed_loop's columns)
     return Run(rows[:, 0], rows[:, 1:3], rows[:, 5:7], rows[:, 13:15], rows[:, 11:13],
-               rows[:, 18:20], rows[:, [20, 22]], rows[:, [21, 23]], law.state)
+               rows[:, 18:20], rows[:, [20, 22]], rows[:, [21, 23]], law.state, rows[:, 15:17])
 
 
 def rms_cost(params: ctl.ControllerParameters, case: dict,
@@ -366,22 +383,25 @@ def _corners(box):
 
 
 def robust_radius(m_load: float, box: Sequence[Tuple[float, float]], Kp2, Ki2,
-                  margin: float = GAIN_MARGIN) -> float:
+                  margin: float = GAIN_MARGIN, stop_at: float = math.inf) -> float:
     """Worst spectral radius over the corners of a gain box, each scaled by 1/GM, 1 and GM,
     at the controller's own delay and at ``EXTRA_DELAY_STEPS`` communication steps more.
 
     ``box = ((Kp_s lo, hi), (Kd_s lo, hi), (Kp_e lo, hi), (Kd_e lo, hi))``: the gains the
     controller can use (a point for a PD, lo = hi). Every corner is a gain vector the fuzzy
     scheduler can produce; the gain margin scales the whole vector (all four gains), as a loop
-    gain uncertainty does.
+    gain uncertainty does. ``stop_at``: return as soon as the worst radius reaches it (a
+    search that only needs to know whether the box is robustly stable passes 1).
     """
     worst = 0.0
-    for kps, kds, kpe, kde in _corners(box):
-        for s in (1.0 / margin, 1.0, margin):
-            for extra in (0, EXTRA_DELAY_STEPS):
+    for s in (margin, 1.0, 1.0 / margin):            # the likeliest to fail first
+        for extra in (EXTRA_DELAY_STEPS, 0):
+            for kps, kds, kpe, kde in _corners(box):
                 worst = max(worst, spectral_radius(m_load, (s * kps, s * kpe),
                                                    (s * kds, s * kde), Kp2, Ki2,
                                                    delay=(1 + extra) * H))
+                if worst >= stop_at:
+                    return worst
     return worst
 
 
@@ -444,6 +464,61 @@ def ultimate_gain(p, Kp2, Ki2, lo: float = 1e-3, hi: float = 1e3):
     if angle <= 0.0:
         return None
     return Ku, 2.0 * math.pi * H / angle, pose
+
+
+def growth_rate(p, Kp: float, Kp2, Ki2) -> float:
+    """``ln(rho) / h`` [1/s] of the P-only loop (equal gains, Kd = 0, the controller's delay),
+    ``rho`` its worst spectral radius over the poses: > 0 the oscillation grows, < 0 it dies."""
+    return math.log(spectral_radius(p, (Kp, Kp), (0.0, 0.0), Kp2, Ki2)) / H
+
+
+def least_damping(p, Kp: float, Kp2, Ki2) -> float:
+    """The damping ratio of the least damped oscillatory mode of the P-only loop over the
+    poses: ``zeta = -Re(s) / |s|`` of ``s = ln(lambda) / h`` over the eigenvalues with an
+    imaginary part."""
+    zeta = math.inf
+    for loop in linear_loops(p):
+        for lam in np.linalg.eigvals(loop.matrix((Kp, Kp), (0.0, 0.0), Kp2, Ki2)):
+            if abs(lam.imag) > 1e-9 and abs(lam) > 0.0:
+                s = np.log(lam) / H
+                zeta = min(zeta, float(-s.real / abs(s)))
+    return zeta
+
+
+def conditioning(p, Kp2, Ki2, spread: float = 0.04) -> dict | None:
+    """How well the ZN experiment is conditioned on plant ``p``: ``Ku``, ``Tu``, the growth
+    rate at ``(1 -+ spread) Ku`` and the least damping ratio with the outer gain at zero (the
+    P-only loop's own damping); None without an ultimate gain."""
+    found = ultimate_gain(p, Kp2, Ki2)
+    if found is None:
+        return None
+    Ku, Tu, _ = found
+    return dict(Ku=Ku, Tu=Tu, growth_below=growth_rate(p, (1.0 - spread) * Ku, Kp2, Ki2),
+                growth_above=growth_rate(p, (1.0 + spread) * Ku, Kp2, Ki2),
+                zeta_zero=least_damping(p, 0.0, Kp2, Ki2))
+
+
+def stable_output_scale(p, Kp: Sequence[float], Kd: Sequence[float], Kp2, Ki2,
+                        tol: float = 0.02) -> float:
+    """The largest ``s <= 1`` (to ``tol`` relative) such that the fuzzy PD with initial gains
+    ``Kp, Kd`` (per joint) and both output universes scaled by ``s`` (``dKp_scale =
+    dKd_scale = s``) is robustly stable (:func:`robust_radius` of every gain it can reach <
+    1); 0 when not even the initial gains are."""
+    def ok(s):
+        g = (Kp[0], Kd[0], Kp[1], Kd[1], s, s, s, s)
+        return robust_radius(p, fuzzy_box(g), Kp2, Ki2) < 1.0
+
+    if ok(1.0):
+        return 1.0
+    if not ok(0.0):
+        return 0.0
+    lo, hi = 1e-6, 1.0
+    if not ok(lo):
+        return 0.0
+    while hi / lo - 1.0 > tol:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
 
 
 def zn_pd(Ku: float, Tu: float) -> Tuple[float, float]:
@@ -716,6 +791,14 @@ def format_report(rows: List[dict]) -> str:
                 cells.append(f"{joint} " + " / ".join(fmt.format(r[k][quantity][j])
                                                       for k in labels))
             lines.append(f"  {r['case']['name']:14s} " + "   ".join(cells))
+    if "fuzzy" in rows[0]:
+        lines.append("share of the fuzzy PD's steps with a fuzzy input clipped (saturation_count "
+                     "/ steps):")
+        for r in rows:
+            steps = round(STOP / H)
+            lines.append(f"  {r['case']['name']:14s} " + "   ".join(
+                f"{joint} {100 * r['fuzzy']['saturation_count'][j] / steps:.2f} %"
+                for j, joint in enumerate(ctl.JOINTS)))
     return "\n".join(lines)
 
 
@@ -850,16 +933,44 @@ def tune_zn(base: ctl.ControllerParameters, pp: plant.PlantParameters | None = N
             sim_Tu, _ = oscillation_experiment(p_case, Ku, poses()[pose], Kp2, Ki2,
                                                stop=max(3.0, 30.0 * Tu))
             Kp, Kd = zn_pd(Ku, Tu)
-            by_load[m] = dict(Ku=Ku, Tu=Tu, Tu_simulated=sim_Tu, pose=poses()[pose], Kp=Kp, Kd=Kd)
+            scale = stable_output_scale(p_case, (Kp, Kp), (Kd, Kd), Kp2, Ki2)
+            by_load[m] = dict(Ku=Ku, Tu=Tu, Tu_simulated=sim_Tu, pose=poses()[pose], Kp=Kp, Kd=Kd,
+                              fuzzy_output_scale=scale)
             log(f"  {m:g} kg: Ku = {Ku:.6g}, Tu = {1e3 * Tu:.5g} ms (simulated {1e3 * sim_Tu:.5g} "
-                f"ms) -> Kp = {Kp:.6g}, Kd = {Kd:.6g}")
+                f"ms) -> Kp = {Kp:.6g}, Kd = {Kd:.6g}; the ZN-initialised fuzzy PD's output "
+                f"universes scaled by {scale:.4g}")
         out.append(dict(case=case, **by_load[m]))
     return out
 
 
+#: joint frictions [N.m.s/rad] at which zn_gains.toml records how well ZN is conditioned
+#: (those of the sensitivity study, cosim/studies/sensitivity.py)
+CONDITIONING_B = (0.0, 0.5, 1.0, 2.0)
+
+
+def conditioning_table(pp: plant.PlantParameters, base: ctl.ControllerParameters,
+                       log=print) -> List[dict]:
+    """:func:`conditioning` at 0, 5, 10 kg on ``pp`` with each joint friction of
+    :data:`CONDITIONING_B`."""
+    Kp2, Ki2 = pi_gains(base)
+    out = []
+    for b in CONDITIONING_B:
+        for m in (0.0, 5.0, 10.0):
+            c = conditioning(pp.with_(m_load=m, b=b), Kp2, Ki2)
+            if c is None:
+                continue
+            out.append(dict(b=b, m_load=m, **c))
+            log(f"  b = {b:g}, {m:g} kg: Ku = {c['Ku']:.4g}, Tu = {1e3 * c['Tu']:.4g} ms, growth "
+                f"rate {c['growth_below']:.3g} / {c['growth_above']:.3g} 1/s at Ku -/+ 4 %, "
+                f"damping ratio at Kp = 0: {c['zeta_zero']:.3g}")
+    return out
+
+
 def write_zn(path: Path, entries: List[dict], pp: plant.PlantParameters,
-             base: ctl.ControllerParameters) -> None:
-    """The Ziegler-Nichols baseline in the tuned-gains layout (``[[conventional_pd]]``)."""
+             base: ctl.ControllerParameters, cond: Sequence[dict] = ()) -> None:
+    """The Ziegler-Nichols baseline in the tuned-gains layout (``[[conventional_pd]]``), the
+    ZN-initialised fuzzy PD's output scaling per case and, with ``cond``, how well the
+    experiment is conditioned (``[[conditioning]]``)."""
     Kp2, Ki2 = pi_gains(base)
     defaults = plant.PlantParameters()
     changed = {k: v for k, v in vars(pp).items() if k != "m_load" and v != getattr(defaults, k)}
@@ -879,6 +990,15 @@ def write_zn(path: Path, entries: List[dict], pp: plant.PlantParameters,
         "come from ZN, so the cases at 0 kg (1/2, 1/3, 1/6 Hz) share the gains of 0 kg.",
         f"Plant: the default parameters{' with ' + ', '.join(f'{k} = {v:g}' for k, v in changed.items()) if changed else ''}; "
         f"PI Kp2 = {Kp2[0]:.6g}, Ki2 = {Ki2[0]:.6g}.",
+        "",
+        "fuzzy_output_scale: the paper's protocol as printed (its section 3.2.2) takes the fuzzy",
+        "PD's initial gains from the same experiment: Kp* = Kp, Kd* = Kd of the case; both output",
+        "universes (dKp, dKd) are then scaled by the largest factor s <= 1 at which every gain",
+        "the scheduler can reach is robustly stable (gain margin 1.25, one step of extra delay),",
+        "the paper report's ZN-initialised fuzzy PD.",
+        "conditioning: Ku, Tu with the joint friction b, the growth rate ln(rho)/h of the P-only",
+        "loop at Ku -/+ 4 % [1/s] and the least damping ratio of its oscillatory modes with the",
+        "outer gain at zero (tools/tune_controller.py --zn; the paper report quotes them).",
     ]
     sections = [([], {"method": {"rule": "ziegler-nichols PD: Kp = 0.8 Ku, Kd = Kp Tu / 8",
                                  "communication_step": float(H)},
@@ -888,7 +1008,11 @@ def write_zn(path: Path, entries: List[dict], pp: plant.PlantParameters,
         sections.append(([], {"conventional_pd": [dict(
             case=c["name"], m_load=float(c["m_load"]), frequency=float(c["frequency"]),
             Ku=float(e["Ku"]), Tu=float(e["Tu"]), Tu_simulated=float(e["Tu_simulated"]),
+            fuzzy_output_scale=float(e["fuzzy_output_scale"]),
             **_joints((e["Kp"], e["Kd"], e["Kp"], e["Kd"])))]}))
+    if cond:
+        sections.append((["how well the experiment is conditioned (header)"], {"conditioning": [
+            {k: float(v) for k, v in c.items()} for c in cond]}))
     report.write_toml(path, header, sections)
 
 
@@ -928,8 +1052,10 @@ def main(argv=None) -> int:
         base = base_from(ctl.load_tuned_gains())
         print("Ziegler-Nichols PD per case")
         entries = tune_zn(base, pp)
+        print("how well Ziegler-Nichols is conditioned, with joint friction")
+        cond = conditioning_table(pp, base)
         out = Path(args.out or ctl.ZN_GAINS_FILE)
-        write_zn(out, entries, pp, base)
+        write_zn(out, entries, pp, base, cond)
         print(f"wrote {out}")
         return 0
     if args.plant:
