@@ -27,6 +27,12 @@ def test_the_shipped_controller_is_the_fuzzy_pd():
     assert margins.shipped(dict(settings={"controller.fuzzy": True}))
     assert margins.shipped(dict(settings={}))                   # the FMU's default
     assert not margins.shipped(dict(settings={"controller.fuzzy": False}))
+    assert not margins.shipped(dict(settings={"controller.fuzzy": True,     # a variant
+                                              "controller.shoulder.Kp_star": 0.5}))
+    from controller_fmu import fuzzypd_model
+    own = fuzzypd_model.ControllerParameters().flat()["shoulder.Kp_star"]
+    assert margins.shipped(dict(settings={"controller.fuzzy": True,         # its own, spelt
+                                          "controller.shoulder.Kp_star": own}))
 
 
 def test_the_table_puts_the_baselines_and_their_trips_apart():
@@ -34,9 +40,9 @@ def test_the_table_puts_the_baselines_and_their_trips_apart():
                result("paper", "pi3/10kg/pd_zn/gauss-seidel", False, 445.5, True, sm.FORCE),
                result("map", "pd frequency=0.5", False, 140.0)]
     text = margins.table(results, P)
-    ours, base = text.split("**The PD baselines")
+    ours, base = text.split("**The PD baselines and the fuzzy PD's variants")
     assert "81.5, 1.84x — pi3/10kg/fuzzy" in ours and "445.5" not in ours
     assert "tripped in 0 of 1 runs of the shipped controller" in ours
     assert "445.5, 0.337x EXCEEDED — pi3/10kg/pd_zn" in base
-    assert ("tripped in 1 of 2 runs of the PD baselines: paper pi3/10kg/pd_zn/gauss-seidel "
+    assert ("tripped in 1 of 2 runs of the baselines: paper pi3/10kg/pd_zn/gauss-seidel "
             "(reason force)") in base

@@ -159,9 +159,17 @@ def _task(task: dict) -> dict:
 
 
 def shipped(task: dict) -> bool:
-    """The run is of the shipped controller, the fuzzy PD (``controller.fuzzy`` true, the
-    FMU's default), not of a PD baseline: the limits must hold for it with no trip."""
-    return task["settings"].get("controller.fuzzy", True) not in (False, "false", 0)
+    """The run is of the shipped controller -- the fuzzy PD with its own gains
+    (``controller.fuzzy`` true, the FMU's default, and every other controller setting its
+    default, the tuned value) -- not of
+    a PD baseline or a variant of the fuzzy PD on other gains: the limits must hold for it
+    with no trip."""
+    from controller_fmu import fuzzypd_model
+    default = fuzzypd_model.ControllerParameters().flat()
+    settings = {k.split(".", 1)[1]: v for k, v in task["settings"].items()
+                if k.startswith("controller.")}
+    return settings.get("fuzzy", True) not in (False, "false", 0) and all(
+        k == "fuzzy" or (k in default and v == default[k]) for k, v in settings.items())
 
 
 def paper_tasks(ssp: str) -> List[dict]:
@@ -300,8 +308,8 @@ def table(results: List[dict], p) -> str:
     text = ("**The shipped controller (fuzzy PD)**\n\n" + _table(ours, p, "of the shipped "
                                                                  "controller"))
     if base:
-        text += ("\n\n**The PD baselines (optimised, Ziegler-Nichols)**\n\n"
-                 + _table(base, p, "of the PD baselines"))
+        text += ("\n\n**The PD baselines and the fuzzy PD's variants on other gains (not "
+                 "the shipped controller)**\n\n" + _table(base, p, "of the baselines"))
     return text
 
 
