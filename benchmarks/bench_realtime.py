@@ -24,7 +24,7 @@ average at its start (`--only-cli`: these runs only).
 `--load N` starts N background processes, each working 1 ms and sleeping 4 ms (together about
 N/5 of a core), before the first run; each ends by itself after `--load-seconds` or when the
 benchmark is gone, and the benchmark ends them on every way out (done, error, Ctrl-C, SIGTERM).
-The table printed last is the one in README.md ("Measured figures").
+The table printed last is the one in docs/RESULTS.md ("Real time under load").
 """
 import argparse
 import json

@@ -179,7 +179,7 @@ def test_a_run_without_out_writes_under_the_current_folder_and_never_replaces(ss
 
 def test_update_readme_refuses_without_make_runs_outputs(tmp_path):
     p = subprocess.run([sys.executable, str(ROOT / "tools" / "update_readme.py"), "--out",
-                        str(tmp_path), "--readme", str(tmp_path / "README.md")],
+                        str(tmp_path), "--docs", str(tmp_path / "README.md")],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2
     assert p.stderr.strip().endswith("not found; run 'make run' first"), p.stderr

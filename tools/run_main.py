@@ -71,7 +71,7 @@ def append_map(paper_dir: Path, jobs: int) -> int:
                  "The paper tests three loads and three speeds; this is the whole map. The "
                  "PD uses the gains re-tuned for the nearest of the paper's cases (its gains "
                  "column says which), the fuzzy PD its fixed gains. Re-tuning the PD for every "
-                 "cell, and tuning the fuzzy gains over the map: see README.md, \"Robustness "
+                 "cell, and tuning the fuzzy gains over the map: see docs/USAGE.md, \"Robustness "
                  "map and tuning at scale\".\n" + images + "\n" + body + "\n")
     print(f"robustness map: {len(report.rows)} runs ({report.failed} failed) in "
           f"{report.wall_time_s:.1f} s, appended to {paper_dir / 'report.md'}")

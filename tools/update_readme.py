@@ -1,6 +1,10 @@
-"""Write README.md's computed blocks from what ``make run`` left under ``out/``: ``make readme``.
+"""Write the computed blocks of the docs from what ``make run`` left under ``out/``:
+``make readme``.
 
-    .venv/bin/python tools/update_readme.py [--out out]
+    .venv/bin/python tools/update_readme.py [--out out] [--docs README.md docs/RESULTS.md]
+
+Each block goes into whichever of the ``--docs`` files holds its markers (today
+docs/RESULTS.md):
 
 * the paper's verdict sentences, between the markers of
   ``cosim.studies.paper_report.README_BEGIN`` / ``README_END``, from
@@ -9,7 +13,7 @@
   ``cosim.studies.faults.README_BEGIN`` / ``README_END``, from ``OUT/faults/faults.csv``.
 
 The numbers are computed, never typed: this is the one command that puts them into the
-tracked README (``make run`` itself leaves the tree as it is). Exit status 0, or 2 with one
+tracked docs (``make run`` itself leaves the tree as it is). Exit status 0, or 2 with one
 line naming the output that is missing (run ``make run`` first).
 """
 from __future__ import annotations
@@ -30,10 +34,12 @@ PROG = "update_readme.py"
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(ROOT / "out"), help="what make run wrote")
-    parser.add_argument("--readme", default=str(ROOT / "README.md"))
+    parser.add_argument("--docs", nargs="+", default=[str(ROOT / "README.md"),
+                                                      str(ROOT / "docs" / "RESULTS.md")],
+                        help="the files whose marked blocks are rewritten")
     args = parser.parse_args(argv)
     from cosim.studies import faults, paper_report
-    out, readme = Path(args.out), Path(args.readme)
+    out, docs = Path(args.out), [Path(d) for d in args.docs]
     need = [out / "paper" / "verdicts.csv", out / "paper" / "paper_metrics.json",
             out / "faults" / "faults.csv"]
     missing = [str(p) for p in need if not p.is_file()]
@@ -42,16 +48,15 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     f_max = json.loads(need[1].read_text())["analysis"]["f_max"]
-    wrote = []
-    if paper_report.update_readme(readme, need[0], f_max):
-        wrote.append("the paper's verdicts")
-    else:
-        print(f"{PROG}: warning: {readme} has no paper verdict markers", file=sys.stderr)
-    if faults.update_readme(readme, need[2]):
-        wrote.append("the short fault campaign's table")
-    else:
-        print(f"{PROG}: warning: {readme} has no fault campaign markers", file=sys.stderr)
-    print(f"{PROG}: wrote {' and '.join(wrote) or 'nothing'} into {readme}")
+    blocks = (("the paper's verdicts", lambda d: paper_report.update_readme(d, need[0], f_max)),
+              ("the short fault campaign's table", lambda d: faults.update_readme(d, need[2])))
+    for what, write in blocks:
+        into = [d for d in docs if d.is_file() and write(d)]
+        if into:
+            print(f"{PROG}: wrote {what} into {', '.join(map(str, into))}")
+        else:
+            print(f"{PROG}: warning: no file of {', '.join(map(str, docs))} has the markers "
+                  f"of {what}", file=sys.stderr)
     return 0
 
 

@@ -647,7 +647,7 @@ def write_csv(rows: List[dict], path: Path) -> Path:
     return path
 
 
-#: the lines that enclose the campaign's table in README.md (tools/run_main.py rewrites it)
+#: the lines that enclose the campaign's table in docs/RESULTS.md (make readme rewrites it)
 README_BEGIN = "<!-- fault campaign table: written by make readme (tools/update_readme.py) from out/faults/faults.csv -->"
 README_END = "<!-- end of the fault campaign table -->"
 
