@@ -56,7 +56,8 @@ RESULT_COLUMNS = ("status", "message", "rms_pos_shoulder", "rms_pos_elbow", "rms
                   "rms_thm_elbow", "saturated_shoulder", "saturated_elbow", "steps",
                   "wall_time_s", "run_time_s", "init_time_s", "overhead_frac", "warm",
                   "attempts", "worker", "gains", "Kp_shoulder", "Kd_shoulder", "Kp_elbow",
-                  "Kd_elbow", "stop_time", "step", "algorithm")
+                  "Kd_elbow", "stop_time", "step", "algorithm", "peak_force",
+                  "mean_Kp_shoulder", "mean_Kd_shoulder", "mean_Kp_elbow", "mean_Kd_elbow")
 COLUMNS = ("key", "controller") + RESULT_COLUMNS       # parameters go after "controller"
 #: what a runs table's ``status`` may say
 STATUSES = ("ok", "failed")

@@ -169,7 +169,9 @@ def _rms(x: np.ndarray) -> float:
 
 
 def metrics_of(result: RunResult) -> Dict[str, float]:
-    """RMS position error ``q_H - q_M`` and RMS ``T_HM`` per joint (Eq. 16, all rows)."""
+    """RMS position error ``q_H - q_M`` and RMS ``T_HM`` per joint (Eq. 16, all rows); the
+    fuzzy inputs' clipped steps, the run-mean of the gains the controller used and the peak
+    cuff force ``max |F_HM|`` over every row, where the run has their columns."""
     out = {}
     for j in JOINTS:
         out[f"rms_pos_{j}"] = _rms(result[f"human.{j}.qH"] - result[f"plant.{j}.qM"])
@@ -178,6 +180,12 @@ def metrics_of(result: RunResult) -> Dict[str, float]:
         col = f"controller.{j}.saturation_count"
         if col in result.columns and len(result.data):
             out[f"saturated_{j}"] = float(result[col][-1])
+        for g in ("Kp", "Kd"):          # the gains the controller used, their mean (ablation)
+            col = f"controller.{j}.{g}"
+            if col in result.columns and len(result.data):
+                out[f"mean_{g}_{j}"] = float(np.mean(result[col]))
+    if "plant.Fx" in result.columns and "plant.Fy" in result.columns and len(result.data):
+        out["peak_force"] = float(np.max(np.hypot(result["plant.Fx"], result["plant.Fy"])))
     return out
 
 

@@ -25,6 +25,13 @@ Writes into DIR:
   and their ratio, shoulder and elbow (when the sweep has ``plant.m_load`` and
   ``human.frequency``);
 * ``summary.md``: the map as tables, who wins where, timing, failures, the command;
+* with ``ablation`` (the spec's ``ablation = true``, or ``--ablation``): beside every fuzzy run
+  the same controller with its scheduler frozen, ``fuzzy_init`` at its initial gains and
+  ``fuzzy_mean`` at the mean of the gains the fuzzy run used (a second stage, planned from
+  the fuzzy rows' ``mean_Kp_<joint>``, ``mean_Kd_<joint>``), rows of runs.csv too; the
+  summary's section "What the adaptation adds" and ``ablation.csv``: per cell the ratio
+  frozen / fuzzy and the difference of each RMS and of the peak cuff force
+  (:mod:`cosim.studies.ablation`);
 * ``sweep.json``: the resolved plan (for the summary and for a resumed run).
 
 A rerun with the same DIR resumes: runs whose key is already in runs.csv are not redone
@@ -49,6 +56,7 @@ file is controller_fmu/tuned_gains.toml unless ``--gains`` (e.g. the output of
     description = "..."
     system = "fmus/ExoSystem.ssp"          # relative to the repository root
     controllers = ["pd", "fuzzy"]
+    ablation = false                       # true: the fuzzy runs' scheduler frozen beside them
     gains = "controller_fmu/tuned_gains.toml"
     [experiment]                           # as a scenario's
     stop_time = 3.0
@@ -100,7 +108,7 @@ from cosim.core import progress as _progress
 from cosim.core.errors import ConfigurationError, CosimError, ScenarioError
 from cosim.core.master import Experiment, parse_value, resolve_settings
 from cosim.core.ssp import COMPONENTS, DEFAULT_SSP, ROOT
-from cosim.studies import batch
+from cosim.studies import ablation, batch
 from cosim.studies.scenarios import check_keys, experiment_options, toml_path
 from cosim.studies.batch import COLUMNS, RESULT_COLUMNS, Run, read_runs, run_key
 
@@ -120,7 +128,7 @@ DEFAULT_WORKERS = max(1, min(2, os.cpu_count() or 1))
 DEFAULT_RUN_TIMEOUT = 300.0
 
 _TOP = {"description", "system", "controllers", "gains", "experiment", "fixed", "grid", "sample",
-        "tune"}
+        "tune", "ablation"}
 
 class SweepError(ScenarioError):
     """A sweep spec, a --grid or an output folder that cannot be used (exit status 2)."""
@@ -140,6 +148,8 @@ class SweepSpec:
     sample: Optional[Dict[str, object]] = None     # {"n", "seed", "ranges": {name: (lo, hi)}}
     tune: Dict[str, object] = field(default_factory=dict)
     path: Optional[Path] = None
+    #: beside every fuzzy run its scheduler frozen, at the initial and at the run-mean gains
+    ablation: bool = False
 
     @property
     def parameters(self) -> List[str]:
@@ -228,13 +238,16 @@ def spec_from_dict(data: dict, name: str = "sweep", path: Optional[Path] = None)
         sample = dict(n=n, seed=seed, ranges=ranges)
     system = data.get("system")
     gains = data.get("gains")
+    if not isinstance(data.get("ablation", False), bool):
+        raise SweepError(f"{where}: ablation must be true or false, got "
+                         f"{data['ablation']!r}")
     return SweepSpec(
         name=name, description=str(data.get("description", "")),
         system=(ROOT / system) if system else None,
         controllers=_controllers(f"{where}: controllers", data.get("controllers", CONTROLLERS)),
         gains=(ROOT / gains) if gains else DEFAULT_GAINS,
         experiment=Experiment(**kw), fixed=fixed, grid=grid, sample=sample,
-        tune=dict(data.get("tune", {})), path=path)
+        tune=dict(data.get("tune", {})), path=path, ablation=data.get("ablation", False))
 
 
 def parse_grid_option(item: str) -> Tuple[str, List[object]]:
@@ -392,6 +405,8 @@ def plan(spec: SweepSpec, system, gains: dict) -> List[Run]:
 
     runs = batch.plan(points(spec), spec.controllers, spec.experiment, settings_for,
                       fixed=spec.fixed)
+    if spec.ablation:
+        runs += ablation.frozen_init_runs(runs)
     keys = [r.key for r in runs]
     if len(set(keys)) != len(keys):
         raise SweepError("the sweep has the same run twice (repeated values in a grid list?)")
@@ -485,11 +500,15 @@ def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = No
     restarts = 0
     desc = "none needed"
     new_rows: Dict[str, dict] = {}
-    if todo:
-        if own:
+
+    def execute(todo, label):
+        nonlocal executor, desc, restarts
+        if not todo:
+            return
+        if executor is None:
             executor = make_executor(workers, scheduler, timeout, run_timeout=run_timeout)
         desc = executor.describe()
-        bar = _progress.bar(len(todo), f"sweep {spec.name}", progress)
+        bar = _progress.bar(len(todo), label, progress)
         try:
             with table:
                 failed = 0
@@ -504,8 +523,19 @@ def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = No
         finally:
             if bar is not None:
                 bar.close()
-            if own:
-                executor.close(abort=sys.exc_info()[0] is not None)
+
+    try:
+        execute(todo, f"sweep {spec.name}")
+        if spec.ablation:       # the second stage: frozen at the fuzzy runs' mean gains
+            second = ablation.frozen_mean_runs(runs, {**done, **new_rows})
+            runs = runs + second
+            more = [r for r in second if r.key not in done or (
+                retry_failed and done[r.key]["status"] != "ok")]
+            todo = todo + more
+            execute(more, f"sweep {spec.name}: frozen at the mean gains")
+    finally:
+        if own and executor is not None:
+            executor.close(abort=sys.exc_info()[0] is not None)
     wall = _time.perf_counter() - t0
     rows = {}
     for r in runs:
@@ -541,6 +571,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="INSTANCE.VARIABLE=VALUE",
                    help="set a parameter in every run (repeatable)")
     p.add_argument("--controllers", help="pd,fuzzy (default: the spec's, both)")
+    p.add_argument("--ablation", action=argparse.BooleanOptionalAction, default=None,
+                   help="beside every fuzzy run its scheduler frozen at the initial and at the "
+                        "run-mean gains (default: the spec's ablation; robustness: on)")
     p.add_argument("--stop-time", type=float, metavar="S")
     p.add_argument("--step", type=float, metavar="H", help="communicationStepSize [s]")
     p.add_argument("--gains", help="tuned-gains file (default: the spec's, "
@@ -612,7 +645,9 @@ def spec_from_args(args) -> SweepSpec:
     ctrls = (_controllers("--controllers", args.controllers) if args.controllers
              else spec.controllers)
     gains = Path(args.gains) if args.gains else spec.gains
-    return replace(spec, grid=grid, fixed=fixed, experiment=exp, controllers=ctrls, gains=gains)
+    abl = spec.ablation if args.ablation is None else args.ablation
+    return replace(spec, grid=grid, fixed=fixed, experiment=exp, controllers=ctrls, gains=gains,
+                   ablation=abl)
 
 
 def _run_timeout(value: float) -> float | None:

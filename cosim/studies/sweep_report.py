@@ -248,6 +248,26 @@ def _gains_section(w, spec, report) -> None:
         w("")
 
 
+def _ablation_section(w, spec, report) -> None:
+    """What the adaptation adds per cell (:mod:`cosim.studies.ablation`), and ablation.csv."""
+    from cosim.studies import ablation
+    others = _others(spec)
+
+    def cell_of(run):
+        return (float(run.params[LOAD]), float(run.params[FREQ]),
+                *(run.params[o] for o in others))
+
+    def text(cell):
+        return [f"{cell[0]:g}", _label_f(cell[1]), *(f"{v:g}" if isinstance(v, float) else
+                                                     str(v) for v in cell[2:])]
+
+    table = ablation.effects(ablation.cells_by_controller(report.runs, report.rows, cell_of))
+    report.files["ablation"] = ablation.write_csv(
+        report.out / "ablation.csv", table,
+        lambda c: "; ".join(f"{n} = {v}" for n, v in zip([LOAD, FREQ, *others], text(c))))
+    ablation.markdown(w, table, ["load [kg]", "f [Hz]", *others], text)
+
+
 def write_summary(spec, report, meta: dict) -> Path:
     w = _report.Markdown()
     L = w.lines
@@ -330,6 +350,8 @@ def write_summary(spec, report, meta: dict) -> Path:
                                                         f"{_fmt(max(ratios))})" if ratios else "")
                       + ".")
             w("")
+        if spec.ablation:
+            _ablation_section(w, spec, report)
         figs = [p for k, p in report.files.items() if k.startswith("heatmap_")]
         if figs:
             w("## Heatmaps\n")

@@ -39,7 +39,9 @@ simulated. Budget: ``--maxiter`` generations after the first, ``--popsize`` x th
 gains per generation.
 
 Both write ``DIR/tuned_gains.toml`` (a complete gains file, usable as ``sweep.py --gains``),
-``DIR/tune_<what>.json`` and ``DIR/summary.md``. controller_fmu/tuned_gains.toml is written
+``DIR/tune_<what>.json`` and ``DIR/summary.md``; **fuzzy** also runs the tuned design over the
+map beside its scheduler frozen at the initial and at the run-mean gains (the ablation,
+:mod:`cosim.studies.ablation`: the summary's "What the adaptation adds", ``DIR/ablation.csv``). controller_fmu/tuned_gains.toml is written
 only with ``--write-tuned`` (the file's values for the tuned cases or the fuzzy PD replaced,
 its leading comment block kept).
 
@@ -64,7 +66,7 @@ import numpy as np
 from cosim.core.errors import ConfigurationError
 from cosim.core.ssp import ROOT
 from cosim.core import progress as _progress
-from cosim.studies import batch, report
+from cosim.studies import ablation, batch, report
 from cosim.studies import sweep as sw
 from cosim.studies import tuning
 
@@ -403,6 +405,38 @@ def tune_fuzzy(spec, system: batch.System, executor, gains: dict, maxiter: int =
                 message=str(res.message))
 
 
+def fuzzy_ablation(spec, system: batch.System, executor, gains: dict,
+                   progress=None) -> Dict[tuple, dict]:
+    """The tuned design over the map beside its scheduler frozen at the initial and at the
+    run-mean gains (:mod:`cosim.studies.ablation`): ``{(reference, load, frequency):
+    {metric: effect}}``."""
+    runs = sw.plan(replace(spec, controllers=("fuzzy",)), system.spec, gains)
+    rows: Dict[str, dict] = {}
+    bar = _progress.bar(3 * len(runs), "ablation runs", progress)
+    try:
+        for run, res in batch.execute(runs + ablation.frozen_init_runs(runs), system, executor,
+                                      bar=bar):
+            rows[run.key] = res
+        second = ablation.frozen_mean_runs(runs, rows)
+        for run, res in batch.execute(second, system, executor, bar=bar):
+            rows[run.key] = res
+    finally:
+        if bar is not None:
+            bar.close()
+    every = runs + ablation.frozen_init_runs(runs) + second
+    return ablation.effects(ablation.cells_by_controller(every, rows, _cell_of))
+
+
+def _cell_of(run) -> Tuple[float, float]:
+    return (float(run.params.get(sw.LOAD, run.settings.get(sw.LOAD, 0.0))),
+            float(run.params.get(sw.FREQ, run.settings.get(sw.FREQ, 0.0))))
+
+
+def _cell_text(cell) -> List[str]:
+    from cosim.studies.sweep_report import _label_f
+    return [f"{cell[0]:g}", _label_f(cell[1])]
+
+
 # ============================================================================ reports
 _f = report.fmt_finite
 
@@ -448,7 +482,9 @@ def sw_rel(path) -> str:
 
 
 def fuzzy_summary(out: Path, spec, rec: dict, command, gains_path, gains_sha,
-                  executor_desc) -> Path:
+                  executor_desc, abl: Optional[Dict[tuple, dict]] = None) -> Path:
+    """The tuning's summary.md; with ``abl`` (:func:`fuzzy_ablation`) its section "What the
+    adaptation adds" and ``ablation.csv``."""
     w = rec["weights"]
     objective = " + ".join(f"{v:g}·{k}" for k, v in w.items() if v)
     L = [f"# Fuzzy PD initial gains tuned over the `{spec.name}` map\n",
@@ -489,6 +525,11 @@ def fuzzy_summary(out: Path, spec, rec: dict, command, gains_path, gains_sha,
         L += ["", "Best J per generation: " + ", ".join(_f(h["best"]) for h in rec["history"])]
     doc = report.Markdown()
     doc.extend(L)
+    if abl is not None:
+        doc("")
+        ablation.markdown(doc, abl, ["load [kg]", "f [Hz]"], _cell_text)
+        ablation.write_csv(out / "ablation.csv", abl, lambda c: "; ".join(
+            f"{n} = {v}" for n, v in zip((sw.LOAD, sw.FREQ), _cell_text(c))))
     return doc.write(out / "summary.md")
 
 
@@ -593,10 +634,11 @@ def _main(args, command) -> int:
                              bounds=opts["bounds"], progress=args.progress)
             new = rec["gains"]
             rec["command"] = command
+            abl = fuzzy_ablation(spec, system, executor, new, args.progress)
             (out / "tune_fuzzy.json").write_text(json.dumps(_jsonable(
                 {k: v for k, v in rec.items() if k != "gains"}), indent=1) + "\n")
             summary = fuzzy_summary(out, spec, rec, command, spec.gains, gains_sha,
-                                    executor.describe())
+                                    executor.describe(), abl)
             what = "[fuzzy_pd] (" + ", ".join(rec["names"]) + ")"
     finally:
         executor.close(abort=sys.exc_info()[0] is not None)
