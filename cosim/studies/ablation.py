@@ -161,11 +161,3 @@ def cells_by_controller(runs: Sequence[batch.Run], rows: Dict[str, dict],
         if r.key in rows:
             out.setdefault(cell_of(r), {})[r.controller] = rows[r.key]
     return out
-
-
-def describe(table: Dict[tuple, dict]) -> Tuple[int, int]:
-    """``(cells, cells where the position RMS of both joints gains)`` at the run-mean gains."""
-    cells = [e for (r, *_), e in table.items() if r == "fuzzy_mean"]
-    better = sum(1 for e in cells if e["rms_pos_shoulder"]["ratio"] > 1.0
-                 and e["rms_pos_elbow"]["ratio"] > 1.0)
-    return len(cells), better

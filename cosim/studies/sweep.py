@@ -405,8 +405,6 @@ def plan(spec: SweepSpec, system, gains: dict) -> List[Run]:
 
     runs = batch.plan(points(spec), spec.controllers, spec.experiment, settings_for,
                       fixed=spec.fixed)
-    if spec.ablation:
-        runs += ablation.frozen_init_runs(runs)
     keys = [r.key for r in runs]
     if len(set(keys)) != len(keys):
         raise SweepError("the sweep has the same run twice (repeated values in a grid list?)")
@@ -468,6 +466,8 @@ def run_sweep(spec: SweepSpec, out, workers: int = 2, scheduler: str | None = No
     gains_sha = hashlib.sha256(Path(spec.gains).read_bytes()).hexdigest()
     system = batch.System(system_path(spec, out))
     runs = plan(spec, system.spec, gains)
+    if spec.ablation:               # beside each fuzzy run, its scheduler frozen at Kp*, Kd*
+        runs += ablation.frozen_init_runs(runs)
     out.mkdir(parents=True, exist_ok=True)
     table = batch.RunsTable(out / "runs.csv", spec.parameters)
     csv_path, columns = table.path, table.columns
