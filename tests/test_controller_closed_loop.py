@@ -19,6 +19,12 @@ from fmi_helpers import FmiLog, Fmu
 CASES = {c["name"]: c for c in tune.CASES}
 TUNED = ctl.load_tuned_gains()
 RMS_BOUND = 0.03        # rad: position RMS (Eq. 16) below 1.7 deg in every case (paper: < 0.07)
+#: the shipped fuzzy design (the adaptation study's: the scheduler with authority, which tracks
+#: worse than a fixed PD at 5-10 kg): the paper's bound
+RMS_BOUND_FUZZY = 0.07
+#: the least scheduled-Kp span (max / min) over the default run the shipped design must keep
+#: (the adaptation study's target is 2 : 1; tuned_gains.toml [adaptation] says what it reached)
+MIN_SPAN_SHIPPED = 1.8
 SETTLED = 2.0           # |q_H - q_M| from 0.5 s after a direction change to the next, at most
                         # this many times the joint's RMS: no transient left, no limit cycle
 
@@ -37,13 +43,13 @@ def runs():
     return out
 
 
-def _check_stable_and_tracking(run, case, label):
+def _check_stable_and_tracking(run, case, label, bound=RMS_BOUND):
     """Position RMS bounded; 0.5 s after each direction change of the wearer (the elbow's
     ``|sin|`` reverses every half period, at t = k / 2f) the error is small and U is off its
     limit: the transient has died out, no limit cycle."""
     err = run.qH - run.qM
     rms = run.rms_position
-    assert np.all(rms < RMS_BOUND), f"{label}: position RMS {rms} rad"
+    assert np.all(rms < bound), f"{label}: position RMS {rms} rad"
     half = 0.5 / case["frequency"]
     settled = np.mod(run.time, half) >= 0.5
     assert settled.sum() > 500
@@ -58,17 +64,38 @@ def _check_stable_and_tracking(run, case, label):
 @pytest.mark.parametrize("name", list(CASES))
 def test_fixed_fuzzy_gains_are_stable_and_track(runs, name):
     run = runs[name, "fuzzy"]
-    _check_stable_and_tracking(run, CASES[name], f"fuzzy, {name}")
+    _check_stable_and_tracking(run, CASES[name], f"fuzzy, {name}", RMS_BOUND_FUZZY)
     p = ctl.fuzzy_parameters()
-    for k, (joint, spec) in enumerate((("shoulder", rules.SHOULDER_FUZZY),
-                                       ("elbow", rules.ELBOW_FUZZY))):
+    box = tune.reachable_box(_fuzzy_gains(p))
+    for k, joint in enumerate(ctl.JOINTS):
         g = getattr(p, joint)
-        lo, hi = g.Kp_star + g.dKp_scale * spec.dKp[0], g.Kp_star + g.dKp_scale * spec.dKp[1]
+        lo, hi = box[2 * k]
         assert lo - 1e-12 <= run.Kp[:, k].min() and run.Kp[:, k].max() <= hi + 1e-12
-        assert np.ptp(run.Kp[:, k]) > 0.3 * (hi - lo), f"{joint}: the scheduler did not act"
+        # it acts in every case (at 1/6 Hz, the slowest, the torque error stays small: over
+        # less than a tenth of its reach); over the default run its whole reach: the test below
+        assert np.ptp(run.Kp[:, k]) > 0.05 * (hi - lo), f"{joint}: the scheduler did not act"
         assert g.Kd_star - 1e-15 <= run.Kd[:, k].min()
     n = len(run.time) - 1
-    assert 0 < min(run.state.saturation_count) and max(run.state.saturation_count) < 0.5 * n
+    if CASES[name]["m_load"] == 0.0:    # the input scalings map the unloaded motion; under
+        assert max(run.state.saturation_count) < 0.5 * n    # load T_e is clipped more often
+    if name == "0 kg, 1/3 Hz":          # the default run reaches the universes' ends
+        assert 0 < min(run.state.saturation_count)
+
+
+def test_the_scheduler_uses_its_authority_over_the_default_run(runs):
+    """The shipped design's scheduled Kp spans what tuned_gains.toml's [adaptation] says (the
+    adaptation study's kp_span_default) over the default run, its reach end to end; a
+    scheduler tuned into a constant (the issue's 2 %) fails this."""
+    run = runs["0 kg, 1/3 Hz", "fuzzy"]
+    adaptation = TUNED["adaptation"]
+    for k, joint in enumerate(ctl.JOINTS):
+        lo, hi = adaptation["kp_reach"][joint]
+        kp = run.Kp[:, k]
+        assert kp.max() / kp.min() == pytest.approx(adaptation["kp_span_default"][k],
+                                                    rel=1e-12)
+        assert kp.max() / kp.min() >= MIN_SPAN_SHIPPED, f"{joint}: span {kp.max() / kp.min()}"
+        assert kp.min() == pytest.approx(lo, rel=1e-6) and kp.max() == pytest.approx(hi,
+                                                                                   rel=1e-6)
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -97,13 +124,19 @@ def _pi(p):
     return (p.shoulder.Kp2, p.elbow.Kp2), (p.shoulder.Ki2, p.elbow.Ki2)
 
 
+def _fuzzy_gains(p):
+    return (p.shoulder.Kp_star, p.shoulder.Kd_star, p.elbow.Kp_star, p.elbow.Kd_star,
+            p.shoulder.dKp_scale, p.shoulder.dKd_scale, p.elbow.dKp_scale, p.elbow.dKd_scale)
+
+
 def test_every_gain_the_scheduler_can_produce_is_robustly_stable_at_every_load():
+    """Over the reachable gains (the centroid's range of each output universe: the design of
+    cosim/studies/adaptation.py, tuning.reachable_box)."""
     p = ctl.fuzzy_parameters()
-    g = (p.shoulder.Kp_star, p.shoulder.Kd_star, p.elbow.Kp_star, p.elbow.Kd_star,
-         p.shoulder.dKp_scale, p.shoulder.dKd_scale, p.elbow.dKp_scale, p.elbow.dKd_scale)
+    g = _fuzzy_gains(p)
     Kp2, Ki2 = _pi(p)
     for m_load in (0.0, 5.0, 10.0):
-        r = tune.robust_radius(m_load, tune.fuzzy_box(g), Kp2, Ki2)
+        r = tune.robust_radius(m_load, tune.reachable_box(g), Kp2, Ki2)
         assert r < 1.0, f"{m_load} kg: worst spectral radius {r:.6f}"
 
 
@@ -169,12 +202,11 @@ def test_delay_margins_in_the_tuned_file_are_reproduced_and_at_least_one_step():
     dm = TUNED["delay_margin_ms"]
     p = ctl.fuzzy_parameters()
     Kp2, Ki2 = _pi(p)
-    g = (p.shoulder.Kp_star, p.shoulder.Kd_star, p.elbow.Kp_star, p.elbow.Kd_star,
-         p.shoulder.dKp_scale, p.shoulder.dKd_scale, p.elbow.dKp_scale, p.elbow.dKd_scale)
-    got = 1e3 * tune.delay_margin(0.0, tune.fuzzy_box(g), Kp2, Ki2)
+    g = _fuzzy_gains(p)
+    got = 1e3 * tune.delay_margin(0.0, tune.reachable_box(g), Kp2, Ki2)
     assert got == pytest.approx(dm["fuzzy"][0], abs=2e-3)
     # just beyond the margin some gain vector of the box is unstable, just inside none is
-    corners = tune._corners(tune.fuzzy_box(g))
+    corners = tune._corners(tune.reachable_box(g))
     worst = [max(tune.spectral_radius(0.0, (a, c), (b, d), Kp2, Ki2, delay=tune.H + e * 1e-3)
                  for a, b, c, d in corners) for e in (got - 0.01, got + 0.01)]
     assert worst[0] < 1.0 < worst[1]

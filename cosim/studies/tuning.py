@@ -50,6 +50,7 @@ import datetime
 import math
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Dict, List, Sequence, Tuple
 
@@ -609,6 +610,31 @@ def fuzzy_box(g: Sequence[float]):
             (g[1] + g[5] * s.dKd[0], g[1] + g[5] * s.dKd[1]),
             (g[2] + g[6] * e.dKp[0], g[2] + g[6] * e.dKp[1]),
             (g[3] + g[7] * e.dKd[0], g[3] + g[7] * e.dKd[1]))
+
+
+@lru_cache(maxsize=None)
+def output_reach(spec: rules.FuzzySpec) -> Tuple[Tuple[float, float], Tuple[float, float]]:
+    """The range of the scheduler's answers ``(dKp lo, hi), (dKd lo, hi)``: the least and the
+    largest centroid the fast path gives. Both are attained where one rule alone fires at full
+    strength and concludes an end set (the inputs at set peaks; README Eqs. F2-F9): the
+    centroid of a half triangle, 1/12 and 11/12 of the universe. Any other aggregation puts
+    mass nearer the middle (tests: a dense scan of the inputs never leaves this range)."""
+    infer = rules.make_fast_inference(spec)
+    answers = [infer(a, b)[:2] for a in np.linspace(*spec.T_e, 5)
+               for b in np.linspace(*spec.dT_e, 5)]
+    kp, kd = zip(*answers)
+    return (min(kp), max(kp)), (min(kd), max(kd))
+
+
+def reachable_box(g: Sequence[float]):
+    """The gains the scheduler can reach (Eq. 3 with dKp, dKd over :func:`output_reach`): the
+    box of :func:`fuzzy_box` without the universes' ends, which the centroid never gives."""
+    out = []
+    for k, spec in enumerate((rules.SHOULDER_FUZZY, rules.ELBOW_FUZZY)):
+        (p_lo, p_hi), (d_lo, d_hi) = output_reach(spec)
+        kp, kd, s_p, s_d = g[2 * k], g[2 * k + 1], g[4 + 2 * k], g[5 + 2 * k]
+        out += [(kp + s_p * p_lo, kp + s_p * p_hi), (kd + s_d * d_lo, kd + s_d * d_hi)]
+    return tuple(out)
 
 
 def _nelder_mead(f, x0, scale, iterations: int, log) -> np.ndarray:
