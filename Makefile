@@ -9,7 +9,7 @@ FRONTEND := interop/fmu_frontend.c interop/fmu_frontend.py
 SHARED  := $(wildcard fmu_common/*.py)
 PYTEST_ARGS ?=
 
-.PHONY: all venv fmus test test-fast run bench sweep clean
+.PHONY: all venv fmus test test-fast run readme bench sweep clean
 
 all: fmus
 
@@ -27,7 +27,7 @@ fmus/HumanMotion.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildc
 fmus/ExoPlant.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard plant_fmu/*.py plant_fmu/*.c)
 	$(PYTHON) tools/build_fmus.py ExoPlant
 
-fmus/FuzzyPDController.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard controller_fmu/*.py controller_fmu/*.toml)
+fmus/FuzzyPDController.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard controller_fmu/*.py controller_fmu/*.c controller_fmu/*.toml)
 	$(PYTHON) tools/build_fmus.py FuzzyPDController
 
 fmus/SafetySupervisor.fmu: $(STAMP) tools/build_fmus.py $(FRONTEND) $(SHARED) $(wildcard supervisor_fmu/*.py supervisor_fmu/*.c)
@@ -62,6 +62,10 @@ test-fast: fmus
 run: fmus
 	$(PYTHON) tools/run_main.py
 
+# README.md's computed blocks (paper verdicts, short fault campaign) from what make run wrote
+readme: venv
+	$(PYTHON) tools/update_readme.py
+
 bench: fmus
 	$(PYTHON) benchmarks/run_all.py
 
@@ -69,5 +73,6 @@ sweep: fmus
 	$(PYTHON) cosim/sweep.py robustness --out out/sweeps/robustness
 
 clean:
-	rm -rf fmus/*.fmu fmus/*.ssp plant_fmu/libexoplant_core.so supervisor_fmu/libsafetysupervisor_core.so cosim/core/libexoexchange.so out \
+	rm -rf fmus/*.fmu fmus/*.ssp plant_fmu/libexoplant_core.so supervisor_fmu/libsafetysupervisor_core.so \
+	       controller_fmu/libfuzzypd_core.so cosim/core/libexoexchange.so out \
 	       .pytest_cache

@@ -78,7 +78,8 @@ Exit status: 0 the sweep ran (failed runs are rows of runs.csv, counted on stdou
 variable, bad --grid, the same variable in two --grid/--set options (both named), a grid
 value or sample bound that is not a number or is outside the model description's min/max,
 --workers < 0, --timeout outside (0, 3600] s, --run-timeout outside [0, a week], a step the
-time base cannot represent, DIR a file or under one, bad or unreachable scheduler, runs.csv
+time base cannot represent, DIR a file or under one or in use by another command (its lock,
+cosim/core/outdir.py), an empty --out, bad or unreachable scheduler, runs.csv
 of another sweep in DIR, or a runs.csv that is not one: refused and left untouched; a line
 of runs.csv with a status other than ok/failed, the wrong number of fields or no key: refused
 naming the line), one line on stderr without a traceback; 130 Ctrl-C, 143 SIGTERM (the worker
@@ -104,7 +105,7 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from typing import Dict, List, Optional, Sequence, Tuple
 
-from cosim.core import progress as _progress
+from cosim.core import outdir, progress as _progress
 from cosim.core.errors import ConfigurationError, CosimError, ScenarioError
 from cosim.core.master import Experiment, parse_value, resolve_settings
 from cosim.core.ssp import COMPONENTS, DEFAULT_SSP, ROOT
@@ -675,10 +676,20 @@ def check_common(prog: str, workers, timeout: float, scheduler=None) -> None:
 
 
 def check_out(out: Path) -> Path:
-    """The output folder, created now (before any run); a file or a path under one refused."""
+    """The output folder, created now (before any run) and locked for this command
+    (:func:`cosim.core.outdir.lock`); a file or a path under one refused."""
     from cosim.cli import check_out as _check
     try:
         return _check(out)
+    except ConfigurationError as err:
+        raise SweepError(str(err)) from None
+
+
+def out_option(value, default) -> Path:
+    """``--out`` (``default`` when not given); ``--out ""`` refused."""
+    from cosim.core.outdir import out_option as _out
+    try:
+        return _out(value, default)
     except ConfigurationError as err:
         raise SweepError(str(err)) from None
 
@@ -699,10 +710,12 @@ def _warn(line: str) -> None:
 def run_command(prog: str, body, interrupted: str = "interrupted") -> int:
     """A study command's body: what it refuses (CosimError) is one line on stderr and exit
     status 2, Ctrl-C one line and 130, SIGTERM the same line and 143 (sweep.py and tune.py;
-    the worker processes are ended first, :mod:`cosim.studies.stopping`)."""
+    the worker processes are ended first, :mod:`cosim.studies.stopping`); the output folder's
+    lock (taken by :func:`check_out`) released on every path."""
+    from cosim.core import outdir
     from cosim.studies import stopping
     try:
-        with stopping.Signals():
+        with outdir.session(), stopping.Signals():
             return body()
     except CosimError as err:
         print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
@@ -717,7 +730,9 @@ def run_command(prog: str, body, interrupted: str = "interrupted") -> int:
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     argv = sys.argv[1:] if argv is None else list(argv)
-    command = "python cosim/sweep.py " + " ".join(shlex.quote(a) for a in argv)
+    # what reproduces it from anywhere: the folder it ran in, then the installed command
+    command = (f"cd {shlex.quote(os.getcwd())} && exo-cosim sweep "
+               + " ".join(shlex.quote(a) for a in argv))
 
     def body() -> int:
         check_common(PROG, args.workers, args.timeout, args.scheduler)
@@ -725,7 +740,7 @@ def main(argv=None) -> int:
         spec = spec_from_args(args)
         spec.experiment.steps()
         workers = DEFAULT_WORKERS if args.workers is None else args.workers
-        out = check_out(Path(args.out) if args.out else ROOT / "out" / "sweeps" / spec.name)
+        out = check_out(out_option(args.out, outdir.default_root() / "sweeps" / spec.name))
         step_warning(PROG, spec.experiment)
         report = run_sweep(spec, out, workers=workers, scheduler=args.scheduler,
                            progress=args.progress, plots=not args.no_plots,
