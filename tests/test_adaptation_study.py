@@ -237,3 +237,47 @@ def test_the_adaptation_options_belong_to_paper(tmp_path):
     assert_one_line_error(p, 2, r"--adaptation: not an option of 'default'|--adaptation goes "
                                 r"with 'paper'")
     assert not math.isnan(ad.F_LIMIT)
+
+
+def _study_record():
+    cells = [dict(cell=c[0], position=[0.01, 0.01], torque=[1.0, 1.0], peak_force=100.0 + k,
+                  span=[1.9, 2.1], saturated=0.0) for k, c in enumerate(ad.CELLS)]
+    fixed = [dict(seed=s, J=0.02 + 0.001 * s, J_rms=0.02 + 0.001 * s, cells=[
+        dict(c, position=[0.005, 0.005]) for c in cells]) for s in (1, 2)]
+    adaptive = dict(J=1.1, J_rms=0.04, cells=cells, span=[1.9, 2.1], nfev=50,
+                    least_force=dict(n=3, peak_force=140.0, cell="10 kg", safe=False))
+    rec = dict(adaptive=adaptive, fixed=fixed)
+    rec.update(ad.compare(adaptive, fixed))
+    return rec
+
+
+def test_the_readmes_paragraph_is_written_from_the_study_between_its_markers(tmp_path):
+    rec = _study_record()
+    text = ad.readme_paragraph(rec)
+    assert text.startswith("**A scheduler with authority does not pay here.**")
+    assert "the best adaptive fuzzy PD tracks to a mean position RMS of 0.04 rad, the best " \
+           "fixed PD to 0.021 rad" in text
+    assert "0 kg 0.5, 5 kg 0.5" in text and "its peak force is 103 N" in text
+    assert "short of the 2 : 1 asked" in text and "at least 140 N" in text
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{ad.README_BEGIN}\nold text 0.123\n{ad.README_END}\nrest\n")
+    assert ad.update_readme(readme, rec)
+    assert readme.read_text() == (f"intro\n{ad.README_BEGIN}\n{text}\n{ad.README_END}\n"
+                                  "rest\n")
+    other = tmp_path / "other.md"
+    other.write_text("no markers\n")
+    assert not ad.update_readme(other, rec) and other.read_text() == "no markers\n"
+    for path in (tc.ctl.TUNED_GAINS_FILE.parent / "README.md",
+                 tc.ctl.TUNED_GAINS_FILE.parents[1] / "README.md"):
+        assert ad.README_BEGIN in path.read_text() and ad.README_END in path.read_text()
+
+
+def test_the_readme_command_says_what_is_missing(tmp_path):
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-m", "cosim.studies.adaptation", "--readme",
+                        str(tmp_path / "none.json")], capture_output=True, text=True,
+                       cwd=tc.ctl.TUNED_GAINS_FILE.parents[1])
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert p.stderr.strip().startswith("python -m cosim.studies.adaptation: error: ")
+    assert p.stderr.strip().endswith("run 'python cosim/run.py paper --adaptation' first")

@@ -6,7 +6,10 @@
   ``cosim.studies.paper_report.README_BEGIN`` / ``README_END``, from
   ``OUT/paper/verdicts.csv`` and the force limit in ``OUT/paper/paper_metrics.json``;
 * the short fault campaign's table, between the markers of
-  ``cosim.studies.faults.README_BEGIN`` / ``README_END``, from ``OUT/faults/faults.csv``.
+  ``cosim.studies.faults.README_BEGIN`` / ``README_END``, from ``OUT/faults/faults.csv``;
+* when ``OUT/adaptation/adaptation.json`` is there (``cosim/run.py paper --adaptation``, not
+  part of ``make run``): the adaptation study's paragraph, in README.md and
+  controller_fmu/README.md (``python -m cosim.studies.adaptation --readme``).
 
 The numbers are computed, never typed: this is the one command that puts them into the
 tracked README (``make run`` itself leaves the tree as it is). Exit status 0, or 2 with one
@@ -51,6 +54,13 @@ def main(argv=None) -> int:
         wrote.append("the short fault campaign's table")
     else:
         print(f"{PROG}: warning: {readme} has no fault campaign markers", file=sys.stderr)
+    study = out / "adaptation" / "adaptation.json"
+    if study.is_file():
+        from cosim.studies import adaptation
+        rec = json.loads(study.read_text())
+        for path in (readme, ROOT / "controller_fmu" / "README.md"):
+            if adaptation.update_readme(path, rec):
+                wrote.append(f"the adaptation study's paragraph ({path})")
     print(f"{PROG}: wrote {' and '.join(wrote) or 'nothing'} into {readme}")
     return 0
 
