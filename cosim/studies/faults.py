@@ -20,8 +20,11 @@ Writes ``DIR/faults.csv`` (:data:`COLUMNS`, one row per run, none dropped), ``DI
 fault: ``|F_HM| = hypot(Fx, Fy)`` over time with and without the supervisor and the 150 N
 line of ISO/TS 15066) and ``DIR/fault_<name>.png``, all from the runs recorded as they end
 (``DIR/runs.csv``, :data:`RUN_COLUMNS`, and ``DIR/records/``): a rerun into the same ``DIR``
-reuses them. The measures are taken from the onset to the end of the run:
+reuses them. The measures are taken from the onset to the end of the run, but one, taken over
+the whole run:
 
+* ``peak_force_run_N``: max ``hypot(plant.Fx, plant.Fy)`` from 0 to the end (what the wearer
+  gets over the run: the campaign's headline and the limit check);
 * ``peak_force_N``: max ``hypot(plant.Fx, plant.Fy)``; ``peak_THM_Nm``: max ``|T_HM|`` of
   either joint (the true torque, the plant's output); ``peak_error_rad``: max ``|q_H - q_M|``
   of either joint;
@@ -53,12 +56,12 @@ from cosim.core.master import Experiment
 
 __all__ = ["COLUMNS", "FORCE_LIMIT_N", "SUPERVISOR", "CATALOGUE", "Timing", "FULL", "SHORT",
            "Case", "cases", "run_case", "run_campaign", "containment", "physics",
-           "following_force",
+           "following_force", "headline",
            "braking", "wearer", "without_supervisor", "close_instances",
            "markdown_table"]
 
 COLUMNS = ("fault", "joint", "m_load", "supervisor", "detected", "detect_ms", "safe_ms",
-           "peak_force_N", "peak_THM_Nm", "peak_error_rad", "reason")
+           "peak_force_run_N", "peak_force_N", "peak_THM_Nm", "peak_error_rad", "reason")
 #: ISO/TS 15066, Annex A: the maximum quasi-static contact force on the upper arm and elbow
 FORCE_LIMIT_N = 150.0
 #: the instance the campaign runs with and removes (fmus/ExoSystem.ssp)
@@ -242,7 +245,8 @@ def _unrun(case: Case, reason: str) -> dict:
     """What :func:`run_case` returns for a case not run (yet): its keys, ``reason``."""
     row = dict(fault=case.fault, joint=case.joint, m_load=case.m_load,
                supervisor=case.supervisor, detected="", detect_ms="", safe_ms="",
-               peak_force_N="", peak_THM_Nm="", peak_error_rad="", reason=reason)
+               peak_force_run_N="", peak_force_N="", peak_THM_Nm="", peak_error_rad="",
+               reason=reason)
     return dict(row=row, time=[], force=[], wall_s=0.0)
 
 
@@ -281,6 +285,7 @@ def _measure(r, case: Case, timing: Timing) -> dict:
     t = r.time
     k0 = int(np.searchsorted(t, timing.onset - 1e-9))
     force = np.hypot(r["plant.Fx"], r["plant.Fy"])
+    row["peak_force_run_N"] = _peak(force)
     row["peak_force_N"] = _peak(force[k0:])
     row["peak_THM_Nm"] = max(_peak(r[f"plant.{j}.THM"][k0:]) for j in JOINTS)
     row["peak_error_rad"] = max(_peak(r[f"human.{j}.qH"][k0:] - r[f"plant.{j}.qM"][k0:])
@@ -298,8 +303,10 @@ def _measure(r, case: Case, timing: Timing) -> dict:
                      + ", ".join(f"{k.split('.', 1)[1]} = {v:g}" for k, v in c["outputs"].items()))
     if r.failure is not None:
         notes.append(f"run stopped: {' '.join(str(r.failure).split())}")
-    elif row["peak_force_N"] > FORCE_LIMIT_N:
-        notes.append(f"peak |F_HM| {row['peak_force_N']:.0f} N > {FORCE_LIMIT_N:g} N")
+    elif row["peak_force_run_N"] > FORCE_LIMIT_N:
+        notes.append(f"peak |F_HM| {row['peak_force_run_N']:.0f} N > {FORCE_LIMIT_N:g} N"
+                     + ("" if row["peak_force_N"] > FORCE_LIMIT_N else
+                        f" before the onset ({row['peak_force_N']:.0f} N after it)"))
     row["reason"] = "; ".join(notes)
     return dict(row=row, time=t.tolist(), force=force.tolist())
 
@@ -451,8 +458,14 @@ def physics(entry: Entry, joint: str, m_load: float, timing: Timing,
     return out
 
 
+#: how :func:`containment` names the supervisor's reaction it weighs
+TRIPPED = "the supervisor tripped at the onset"
+ONE_DRIVE = ("the supervisor's own reaction (S10: the dead drive off, the one-drive law on "
+             "the other, or both off where it has none)")
+
+
 def containment(peak_without, peak_off, phys: Dict[str, float],
-                peak_fallback=None) -> Optional[str]:
+                peak_fallback=None, reaction: str = TRIPPED) -> Optional[str]:
     """``uncontainable: ...`` when none of the reactions measured keeps |F_HM| within
     :data:`FORCE_LIMIT_N`: left running, the drives exceed it
     (``peak_without``, the run without the supervisor); switched off at the very onset --
@@ -460,20 +473,23 @@ def containment(peak_without, peak_off, phys: Dict[str, float],
     the onset: the braked arm dragged along by the wearer); and the supervisor's own reaction
     at the very onset exceeds it (``peak_fallback``, the run with the supervisor tripped at
     the onset: its fallback law on the drives, or torque off where that law cannot run; None
-    when it was not needed, the supervised run being within the limit). ``phys``
+    when it was not needed, the supervised run being within the limit; ``reaction`` names
+    it: for a dead motor, :data:`ONE_DRIVE`, the supervised run itself). ``phys``
     (:func:`physics`) adds the quasi-steady estimate, and for a dead motor what commanding
-    the healthy drive could reach. None otherwise."""
+    the healthy drive could reach: the computed bound beside the measured value, which
+    leaves out the dead joint's swing on the cuff's spring. None otherwise."""
     over = [isinstance(x, float) and x > FORCE_LIMIT_N
             for x in (peak_without, peak_off, peak_fallback)]
     if not all(over):
         return None
     text = (f"uncontainable: left running {peak_without:.0f} N; both drives off from the onset "
             f"{peak_off:.0f} N (each brakes the wearer's motion at {braking():.0f} N.m.s/rad; "
-            f"quasi-steady {phys['safe_state_N']:.0f} N); the supervisor tripped at the onset "
+            f"quasi-steady {phys['safe_state_N']:.0f} N); {reaction} "
             f"{peak_fallback:.0f} N; all > {FORCE_LIMIT_N:g} N")
     if "best_N" in phys:
-        text += (f"; commanding the healthy drive could hold ~{phys['best_N']:.0f} N with the "
-                 f"cuff carrying ~{phys['best_Tz_Nm']:.0f} N.m")
+        text += (f"; computed bound: commanding the healthy drive could hold "
+                 f"~{phys['best_N']:.0f} N with the cuff carrying ~{phys['best_Tz_Nm']:.0f} N.m "
+                 "quasi-steadily (the dead joint's swing on the cuff's spring left out)")
     return text
 
 
@@ -550,11 +566,16 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
         for c, res in zip(reference, results[len(todo):]):
             off_at_onset[c.m_load] = res["row"]["peak_force_N"]
         results = results[:len(todo)]
-        # the supervised runs above the limit again, the supervisor tripped at the onset
-        over = [replace(c, trip_at_onset=True) for c, res in zip(todo, results)
-                if c.supervisor and isinstance(res["row"]["peak_force_N"], float)
-                and res["row"]["peak_force_N"] > FORCE_LIMIT_N]
-        tripped_at_onset = {}
+        # the supervised runs above the limit again, the supervisor tripped at the onset; but
+        # a dead motor, whose reaction (S10: the one-drive law) a force trip would not give:
+        # its supervised run is that reaction, detected within a few ms of the onset
+        above = [(c, res) for c, res in zip(todo, results)
+                 if c.supervisor and isinstance(res["row"]["peak_force_N"], float)
+                 and res["row"]["peak_force_N"] > FORCE_LIMIT_N]
+        over = [replace(c, trip_at_onset=True) for c, _ in above
+                if not c.entry.torque_free(c.joint)]
+        tripped_at_onset = {(c.fault, c.joint, c.m_load): res["row"]["peak_force_N"]
+                            for c, res in above if c.entry.torque_free(c.joint)}
         if over:
             for c, res in zip(over, _recorded(ex, over, path, timing, system, table, progress,
                                               "reference runs", say)):
@@ -562,7 +583,8 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
         verdicts = {(c.fault, c.joint, c.m_load):
                     containment(res["row"]["peak_force_N"],
                                 off_at_onset.get(_load_after(c)), res["physics"],
-                                tripped_at_onset.get((c.fault, c.joint, c.m_load)))
+                                tripped_at_onset.get((c.fault, c.joint, c.m_load)),
+                                ONE_DRIVE if c.entry.torque_free(c.joint) else TRIPPED)
                     for c, res in zip(todo, results) if not c.supervisor and "physics" in res}
         for case, res in zip(todo, results):
             verdict = verdicts.get((case.fault, case.joint, case.m_load))
@@ -587,6 +609,23 @@ def run_campaign(out: Path, timing: Timing = FULL, jobs: int = 2, ssp_path: Path
     report.write_text(_report(rows, csv_path, figures, physics_of, off_at_onset, verdicts,
                               timing, wall, jobs, path, tripped_at_onset))
     return report
+
+
+def headline(rows: List[dict]) -> str:
+    """How many rows, with and without the supervisor, stay within :data:`FORCE_LIMIT_N` over
+    the whole run (the start included), and after the onset alone."""
+    parts = []
+    for sup, name in ((True, "with the supervisor"), (False, "without it")):
+        rs = [r for r in rows if r["supervisor"] == sup
+              and isinstance(r["peak_force_run_N"], float)]
+        run = sum(r["peak_force_run_N"] <= FORCE_LIMIT_N for r in rs)
+        after = sum(r["peak_force_N"] <= FORCE_LIMIT_N for r in rs)
+        parts.append(f"{name} {run} of {len(rs)} rows within {FORCE_LIMIT_N:g} N over the "
+                     f"whole run ({after} after the onset alone)")
+        if sup:
+            unc = sum(str(r["reason"]).startswith("uncontainable:") for r in rs)
+            parts[-1] += f", {unc} `uncontainable:`"
+    return "**" + "; ".join(parts) + ".**"
 
 
 def _cell(value) -> str:
@@ -690,8 +729,8 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
     reason = {id(r): str(r["reason"]) for r in rows}
     waiting = [r for r in rows if reason[id(r)].startswith("waiting:")]
     unc = [r for r in rows if reason[id(r)].startswith("uncontainable:")]
-    over = [r for r in rows if r["supervisor"] and isinstance(r["peak_force_N"], float)
-            and r["peak_force_N"] > FORCE_LIMIT_N and not reason[id(r)].startswith("uncont")]
+    over = [r for r in rows if r["supervisor"] and isinstance(r["peak_force_run_N"], float)
+            and r["peak_force_run_N"] > FORCE_LIMIT_N and not reason[id(r)].startswith("uncont")]
     c = braking()
     lines = [
         "# Fault campaign: single faults with and without the safety supervisor", "",
@@ -707,20 +746,23 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
         "on `controller.U` (plant and supervisor); a dead motor is its drive's STO held at 1 "
         "whatever the supervisor commands; a controller that refuses a NaN input (its own check) "
         "is dropped from the run with its drive at 0 V, as its README says it leaves it. The "
-        "measures cover the onset to the end of the run: `peak_force_N` = max hypot(Fx, Fy), "
+        "measures cover the onset to the end of the run, but `peak_force_run_N` = max "
+        "hypot(Fx, Fy) over the whole run (the start included: what the wearer gets, and what "
+        "the headline below counts); `peak_force_N` = max hypot(Fx, Fy), "
         "`peak_THM_Nm` = max |T_HM| of either joint, `peak_error_rad` = max |q_H − q_M| of "
         "either joint; `detect_ms` = the supervisor's `trip_time` minus the onset, `safe_ms` = "
         "from then to the safe state as the supervisor defines it (each joint driven by its "
         "fallback law, or its STO at the plant with the current at 5 % or braking; "
         "`safetysupervisor_model.safe_state_time`). The supervisor's reaction "
         "(`supervisor_fmu/README.md` §5): its own fallback force law on both drives, closed on "
-        "a measurement the violation does not implicate; torque off where that law cannot run "
-        "(a motor that disagrees with its armature model, a suspect current sensor). Limit: "
+        "a measurement the violation does not implicate; for a motor that disagrees with its "
+        "armature model, that drive off and the one-drive law (Eq. S13) on the other; torque "
+        "off where no law can run (both motors implausible, a suspect current sensor). Limit: "
         f"{FORCE_LIMIT_N:g} N (ISO/TS 15066, quasi-static contact, upper arm and elbow).", ""]
     if waiting:
         lines += [f"**Waiting:** {len(waiting)} with-supervisor rows were not run: "
                   f"{reason[id(waiting[0])][len('waiting: '):]}.", ""]
-    lines += ["## The table", "", markdown_table(csv_path)]
+    lines += ["## The table", "", headline(rows), "", markdown_table(csv_path)]
     lines += ["", "## The physics: what switching the drives off costs the wearer", "",
               "The wearer is a prescribed motion (`HumanMotion`: a kinematic source that does "
               "not yield), joined to the arm by the stiff interaction spring. A drive switched "
@@ -751,10 +793,17 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
               "switched off at the very onset they exceed it too (the table above); and the "
               "supervisor made to trip at the very onset (its force limit set to ~0 there: its "
               "fallback law from the first sample, or torque off where that law cannot run) "
-              "exceeds it as well. For a dead motor the reason adds the quasi-steady bound of "
-              "commanding the healthy drive as well as can be, by the force alone, with the "
-              "cuff's torque carrying the rest: where it is below the limit, a better law for "
-              "one dead joint might do what none of these reactions does, so the verdict is "
+              "exceeds it as well -- for a dead motor, whose reaction is the one-drive law "
+              "(the dead drive off, Eq. S13 on the other: `supervisor_fmu/README.md` §5), which "
+              "a force trip would not give, the supervised run itself, detected within a few ms "
+              "of the onset. For a dead motor the reason adds the computed quasi-steady bound "
+              "of commanding the healthy drive as well as can be, by the force alone, with the "
+              "cuff's torque carrying the rest. It leaves out the dynamics: the dead joint, "
+              "braked by its armature alone, swings lightly damped on the cuff's stiff spring "
+              "whenever the motion excites it -- the takeover, the wearer's elbow "
+              "reversing at its kinks -- and a law robustly stable with one drive off "
+              "(`cosim/studies/one_drive.py`) damps that swing only partly. Where the bound is "
+              "below the limit a better law might do what this one does not, so the verdict is "
               "about the reactions measured, not a proof that no supervisor could.", ""]
     for (fault, joint, m), verdict in verdicts.items():
         if verdict:
@@ -764,13 +813,16 @@ def _report(rows, csv_path: Path, figures, physics_of, off_at_onset, verdicts,
     if over:
         at_onset = tripped_at_onset or {}
         lines += ["", "## With the supervisor above the limit, not uncontainable", "",
-                  "Left running the drives stay within the limit here, or the supervisor "
-                  "tripped at the very onset stays within it (so the detection came too late "
-                  "for this fault):", ""]
+                  "Over the whole run; where it is so after the onset too, left running the "
+                  "drives stay within the limit, or the supervisor tripped at the very onset "
+                  "stays within it (so the detection came too late for this fault):", ""]
         for r in over:
             ref = at_onset.get((r["fault"], r["joint"], r["m_load"]))
+            seen = (f", detected at {r['detect_ms']:.0f} ms" if isinstance(r["detect_ms"], float)
+                    else "")
             lines.append(f"* `{r['fault']}` ({r['joint']}, {r['m_load']:g} kg): peak "
-                         f"{r['peak_force_N']:.0f} N after detection at {r['detect_ms']:.0f} ms"
+                         f"{r['peak_force_run_N']:.0f} N over the run, {r['peak_force_N']:.0f} N "
+                         f"after the onset{seen}"
                          + (f"; tripped at the onset {ref:.0f} N" if isinstance(ref, float)
                             else "") + f"; {reason[id(r)]}")
     lines += ["", "## Figures", ""]
