@@ -70,9 +70,16 @@ CELLS = (("0 kg", 0.0, 0.0, None), ("5 kg", 5.0, 5.0, None), ("10 kg", 10.0, 10.
 #: the 0 kg run (its span)
 EVAL_ORDER = (2, 0, 1, 3)
 LOADS = (0.0, 5.0, 10.0)
+
+
+def _supervisor_f_max() -> float:
+    from supervisor_fmu.safetysupervisor_model import SupervisorParameters
+    return float(SupervisorParameters().F_max)
+
+
 #: ISO/TS 15066 (Table A.2), quasi-static contact, upper arm (the cuff's region) [N]: the
-#: supervisor's default F_max (supervisor_fmu/README.md)
-ISO_F_MAX = 150.0
+#: supervisor's default F_max (supervisor_fmu/README.md), read from its parameters
+ISO_F_MAX = _supervisor_f_max()
 #: the supervisor's margins: a nominal run stays this far below each limit
 SUPERVISOR_MARGIN = 1.25
 F_LIMIT = ISO_F_MAX / SUPERVISOR_MARGIN        # 120 N: the peak |F_HM| a design may reach
