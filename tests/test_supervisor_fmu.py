@@ -345,9 +345,10 @@ def test_the_paper_runs_and_the_robustness_map_trip_the_supervisor_only_beyond_i
         assert r.failure is None, run.label or run.params
         if r["supervisor.tripped"].any():
             tripped.append((group, run.label or run.params, int(r["supervisor.reason"][-1]),
-                            run.settings.get("controller.fuzzy", True)))
+                            run.controller))
     assert all(reason == sm.FORCE for _, _, reason, _ in tripped), tripped
-    assert not [t for t in tripped if t[0] == "paper" and t[3] is True], tripped
+    # the shipped controller is "fuzzy" (fuzzy_zn, on the Ziegler-Nichols gains, is a baseline)
+    assert not [t for t in tripped if t[0] == "paper" and t[3] == "fuzzy"], tripped
 
 
 @pytest.mark.slow
