@@ -10,7 +10,10 @@ docs/RESULTS.md):
   ``cosim.studies.paper_report.README_BEGIN`` / ``README_END``, from
   ``OUT/paper/verdicts.csv`` and the force limit in ``OUT/paper/paper_metrics.json``;
 * the short fault campaign's table, between the markers of
-  ``cosim.studies.faults.README_BEGIN`` / ``README_END``, from ``OUT/faults/faults.csv``.
+  ``cosim.studies.faults.README_BEGIN`` / ``README_END``, from ``OUT/faults/faults.csv``;
+* when ``OUT/adaptation/adaptation.json`` is there (``cosim/run.py paper --adaptation``, not
+  part of ``make run``): the adaptation study's paragraph, in README.md and
+  controller_fmu/README.md (``python -m cosim.studies.adaptation --readme``).
 
 The numbers are computed, never typed: this is the one command that puts them into the
 tracked docs (``make run`` itself leaves the tree as it is). Exit status 0, or 2 with one
@@ -57,6 +60,13 @@ def main(argv=None) -> int:
         else:
             print(f"{PROG}: warning: no file of {', '.join(map(str, docs))} has the markers "
                   f"of {what}", file=sys.stderr)
+    study = out / "adaptation" / "adaptation.json"
+    if study.is_file():          # the adaptation study's paragraph (not part of make run)
+        from cosim.studies import adaptation
+        rec = json.loads(study.read_text())
+        for path in docs + [ROOT / "controller_fmu" / "README.md"]:
+            if path.is_file() and adaptation.update_readme(path, rec):
+                print(f"{PROG}: wrote the adaptation study's paragraph into {path}")
     return 0
 
 
