@@ -536,6 +536,10 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     name = "metrics.json"
     try:       # the earlier run's metrics.json and plots.png go before the first step
         outdir.mark_running(out, results_path)
+        from cosim.core.output import write_units
+        from cosim.core.variables import column_units
+        name = "results.units.json"
+        write_units(column_units(master.system, master.columns), out)
         name = results_path.name
         if args.realtime:          # rows handed over every 50 ms, not 500 (the live view's rate)
             master.SINK_ROWS = REALTIME_SINK_ROWS

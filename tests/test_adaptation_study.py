@@ -98,9 +98,19 @@ def test_a_candidate_costs_the_tier_of_the_first_constraint_it_fails(monkeypatch
     assert ran == ["10 kg"], "the 10 kg cell first; an unsafe cell ends the evaluation"
     assert r["stable"] and not r["safe"] and r["unsafe_cell"] == "10 kg"
     assert r["J"] == pytest.approx(ad.UNSAFE + 150.0 / ad.F_LIMIT)
+    safety = [c[0] for c in ad.SAFETY_CELLS]
     ran = _fake(monkeypatch, 0.99, {"pick-up 0 -> 5 kg at 1.5 s": ad.F_LIMIT + 1e-9})
     r = ad.evaluate_task(task)
-    assert ran == ["10 kg", "0 kg", "5 kg", "pick-up 0 -> 5 kg at 1.5 s"] and not r["safe"]
+    assert ran == ["10 kg", *safety, "0 kg", "5 kg", "pick-up 0 -> 5 kg at 1.5 s"]
+    assert not r["safe"]
+    ran = _fake(monkeypatch, 0.99, {"10 kg at 1/2 Hz": ad.ISO_F_MAX + 1e-9})
+    r = ad.evaluate_task(task)
+    assert ran == ["10 kg", "10 kg at 1/2 Hz"], "the map's fastest motion at 10 kg next"
+    assert r["unsafe_cell"] == "10 kg at 1/2 Hz" and r["J"] == pytest.approx(
+        ad.UNSAFE + ad.ISO_F_MAX / ad.F_LIMIT)
+    ran = _fake(monkeypatch, 0.99, {"10 kg at 1/2 Hz": 140.0})
+    r = ad.evaluate_task(task)
+    assert r["safe"] and r["safety_cells"]["10 kg at 1/2 Hz"] == 140.0, "the trip's own limit"
     ran = _fake(monkeypatch, 0.99, {"5 kg": ad.F_LIMIT}, span=1.5)
     r = ad.evaluate_task(task)
     assert r["safe"] and r["span"] == [1.5, 1.5] and r["shortfall"] == pytest.approx(0.5)

@@ -184,3 +184,16 @@ def test_update_readme_refuses_without_make_runs_outputs(tmp_path):
     assert p.returncode == 2
     assert p.stderr.strip().endswith("not found; run 'make run' first"), p.stderr
     assert not (tmp_path / "README.md").exists()
+
+
+@pytest.mark.fmu
+def test_a_run_writes_its_columns_units_beside_its_results(ssp_path, tmp_path):
+    p = exo("run", "default", "--stop-time", "0.01", "--no-plots", "--out", tmp_path)
+    assert p.returncode == 0, p.stderr
+    units = json.loads((tmp_path / "results.units.json").read_text())["columns"]
+    with open(tmp_path / "results.csv") as fh:
+        header = fh.readline().strip().split(",")
+    assert list(units) == header, "one unit a column, in the file's order"
+    assert units["time"] == "s" and units["plant.shoulder.qM"] == "rad"
+    assert units["plant.Fx"] == "N" and units["controller.shoulder.U"] == "V"
+    assert plotcmd.units_of(tmp_path / "results.csv") == units

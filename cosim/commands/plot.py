@@ -21,6 +21,8 @@ import json
 import sys
 from pathlib import Path
 
+from cosim.core.output import UNITS_SIDECAR          # results.units.json
+
 from .common import Parser
 
 PROG = "exo-cosim plot"
@@ -28,7 +30,6 @@ PROG = "exo-cosim plot"
 #: the default panels where a file has them (the testbed's system)
 DEFAULT = ("*.shoulder.qH", "*.shoulder.qM", "*.elbow.qH", "*.elbow.qM", "plant.*.THM",
            "controller.*.U")
-UNITS_SIDECAR = "results.units.json"
 
 
 class PlotError(ValueError):

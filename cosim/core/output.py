@@ -214,6 +214,19 @@ def _write_in_place(path: Path, data: bytes, err: OSError) -> None:
 #: zstd; through pyarrow)
 FORMATS = ("csv", "parquet")
 
+#: the units of a results file's columns, beside it (``exo-cosim plot`` reads it)
+UNITS_SIDECAR = "results.units.json"
+
+
+def write_units(units: Dict[str, str], folder: Path) -> Path:
+    """``folder/results.units.json``: ``{"columns": {column: unit}}`` (a results CSV keeps one
+    header row of names, as FMPy's and numpy's readers want; the units go beside it)."""
+    path = Path(folder) / UNITS_SIDECAR
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps({"columns": units}, indent=1) + "\n")
+    os.replace(tmp, path)
+    return path
+
 
 class RunningStats:
     """Eq. 16 and the largest magnitudes of q_H - q_M and T_HM per joint over every row,

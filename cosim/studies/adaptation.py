@@ -29,9 +29,11 @@ costs the tier of the first it fails, so that the search ranks what fails by how
    (:func:`cosim.studies.tuning.robust_radius`: the gain vector scaled by 1/1.25, 1, 1.25, at
    the controller's delay and one step more): else ``UNSTABLE + radius``;
 2. the wearer safe: the peak cuff force ``|F_HM|`` over the whole run (the onset included) at
-   most :data:`F_LIMIT` in every cell (ISO/TS 15066's 150 N for the upper arm, the supervisor's
-   default ``F_max``, over its margin of 1.25: a nominal run must not come near a trip); the
-   10 kg cell runs first: else ``UNSAFE + peak / F_LIMIT``;
+   most :data:`F_LIMIT` in every cell (ISO/TS 15066's 150 N for the upper arm, the
+   supervisor's default ``F_max``, over its margin of 1.25: a nominal run must not come near a
+   trip), and at most the limit itself in the :data:`SAFETY_CELLS` (the robustness map's
+   fastest motion at 8 and 10 kg: no trip there either); the 10 kg cell runs first: else
+   ``UNSAFE + peak / F_LIMIT``;
 3. (adaptive) the authority used: the scheduled Kp spans at least :data:`MIN_SPAN` over the
    0 kg run at both joints: else ``SHORT + shortfall + J / 10`` (``shortfall = MIN_SPAN -``
    the smaller span of the two), so that, if no design reaches it with the rest, the search
@@ -69,6 +71,14 @@ CELLS = (("0 kg", 0.0, 0.0, None), ("5 kg", 5.0, 5.0, None), ("10 kg", 10.0, 10.
 #: the order a candidate's cells run in: the likeliest to exceed the force limit first, then
 #: the 0 kg run (its span)
 EVAL_ORDER = (2, 0, 1, 3)
+#: cells of the force constraint alone (not in J): the fastest motion of the robustness map at
+#: its heaviest loads, so that no nominal run of the map trips the supervisor
+#: (tools/supervisor_margins.py); run after the 10 kg cell. Their limit is the trip's itself,
+#: :data:`ISO_F_MAX`, not :data:`F_LIMIT`: the elbow's reversal there (the kink of Eq. 9's
+#: ``A |sin|``, a velocity step of ``2 A w`` = 6.6 rad/s at 1/2 Hz) costs every robustly stable
+#: PD more than 120 N (the best fixed PD of the study: 133 N at 8 kg, 147 N at 10 kg)
+SAFETY_CELLS = (("10 kg at 1/2 Hz", 10.0, 10.0, None, 0.5),
+                ("8 kg at 1/2 Hz", 8.0, 8.0, None, 0.5))
 LOADS = (0.0, 5.0, 10.0)
 
 
@@ -187,10 +197,11 @@ def simulate_cell(params, cell):
     """One cell in the monolithic loop (:func:`cosim.studies.tuning.simulate`, the pick-up
     with its load change)."""
     from cosim.studies import tuning as tc
-    _, m0, m1, t_pick = cell
+    _, m0, m1, t_pick, *frequency = cell
+    f = frequency[0] if frequency else 1.0 / 3.0
     if t_pick is None:
-        return tc.simulate(params, m0)
-    return tc.simulate(params, m0, pickup=(t_pick, m1))
+        return tc.simulate(params, m0, frequency=f)
+    return tc.simulate(params, m0, frequency=f, pickup=(t_pick, m1))
 
 
 def peak_force(run) -> float:
@@ -244,6 +255,17 @@ def evaluate_task(task: dict, shared=None) -> dict:
                         span=cells.get(0, {}).get("span"))
         if i == 0 and design == "fixed":
             out["input_reference"] = list(input_reference(run))
+        if i == EVAL_ORDER[0]:        # the force-only cells after the heaviest one
+            for safety in SAFETY_CELLS:
+                name = safety[0]
+                try:
+                    peak = peak_force(simulate_cell(params, safety))
+                except tc.plant.DivergenceError as err:
+                    return done(J=UNSAFE + 10.0, message=f"{name}: {err}")
+                out.setdefault("safety_cells", {})[name] = peak
+                if peak > ISO_F_MAX:
+                    return done(J=UNSAFE + min(peak / F_LIMIT, 9.99), unsafe_cell=name,
+                                peak_force=peak)
     out["safe"] = True
     cells = [cells[i] for i in range(len(CELLS))]
     J = float(np.mean([sum(c["position"]) for c in cells]))
