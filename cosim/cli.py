@@ -143,6 +143,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--write-tuned", action="store_true",
                    help="paper --adaptation: write the adaptive design into "
                         "controller_fmu/tuned_gains.toml")
+    p.add_argument("--map-corner", action="store_true",
+                   help="paper --adaptation: the robustness map's 1/2 Hz runs at 8 and 10 kg in "
+                        "both designs' force constraint, at the supervisor's limit")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="paper --sensitivity: run the tasks on this Dask scheduler")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
@@ -259,7 +262,7 @@ def _validate(args) -> None:
 #: other option given with it would be ignored: refused instead
 PROTOCOL_OPTIONS = {
     "paper": {"scenario", "out", "system", "jobs", "progress", "sensitivity", "scheduler",
-              "adaptation", "write_tuned", "list"},
+              "adaptation", "write_tuned", "map_corner", "list"},
     "faults": {"scenario", "out", "system", "jobs", "progress", "short", "list"},
 }
 
@@ -357,17 +360,19 @@ def _main(args, t_start) -> int:
         if not args.scenario:
             raise ConfigurationError("give a scenario (e.g. default) or 'paper'; "
                                      "--list shows them")
-        if args.adaptation or args.write_tuned:
+        if args.adaptation or args.write_tuned or args.map_corner:
             if args.scenario != "paper" or not args.adaptation or args.sensitivity:
                 raise ConfigurationError("--adaptation goes with 'paper' (not with "
-                                         "--sensitivity); --write-tuned with --adaptation")
+                                         "--sensitivity); --write-tuned and --map-corner with "
+                                         "--adaptation")
             if args.jobs < 1:
                 raise ConfigurationError(f"--jobs {args.jobs}: give at least 1 worker")
             from cosim.studies import adaptation
             out = check_out(Path(args.out) if args.out else outdir.default_root() / "adaptation",
                             ("adaptation.md", "adaptation.json"))
             report = adaptation.run_study(out, jobs=args.jobs, progress=args.progress,
-                                          write_tuned=args.write_tuned)
+                                          write_tuned=args.write_tuned,
+                                          map_corner=args.map_corner)
             print(f"paper --adaptation: wrote {report}")
             return 0
         if args.sensitivity or args.scheduler:

@@ -89,7 +89,7 @@ def _fake(monkeypatch, radius, peaks, span=2.5):
 
 def test_a_candidate_costs_the_tier_of_the_first_constraint_it_fails(monkeypatch):
     x = list(ad.start_point("adaptive", FIXED))
-    task = dict(key="0", design="adaptive", x=x, ref=list(REF))
+    task = dict(key="0", design="adaptive", x=x, ref=list(REF), map_corner=True)
     ran = _fake(monkeypatch, 1.02, {})
     r = ad.evaluate_task(task)
     assert r["J"] == pytest.approx(ad.UNSTABLE + 1.02) and not r["stable"] and ran == []
@@ -111,6 +111,9 @@ def test_a_candidate_costs_the_tier_of_the_first_constraint_it_fails(monkeypatch
     ran = _fake(monkeypatch, 0.99, {"10 kg at 1/2 Hz": 140.0})
     r = ad.evaluate_task(task)
     assert r["safe"] and r["safety_cells"]["10 kg at 1/2 Hz"] == 140.0, "the trip's own limit"
+    ran = _fake(monkeypatch, 0.99, {"10 kg at 1/2 Hz": 400.0})
+    r = ad.evaluate_task(dict(task, map_corner=False))
+    assert r["safe"] and "10 kg at 1/2 Hz" not in ran, "not a constraint without --map-corner"
     ran = _fake(monkeypatch, 0.99, {"5 kg": ad.F_LIMIT}, span=1.5)
     r = ad.evaluate_task(task)
     assert r["safe"] and r["span"] == [1.5, 1.5] and r["shortfall"] == pytest.approx(0.5)
@@ -231,7 +234,8 @@ def test_the_span_sentence_says_why_the_span_is_short():
 
 
 @pytest.mark.parametrize("args, match", [
-    (["paper", "--write-tuned"], r"--write-tuned with --adaptation"),
+    (["paper", "--write-tuned"], r"--write-tuned and --map-corner with --adaptation"),
+    (["paper", "--map-corner"], r"--write-tuned and --map-corner with --adaptation"),
     (["paper", "--adaptation", "--sensitivity"], r"--adaptation goes with 'paper' \(not with "
                                                  r"--sensitivity\)"),
     (["paper", "--adaptation", "--jobs", "0"], r"--jobs 0: give"),

@@ -71,9 +71,10 @@ CELLS = (("0 kg", 0.0, 0.0, None), ("5 kg", 5.0, 5.0, None), ("10 kg", 10.0, 10.
 #: the order a candidate's cells run in: the likeliest to exceed the force limit first, then
 #: the 0 kg run (its span)
 EVAL_ORDER = (2, 0, 1, 3)
-#: cells of the force constraint alone (not in J): the fastest motion of the robustness map at
-#: its heaviest loads, so that no nominal run of the map trips the supervisor
-#: (tools/supervisor_margins.py); run after the 10 kg cell. Their limit is the trip's itself,
+#: the robustness map's fastest motion at its heaviest loads: each final design's peak force
+#: there is reported; with ``map_corner`` (``--map-corner``) they are cells of the force
+#: constraint too (not in J), so that no nominal run of the map trips the supervisor
+#: (tools/supervisor_margins.py), run after the 10 kg cell. Their limit is the trip's itself,
 #: :data:`ISO_F_MAX`, not :data:`F_LIMIT`: the elbow's reversal there (the kink of Eq. 9's
 #: ``A |sin|``, a velocity step of ``2 A w`` = 6.6 rad/s at 1/2 Hz) costs every robustly stable
 #: PD more than 120 N (the best fixed PD of the study: 133 N at 8 kg, 147 N at 10 kg)
@@ -255,7 +256,7 @@ def evaluate_task(task: dict, shared=None) -> dict:
                         span=cells.get(0, {}).get("span"))
         if i == 0 and design == "fixed":
             out["input_reference"] = list(input_reference(run))
-        if i == EVAL_ORDER[0]:        # the force-only cells after the heaviest one
+        if i == EVAL_ORDER[0] and task.get("map_corner"):   # force-only, after the heaviest
             for safety in SAFETY_CELLS:
                 name = safety[0]
                 try:
@@ -281,16 +282,18 @@ class Objective:
     """``J`` of a population (``vectorized``): one batch of tasks per generation; every
     candidate's record kept (``records``), each evaluated once (``cache``)."""
 
-    def __init__(self, design: str, executor, bar=None, ref: Sequence[float] = (1.0,) * 4):
+    def __init__(self, design: str, executor, bar=None, ref: Sequence[float] = (1.0,) * 4,
+                 map_corner: bool = False):
         self.design, self.executor, self.bar, self.ref = design, executor, bar, list(ref)
+        self.map_corner = map_corner
         self.records: List[dict] = []
         self.cache: Dict[tuple, dict] = {}
 
     def evaluate(self, xs: List[Sequence[float]]) -> List[dict]:
         keys = [tuple(float(v) for v in x) for x in xs]
         new = list(dict.fromkeys(k for k in keys if k not in self.cache))
-        tasks = [dict(key=str(i), design=self.design, x=list(k), ref=self.ref)
-                 for i, k in enumerate(new)]
+        tasks = [dict(key=str(i), design=self.design, x=list(k), ref=self.ref,
+                      map_corner=self.map_corner) for i, k in enumerate(new)]
         for idx, res in batch.map_tasks(self.executor, evaluate_task, tasks,
                                         on_error=lambda t, m: dict(key=t["key"], status="failed",
                                                                    J=2 * UNSTABLE, message=m,
@@ -335,7 +338,7 @@ def screening(obj: Objective, b: Sequence[Tuple[float, float]], starts: Sequence
 
 def tune(design: str, executor, seed: int = 1, progress=None,
          corner: Optional[Sequence[float]] = None,
-         ref: Sequence[float] = (1.0,) * 4) -> dict:
+         ref: Sequence[float] = (1.0,) * 4, map_corner: bool = False) -> dict:
     """Screening, then DE over one design; the record: best x, J, cells, the best J after
     each generation, the candidates (how many stable, safe), CPU seconds and wall time."""
     from scipy.optimize import differential_evolution
@@ -343,7 +346,7 @@ def tune(design: str, executor, seed: int = 1, progress=None,
     b = bounds(design, corner)
     total = bud["screen"] + 1 + bud["population"] * bud["generations"]
     bar = batch.progress_bar(total, f"{design} design (seed {seed})", progress)
-    obj = Objective(design, executor, bar, ref)
+    obj = Objective(design, executor, bar, ref, map_corner)
     history: List[float] = []
     t0 = _time.perf_counter()
     try:
@@ -394,24 +397,37 @@ def _least_force(records: Sequence[dict]) -> Optional[dict]:
 
 
 # ================================================================================ the study
-def run_study(out_dir, jobs: int = 2, progress=None, write_tuned: bool = False) -> Path:
+def corner_peaks(design: str, x: Sequence[float], ref=(1.0,) * 4) -> Dict[str, float]:
+    """A design's peak cuff force [N] in each of :data:`SAFETY_CELLS`."""
+    params = fixed_params(x) if design == "fixed" else adaptive_params(x, ref)
+    return {c[0]: peak_force(simulate_cell(params, c)) for c in SAFETY_CELLS}
+
+
+def run_study(out_dir, jobs: int = 2, progress=None, write_tuned: bool = False,
+              map_corner: bool = False) -> Path:
     """The fixed design twice (seeds 1, 2: the optimiser's spread), then the adaptive design
     around the best of them; adaptation.md, adaptation.json, adaptation.csv; with
-    ``write_tuned`` the adaptive design into controller_fmu/tuned_gains.toml."""
+    ``write_tuned`` the adaptive design into controller_fmu/tuned_gains.toml; with
+    ``map_corner`` the :data:`SAFETY_CELLS` in both designs' force constraint."""
     from cosim.studies.executors import make_executor
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = _time.perf_counter()
     with make_executor(jobs if jobs > 1 else 0) as ex:
-        fixed = [tune("fixed", ex, seed, progress) for seed in (1, 2)]
+        fixed = [tune("fixed", ex, seed, progress, map_corner=map_corner) for seed in (1, 2)]
         best = min(fixed, key=lambda r: r["J"])
+        if best.get("input_reference") is None:
+            raise ValueError("no fixed PD met the constraints; nothing to compare with")
         adaptive = tune("adaptive", ex, 1, progress, corner=best["gains"],
-                        ref=best["input_reference"])
+                        ref=best["input_reference"], map_corner=map_corner)
         how = ex.describe()
+    for r in [*fixed, adaptive]:
+        r["corner_peaks"] = corner_peaks(r["design"], r["x"], r.get("ref") or
+                                         best["input_reference"])
     wall = _time.perf_counter() - t0
     rec = dict(adaptive=adaptive, fixed=fixed, wall_time_s=wall, executor=how, jobs=jobs,
                cpu_s=adaptive["cpu_s"] + sum(r["cpu_s"] for r in fixed), F_limit=F_LIMIT,
-               budget=BUDGET)
+               budget=BUDGET, map_corner=map_corner)
     rec.update(compare(adaptive, fixed))
     (out / "adaptation.json").write_text(json.dumps(report.jsonable(rec), indent=1) + "\n")
     write_csv(out / "adaptation.csv", rec)
@@ -599,7 +615,17 @@ def write_summary(path: Path, rec: dict) -> Path:
              f"{r['seed']})" for r in rec["fixed"]) + ".",
          f"- Noise (the optimiser's spread): the fixed design's best J over two seeds differs "
          f"by {_f(100 * rec['noise'], 3)} %.",
-         f"- Span: {span_sentence(rec)}.\n",
+         f"- Span: {span_sentence(rec)}.",
+         "- The robustness map's fastest motion at its heaviest loads (1/2 Hz; "
+         + ("a constraint of the search here, at the supervisor's own limit "
+            f"{ISO_F_MAX:g} N" if rec.get("map_corner") else
+            f"not a constraint here: `--map-corner` makes it one, at the supervisor's limit "
+            f"{ISO_F_MAX:g} N") + "), the peak cuff force of each design: "
+         + "; ".join(f"{label} " + ", ".join(f"{k} {_f(v)} N" for k, v in
+                                              (r.get("corner_peaks") or {}).items())
+                     for label, r in [("adaptive", a)] + [(f"fixed (seed {x['seed']})", x)
+                                                          for x in rec["fixed"]])
+         + ".\n",
          "| design | parameters | J [rad] | worst robust radius |", "|---|---|---|---|"]
     for label, r in [("adaptive", a)] + [(f"fixed (seed {x['seed']})", x) for x in rec["fixed"]]:
         g = ", ".join(f"{n} {_f(v)}" for n, v in zip(r["names"], r["gains"]))
