@@ -197,3 +197,18 @@ def test_a_run_writes_its_columns_units_beside_its_results(ssp_path, tmp_path):
     assert units["time"] == "s" and units["plant.shoulder.qM"] == "rad"
     assert units["plant.Fx"] == "N" and units["controller.shoulder.U"] == "V"
     assert plotcmd.units_of(tmp_path / "results.csv") == units
+
+
+def test_make_readme_copies_a_studys_table_between_its_markers(tmp_path):
+    from cosim.studies import report
+    study = "# x\n\ntext\n\n| cell | a |\n|---|---|\n| 0 kg | 1 |\n\n**Verdict**: fine.\n"
+    assert report.markdown_table(study, "| cell") == "| cell | a |\n|---|---|\n| 0 kg | 1 |\n"
+    assert report.markdown_table(study, "| none") == ""
+    doc = tmp_path / "doc.md"
+    doc.write_text("a\n<!-- begin -->\nold\n<!-- end -->\nb\n")
+    assert report.replace_block(doc, "<!-- begin -->", "<!-- end -->", "new\n")
+    assert doc.read_text() == "a\n<!-- begin -->\nnew\n<!-- end -->\nb\n"
+    other = tmp_path / "other.md"
+    other.write_text("no markers\n")
+    assert not report.replace_block(other, "<!-- begin -->", "<!-- end -->", "new")
+    assert other.read_text() == "no markers\n"

@@ -13,7 +13,11 @@ docs/RESULTS.md):
   ``cosim.studies.faults.README_BEGIN`` / ``README_END``, from ``OUT/faults/faults.csv``;
 * when ``OUT/adaptation/adaptation.json`` is there (``cosim/run.py paper --adaptation``, not
   part of ``make run``): the adaptation study's paragraph, in README.md and
-  controller_fmu/README.md (``python -m cosim.studies.adaptation --readme``).
+  controller_fmu/README.md (``python -m cosim.studies.adaptation --readme``), and its per-cell
+  table with its verdict (from ``adaptation.md``) between :data:`ADAPTATION_TABLE` markers;
+* when ``OUT/paper_sensitivity/sensitivity.md`` is there (``cosim/run.py paper
+  --sensitivity``, not part of ``make run``): its table between :data:`SENSITIVITY_TABLE`
+  markers.
 
 The numbers are computed, never typed: this is the one command that puts them into the
 tracked docs (``make run`` itself leaves the tree as it is). Exit status 0, or 2 with one
@@ -32,6 +36,30 @@ startup.guard(__name__, "update_readme.py")   # a Ctrl-C while importing: one li
 
 ROOT = Path(__file__).resolve().parents[1]
 PROG = "update_readme.py"
+#: the markers of the tables copied from the studies' own reports
+ADAPTATION_TABLE = ("<!-- adaptation table: written by make readme from out/adaptation/adaptation.md -->",
+                    "<!-- end of the adaptation table -->")
+SENSITIVITY_TABLE = ("<!-- sensitivity table: written by make readme from "
+                     "out/paper_sensitivity/sensitivity.md -->",
+                     "<!-- end of the sensitivity table -->")
+
+
+def copy_table(docs, report_md: Path, first_header: str, markers, what: str) -> None:
+    """The table of a study's report into the docs holding ``markers``, with the report's
+    verdict line when it has one."""
+    from cosim.studies import report
+    text = report_md.read_text()
+    table = report.markdown_table(text, first_header)
+    if not table:
+        print(f"{PROG}: warning: {report_md} has no table starting {first_header!r}",
+              file=sys.stderr)
+        return
+    verdict = next((line for line in text.splitlines() if line.startswith("**Verdict**")), "")
+    body = f"(from `{report_md.relative_to(ROOT) if report_md.is_relative_to(ROOT) else report_md}`)\n\n" \
+        + table + (f"\n{verdict}\n" if verdict else "")
+    into = [d for d in docs if d.is_file() and report.replace_block(d, *markers, body)]
+    if into:
+        print(f"{PROG}: wrote {what} into {', '.join(map(str, into))}")
 
 
 def main(argv=None) -> int:
@@ -67,6 +95,11 @@ def main(argv=None) -> int:
         for path in docs + [ROOT / "controller_fmu" / "README.md"]:
             if path.is_file() and adaptation.update_readme(path, rec):
                 print(f"{PROG}: wrote the adaptation study's paragraph into {path}")
+        copy_table(docs, out / "adaptation" / "adaptation.md", "| cell | adaptive",
+                   ADAPTATION_TABLE, "the adaptation study's table")
+    sens = out / "paper_sensitivity" / "sensitivity.md"
+    if sens.is_file():
+        copy_table(docs, sens, "| b [N", SENSITIVITY_TABLE, "the sensitivity study's table")
     return 0
 
 

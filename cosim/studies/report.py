@@ -190,3 +190,28 @@ def render(fn: Callable, specs: List[dict], executor=None, progress: bool | None
         if bar is not None:
             bar.close()
     return {spec["key"]: names[i] for i, spec in enumerate(specs)}
+
+
+def replace_block(path, begin: str, end: str, body: str) -> bool:
+    """Replace what lies between the lines ``begin`` and ``end`` of the file at ``path`` by
+    ``body`` (the markers kept); False, the file untouched, when it lacks them."""
+    path = Path(path)
+    text = path.read_text()
+    a, b = text.find(begin), text.find(end)
+    if a < 0 or b < a:
+        return False
+    path.write_text(text[:a] + begin + "\n" + body.rstrip("\n") + "\n" + text[b:])
+    return True
+
+
+def markdown_table(text: str, first_header: str) -> str:
+    """The Markdown table of ``text`` whose header row starts with ``first_header``
+    (through its last row), or "" when there is none."""
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if line.startswith(first_header):
+            j = i
+            while j < len(lines) and lines[j].startswith("|"):
+                j += 1
+            return "\n".join(lines[i:j]) + "\n"
+    return ""
