@@ -227,7 +227,8 @@ def test_a_parquet_run_on_a_full_disk_leaves_a_readable_file(system, tiny_disk):
     names, data = read_results(out / "results.parquet")
     assert len(names) > 30 and data.shape == (0, len(names))
     assert strict((out / "metrics.json").read_text())["rows_written"] == 0
-    assert sorted(os.listdir(out)) == [".cosim.lock", "metrics.json", "results.parquet"]
+    assert sorted(os.listdir(out)) == [".cosim.lock", "metrics.json", "results.parquet",
+                                       "results.units.json"]
 
 
 @pytest.mark.fmu
