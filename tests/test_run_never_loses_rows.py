@@ -8,7 +8,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -16,23 +15,11 @@ import numpy as np
 import pytest
 
 from cosim.studies import scenarios
-from cosim.core import ssp
 from cosim import testing
 from cosim.core.output import read_results
-from cli_helpers import strict_json
+from cli_helpers import ENV, ROOT, RUN, SWEEP, TUNE, call, strict_json
 
 pytestmark = pytest.mark.fmu
-
-ROOT = ssp.ROOT
-RUN = [sys.executable, str(ROOT / "cosim" / "run.py")]
-SWEEP = [sys.executable, str(ROOT / "cosim" / "sweep.py")]
-TUNE = [sys.executable, str(ROOT / "cosim" / "tune.py")]
-ENV = {**os.environ, "CI": "true"}
-
-
-def call(cmd, *args, timeout=180):
-    return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True,
-                          env=ENV, cwd=ROOT, timeout=timeout)
 
 
 def one_line(p, status, prog, match):
