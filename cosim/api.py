@@ -128,16 +128,10 @@ class Result:
     def save(self, folder: str | Path, plots: bool = True) -> Dict[str, Path]:
         """Write results.csv, metrics.json and (with ``plots``) plots.png (events, fault
         windows and a trip marked) into ``folder``; returns the files written."""
-        from cosim.core.output import plot_run, write_metrics, write_results
+        from cosim.core.output import write_all
         from cosim.exo import story
         if not str(folder):
             raise ConfigurationError("give a folder to save the run in")
-        out = Path(folder)
-        out.mkdir(parents=True, exist_ok=True)
-        files = {"results": write_results(self.run, out / "results.csv"),
-                 "metrics": write_metrics(self.metrics, out / "metrics.json")}
-        if plots and len(self.run.data) > 1 and "rms_position_error" in self.metrics:
-            files["plots"] = plot_run(self.run, out / "plots.png",
-                                      f"{self.scenario.name}: {self.scenario.description}",
-                                      story.plot_marks(self.metrics))
-        return files
+        return write_all(self.run, Path(folder), plot=plots,
+                         title=f"{self.scenario.name}: {self.scenario.description}",
+                         m=self.metrics, marks=story.plot_marks(self.metrics))["files"]

@@ -644,13 +644,15 @@ def plot_run(result: RunResult, path: Path, title: str = "", marks=()) -> Path:
     return plot_runs({result.experiment.algorithm: result}, path, title, marks)
 
 
-def write_all(result: RunResult, out_dir: Path, plot: bool = True, title: str = "") -> dict:
-    """Write results.csv, metrics.json and (with ``plot``) plots.png into ``out_dir``."""
+def write_all(result: RunResult, out_dir: Path, plot: bool = True, title: str = "",
+              m: Dict[str, object] | None = None, marks=()) -> dict:
+    """Write results.csv, metrics.json (``m``, or the run's :func:`metrics`) and (with
+    ``plot``) plots.png with ``marks`` (:func:`mark_axes`) into ``out_dir``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     files = {"results": write_results(result, out_dir / "results.csv")}
-    m = metrics(result)
+    m = metrics(result) if m is None else m
     files["metrics"] = write_metrics(m, out_dir / "metrics.json")
     if plot and len(result.data) > 1 and "rms_position_error" in m:
-        files["plots"] = plot_run(result, out_dir / "plots.png", title)
+        files["plots"] = plot_run(result, out_dir / "plots.png", title, marks)
     return dict(files=files, metrics=m)
