@@ -16,7 +16,7 @@ from typing import Dict, List, Sequence
 
 import numpy as np
 
-from cosim.core import decode
+from cosim.exo import decode
 
 __all__ = ["Story", "observers", "summary_parts", "plot_marks", "BRIDGE_COUNTERS"]
 

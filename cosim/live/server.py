@@ -9,7 +9,7 @@ BokehJS is served by the server itself (``/static``): the page fetches nothing f
 Shown: the wearer's and the arm's joint angles; |F_HM| = hypot(Fx, Fy) against the supervisor's
 force limit ``F_max`` of the system (the ISO/TS 15066 line); the controller's and the fallback
 law's voltages; the lateness of the frames [ms] with the overruns and the bridge's missed
-deadlines; the supervisor's state with its reason by name (:mod:`cosim.core.decode`); at the
+deadlines; the supervisor's state with its reason by name (:mod:`cosim.exo.decode`); at the
 end, how the run ended.
 
 The process ignores SIGINT and SIGTERM (the run stops it); it ends when told or when the run's
@@ -168,7 +168,7 @@ def _page(doc, live: LiveServer, state: dict) -> None:
     from bokeh.layouts import column, row
     from bokeh.models import ColumnDataSource, DataRange1d, Div, Range1d
     from bokeh.plotting import figure
-    from cosim.core import decode
+    from cosim.exo import decode
 
     meta = live.meta
     keys = ["t", "qH_shoulder", "qH_elbow", "qM_shoulder", "qM_elbow", "F", "U_shoulder",
