@@ -7,6 +7,8 @@
     sim.set("plant.m_load", 5.0)             # checked at once against the model description
     sim.variables("plant.m_*")               # name, causality, unit, start, min, max, ...
     result = sim.run(stop_time=3.0)          # co-simulation, Gauss-Seidel, 1 ms
+    sim.run(record=["plant.*.qM"])           # results.csv holds only these (and time); the
+                                             # exchange gets only what something reads
     result["plant.shoulder.qM"]              # numpy array, one value per communication point
     result.metrics["rms_position_error"]     # what metrics.json holds
     result.save("out/api")                   # results.csv, metrics.json, plots.png
@@ -77,15 +79,18 @@ class Simulation:
 
     def run(self, *, stop_time: float | None = None, step: float | None = None,
             start_time: float | None = None, algorithm: str | None = None,
-            progress: bool = False) -> "Result":
+            progress: bool = False, record: Sequence[str] | str | None = None) -> "Result":
         """One co-simulation run; a failed FMU does not raise: the result holds the rows up to
-        the failure and says why in :attr:`Result.failure`."""
+        the failure and says why in :attr:`Result.failure`. ``record``: names or shell-style
+        patterns of the outputs :meth:`Result.save` writes (default: the scenario's, else
+        all); only what something reads is got (:mod:`cosim.core.reads`)."""
         sc = self.scenario.with_options(stop_time=stop_time, step=step, start_time=start_time,
-                                        algorithm=algorithm)
+                                        algorithm=algorithm, record=record)
         sc.experiment.steps()
         from cosim.core.master import Master
         master = Master(self.system, sc.parameters, sc.experiment, progress=progress,
-                        events=sc.events, faults=sc.faults)
+                        events=sc.events, faults=sc.faults, record=sc.record,
+                        reads=scenarios.SUMMARY_READS)
         return Result(master.run(), sc)
 
 

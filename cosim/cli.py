@@ -5,6 +5,7 @@
                         [--realtime [FACTOR]] [--rt-priority P|off] [--rt-policy fifo|rr]
                         [--cpu N] [--no-mlock] [--time-base float|ns] [--time-limit S]
                         [--output-interval S] [--format csv|parquet] [--no-plots]
+                        [--record PATTERN[,PATTERN ...]]
                         [--live] [--live-bind HOST:PORT]
     python cosim/run.py paper [--out DIR] [--jobs 2]
     python cosim/run.py paper --sensitivity [--out DIR] [--jobs 2] [--scheduler tcp://HOST:PORT]
@@ -118,6 +119,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="results.csv (default, %%.17g text) or results.parquet (binary, "
                         "float64, zstd; read with pyarrow or pandas)")
     p.add_argument("--no-plots", action="store_true", help="skip plots.png")
+    p.add_argument("--record", metavar="PATTERN[,PATTERN ...]",
+                   help="write only time and these outputs (names or shell-style patterns, "
+                        "e.g. 'plant.*.qM,supervisor.tripped'; list them with 'exo-cosim vars "
+                        "--causality output'; default: every output): the others nothing "
+                        "reads are not got either (cosim/README.md section 3)")
     p.add_argument("--live", action="store_true",
                    help="serve a live view of the run (a Bokeh page: joint angles, |F_HM| "
                         "against the supervisor's F_max, voltages, lateness, the supervisor's "
@@ -411,7 +417,7 @@ def _main(args, t_start) -> int:
         scenario = scenarios.load(args.scenario).with_options(
             stop_time=args.stop_time, step=args.step, algorithm=args.algorithm,
             start_time=args.start_time, controller=args.controller, system=args.system,
-            settings=_settings_unique(args.set), time_base=args.time_base)
+            settings=_settings_unique(args.set), time_base=args.time_base, record=args.record)
         exp = scenario.experiment
         exp.steps()
         every = 1
@@ -449,7 +455,8 @@ def _main(args, t_start) -> int:
                                        realtime=args.realtime, on_overrun=overruns,
                                        time_limit=args.time_limit,
                                        time_limit_since=t_start, should_stop=signals,
-                                       scheduling=scheduling, on_scheduling_refused=_warn)
+                                       scheduling=scheduling, on_scheduling_refused=_warn,
+                                       reads=_live_reads(args))
             stale = _stale(scenario.system)
             live = _live(master, scenario, args)
             try:
@@ -471,6 +478,14 @@ REALTIME_SINK_ROWS = 50
 #: what the command line reads of the results writer (in its process) after close()
 WRITER_ATTRIBUTES = ("stats", "rows_written", "last_time", "failure", "footer_error",
                      "written_until", "format", "GROUP_ROWS")
+
+
+def _live_reads(args):
+    """The columns the live view shows (got whatever --record says), or none."""
+    if not (args.live or args.live_bind):
+        return ()
+    from cosim.live.feed import SIGNALS
+    return tuple(c for _, c in SIGNALS if c)
 
 
 def _live(master, scenario, args):
@@ -544,13 +559,14 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
         from cosim.core.output import write_units
         from cosim.core.variables import column_units
         name = "results.units.json"
-        write_units(column_units(master.system, master.columns), out)
+        write_units(column_units(master.system, master.recorded), out)
         name = results_path.name
         if args.realtime:          # rows handed over every 50 ms, not 500 (the live view's rate)
             master.SINK_ROWS = REALTIME_SINK_ROWS
         from cosim.exo import story
         writer = WriterProcess(lambda: ResultWriter(results_path, master.columns, args.format,
-                                                    every, story.observers(master.columns)),
+                                                    every, story.observers(master.columns),
+                                                    master.recorded),
                                master.SINK_ROWS, len(master.columns),
                                attributes=WRITER_ATTRIBUTES)
     except OSError as err:
@@ -600,10 +616,15 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     files = {"results": results_path, "metrics": out / "metrics.json"}
     if refused is not None:
         raise refused
-    if (not args.no_plots and writer.rows_written > 1 and "rms_position_error" in m and
-            signals.caught is None):
-        cols = ["time"] + [f"{i}.{j}.{v}" for j in ("shoulder", "elbow")
-                           for i, v in (("human", "qH"), ("plant", "qM"), ("plant", "THM"))]
+    cols = ["time"] + [f"{i}.{j}.{v}" for j in ("shoulder", "elbow")
+                       for i, v in (("human", "qH"), ("plant", "qM"), ("plant", "THM"))]
+    drawable = not args.no_plots and writer.rows_written > 1 and "rms_position_error" in m \
+        and signals.caught is None
+    if drawable and not set(cols) <= set(master.recorded):
+        drawable = False
+        print(f"{PROG}: note: no plots.png: it draws human.*.qH, plant.*.qM and plant.*.THM, "
+              "which --record leaves out", file=sys.stderr)
+    if drawable:
         names, data = read_results(results_path, cols)
         shown = RunResult(columns=names, data=data, experiment=master.experiment,
                           parameters=master.parameters)

@@ -75,3 +75,40 @@ class Fmu:
         shutil.rmtree(self.dir, ignore_errors=True)
 
 
+
+
+def log_master_calls(monkeypatch, log: list, what=("set", "step")) -> None:
+    """Wrap the FMI functions the master's stepping loop calls (``Slave.fast_functions``):
+    each fmi2GetReal (``"get"``) and fmi2SetReal (``"set"``) appends ``(instance, value
+    references)`` to ``log``, each fmi2DoStep (``"step"``) ``(instance, "doStep")``."""
+    import ctypes
+
+    from cosim.core import fmu
+    from cosim.core.manipulators import CALLBACK
+    step_type = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double,
+                                 ctypes.c_double, ctypes.c_int)
+    original = fmu.Slave.fast_functions
+    keep = []
+
+    def values(name, fn):
+        @CALLBACK
+        def logged(component, vr, n, data):
+            log.append((name, tuple(ctypes.cast(vr, ctypes.POINTER(ctypes.c_uint))[:n])))
+            return fn(component, vr, n, data)
+        keep.append(logged)
+        return logged
+
+    def fast_functions(self):
+        comp, get, set_, step = original(self)
+        name = self.name
+
+        @step_type
+        def logged_step(component, t, h, flag):
+            log.append((name, "doStep"))
+            return step(component, t, h, flag)
+        keep.append(logged_step)
+        return (comp, values(name, get) if "get" in what else get,
+                values(name, set_) if "set" in what else set_,
+                logged_step if "step" in what else step)
+
+    monkeypatch.setattr(fmu.Slave, "fast_functions", fast_functions)

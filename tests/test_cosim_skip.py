@@ -19,9 +19,10 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
+from fmi_helpers import log_master_calls
 
 sys.path.insert(0, str(ROOT))
-from cosim.core import exchange, fmu, ssp  # noqa: E402
+from cosim.core import exchange, ssp  # noqa: E402
 from cosim.core.exchange import RealOp, StepOp  # noqa: E402
 from cosim.core.manipulators import CALLBACK, Event, Fault  # noqa: E402
 from cosim.core.master import SKIP_ENV, Master  # noqa: E402
@@ -170,18 +171,28 @@ def default_system():
     return sc, ssp.read(sc.system)
 
 
-@pytest.mark.fmu
-@pytest.mark.parametrize("case", list(CASES))
-@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
-@pytest.mark.parametrize("loop", ["compiled", "python"])
-def test_records_are_bit_identical_with_skipping_on_and_off(monkeypatch, default_system,
-                                                            case, algorithm, loop):
+def every_case(test):
+    """Run ``test`` for every case of :data:`CASES`, both orders and both loops."""
+    for name, values in (("case", list(CASES)), ("algorithm", ["gauss-seidel", "jacobi"]),
+                         ("loop", ["compiled", "python"])):
+        test = pytest.mark.parametrize(name, values)(test)
+    return pytest.mark.fmu(test)
+
+
+def case_setup(monkeypatch, default_system, algorithm, loop):
+    """``(scenario, system)`` of one case, in ``algorithm``'s order, the ``loop`` chosen."""
     sc, system = default_system
-    sc = sc.with_options(algorithm=algorithm)
     if loop == "python":
         monkeypatch.setenv(exchange.ENV, "python")
     elif not exchange.available():
         pytest.skip("cosim/core/libexoexchange.so is not built: run 'make fmus'")
+    return sc.with_options(algorithm=algorithm), system
+
+
+@every_case
+def test_records_are_bit_identical_with_skipping_on_and_off(monkeypatch, default_system,
+                                                            case, algorithm, loop):
+    sc, system = case_setup(monkeypatch, default_system, algorithm, loop)
     on = _master(sc, system, True, **CASES[case]).run()
     off = _master(sc, system, False, **CASES[case]).run()
     assert on.exchange == off.exchange == ("python" if loop == "python" else "compiled")
@@ -207,26 +218,7 @@ def test_the_first_point_sets_every_input_and_later_points_only_changed_ones(def
     sc, system = default_system
     sc = sc.with_options(stop_time=0.01)
     log = []
-    original = fmu.Slave.fast_functions
-    keep = []
-
-    def fast_functions(self):
-        comp, get, set_, step = original(self)
-        name = self.name
-
-        @CALLBACK
-        def logged_set(component, vr, n, values):
-            log.append((name, tuple(ctypes.cast(vr, ctypes.POINTER(ctypes.c_uint))[:n])))
-            return set_(component, vr, n, values)
-
-        @STEP
-        def logged_step(component, t, h, flag):
-            log.append((name, "doStep"))
-            return step(component, t, h, flag)
-        keep.extend((logged_set, logged_step))
-        return comp, get, logged_set, logged_step
-
-    monkeypatch.setattr(fmu.Slave, "fast_functions", fast_functions)
+    log_master_calls(monkeypatch, log)
     loop = Master._loop
 
     def marked_loop(self, *args):           # the stepping loop starts: initialization is over

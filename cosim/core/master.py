@@ -41,7 +41,9 @@ codes are checked inline. The exchange is a list of named records (:mod:`cosim.c
 run by the compiled loop or, as its fallback, by the same loop in plain Python.
 ``skip_unchanged`` (default on): a set sends only the inputs whose values are not, bit for bit,
 those its last successful call left them at, and is not made when none changed (FMI 2.0 inputs
-keep their values; cosim/README.md section 3).
+keep their values; cosim/README.md section 3). ``record`` (patterns of the recorded outputs;
+default all): only the outputs a connection, the recorder, a fault or ``reads`` read are got
+and are columns (:mod:`cosim.core.reads`, ``skip_reads``).
 
 **Events and faults** (``events=``, ``faults=``; :mod:`cosim.core.manipulators`): a parameter
 event is an ``fmi2SetReal`` between two chunks of the loop, a chunk starting at its point; a
@@ -67,6 +69,7 @@ from . import exchange as _exchange
 from . import expr as _expr
 from . import progress as _progress
 from . import manipulators, rtsched
+from . import reads as _reads
 from .exchange import IntOp, RealOp, StepOp
 from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure, Interrupted,
                      SystemStructureError, TimeLimitExceeded)
@@ -321,6 +324,8 @@ class RunResult:
     inputs_skipped: int = 0
     #: complete rows computed (``len(data)`` unless the rows were streamed to a sink)
     rows: int = 0
+    #: the columns a results file holds (``Master(record=...)``); empty: all of ``columns``
+    recorded: List[str] = field(default_factory=list)
     #: the timed events and the faults of the run (cosim/core/manipulators.py), as
     #: metrics.json lists them: each with the communication point it acts at and ``applied``
     events: List[dict] = field(default_factory=list)
@@ -381,7 +386,8 @@ class Master:
                  time_limit: float | None = None, time_limit_since: float | None = None,
                  scheduling: rtsched.Request = rtsched.OFF, on_scheduling_refused=None,
                  should_stop=None, events=(), faults=(), fail_safe=None,
-                 skip_unchanged: bool | None = None):
+                 skip_unchanged: bool | None = None, record=None, reads=(),
+                 skip_reads: bool | None = None):
         self.realtime = check_realtime(realtime)
         time_limit = check_time_limit(time_limit)
         #: called between chunks of steps; a true value (e.g. "SIGINT") stops the run there
@@ -415,7 +421,15 @@ class Master:
         self.progress = (_progress.wanted() and self.n_steps >= 5000) if progress is None \
             else progress
         self.instances = list(system.components)
-        # ---- record layout: time, then every Real output of every instance
+        #: get only the outputs something reads (cosim/core/reads.py); None: on unless
+        #: EXO_COSIM_SKIP_READS=0
+        self.skip_reads = _reads.skip_reads_default() if skip_reads is None else \
+            bool(skip_reads)
+        record = _reads.patterns(record)
+        every = [(i, v.name) for i, a in system.components.items() for v in a.outputs]
+        got = _reads.outputs_needed(system, every, record if self.skip_reads else None,
+                                    tuple(reads), tuple(faults or ()))
+        # ---- record layout: time, then every Real output of every instance that is got
         self.columns = ["time"]
         self._col: Dict[Tuple[str, str], int] = {}
         self._out_vrs: Dict[str, List[int]] = {}
@@ -426,7 +440,7 @@ class Master:
             vrs = []
             self._first_col[inst] = len(self.columns)
             for v in archive.outputs:
-                if v.type != "Real":
+                if v.type != "Real" or (inst, v.name) not in got:
                     continue
                 self._col[(inst, v.name)] = len(self.columns)
                 self.columns.append(f"{inst}.{v.name}")
@@ -435,7 +449,7 @@ class Master:
         for inst, archive in system.components.items():
             by_type: Dict[str, Tuple[List[int], List[int]]] = {}
             for v in archive.outputs:
-                if v.type in ("Integer", "Enumeration", "Boolean"):
+                if v.type in ("Integer", "Enumeration", "Boolean") and (inst, v.name) in got:
                     kind = "Boolean" if v.type == "Boolean" else "Integer"
                     vrs_, cols = by_type.setdefault(kind, ([], []))
                     vrs_.append(v.valueReference)
@@ -451,6 +465,8 @@ class Master:
                                       len(self.columns), self.parameters, self.time_of,
                                       self.events, self.faults)
         self.columns += self.plan.columns
+        #: the columns the recorder writes (``record=``: time and those matching it)
+        self.recorded = _reads.recorded(system, self.columns, record)
         self.fail_safe = self._check_fail_safe(fail_safe or {})
 
     def _check_fail_safe(self, fail_safe) -> Dict[str, Dict[str, float]]:
@@ -563,7 +579,8 @@ class Master:
         slaves = {} if own else slaves
         first: Dict[str, int] = {}
         result = RunResult(columns=list(self.columns), data=record[:0], experiment=exp,
-                           parameters=self.parameters, sources=dict(self.system.sources))
+                           parameters=self.parameters, sources=dict(self.system.sources),
+                           recorded=list(self.recorded))
         #: this run's manipulators (fresh state: held values, draws)
         self._manip = self.plan.runtime(exp)
         record[0, 0] = exp.start_time          # manipulators read the time from column 0

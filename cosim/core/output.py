@@ -39,6 +39,9 @@ from .master import RunResult
 __all__ = ["JOINTS", "rms", "metrics", "write_results", "write_metrics", "plot_run", "write_all"]
 
 JOINTS = ("shoulder", "elbow")
+#: the columns :func:`metrics` and :class:`RunningStats` read (q_H - q_M, T_HM per joint)
+SUMMARY_COLUMNS = tuple(f"{i}.{j}.{v}" for j in JOINTS
+                        for i, v in (("human", "qH"), ("plant", "qM"), ("plant", "THM")))
 
 
 def rms(x: np.ndarray) -> float:
@@ -129,8 +132,13 @@ def metrics(result: RunResult, stats: "RunningStats | None" = None,
 
 
 def write_results(result: RunResult, path: Path) -> Path:
+    """results.csv: the recorded columns (``result.recorded``; all when empty)."""
     path = Path(path)
-    np.savetxt(path, result.data, fmt="%.17g", delimiter=",", header=",".join(result.columns),
+    names, data = list(result.columns), result.data
+    if result.recorded and result.recorded != names:
+        data = data[:, [names.index(c) for c in result.recorded]]
+        names = list(result.recorded)
+    np.savetxt(path, data, fmt="%.17g", delimiter=",", header=",".join(names),
                comments="")
     return path
 
@@ -361,17 +369,27 @@ class ResultWriter:
     after its last complete line, a Parquet file after its last complete row group and
     given its footer (space for it is kept in a reserve file beside it,
     ``.results.parquet.reserve``, removed by :meth:`close`; :attr:`footer_error` says if it
-    could not be written all the same). Later blocks are ignored. Usable from any thread."""
+    could not be written all the same). Later blocks are ignored. Usable from any thread.
+
+    ``recorded``: the columns written (a selection of ``columns``, ``Master.recorded``); the
+    statistics and observers see every column all the same."""
 
     GROUP_ROWS = 65536
     #: reserve for the Parquet footer: a base, and bytes per column and row group
     RESERVE_BASE, RESERVE_PER_CHUNK = 16384, 256
 
-    def __init__(self, path: Path, columns, fmt: str = "csv", every: int = 1, observers=()):
+    def __init__(self, path: Path, columns, fmt: str = "csv", every: int = 1, observers=(),
+                 recorded=None):
         if fmt not in FORMATS:
             raise ValueError(f"unknown format {fmt!r}")
-        self.path, self.columns, self.format, self.every = Path(path), list(columns), fmt, every
-        self.stats = RunningStats(self.columns, observers)
+        columns = list(columns)
+        self.stats = RunningStats(columns, observers)
+        #: the indices of the recorded columns in the blocks, None: every column
+        self._pick = None if recorded is None or list(recorded) == columns else \
+            [columns.index(c) for c in recorded]
+        if self._pick is not None:
+            columns = list(recorded)
+        self.path, self.columns, self.format, self.every = Path(path), columns, fmt, every
         self.rows_written = 0
         self.last_time = math.nan
         #: the time of the last row :attr:`rows_written` counts
@@ -417,6 +435,8 @@ class ResultWriter:
         self.stats.update(block)
         if len(block):
             self.last_time = float(block[-1, 0])
+        if self._pick is not None:
+            block = block[:, self._pick]
         if self.every > 1:
             block = block[(-k0) % self.every::self.every]
         if not len(block):

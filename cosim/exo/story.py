@@ -18,11 +18,14 @@ import numpy as np
 
 from cosim.exo import decode
 
-__all__ = ["Story", "observers", "summary_parts", "plot_marks", "BRIDGE_COUNTERS"]
+__all__ = ["Story", "observers", "summary_parts", "plot_marks", "BRIDGE_COUNTERS", "READS"]
 
 #: the UdpBridge's counters (hil/bridge_fmu/UdpBridge.py), cumulative outputs
 BRIDGE_COUNTERS = ("missed_deadlines", "stale_packets", "malformed_packets")
 _SUP = ("tripped", "reason", "reason_joint", "mode", "trip_time")
+#: the columns a :class:`Story` reads, as patterns (a bridge's instance is any)
+READS = tuple(f"supervisor.{k}" for k in _SUP) + ("plant.Fx", "plant.Fy") + tuple(
+    f"*.{k}" for k in BRIDGE_COUNTERS)
 
 
 class Story:

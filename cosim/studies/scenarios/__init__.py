@@ -4,6 +4,9 @@ A scenario file holds (every key but ``[parameters]`` optional)::
 
     description = "..."
     system = "fmus/ExoSystem.ssp"            # SSP, relative to the repository root
+    record = ["plant.*.qM", "supervisor.*"]   # the outputs results.csv holds (shell-style
+                                              #   patterns; default every output): only what
+                                              #   something reads is got (cosim/core/reads.py)
     [experiment]
     start_time = 0.0                          # s
     stop_time = 3.0                           # s
@@ -46,13 +49,19 @@ from typing import Dict, Optional, Sequence, Tuple
 from cosim.core.errors import ScenarioError, check_keys
 from cosim.core.manipulators import Event, Fault, events_from_tables, faults_from_tables
 from cosim.core.master import ALGORITHMS, Experiment, Master, RunResult
+from cosim.core.reads import patterns
+from cosim.core.output import SUMMARY_COLUMNS
 from cosim.core.ssp import ROOT, read as read_ssp
+from cosim.exo import story
 
 __all__ = ["Scenario", "SCENARIO_DIR", "names", "load", "prepare", "run", "check_keys",
            "experiment_options", "default", "jacobi", "load10", "pd", "long", "pickup"]
 
 SCENARIO_DIR = Path(__file__).resolve().parent
-_TOP = {"description", "system", "experiment", "components", "parameters", "event", "fault"}
+_TOP = {"description", "system", "experiment", "components", "parameters", "event", "fault",
+        "record"}
+#: what the run's summary and story read: got whatever is recorded (cosim/core/reads.py)
+SUMMARY_READS = SUMMARY_COLUMNS + story.READS
 _EXPERIMENT = {"start_time", "stop_time", "step", "algorithm"}
 
 
@@ -68,10 +77,12 @@ class Scenario:
     #: timed events and faults (``[[event]]``, ``[[fault]]``; cosim/core/manipulators.py)
     events: Tuple[Event, ...] = ()
     faults: Tuple[Fault, ...] = ()
+    #: the recorded columns' patterns (``record = [...]``, ``--record``); None: every output
+    record: Optional[Tuple[str, ...]] = None
 
     def with_options(self, *, stop_time=None, step=None, algorithm=None, start_time=None,
                      controller=None, system=None, settings=None,
-                     time_base=None) -> "Scenario":
+                     time_base=None, record=None) -> "Scenario":
         """Command-line overrides (``--stop-time``, ``--step``, ``--set`` ...)."""
         exp = self.experiment
         exp = replace(exp, **{k: v for k, v in dict(stop_time=stop_time, step=step,
@@ -88,7 +99,8 @@ class Scenario:
             params = {k: v for k, v in params.items() if not k.startswith("controller.")}
         params.update(settings or {})
         return replace(self, experiment=exp, components=comps, parameters=params,
-                       system=Path(system) if system is not None else self.system)
+                       system=Path(system) if system is not None else self.system,
+                       record=self.record if record is None else patterns(record))
 
 
 def names():
@@ -186,16 +198,31 @@ def load(name_or_path) -> Scenario:
         components={k: ROOT / str(v) for k, v in comps.items()},
         parameters=dict(params), path=path,
         events=events_from_tables(data.get("event", []), where),
-        faults=faults_from_tables(data.get("fault", []), where))
+        faults=faults_from_tables(data.get("fault", []), where),
+        record=_record(data, where))
+
+
+def _record(data: dict, where: str):
+    """The ``record`` key: a list of names or patterns of outputs (None when absent)."""
+    if "record" not in data:
+        return None
+    value = data["record"]
+    if not (isinstance(value, list) and value and all(isinstance(p, str) for p in value)):
+        raise ScenarioError(f"{where}: record must be a list of output names or patterns in "
+                            f"quotes, e.g. record = [\"plant.*.qM\", \"supervisor.tripped\"], "
+                            f"got {value!r}")
+    return patterns(value)
 
 
 def prepare(scenario: Scenario, progress: bool | None = False, realtime: float | None = None,
             on_overrun=None, time_limit: float | None = None,
-            time_limit_since: float | None = None, should_stop=None, **scheduling) -> Master:
+            time_limit_since: float | None = None, should_stop=None, reads=(),
+            **scheduling) -> Master:
     """The master for a scenario: SSP read, component replacements, settings checked;
     ``realtime`` paces the communication steps to wall-clock time (factor 1: 1 ms per 1 ms);
     ``scheduling``: ``scheduling=cosim.core.rtsched.Request(...)`` and ``on_scheduling_refused``
-    for the paced loop (:class:`Master`)."""
+    for the paced loop (:class:`Master`); ``reads``: patterns of columns read besides the
+    recorded ones and :data:`SUMMARY_READS` (the live view's)."""
     scenario.experiment.steps()            # a bad step/stop time before touching any file
     system = read_ssp(scenario.system)
     for inst, fmu in scenario.components.items():
@@ -203,7 +230,8 @@ def prepare(scenario: Scenario, progress: bool | None = False, realtime: float |
     return Master(system, scenario.parameters, scenario.experiment, progress=progress,
                   realtime=realtime, on_overrun=on_overrun, time_limit=time_limit,
                   time_limit_since=time_limit_since, should_stop=should_stop,
-                  events=scenario.events, faults=scenario.faults, **scheduling)
+                  events=scenario.events, faults=scenario.faults, record=scenario.record,
+                  reads=SUMMARY_READS + tuple(reads), **scheduling)
 
 
 def run(scenario, out_dir=None, plot: bool = False, progress: bool | None = False,
