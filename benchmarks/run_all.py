@@ -9,7 +9,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 BENCHES = ["bench_plant.py", "bench_controller.py", "bench_supervisor.py", "bench_cosim.py",
-           "bench_sweep.py", "bench_realtime.py"]
+           "bench_sweep.py", "bench_realtime.py", "bench_libcosim.py"]
 
 
 def main(argv=None) -> int:

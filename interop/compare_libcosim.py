@@ -90,9 +90,10 @@ def _run(cmd: List[str], what: str) -> None:
 
 def run_master(ssp: Path, scenario: str, out: Path, algorithm: str = "jacobi",
                stop_time: float | None = None, settings: List[str] = (),
-               step: float | None = None, time_base: str = "ns") -> Path:
+               step: float | None = None, time_base: str = "ns", extra: List[str] = ()) -> Path:
     """Our master on the same SSP; ``time_base="ns"`` (default) gives the FMUs the same
-    communication points as libcosim, which counts time in whole nanoseconds."""
+    communication points as libcosim, which counts time in whole nanoseconds; ``extra``:
+    more options of run.py (e.g. ``--record``)."""
     cmd = [PYTHON, str(ROOT / "cosim" / "run.py"), str(scenario), "--algorithm", algorithm,
            "--system", str(ssp), "--out", str(out), "--no-plots", "--no-progress",
            "--time-base", time_base]
@@ -102,7 +103,7 @@ def run_master(ssp: Path, scenario: str, out: Path, algorithm: str = "jacobi",
         cmd += ["--step", repr(step)]
     for s in settings:
         cmd += ["--set", s]
-    _run(cmd, f"our master ({algorithm})")
+    _run(cmd + list(extra), f"our master ({algorithm})")
     return out / "results.csv"
 
 
