@@ -51,14 +51,16 @@ def test_patterns_split_at_commas():
     assert reads.patterns(None) is None
 
 
-def test_the_writer_writes_the_recorded_columns_and_counts_every_one(tmp_path):
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_the_writer_writes_the_recorded_columns_and_counts_every_one(tmp_path, fmt):
     cols = ["time", "human.shoulder.qH", "plant.shoulder.qM", "human.elbow.qH",
             "plant.elbow.qM", "x"]
     block = np.arange(18, dtype=float).reshape(3, 6)
-    w = ResultWriter(tmp_path / "r.csv", cols, recorded=["time", "x"])
+    w = ResultWriter(tmp_path / f"r.{fmt}", cols, fmt, recorded=["time", "x"])
     w(block, 0)
     w.close()
-    assert read_results(tmp_path / "r.csv") == (["time", "x"], pytest.approx(block[:, [0, 5]]))
+    names, data = read_results(tmp_path / f"r.{fmt}")
+    assert names == ["time", "x"] and data.tobytes() == block[:, [0, 5]].tobytes()
     # the statistics see the columns not written
     assert w.stats.metrics()["max_abs_position_error"] == {"shoulder": 1.0, "elbow": 1.0}
 
@@ -210,3 +212,11 @@ def test_a_scenario_file_and_the_api_choose_the_recorded_columns(tmp_path):
             f"{bad}: record must be a list of output names or patterns in quotes, e.g. "
             "record = [\"plant.*.qM\", \"supervisor.tripped\"], got 'plant.elbow.qM'")):
         scenarios.load(bad)
+
+
+@pytest.mark.fmu
+def test_faults_given_as_a_generator_are_read_once(default_system):
+    sc, system = default_system
+    master = _master(sc, system, record=RECORD,
+                     faults=(f for f in [Fault("bias", "controller.elbow.Kp", 0.1, bias=1.0)]))
+    assert len(master.faults) == 1 and "controller.elbow.Kp" in master.columns

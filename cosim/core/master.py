@@ -425,10 +425,10 @@ class Master:
         #: EXO_COSIM_SKIP_READS=0
         self.skip_reads = _reads.skip_reads_default() if skip_reads is None else \
             bool(skip_reads)
-        record = _reads.patterns(record)
+        record, faults = _reads.patterns(record), tuple(faults or ())   # (read twice)
         every = [(i, v.name) for i, a in system.components.items() for v in a.outputs]
         got = _reads.outputs_needed(system, every, record if self.skip_reads else None,
-                                    tuple(reads), tuple(faults or ()))
+                                    tuple(reads), faults)
         # ---- record layout: time, then every Real output of every instance that is got
         self.columns = ["time"]
         self._col: Dict[Tuple[str, str], int] = {}
