@@ -135,9 +135,10 @@ def write_results(result: RunResult, path: Path) -> Path:
     """results.csv: the recorded columns (``result.recorded``; all when empty)."""
     path = Path(path)
     names, data = list(result.columns), result.data
-    if result.recorded and result.recorded != names:
-        data = data[:, [names.index(c) for c in result.recorded]]
-        names = list(result.recorded)
+    recorded = list(getattr(result, "recorded", None) or names)   # any object with rows
+    if recorded != names:
+        data = data[:, [names.index(c) for c in recorded]]
+        names = recorded
     np.savetxt(path, data, fmt="%.17g", delimiter=",", header=",".join(names),
                comments="")
     return path
