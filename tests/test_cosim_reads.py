@@ -220,3 +220,38 @@ def test_faults_given_as_a_generator_are_read_once(default_system):
     master = _master(sc, system, record=RECORD,
                      faults=(f for f in [Fault("bias", "controller.elbow.Kp", 0.1, bias=1.0)]))
     assert len(master.faults) == 1 and "controller.elbow.Kp" in master.columns
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_a_fail_safe_continuation_records_the_same_with_reads_skipping_on_and_off(
+        default_system, algorithm):
+    """The controller refuses a NaN (its doStep fails) and the run goes on without it, its
+    voltages held at 0 V: the recorded columns are the same bits with skipping on and off."""
+    from cosim.studies.faults import without_supervisor
+    sc, system = default_system
+    system = without_supervisor(system)
+    sc = sc.with_options(algorithm=algorithm, stop_time=0.3)
+    kw = dict(record=["controller.*.U", "plant.*.qM"], reads=scenarios.SUMMARY_READS,
+              faults=[Fault("nan", "plant.elbow.THM", 0.15)],
+              fail_safe={"controller": {"shoulder.U": 0.0, "elbow.U": 0.0}})
+    on, off = (_master(sc, system, skip_reads=s, **kw).run() for s in (True, False))
+    assert on.failure is None and [c["step"] for c in on.continued] == [150]
+    assert on.continued == off.continued and len(on.columns) < len(off.columns)
+    for c in on.recorded:
+        assert on[c].tobytes() == off[c].tobytes(), c
+    assert (on["controller.elbow.U"][151:] == 0).all()
+
+
+@pytest.mark.fmu
+def test_the_live_view_gets_its_signals_whatever_is_recorded(default_system):
+    import argparse
+
+    from cosim import cli
+    from cosim.live.feed import SIGNALS
+    sc, system = default_system
+    reads_ = cli._live_reads(argparse.Namespace(live=True, live_bind=None))
+    assert cli._live_reads(argparse.Namespace(live=False, live_bind=None)) == ()
+    master = _master(sc, system, record=["plant.*.qM"], reads=reads_)
+    shown = {c for _, c in SIGNALS if c} & set(_master(sc, system).columns)   # the system's
+    assert len(shown) == 16 and shown <= set(master.columns)
