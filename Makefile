@@ -43,8 +43,8 @@ cosim/core/libexoexchange.so: $(STAMP) cosim/core/exchange.c cosim/core/exchange
 	$(PYTHON) -m cosim.core.exchange build --force
 
 fmus/ExoSystem.ssp: fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/FuzzyPDController.fmu \
-                   fmus/SafetySupervisor.fmu cosim/core/ssp.py
-	$(PYTHON) -m cosim.core.ssp build
+                   fmus/SafetySupervisor.fmu cosim/core/ssp.py cosim/exo/system.py
+	$(PYTHON) -m cosim.exo.system build
 
 FMUS := fmus/HumanMotion.fmu fmus/ExoPlant.fmu fmus/FuzzyPDController.fmu \
         fmus/SafetySupervisor.fmu fmus/UdpBridge.fmu fmus/VoltageReplay.fmu fmus/ExoSystem.ssp \

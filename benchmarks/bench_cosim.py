@@ -6,7 +6,7 @@
 1. Real-time factor of the ``default`` scenario's stepping loop (3 s at 1 ms, Gauss-Seidel),
    median over ``--repeats`` rounds; target >= 30 on a quiet machine. The 1-minute load
    average is printed beside it (the machine is shared: read the ratios, not the seconds).
-2. The monolithic loop over the same model code (``cosim/core/monolithic.py``), run in the
+2. The monolithic loop over the same model code (``cosim/exo/monolithic.py``), run in the
    same rounds as (1) so that both see the same machine; the ratio co-simulation / monolithic
    of each round, their median; target <= 1.3. The co-simulation runs the compiled stepping
    loop (``cosim/core/exchange.c``); beside it the same with skipping unchanged sets off
@@ -35,7 +35,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from cosim.core import exchange, monolithic, ssp
+from cosim.core import exchange, ssp
+from cosim.exo import monolithic
+from cosim.exo.system import DEFAULT_SSP
 from cosim.core.fmu import Slave
 from cosim.core.master import Master
 from cosim.studies import scenarios
@@ -318,13 +320,13 @@ def whole_process(system_path, plots: bool, repeats=3):
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--system", default=str(ssp.DEFAULT_SSP))
+    parser.add_argument("--system", default=str(DEFAULT_SSP))
     parser.add_argument("--json", default=str(ROOT / "out" / "bench" / "cosim.json"))
     parser.add_argument("--skip-process", action="store_true", help="skip measurement 4")
     args = parser.parse_args(argv)
     system_path = Path(args.system)
     if not system_path.exists():
-        print(f"bench_cosim: {system_path} not found; build it with 'python -m cosim.core.ssp build'",
+        print(f"bench_cosim: {system_path} not found; build it with 'python -m cosim.exo.system build'",
               file=sys.stderr)
         return 2
     repeats = max(5, args.repeats)

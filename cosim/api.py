@@ -24,7 +24,7 @@ from typing import Dict, List, Sequence
 
 from cosim.core.errors import ConfigurationError
 from cosim.core.master import Experiment, RunResult, resolve_settings
-from cosim.core.ssp import DEFAULT_SSP, read as read_ssp
+from cosim.exo.system import DEFAULT_SSP, read as read_ssp, replace_component
 from cosim.core.variables import Variable, variables as _variables
 from cosim.studies import scenarios
 
@@ -56,7 +56,7 @@ class Simulation:
         if self._system is None:
             self._system = read_ssp(self.scenario.system if self.scenario.system else DEFAULT_SSP)
             for inst, fmu in self.scenario.components.items():
-                self._system.replace_component(inst, fmu)
+                replace_component(self._system, inst, fmu)
         return self._system
 
     @property

@@ -165,7 +165,7 @@ def _settings(items) -> dict:
 
 def _stale(system: Path) -> str:
     """The FMU of fmus/ newer than the default SSP built from it, if any."""
-    from cosim.core.ssp import COMPONENTS, DEFAULT_SSP
+    from cosim.exo.system import COMPONENTS, DEFAULT_SSP
     if Path(system).resolve() != DEFAULT_SSP.resolve() or not DEFAULT_SSP.exists():
         return ""
     built = DEFAULT_SSP.stat().st_mtime
@@ -646,7 +646,7 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
               f"{m['steps']} steps overran their frame", file=sys.stderr)
     if stale:
         print(f"{PROG}: warning: {scenario.system.name} is older than {stale}; rebuild it "
-              "with 'python -m cosim.core.ssp build'", file=sys.stderr)
+              "with 'python -m cosim.exo.system build'", file=sys.stderr)
     listed = ", ".join(str(p) for p in files.values())
     parts = [f"{m['steps']} steps ({scenario.experiment.algorithm}) in {m['wall_time_s']:.3f} s, "
              f"{m['real_time_factor']:.1f}x real time"]

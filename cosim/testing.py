@@ -25,6 +25,7 @@ from pathlib import Path
 
 from cosim import standin
 from cosim.core import ssp
+from cosim.exo import system as exo_system
 
 _CACHE: dict = {}
 
@@ -76,20 +77,20 @@ def standin_fmu() -> Path:
 
 
 def standin_ssp() -> Path | None:
-    if not _built("HumanMotion.fmu", "ExoPlant.fmu", ssp.COMPONENTS["supervisor"]):
+    if not _built("HumanMotion.fmu", "ExoPlant.fmu", exo_system.COMPONENTS["supervisor"]):
         return None
     if "standin_ssp" not in _CACHE:
-        _CACHE["standin_ssp"] = ssp.build(_tmp() / "StandIn.ssp", controller=standin_fmu())
+        _CACHE["standin_ssp"] = exo_system.build(_tmp() / "StandIn.ssp", controller=standin_fmu())
     return _CACHE["standin_ssp"]
 
 
 def fmus_ssp() -> Path | None:
     """The four FMUs of ``fmus/``; a controller not built yet is built into the temporary
     folder with ``tools/build_fmus.py`` (in a subprocess: the build imports the slave)."""
-    if not _built("HumanMotion.fmu", "ExoPlant.fmu", ssp.COMPONENTS["supervisor"]):
+    if not _built("HumanMotion.fmu", "ExoPlant.fmu", exo_system.COMPONENTS["supervisor"]):
         return None
     if "fmus_ssp" not in _CACHE:
-        controller = ssp.ROOT / "fmus" / ssp.COMPONENTS["controller"]
+        controller = ssp.ROOT / "fmus" / exo_system.COMPONENTS["controller"]
         if not controller.exists():
             if not (ssp.ROOT / "controller_fmu" / "fmu_spec.py").exists():
                 return None
@@ -97,8 +98,8 @@ def fmus_ssp() -> Path | None:
             subprocess.run([sys.executable, str(ssp.ROOT / "tools" / "build_fmus.py"),
                             "--dest", str(dest), "FuzzyPDController"], check=True,
                            capture_output=True)
-            controller = dest / ssp.COMPONENTS["controller"]
-        _CACHE["fmus_ssp"] = ssp.build(_tmp() / "ExoSystem.ssp", controller=controller)
+            controller = dest / exo_system.COMPONENTS["controller"]
+        _CACHE["fmus_ssp"] = exo_system.build(_tmp() / "ExoSystem.ssp", controller=controller)
     return _CACHE["fmus_ssp"]
 
 

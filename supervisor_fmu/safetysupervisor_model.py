@@ -1,7 +1,7 @@
 """Pure logic of the safety supervisor: a sampled digital safety controller, no FMI in here.
 
 The ``SafetySupervisor`` slave (``SafetySupervisor.py``) registers the variables and calls
-this module; ``cosim/core/monolithic.py`` calls it too. Equation and check numbers are those of
+this module; ``cosim/exo/monolithic.py`` calls it too. Equation and check numbers are those of
 ``supervisor_fmu/README.md``.
 
 Timing, that of a digital controller (README section 2): :meth:`Supervisor.sample` takes the

@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FMU_DIR = ROOT / "fmus"
 # The slaves (ExoPlant.py, FuzzyPDController.py, ...) are instantiated in-process by some tests
 # and import their models by the plain names they have inside an FMU; the packages (the master
-# process's names for them: cosim.core.monolithic and cosim.studies.tuning use those) are
+# process's names for them: cosim.exo.monolithic and cosim.studies.tuning use those) are
 # registered under the plain names too, so that one file is one module object in the tests
 # (isinstance and dataclass identity hold across both names).
 testing.alias_models()

@@ -66,7 +66,7 @@ def test_jacobi_is_not_chaotic(system):
 
 def test_jacobi_t_hm_is_computed_from_the_one_step_old_q_h(system):
     """What results.csv holds in Jacobi order (README): T_HM(q_M(t_k), q_H(t_(k-1)))."""
-    from cosim.core import monolithic
+    from cosim.exo import monolithic
     from plant_fmu import exoplant_model as plant
     r = am.run_ours(system, 0.0, "jacobi")
     p = plant.PlantParameters()

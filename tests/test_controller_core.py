@@ -301,7 +301,7 @@ def test_the_monolithic_loop_gives_the_same_bits_with_the_core_and_with_the_twin
     """The tuning's loop (monolithic.FuzzyPDLaw) steps the core where it is built: the same
     run to the bit as with the twin, at 10 kg (the fuzzy inputs saturate there)."""
     import numpy as np
-    from cosim.core import monolithic
+    from cosim.exo import monolithic
     from cosim.studies import tuning
     p = m.ControllerParameters.from_flat({"fuzzy": fuzzy})
     runs = []

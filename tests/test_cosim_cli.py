@@ -135,7 +135,7 @@ def test_bad_input_is_refused_with_one_line(standin_ssp, scenario, tmp_path, arg
 @pytest.mark.fmu
 def test_a_missing_system_says_how_to_build_it(scenario, tmp_path):
     assert_one_line_error(run(scenario, "--system", tmp_path / "none.ssp"), 2,
-                          r"none.ssp not found; build it with 'python -m cosim.core.ssp build'")
+                          r"none.ssp not found; build it with 'python -m cosim.exo.system build'")
 
 
 @pytest.mark.fmu

@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from cosim.core import monolithic, ssp
+from cosim.core import ssp
+from cosim.exo import monolithic
 from cosim.studies import paper, paper_ablation, scenarios
 from cosim.core.master import Experiment, Master
 

@@ -9,7 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from cosim.core import fmu, monolithic, ssp
+from cosim.core import fmu, ssp
+from cosim.exo import monolithic
 from cosim import testing
 from cosim.core.errors import ConfigurationError, FMUCallError, FMUFailure
 from cosim.core.master import Experiment, Master, output_columns

@@ -1,9 +1,11 @@
-"""The system structure (SSP 1.0): built from the FMUs, read back, checked against them."""
+"""The exoskeleton system's structure (SSP 1.0, cosim.exo.system on the generic cosim.core.ssp):
+built from the FMUs, read back, checked against them."""
 import zipfile
 
 import pytest
 
 from cosim.core import ssp
+from cosim.exo import system as exo
 from cosim import testing
 from cosim.core.errors import FMUFileError, SystemStructureError
 
@@ -51,14 +53,14 @@ def test_reading_gives_the_instances_and_connections_of_model_md(standin_ssp):
 def test_the_system_without_the_supervisor_is_the_control_loop(tmp_path):
     if testing.standin_ssp() is None:
         pytest.skip("fmus/*.fmu are not built: run 'make fmus'")
-    spec = ssp.read(ssp.build(tmp_path / "bare.ssp", controller=testing.standin_fmu(),
+    spec = ssp.read(exo.build(tmp_path / "bare.ssp", controller=testing.standin_fmu(),
                               supervisor=False))
     assert list(spec.components) == ["human", "plant", "controller"]
     assert {str(c) for c in spec.connections} == CONTROL_LOOP
 
 
 def test_the_build_is_reproducible(standin_ssp, tmp_path):
-    again = ssp.build(tmp_path / "again.ssp", controller=testing.standin_fmu())
+    again = exo.build(tmp_path / "again.ssp", controller=testing.standin_fmu())
     assert again.read_bytes() == standin_ssp.read_bytes(), "same FMUs must give the same SSP"
 
 
@@ -68,7 +70,7 @@ def test_a_component_without_the_contracts_connectors_is_refused(standin_ssp):
                        match=r"HumanMotion.fmu does not fulfil the controller contract \(docs/MODEL.md "
                              r"section 4\): missing input shoulder.THM \(Real, N.m\); .*missing "
                              r"output elbow.U \(Real, V\)"):
-        spec.replace_component("controller", ssp.ROOT / "fmus" / "HumanMotion.fmu")
+        exo.replace_component(spec, "controller", ssp.ROOT / "fmus" / "HumanMotion.fmu")
 
 
 def test_a_component_that_breaks_a_connection_is_refused(standin_ssp):
@@ -76,16 +78,16 @@ def test_a_component_that_breaks_a_connection_is_refused(standin_ssp):
     with pytest.raises(SystemStructureError,
                        match=r"connection human.shoulder.qH -> plant.shoulder.qH: the FMU of "
                              r"'human' \(.*ExoPlant.fmu\) has no output 'shoulder.qH'"):
-        spec.replace_component("human", ssp.ROOT / "fmus" / "ExoPlant.fmu")
+        exo.replace_component(spec, "human", ssp.ROOT / "fmus" / "ExoPlant.fmu")
 
 
 def test_a_missing_archive_says_how_to_build_it(tmp_path):
     with pytest.raises(FMUFileError, match=r"nope.ssp not found; build it with 'python -m "
-                                           r"cosim.core.ssp build'"):
-        ssp.read(tmp_path / "nope.ssp")
+                                           r"cosim.exo.system build'"):
+        exo.read(tmp_path / "nope.ssp")
 
 
 def test_a_missing_fmu_stops_the_build(tmp_path):
     with pytest.raises(FMUFileError, match=r"the FMU of 'controller' \(.*Nope.fmu\) does not "
                                            r"exist; run 'make fmus' first"):
-        ssp.build(tmp_path / "x.ssp", controller=tmp_path / "Nope.fmu")
+        exo.build(tmp_path / "x.ssp", controller=tmp_path / "Nope.fmu")

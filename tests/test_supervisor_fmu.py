@@ -217,11 +217,12 @@ def test_the_fmu_state_round_trips_while_the_fallback_law_drives(fmu):
 @pytest.fixture(scope="module")
 def systems(tmp_path_factory):
     from cosim.core import ssp
+    from cosim.exo import system as exo
     for name in ("HumanMotion", "ExoPlant", "FuzzyPDController", "SafetySupervisor"):
         built_fmu(name)
     folder = tmp_path_factory.mktemp("systems")
-    return (ssp.read(ssp.build(folder / "with.ssp")),
-            ssp.read(ssp.build(folder / "without.ssp", supervisor=False)))
+    return (ssp.read(exo.build(folder / "with.ssp")),
+            ssp.read(exo.build(folder / "without.ssp", supervisor=False)))
 
 
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
@@ -246,7 +247,7 @@ def test_the_monolithic_loop_runs_the_supervisor_as_the_cosimulation_does(system
     """A trip during the onset (the force limit at 10 N, below the 17 N the first 0.5 s reach at
     5 kg), both reactions: the fallback law's voltages through the plant's selectors, or torque
     off, bit-identical in the two loops."""
-    from cosim.core import monolithic
+    from cosim.exo import monolithic
     from cosim.core.master import Experiment, Master
     system = systems[0]
     settings = {"plant.m_load": 5.0, "supervisor.F_max": 10.0,
@@ -332,7 +333,7 @@ def test_the_paper_runs_and_the_robustness_map_trip_the_supervisor_only_beyond_i
     (S2), a controller pressing more than 150 N into the wearer (the Ziegler-Nichols PD at 5
     and 10 kg; the corner of the map beyond the paper's cases), never another check."""
     from cosim.core.master import Master
-    from cosim.core.ssp import DEFAULT_SSP, read
+    from cosim.exo.system import DEFAULT_SSP, read
     from cosim.studies import paper, sweep
     system = read(DEFAULT_SSP)
     spec = sweep.load_spec("robustness")
@@ -359,7 +360,7 @@ def test_a_load_picked_up_mid_run_does_not_trip_the_supervisor(controller):
     trip. The PD baselines keep their gains of 0 kg."""
     from cosim.core.manipulators import Event
     from cosim.core.master import Experiment, Master
-    from cosim.core.ssp import DEFAULT_SSP, read
+    from cosim.exo.system import DEFAULT_SSP, read
     from cosim.studies import paper
     system = read(DEFAULT_SSP)
     settings = {"human.amplitude": "pi/3", "human.frequency": "1/3", "plant.m_load": 0.0,

@@ -3,7 +3,7 @@
     .venv/bin/python tools/run_main.py [--jobs 2] [--out out]
 
 1. ``fmus/ExoSystem.ssp`` is (re)built from ``fmus/*.fmu`` when it is missing or older than
-   one of them (``python -m cosim.core.ssp build``);
+   one of them (``python -m cosim.exo.system build``);
 2. ``python cosim/run.py default --out out/default``: results.csv, metrics.json, plots.png;
 3. ``python cosim/run.py paper --out out/paper``: report.md with Tables 4, 5, 7, 8 and our
    Figs. 7-12, the cases in a pool of ``--jobs`` processes (both cores by default);
@@ -30,7 +30,7 @@ from pathlib import Path
 from cosim import startup
 
 startup.guard(__name__, "run_main.py")   # a Ctrl-C while importing: one line, 130
-from cosim.core import ssp
+from cosim.exo import system as ssp
 from cosim.core.errors import CosimError
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -7,7 +7,7 @@
     .venv/bin/python tools/tune_controller.py --zn        # the Ziegler-Nichols PD: zn_gains.toml
 
 The method and its simulations are the package's: :mod:`cosim.studies.tuning` (it runs on the
-one monolithic loop, :func:`cosim.core.monolithic.closed_loop`); this script is its command
+one monolithic loop, :func:`cosim.exo.monolithic.closed_loop`); this script is its command
 line.
 """
 import sys

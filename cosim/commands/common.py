@@ -16,10 +16,10 @@ class Parser(argparse.ArgumentParser):
 
 def read_system(ssp_path: str | None, controller: str | None = None):
     """The SSP (the testbed's fmus/ExoSystem.ssp by default), with ``controller`` swapped in."""
-    from cosim.core import ssp
-    system = ssp.read(Path(ssp_path) if ssp_path else ssp.DEFAULT_SSP)
+    from cosim.exo import system as exo
+    system = exo.read(Path(ssp_path) if ssp_path else exo.DEFAULT_SSP)
     if controller:
-        system.replace_component("controller", Path(controller))
+        exo.replace_component(system, "controller", Path(controller))
     return system
 
 

@@ -26,7 +26,7 @@ descriptions (an output depends directly on an input when ``dependencies`` lists
   get plant (T_HM has direct feedthrough from qH) -> set plant U, STO, fallback, U_fallback
   -> set controller THM, TL -> set supervisor
   (plant outputs, U) -> doStep human, plant, controller, supervisor. Every value at ``t_k``
-  is consistent: this equals the monolithic loop of :mod:`cosim.core.monolithic`.
+  is consistent: this equals the monolithic loop of :mod:`cosim.exo.monolithic`.
 * ``jacobi``: every output is read at ``t_k`` before any input at ``t_k`` is set, then all
   inputs are set, then all step. Each direct-feedthrough edge adds a delay of one
   communication step; for this system the only one is the plant's T_HM at ``t_k``, computed

@@ -1,28 +1,12 @@
-"""The system as one SSP 1.0 archive: ``fmus/ExoSystem.ssp``.
+"""A system of FMUs as one SSP 1.0 archive: :func:`write` and :func:`read`, for any FMUs.
 
-    python -m cosim.core.ssp build [--fmus fmus] [--controller FMU] [--out fmus/ExoSystem.ssp]
-    python -m cosim.core.ssp show [SSP]
+    python -m cosim.core.ssp show SSP
 
-The archive holds ``SystemStructure.ssd`` and the four FMUs under ``resources/``. The SSD
-names the instances ``human``, ``plant``, ``controller`` and ``supervisor`` (docs/MODEL.md
-section 4), lists each FMU's inputs, outputs and parameters as connectors (with units) and the
-connections below. The master (:mod:`cosim.core.master`) reads the connections from here and
-nowhere else.
-
-Connections (docs/MODEL.md section 4):
-
-    human.{shoulder,elbow}.{qH,dqH}   -> plant.{shoulder,elbow}.{qH,dqH}
-    plant.{shoulder,elbow}.THM        -> controller.{shoulder,elbow}.THM
-    plant.{shoulder,elbow}.TL         -> controller.{shoulder,elbow}.TL
-    controller.{shoulder,elbow}.U     -> plant.{shoulder,elbow}.U
-    plant.{Fx,Fy,Tz}                  -> supervisor.{Fx,Fy,Tz}
-    plant.{shoulder,elbow}.{THM,qM,dqM,iA} -> supervisor.{shoulder,elbow}.{THM,qM,dqM,iA}
-    controller.{shoulder,elbow}.U     -> supervisor.{shoulder,elbow}.U
-    supervisor.{shoulder,elbow}.{STO,fallback,U_fallback} -> plant.{shoulder,elbow}.{...}
-
-``build(..., supervisor=False)`` (``--no-supervisor``) writes the system without the
-supervisor and its connections (the plant's STO and selector inputs then keep their start
-value 0: the controller's commands, drives enabled).
+The archive holds ``SystemStructure.ssd`` and the FMUs under ``resources/``. The SSD names
+the instances, lists each FMU's inputs, outputs and parameters as connectors (with units) and
+the connections. The master (:mod:`cosim.core.master`) reads the connections from here and
+nowhere else. The exoskeleton system's own archive (its instances and connections) is built
+on top of this by :mod:`cosim.exo.system`.
 """
 from __future__ import annotations
 
@@ -39,22 +23,13 @@ from xml.etree import ElementTree as ET
 from .errors import CosimError, FMUFileError, SystemStructureError
 from .fmu import FmuArchive, _tmp_root, archive_key
 
-__all__ = ["Connection", "SystemSpec", "CONNECTIONS", "COMPONENTS", "build", "read",
-           "DEFAULT_SSP", "ROOT"]
+__all__ = ["Connection", "SystemSpec", "check_connections", "write", "read", "ROOT"]
 
 ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_SSP = ROOT / "fmus" / "ExoSystem.ssp"
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
-
-#: instance name -> FMU file in fmus/ (docs/MODEL.md section 4), in system order
-COMPONENTS = {"human": "HumanMotion.fmu", "plant": "ExoPlant.fmu",
-              "controller": "FuzzyPDController.fmu", "supervisor": "SafetySupervisor.fmu"}
-
-JOINTS = ("shoulder", "elbow")
-
 
 @dataclass(frozen=True)
 class Connection:
@@ -70,19 +45,6 @@ class Connection:
                 f"{self.end_element}.{self.end_connector}")
 
 
-CONNECTIONS: Tuple[Connection, ...] = tuple(
-    [Connection("human", f"{j}.{v}", "plant", f"{j}.{v}") for v in ("qH", "dqH") for j in JOINTS]
-    + [Connection("plant", f"{j}.{v}", "controller", f"{j}.{v}") for v in ("THM", "TL")
-       for j in JOINTS]
-    + [Connection("controller", f"{j}.U", "plant", f"{j}.U") for j in JOINTS]
-    + [Connection("plant", v, "supervisor", v) for v in ("Fx", "Fy", "Tz")]
-    + [Connection("plant", f"{j}.{v}", "supervisor", f"{j}.{v}")
-       for v in ("THM", "qM", "dqM", "iA") for j in JOINTS]
-    + [Connection("controller", f"{j}.U", "supervisor", f"{j}.U") for j in JOINTS]
-    + [Connection("supervisor", f"{j}.{v}", "plant", f"{j}.{v}") for j in JOINTS
-       for v in ("STO", "fallback", "U_fallback")])
-
-
 @dataclass
 class SystemSpec:
     """What the master needs from an SSP: instances (with their FMUs) and connections."""
@@ -95,23 +57,25 @@ class SystemSpec:
     stop_time: float | None = None
     path: Path | None = None
 
-    def replace_component(self, instance: str, fmu_path) -> None:
-        """Use another FMU for ``instance`` (e.g. a controller stand-in); checked by
+    def replace_component(self, instance: str, fmu_path, check=None) -> None:
+        """Use another FMU for ``instance`` (e.g. a controller stand-in); ``check(archive,
+        fmu_path)``, if given, first (a system's contract for the instance), then
         :func:`check_connections`."""
         if instance not in self.components:
             raise SystemStructureError(f"the system has no instance '{instance}' (it has "
                                        f"{', '.join(self.components)})")
         archive = FmuArchive.load(fmu_path)
-        if instance == "controller":
-            from .contract import check_controller
-            check_controller(archive, fmu_path)
+        if check is not None:
+            check(archive, fmu_path)
         self.components[instance] = archive
         self.sources[instance] = str(fmu_path)
         check_connections(self.components, self.connections, self.sources)
 
 
-def check_connections(components: Dict[str, FmuArchive], connections, sources=None) -> None:
-    """Every connection joins an existing Real output to an existing Real input, once."""
+def check_connections(components: Dict[str, FmuArchive], connections, sources=None,
+                      hint: str = "") -> None:
+    """Every connection joins an existing Real output to an existing Real input, once
+    (``hint``: what the system asks of its components, said after a missing connector)."""
     seen: Dict[Tuple[str, str], Connection] = {}
     for c in connections:
         for element, connector, kind in ((c.start_element, c.start_connector, "output"),
@@ -128,9 +92,7 @@ def check_connections(components: Dict[str, FmuArchive], connections, sources=No
                                                    else archive.outputs))
                 raise SystemStructureError(
                     f"connection {c}: the FMU of '{element}' ({where}) has no {role} "
-                    f"'{connector}' (its {role}s: {have or 'none'}); a controller must have "
-                    "inputs shoulder.THM, elbow.THM, shoulder.TL, elbow.TL and outputs "
-                    "shoulder.U, elbow.U (docs/MODEL.md section 4)")
+                    f"'{connector}' (its {role}s: {have or 'none'}){hint}")
             if v.type != "Real":
                 raise SystemStructureError(f"connection {c}: {element}.{connector} is "
                                            f"{v.type}; the master connects Real variables only")
@@ -143,15 +105,15 @@ def check_connections(components: Dict[str, FmuArchive], connections, sources=No
 
 # ---------------------------------------------------------------------- writing
 def _ssd_xml(name: str, components: Dict[str, FmuArchive], connections,
-             start_time: float, stop_time: float) -> bytes:
+             start_time: float, stop_time: float, description: str = "") -> bytes:
     ET.register_namespace("ssd", SSD_NS)
     ET.register_namespace("ssc", SSC_NS)
     d, c = f"{{{SSD_NS}}}", f"{{{SSC_NS}}}"
     root = ET.Element(d + "SystemStructureDescription", version="1.0", name=name,
                       generationTool="cosim.core.ssp (exo-cosim testbed)")
-    system = ET.SubElement(root, d + "System", name=name, description=(
-        "2-DOF upper-limb exoskeleton under direct force control: wearer motion, plant, "
-        "controller and safety supervisor (docs/MODEL.md section 4)"))
+    system = ET.SubElement(root, d + "System", name=name)
+    if description:
+        system.set("description", description)
     elements = ET.SubElement(system, d + "Elements")
     units: Dict[str, object] = {}
     for instance, archive in components.items():
@@ -198,29 +160,22 @@ def _zip_write(zf: zipfile.ZipFile, name: str, data: bytes) -> None:
     zf.writestr(info, data)
 
 
-def build(out=DEFAULT_SSP, fmu_dir=None, controller=None, name: str = "ExoSystem",
-          start_time: float = 0.0, stop_time: float = 3.0, supervisor: bool = True) -> Path:
-    """Write the SSP from the built FMUs (``fmu_dir``, default ``fmus/``).
-
-    ``controller`` replaces ``fmus/FuzzyPDController.fmu`` (e.g. a stand-in); ``supervisor``
-    False leaves the supervisor and its connections out."""
-    fmu_dir = Path(fmu_dir) if fmu_dir else ROOT / "fmus"
-    paths = {inst: fmu_dir / fname for inst, fname in COMPONENTS.items()
-             if supervisor or inst != "supervisor"}
-    connections = [c for c in CONNECTIONS if supervisor or "supervisor" not in
-                   (c.start_element, c.end_element)]
-    if controller is not None:
-        paths["controller"] = Path(controller)
+def write(out, paths: Dict[str, Path], connections, name: str, description: str = "",
+          start_time: float = 0.0, stop_time: float = 1.0, hint: str = "") -> Path:
+    """Write the SSP ``out`` of the FMUs ``paths`` (instance name -> FMU file, in system
+    order) joined by ``connections`` (checked first: :func:`check_connections`, ``hint``
+    after a missing connector); the same FMUs give the same bytes."""
+    paths = {inst: Path(p) for inst, p in paths.items()}
     for inst, path in paths.items():
         if not path.exists():
             raise FMUFileError(f"cannot build the SSP: the FMU of '{inst}' ({path}) does not "
-                               "exist; run 'make fmus' first")
+                               "exist; build it first")
     components = {inst: FmuArchive.load(p) for inst, p in paths.items()}
     names = [a.path.name for a in components.values()]
     if len(set(names)) != len(names):
         raise SystemStructureError(f"the FMUs must have distinct file names, got {names}")
-    check_connections(components, connections, {k: str(v) for k, v in paths.items()})
-    xml = _ssd_xml(name, components, connections, start_time, stop_time)
+    check_connections(components, connections, {k: str(v) for k, v in paths.items()}, hint)
+    xml = _ssd_xml(name, components, connections, start_time, stop_time, description)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
@@ -236,13 +191,13 @@ def build(out=DEFAULT_SSP, fmu_dir=None, controller=None, name: str = "ExoSystem
 _SSPS: Dict[Tuple[str, int, int], Tuple[str, dict]] = {}
 
 
-def read(path=DEFAULT_SSP) -> SystemSpec:
-    """Read an SSP (validated against the SSP 1.0 schema by ``fmpy.ssp.ssd.read_ssd``)."""
+def read(path, missing: str = "check the path") -> SystemSpec:
+    """Read an SSP (validated against the SSP 1.0 schema by ``fmpy.ssp.ssd.read_ssd``);
+    ``missing``: what to do when there is no file at ``path``."""
     from fmpy.ssp.ssd import Component, read_ssd
 
     path = Path(path)
-    key = archive_key(path, f"system structure {path} not found; build it with 'python -m "
-                            "cosim.core.ssp build' (make fmus/ExoSystem.ssp)",
+    key = archive_key(path, f"system structure {path} not found; {missing}",
                       f"{path} is not an SSP archive (not a zip file)")
     if key not in _SSPS:
         try:
@@ -250,8 +205,7 @@ def read(path=DEFAULT_SSP) -> SystemSpec:
         except Exception as err:     # fmpy raises bare Exception on a schema violation
             text = " ".join(str(err).split())
             raise SystemStructureError(f"{path}: SystemStructure.ssd is not valid SSP 1.0 "
-                                       f"({text}); rebuild it with 'python -m cosim.core.ssp "
-                                       "build'") from None
+                                       f"({text}); rebuild the archive") from None
         folder = Path(tempfile.mkdtemp(prefix="ssp_", dir=_tmp_root()))
         comps = {}
         with zipfile.ZipFile(path) as zf:
@@ -287,33 +241,25 @@ def read(path=DEFAULT_SSP) -> SystemSpec:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m cosim.core.ssp",
-                                     description="Build or show the system's SSP archive.")
+                                     description="Show a system's SSP archive.")
     sub = parser.add_subparsers(dest="command", required=True)
-    b = sub.add_parser("build", help="write the SSP from the built FMUs")
-    b.add_argument("--fmus", default=str(ROOT / "fmus"), help="folder with the built FMUs")
-    b.add_argument("--controller", help="controller FMU (default: FuzzyPDController.fmu)")
-    b.add_argument("--out", default=str(DEFAULT_SSP), help="SSP file to write")
-    b.add_argument("--no-supervisor", action="store_true",
-                   help="leave the safety supervisor out (the plant's STO and selector inputs "
-                   "stay 0)")
     s = sub.add_parser("show", help="print instances and connections")
-    s.add_argument("ssp", nargs="?", default=str(DEFAULT_SSP))
+    s.add_argument("ssp")
     args = parser.parse_args(argv)
     try:
-        if args.command == "build":
-            out = build(args.out, args.fmus, args.controller,
-                        supervisor=not args.no_supervisor)
-            print(f"built {out.relative_to(ROOT) if out.is_relative_to(ROOT) else out}")
-        else:
-            spec = read(args.ssp)
-            for inst, src in spec.sources.items():
-                print(f"{inst:11s} {src}")
-            for c in spec.connections:
-                print(f"  {c}")
+        show(read(args.ssp))
     except CosimError as err:
         print(f"cosim.core.ssp: error: {err}", file=sys.stderr)
         return 2
     return 0
+
+
+def show(spec: SystemSpec) -> None:
+    """Print the instances (with where their FMUs came from) and the connections."""
+    for inst, src in spec.sources.items():
+        print(f"{inst:11s} {src}")
+    for c in spec.connections:
+        print(f"  {c}")
 
 
 if __name__ == "__main__":

@@ -49,7 +49,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from cosim.core import ssp as _ssp
+from cosim.exo import system as _ssp
 from cosim.core.errors import CosimError
 from cosim.core.manipulators import Event, Fault
 from cosim.core.master import Experiment

@@ -36,7 +36,8 @@ import numpy as np
 from cosim.core import progress as _progress
 from cosim.core.errors import ScenarioError
 from cosim.core.master import Experiment, RunResult
-from cosim.core.ssp import DEFAULT_SSP, ROOT, read
+from cosim.core.ssp import ROOT
+from cosim.exo.system import DEFAULT_SSP, read
 from cosim.studies import batch, paper_ablation, report
 
 __all__ = ["Case", "CASES", "AMPLITUDES", "PAPER_TABLES", "plan", "run_batch",
@@ -772,7 +773,7 @@ def run_protocol(out_dir, jobs: int = 2, progress: bool | None = None,
     if not Path(ssp).exists():
         from cosim.core.errors import FMUFileError
         raise FMUFileError(f"system structure {ssp} not found; build it with 'python -m "
-                           "cosim.core.ssp build' (make fmus/ExoSystem.ssp)")
+                           "cosim.exo.system build' (make fmus/ExoSystem.ssp)")
     system = batch.System(ssp)        # refuse a broken SSP before starting workers
     from cosim.studies.executors import code_sha
     version = system.sha256 + code_sha()

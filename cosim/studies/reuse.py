@@ -193,7 +193,7 @@ def run_task(task: dict, ssp_bytes: Optional[bytes] = None) -> dict:
     """One run of a batch in a worker: ``task`` holds ``key``, ``settings``, ``experiment``
     (start, stop, step, algorithm), ``system`` (path, sha256) and optionally ``time_limit``
     (wall-clock seconds for the stepping loop: the run stops between chunks), ``kind``
-    (``"monolithic"``: the same system without FMI, :func:`cosim.core.monolithic.simulate`),
+    (``"monolithic"``: the same system without FMI, :func:`cosim.exo.monolithic.simulate`),
     ``rows`` (return the rows too) and ``csv`` (write the run's results.csv there). Returns
     ``key``, ``status`` ("ok" or "failed"), ``message``, the metrics, ``steps``,
     ``wall_time_s`` (the stepping loop), ``run_time_s`` (this whole call), ``init_time_s``,
@@ -210,7 +210,7 @@ def run_task(task: dict, ssp_bytes: Optional[bytes] = None) -> dict:
                worker=f"{socket.gethostname()}:{os.getpid()}")
     try:
         if task.get("kind") == "monolithic":
-            from cosim.core import monolithic
+            from cosim.exo import monolithic
             result = monolithic.simulate(warm.system, task["settings"], exp)
             out["warm"] = False
         else:

@@ -108,7 +108,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 from cosim.core import outdir, progress as _progress
 from cosim.core.errors import ConfigurationError, CosimError, ScenarioError
 from cosim.core.master import Experiment, parse_value, resolve_settings
-from cosim.core.ssp import COMPONENTS, DEFAULT_SSP, ROOT
+from cosim.core.ssp import ROOT
+from cosim.exo.system import COMPONENTS, DEFAULT_SSP
 from cosim.studies import ablation, batch
 from cosim.studies.scenarios import check_keys, experiment_options, toml_path
 from cosim.studies.batch import COLUMNS, RESULT_COLUMNS, Run, read_runs, run_key
@@ -420,7 +421,7 @@ def columns_for(spec: SweepSpec) -> List[str]:
 # ============================================================================ the system
 def system_path(spec: SweepSpec, out: Path) -> Path:
     """The SSP: the spec's, else fmus/ExoSystem.ssp if current, else built into ``out``."""
-    from cosim.core import ssp
+    from cosim.exo import system as ssp
     if spec.system is not None:
         return spec.system
     fmus = [ROOT / "fmus" / n for n in COMPONENTS.values()]

@@ -4,7 +4,7 @@ margins, Ziegler-Nichols, the PD and fuzzy-PD tunings, and its tuned-gains files
     python tools/tune_controller.py [--report] [--out F] [--reuse F] [--zn [--plant NAME=V]]
 
 Every simulation runs on the one monolithic loop of the project
-(:func:`cosim.core.monolithic.closed_loop`): the plant's pure stepper
+(:func:`cosim.exo.monolithic.closed_loop`): the plant's pure stepper
 (``plant_fmu.exoplant_model``) and the controller's pure law (``controller_fmu.fuzzypd_model``)
 called exactly as the FMUs are called by any master (the law evaluated on the samples at
 ``t_k`` and applied from ``t_(k+1)``: the controller's one step of computation delay), the
@@ -58,7 +58,7 @@ import numpy as np
 
 from controller_fmu import fuzzypd_model as ctl
 from controller_fmu import fuzzypd_rules as rules
-from cosim.core.monolithic import FuzzyPDLaw, closed_loop
+from cosim.exo.monolithic import FuzzyPDLaw, closed_loop
 from cosim.studies import report
 from human_fmu import humanmotion_model as human
 from plant_fmu import exoplant_model as plant

@@ -46,7 +46,8 @@ from typing import Dict, Optional, Sequence, Tuple
 from cosim.core.errors import ScenarioError, check_keys
 from cosim.core.manipulators import Event, Fault, events_from_tables, faults_from_tables
 from cosim.core.master import ALGORITHMS, Experiment, Master, RunResult
-from cosim.core.ssp import ROOT, read as read_ssp
+from cosim.core.ssp import ROOT
+from cosim.exo.system import read as read_ssp, replace_component
 
 __all__ = ["Scenario", "SCENARIO_DIR", "names", "load", "prepare", "run", "check_keys",
            "experiment_options", "default", "jacobi", "load10", "pd", "long", "pickup"]
@@ -199,7 +200,7 @@ def prepare(scenario: Scenario, progress: bool | None = False, realtime: float |
     scenario.experiment.steps()            # a bad step/stop time before touching any file
     system = read_ssp(scenario.system)
     for inst, fmu in scenario.components.items():
-        system.replace_component(inst, fmu)
+        replace_component(system, inst, fmu)
     return Master(system, scenario.parameters, scenario.experiment, progress=progress,
                   realtime=realtime, on_overrun=on_overrun, time_limit=time_limit,
                   time_limit_since=time_limit_since, should_stop=should_stop,

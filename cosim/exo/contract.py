@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import List
 
-from .errors import SystemStructureError
+from cosim.core.errors import SystemStructureError
 
 #: name -> (causality, unit)
 CONTROLLER_CONTRACT = {

@@ -34,9 +34,9 @@ from typing import Callable, Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .errors import ConfigurationError
-from .master import Experiment, RunResult, output_columns, resolve_settings
-from .ssp import SystemSpec
+from cosim.core.errors import ConfigurationError
+from cosim.core.master import Experiment, RunResult, output_columns, resolve_settings
+from cosim.core.ssp import SystemSpec
 
 __all__ = ["simulate", "closed_loop", "FuzzyPDLaw", "StandInLaw", "SupervisorModel",
            "controller_law", "LOOP_COLUMNS"]
