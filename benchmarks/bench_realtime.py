@@ -41,7 +41,7 @@ import numpy as np
 
 from cosim.core import rtsched
 from cosim.core.errors import ConfigurationError
-from cosim.core.output import metrics
+from cosim.exo.tracking import metrics
 from cosim.studies import scenarios
 from cosim.testing import use_test_helpers
 

@@ -121,15 +121,14 @@ class Result:
         """What metrics.json holds: RMS, timing, settings, and what happened (the
         supervisor's trip by name, the bridge's missed deadlines, the peak force:
         :mod:`cosim.exo.story`)."""
-        from cosim.core.output import metrics
-        from cosim.exo import story
-        return metrics(self.run, observers=story.observers(self.run.columns))
+        from cosim.exo import story, tracking
+        return tracking.metrics(self.run, observers=[story.Story(self.run.columns)])
 
     def save(self, folder: str | Path, plots: bool = True) -> Dict[str, Path]:
         """Write results.csv, metrics.json and (with ``plots``) plots.png (events, fault
         windows and a trip marked) into ``folder``; returns the files written."""
-        from cosim.core.output import write_all
         from cosim.exo import story
+        from cosim.exo.plots import write_all
         if not str(folder):
             raise ConfigurationError("give a folder to save the run in")
         return write_all(self.run, Path(folder), plot=plots,

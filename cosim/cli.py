@@ -534,7 +534,7 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
          live=None) -> int:
     from cosim.core.errors import Interrupted, TimeLimitExceeded
     from cosim.core.master import RunResult
-    from cosim.core.output import ResultWriter, metrics, plot_run, read_results
+    from cosim.core.output import ResultWriter, metrics
     from cosim.core.writer_process import WriterProcess
     import numpy as np
     out = results_path.parent
@@ -602,14 +602,11 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
         raise refused
     if (not args.no_plots and writer.rows_written > 1 and "rms_position_error" in m and
             signals.caught is None):
-        cols = ["time"] + [f"{i}.{j}.{v}" for j in ("shoulder", "elbow")
-                           for i, v in (("human", "qH"), ("plant", "qM"), ("plant", "THM"))]
-        names, data = read_results(results_path, cols)
-        shown = RunResult(columns=names, data=data, experiment=master.experiment,
-                          parameters=master.parameters)
+        from cosim.exo.plots import plot_results_file
         try:
-            files["plots"] = plot_run(shown, out / "plots.png", title(scenario, args),
-                                      story.plot_marks(m))
+            files["plots"] = plot_results_file(results_path, out / "plots.png",
+                                               master.experiment, master.parameters,
+                                               title(scenario, args), story.plot_marks(m))
         except OSError as err:
             (out / "plots.png").unlink(missing_ok=True)
             print(f"{PROG}: error: writing {out / 'plots.png'} failed "

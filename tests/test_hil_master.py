@@ -221,7 +221,7 @@ def _prepare(**options):
 
 @needs_rt
 def test_a_real_time_run_steps_at_the_priority_asked_for_and_drops_it_after(monkeypatch):
-    from cosim.core.output import metrics
+    from cosim.exo.tracking import metrics
     seen = _spy_loop(monkeypatch)
     warnings = []
     result = _prepare(scheduling=rtsched.Request(priority=41),

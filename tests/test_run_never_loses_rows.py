@@ -100,7 +100,7 @@ def test_streamed_results_are_bit_identical_to_the_rows_kept_in_memory(system, t
     assert (tmp_path / "results.csv").read_bytes() == ref.read_bytes()
     m = metrics(tmp_path)
     assert m["ended"] == "done" and m["rows"] == 1201 and m["rows_written"] == 1201
-    from cosim.core.output import metrics as in_memory
+    from cosim.exo.tracking import metrics as in_memory
     old = in_memory(r)
     for key in ("rms_position_error", "rms_interaction_torque", "max_abs_position_error"):
         for j in ("shoulder", "elbow"):

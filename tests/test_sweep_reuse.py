@@ -6,7 +6,7 @@ import pytest
 from cosim.core import ssp
 from cosim.core.errors import ConfigurationError, CosimError, FMUCallError, FMUFailure
 from cosim.core.master import Experiment, Master
-from cosim.core.output import metrics
+from cosim.exo.tracking import metrics
 from cosim.studies.reuse import WarmSystem, run_task
 
 pytestmark = pytest.mark.fmu

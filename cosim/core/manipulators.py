@@ -194,7 +194,7 @@ def faults_from_tables(tables, where: str = "scenario") -> Tuple[Fault, ...]:
         for key in ("kind", "target", "start"):
             if key not in table:
                 raise ScenarioError(f"{at}: {key} is missing (e.g. kind = \"stuck\", target = "
-                                    "\"plant.shoulder.THM\", start = 1.0)")
+                                    "\"INSTANCE.OUTPUT\", start = 1.0)")
         for key in ("kind", "target"):
             if not isinstance(table[key], str):
                 raise ScenarioError(f"{at}: {key} must be a string")

@@ -6,10 +6,9 @@
   command line streams it (:class:`ResultWriter`, the same bytes), or ``results.parquet``
   (float64 columns, zstd), optionally every k-th row; :func:`read_results` reads either.
 * ``metrics.json`` (written atomically; ``ended``: done, failed, time-limit or
-  interrupted): Eq. 16 over all rows (streamed runs: compensated running sums over every
-  row, also the rows an ``--output-interval`` leaves out),
-  ``RMS = sqrt(mean((q_H - q_M)^2))`` per joint
-  [rad] and the same of ``T_HM`` [N.m]; ``steps``, ``wall_time_s`` (the stepping loop),
+  interrupted): what the observers of the rows tell (a system on top of the core adds its
+  figures so, e.g. :mod:`cosim.exo.tracking`; streamed runs: over every row, also the rows
+  an ``--output-interval`` leaves out); ``steps``, ``wall_time_s`` (the stepping loop),
   ``real_time_factor`` (simulated time / wall_time_s), ``exchange_loop`` (``compiled``:
   cosim/core/exchange.c, ``compiled, GIL released`` with an FMU that is not a pythonfmu FMU, or
   ``python``: the fallback) and the settings of the run; in real-time mode ``lateness_ms``,
@@ -17,9 +16,9 @@
   reported them while stepping; what was requested and refused: cosim/core/rtsched.py);
   ``events`` and ``faults`` (cosim/core/manipulators.py: what was asked, the communication
   point it acted at, whether the run got there).
-* ``plots.png``: tracking (q_H and q_M), position error q_H - q_M and interaction torque
-  T_HM over time, shoulder and elbow, as in the paper's Figs. 7-12 (matplotlib, Agg; a line
-  of more than 4000 samples is drawn as its min/max envelope).
+* ``plots.png``: drawn by the system's own plot (:func:`write_all`'s ``plot``); the helpers
+  here: a line of more than 4000 samples drawn as its min/max envelope, marks of events,
+  faults and trips.
 """
 from __future__ import annotations
 
@@ -36,19 +35,14 @@ import numpy as np
 
 from .master import RunResult
 
-__all__ = ["JOINTS", "rms", "metrics", "write_results", "write_metrics", "plot_run", "write_all"]
-
-JOINTS = ("shoulder", "elbow")
+__all__ = ["rms", "metrics", "write_results", "write_metrics", "write_all", "RunningStats",
+           "ResultWriter", "read_results", "envelope", "mark_axes"]
 
 
 def rms(x: np.ndarray) -> float:
     """Eq. 16 of the paper: ``sqrt(mean(x^2))`` over all samples."""
     x = np.asarray(x, dtype=float)
     return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
-
-
-def position_error(result: RunResult, joint: str) -> np.ndarray:
-    return result[f"human.{joint}.qH"] - result[f"plant.{joint}.qM"]
 
 
 def ended(result: RunResult) -> str:
@@ -61,26 +55,16 @@ def ended(result: RunResult) -> str:
 
 def metrics(result: RunResult, stats: "RunningStats | None" = None,
             observers=()) -> Dict[str, object]:
-    """The metrics of one run (Eq. 16 per joint, timing, settings, failure if any); from
-    ``stats`` (a :class:`RunningStats` over the streamed rows, with its observers) when the
-    rows were streamed, else from the result's rows (and ``observers`` told them)."""
+    """The metrics of one run (what its observers tell, timing, settings, failure if any);
+    from ``stats`` (a :class:`RunningStats` over the streamed rows, with its observers) when
+    the rows were streamed, else from the result's rows (and ``observers`` told them)."""
     m: Dict[str, object] = {}
-    cols = set(result.columns)
     if stats is None and observers:
         for o in observers:
             o.update(result.data)
             m.update(o.metrics())
     if stats is not None:
         m.update(stats.metrics())
-    elif all(f"human.{j}.qH" in cols and f"plant.{j}.qM" in cols for j in JOINTS):
-        m["rms_position_error"] = {j: rms(position_error(result, j)) for j in JOINTS}
-        m["max_abs_position_error"] = {j: float(np.max(np.abs(position_error(result, j))))
-                                       if len(result.data) else math.nan for j in JOINTS}
-    if stats is None and all(f"plant.{j}.THM" in cols for j in JOINTS):
-        m["rms_interaction_torque"] = {j: rms(result[f"plant.{j}.THM"]) for j in JOINTS}
-        m["max_abs_interaction_torque"] = {
-            j: float(np.max(np.abs(result[f"plant.{j}.THM"]))) if len(result.data) else math.nan
-            for j in JOINTS}
     exp = result.experiment
     m.update(
         status="ok" if result.failure is None else "failed",
@@ -144,7 +128,7 @@ def _json_default(x):
 def strict_json(m: Dict[str, object]) -> Dict[str, object]:
     """``m`` with every non-finite number (NaN, inf) replaced by null, so that any JSON
     parser reads it; what each null stood for is listed under ``"not_finite"`` (e.g.
-    ``{"rms_position_error.shoulder": "nan"}``: a run without rows has no RMS)."""
+    ``{"rms.y": "nan"}``: a run without rows has no RMS)."""
     found: Dict[str, str] = {}
 
     def clean(x, where):
@@ -229,32 +213,15 @@ def write_units(units: Dict[str, str], folder: Path) -> Path:
 
 
 class RunningStats:
-    """Eq. 16 and the largest magnitudes of q_H - q_M and T_HM per joint over every row,
-    accumulated block by block (compensated sums: memory does not grow with the run)."""
+    """The rows of a run, counted block by block and told to its observers (``update(block)``,
+    ``metrics() -> dict``: what a system on top of the core tells about a run, e.g.
+    :class:`cosim.exo.tracking.Tracking`, :class:`cosim.exo.story.Story`); memory does not
+    grow with the run."""
 
     def __init__(self, columns, observers=()):
-        cols = list(columns)
+        self.columns = list(columns)
         self.count = 0
-        #: more watchers of every row (``update(block)``, ``metrics() -> dict``): what a system
-        #: on top of the core tells about a run (e.g. :class:`cosim.exo.story.Story`)
         self.observers = list(observers)
-        self._pos = self._trq = None
-        if all(f"human.{j}.qH" in cols and f"plant.{j}.qM" in cols for j in JOINTS):
-            self._pos = {j: (cols.index(f"human.{j}.qH"), cols.index(f"plant.{j}.qM"))
-                         for j in JOINTS}
-        if all(f"plant.{j}.THM" in cols for j in JOINTS):
-            self._trq = {j: cols.index(f"plant.{j}.THM") for j in JOINTS}
-        self._sum = {}          # name -> [sum, compensation]
-        self._max = {}
-
-    def _add(self, name, x):
-        ss = float(np.dot(x, x))
-        acc = self._sum.setdefault(name, [0.0, 0.0])
-        t = acc[0] + ss                       # Neumaier's compensated summation
-        acc[1] += (acc[0] - t) + ss if abs(acc[0]) >= abs(ss) else (ss - t) + acc[0]
-        acc[0] = t
-        m = float(np.max(np.abs(x)))
-        self._max[name] = max(self._max.get(name, m), m)
 
     def update(self, block: np.ndarray) -> None:
         if not len(block):
@@ -262,27 +229,9 @@ class RunningStats:
         self.count += len(block)
         for o in self.observers:
             o.update(block)
-        if self._pos:
-            for j, (a, b) in self._pos.items():
-                self._add(("pos", j), block[:, a] - block[:, b])
-        if self._trq:
-            for j, c in self._trq.items():
-                self._add(("trq", j), block[:, c])
 
     def metrics(self) -> Dict[str, object]:
         m: Dict[str, object] = {}
-        for kind, rms_key, max_key, have in (
-                ("pos", "rms_position_error", "max_abs_position_error", self._pos),
-                ("trq", "rms_interaction_torque", "max_abs_interaction_torque", self._trq)):
-            if not have:
-                continue
-            if self.count:
-                m[rms_key] = {j: math.sqrt(sum(self._sum[(kind, j)]) / self.count)
-                              for j in JOINTS}
-                m[max_key] = {j: self._max[(kind, j)] for j in JOINTS}
-            else:
-                m[rms_key] = {j: math.nan for j in JOINTS}
-                m[max_key] = {j: math.nan for j in JOINTS}
         for o in self.observers:
             m.update(o.metrics())
         return m
@@ -600,59 +549,16 @@ def mark_axes(axes, marks) -> None:
         ax.set_xlim(lo, hi)
 
 
-def plot_runs(runs: Dict[str, RunResult], path: Path, title: str = "", marks=()) -> Path:
-    """Tracking, position error and interaction torque (rows) for shoulder and elbow
-    (columns), one line per run in ``runs`` (label -> result), as in the paper's Figs. 7-12;
-    ``marks`` (:func:`mark_axes`) drawn on every panel."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(3, 2, figsize=(11, 8.5), sharex=True)
-    styles = ["-", "--", "-.", ":"]
-    first = next(iter(runs.values()))
-    for c, joint in enumerate(JOINTS):
-        ax = axes[0, c]
-        ax.plot(*envelope(first.time, first[f"human.{joint}.qH"]), color="k", lw=1.0,
-                label="human q_H")
-        for k, (label, r) in enumerate(runs.items()):
-            ax.plot(*envelope(r.time, r[f"plant.{joint}.qM"]), ls=styles[k % 4], lw=1.0,
-                    label=f"exoskeleton q_M ({label})")
-            axes[1, c].plot(*envelope(r.time, position_error(r, joint)), ls=styles[k % 4],
-                            lw=1.0, label=label)
-            axes[2, c].plot(*envelope(r.time, r[f"plant.{joint}.THM"]), ls=styles[k % 4],
-                            lw=1.0, label=label)
-        ax.set_title(f"{joint}")
-        axes[0, c].set_ylabel("angle [rad]")
-        axes[1, c].set_ylabel("q_H − q_M [rad]")
-        axes[2, c].set_ylabel("T_HM [N·m]")
-        axes[2, c].set_xlabel("time [s]")
-        for ax in axes[:, c]:
-            ax.grid(True, lw=0.3)
-    if marks:
-        mark_axes(axes.ravel(), marks)
-    for c in range(len(JOINTS)):
-        axes[0, c].legend(fontsize=7, loc="best")
-        axes[1, c].legend(fontsize=7, loc="best")
-    if title:
-        fig.suptitle(title, fontsize=10)
-    # fixed margins: tight_layout costs as much as drawing the lines
-    fig.subplots_adjust(left=0.07, right=0.985, bottom=0.065, top=0.93, wspace=0.2, hspace=0.12)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
-
-
-def plot_run(result: RunResult, path: Path, title: str = "", marks=()) -> Path:
-    return plot_runs({result.experiment.algorithm: result}, path, title, marks)
-
-
-def write_all(result: RunResult, out_dir: Path, plot: bool = True, title: str = "",
-              m: Dict[str, object] | None = None, marks=()) -> dict:
-    """Write results.csv, metrics.json (``m``, or the run's :func:`metrics`) and (with
-    ``plot``) plots.png with ``marks`` (:func:`mark_axes`) into ``out_dir``."""
+def write_all(result: RunResult, out_dir: Path, m: Dict[str, object] | None = None,
+              plot=None) -> dict:
+    """Write results.csv, metrics.json (``m``, or the run's :func:`metrics`) and, with
+    ``plot`` (``plot(result, path)``, the system's own figure) and more than one row,
+    plots.png into ``out_dir``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     files = {"results": write_results(result, out_dir / "results.csv")}
     m = metrics(result) if m is None else m
     files["metrics"] = write_metrics(m, out_dir / "metrics.json")
-    if plot and len(result.data) > 1 and "rms_position_error" in m:
-        files["plots"] = plot_run(result, out_dir / "plots.png", title, marks)
+    if plot is not None and len(result.data) > 1:
+        files["plots"] = plot(result, out_dir / "plots.png")
     return dict(files=files, metrics=m)

@@ -82,10 +82,11 @@ def variables(system: SystemSpec, patterns: Sequence[str] = (),
             close = difflib.get_close_matches(pattern, [r.name for r in rows]
                                               + list(system.components), n=3)
             hint = f"; did you mean {', '.join(close)}?" if close else ""
+            first = next(iter(system.components), "INSTANCE")
             raise ConfigurationError(
                 f"no variable matches {pattern!r}{hint} (instances: "
-                f"{', '.join(system.components)}; patterns are shell-style, e.g. 'plant.*' or "
-                "'*.m_load')")
+                f"{', '.join(system.components)}; patterns are shell-style, e.g. '{first}.*' "
+                "or '*.NAME')")
     known = {"parameter", "calculatedParameter", "input", "output", "local", "independent"}
     unknown = [c for c in causality if c not in known]
     if unknown:

@@ -88,9 +88,11 @@ class Story:
         return m
 
 
-def observers(columns: Sequence[str]) -> List[Story]:
-    """The observers a run of these columns gets (one :class:`Story`)."""
-    return [Story(columns)]
+def observers(columns: Sequence[str]) -> list:
+    """The observers a streamed run of these columns gets: the tracking figures
+    (:class:`cosim.exo.tracking.Tracking`) and one :class:`Story`."""
+    from cosim.exo.tracking import Tracking
+    return [Tracking(columns), Story(columns)]
 
 
 def summary_parts(m: dict) -> List[str]:

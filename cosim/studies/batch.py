@@ -179,7 +179,7 @@ def execute(runs: Sequence[Run], system: System, executor, *,
 
     ``result`` is :func:`cosim.studies.reuse.run_task`'s record (``status``, ``message``, the
     metrics, timing, ``worker``); with ``rows`` also the run's ``columns``, ``data``,
-    ``output_metrics`` (:func:`cosim.core.output.metrics`) and ``failure``. A run that never
+    ``output_metrics`` (:func:`cosim.exo.tracking.metrics`) and ``failure``. A run that never
     produced a result (its worker died too often) is a failed record."""
     from cosim.studies.reuse import failed_result, run_task
     runs = list(runs)

@@ -259,7 +259,7 @@ def _as_result(run: batch.Run, res: dict) -> dict:
 
 def _figure_job(spec: dict, shared=None) -> str:
     """Render one comparison figure (in a worker process)."""
-    from cosim.core.output import plot_runs
+    from cosim.exo.plots import plot_runs
     runs = {label: RunResult(columns=cols, data=data, experiment=EXPERIMENT, parameters={})
             for label, (cols, data) in spec["runs"].items()}
     plot_runs(runs, Path(spec["path"]), spec["title"])

@@ -198,7 +198,7 @@ def run_task(task: dict, ssp_bytes: Optional[bytes] = None) -> dict:
     ``key``, ``status`` ("ok" or "failed"), ``message``, the metrics, ``steps``,
     ``wall_time_s`` (the stepping loop), ``run_time_s`` (this whole call), ``init_time_s``,
     ``warm`` and ``worker``; with ``rows`` also ``columns``, ``data``, ``output_metrics``
-    (:func:`cosim.core.output.metrics`) and ``failure`` (the run's failure or None). A
+    (:func:`cosim.exo.tracking.metrics`) and ``failure`` (the run's failure or None). A
     refused parameter, an FMU error or a divergence is ``status = failed`` with its one-line
     message; only a system that cannot be loaded raises."""
     t0 = _time.perf_counter()
@@ -230,7 +230,7 @@ def run_task(task: dict, ssp_bytes: Optional[bytes] = None) -> dict:
                 out.update(status="failed", message=f"non-finite {', '.join(bad)}")
             out.update(m)
         if task.get("rows"):
-            from cosim.core.output import metrics
+            from cosim.exo.tracking import metrics
             out.update(columns=result.columns, data=result.data,
                        output_metrics=metrics(result),
                        failure=str(result.failure) if result.failure else None)

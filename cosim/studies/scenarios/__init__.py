@@ -218,7 +218,7 @@ def run(scenario, out_dir=None, plot: bool = False, progress: bool | None = Fals
         scenario = scenario.with_options(**options)
     result = prepare(scenario, progress).run()
     if out_dir is not None:
-        from cosim.core.output import write_all
+        from cosim.exo.plots import write_all
         write_all(result, out_dir, plot=plot, title=f"{scenario.name}: {scenario.description}")
     return result
 
