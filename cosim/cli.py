@@ -6,6 +6,7 @@
                         [--cpu N] [--no-mlock] [--time-base float|ns] [--time-limit S]
                         [--output-interval S] [--format csv|parquet] [--no-plots]
                         [--live] [--live-bind HOST:PORT]
+    python cosim/run.py --system SSP [--out DIR] [--set ...] [the options of SCENARIO]
     python cosim/run.py paper [--out DIR] [--jobs 2]
     python cosim/run.py paper --sensitivity [--out DIR] [--jobs 2] [--scheduler tcp://HOST:PORT]
     python cosim/run.py faults [--out DIR] [--jobs 2] [--short]
@@ -13,6 +14,9 @@
 
 SCENARIO is a name in cosim/studies/scenarios/ (default, jacobi, pd, load10, long, pickup) or a
 .toml path; its [[event]] and [[fault]] tables are applied by the master (cosim/README.md 9).
+--system SSP alone runs any system's SSP as it is (its FMUs' start values, its
+DefaultExperiment's times, 1 ms steps); the summary line tells the exoskeleton's figures for
+the exoskeleton system and, for any other, how many outputs were recorded.
 Writes DIR/results.csv (or results.parquet), DIR/metrics.json and DIR/plots.png (default
 DIR: out/SCENARIO under the current folder, or out/SCENARIO-2, -3, ... when that holds an
 earlier run: a run without --out never replaces one; with --out an earlier run there is
@@ -357,9 +361,9 @@ def _main(args, t_start) -> int:
             print(f"{'faults':10s} the fault campaign: single faults with and without the "
                   "safety supervisor")
             return 0
-        if not args.scenario:
-            raise ConfigurationError("give a scenario (e.g. default) or 'paper'; "
-                                     "--list shows them")
+        if not args.scenario and not args.system:
+            raise ConfigurationError("give a scenario (e.g. default) or 'paper', or a system "
+                                     "(--system SSP); --list shows them")
         if args.adaptation or args.write_tuned or args.map_corner:
             if args.scenario != "paper" or not args.adaptation or args.sensitivity:
                 raise ConfigurationError("--adaptation goes with 'paper' (not with "
@@ -408,7 +412,9 @@ def _main(args, t_start) -> int:
                 paper.run_protocol(out, jobs=args.jobs, progress=args.progress,
                                    ssp=Path(args.system) if args.system else paper.DEFAULT_SSP,
                                    say=say)))
-        scenario = scenarios.load(args.scenario).with_options(
+        base = (scenarios.load(args.scenario) if args.scenario else
+                scenarios.of_system(args.system))
+        scenario = base.with_options(
             stop_time=args.stop_time, step=args.step, algorithm=args.algorithm,
             start_time=args.start_time, controller=args.controller, system=args.system,
             settings=_settings_unique(args.set), time_base=args.time_base)
@@ -647,13 +653,11 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     listed = ", ".join(str(p) for p in files.values())
     parts = [f"{m['steps']} steps ({scenario.experiment.algorithm}) in {m['wall_time_s']:.3f} s, "
              f"{m['real_time_factor']:.1f}x real time"]
-    pos, trq = m.get("rms_position_error"), m.get("rms_interaction_torque")
-    if pos:       # the exoskeleton system's figures; any other system: its rows alone
-        parts.append(f"RMS q_H - q_M shoulder {pos['shoulder']:.4g} rad, elbow "
-                     f"{pos['elbow']:.4g} rad")
-    if trq:
-        parts.append(f"RMS T_HM shoulder {trq['shoulder']:.4g} N.m, elbow "
-                     f"{trq['elbow']:.4g} N.m")
+    from cosim.exo.system import is_exo_system
+    if not is_exo_system(master.columns):     # any other system: what was recorded
+        n_out, n_inst = len(master.columns) - 1, len(master.system.components)
+        parts.append(f"{n_out} output{'s' if n_out != 1 else ''} of {n_inst} "
+                     f"instance{'s' if n_inst != 1 else ''} recorded, {where}")
     parts += story.summary_parts(m)
     print(f"{scenario.name}: {'; '.join(parts)}; wrote {listed}")
     return 0

@@ -96,8 +96,16 @@ def observers(columns: Sequence[str]) -> list:
 
 
 def summary_parts(m: dict) -> List[str]:
-    """Phrases for the summary line: the trip, missed deadlines and overruns, the peak force."""
+    """Phrases for the summary line: the tracking (Eq. 16), the trip, missed deadlines and
+    overruns, the peak force."""
     parts = []
+    pos, trq = m.get("rms_position_error"), m.get("rms_interaction_torque")
+    if pos:
+        parts.append(f"RMS q_H - q_M shoulder {pos['shoulder']:.4g} rad, elbow "
+                     f"{pos['elbow']:.4g} rad")
+    if trq:
+        parts.append(f"RMS T_HM shoulder {trq['shoulder']:.4g} N.m, elbow "
+                     f"{trq['elbow']:.4g} N.m")
     sup = m.get("supervisor")
     if sup and sup.get("tripped"):
         joint = f" ({sup['joint']})" if sup.get("joint") else ""

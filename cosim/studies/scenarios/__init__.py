@@ -49,7 +49,7 @@ from cosim.core.master import ALGORITHMS, Experiment, Master, RunResult
 from cosim.core.ssp import ROOT
 from cosim.exo.system import read as read_ssp, replace_component
 
-__all__ = ["Scenario", "SCENARIO_DIR", "names", "load", "prepare", "run", "check_keys",
+__all__ = ["Scenario", "SCENARIO_DIR", "names", "load", "of_system", "prepare", "run", "check_keys",
            "experiment_options", "default", "jacobi", "load10", "pd", "long", "pickup"]
 
 SCENARIO_DIR = Path(__file__).resolve().parent
@@ -188,6 +188,19 @@ def load(name_or_path) -> Scenario:
         parameters=dict(params), path=path,
         events=events_from_tables(data.get("event", []), where),
         faults=faults_from_tables(data.get("fault", []), where))
+
+
+def of_system(path) -> Scenario:
+    """Any system's SSP run as it is (``cosim/run.py --system SSP`` without a scenario): its
+    FMUs' start values, its DefaultExperiment's start and stop times (else 0 to 3 s), 1 ms
+    steps, Gauss-Seidel."""
+    from cosim.core import ssp
+    path = Path(path)
+    spec = ssp.read(path)
+    times = {k: v for k, v in (("start_time", spec.start_time), ("stop_time", spec.stop_time))
+             if v is not None}
+    return Scenario(name=path.stem, description=f"the system {spec.name} as its SSP gives it",
+                    system=path, experiment=Experiment(**times))
 
 
 def prepare(scenario: Scenario, progress: bool | None = False, realtime: float | None = None,
