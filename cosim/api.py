@@ -23,7 +23,8 @@ from pathlib import Path
 from typing import Dict, List, Sequence
 
 from cosim.core.errors import ConfigurationError
-from cosim.core.master import Experiment, RunResult, resolve_settings
+from cosim.core.master import Experiment, RunResult
+from cosim.core.settings import resolve_settings
 from cosim.exo.system import DEFAULT_SSP, read as read_ssp, replace_component
 from cosim.core.variables import Variable, variables as _variables
 from cosim.studies import scenarios

@@ -240,7 +240,7 @@ def _seconds(option: str, value, low: float, high: float, what: str) -> None:
 
 def _validate(args) -> None:
     """The checks that need no file: one pass before any work."""
-    from cosim.core.master import check_realtime, check_time_limit
+    from cosim.core.settings import check_realtime, check_time_limit
     check_realtime(args.realtime, "--realtime")      # the master's own checks, named
     check_time_limit(args.time_limit, "--time-limit")
     _seconds("--output-interval", args.output_interval, 0.0, math.inf,

@@ -13,7 +13,8 @@ from cosim.core import fmu, ssp
 from cosim.exo import monolithic
 from cosim import testing
 from cosim.core.errors import ConfigurationError, FMUCallError, FMUFailure
-from cosim.core.master import Experiment, Master, output_columns
+from cosim.core.master import Experiment, Master
+from cosim.core.result import output_columns
 
 pytestmark = pytest.mark.fmu
 

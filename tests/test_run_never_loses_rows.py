@@ -238,11 +238,12 @@ def test_the_time_limit_bounds_real_time_frames(system, tmp_path, monkeypatch, c
     # The command in this process on a fake clock (its start, the master's limit and frames):
     # however long the start-up really takes, it costs the 1.5 s budget nothing
     from cosim import cli
-    from cosim.core import master as master_module
+    from cosim.core import master as master_module, pacer as pacer_module
     from fake_clock import FakeClock
     clock = FakeClock()
     monkeypatch.setattr(cli, "time", clock)
     monkeypatch.setattr(master_module, "_time", clock)
+    monkeypatch.setattr(pacer_module, "_time", clock)
     code = cli.main(["default", "--realtime", "0.001", "--rt-priority", "off", "--time-limit",
                      "1.5", "--no-plots", "--out", str(tmp_path)])
     err = capsys.readouterr().err

@@ -6,32 +6,24 @@ path (``try``/``finally``):
 1. ``fmi2Instantiate`` (``loggingOn=True``, one logger per instance), ``fmi2SetupExperiment``
    (``startTime``, ``stopTime``);
 2. parameters set in the *instantiated* state, before ``fmi2EnterInitializationMode``
-   (FMPy's order: an FMU that evaluates its outputs on entering initialization, as
-   HumanMotion does, already sees them);
+   (FMPy's order: an FMU that evaluates its outputs on entering initialization already
+   sees them);
 3. ``fmi2EnterInitializationMode``; one exchange in Gauss-Seidel order so that every input
-   is settled (the plant starts at the wearer's pose, docs/MODEL.md section 1);
+   is settled (e.g. a plant starts at the pose its inputs give it);
    ``fmi2ExitInitializationMode`` in the same order;
 4. for ``k = 0 .. N``: ``currentCommunicationPoint = t0 + k*h`` (never ``t += h``): the
    exchange below, the row ``k`` recorded, then ``doStep(currentCommunicationPoint,
    communicationStepSize)`` on every instance (not after the last point);
 5. ``fmi2Terminate`` and ``fmi2FreeInstance``.
 
-**Order of the exchange**, derived from the ``ModelStructure`` of the built model
-descriptions (an output depends directly on an input when ``dependencies`` lists it):
-
-* ``gauss-seidel`` (default): a topological order of "read the outputs of X" and "set the
-  inputs of X from Y", where reading X waits for the inputs of X its outputs depend on. For
-  this system: get human, controller U (no direct feedthrough: the law of the samples at
-  ``t_{k-1}``) and supervisor STO, fallback, U_fallback (likewise) -> set plant qH, dqH ->
-  get plant (T_HM has direct feedthrough from qH) -> set plant U, STO, fallback, U_fallback
-  -> set controller THM, TL -> set supervisor
-  (plant outputs, U) -> doStep human, plant, controller, supervisor. Every value at ``t_k``
-  is consistent: this equals the monolithic loop of :mod:`cosim.exo.monolithic`.
-* ``jacobi``: every output is read at ``t_k`` before any input at ``t_k`` is set, then all
-  inputs are set, then all step. Each direct-feedthrough edge adds a delay of one
-  communication step; for this system the only one is the plant's T_HM at ``t_k``, computed
-  with ``q_H(t_{k-1})``. The recorded row holds the values that were exchanged. An algebraic
-  loop (a cycle through direct feedthrough) can only run with ``jacobi``.
+**Order of the exchange** (:mod:`cosim.core.order`, from the ``ModelStructure`` of the
+model descriptions): ``gauss-seidel`` (default) a topological order of the gets and sets in
+which reading X waits for the inputs its outputs depend on directly, so that every value at
+``t_k`` is consistent; ``jacobi`` every output read before any input is set (each
+direct-feedthrough edge then adds a delay of one communication step; the only order for an
+algebraic loop). The recorded row holds the values that were exchanged. The settings and
+the experiment: :mod:`cosim.core.settings`; the row layout and :class:`RunResult`:
+:mod:`cosim.core.result`; real-time pacing: :mod:`cosim.core.pacer`.
 
 **The stepping loop** runs on raw ctypes ``fmi2GetReal`` / ``fmi2SetReal`` / ``fmi2DoStep``
 with precomputed value-reference arrays: outputs are read straight into the row of a
@@ -52,303 +44,38 @@ instance whose ``doStep`` failed, its outputs held at given values (cosim/README
 from __future__ import annotations
 
 import ctypes
-import difflib
-import gc
 import math
 import os
 import sys
 import time as _time
-from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Tuple
 
 import numpy as np
 
 from . import exchange as _exchange
-from . import expr as _expr
+from . import order as _order
+from . import pacer as _pacer
 from . import progress as _progress
 from . import manipulators, rtsched
 from .exchange import IntOp, RealOp, StepOp
 from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure, Interrupted,
                      SystemStructureError, TimeLimitExceeded)
 from .fmu import Slave
+from .result import RunResult, output_columns
+from .settings import ALGORITHMS, Experiment, check_realtime, check_time_limit, resolve_settings
 from .ssp import SystemSpec
 
-__all__ = ["Experiment", "RunResult", "Master", "ALGORITHMS", "resolve_settings",
-           "parse_value", "run_system", "WALL_DEADLINE", "SKIP_ENV", "skip_unchanged_default"]
+__all__ = ["Experiment", "RunResult", "Master", "ALGORITHMS", "run_system", "output_columns",
+           "WALL_DEADLINE", "SKIP_ENV", "skip_unchanged_default"]
 
-ALGORITHMS = ("gauss-seidel", "jacobi")
 #: a parameter an FMU may have (the UdpBridge does): the ``time.monotonic()`` value at which
 #: its own waits must end; the master sets it from the run's time limit
 WALL_DEADLINE = "wall_deadline"
-TIME_BASES = ("float", "ns")
-#: the largest spacing of doubles at the run's times, as a fraction of the step, that still
-#: counts as representing the step (1e12 s at 1 ms: 1.2e-4 s, the steps alternate)
-STEP_RESOLUTION = 1e-6
-#: the range of real-time factors accepted (1e-3: a 1 ms step lasts 1 s; 1e3: 1 us)
-REALTIME_RANGE = (1e-3, 1e3)
-#: the largest wall-clock limit accepted [s] (a week)
-MAX_TIME_LIMIT = 7 * 86400.0
 #: the design's communication step [s]; a step coarser by more than 10x is warned about
 DESIGN_STEP = 1e-3
 
 
-def _number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and \
-        math.isfinite(value)
-
-
-def check_realtime(value, option: str | None = None) -> float | None:
-    """The real-time factor, None or a number in :data:`REALTIME_RANGE` (the one check of it:
-    the master's and the command line's, whose message names ``option``)."""
-    if value is None:
-        return None
-    label = f"{option} {value!r}: " if option else ""
-    if not (_number(value) and value > 0):
-        raise ConfigurationError(f"{label}the real-time factor must be a number > 0, got "
-                                 f"{value!r} (1 = wall-clock pace, 2 = twice as fast)")
-    lo, hi = REALTIME_RANGE
-    if not lo <= value <= hi:
-        raise ConfigurationError(f"{label or f'the real-time factor {value!r}: '}give a factor "
-                                 f"in [{lo:g}, {hi:g}] (1 = wall-clock pace, 2 = twice as fast; "
-                                 f"{lo:g}: a 1 ms step lasts 1 s)")
-    return float(value)
-
-
-def check_time_limit(value, option: str | None = None) -> float | None:
-    """The wall-clock limit, None or seconds in (0, :data:`MAX_TIME_LIMIT`] (the one check of
-    it: the master's and the command line's, whose message names ``option``)."""
-    if value is None:
-        return None
-    label = f"{option} {value!r}: " if option else ""
-    fix = (f"give seconds of wall-clock time > 0 and at most a week ({MAX_TIME_LIMIT:g} s), "
-           "or none")
-    if not (_number(value) and value > 0):
-        raise ConfigurationError(f"{label}the time limit must be a number of seconds > 0, got "
-                                 f"{value!r}: {fix}")
-    if value > MAX_TIME_LIMIT:
-        raise ConfigurationError(f"{label}the time limit {value:g} s is more than a week: {fix}")
-    return float(value)
-
-
-# ============================================================================ settings
-@dataclass(frozen=True)
-class Experiment:
-    """Fixed-step experiment: ``currentCommunicationPoint = start_time + k * step``.
-
-    ``time_base = "ns"`` counts the communication points in whole nanoseconds instead,
-    ``t_k = (t0_ns + k h_ns) / 1e9`` and ``communicationStepSize = t_{k+1} - t_k`` (in
-    doubles), as DNV's libcosim does: the two then hand the FMUs the same times to the last
-    bit (the default float form differs from it by one ulp at some points, e.g. 399 of 3001
-    communication points at 1 ms).
-    """
-
-    start_time: float = 0.0
-    stop_time: float = 3.0
-    step: float = 1.0e-3
-    algorithm: str = "gauss-seidel"
-    time_base: str = "float"
-
-    def steps(self) -> int:
-        """Number of ``doStep`` calls; refuses a bad step, stop time or algorithm."""
-        t0, t1, h = self.start_time, self.stop_time, self.step
-        for name, value in (("start time", t0), ("stop time", t1), ("step", h)):
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ConfigurationError(f"the {name} must be a finite number of seconds, "
-                                         f"got {value!r}")
-        if not h > 0.0:
-            raise ConfigurationError(f"the communication step must be > 0 s, got {h!r} s; "
-                                     "use e.g. --step 0.001")
-        if not t1 > t0:
-            raise ConfigurationError(f"the stop time {t1!r} s is not after the start time "
-                                     f"{t0!r} s; give --stop-time greater than {t0!r}")
-        if self.algorithm not in ALGORITHMS:
-            raise ConfigurationError(f"unknown algorithm {self.algorithm!r}; choose one of "
-                                     f"{', '.join(ALGORITHMS)}")
-        if self.time_base not in TIME_BASES:
-            raise ConfigurationError(f"unknown time base {self.time_base!r}; choose one of "
-                                     f"{', '.join(TIME_BASES)}")
-        if self.time_base == "ns" and (abs(h * 1e9 - round(h * 1e9)) > 1e-6 or
-                                       abs(t0 * 1e9 - round(t0 * 1e9)) > 1e-6):
-            raise ConfigurationError(f"time base ns needs a start time and a step in whole "
-                                     f"nanoseconds, got {t0!r} s and {h!r} s")
-        if self.time_base == "ns" and max(abs(t0), abs(t1)) * 1e9 >= 2.0 ** 62:
-            raise ConfigurationError(f"time base ns counts in 64-bit nanoseconds, which end "
-                                     f"at about 4.6e9 s; {max(abs(t0), abs(t1))!r} s is beyond "
-                                     "them: start the run nearer 0 s")
-        far = max(abs(t0), abs(t1))
-        if math.ulp(far) > STEP_RESOLUTION * h:
-            raise ConfigurationError(
-                f"the time base {self.time_base} cannot represent a step of {h!r} s at "
-                f"t = {far:g} s: doubles there are {math.ulp(far):.3g} s apart (more than "
-                f"{STEP_RESOLUTION:g} of the step), so the communication points would not be "
-                "evenly spaced; start the run nearer 0 s (--start-time); --time-base ns "
-                "counts whole nanoseconds but hands the FMUs the same doubles")
-        n = round((t1 - t0) / h)
-        if n < 1 or abs(t0 + n * h - t1) > 1e-9 * max(1.0, abs(t1)):
-            raise ConfigurationError(
-                f"the run from {t0!r} s to {t1!r} s is not a whole number of steps of {h!r} s "
-                f"({(t1 - t0) / h:.6g} steps); choose a step that divides the duration")
-        return n
-
-
-def parse_value(text: str):
-    """A value from the command line or a scenario: ``true``/``false``, a number or a small
-    arithmetic expression of numbers and ``pi`` (``pi/3``, ``3/pi``, ``1/3``)."""
-    if isinstance(text, (bool, int, float)):
-        return text
-    s = str(text).strip()
-    if s.lower() in ("true", "false"):
-        return s.lower() == "true"
-    try:
-        return _expr.evaluate(s)
-    except ValueError:
-        return s          # a string parameter (checked against the variable's type later)
-
-
-def _close(word: str, candidates) -> str:
-    close = difflib.get_close_matches(word, list(candidates), n=3, cutoff=0.6)
-    return f"; did you mean {' or '.join(close)}?" if close else ""
-
-
-def _not_a(raw, what: str) -> str:
-    """Why ``raw`` is not ``what`` (a number, a whole number), the text cut if it is long."""
-    return _expr.too_long(raw) or f"{_expr.shown(raw)} is not a {what}"
-
-
-def resolve_settings(system: SystemSpec, settings: Dict[str, object]) -> Dict[str, Dict[str, object]]:
-    """Check ``{"instance.variable": value}`` against the model descriptions.
-
-    Returns ``{instance: {variable: typed value}}``. Refuses (ConfigurationError) an unknown
-    instance or variable (with the close matches), a variable that is not a parameter or an
-    unconnected input, a value of the wrong type, and a Real outside its ``min``/``max``.
-    """
-    connected = {(c.end_element, c.end_connector) for c in system.connections}
-    out: Dict[str, Dict[str, object]] = {inst: {} for inst in system.components}
-    settable = {}
-    for inst, archive in system.components.items():
-        for v in archive.md.modelVariables:
-            if (v.causality == "parameter" and v.variability != "constant") or (
-                    v.causality == "input" and (inst, v.name) not in connected):
-                settable[f"{inst}.{v.name}"] = v
-    for key, raw in settings.items():
-        inst, _, name = str(key).partition(".")
-        if inst not in system.components or not name:
-            raise ConfigurationError(
-                f"unknown variable {key!r}: names are INSTANCE.VARIABLE with INSTANCE one of "
-                f"{', '.join(system.components)}{_close(str(key), settable)}")
-        archive = system.components[inst]
-        v = archive.variables.get(name)
-        if v is None:
-            own = [k.split(".", 1)[1] for k in settable if k.split(".", 1)[0] == inst]
-            close = difflib.get_close_matches(name, own, n=3, cutoff=0.6)
-            hint = (f"; did you mean {' or '.join(inst + '.' + c for c in close)}?" if close
-                    else f"; its parameters are {', '.join(own)}" if len(own) <= 12 else "")
-            raise ConfigurationError(f"unknown variable {key!r}: {inst} ({archive.path.name}) "
-                                     f"has no variable {name!r}{hint}")
-        if key not in settable:
-            why = ("it is driven by a connection" if (inst, name) in connected
-                   else f"its causality is {v.causality}")
-            raise ConfigurationError(f"{key} cannot be set: {why}; set a parameter "
-                                     f"instead{_close(str(key), settable)}")
-        value = parse_value(raw)
-        unit = f" {v.unit}" if getattr(v, "unit", None) else ""
-        if v.type == "Real":
-            if isinstance(value, bool) or not isinstance(value, float | int):
-                raise ConfigurationError(f"{key} is Real{unit and ' [' + unit.strip() + ']'}; "
-                                         f"{_not_a(raw, 'number')}")
-            value = float(value)
-            if not math.isfinite(value):
-                raise ConfigurationError(f"{key} = {value!r} is not finite; give a finite "
-                                         f"value in{unit or ' its unit'}")
-            lo = float(v.min) if v.min is not None else None
-            hi = float(v.max) if v.max is not None else None
-            if (lo is not None and value < lo) or (hi is not None and value > hi):
-                bounds = f"[{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
-                raise ConfigurationError(
-                    f"{key} = {value:g}{unit} is out of range: the model description allows "
-                    f"{bounds}{unit} ({(v.description or '').strip()})")
-        elif v.type == "Boolean":
-            if isinstance(value, float) and value in (0.0, 1.0):
-                value = bool(value)
-            if not isinstance(value, bool):
-                raise ConfigurationError(f"{key} is Boolean; give true or false, not {raw!r}")
-        elif v.type in ("Integer", "Enumeration"):
-            if isinstance(value, bool) or not isinstance(value, float | int) or \
-                    not math.isfinite(value) or value != int(value):
-                raise ConfigurationError(f"{key} is {v.type}; {_not_a(raw, 'whole number')}")
-            value = int(value)
-            lo = int(v.min) if v.min is not None else -2 ** 31     # fmi2Integer is 32-bit
-            hi = int(v.max) if v.max is not None else 2 ** 31 - 1
-            if not max(lo, -2 ** 31) <= value <= min(hi, 2 ** 31 - 1):
-                raise ConfigurationError(
-                    f"{key} = {value} is out of range: the model description allows "
-                    f"[{lo}, {hi}] ({(v.description or '').strip()})")
-        elif v.type == "String":
-            value = str(raw)
-        out[inst][name] = value
-    return out
-
-
-# ============================================================================ results
-@dataclass
-class RunResult:
-    """What one run produced. ``data`` holds the complete rows (all of them, or those before
-    the failure); ``failure`` is the :class:`FMUFailure` that stopped the run, if any."""
-
-    columns: List[str]
-    data: np.ndarray
-    experiment: Experiment
-    parameters: Dict[str, Dict[str, object]]
-    steps: int = 0
-    wall_time_s: float = 0.0
-    init_time_s: float = 0.0
-    failure: Optional[CosimError] = None      # FMUFailure or TimeLimitExceeded
-    messages: Dict[str, List[Tuple[int, str, str]]] = field(default_factory=dict)
-    sources: Dict[str, str] = field(default_factory=dict)
-    #: real-time mode: the pacing factor, and per communication point the lateness [s] of
-    #: its exchange against its frame start ``start + k h / factor``; overrun steps
-    realtime: Optional[float] = None
-    lateness: Optional[np.ndarray] = None
-    overruns: int = 0
-    #: real-time mode: the scheduling the stepping loop really had (:mod:`cosim.core.rtsched`:
-    #: policy, priority, CPUs, memory locked, what was requested and refused)
-    scheduling: Optional[dict] = None
-    #: which stepping loop ran: "compiled" (cosim/core/exchange.c; "compiled, GIL released" when
-    #: an FMU is not a pythonfmu FMU) or "python" (the fallback)
-    exchange: str = ""
-    #: inputs not set because they held those values already (``Master(skip_unchanged=True)``),
-    #: over the stepping loop
-    inputs_skipped: int = 0
-    #: complete rows computed (``len(data)`` unless the rows were streamed to a sink)
-    rows: int = 0
-    #: the timed events and the faults of the run (cosim/core/manipulators.py), as
-    #: metrics.json lists them: each with the communication point it acts at and ``applied``
-    events: List[dict] = field(default_factory=list)
-    faults: List[dict] = field(default_factory=list)
-    #: instances the run went on without (``Master(fail_safe=...)``): instance, time, step,
-    #: their failure, the outputs held
-    continued: List[dict] = field(default_factory=list)
-
-    @property
-    def time(self) -> np.ndarray:
-        return self.data[:, 0]
-
-    def __getitem__(self, column: str) -> np.ndarray:
-        try:
-            return self.data[:, self.columns.index(column)]
-        except ValueError:
-            raise KeyError(f"no column {column!r}{_close(column, self.columns)}") from None
-
-    @property
-    def real_time_factor(self) -> float:
-        simulated = self.steps * self.experiment.step
-        return simulated / self.wall_time_s if self.wall_time_s > 0 else math.inf
-
-
 # ============================================================================ master
-_GS_ERRORS = "the Gauss-Seidel order needs an acyclic direct-feedthrough graph"
-
-
 #: EXO_COSIM_SKIP_UNCHANGED=0 turns the skipping of unchanged sets off by default (to compare)
 SKIP_ENV = "EXO_COSIM_SKIP_UNCHANGED"
 
@@ -356,17 +83,6 @@ SKIP_ENV = "EXO_COSIM_SKIP_UNCHANGED"
 def skip_unchanged_default() -> bool:
     """``Master(skip_unchanged=None)``: on, unless the environment says ``0``/``off``/``no``."""
     return os.environ.get(SKIP_ENV, "1").strip().lower() not in ("0", "off", "no", "false")
-
-
-def output_columns(system: SystemSpec) -> List[Tuple[str, str, str]]:
-    """``(instance, variable, FMI type)`` of the recorded columns after ``time``: every Real
-    output of every instance (system order, model-description order), then the Integer and
-    Boolean outputs (recorded as floats)."""
-    real = [(i, v.name, v.type) for i, a in system.components.items() for v in a.outputs
-            if v.type == "Real"]
-    other = [(i, v.name, v.type) for i, a in system.components.items() for v in a.outputs
-             if v.type in ("Integer", "Enumeration", "Boolean")]
-    return real + other
 
 
 class Master:
@@ -443,6 +159,8 @@ class Master:
                     self._col[(inst, v.name)] = len(self.columns)
                     self.columns.append(f"{inst}.{v.name}")
             self._other_outputs[inst] = [(k, a, b) for k, (a, b) in by_type.items()]
+        #: instance -> {output: the inputs it depends on directly} (ModelStructure)
+        self._feedthrough = {inst: a.feedthrough for inst, a in system.components.items()}
         self.order = self._exchange_order(experiment.algorithm)
         # ---- timed events and faults (cosim/core/manipulators.py): their columns after these
         self.events = tuple(events or ())
@@ -484,48 +202,16 @@ class Master:
     # ------------------------------------------------------------------ ordering
     def _groups(self):
         """``{(dst, src): [(dst_input, src_output), ...]}`` from the connections."""
-        groups: Dict[Tuple[str, str], List[Tuple[str, str]]] = {}
-        for c in self.system.connections:
-            groups.setdefault((c.end_element, c.start_element), []).append(
-                (c.end_connector, c.start_connector))
-        return groups
+        return _order.groups(self.system.connections)
 
     def _exchange_order(self, algorithm: str) -> List[tuple]:
-        """Nodes ``("get", X)`` and ``("set", X, Y)`` in the order of the exchange."""
-        groups = self._groups()
-        gets = [("get", x) for x in self.instances]
-        sets = [("set", dst, src) for (dst, src) in sorted(
-            groups, key=lambda g: (self.instances.index(g[0]), self.instances.index(g[1])))]
-        if algorithm == "jacobi":
-            return gets + sets
-        deps: Dict[tuple, set] = {n: set() for n in gets + sets}
-        for (dst, src), pairs in groups.items():
-            deps[("set", dst, src)].add(("get", src))
-            feed = set()
-            for names in self.system.components[dst].feedthrough.values():
-                feed.update(names)
-            if any(d in feed for d, _ in pairs):
-                deps[("get", dst)].add(("set", dst, src))
-        rank = {n: k for k, n in enumerate(gets + sets)}
-        order, done = [], set()
-        while len(order) < len(deps):
-            ready = [n for n in deps if n not in done and deps[n] <= done]
-            if not ready:
-                loop = [n for n in deps if n not in done]
-                raise SystemStructureError(
-                    f"algebraic loop through direct feedthrough ({', '.join(map(str, loop))}): "
-                    f"{_GS_ERRORS}; run with --algorithm jacobi")
-            # outputs first as soon as they can be read, then in system order
-            n = min(ready, key=lambda x: (x[0] != "get", rank[x]))
-            order.append(n)
-            done.add(n)
-        return order
+        """Nodes ``("get", X)`` and ``("set", X, Y)`` in the order of the exchange
+        (:func:`cosim.core.order.exchange_order`)."""
+        return _order.exchange_order(self.instances, self.system.connections,
+                                     self._feedthrough, algorithm)
 
     def describe_order(self) -> str:
-        parts = []
-        for n in self.order:
-            parts.append(f"get {n[1]}" if n[0] == "get" else f"set {n[1]} <- {n[2]}")
-        return " -> ".join(parts + [f"doStep {', '.join(self.instances)}"])
+        return _order.describe(self.order, self.instances)
 
     # ------------------------------------------------------------------ run
     #: rows of the buffer a streamed run (``sink``) records into before handing them over
@@ -643,20 +329,11 @@ class Master:
                                verb="logged")
 
     def _init_algorithm(self) -> str:
-        """Gauss-Seidel settles the inputs in initialization; with an algebraic loop (a
-        Jacobi-only system) the Jacobi order is used there too."""
-        try:
-            self._exchange_order("gauss-seidel")
-            return "gauss-seidel"
-        except SystemStructureError:
-            return "jacobi"
+        """The order of the exchange in initialization (:func:`cosim.core.order.init_algorithm`)."""
+        return _order.init_algorithm(self.instances, self.system.connections, self._feedthrough)
 
     def _init_order(self) -> List[str]:
-        seen = []
-        for node in self._exchange_order(self._init_algorithm()):
-            if node[0] == "get" and node[1] not in seen:
-                seen.append(node[1])
-        return seen + [i for i in self.instances if i not in seen]
+        return _order.init_order(self.instances, self.system.connections, self._feedthrough)
 
     # ------------------------------------------------------------------ the exchange's records
     def _compile(self, slaves, record, algorithm):
@@ -879,7 +556,7 @@ class Master:
             op.slave.time = t
             self._check(failed.status, op.slave, op.function, during=during, cls=FMUFailure)
 
-        pacer = None if self.realtime is None else _Pacer(h / self.realtime, n, self.on_overrun)
+        pacer = None if self.realtime is None else _pacer.Pacer(h / self.realtime, n, self.on_overrun)
         self.pacer = pacer          # a sink may read the lateness of the rows it is handed
         bar = None
         if self.progress and pacer is None:
@@ -967,51 +644,6 @@ def _chunks(n: int, chunk: int, marks=()):
             k1 = marks[m]
         yield k0, k1
         k0 = k1
-
-
-class _Pacer:
-    """Real-time mode: communication point k is exchanged at wall time ``start + k frame``
-    (sleep, then spin the last :data:`SPIN_S`, at most a third of the frame, so that a
-    real-time loop always leaves most of each frame to the other tasks; garbage collection
-    paused). Records each point's lateness; a step whose exchange and doStep end after the
-    next frame started is an overrun (``on_overrun(k, t, over_s, frame_s)`` is told)."""
-
-    #: sleep until this close to a frame start, then spin (time.sleep overshoots ~0.1 ms)
-    SPIN_S = 3e-4
-
-    def __init__(self, frame: float, n: int, on_overrun=None):
-        self.frame, self.n, self.on_overrun = frame, n, on_overrun
-        self.spin = min(self.SPIN_S, frame / 3)
-        self.late = np.zeros(n + 1)
-        self.overruns = 0
-        self._gc = gc.isenabled()
-
-    def start(self) -> float:
-        gc.disable()
-        self.t_start = _time.perf_counter() + self.frame   # the first frame: one from now
-        return self.t_start
-
-    def wait(self, k: int) -> None:
-        perf = _time.perf_counter
-        self._target = target = self.t_start + k * self.frame
-        ahead = target - perf()
-        if ahead > self.spin:
-            _time.sleep(ahead - self.spin)
-        while perf() < target:     # ends by the target: at most self.spin after a sleep
-            pass
-        self.late[k] = perf() - target
-
-    def done(self, k: int, t: float) -> None:
-        if k < self.n:
-            over = _time.perf_counter() - (self._target + self.frame)
-            if over > 0.0:
-                self.overruns += 1
-                if self.on_overrun is not None:
-                    self.on_overrun(k, t, over, self.frame)
-
-    def stop(self) -> None:
-        if self._gc:
-            gc.enable()
 
 
 def run_system(system: SystemSpec, settings=None, experiment: Experiment = Experiment(),

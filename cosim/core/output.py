@@ -33,7 +33,7 @@ from typing import Dict
 
 import numpy as np
 
-from .master import RunResult
+from .result import RunResult
 
 __all__ = ["rms", "metrics", "write_results", "write_metrics", "write_all", "RunningStats",
            "ResultWriter", "read_results", "envelope", "mark_axes"]

@@ -35,7 +35,9 @@ from typing import Callable, Dict, Optional, Sequence, Tuple
 import numpy as np
 
 from cosim.core.errors import ConfigurationError
-from cosim.core.master import Experiment, RunResult, output_columns, resolve_settings
+from cosim.core.master import Experiment, RunResult
+from cosim.core.result import output_columns
+from cosim.core.settings import resolve_settings
 from cosim.core.ssp import SystemSpec
 
 __all__ = ["simulate", "closed_loop", "FuzzyPDLaw", "StandInLaw", "SupervisorModel",

@@ -19,6 +19,15 @@ Connections (docs/MODEL.md section 4):
     controller.{shoulder,elbow}.U     -> supervisor.{shoulder,elbow}.U
     supervisor.{shoulder,elbow}.{STO,fallback,U_fallback} -> plant.{shoulder,elbow}.{...}
 
+The order of the exchange the master derives for it (:mod:`cosim.core.order`):
+Gauss-Seidel: get human, controller U (no direct feedthrough: the law of the samples at
+``t_{k-1}``) and supervisor STO, fallback, U_fallback (likewise) -> set plant qH, dqH -> get
+plant (T_HM has direct feedthrough from qH) -> set plant U, STO, fallback, U_fallback -> set
+controller THM, TL -> set supervisor (plant outputs, U) -> doStep human, plant, controller,
+supervisor: every value at ``t_k`` consistent, the monolithic loop of
+:mod:`cosim.exo.monolithic`. Jacobi: the one direct-feedthrough edge, the plant's T_HM at
+``t_k``, is computed with ``q_H(t_{k-1})``.
+
 ``build(..., supervisor=False)`` (``--no-supervisor``) writes the system without the
 supervisor and its connections (the plant's STO and selector inputs then keep their start
 value 0: the controller's commands, drives enabled).

@@ -443,7 +443,7 @@ def physics(entry: Entry, joint: str, m_load: float, timing: Timing,
     torque (``entry.torque_free``) ``best_N``, with only that joint off and the other
     commanded as well as can be -- a bound for any supervisor acting on the plant's inputs,
     and ``best_Tz_Nm``, the cuff torque ``|Tz|`` that bound leaves to the wearer."""
-    from cosim.core.master import parse_value
+    from cosim.core.settings import parse_value
     from cosim.studies import scenarios
     params = scenarios.load("default").parameters
     amp = float(parse_value(params["human.amplitude"]))

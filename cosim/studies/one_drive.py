@@ -154,7 +154,7 @@ def dead_motor_run(m_load: float, dead: int, gains: Sequence[float] | None = Non
     Returns ``(time, |F_HM|, mode)`` arrays from 0 to ``stop``."""
     from controller_fmu import fuzzypd_model as ctl
     from cosim.exo.monolithic import FuzzyPDLaw
-    from cosim.core.master import parse_value
+    from cosim.core.settings import parse_value
     from cosim.studies import scenarios
     from human_fmu import humanmotion_model as human
     m = _model()

@@ -107,7 +107,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 from cosim.core import outdir, progress as _progress
 from cosim.core.errors import ConfigurationError, CosimError, ScenarioError
-from cosim.core.master import Experiment, parse_value, resolve_settings
+from cosim.core.master import Experiment
+from cosim.core.settings import parse_value, resolve_settings
 from cosim.core.ssp import ROOT
 from cosim.exo.system import COMPONENTS, DEFAULT_SSP
 from cosim.studies import ablation, batch
@@ -653,7 +654,7 @@ def spec_from_args(args) -> SweepSpec:
 
 
 def _run_timeout(value: float) -> float | None:
-    from cosim.core.master import MAX_TIME_LIMIT
+    from cosim.core.settings import MAX_TIME_LIMIT
     if not (math.isfinite(value) and 0 <= value <= MAX_TIME_LIMIT):
         raise SweepError(f"--run-timeout {value!r}: give seconds >= 0 (0: no limit) and at "
                          f"most a week ({MAX_TIME_LIMIT:g})")
