@@ -441,7 +441,7 @@ def _main(args, t_start) -> int:
         if note:                # said once the folder is ours (checked and locked)
             print(f"{PROG}: note: {note}", file=sys.stderr)
         warnings = []
-        from cosim.core.master import DESIGN_STEP
+        from cosim.exo.system import DESIGN_STEP
         if exp.step > 10 * DESIGN_STEP:
             warnings.append(f"{PROG}: warning: the step {exp.step:g} s is {exp.step / DESIGN_STEP:g}x "
                             f"the design's {DESIGN_STEP * 1e3:g} ms; the controller and the stiff "

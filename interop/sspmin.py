@@ -6,7 +6,7 @@
 The archive holds ``SystemStructure.ssd`` (one Component per instance, its connected
 connectors declared with their kind and ``ssc:Real`` type, and the connections) and the FMUs
 under ``resources/``. It is read by libcosim's SSP parser and by ``cosim.core.ssp.read`` alike.
-The full system's archive is built by ``cosim/core/ssp.py``; this writer exists so that the
+The full system's archive is built by ``cosim/exo/system.py``; this writer exists so that the
 interop tests can run sub-systems without the controller.
 """
 from __future__ import annotations

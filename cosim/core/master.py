@@ -71,8 +71,6 @@ __all__ = ["Experiment", "RunResult", "Master", "ALGORITHMS", "run_system", "out
 #: a parameter an FMU may have (the UdpBridge does): the ``time.monotonic()`` value at which
 #: its own waits must end; the master sets it from the run's time limit
 WALL_DEADLINE = "wall_deadline"
-#: the design's communication step [s]; a step coarser by more than 10x is warned about
-DESIGN_STEP = 1e-3
 
 
 # ============================================================================ master

@@ -44,7 +44,7 @@ from cosim.core.errors import CosimError, FMUFileError
 from cosim.core.ssp import ROOT, Connection, SystemSpec
 
 __all__ = ["COMPONENTS", "CONNECTIONS", "JOINTS", "DEFAULT_SSP", "BUILD_HINT", "build", "read",
-           "replace_component", "is_exo_system"]
+           "replace_component", "is_exo_system", "DESIGN_STEP"]
 
 DEFAULT_SSP = ROOT / "fmus" / "ExoSystem.ssp"
 
@@ -56,6 +56,10 @@ COMPONENTS = {"human": "HumanMotion.fmu", "plant": "ExoPlant.fmu",
               "controller": "FuzzyPDController.fmu", "supervisor": "SafetySupervisor.fmu"}
 
 JOINTS = ("shoulder", "elbow")
+
+#: the design's communication step [s] (the controller and the stiff interaction spring are
+#: tuned for it); a step coarser by more than 10x is warned about
+DESIGN_STEP = 1e-3
 
 #: said after a connector a component lacks (the controller is the one meant to be swapped)
 CONTRACT_HINT = ("; a controller must have inputs shoulder.THM, elbow.THM, shoulder.TL, "

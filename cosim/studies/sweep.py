@@ -697,7 +697,7 @@ def out_option(value, default) -> Path:
 
 
 def step_warning(prog: str, experiment: Experiment) -> None:
-    from cosim.core.master import DESIGN_STEP
+    from cosim.exo.system import DESIGN_STEP
     if experiment.step > 10 * DESIGN_STEP:
         print(f"{prog}: warning: the step {experiment.step:g} s is "
               f"{experiment.step / DESIGN_STEP:g}x the design's {DESIGN_STEP * 1e3:g} ms; the "
