@@ -440,14 +440,6 @@ def _main(args, t_start) -> int:
                         (results_name, "metrics.json", "plots.png"))
         if note:                # said once the folder is ours (checked and locked)
             print(f"{PROG}: note: {note}", file=sys.stderr)
-        warnings = []
-        from cosim.exo.system import DESIGN_STEP
-        if exp.step > 10 * DESIGN_STEP:
-            warnings.append(f"{PROG}: warning: the step {exp.step:g} s is {exp.step / DESIGN_STEP:g}x "
-                            f"the design's {DESIGN_STEP * 1e3:g} ms; the controller and the stiff "
-                            "interaction spring are tuned for 1 ms: expect poor tracking")
-        for line in warnings:
-            print(line, file=sys.stderr)
         overruns = _OverrunWarnings()
         with _Signals() as signals:
             master = scenarios.prepare(scenario,
@@ -456,6 +448,12 @@ def _main(args, t_start) -> int:
                                        time_limit=args.time_limit,
                                        time_limit_since=t_start, should_stop=signals,
                                        scheduling=scheduling, on_scheduling_refused=_warn)
+            from cosim.exo.system import DESIGN_STEP, is_exo_system
+            if exp.step > 10 * DESIGN_STEP and is_exo_system(master.columns):
+                print(f"{PROG}: warning: the step {exp.step:g} s is {exp.step / DESIGN_STEP:g}x "
+                      f"the design's {DESIGN_STEP * 1e3:g} ms; the controller and the stiff "
+                      "interaction spring are tuned for 1 ms: expect poor tracking",
+                      file=sys.stderr)
             stale = _stale(scenario.system)
             live = _live(master, scenario, args)
             try:

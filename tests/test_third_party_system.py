@@ -166,3 +166,14 @@ def test_a_scenario_s_settings_that_the_system_lacks_are_refused_in_one_line(sys
     assert p.stderr.strip().splitlines() == [
         "run.py: error: unknown variable 'human.amplitude': names are INSTANCE.VARIABLE with "
         "INSTANCE one of osc, gain"]
+
+
+def test_a_coarse_step_is_not_warned_about_for_another_system(system, tmp_path):
+    """The exoskeleton's design step (1 ms) is not this system's: a 50 ms step runs without
+    the exoskeleton's warning, and every communication point is t0 + k h."""
+    out = tmp_path / "out"
+    p = call(RUN, "--system", system[0], "--step", "0.05", "--out", out)
+    assert p.returncode == 0 and p.stderr == "", p.stderr
+    assert "40 steps (gauss-seidel)" in p.stdout and "41 rows" in p.stdout
+    cols, data = read_results(out / "results.csv")
+    np.testing.assert_array_equal(data[:, 0], np.arange(41) * 0.05)
