@@ -61,11 +61,11 @@ from .exchange import IntOp, RealOp, StepOp
 from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure, Interrupted,
                      SystemStructureError, TimeLimitExceeded)
 from .fmu import Slave
-from .result import RunResult, output_columns
-from .settings import ALGORITHMS, Experiment, check_realtime, check_time_limit, resolve_settings
+from .result import RunResult
+from .settings import Experiment, check_realtime, check_time_limit, resolve_settings
 from .ssp import SystemSpec
 
-__all__ = ["Experiment", "RunResult", "Master", "ALGORITHMS", "run_system", "output_columns",
+__all__ = ["Experiment", "RunResult", "Master", "run_system",
            "WALL_DEADLINE", "SKIP_ENV", "skip_unchanged_default"]
 
 #: a parameter an FMU may have (the UdpBridge does): the ``time.monotonic()`` value at which

@@ -45,7 +45,8 @@ from typing import Dict, Optional, Sequence, Tuple
 
 from cosim.core.errors import ScenarioError, check_keys
 from cosim.core.manipulators import Event, Fault, events_from_tables, faults_from_tables
-from cosim.core.master import ALGORITHMS, Experiment, Master, RunResult
+from cosim.core.master import Experiment, Master, RunResult
+from cosim.core.settings import ALGORITHMS
 from cosim.core.ssp import ROOT
 from cosim.exo.system import read as read_ssp, replace_component
 
