@@ -25,8 +25,9 @@ from pathlib import Path
 from typing import Dict, List, Sequence
 
 from cosim.core.errors import ConfigurationError
-from cosim.core.master import Experiment, RunResult, resolve_settings
-from cosim.core.ssp import DEFAULT_SSP, read as read_ssp
+from cosim.core.master import Experiment, RunResult
+from cosim.core.settings import resolve_settings
+from cosim.exo.system import DEFAULT_SSP, read as read_ssp, replace_component
 from cosim.core.variables import Variable, variables as _variables
 from cosim.studies import scenarios
 
@@ -58,7 +59,7 @@ class Simulation:
         if self._system is None:
             self._system = read_ssp(self.scenario.system if self.scenario.system else DEFAULT_SSP)
             for inst, fmu in self.scenario.components.items():
-                self._system.replace_component(inst, fmu)
+                replace_component(self._system, inst, fmu)
         return self._system
 
     @property
@@ -126,15 +127,14 @@ class Result:
         """What metrics.json holds: RMS, timing, settings, and what happened (the
         supervisor's trip by name, the bridge's missed deadlines, the peak force:
         :mod:`cosim.exo.story`)."""
-        from cosim.core.output import metrics
-        from cosim.exo import story
-        return metrics(self.run, observers=story.observers(self.run.columns))
+        from cosim.exo import story, tracking
+        return tracking.metrics(self.run, observers=[story.Story(self.run.columns)])
 
     def save(self, folder: str | Path, plots: bool = True) -> Dict[str, Path]:
         """Write results.csv, metrics.json and (with ``plots``) plots.png (events, fault
         windows and a trip marked) into ``folder``; returns the files written."""
-        from cosim.core.output import write_all
         from cosim.exo import story
+        from cosim.exo.plots import write_all
         if not str(folder):
             raise ConfigurationError("give a folder to save the run in")
         return write_all(self.run, Path(folder), plot=plots,

@@ -7,6 +7,7 @@
                         [--output-interval S] [--format csv|parquet] [--no-plots]
                         [--record PATTERN[,PATTERN ...]]
                         [--live] [--live-bind HOST:PORT]
+    python cosim/run.py --system SSP [--out DIR] [--set ...] [the options of SCENARIO]
     python cosim/run.py paper [--out DIR] [--jobs 2]
     python cosim/run.py paper --sensitivity [--out DIR] [--jobs 2] [--scheduler tcp://HOST:PORT]
     python cosim/run.py faults [--out DIR] [--jobs 2] [--short]
@@ -14,6 +15,9 @@
 
 SCENARIO is a name in cosim/studies/scenarios/ (default, jacobi, pd, load10, long, pickup) or a
 .toml path; its [[event]] and [[fault]] tables are applied by the master (cosim/README.md 9).
+--system SSP alone runs any system's SSP as it is (its FMUs' start values, its
+DefaultExperiment's times, 1 ms steps); the summary line tells the exoskeleton's figures for
+the exoskeleton system and, for any other, how many outputs were recorded.
 Writes DIR/results.csv (or results.parquet), DIR/metrics.json and DIR/plots.png (default
 DIR: out/SCENARIO under the current folder, or out/SCENARIO-2, -3, ... when that holds an
 earlier run: a run without --out never replaces one; with --out an earlier run there is
@@ -171,7 +175,7 @@ def _settings(items) -> dict:
 
 def _stale(system: Path) -> str:
     """The FMU of fmus/ newer than the default SSP built from it, if any."""
-    from cosim.core.ssp import COMPONENTS, DEFAULT_SSP
+    from cosim.exo.system import COMPONENTS, DEFAULT_SSP
     if Path(system).resolve() != DEFAULT_SSP.resolve() or not DEFAULT_SSP.exists():
         return ""
     built = DEFAULT_SSP.stat().st_mtime
@@ -242,7 +246,7 @@ def _seconds(option: str, value, low: float, high: float, what: str) -> None:
 
 def _validate(args) -> None:
     """The checks that need no file: one pass before any work."""
-    from cosim.core.master import check_realtime, check_time_limit
+    from cosim.core.settings import check_realtime, check_time_limit
     check_realtime(args.realtime, "--realtime")      # the master's own checks, named
     check_time_limit(args.time_limit, "--time-limit")
     _seconds("--output-interval", args.output_interval, 0.0, math.inf,
@@ -363,9 +367,9 @@ def _main(args, t_start) -> int:
             print(f"{'faults':10s} the fault campaign: single faults with and without the "
                   "safety supervisor")
             return 0
-        if not args.scenario:
-            raise ConfigurationError("give a scenario (e.g. default) or 'paper'; "
-                                     "--list shows them")
+        if not args.scenario and not args.system:
+            raise ConfigurationError("give a scenario (e.g. default) or 'paper', or a system "
+                                     "(--system SSP); --list shows them")
         if args.adaptation or args.write_tuned or args.map_corner:
             if args.scenario != "paper" or not args.adaptation or args.sensitivity:
                 raise ConfigurationError("--adaptation goes with 'paper' (not with "
@@ -414,7 +418,9 @@ def _main(args, t_start) -> int:
                 paper.run_protocol(out, jobs=args.jobs, progress=args.progress,
                                    ssp=Path(args.system) if args.system else paper.DEFAULT_SSP,
                                    say=say)))
-        scenario = scenarios.load(args.scenario).with_options(
+        base = (scenarios.load(args.scenario) if args.scenario else
+                scenarios.of_system(args.system))
+        scenario = base.with_options(
             stop_time=args.stop_time, step=args.step, algorithm=args.algorithm,
             start_time=args.start_time, controller=args.controller, system=args.system,
             settings=_settings_unique(args.set), time_base=args.time_base, record=args.record)
@@ -440,14 +446,6 @@ def _main(args, t_start) -> int:
                         (results_name, "metrics.json", "plots.png"))
         if note:                # said once the folder is ours (checked and locked)
             print(f"{PROG}: note: {note}", file=sys.stderr)
-        warnings = []
-        from cosim.core.master import DESIGN_STEP
-        if exp.step > 10 * DESIGN_STEP:
-            warnings.append(f"{PROG}: warning: the step {exp.step:g} s is {exp.step / DESIGN_STEP:g}x "
-                            f"the design's {DESIGN_STEP * 1e3:g} ms; the controller and the stiff "
-                            "interaction spring are tuned for 1 ms: expect poor tracking")
-        for line in warnings:
-            print(line, file=sys.stderr)
         overruns = _OverrunWarnings()
         with _Signals() as signals:
             master = scenarios.prepare(scenario,
@@ -457,6 +455,12 @@ def _main(args, t_start) -> int:
                                        time_limit_since=t_start, should_stop=signals,
                                        scheduling=scheduling, on_scheduling_refused=_warn,
                                        reads=_live_reads(args))
+            from cosim.exo.system import DESIGN_STEP, is_exo_system
+            if exp.step > 10 * DESIGN_STEP and is_exo_system(master.columns):
+                print(f"{PROG}: warning: the step {exp.step:g} s is {exp.step / DESIGN_STEP:g}x "
+                      f"the design's {DESIGN_STEP * 1e3:g} ms; the controller and the stiff "
+                      "interaction spring are tuned for 1 ms: expect poor tracking",
+                      file=sys.stderr)
             stale = _stale(scenario.system)
             live = _live(master, scenario, args)
             try:
@@ -549,7 +553,7 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
          live=None) -> int:
     from cosim.core.errors import Interrupted, TimeLimitExceeded
     from cosim.core.master import RunResult
-    from cosim.core.output import ResultWriter, metrics, plot_run, read_results
+    from cosim.core.output import ResultWriter, metrics
     from cosim.core.writer_process import WriterProcess
     import numpy as np
     out = results_path.parent
@@ -616,21 +620,18 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     files = {"results": results_path, "metrics": out / "metrics.json"}
     if refused is not None:
         raise refused
-    cols = ["time"] + [f"{i}.{j}.{v}" for j in ("shoulder", "elbow")
-                       for i, v in (("human", "qH"), ("plant", "qM"), ("plant", "THM"))]
+    from cosim.exo.plots import COLUMNS as drawn, plot_results_file
     drawable = not args.no_plots and writer.rows_written > 1 and "rms_position_error" in m \
         and signals.caught is None
-    if drawable and not set(cols) <= set(master.recorded):
+    if drawable and not set(drawn) <= set(master.recorded):
         drawable = False
         print(f"{PROG}: note: no plots.png: it draws human.*.qH, plant.*.qM and plant.*.THM, "
               "which --record leaves out", file=sys.stderr)
     if drawable:
-        names, data = read_results(results_path, cols)
-        shown = RunResult(columns=names, data=data, experiment=master.experiment,
-                          parameters=master.parameters)
         try:
-            files["plots"] = plot_run(shown, out / "plots.png", title(scenario, args),
-                                      story.plot_marks(m))
+            files["plots"] = plot_results_file(results_path, out / "plots.png",
+                                               master.experiment, master.parameters,
+                                               title(scenario, args), story.plot_marks(m))
         except OSError as err:
             (out / "plots.png").unlink(missing_ok=True)
             print(f"{PROG}: error: writing {out / 'plots.png'} failed "
@@ -667,17 +668,15 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
               f"{m['steps']} steps overran their frame", file=sys.stderr)
     if stale:
         print(f"{PROG}: warning: {scenario.system.name} is older than {stale}; rebuild it "
-              "with 'python -m cosim.core.ssp build'", file=sys.stderr)
+              "with 'python -m cosim.exo.system build'", file=sys.stderr)
     listed = ", ".join(str(p) for p in files.values())
     parts = [f"{m['steps']} steps ({scenario.experiment.algorithm}) in {m['wall_time_s']:.3f} s, "
              f"{m['real_time_factor']:.1f}x real time"]
-    pos, trq = m.get("rms_position_error"), m.get("rms_interaction_torque")
-    if pos:       # the exoskeleton system's figures; any other system: its rows alone
-        parts.append(f"RMS q_H - q_M shoulder {pos['shoulder']:.4g} rad, elbow "
-                     f"{pos['elbow']:.4g} rad")
-    if trq:
-        parts.append(f"RMS T_HM shoulder {trq['shoulder']:.4g} N.m, elbow "
-                     f"{trq['elbow']:.4g} N.m")
+    from cosim.exo.system import is_exo_system
+    if not is_exo_system(master.columns):     # any other system: what was recorded
+        n_out, n_inst = len(master.columns) - 1, len(master.system.components)
+        parts.append(f"{n_out} output{'s' if n_out != 1 else ''} of {n_inst} "
+                     f"instance{'s' if n_inst != 1 else ''} recorded, {where}")
     parts += story.summary_parts(m)
     print(f"{scenario.name}: {'; '.join(parts)}; wrote {listed}")
     return 0

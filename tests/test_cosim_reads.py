@@ -26,6 +26,7 @@ from cosim.core.errors import ConfigurationError, ScenarioError  # noqa: E402
 from cosim.core.manipulators import Fault  # noqa: E402
 from cosim.core.master import Master  # noqa: E402
 from cosim.core.output import ResultWriter, read_results  # noqa: E402
+from cosim.exo.tracking import Tracking  # noqa: E402
 from cosim.studies import scenarios  # noqa: E402
 
 RECORD = ["plant.*.qM", "supervisor.tripped"]
@@ -35,7 +36,7 @@ LIST = "list the names with 'exo-cosim vars --causality output'"
 # ============================================================================ no FMU
 @pytest.mark.parametrize("record, message", [
     ("", "record '': an empty name; give names or shell-style patterns of outputs separated "
-         f"by commas, e.g. 'plant.*.qM,supervisor.tripped' ({LIST})"),
+         f"by commas, e.g. 'INSTANCE.*.OUTPUT,INSTANCE.OUTPUT' ({LIST})"),
     ("plant.*.qM,,x", "record 'plant.*.qM,,x': an empty name"),
     ([], "record []: an empty name"),
     ([3], "record [3]: give names or shell-style patterns of outputs as strings"),
@@ -56,7 +57,8 @@ def test_the_writer_writes_the_recorded_columns_and_counts_every_one(tmp_path, f
     cols = ["time", "human.shoulder.qH", "plant.shoulder.qM", "human.elbow.qH",
             "plant.elbow.qM", "x"]
     block = np.arange(18, dtype=float).reshape(3, 6)
-    w = ResultWriter(tmp_path / f"r.{fmt}", cols, fmt, recorded=["time", "x"])
+    w = ResultWriter(tmp_path / f"r.{fmt}", cols, fmt, recorded=["time", "x"],
+                     observers=[Tracking(cols)])
     w(block, 0)
     w.close()
     names, data = read_results(tmp_path / f"r.{fmt}")
@@ -81,7 +83,7 @@ def _master(sc, system, **kw):
     (["plant.shoulder.qX"], "record 'plant.shoulder.qX': no output of the system matches it; "
                             "did you mean plant.shoulder.qM, plant.shoulder.dqM, "
                             f"plant.shoulder.iA? ({LIST}; patterns are shell-style, e.g. "
-                            "'plant.*.qM')"),
+                            "'INSTANCE.*.OUTPUT')"),
     (["plant.m_load"], "record 'plant.m_load': plant.m_load is a parameter, not an output; "
                        f"only outputs are recorded ({LIST})"),
     (["plant.*.qM", "nobody.*"], "record 'nobody.*': no output of the system matches it ("),

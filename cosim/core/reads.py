@@ -52,12 +52,12 @@ def patterns(record) -> Tuple[str, ...] | None:
     items = record.split(",") if isinstance(record, str) else record
     if not isinstance(items, (list, tuple)) or not all(isinstance(p, str) for p in items):
         raise ConfigurationError(f"record {record!r}: give names or shell-style patterns of "
-                                 "outputs as strings, e.g. 'plant.*.qM,supervisor.tripped'")
+                                 "outputs as strings, e.g. 'INSTANCE.*.OUTPUT,INSTANCE.OUTPUT'")
     out = tuple(p.strip() for p in items)
     if not out or any(not p for p in out):
         raise ConfigurationError(f"record {record!r}: an empty name; give names or shell-style "
                                  f"patterns of outputs separated by commas, e.g. "
-                                 f"'plant.*.qM,supervisor.tripped' ({_LIST})")
+                                 f"'INSTANCE.*.OUTPUT,INSTANCE.OUTPUT' ({_LIST})")
     return out
 
 
@@ -104,5 +104,5 @@ def recorded(system, columns: Sequence[str], record) -> List[str]:
         close = difflib.get_close_matches(p, [c for c in columns[1:]], n=3)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         raise ConfigurationError(f"record {p!r}: no output of the system matches it{hint} "
-                                 f"({_LIST}; patterns are shell-style, e.g. 'plant.*.qM')")
+                                 f"({_LIST}; patterns are shell-style, e.g. 'INSTANCE.*.OUTPUT')")
     return ["time"] + _match(columns[1:], record)

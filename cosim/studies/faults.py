@@ -49,7 +49,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from cosim.core import ssp as _ssp
+from cosim.exo import system as _ssp
 from cosim.core.errors import CosimError
 from cosim.core.manipulators import Event, Fault
 from cosim.core.master import Experiment
@@ -443,7 +443,7 @@ def physics(entry: Entry, joint: str, m_load: float, timing: Timing,
     torque (``entry.torque_free``) ``best_N``, with only that joint off and the other
     commanded as well as can be -- a bound for any supervisor acting on the plant's inputs,
     and ``best_Tz_Nm``, the cuff torque ``|Tz|`` that bound leaves to the wearer."""
-    from cosim.core.master import parse_value
+    from cosim.core.settings import parse_value
     from cosim.studies import scenarios
     params = scenarios.load("default").parameters
     amp = float(parse_value(params["human.amplitude"]))

@@ -193,12 +193,12 @@ def run_task(task: dict, ssp_bytes: Optional[bytes] = None) -> dict:
     """One run of a batch in a worker: ``task`` holds ``key``, ``settings``, ``experiment``
     (start, stop, step, algorithm), ``system`` (path, sha256) and optionally ``time_limit``
     (wall-clock seconds for the stepping loop: the run stops between chunks), ``kind``
-    (``"monolithic"``: the same system without FMI, :func:`cosim.core.monolithic.simulate`),
+    (``"monolithic"``: the same system without FMI, :func:`cosim.exo.monolithic.simulate`),
     ``rows`` (return the rows too) and ``csv`` (write the run's results.csv there). Returns
     ``key``, ``status`` ("ok" or "failed"), ``message``, the metrics, ``steps``,
     ``wall_time_s`` (the stepping loop), ``run_time_s`` (this whole call), ``init_time_s``,
     ``warm`` and ``worker``; with ``rows`` also ``columns``, ``data``, ``output_metrics``
-    (:func:`cosim.core.output.metrics`) and ``failure`` (the run's failure or None). A
+    (:func:`cosim.exo.tracking.metrics`) and ``failure`` (the run's failure or None). A
     refused parameter, an FMU error or a divergence is ``status = failed`` with its one-line
     message; only a system that cannot be loaded raises."""
     t0 = _time.perf_counter()
@@ -210,7 +210,7 @@ def run_task(task: dict, ssp_bytes: Optional[bytes] = None) -> dict:
                worker=f"{socket.gethostname()}:{os.getpid()}")
     try:
         if task.get("kind") == "monolithic":
-            from cosim.core import monolithic
+            from cosim.exo import monolithic
             result = monolithic.simulate(warm.system, task["settings"], exp)
             out["warm"] = False
         else:
@@ -230,7 +230,7 @@ def run_task(task: dict, ssp_bytes: Optional[bytes] = None) -> dict:
                 out.update(status="failed", message=f"non-finite {', '.join(bad)}")
             out.update(m)
         if task.get("rows"):
-            from cosim.core.output import metrics
+            from cosim.exo.tracking import metrics
             out.update(columns=result.columns, data=result.data,
                        output_metrics=metrics(result),
                        failure=str(result.failure) if result.failure else None)

@@ -107,8 +107,10 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 from cosim.core import outdir, progress as _progress
 from cosim.core.errors import ConfigurationError, CosimError, ScenarioError
-from cosim.core.master import Experiment, parse_value, resolve_settings
-from cosim.core.ssp import COMPONENTS, DEFAULT_SSP, ROOT
+from cosim.core.master import Experiment
+from cosim.core.settings import parse_value, resolve_settings
+from cosim.core.ssp import ROOT
+from cosim.exo.system import COMPONENTS, DEFAULT_SSP
 from cosim.studies import ablation, batch
 from cosim.studies.scenarios import check_keys, experiment_options, toml_path
 from cosim.studies.batch import COLUMNS, RESULT_COLUMNS, Run, read_runs, run_key
@@ -420,7 +422,7 @@ def columns_for(spec: SweepSpec) -> List[str]:
 # ============================================================================ the system
 def system_path(spec: SweepSpec, out: Path) -> Path:
     """The SSP: the spec's, else fmus/ExoSystem.ssp if current, else built into ``out``."""
-    from cosim.core import ssp
+    from cosim.exo import system as ssp
     if spec.system is not None:
         return spec.system
     fmus = [ROOT / "fmus" / n for n in COMPONENTS.values()]
@@ -652,7 +654,7 @@ def spec_from_args(args) -> SweepSpec:
 
 
 def _run_timeout(value: float) -> float | None:
-    from cosim.core.master import MAX_TIME_LIMIT
+    from cosim.core.settings import MAX_TIME_LIMIT
     if not (math.isfinite(value) and 0 <= value <= MAX_TIME_LIMIT):
         raise SweepError(f"--run-timeout {value!r}: give seconds >= 0 (0: no limit) and at "
                          f"most a week ({MAX_TIME_LIMIT:g})")
@@ -695,7 +697,7 @@ def out_option(value, default) -> Path:
 
 
 def step_warning(prog: str, experiment: Experiment) -> None:
-    from cosim.core.master import DESIGN_STEP
+    from cosim.exo.system import DESIGN_STEP
     if experiment.step > 10 * DESIGN_STEP:
         print(f"{prog}: warning: the step {experiment.step:g} s is "
               f"{experiment.step / DESIGN_STEP:g}x the design's {DESIGN_STEP * 1e3:g} ms; the "

@@ -48,13 +48,15 @@ from typing import Dict, Optional, Sequence, Tuple
 
 from cosim.core.errors import ScenarioError, check_keys
 from cosim.core.manipulators import Event, Fault, events_from_tables, faults_from_tables
-from cosim.core.master import ALGORITHMS, Experiment, Master, RunResult
+from cosim.core.master import Experiment, Master, RunResult
 from cosim.core.reads import patterns
-from cosim.core.output import SUMMARY_COLUMNS
-from cosim.core.ssp import ROOT, read as read_ssp
+from cosim.core.settings import ALGORITHMS
+from cosim.core.ssp import ROOT
 from cosim.exo import story
+from cosim.exo.system import read as read_ssp, replace_component
+from cosim.exo.tracking import SUMMARY_COLUMNS
 
-__all__ = ["Scenario", "SCENARIO_DIR", "names", "load", "prepare", "run", "check_keys",
+__all__ = ["Scenario", "SCENARIO_DIR", "names", "load", "of_system", "prepare", "run", "check_keys",
            "experiment_options", "default", "jacobi", "load10", "pd", "long", "pickup"]
 
 SCENARIO_DIR = Path(__file__).resolve().parent
@@ -214,6 +216,19 @@ def _record(data: dict, where: str):
     return patterns(value)
 
 
+def of_system(path) -> Scenario:
+    """Any system's SSP run as it is (``cosim/run.py --system SSP`` without a scenario): its
+    FMUs' start values, its DefaultExperiment's start and stop times (else 0 to 3 s), 1 ms
+    steps, Gauss-Seidel."""
+    from cosim.core import ssp
+    path = Path(path)
+    spec = ssp.read(path)
+    times = {k: v for k, v in (("start_time", spec.start_time), ("stop_time", spec.stop_time))
+             if v is not None}
+    return Scenario(name=path.stem, description=f"the system {spec.name} as its SSP gives it",
+                    system=path, experiment=Experiment(**times))
+
+
 def prepare(scenario: Scenario, progress: bool | None = False, realtime: float | None = None,
             on_overrun=None, time_limit: float | None = None,
             time_limit_since: float | None = None, should_stop=None, reads=(),
@@ -226,7 +241,7 @@ def prepare(scenario: Scenario, progress: bool | None = False, realtime: float |
     scenario.experiment.steps()            # a bad step/stop time before touching any file
     system = read_ssp(scenario.system)
     for inst, fmu in scenario.components.items():
-        system.replace_component(inst, fmu)
+        replace_component(system, inst, fmu)
     return Master(system, scenario.parameters, scenario.experiment, progress=progress,
                   realtime=realtime, on_overrun=on_overrun, time_limit=time_limit,
                   time_limit_since=time_limit_since, should_stop=should_stop,
@@ -245,7 +260,7 @@ def run(scenario, out_dir=None, plot: bool = False, progress: bool | None = Fals
         scenario = scenario.with_options(**options)
     result = prepare(scenario, progress).run()
     if out_dir is not None:
-        from cosim.core.output import write_all
+        from cosim.exo.plots import write_all
         write_all(result, out_dir, plot=plot, title=f"{scenario.name}: {scenario.description}")
     return result
 
