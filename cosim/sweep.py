@@ -1,4 +1,4 @@
-"""Sweeps over parameters on a local pool or Dask: the command line of :mod:`cosim.studies.sweep`.
+"""Sweeps over parameters on a local pool or Dask: the command line of :mod:`cosim.cli.sweep`.
 
     python cosim/sweep.py --help      (the same as: exo-cosim sweep --help)
 """
@@ -7,7 +7,7 @@ import sys
 from cosim import startup
 
 startup.guard(__name__, "sweep.py")   # a Ctrl-C while importing: one line, 130
-from cosim.studies.sweep import main  # noqa: E402
+from cosim.cli.sweep import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(startup.run(main))

@@ -5,7 +5,7 @@
     python tests/study_child.py paper --sensitivity --out DIR ...
     python tests/study_child.py sweep SPEC --out DIR ...
 
-runs the command line (``cosim/cli.py``) on a small study: the fault campaign with the first
+runs the command line (``cosim/cli/run.py``) on a small study: the fault campaign with the first
 two faults of the catalogue, the sensitivity study with a stand-in task (the same records,
 made up from the task's plant and case, no tuning), or a sweep (``cosim/sweep.py``). While
 the file named by ``$EXO_STUDY_GATE`` does not exist, only the study's first runs finish (the
@@ -63,7 +63,7 @@ if __name__ == "__main__":
     sensitivity.sensitivity_task = stand_in_task
     reuse.run_task = gated_task
     if sys.argv[1] == "sweep":
-        from cosim.studies import sweep
+        from cosim.cli import sweep
         sys.exit(sweep.main(sys.argv[2:]))
-    from cosim import cli
+    from cosim.cli import run as cli
     sys.exit(cli.main(sys.argv[1:]))

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from cosim import api
-from cosim.commands import plot as plotcmd
-from cosim.commands import vars as varscmd
+from cosim.cli import plot as plotcmd
+from cosim.cli import vars as varscmd
 from cosim.core.errors import ConfigurationError
 
 ROOT = Path(__file__).resolve().parents[1]
-EXO = [sys.executable, "-m", "cosim.entry"]
+EXO = [sys.executable, "-m", "cosim.cli"]
 
 
 def readme_python_example() -> str:

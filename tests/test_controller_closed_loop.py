@@ -206,7 +206,7 @@ def test_delay_margins_in_the_tuned_file_are_reproduced_and_at_least_one_step():
     got = 1e3 * tune.delay_margin(0.0, tune.reachable_box(g), Kp2, Ki2)
     assert got == pytest.approx(dm["fuzzy"][0], abs=2e-3)
     # just beyond the margin some gain vector of the box is unstable, just inside none is
-    corners = tune._corners(tune.reachable_box(g))
+    corners = tune.linear._corners(tune.reachable_box(g))
     worst = [max(tune.spectral_radius(0.0, (a, c), (b, d), Kp2, Ki2, delay=tune.H + e * 1e-3)
                  for a, b, c, d in corners) for e in (got - 0.01, got + 0.01)]
     assert worst[0] < 1.0 < worst[1]

@@ -72,6 +72,6 @@ def test_counts_and_outputs(tmp_path):
 
 
 def test_sensitivity_goes_with_paper_only(capsys):
-    from cosim import cli
+    from cosim.cli import run as cli
     assert cli.main(["default", "--sensitivity"]) == 2
     assert "--sensitivity and --scheduler go with 'paper'" in capsys.readouterr().err

@@ -260,7 +260,7 @@ def test_refused_in_the_child_the_hold_warns_once_and_records_normal_priority():
 
 
 def test_run_py_warns_of_the_first_overruns_and_once_of_persistent_ones(capsys):
-    from cosim import cli
+    from cosim.cli import run as cli
     warn = cli._OverrunWarnings()
     for k in range(2000):                      # every frame of 2 s overran
         warn(k, k * 1e-3, 2e-4, 1e-3)

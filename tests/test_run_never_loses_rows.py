@@ -237,7 +237,7 @@ def test_the_time_limit_bounds_real_time_frames(system, tmp_path, monkeypatch, c
     # factor 0.001: one frame a second; the limit ends the run before a frame starts past it.
     # The command in this process on a fake clock (its start, the master's limit and frames):
     # however long the start-up really takes, it costs the 1.5 s budget nothing
-    from cosim import cli
+    from cosim.cli import run as cli
     from cosim.core import master as master_module
     from fake_clock import FakeClock
     clock = FakeClock()

@@ -110,7 +110,7 @@ def test_a_fault_run_names_the_trip_in_its_line_its_metrics_and_its_plot(ssp_pat
 
 def test_the_plot_title_says_what_the_command_line_changed():
     from argparse import Namespace
-    from cosim.cli import title
+    from cosim.cli.run import title
     from cosim.studies import scenarios
     sc = scenarios.load("default")
     plain = Namespace(controller=None, system=None, set=[])

@@ -214,7 +214,7 @@ def _one_line(capsys, status, got, match):
 
 @pytest.mark.parametrize("command", [["faults", "--short"], ["paper"]])
 def test_a_truncated_system_is_refused_before_the_first_run(tmp_path, capsys, command):
-    from cosim import cli
+    from cosim.cli import run as cli
     half = tmp_path / "half.ssp"
     half.write_bytes(b"PK\x03\x04" + bytes(300))
     got = cli.main(command + ["--system", str(half), "--out", str(tmp_path / "o")])
@@ -223,7 +223,7 @@ def test_a_truncated_system_is_refused_before_the_first_run(tmp_path, capsys, co
 
 
 def test_the_sensitivity_study_refuses_a_system(tmp_path, capsys):
-    from cosim import cli
+    from cosim.cli import run as cli
     got = cli.main(["paper", "--sensitivity", "--system", str(tmp_path / "x.ssp"), "--out",
                     str(tmp_path / "o")])
     _one_line(capsys, 2, got, "--system: paper --sensitivity runs the monolithic loop")
@@ -233,7 +233,7 @@ def test_the_sensitivity_study_refuses_a_system(tmp_path, capsys):
 def test_a_campaign_whose_every_run_failed_for_one_reason_ends_with_exit_1(tmp_path, capsys,
                                                                            monkeypatch,
                                                                            ssp_path):
-    from cosim import cli
+    from cosim.cli import run as cli
     monkeypatch.setattr(faults, "run_case",
                         lambda item, shared=None: faults._unrun(item[0], "failed: Boom: no"))
     got = cli.main(["faults", "--short", "--jobs", "0", "--system", str(ssp_path), "--out",

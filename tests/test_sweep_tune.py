@@ -1,5 +1,5 @@
 """cosim/tune.py (tier 3 for fuzzy, monolithic for pd): seeded and reproducible, a smoke
-budget that runs in seconds, the tuning method (cosim/studies/tuning.py) reused as it is, and the controller's
+budget that runs in seconds, the tuning method (cosim/studies/tuning/) reused as it is, and the controller's
 tuned file left alone unless asked."""
 import hashlib
 import json

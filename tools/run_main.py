@@ -99,7 +99,7 @@ def append_masters(paper_dir: Path) -> int:
 
 def fault_campaign(out: Path, jobs: int) -> int:
     """The short fault campaign (its table goes into README.md by ``make readme``)."""
-    from cosim import cli
+    from cosim.cli import run as cli
     start = time.perf_counter()
     status = cli.main(["faults", "--short", "--out", str(out), "--jobs", str(jobs)])
     if status == 0:
@@ -117,7 +117,7 @@ def main(argv=None) -> int:
     parser.add_argument("--no-faults", action="store_true",
                         help="skip the short fault campaign")
     args = parser.parse_args(argv)
-    from cosim import cli          # what python cosim/run.py runs
+    from cosim.cli import run as cli          # what python cosim/run.py runs
     try:
         ensure_ssp()
     except CosimError as err:

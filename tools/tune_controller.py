@@ -6,16 +6,16 @@
     .venv/bin/python tools/tune_controller.py --reuse F   # keep steps 1-2 of F, redo step 3
     .venv/bin/python tools/tune_controller.py --zn        # the Ziegler-Nichols PD: zn_gains.toml
 
-The method and its simulations are the package's: :mod:`cosim.studies.tuning` (it runs on the
-one monolithic loop, :func:`cosim.core.monolithic.closed_loop`); this script is its command
-line.
+The same command as ``exo-cosim tune controller`` (:mod:`cosim.cli.tune_controller`); this
+path stays because the gains files it writes name it. The method and its simulations are
+:mod:`cosim.studies.tuning` (on the one monolithic loop, :func:`cosim.core.monolithic.closed_loop`).
 """
 import sys
 
 from cosim import startup
 
 startup.guard(__name__, "tune_controller.py")   # a Ctrl-C while importing: one line, 130
-from cosim.studies.tuning import main
+from cosim.cli.tune_controller import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(startup.run(main))

@@ -1,7 +1,7 @@
 """One run per output folder, and a folder that says a run is in it.
 
 * :func:`lock`: an exclusive ``fcntl.flock`` on ``DIR/.cosim.lock``, taken when a command
-  opens its output folder (``cosim.cli.check_out``: ``run``, ``paper``, ``faults``,
+  opens its output folder (:func:`check_out`: ``run``, ``paper``, ``faults``,
   ``paper --sensitivity``, sweeps and tunings) and held until the command ends
   (:func:`session`) or the process dies: the kernel drops a dead process's lock, so a lock
   is never stale. The file keeps the holder's pid and command line, which a refused second
@@ -32,7 +32,7 @@ from pathlib import Path
 from .errors import ConfigurationError
 
 __all__ = ["LOCK_NAME", "FolderBusy", "lock", "release", "session", "mark_running",
-           "MARKER_BYTES", "out_option", "default_root", "holds_run", "fresh"]
+           "MARKER_BYTES", "out_option", "check_out", "default_root", "holds_run", "fresh"]
 
 LOCK_NAME = ".cosim.lock"
 #: the size of the running marker: room for the final metrics.json on a full disk
@@ -174,6 +174,34 @@ def out_option(value, default, option: str = "--out") -> Path:
 
 #: the files that say a folder holds a run's results
 RUN_FILES = ("metrics.json", "results.csv", "results.parquet")
+
+
+def check_out(out: Path, names=()) -> Path:
+    """Create the output folder ``out`` (and its parents) now, before any step; refuse a
+    path that is a file, under a file, not writable, or whose ``names`` are folders; take
+    its lock (:func:`cosim.core.outdir.lock`: one command per folder, refused naming the
+    other), held until the command ends."""
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise ConfigurationError(f"--out {out}: is an existing file, not a folder; give a "
+                                 "folder (it is created if missing)") from None
+    except NotADirectoryError:
+        raise ConfigurationError(f"--out {out}: a part of the path is a file, not a folder; "
+                                 "give another folder") from None
+    except OSError as err:
+        raise ConfigurationError(f"--out {out}: cannot create the folder "
+                                 f"({err.strerror}); give another folder") from None
+    for name in names:
+        if (out / name).is_dir():
+            raise ConfigurationError(f"--out {out}: {out / name} is a folder, where the run "
+                                     f"writes its {name}; remove or rename it, or give "
+                                     "another --out")
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise ConfigurationError(f"--out {out}: the folder is not writable; give another "
+                                 "folder")
+    return lock(out)
 
 
 def default_root() -> Path:

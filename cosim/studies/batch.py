@@ -43,6 +43,7 @@ from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple
 from cosim.core import progress as _progress
 from cosim.core.errors import CosimError
 from cosim.core.master import Experiment
+from cosim.studies.errors import SweepError
 
 __all__ = ["Run", "run_key", "item_key", "plan", "System", "execute", "execute_recorded",
            "map_tasks",
@@ -222,7 +223,6 @@ def columns_for(parameters: Sequence[str]) -> List[str]:
 
 
 def _refuse(message: str):
-    from cosim.studies.sweep import SweepError
     return SweepError(message)
 
 

@@ -37,7 +37,7 @@ from cosim.core import progress as _progress
 from cosim.core.errors import ScenarioError
 from cosim.core.master import Experiment, RunResult
 from cosim.core.ssp import DEFAULT_SSP, ROOT, read
-from cosim.studies import batch, paper_ablation, report
+from cosim.studies import batch, paper_ablation, paper_report, report
 
 __all__ = ["Case", "CASES", "AMPLITUDES", "PAPER_TABLES", "plan", "run_batch",
            "analyse", "write_report", "run_protocol"]
@@ -361,11 +361,9 @@ def _events(A: dict, baseline: str, pd_key: str, amp: str, results, cases) -> No
                 share_events=float(mask.mean()))
 
 
-#: verdicts.csv: one row a cell; ``pd`` is the reference's value (a PD baseline, or the fuzzy
-#: design's own scheduler frozen), ``ratio = pd / fuzzy``, ``difference = pd - fuzzy``, the
-#: ``*_unsafe`` flags those of the two runs (peak force over the supervisor's F_max, or a trip)
-VERDICT_COLUMNS = ("baseline", "amplitude", "table", "case", "joint", "pd", "fuzzy", "design",
-                   "ratio", "difference", "pd_unsafe", "fuzzy_unsafe")
+#: verdicts.csv's columns: :data:`cosim.studies.paper_report.VERDICT_COLUMNS` (the report reads
+#: them back without importing this module)
+VERDICT_COLUMNS = paper_report.VERDICT_COLUMNS
 
 
 def verdict_rows(A: dict) -> List[tuple]:

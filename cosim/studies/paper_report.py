@@ -42,12 +42,17 @@ CASE_LABEL = {"0kg": "0 kg", "5kg": "5 kg", "10kg": "10 kg", "f1/2": "0 kg at 1/
               "f1/6": "0 kg at 1/6 Hz"}
 _f = report.fmt
 
+#: verdicts.csv: one row a cell; ``pd`` is the reference's value (a PD baseline, or the fuzzy
+#: design's own scheduler frozen), ``ratio = pd / fuzzy``, ``difference = pd - fuzzy``, the
+#: ``*_unsafe`` flags those of the two runs (peak force over the supervisor's F_max, or a trip)
+VERDICT_COLUMNS = ("baseline", "amplitude", "table", "case", "joint", "pd", "fuzzy", "design",
+                   "ratio", "difference", "pd_unsafe", "fuzzy_unsafe")
+
 
 # ================================================================================ rows
 def as_dicts(rows: Iterable) -> List[dict]:
     """Verdict rows (tuples of :func:`cosim.studies.paper.verdict_rows`, or dicts read from
     verdicts.csv) as dicts with numbers and booleans."""
-    from cosim.studies.paper import VERDICT_COLUMNS
     out = []
     for r in rows:
         d = dict(zip(VERDICT_COLUMNS, r)) if not isinstance(r, dict) else dict(r)

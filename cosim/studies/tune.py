@@ -5,6 +5,7 @@
     python cosim/tune.py fuzzy [SPEC] [--maxiter N] [--popsize N] [--seed S] [--scales]
                                [--no-robust] [--stop-time S] [--gains FILE]
                                [--workers N | --scheduler tcp://HOST:PORT] --out DIR [--write-tuned]
+    python cosim/tune.py controller [--report] [--out F] [--reuse F] [--zn [--plant NAME=V]]
 
 SPEC is a sweep spec (cosim/studies/sweeps/, default ``tune``): its grid of ``plant.m_load`` x
 ``human.frequency`` is the load x speed map, its ``[tune]`` table the weights and bounds.
@@ -46,17 +47,14 @@ only with ``--write-tuned`` (the file's values for the tuned cases or the fuzzy 
 its leading comment block kept).
 
 Exit status 0 done, 2 refused (as sweep.py), one line on stderr.
+
+**controller** -- the controller's own design on the monolithic loop, what
+``tools/tune_controller.py`` runs (:mod:`cosim.studies.tuning`; ``tune.py controller --help``).
 """
 from __future__ import annotations
 
-import argparse
 import copy
-import datetime
-import json
 import math
-import os
-import shlex
-import sys
 import time as _time
 from dataclasses import replace
 from pathlib import Path
@@ -64,17 +62,17 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from cosim.core.errors import ConfigurationError
 from cosim.core.ssp import ROOT
-from cosim.core import outdir, progress as _progress
+from cosim.core import progress as _progress
 from cosim.studies import ablation, batch, report
 from cosim.studies import sweep as sw
+from cosim.studies.errors import SweepError
+from cosim.studies.scenarios import check_keys
 from cosim.studies import tuning
 
 __all__ = ["tune_pd_map", "tune_fuzzy", "FuzzyObjective", "write_gains", "DEFAULT_BOUNDS",
-           "main"]
+           "merge_pd", "fuzzy_ablation", "tune_options", "as_json", "pd_summary", "fuzzy_summary", "map_cases", "TuneError"]
 
-PROG = "tune.py"
 JOINTS = ("shoulder", "elbow")
 #: log10 bounds of the searched gains (the spec's [tune] bounds override them)
 DEFAULT_BOUNDS = {"Kp_star": (1.0, 200.0), "Kd_star": (1e-3, 2.0), "Te_scale": (1e-2, 1e2),
@@ -86,7 +84,7 @@ _TUNE_KEYS = {"weights", "bounds", "maxiter", "popsize", "seed", "scales", "robu
               "iterations", "method"}
 
 
-class TuneError(sw.SweepError):
+class TuneError(SweepError):
     """A tuning option or a [tune] table that cannot be used (exit status 2)."""
 
 
@@ -158,9 +156,9 @@ def map_cases(spec) -> List[Tuple[float, float]]:
     return [(m, f) for m in loads for f in freqs]
 
 
-def _tune_options(spec) -> dict:
+def tune_options(spec) -> dict:
     t = dict(spec.tune)
-    sw._keys(f"{spec.name} [tune]", t, _TUNE_KEYS)
+    check_keys(f"{spec.name} [tune]", t, _TUNE_KEYS, SweepError)
     weights = dict(DEFAULT_WEIGHTS)
     for k, v in dict(t.get("weights", {})).items():
         if k not in DEFAULT_WEIGHTS:
@@ -534,130 +532,5 @@ def fuzzy_summary(out: Path, spec, rec: dict, command, gains_path, gains_sha,
     return doc.write(out / "summary.md")
 
 
-def _jsonable(x):
+def as_json(x):
     return report.jsonable(x, key=lambda k: f"{k[0]:g} kg, {k[1]:.6g} Hz")
-
-
-# ============================================================================ command line
-def parser() -> argparse.ArgumentParser:
-    p = sw._Parser(prog=PROG, description=__doc__.split("\n\n")[0],
-                   formatter_class=argparse.RawDescriptionHelpFormatter,
-                   epilog=__doc__.split("\n\n", 1)[1])
-    p.add_argument("what", choices=("pd", "fuzzy"), help="what to tune")
-    p.add_argument("spec", nargs="?", default="tune", help="sweep spec of the map (default tune)")
-    p.add_argument("--gains", help="start / base gains file (default: the spec's, "
-                                   "controller_fmu/tuned_gains.toml)")
-    p.add_argument("--out", help="output folder (default: out/tune/WHAT)")
-    p.add_argument("--workers", type=int, default=None,
-                   help="local worker processes (default 2; 0 = in this process)")
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="a Dask scheduler instead")
-    p.add_argument("--timeout", type=float, default=10.0, metavar="S")
-    p.add_argument("--stop-time", type=float, metavar="S",
-                   help="fuzzy: run length of each co-simulation (default: the spec's)")
-    p.add_argument("--maxiter", type=int, help="fuzzy: generations after the first")
-    p.add_argument("--popsize", type=int, help="fuzzy: population = popsize x gains")
-    p.add_argument("--seed", type=int, help="fuzzy: the optimiser's seed")
-    p.add_argument("--scales", action=argparse.BooleanOptionalAction, default=None,
-                   help="fuzzy: also tune the universes' scale factors")
-    p.add_argument("--robust", action=argparse.BooleanOptionalAction, default=None,
-                   help="fuzzy: require robust stability of the gain box (default on)")
-    p.add_argument("--iterations", type=int, help="pd: Nelder-Mead evaluations per case")
-    p.add_argument("--method", choices=("rms", "zn"), help="pd: rms (default) or zn")
-    p.add_argument("--write-tuned", action="store_true",
-                   help="also write the result into controller_fmu/tuned_gains.toml")
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
-    return p
-
-
-def _positive(name, v, minimum=1):
-    if v is not None and v < minimum:
-        raise TuneError(f"--{name} {v}: give a whole number >= {minimum}")
-    return v
-
-
-def main(argv=None) -> int:
-    args = parser().parse_args(argv)
-    argv = sys.argv[1:] if argv is None else list(argv)
-    # what reproduces it from anywhere: the folder it ran in, then the installed command
-    command = (f"cd {shlex.quote(os.getcwd())} && exo-cosim tune "
-               + " ".join(shlex.quote(a) for a in argv))
-    return sw.run_command(PROG, lambda: _main(args, command))
-
-
-def _main(args, command) -> int:
-    from cosim.studies.executors import make_executor
-
-    sw.check_common(PROG, args.workers, args.timeout, args.scheduler)
-    spec = sw.load_spec(args.spec)
-    if args.stop_time is not None:
-        spec = replace(spec, experiment=replace(spec.experiment, stop_time=args.stop_time))
-    if args.gains:
-        spec = replace(spec, gains=Path(args.gains))
-    opts = _tune_options(spec)
-    map_cases(spec)
-    spec.experiment.steps()
-    for name in ("maxiter", "popsize", "iterations"):
-        _positive(name, getattr(args, name), 0 if name == "maxiter" else 1)
-    if args.scheduler and args.workers is not None:
-        raise ConfigurationError("give --workers (local pool) or --scheduler (Dask), not both")
-    workers = sw.DEFAULT_WORKERS if args.workers is None else args.workers
-    gains = sw.load_gains(spec.gains)
-    gains_sha = report.sha12(spec.gains)          # of what was read (the file may change meanwhile)
-    out = sw.check_out(sw.out_option(args.out, outdir.default_root() / "tune" / args.what))
-    sw.step_warning(PROG, spec.experiment)
-    executor = make_executor(workers, args.scheduler, args.timeout)
-    t0 = _time.perf_counter()
-    date = datetime.date.today().isoformat()
-    try:
-        if args.what == "pd":
-            method = args.method or opts.get("method", "rms")
-            iterations = args.iterations or int(opts.get("iterations", 200))
-            results = tune_pd_map(spec, executor, gains, iterations, method, args.progress)
-            new = merge_pd(gains, results)
-            wall = _time.perf_counter() - t0
-            (out / "tune_pd.json").write_text(json.dumps(_jsonable(dict(
-                command=command, method=method, iterations=iterations, results=results,
-                wall_time_s=wall)), indent=1) + "\n")
-            summary = pd_summary(out, spec, results, command, spec.gains, gains_sha, method,
-                                 iterations, wall, executor.describe())
-            what = "[[conventional_pd]] of the map's cases"
-        else:
-            if spec.experiment.stop_time != 3.0 and args.write_tuned:
-                raise TuneError("--write-tuned with --stop-time other than 3 s: the tuned file "
-                                "holds gains for the paper's 3 s runs; drop one of them")
-            system = batch.System(sw.system_path(spec, out))
-            scales = args.scales if args.scales is not None else bool(opts.get("scales", False))
-            robust = args.robust if args.robust is not None else bool(opts.get("robust", True))
-            rec = tune_fuzzy(spec, system, executor, gains,
-                             maxiter=args.maxiter if args.maxiter is not None else
-                             int(opts.get("maxiter", 20)),
-                             popsize=args.popsize or int(opts.get("popsize", 6)),
-                             seed=args.seed if args.seed is not None else int(opts.get("seed", 1)),
-                             scales=scales, robust=robust, weights=opts["weights"],
-                             bounds=opts["bounds"], progress=args.progress)
-            new = rec["gains"]
-            rec["command"] = command
-            abl = fuzzy_ablation(spec, system, executor, new, args.progress)
-            (out / "tune_fuzzy.json").write_text(json.dumps(_jsonable(
-                {k: v for k, v in rec.items() if k != "gains"}), indent=1) + "\n")
-            summary = fuzzy_summary(out, spec, rec, command, spec.gains, gains_sha,
-                                    executor.describe(), abl)
-            what = "[fuzzy_pd] (" + ", ".join(rec["names"]) + ")"
-    finally:
-        executor.close(abort=sys.exc_info()[0] is not None)
-    header = [f"Written by cosim/tune.py {args.what} on {date} (not by hand): {what} by",
-              f"    {command}",
-              f"the other values from {sw_rel(spec.gains)} (sha256 {gains_sha}).", ""]
-    header += report.leading_comments(spec.gains)
-    result = write_gains(out / "tuned_gains.toml", new, header)
-    written = [result, summary]
-    if args.write_tuned:
-        target = sw.DEFAULT_GAINS
-        written.append(write_gains(target, new, header))
-    print(f"{PROG} {args.what}: {_time.perf_counter() - t0:.1f} s; wrote "
-          + ", ".join(str(p) for p in written))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main() or 0)

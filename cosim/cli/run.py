@@ -54,7 +54,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import signal
 import sys
 import time
@@ -64,22 +63,16 @@ from cosim.core import outdir, rtsched
 from cosim.core.errors import ConfigurationError, CosimError
 from cosim.core.ssp import ROOT
 
+from .common import Parser, step_warning
+
 PROG = "run.py"
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):          # one line, exit status 2 (argparse prints usage too)
-        print(f"{PROG}: error: {message} (see --help)", file=sys.stderr)
-        sys.exit(2)
-
-
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description=__doc__.split("\n\n")[0],
-                formatter_class=argparse.RawDescriptionHelpFormatter,
-                epilog=__doc__.split("\n\n", 1)[1])
+    p = Parser.from_doc(PROG, __doc__)
     p.add_argument("scenario", nargs="?", help="scenario name or .toml file, 'paper' or "
                    "'faults'")
-    from cosim.entry import version
+    from .entry import version
     p.add_argument("-V", "--version", action="version", version=f"%(prog)s {version()}")
     p.add_argument("--out", help="output folder (default: out/SCENARIO under the current "
                                  "folder, a new out/SCENARIO-N if that holds a run)")
@@ -285,34 +278,6 @@ def _protocol_options(args) -> None:
             + "; drop the rest or run a scenario instead")
 
 
-def check_out(out: Path, names=()) -> Path:
-    """Create the output folder ``out`` (and its parents) now, before any step; refuse a
-    path that is a file, under a file, not writable, or whose ``names`` are folders; take
-    its lock (:func:`cosim.core.outdir.lock`: one command per folder, refused naming the
-    other), held until the command ends."""
-    out = Path(out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise ConfigurationError(f"--out {out}: is an existing file, not a folder; give a "
-                                 "folder (it is created if missing)") from None
-    except NotADirectoryError:
-        raise ConfigurationError(f"--out {out}: a part of the path is a file, not a folder; "
-                                 "give another folder") from None
-    except OSError as err:
-        raise ConfigurationError(f"--out {out}: cannot create the folder "
-                                 f"({err.strerror}); give another folder") from None
-    for name in names:
-        if (out / name).is_dir():
-            raise ConfigurationError(f"--out {out}: {out / name} is a folder, where the run "
-                                     f"writes its {name}; remove or rename it, or give "
-                                     "another --out")
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise ConfigurationError(f"--out {out}: the folder is not writable; give another "
-                                 "folder")
-    return outdir.lock(out)
-
-
 class _Signals:
     """SIGINT and SIGTERM set a flag that the master reads between chunks of steps (an
     exception raised inside an FMU's Python code would be its fmi2Fatal)."""
@@ -360,54 +325,16 @@ def _main(args, t_start) -> int:
         if not args.scenario:
             raise ConfigurationError("give a scenario (e.g. default) or 'paper'; "
                                      "--list shows them")
-        if args.adaptation or args.write_tuned or args.map_corner:
-            if args.scenario != "paper" or not args.adaptation or args.sensitivity:
-                raise ConfigurationError("--adaptation goes with 'paper' (not with "
-                                         "--sensitivity); --write-tuned and --map-corner with "
-                                         "--adaptation")
-            if args.jobs < 1:
-                raise ConfigurationError(f"--jobs {args.jobs}: give at least 1 worker")
-            from cosim.studies import adaptation
-            out = check_out(Path(args.out) if args.out else outdir.default_root() / "adaptation",
-                            ("adaptation.md", "adaptation.json"))
-            report = adaptation.run_study(out, jobs=args.jobs, progress=args.progress,
-                                          write_tuned=args.write_tuned,
-                                          map_corner=args.map_corner)
-            print(f"paper --adaptation: wrote {report}")
-            return 0
-        if args.sensitivity or args.scheduler:
-            if args.scenario != "paper":
-                raise ConfigurationError("--sensitivity and --scheduler go with 'paper'")
-            if args.jobs < 1 and not args.scheduler:
-                raise ConfigurationError(f"--jobs {args.jobs}: give at least 1 worker")
-            if args.system:
-                raise ConfigurationError("--system: paper --sensitivity runs the monolithic "
-                                         "loop of the model modules and reads no SSP; drop "
-                                         "--system")
-            from cosim.studies import sensitivity, stopping
-            out = check_out(outdir.out_option(args.out, outdir.default_root() / "paper_sensitivity"))
-            return stopping.run_study(PROG, lambda say: "paper --sensitivity: wrote " + str(
-                sensitivity.run_sensitivity(out, workers=args.jobs, scheduler=args.scheduler,
-                                            progress=args.progress, say=say)))
+        if (args.adaptation or args.write_tuned or args.map_corner or args.sensitivity or
+                args.scheduler):
+            from . import paper
+            return paper.variant(args, PROG)
         if args.scenario == "faults":
-            from cosim.studies import faults, stopping
-            out = check_out(outdir.out_option(args.out, outdir.default_root() / "faults"),
-                            ("faults.csv", "report.md"))
-
-            def campaign(say):
-                report = faults.run_campaign(out, faults.SHORT if args.short else faults.FULL,
-                                             jobs=args.jobs, progress=args.progress,
-                                             ssp_path=Path(args.system) if args.system else
-                                             None, say=say)
-                return f"faults: wrote {report} and {report.parent / 'faults.csv'}"
-            return stopping.run_study(PROG, campaign)
+            from . import faults
+            return faults.campaign(args, PROG)
         if args.scenario == "paper":
-            from cosim.studies import paper, stopping
-            out = check_out(outdir.out_option(args.out, outdir.default_root() / "paper"))
-            return stopping.run_study(PROG, lambda say: "paper: wrote " + str(
-                paper.run_protocol(out, jobs=args.jobs, progress=args.progress,
-                                   ssp=Path(args.system) if args.system else paper.DEFAULT_SSP,
-                                   say=say)))
+            from . import paper
+            return paper.protocol(args, PROG)
         scenario = scenarios.load(args.scenario).with_options(
             stop_time=args.stop_time, step=args.step, algorithm=args.algorithm,
             start_time=args.start_time, controller=args.controller, system=args.system,
@@ -430,18 +357,11 @@ def _main(args, t_start) -> int:
                                          f"be written; give at most {length:g} s")
         results_name = f"results.{args.format}"
         out, note = _single_run_folder(args.out, scenario.name)
-        out = check_out(out,
+        out = outdir.check_out(out,
                         (results_name, "metrics.json", "plots.png"))
         if note:                # said once the folder is ours (checked and locked)
             print(f"{PROG}: note: {note}", file=sys.stderr)
-        warnings = []
-        from cosim.core.master import DESIGN_STEP
-        if exp.step > 10 * DESIGN_STEP:
-            warnings.append(f"{PROG}: warning: the step {exp.step:g} s is {exp.step / DESIGN_STEP:g}x "
-                            f"the design's {DESIGN_STEP * 1e3:g} ms; the controller and the stiff "
-                            "interaction spring are tuned for 1 ms: expect poor tracking")
-        for line in warnings:
-            print(line, file=sys.stderr)
+        step_warning(PROG, exp)
         overruns = _OverrunWarnings()
         with _Signals() as signals:
             master = scenarios.prepare(scenario,

@@ -3,6 +3,7 @@
     exo-cosim run SCENARIO [OPTIONS]      # what python cosim/run.py does (scenarios, paper)
     exo-cosim sweep [SPEC] [OPTIONS]      # what python cosim/sweep.py does
     exo-cosim tune {pd,fuzzy} [OPTIONS]   # what python cosim/tune.py does
+    exo-cosim tune controller [OPTIONS]   # the controller's own design (tools/tune_controller.py)
     exo-cosim vars [PATTERN ...]          # the system's instances and variables, units, ranges
     exo-cosim plot RESULTS [VARIABLE ...] [--compare OTHER]   # plot result files
     exo-cosim --version
@@ -16,12 +17,13 @@ from __future__ import annotations
 import sys
 
 SUBCOMMANDS = {
-    "run": ("cosim.cli", "run a scenario or the paper's protocol (cosim/run.py)"),
-    "sweep": ("cosim.studies.sweep", "sweeps over parameters, on a local pool or Dask (cosim/sweep.py)"),
-    "tune": ("cosim.studies.tune", "PD and fuzzy tuning at scale (cosim/tune.py)"),
-    "vars": ("cosim.commands.vars", "list the system's instances and variables: causality, "
+    "run": ("cosim.cli.run", "run a scenario or the paper's protocol (cosim/run.py)"),
+    "sweep": ("cosim.cli.sweep", "sweeps over parameters, on a local pool or Dask (cosim/sweep.py)"),
+    "tune": ("cosim.cli.tune", "PD and fuzzy tuning at scale, the controller's own design "
+                                "(cosim/tune.py)"),
+    "vars": ("cosim.cli.vars", "list the system's instances and variables: causality, "
                                     "unit, start, range"),
-    "plot": ("cosim.commands.plot", "plot result files, other runs overlaid"),
+    "plot": ("cosim.cli.plot", "plot result files, other runs overlaid"),
 }
 
 
@@ -33,7 +35,7 @@ def version() -> str:
     except Exception:                     # not installed: read pyproject.toml
         import re
         from pathlib import Path
-        text = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
+        text = (Path(__file__).resolve().parents[2] / "pyproject.toml").read_text()
         return re.search(r'^version = "([^"]+)"', text, re.M).group(1)
 
 
