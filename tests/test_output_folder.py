@@ -195,3 +195,25 @@ def test_an_empty_out_is_refused(cmd, args, prog, default):
     one_line(call(cmd, *args, "--out", ""), 2,
              rf"^{prog}: error: --out '': an empty folder name \(an unset shell variable\?\); "
              rf"give a folder, or leave --out out to write into .*{default}$")
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda p: p.write_text("x"), r"is an existing file, not a folder"),
+    (lambda p: None, None),
+])
+def test_check_out_creates_and_locks_the_folder_or_refuses_a_file(tmp_path, make, match):
+    # outdir.check_out: the one opening of an output folder (run, paper, faults, sweep, tune)
+    target = tmp_path / "o"
+    make(target)
+    with outdir.session():
+        if match:
+            with pytest.raises(outdir.ConfigurationError, match=match):
+                outdir.check_out(target)
+            return
+        assert outdir.check_out(target / "deep", ("results.csv",)) == target / "deep"
+        assert (target / "deep" / outdir.LOCK_NAME).exists()
+        (target / "x").mkdir()
+        (target / "x" / "results.csv").mkdir()
+        with pytest.raises(outdir.ConfigurationError, match=r"results.csv is a folder, where "
+                                                             r"the run writes its results.csv"):
+            outdir.check_out(target / "x", ("results.csv",))

@@ -1,4 +1,5 @@
-"""Sweep specs, run keys, PD gain lookup, runs.csv reading, executors without FMUs (tier 1)."""
+"""Sweep specs (cosim/studies/sweep_spec.py), run keys, PD gain lookup, runs.csv reading,
+executors without FMUs (tier 1); the plan's points are tests/test_sweep_plan.py's."""
 import os
 import signal
 
@@ -75,23 +76,6 @@ def test_grid_option_parses_expressions():
     name, values = sw.parse_grid_option("human.frequency=1/6, 1/3,0.5")
     assert name == "human.frequency"
     assert values == [1 / 6, 1 / 3, 0.5]
-
-
-def test_cartesian_product_and_seeded_sample(tmp_path):
-    spec = sw.load_spec(write(tmp_path, "[grid]\n\"plant.m_load\" = [0, 5]\n"
-                                        "\"human.frequency\" = [\"1/3\", \"1/2\", \"1/6\"]\n"))
-    pts = sw.points(spec)
-    assert len(pts) == 6
-    assert {(p["plant.m_load"], p["human.frequency"]) for p in pts} == {
-        (m, f) for m in (0.0, 5.0) for f in (1 / 3, 1 / 2, 1 / 6)}
-    sample = sw.load_spec(write(tmp_path, "[sample]\nn = 5\nseed = 3\n\"plant.m_load\" = [0, 10]\n"
-                                          "\"human.frequency\" = [\"1/6\", \"1/2\"]\n", "s.toml"))
-    a, b = sw.points(sample), sw.points(sample)
-    assert a == b, "a seeded sample must be the same on every run"
-    assert all(0 <= p["plant.m_load"] <= 10 and 1 / 6 <= p["human.frequency"] <= 0.5 for p in a)
-    other = sw.spec_from_dict({"sample": {"n": 5, "seed": 4, "plant.m_load": [0, 10],
-                                          "human.frequency": ["1/6", "1/2"]}})
-    assert sw.points(other) != a
 
 
 def test_run_key_is_stable_and_discriminating():

@@ -142,10 +142,9 @@ def main(argv=None) -> int:
         out = check_out(out_option(args.out, outdir.default_root() / "sweeps" / spec.name))
         step_warning(PROG, spec.experiment)
         report = sweep.run_sweep(spec, out, workers=workers, scheduler=args.scheduler,
-                           progress=args.progress, plots=not args.no_plots,
-                           retry_failed=args.retry_failed, command=command,
-                           timeout=args.timeout, run_timeout=run_timeout,
-                                 warn=_warn)
+                                 progress=args.progress, plots=not args.no_plots,
+                                 retry_failed=args.retry_failed, command=command,
+                                 timeout=args.timeout, run_timeout=run_timeout, warn=_warn)
         ok = len(report.rows) - report.failed
         restart = (f"; the worker pool was restarted {report.restarts} time(s)"
                    if report.restarts else "")

@@ -115,8 +115,9 @@ def _main(args, command) -> int:
             what = "[[conventional_pd]] of the map's cases"
         else:
             if spec.experiment.stop_time != 3.0 and args.write_tuned:
-                raise tune.TuneError("--write-tuned with --stop-time other than 3 s: the tuned file "
-                                "holds gains for the paper's 3 s runs; drop one of them")
+                raise tune.TuneError("--write-tuned with --stop-time other than 3 s: the "
+                                     "tuned file holds gains for the paper's 3 s runs; drop "
+                                     "one of them")
             system = batch.System(system_path(spec, out))
             scales = args.scales if args.scales is not None else bool(opts.get("scales", False))
             robust = args.robust if args.robust is not None else bool(opts.get("robust", True))

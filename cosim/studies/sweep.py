@@ -103,7 +103,8 @@ from cosim.studies import ablation, batch
 from cosim.studies.batch import COLUMNS, RESULT_COLUMNS, Run, read_runs, run_key
 from cosim.studies.errors import SweepError
 # the spec and the plan, as this module has always offered them
-from cosim.studies.sweep_plan import check_names, check_values, columns_for, plan, points, system_path
+from cosim.studies.sweep_plan import (check_names, check_values, columns_for, plan, points,
+                                      system_path)
 from cosim.studies.sweep_spec import (CONTROLLERS, DEFAULT_GAINS, FREQ, JOINTS, LOAD, SWEEP_DIR,
                                       SweepSpec, controller_settings, load_gains, load_spec,
                                       parse_grid_option, parse_set_option, pd_gains,

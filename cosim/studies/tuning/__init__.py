@@ -14,9 +14,9 @@ The package, at its seams: :mod:`.linear` the delayed loop linearised (step 1's 
 robust stability, delay margins, the ultimate gain of Ziegler-Nichols), :mod:`.design` the
 simulations and the designs (steps 2 and 3, Ziegler-Nichols per case, the ``--report`` table;
 its docstring is the method, quoted in every tuned_gains.toml), :mod:`.gains` the tuned-gains
-files (``tuned_gains.toml``, ``zn_gains.toml``). Its command line is :mod:`cosim.cli.tune_controller`
-(``exo-cosim tune controller``, ``tools/tune_controller.py``). Every name is here too
-(``tuning.robust_radius``, ``tuning.simulate``, ...).
+files (``tuned_gains.toml``, ``zn_gains.toml``). Its command line is
+:mod:`cosim.cli.tune_controller` (``exo-cosim tune controller``, ``tools/tune_controller.py``).
+Every name is here too (``tuning.robust_radius``, ``tuning.simulate``, ...).
 """
 from __future__ import annotations
 
