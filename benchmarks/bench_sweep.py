@@ -25,6 +25,7 @@ import statistics
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from cosim.core import ssp
@@ -63,7 +64,7 @@ def main(argv=None) -> int:
     spec = sweep.load_spec(args.spec)
     tmp = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
     path = sweep.system_path(spec, tmp)
-    spec = sweep.replace(spec, system=path)
+    spec = replace(spec, system=path)
     n_runs = len(sweep.plan(spec, ssp.read(path), sweep.load_gains(spec.gains)))
     print(f"sweep {spec.name}: {n_runs} runs of {spec.experiment.stop_time:g} s at "
           f"{spec.experiment.step:g} s; {os.cpu_count()} cores; {args.repeats} repeats")
