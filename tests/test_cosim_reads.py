@@ -249,7 +249,7 @@ def test_a_fail_safe_continuation_records_the_same_with_reads_skipping_on_and_of
 def test_the_live_view_gets_its_signals_whatever_is_recorded(default_system):
     import argparse
 
-    from cosim import cli
+    from cosim.cli import run as cli
     from cosim.live.feed import SIGNALS
     sc, system = default_system
     reads_ = cli._live_reads(argparse.Namespace(live=True, live_bind=None))
