@@ -37,9 +37,13 @@ def alias_models() -> None:
     from hil.bridge_fmu import exobridge_protocol
     from human_fmu import humanmotion_model
     from plant_fmu import exoplant_model
-    from supervisor_fmu import safetysupervisor_model
+    from supervisor_fmu import (safetysupervisor_checks, safetysupervisor_core,
+                                safetysupervisor_model, safetysupervisor_reaction,
+                                safetysupervisor_tables)
     for module in (exoplant_model, humanmotion_model, fuzzypd_model, fuzzypd_rules,
-                   fuzzypd_core, exobridge_protocol, safetysupervisor_model):
+                   fuzzypd_core, exobridge_protocol, safetysupervisor_model,
+                   safetysupervisor_tables, safetysupervisor_checks, safetysupervisor_core,
+                   safetysupervisor_reaction):
         sys.modules.setdefault(module.__name__.rpartition(".")[2], module)
 
 

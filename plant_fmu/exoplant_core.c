@@ -7,7 +7,8 @@
  * rounding; tests/test_plant_model.py checks it. Plain C, no Python headers: it is loaded
  * with ctypes and does not depend on the Python version.
  *
- * par  folded constants, in the order of exoplant_model.CORE_CONSTANTS
+ * par  folded constants, in the order of exoplant_model.CORE_CONSTANTS (enum: each name in
+ *      capitals without underscores, checked by tools/build_fmus.py: exoplant_model.core_layout)
  * x    state q1, q2, dq1, dq2, i1, i2 (in/out)
  * in   u1, u2, qh1, qh2, dqh1, dqh2, sto1, sto2 (sto >= 0.5: that joint's power stage off,
  *      Eq. P10)
@@ -18,8 +19,8 @@
  */
 #include <math.h>
 
-enum { L1, L2, KFX, KFY, KFZ, A11, B11, A12, B12, A22, HH, GA, GC, KT, BB, INV_LA, RA_LA, KE_LA,
-       Q1MIN, Q1MAX, Q2MIN, Q2MAX, KSTOP, DSTOP, RB_LA, NPAR };
+enum { L1, L2, KFX, KFY, KFZ, A11, B11, A12, B12, A22, H, GA, GC, KT, B, INVLA, RALA, KELA,
+       Q1MIN, Q1MAX, Q2MIN, Q2MAX, KSTOP, DSTOP, RBLA, NPAR };
 
 #define STO_ON 0.5
 
@@ -41,11 +42,11 @@ static void f(const double *p, const double *s, double u1, double u2, int off1, 
     const double Fx = p[KFX] * (l1 * sin(qh1) + l2 * sin(qh12) - l1 * s1 - l2 * s12);
     const double Fy = p[KFY] * (l1 * (c1 - cos(qh1)) + l2 * (c12 - cos(qh12)));
     const double Tz = p[KFZ] * (qh12 - q12);
-    const double hs = p[HH] * s2;
+    const double hs = p[H] * s2;
     const double gs = p[GC] * s12;
     double r1 = p[KT] * i1 + Jx1 * Fx + Jy1 * Fy + Tz + hs * (2.0 * dq1 + dq2) * dq2
-                - p[GA] * s1 - gs - p[BB] * dq1;
-    double r2 = p[KT] * i2 + Jx2 * Fx + Jy2 * Fy + Tz - hs * dq1 * dq1 - gs - p[BB] * dq2;
+                - p[GA] * s1 - gs - p[B] * dq1;
+    double r2 = p[KT] * i2 + Jx2 * Fx + Jy2 * Fy + Tz - hs * dq1 * dq1 - gs - p[B] * dq2;
     /* Eq. P11: the stops, one-sided spring-dampers beyond the range (no term inside it) */
     if (q1 < p[Q1MIN])
         r1 = r1 + pos(p[KSTOP] * (p[Q1MIN] - q1) - p[DSTOP] * dq1);
@@ -63,8 +64,8 @@ static void f(const double *p, const double *s, double u1, double u2, int off1, 
     d[2] = (p[A22] * r1 - M12 * r2) * inv_det;
     d[3] = (M11 * r2 - M12 * r1) * inv_det;
     /* Eq. P8, or Eq. P10 with the power stage off */
-    d[4] = off1 ? -p[RB_LA] * i1 - p[KE_LA] * dq1 : u1 * p[INV_LA] - p[RA_LA] * i1 - p[KE_LA] * dq1;
-    d[5] = off2 ? -p[RB_LA] * i2 - p[KE_LA] * dq2 : u2 * p[INV_LA] - p[RA_LA] * i2 - p[KE_LA] * dq2;
+    d[4] = off1 ? -p[RBLA] * i1 - p[KELA] * dq1 : u1 * p[INVLA] - p[RALA] * i1 - p[KELA] * dq1;
+    d[5] = off2 ? -p[RBLA] * i2 - p[KELA] * dq2 : u2 * p[INVLA] - p[RALA] * i2 - p[KELA] * dq2;
 }
 
 int exoplant_step(const double *p, double *x, const double *in, double h, int n)

@@ -33,7 +33,7 @@ __all__ = [
     "end_pose", "jacobian_transpose", "interaction", "mass_matrix", "coriolis",
     "gravity", "derivatives", "energy", "holding_current", "core_constants",
     "python_step", "Stepper", "load_core", "substeps", "SUBSTEPS_PER_MS", "CORE_CONSTANTS",
-    "stop_torque", "ADDED_PARAMETERS", "STO_ON", "FALLBACK_ON", "selected_voltage",
+    "core_layout", "stop_torque", "ADDED_PARAMETERS", "STO_ON", "FALLBACK_ON", "selected_voltage",
     "MAX_SUBSTEP", "outputs", "OUTPUT_NAMES",
 ]
 
@@ -282,6 +282,17 @@ def holding_current(p: PlantParameters, q1: float, q2: float) -> Tuple[float, fl
 CORE_CONSTANTS = ("l1", "l2", "Kf_x", "Kf_y", "Kf_z", "A11", "B11", "A12", "B12", "A22",
                   "H", "Ga", "Gc", "Kt", "b", "inv_LA", "RA_LA", "Ke_LA",
                   "q1_min", "q1_max", "q2_min", "q2_max", "K_stop", "D_stop", "RB_LA")
+
+
+def core_layout() -> dict:
+    """Every enumerator of ``exoplant_core.c`` -> (its value as :data:`CORE_CONSTANTS` makes
+    it, the name it stands for): each constant in capitals without underscores at its
+    position (``inv_LA`` is ``INVLA``), and ``NPAR`` their number. ``tools/build_fmus.py``
+    checks the C source against this, field by field, before it builds the core."""
+    layout = {name.upper().replace("_", ""): (k, f"CORE_CONSTANTS[{k}] {name}")
+              for k, name in enumerate(CORE_CONSTANTS)}
+    layout["NPAR"] = (len(CORE_CONSTANTS), "len(CORE_CONSTANTS)")
+    return layout
 
 
 def core_constants(p: PlantParameters) -> Tuple[float, ...]:

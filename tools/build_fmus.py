@@ -20,7 +20,9 @@ FMU's own prefix (``exoplant_slave_base.py``: FMUs in one interpreter never shar
 from the symbolic link of that name beside the slave's script (checked here).
 
 A C core named in the spec is compiled first (``cc -O2 -ffp-contract=off``, plain C, loaded
-with ctypes) into the FMU's folder and shipped in ``resources/``.
+with ctypes) into the FMU's folder and shipped in ``resources/``; before that its C enums are
+checked field by field against the Python tables of the spec's ``layout`` module
+(``tools/core_layout.py``): a mismatch stops the build with a line naming the field.
 """
 from __future__ import annotations
 
@@ -43,9 +45,11 @@ from cosim import startup
 
 startup.guard(__name__, "build_fmus.py")   # a Ctrl-C while importing: one line, 130
 from interop import fmu_frontend  # noqa: E402
+from tools import core_layout  # noqa: E402
 
 #: name -> script, helper files, the shared modules it ships (``shared``: modules of
-#: fmu_common/, each as ``<prefix>_<module>.py``), optional C core (source, library), FMU
+#: fmu_common/, each as ``<prefix>_<module>.py``), optional C core (source, library), the
+#: module whose ``core_layout()`` the core's C enums must match (tools/core_layout.py), FMU
 #: state support
 FMUS = {
     "HumanMotion": dict(script="human_fmu/HumanMotion.py",
@@ -54,14 +58,20 @@ FMUS = {
     "ExoPlant": dict(script="plant_fmu/ExoPlant.py",
                      files=["plant_fmu/exoplant_model.py"],
                      prefix="exoplant", shared=("slave_base", "model_common"),
-                     core=("plant_fmu/exoplant_core.c", "plant_fmu/libexoplant_core.so")),
+                     core=("plant_fmu/exoplant_core.c", "plant_fmu/libexoplant_core.so"),
+                     layout="exoplant_model"),
     "SafetySupervisor": dict(script="supervisor_fmu/SafetySupervisor.py",
                              files=["supervisor_fmu/safetysupervisor_model.py",
+                                    "supervisor_fmu/safetysupervisor_tables.py",
+                                    "supervisor_fmu/safetysupervisor_checks.py",
+                                    "supervisor_fmu/safetysupervisor_core.py",
+                                    "supervisor_fmu/safetysupervisor_reaction.py",
                                     "supervisor_fmu/safetysupervisor_onedrive.py",
                                     "supervisor_fmu/safetysupervisor_tuned_gains.toml"],
                              prefix="safetysupervisor", shared=("slave_base", "model_common"),
                              core=("supervisor_fmu/safetysupervisor_core.c",
-                                   "supervisor_fmu/libsafetysupervisor_core.so")),
+                                   "supervisor_fmu/libsafetysupervisor_core.so"),
+                             layout="safetysupervisor_core"),
     # hardware-in-the-loop stand-ins for the controller (hil/PROTOCOL.md)
     "UdpBridge": dict(script="hil/bridge_fmu/UdpBridge.py",
                       files=["hil/bridge_fmu/exobridge_protocol.py"],
@@ -125,6 +135,18 @@ def compile_core(source: Path, library: Path) -> None:
         return
     subprocess.run([cc, "-O2", "-fPIC", "-shared", "-ffp-contract=off", "-o", str(library),
                     str(source), "-lm"], check=True)
+
+
+def check_layout(folder: Path, module_name: str, source: Path) -> None:
+    """The core's C enums against ``module_name``'s ``core_layout()`` (a module of the FMU's
+    ``folder``, imported as the FMU imports it); refuses with one line naming the field."""
+    sys.path.insert(0, str(folder))
+    try:
+        module = importlib.import_module(module_name)
+    finally:
+        sys.path.remove(str(folder))
+    label = source.relative_to(ROOT) if source.is_relative_to(ROOT) else source
+    core_layout.check(source, module.core_layout(), str(label))
 
 
 def build_time_meta(script: Path, class_name: str) -> dict:
@@ -226,6 +248,8 @@ def build(name: str, spec: dict, dest: Path) -> Path:
     files = [ROOT / f for f in spec.get("files", [])] + shared_files(name, spec)
     if "core" in spec:
         source, library = (ROOT / f for f in spec["core"])
+        if "layout" in spec:
+            check_layout(script.parent, spec["layout"], source)
         compile_core(source, library)
         files.append(library)
     meta = build_time_meta(script, name)
