@@ -10,6 +10,9 @@ Both return None when an FMU they need is not built (tests skip with the fix).
   import them by (``exoplant_model`` is ``plant_fmu.exoplant_model``), so that a slave
   instantiated in this process (a test, a benchmark) and the master's code share one module
   object per file;
+* :func:`require_core`, :func:`needs_core` — the one rule for a test that needs a compiled
+  core (a model's ``lib*_core.so``, the master's ``libexoexchange.so``): where it is not
+  built, the test skips with the fix, except under ``CI=true``, where it fails;
 * :func:`use_test_helpers` — that, and the test suite's helper modules (``tests/fmi_helpers.py``,
   ``tests/plant_reference.py``, ...) importable, for the tools and benchmarks that reuse them:
   with ``tools/build_fmus.py`` the only place outside the tests that edits ``sys.path``.
@@ -17,6 +20,8 @@ Both return None when an FMU they need is not built (tests skip with the fix).
 from __future__ import annotations
 
 import atexit
+import functools
+import os
 import shutil
 import subprocess
 import sys
@@ -27,6 +32,32 @@ from cosim import standin
 from cosim.core import ssp
 
 _CACHE: dict = {}
+
+
+def require_core(loaded: bool, library: str) -> None:
+    """In a test that needs the compiled core ``library``: nothing if it is ``loaded``; else
+    the test skips with the fix, or fails under ``CI=true`` (a CI machine builds every core:
+    a missing one there is a broken build, not a machine without a compiler)."""
+    if loaded:
+        return
+    import pytest
+    reason = f"{library} is not built: run 'make fmus'"
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"{reason} (CI=true: a missing compiled core fails the test)", pytrace=False)
+    pytest.skip(reason)
+
+
+def needs_core(loaded: bool, library: str):
+    """:func:`require_core` as a decorator of a test (its fixtures and parameters kept)."""
+    def decorate(test):
+        if loaded:
+            return test
+
+        @functools.wraps(test)
+        def without_core(*args, **kwargs):
+            require_core(False, library)
+        return without_core
+    return decorate
 
 
 def alias_models() -> None:

@@ -14,9 +14,9 @@ import pytest
 from controller_fmu import fuzzypd_core as core
 from controller_fmu import fuzzypd_model as m
 from controller_fmu import fuzzypd_rules as rules
+from cosim import testing
 
-needs_core = pytest.mark.skipif(core.load_core() is None,
-                                reason=f"{core.CORE_LIBRARY} is not built: run 'make fmus'")
+needs_core = testing.needs_core(core.load_core() is not None, core.CORE_LIBRARY)
 H = 1e-3
 
 

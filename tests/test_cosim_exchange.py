@@ -25,8 +25,7 @@ pytestmark = pytest.mark.fmu
 
 @pytest.fixture(autouse=True)
 def _built():
-    if not exchange.available():
-        pytest.skip("cosim/core/libexoexchange.so is not built: run 'make fmus'")
+    testing.require_core(exchange.available(), "cosim/core/libexoexchange.so")
 
 
 def both(monkeypatch, make_master):

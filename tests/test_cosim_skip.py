@@ -21,6 +21,7 @@ import pytest
 from conftest import ROOT
 
 sys.path.insert(0, str(ROOT))
+from cosim import testing  # noqa: E402
 from cosim.core import exchange, fmu, ssp  # noqa: E402
 from cosim.core.exchange import RealOp, StepOp  # noqa: E402
 from cosim.core.manipulators import CALLBACK, Event, Fault  # noqa: E402
@@ -118,8 +119,8 @@ def run_loop(kind):
 
 @pytest.mark.parametrize("kind", ["compiled", "python"])
 def test_a_set_sends_only_the_inputs_whose_values_changed_to_the_bit(kind):
-    if kind == "compiled" and not exchange.available():
-        pytest.skip("cosim/core/libexoexchange.so is not built: run 'make fmus'")
+    if kind == "compiled":
+        testing.require_core(exchange.available(), "cosim/core/libexoexchange.so")
     log, skipped, record = run_loop(kind)
     gathered = {k: pairs for name, k, pairs in log if name == "gathered"}
     assert gathered == {k: sent(want) for k, (_, want) in enumerate(SCRIPT) if want}
@@ -134,7 +135,7 @@ def test_a_set_sends_only_the_inputs_whose_values_changed_to_the_bit(kind):
     np.testing.assert_array_equal(record[:, 0], np.arange(len(SCRIPT)) * H)
 
 
-@pytest.mark.skipif(not exchange.available(), reason="libexoexchange.so is not built")
+@testing.needs_core(exchange.available(), "cosim/core/libexoexchange.so")
 def test_both_loops_make_the_same_calls():
     compiled, python = run_loop("compiled"), run_loop("python")
     assert compiled[0] == python[0]
@@ -180,8 +181,8 @@ def test_records_are_bit_identical_with_skipping_on_and_off(monkeypatch, default
     sc = sc.with_options(algorithm=algorithm)
     if loop == "python":
         monkeypatch.setenv(exchange.ENV, "python")
-    elif not exchange.available():
-        pytest.skip("cosim/core/libexoexchange.so is not built: run 'make fmus'")
+    else:
+        testing.require_core(exchange.available(), "cosim/core/libexoexchange.so")
     on = _master(sc, system, True, **CASES[case]).run()
     off = _master(sc, system, False, **CASES[case]).run()
     assert on.exchange == off.exchange == ("python" if loop == "python" else "compiled")

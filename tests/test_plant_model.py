@@ -9,6 +9,9 @@ import pytest
 
 import exoplant_model as em
 import plant_reference as ref
+from cosim import testing
+
+needs_core = testing.needs_core(em.load_core() is not None, em.CORE_LIBRARY)
 
 REFERENCE_FILE = Path(__file__).parent / "reference" / "plant_seed_motion.csv.gz"
 H = 1e-3
@@ -52,6 +55,8 @@ def test_reference_file_is_what_the_reference_computes(reference):
 @pytest.mark.parametrize("use_core", [True, False], ids=["compiled", "python"])
 @pytest.mark.parametrize("m_load", [0.0, 5.0, 10.0])
 def test_stepper_agrees_with_independent_reference(reference, m_load, use_core):
+    if use_core:
+        testing.require_core(em.load_core() is not None, em.CORE_LIBRARY)
     U, q_ref = reference[m_load]
     _, qH, dqH = ref.seed_motion(len(U), H)
     stepper = em.Stepper(em.PlantParameters(m_load=m_load), use_core=use_core)
@@ -60,6 +65,7 @@ def test_stepper_agrees_with_independent_reference(reference, m_load, use_core):
     assert err[0] <= 1e-6 and err[1] <= 1e-6, f"max |q - q_ref| = {err} rad at {m_load} kg"
 
 
+@needs_core
 def test_compiled_core_is_bit_identical_to_python_twin():
     rng = np.random.default_rng(7)
     p = em.PlantParameters(m_load=3.0, b=0.2, Jr=0.01)
@@ -77,6 +83,7 @@ def _bits(values):
     return [struct.pack("<d", float(v)) for v in values]
 
 
+@needs_core
 def test_compiled_outputs_are_bit_identical_to_python_twin():
     """exoplant_outputs (exoplant_core.c) is exoplant_model.outputs to the bit: random poses
     and states, signed zeros, and the non-finite poses whose forces are NaN."""
@@ -99,6 +106,7 @@ def test_compiled_outputs_are_bit_identical_to_python_twin():
         assert _bits(em.Stepper(p, use_core=False).outputs(x, *qH)) == _bits(want)
 
 
+@needs_core
 def test_stepper_outputs_follow_its_state_and_any_state_given():
     """The compiled stepper keeps the last state it returned in its core; outputs of that
     state, of another state, and after a step from another state are all the twin's."""
@@ -114,6 +122,7 @@ def test_stepper_outputs_follow_its_state_and_any_state_given():
         x1, (1.0, -1.0, 0.3, 0.8, 0.1, 0.0), H)
 
 
+@needs_core
 def test_divergence_beyond_the_limits_is_refused_alike():
     """A step that ends beyond Stepper.LIMITS, still finite (q1 > 1000 rad), is refused by
     both back ends (the compiled one checks the limits in C) with the same message."""

@@ -8,6 +8,7 @@ import pytest
 
 import exoplant_model as em
 from conftest import built_fmu
+from cosim import testing
 from fmi_helpers import FmiLog, Fmu
 
 #: plant_fmu/README.md "Joint stops": the deepest a joint goes into a stop when the drives
@@ -119,6 +120,7 @@ def test_inside_the_range_the_stops_change_nothing_to_the_bit():
         assert with_stops.q2_min < x[1] < with_stops.q2_max
 
 
+@testing.needs_core(em.load_core() is not None, em.CORE_LIBRARY)
 def test_compiled_core_equals_python_twin_with_sto_and_stops():
     rng = np.random.default_rng(17)
     p = em.PlantParameters(m_load=6.0, b=0.5, Jr=0.01, R_brake=3.0)

@@ -10,13 +10,13 @@ import pytest
 
 from test_supervisor_model import Signals
 
+from cosim import testing
 from supervisor_fmu import safetysupervisor_model as sm
 
 P = sm.SupervisorParameters()
 NAMES = [n for n, *_ in sm.INPUTS]
 
-needs_core = pytest.mark.skipif(sm.load_core() is None,
-                                reason=f"{sm.CORE_LIBRARY} is not built: run 'make fmus'")
+needs_core = testing.needs_core(sm.load_core() is not None, sm.CORE_LIBRARY)
 
 
 def same_state(a, b):
