@@ -31,7 +31,7 @@ except ImportError:                     # as the FMU's top-level module
 __all__ = [
     "PlantParameters", "ParameterError", "DivergenceError", "PARAMETER_INFO",
     "end_pose", "jacobian_transpose", "interaction", "mass_matrix", "coriolis",
-    "gravity", "derivatives", "energy", "holding_current", "core_constants",
+    "gravity", "gravity_factors", "derivatives", "energy", "holding_current", "core_constants",
     "python_step", "Stepper", "load_core", "substeps", "SUBSTEPS_PER_MS", "CORE_CONSTANTS",
     "core_layout", "stop_torque", "ADDED_PARAMETERS", "STO_ON", "FALLBACK_ON", "selected_voltage",
     "MAX_SUBSTEP", "outputs", "OUTPUT_NAMES",
@@ -213,10 +213,16 @@ def coriolis(p: PlantParameters, q2: float, dq1: float, dq2: float):
     return (-h * (2 * dq1 * dq2 + dq2 ** 2), h * dq1 ** 2)
 
 
+def gravity_factors(p: PlantParameters) -> Tuple[float, float]:
+    """Eq. P1c's two factors ``(a, c)``: ``G1 = a sin q1 + c sin(q1 + q2)``, ``G2 = c sin(q1 +
+    q2)``, the potential ``V = -a cos q1 - c cos(q1 + q2)`` (the one place they are typed)."""
+    return ((p.m1 * p.lc1 + (p.m2 + p.m_load) * p.l1) * p.g,
+            (p.m2 * p.lc2 + p.m_load * p.l2) * p.g)
+
+
 def gravity(p: PlantParameters, q1: float, q2: float):
     """Eq. P1c: gravity torques ``G(q)``."""
-    a = (p.m1 * p.lc1 + (p.m2 + p.m_load) * p.l1) * p.g
-    c = (p.m2 * p.lc2 + p.m_load * p.l2) * p.g
+    a, c = gravity_factors(p)
     return (a * math.sin(q1) + c * math.sin(q1 + q2), c * math.sin(q1 + q2))
 
 
@@ -263,8 +269,7 @@ def energy(p: PlantParameters, x) -> float:
     q1, q2, dq1, dq2 = x[:4]
     (M11, M12), (_, M22) = mass_matrix(p, q2)
     kinetic = 0.5 * (M11 * dq1 * dq1 + 2 * M12 * dq1 * dq2 + M22 * dq2 * dq2)
-    a = (p.m1 * p.lc1 + (p.m2 + p.m_load) * p.l1) * p.g
-    c = (p.m2 * p.lc2 + p.m_load * p.l2) * p.g
+    a, c = gravity_factors(p)
     return kinetic - a * math.cos(q1) - c * math.cos(q1 + q2)
 
 
@@ -310,8 +315,7 @@ def core_constants(p: PlantParameters) -> Tuple[float, ...]:
     A22 = A12 + p.Jr
     inv_LA = 1.0 / p.LA
     return (l1, l2, p.Kf_x, p.Kf_y, p.Kf_z, A11, B11, A12, 0.5 * B11, A22, 0.5 * B11,
-            (p.m1 * p.lc1 + (p.m2 + mL) * l1) * p.g, (p.m2 * p.lc2 + mL * l2) * p.g,
-            p.Kt, p.b, inv_LA, p.RA * inv_LA, p.Ke * inv_LA,
+            *gravity_factors(p), p.Kt, p.b, inv_LA, p.RA * inv_LA, p.Ke * inv_LA,
             p.q1_min, p.q1_max, p.q2_min, p.q2_max, p.K_stop, p.D_stop,
             (p.RA + p.R_brake) * inv_LA)
 

@@ -269,3 +269,16 @@ def test_substeps_follow_the_communication_step():
     assert em.substeps(1e-3) == em.SUBSTEPS_PER_MS
     assert em.substeps(2.5e-3) == math.ceil(2.5 * em.SUBSTEPS_PER_MS)
     assert em.substeps(1e-6) == 1
+
+
+def test_the_gravity_terms_come_from_one_pair_of_factors():
+    """Eq. P1c typed once (gravity_factors): the torques, the potential and the folded
+    constants of the compiled core all use the same two numbers."""
+    p = em.PlantParameters(m_load=4.0)
+    a, c = em.gravity_factors(p)
+    q1, q2 = 0.4, 0.9
+    assert em.gravity(p, q1, q2) == (a * math.sin(q1) + c * math.sin(q1 + q2),
+                                     c * math.sin(q1 + q2))
+    assert em.energy(p, (q1, q2, 0.0, 0.0)) == -a * math.cos(q1) - c * math.cos(q1 + q2)
+    constants = dict(zip(em.CORE_CONSTANTS, em.core_constants(p)))
+    assert (constants["Ga"], constants["Gc"]) == (a, c)
