@@ -3,9 +3,10 @@ acts only on the plant's inputs can hold below a force limit.
 
     .venv/bin/python tools/sto_physics.py [--out out/sto_physics]
 
-The monolithic loop of the pure models (plant ``exoplant_model``, fuzzy PD ``fuzzypd_model``,
-the wearer's motion ``humanmotion_model``; A = pi/3, f = 1/3 Hz, 1 ms, as the default
-scenario), no FMI. Three tables (``OUT/sto_physics.md`` and printed):
+The monolithic loop of the pure models (``cosim.core.monolithic.closed_loop`` with its
+per-joint STO and drive hooks: plant ``exoplant_model``, fuzzy PD ``fuzzypd_model``, the
+wearer's motion ``humanmotion_model``; A = pi/3, f = 1/3 Hz, 1 ms, as the default scenario),
+no FMI. Three tables (``OUT/sto_physics.md`` and printed):
 
 A. **The unpowered arm at rest on the wearer**: the wearer holds a pose of the motion, the arm
    there at rest on its holding current, then both drives off (STO, shorted armatures): the
@@ -29,6 +30,7 @@ from cosim import startup
 
 startup.guard(__name__, "sto_physics.py")   # a Ctrl-C while importing: one line, 130
 from controller_fmu import fuzzypd_model
+from cosim.core.monolithic import LOOP_COLUMNS, FuzzyPDLaw, closed_loop
 from cosim.core.ssp import ROOT
 from human_fmu import humanmotion_model
 from plant_fmu import exoplant_model
@@ -57,34 +59,17 @@ def at_rest(m_load: float, pose, seconds: float = 1.0, R_brake: float = 0.0):
     return peak, math.hypot(fx, fy), x[:2]
 
 
-def run(m_load: float, sto=lambda t: (0.0, 0.0), drive=lambda t, u: u, R_brake: float = 0.0):
-    """The closed loop; ``sto(t)`` the STO flags over the step from ``t``, ``drive(t, U)`` the
-    voltages the drives apply. Returns the times and |F_HM| at every communication point."""
+def run(m_load: float, sto=None, drive=None, R_brake: float = 0.0):
+    """The closed loop (:func:`cosim.core.monolithic.closed_loop`, the fuzzy PD); ``sto(t)``
+    the STO flags over the step from ``t``, ``drive(t, U)`` the voltages the drives apply.
+    Returns the times and |F_HM| at every communication point."""
     em, hm, ctl = models()
     p = em.PlantParameters(m_load=m_load, R_brake=R_brake)
-    stepper = em.Stepper(p)
-    law = ctl.make_law(ctl.ControllerParameters())
-    state, ev = ctl.initial_state(), None
-    U = ctl.first_output(law).U
     wearer = hm.paper_motion(A, F)        # with the FMU's default onset (Eq. H4)
-    qh = wearer(0.0)
-    x = (qh[0], qh[1], 0.0, 0.0, 0.0, 0.0)
-    times, forces = [], []
-    n = round(STOP / H)
-    for k in range(n + 1):
-        t = k * H
-        qh = wearer(t)
-        (fx, fy, _), thm = em.interaction(p, x[:2], qh[:2])
-        times.append(t)
-        forces.append(math.hypot(fx, fy))
-        if k == n:
-            break
-        tl = (p.Kt * x[4], p.Kt * x[5])
-        x = stepper.step(x, (*drive(t, U), qh[0], qh[1], qh[2], qh[3], *sto(t)), H)
-        ev = law.evaluate(state, thm, tl)
-        state = law.commit(state, ev, thm, H)
-        U = ev.U
-    return times, forces
+    rows = closed_loop(p, FuzzyPDLaw(ctl.ControllerParameters()), lambda k: wearer(k * H),
+                       round(STOP / H), H, sto=sto, drive=drive)
+    fx, fy = LOOP_COLUMNS.index("plant.Fx"), LOOP_COLUMNS.index("plant.Fy")
+    return rows[:, 0].tolist(), [math.hypot(a, b) for a, b in rows[:, [fx, fy]].tolist()]
 
 
 def peak_from(times, forces, t0):

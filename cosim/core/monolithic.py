@@ -191,7 +191,10 @@ def controller_law(model_identifier: str, values: dict):
 
 def closed_loop(plant, law, motion: Callable[[int], Sequence[float]], n: int, h: float,
                 t0: float = 0.0, x0: Optional[Tuple[float, ...]] = None,
-                stepper=None, supervisor: Optional[SupervisorModel] = None) -> np.ndarray:
+                stepper=None, supervisor: Optional[SupervisorModel] = None,
+                sto: Optional[Callable[[float], Tuple[float, float]]] = None,
+                drive: Optional[Callable[[float, Tuple[float, float]], Sequence[float]]] = None
+                ) -> np.ndarray:
     """The loop itself: ``n`` steps of ``h`` from ``t0``, ``n + 1`` rows (both ends).
 
     ``plant``: ``exoplant_model.PlantParameters``; ``law``: an object with ``columns``,
@@ -200,10 +203,16 @@ def closed_loop(plant, law, motion: Callable[[int], Sequence[float]], n: int, h:
     dq_H1, dq_H2)`` at step ``k``; ``x0``: the plant's start (default: at the wearer's pose
     of step 0, at rest, no current); ``supervisor``: a :class:`SupervisorModel` in the loop
     (its STO to the plant, and while its fallback law drives, its ``U_fallback`` instead of the
-    controller's ``U``), or none. Columns: :data:`LOOP_COLUMNS`, then ``law.columns``, then
+    controller's ``U``), or none; ``sto(t)``, without a supervisor: the plant's per-joint
+    safe-torque-off flags ``(STO_1, STO_2)`` over the step from ``t`` (Eq. P10); ``drive(t,
+    (U_1, U_2))``: the voltages the drives apply over that step given the ones commanded (a
+    dead drive: its 0). Columns: :data:`LOOP_COLUMNS`, then ``law.columns``, then
     ``supervisor.columns``. Raises ``exoplant_model.DivergenceError`` if the plant diverges.
     """
     from plant_fmu import exoplant_model
+    if sto is not None and supervisor is not None:
+        raise ConfigurationError("closed_loop: sto and a supervisor both set the plant's STO; "
+                                 "give one of them")
     stepper = stepper if stepper is not None else exoplant_model.Stepper(plant)
     step, plant_outputs = stepper.step, stepper.outputs     # the FMU's own (compiled) code
     output, advance = law.output, law.advance
@@ -224,10 +233,13 @@ def closed_loop(plant, law, motion: Callable[[int], Sequence[float]], n: int, h:
         append(row if supervisor is None else (*row, *supervisor.row()))
         if k == n:
             break
-        if supervisor is None:
+        if supervisor is None and sto is None and drive is None:
             x = step(x, (out[0], out[1], qh[0], qh[1], qh[2], qh[3]), h)
         else:
-            u1, u2, sto1, sto2 = supervisor.drive(out)
+            u1, u2, sto1, sto2 = (supervisor.drive(out) if supervisor is not None
+                                  else (out[0], out[1], *(sto(t) if sto else (0.0, 0.0))))
+            if drive is not None:
+                u1, u2 = drive(t, (u1, u2))
             x = step(x, (u1, u2, qh[0], qh[1], qh[2], qh[3], sto1, sto2), h)
         advance(THM, TL, h)
         if supervisor is not None:      # its sample at t_k, output from t_(k+1) on
