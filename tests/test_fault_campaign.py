@@ -1,5 +1,6 @@
-"""The fault campaign (cosim/studies/faults.py): its catalogue, its physics bound, one run of
-each kind of case, and the whole short campaign through the command line."""
+"""The fault campaign (cosim/studies/faults.py): its catalogue, one run of each kind of case,
+and the whole short campaign through the command line (its physics: test_faults_physics.py,
+its report: test_faults_report.py)."""
 import csv
 import json
 import math
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 from cosim.core import ssp
-from cosim.studies import faults
+from cosim.studies import faults, faults_report
 
 
 @pytest.fixture(autouse=True)
@@ -58,62 +59,7 @@ def test_sensor_faults_reach_every_consumer_and_output_faults_the_controllers_ou
     assert f == [] and (e[0].variable, e[0].value) == ("plant.m_load", 0.0)
 
 
-def test_the_following_force_balances_the_torque_free_joints():
-    model, p = faults._plant(10.0)
-    at_rest = ((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
-    assert faults.following_force(*at_rest, 10.0, ("shoulder", "elbow")) == pytest.approx(
-        0.0, abs=1e-6), "the arm hanging at rest needs no force"
-    horizontal = ((math.pi / 2, 0.0), (0.0, 0.0), (0.0, 0.0))
-    held = faults.following_force(*horizontal, 10.0, ("shoulder", "elbow"))
-    # the arm and 10 kg horizontal: about the weight of the load and most of the arm
-    assert 100.0 < held < 200.0
-    # the same pose, moving: the braking of both drives adds
-    moving = faults.following_force((math.pi / 2, 0.0), (1.0, 0.0), (0.0, 0.0), 10.0,
-                                    ("shoulder", "elbow"))
-    assert moving > held
-    # one joint free: the other may help, so it needs less
-    assert faults.following_force(*horizontal, 10.0, ("elbow",)) < held
-
-
-def test_torque_off_costs_the_moving_wearer_its_braking():
-    """Both drives off (STO, armature closed through the 20 Ohm braking resistor: 36/21
-    N.m.s/rad per joint) during the full run's motion: quasi-steadily the wearer drags the
-    braked arm with some 40 N at 0 kg, and carries the 10 kg load's weight (98 N) and a part
-    of the links' at 10 kg; one joint off, the other commanded at best, needs less, with the
-    cuff's torque carrying the rest."""
-    # Kt Ke / (RA + R_brake): 6 * 6 / (1 + 20) with the default braking resistor
-    assert faults.braking() == pytest.approx(36.0 / 21.0)
-    stuck = faults.physics(faults._ENTRIES["THM_stuck"], "shoulder", 0.0, faults.FULL)
-    assert set(stuck) == {"safe_state_N"} and 20.0 < stuck["safe_state_N"] < 80.0
-    dead = faults.physics(faults._ENTRIES["motor_dead"], "shoulder", 10.0, faults.FULL)
-    assert 98.1 < dead["safe_state_N"] < 150.0 and dead["best_N"] < dead["safe_state_N"]
-    assert dead["best_Tz_Nm"] > 10.0
-
-
-def test_uncontainable_when_no_reaction_keeps_the_limit():
-    phys = dict(safe_state_N=600.0)
-    assert faults.containment(120.0, 500.0, phys, 300.0) is None, "left running it stays within"
-    assert faults.containment(400.0, 100.0, phys, 300.0) is None, \
-        "switched off at once it stays within"
-    assert faults.containment(400.0, 500.0, phys, 140.0) is None, \
-        "the supervisor tripped at the onset stays within"
-    assert faults.containment(400.0, 500.0, phys) is None, \
-        "no reference run: the supervised run stayed within"
-    assert faults.containment("", 500.0, phys, 300.0) is None, "not run"
-    verdict = faults.containment(400.0, 500.0, phys, 300.0)
-    assert verdict == ("uncontainable: left running 400 N; both drives off from the onset 500 N "
-                       f"(each brakes the wearer's motion at {faults.braking():.0f} N.m.s/rad; "
-                       "quasi-steady 600 N); the supervisor tripped at the onset 300 N; "
-                       "all > 150 N")
-    verdict = faults.containment(400.0, 500.0, dict(safe_state_N=600.0, best_N=90.0,
-                                                    best_Tz_Nm=40.0), 300.0)
-    assert verdict.endswith("; computed bound: commanding the healthy drive could hold ~90 N "
-                            "with the cuff carrying ~40 N.m quasi-steadily (the dead joint's "
-                            "swing on the cuff's spring left out)")
-    verdict = faults.containment(400.0, 500.0, dict(safe_state_N=600.0, best_N=90.0,
-                                                    best_Tz_Nm=40.0), 178.0, faults.ONE_DRIVE)
-    assert (f"; {faults.ONE_DRIVE} 178 N; all > 150 N; computed bound:") in verdict
-    assert faults.ONE_DRIVE.startswith("the supervisor's own reaction (S10")
+def test_the_load_after_a_case_is_the_load_its_events_leave():
     assert faults._load_after(faults.Case("load_picked_up", "-", 0.0, True)) == 10.0
     assert faults._load_after(faults.Case("THM_stuck", "elbow", 10.0, True)) == 10.0
 
@@ -141,37 +87,6 @@ def test_a_nan_sensor_leaves_the_controller_failed_and_the_run_going(ssp_path):
     assert math.isfinite(row["peak_force_N"])
 
 
-def test_the_headline_counts_the_whole_run_beside_the_onset_on():
-    def row(sup, run, after, reason=""):
-        return dict(supervisor=sup, peak_force_run_N=run, peak_force_N=after, reason=reason)
-    rows = [row(True, 151.0, 80.0), row(True, 150.0, 150.0), row(True, 200.0, 200.0,
-                                                                   "uncontainable: x"),
-            row(True, "", "", "refused: y"), row(False, 120.0, 20.0), row(False, 400.0, 400.0)]
-    assert faults.headline(rows) == (
-        "**with the supervisor 1 of 3 rows within 150 N over the whole run (2 after the onset "
-        "alone), 1 `uncontainable:`; without it 1 of 2 rows within 150 N over the whole run "
-        "(1 after the onset alone).**")
-
-
-def test_the_readme_table_is_written_between_its_markers(tmp_path):
-    table = tmp_path / "faults.csv"
-    faults.write_csv([dict(fault="THM_stuck", joint="elbow", m_load=10.0, supervisor=True,
-                           detected=True, detect_ms=1.0, safe_ms=1.0, peak_force_run_N=151.25,
-                           peak_force_N=12.345678, peak_THM_Nm=1.0, peak_error_rad=0.5,
-                           reason="torque")], table)
-    assert table.read_text().splitlines() == [
-        ",".join(faults.COLUMNS), "THM_stuck,elbow,10,true,true,1,1,151.2,12.35,1,0.5,torque"]
-    readme = tmp_path / "README.md"
-    readme.write_text(f"a\n{faults.README_BEGIN}\nold\n{faults.README_END}\nb\n")
-    assert faults.update_readme(readme, table)
-    text = readme.read_text()
-    assert "old" not in text and "| THM_stuck | elbow | 10 | true |" in text
-    assert text.startswith("a\n") and text.endswith(f"{faults.README_END}\nb\n")
-    other = tmp_path / "other.md"
-    other.write_text("no markers\n")
-    assert not faults.update_readme(other, table) and other.read_text() == "no markers\n"
-
-
 @pytest.mark.slow
 @pytest.mark.fmu
 def test_the_short_campaign_writes_every_row_the_report_and_a_figure_per_fault(tmp_path,
@@ -191,7 +106,7 @@ def test_the_short_campaign_writes_every_row_the_report_and_a_figure_per_fault(t
         if r["supervisor"] == "false":
             assert r["detected"] == "false" and float(r["peak_force_N"]) >= 0
     report = (tmp_path / "report.md").read_text()
-    assert faults.markdown_table(tmp_path / "faults.csv") in report
+    assert faults_report.markdown_table(tmp_path / "faults.csv") in report
     for e in faults.CATALOGUE:
         assert (tmp_path / f"fault_{e.name}.png").stat().st_size > 10000
         assert f"![{e.name}](fault_{e.name}.png)" in report

@@ -10,7 +10,7 @@ docs/RESULTS.md):
   ``cosim.studies.paper_report.README_BEGIN`` / ``README_END``, from
   ``OUT/paper/verdicts.csv`` and the force limit in ``OUT/paper/paper_metrics.json``;
 * the short fault campaign's table, between the markers of
-  ``cosim.studies.faults.README_BEGIN`` / ``README_END``, from ``OUT/faults/faults.csv``;
+  ``cosim.studies.faults_report.README_BEGIN`` / ``README_END``, from ``OUT/faults/faults.csv``;
 * when ``OUT/adaptation/adaptation.json`` is there (``cosim/run.py paper --adaptation``, not
   part of ``make run``): the adaptation study's paragraph, in README.md and
   controller_fmu/README.md (``python -m cosim.studies.adaptation --readme``), and its per-cell
@@ -69,7 +69,7 @@ def main(argv=None) -> int:
                                                       str(ROOT / "docs" / "RESULTS.md")],
                         help="the files whose marked blocks are rewritten")
     args = parser.parse_args(argv)
-    from cosim.studies import faults, paper_report
+    from cosim.studies import faults_report, paper_report
     out, docs = Path(args.out), [Path(d) for d in args.docs]
     need = [out / "paper" / "verdicts.csv", out / "paper" / "paper_metrics.json",
             out / "faults" / "faults.csv"]
@@ -80,7 +80,7 @@ def main(argv=None) -> int:
         return 2
     f_max = json.loads(need[1].read_text())["analysis"]["f_max"]
     blocks = (("the paper's verdicts", lambda d: paper_report.update_readme(d, need[0], f_max)),
-              ("the short fault campaign's table", lambda d: faults.update_readme(d, need[2])))
+              ("the short fault campaign's table", lambda d: faults_report.update_readme(d, need[2])))
     for what, write in blocks:
         into = [d for d in docs if d.is_file() and write(d)]
         if into:
