@@ -1,6 +1,6 @@
 """The adaptation study (paper --adaptation): its designs' parametrisation, the load pick-up
 of the tuning loop, the comparison and its verdict, the tuned file it writes, its command
-line's refusals."""
+line's refusals (its report and README paragraph: test_adaptation_report.py)."""
 import math
 import shutil
 
@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from cosim.studies import adaptation as ad
+from cosim.studies import adaptation_report as adr
 from cosim.studies import tuning as tc
 from test_cosim_cli import assert_one_line_error, run
 
@@ -170,11 +171,11 @@ def test_the_adaptation_pays_only_beyond_the_optimisers_spread():
     assert c["noise"] == pytest.approx(0.02)
     assert c["per_cell"][0]["gain"] == pytest.approx(1.04)
     assert c["pays"] == ["0 kg"], "4 % > 2 % of spread; 0.98 does not pay"
-    assert "beats the best fixed PD" in ad.verdict(c) and "in 0 kg" in ad.verdict(c)
+    assert "beats the best fixed PD" in adr.verdict(c) and "in 0 kg" in adr.verdict(c)
     fixed[1]["J"] = 0.0110                      # a spread of 10 %: nothing pays
     c = ad.compare(adaptive, fixed)
     assert c["pays"] == []
-    assert ad.verdict(c).startswith("the adaptation does not beat the best fixed PD by more "
+    assert adr.verdict(c).startswith("the adaptation does not beat the best fixed PD by more "
                                     "than the optimiser's spread (10 % of J) in any cell")
 
 
@@ -221,18 +222,6 @@ def test_the_study_writes_the_adaptive_design_and_keeps_the_rest(tmp_path):
     assert path.read_text().count("cosim/run.py paper --adaptation --write-tuned") == 1
 
 
-def test_the_span_sentence_says_why_the_span_is_short():
-    rec = dict(adaptive=dict(span=[1.6, 2.0], cells=[{}], nfev=900, least_force=dict(
-        n=12, peak_force=131.5, cell="10 kg", safe=False)))
-    s = ad.span_sentence(rec)
-    assert s.startswith("the shipped design's scheduled Kp spans 1.6 : 1 (shoulder) and 2 : 1 "
-                        "(elbow) over the 0 kg run, short of the 2 : 1 asked: of the 900 ")
-    assert "the 12 robustly stable ones with the authority to span 2 : 1 at both joints " \
-           "pressed at least 131.5 N into the wearer (10 kg), over the 120 N limit" in s
-    rec["adaptive"]["span"] = [2.1, 2.0]
-    assert ad.span_sentence(rec).endswith("at least the 2 : 1 asked")
-
-
 @pytest.mark.parametrize("args, match", [
     (["paper", "--write-tuned"], r"--write-tuned and --map-corner with --adaptation"),
     (["paper", "--map-corner"], r"--write-tuned and --map-corner with --adaptation"),
@@ -251,39 +240,6 @@ def test_the_adaptation_options_belong_to_paper(tmp_path):
     assert_one_line_error(p, 2, r"--adaptation: not an option of 'default'|--adaptation goes "
                                 r"with 'paper'")
     assert not math.isnan(ad.F_LIMIT)
-
-
-def _study_record():
-    cells = [dict(cell=c[0], position=[0.01, 0.01], torque=[1.0, 1.0], peak_force=100.0 + k,
-                  span=[1.9, 2.1], saturated=0.0) for k, c in enumerate(ad.CELLS)]
-    fixed = [dict(seed=s, J=0.02 + 0.001 * s, J_rms=0.02 + 0.001 * s, cells=[
-        dict(c, position=[0.005, 0.005]) for c in cells]) for s in (1, 2)]
-    adaptive = dict(J=1.1, J_rms=0.04, cells=cells, span=[1.9, 2.1], nfev=50,
-                    least_force=dict(n=3, peak_force=140.0, cell="10 kg", safe=False))
-    rec = dict(adaptive=adaptive, fixed=fixed)
-    rec.update(ad.compare(adaptive, fixed))
-    return rec
-
-
-def test_the_readmes_paragraph_is_written_from_the_study_between_its_markers(tmp_path):
-    rec = _study_record()
-    text = ad.readme_paragraph(rec)
-    assert text.startswith("**A scheduler with authority does not pay here.**")
-    assert "the best adaptive fuzzy PD tracks to a mean position RMS of 0.04 rad, the best " \
-           "fixed PD to 0.021 rad" in text
-    assert "0 kg 0.5, 5 kg 0.5" in text and "its peak force is 103 N" in text
-    assert "short of the 2 : 1 asked" in text and "at least 140 N" in text
-    readme = tmp_path / "README.md"
-    readme.write_text(f"intro\n{ad.README_BEGIN}\nold text 0.123\n{ad.README_END}\nrest\n")
-    assert ad.update_readme(readme, rec)
-    assert readme.read_text() == (f"intro\n{ad.README_BEGIN}\n{text}\n{ad.README_END}\n"
-                                  "rest\n")
-    other = tmp_path / "other.md"
-    other.write_text("no markers\n")
-    assert not ad.update_readme(other, rec) and other.read_text() == "no markers\n"
-    for path in (tc.ctl.TUNED_GAINS_FILE.parent / "README.md",
-                 tc.ctl.TUNED_GAINS_FILE.parents[1] / "README.md"):
-        assert ad.README_BEGIN in path.read_text() and ad.README_END in path.read_text()
 
 
 def test_the_readme_command_says_what_is_missing(tmp_path):
