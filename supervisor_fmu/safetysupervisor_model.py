@@ -18,7 +18,8 @@ joint, ``trip_time`` the sample time at which it was seen; :class:`Reaction` the
 joints with the fallback law -- or, for a drive that disagrees with its armature model, that
 drive off and the other on the one-drive law (Eq. S13, ``safetysupervisor_onedrive``) -- or
 switches them off (STO) where no law can run or ``safe_state = 0`` (README section 5). Only a
-reset (a new value of the ``reset`` parameter) at a sample where every check passes clears the latch.
+reset (a new value of the ``reset`` parameter) at a sample where every check passes clears the
+latch.
 
 Written in scalar Python floats, like the plant's and the controller's models: this runs
 every communication step. :class:`PythonSupervisor` is the reference; its compiled twin

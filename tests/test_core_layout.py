@@ -1,4 +1,5 @@
-"""The compiled cores' C enums checked field by field against the Python tables (tools/core_layout.py).
+"""The compiled cores' C enums checked field by field against the Python tables
+(tools/build_fmus.py compare_layout).
 
 ``make fmus`` (tools/build_fmus.py) runs the check before it compiles a core: a field missing,
 extra or placed differently in C stops the build with one line naming it. Here the real
@@ -15,7 +16,6 @@ from conftest import ROOT
 
 sys.path.insert(0, str(ROOT / "tools"))
 import build_fmus  # noqa: E402
-from tools import core_layout  # noqa: E402
 
 from plant_fmu import exoplant_model as em  # noqa: E402
 from supervisor_fmu import safetysupervisor_model as sm  # noqa: E402
@@ -46,13 +46,13 @@ def test_the_tables_name_each_position_and_code_once():
                                             (SUPERVISOR_C, sm.core_layout)],
                          ids=["plant", "supervisor"])
 def test_the_sources_match_their_tables(source, layout):
-    core_layout.check(source, layout())
+    build_fmus.compare_layout(source, layout())
 
 
 def test_each_enum_of_the_sources_is_checked():
     """Every enumerator of both cores is named by its model's table (none left unchecked)."""
     for source, layout in ((PLANT_C, em.core_layout()), (SUPERVISOR_C, sm.core_layout())):
-        names = {n for block in core_layout.enumerators(source.read_text()) for n in block}
+        names = {n for block in build_fmus.enumerators(source.read_text()) for n in block}
         assert names <= set(layout), names - set(layout)
 
 
@@ -74,6 +74,8 @@ REFUSED = [
      r"has EXTRA, which no Python table gives"),
     ("constants out of order", PLANT_C, r"GA, GC", "GC, GA", em.core_layout,
      r"GA = 12 in C but CORE_CONSTANTS\[11\] Ga = 11 in Python"),
+    ("source not compiling", PLANT_C, r"RBLA, NPAR", "RBLA, NPAR,,", em.core_layout,
+     r"^build_fmus: exoplant_core.c does not compile: .*error"),
 ]
 
 
@@ -83,8 +85,8 @@ REFUSED = [
 def test_a_changed_layout_is_refused_naming_the_field(tmp_path, what, source, old, new, layout,
                                                       refusal):
     copy = edited(tmp_path, source, old, new)
-    with pytest.raises(core_layout.LayoutError, match=refusal):
-        core_layout.check(copy, layout())
+    with pytest.raises(build_fmus.LayoutError, match=refusal):
+        build_fmus.compare_layout(copy, layout())
 
 
 @needs_cc
