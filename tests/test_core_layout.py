@@ -107,3 +107,14 @@ def test_every_module_of_the_supervisor_ships_in_its_fmu():
     here = {p.name for p in (ROOT / "supervisor_fmu").glob("safetysupervisor_*.py")
             if not p.is_symlink()}
     assert here <= shipped, here - shipped
+
+
+@pytest.mark.fmu
+def test_the_built_supervisor_ships_every_module_under_its_prefix():
+    """The built FMU ships each module under its prefix (fmus/SafetySupervisor.fmu)."""
+    import zipfile
+    from conftest import built_fmu
+    with zipfile.ZipFile(built_fmu("SafetySupervisor")) as z:
+        shipped = {n.rsplit("/", 1)[1] for n in z.namelist() if n.startswith("resources/")}
+    for p in (ROOT / "supervisor_fmu").glob("safetysupervisor_*.py"):
+        assert p.name in shipped, f"fmus/SafetySupervisor.fmu lacks {p.name}: run 'make fmus'"
