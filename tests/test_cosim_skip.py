@@ -22,6 +22,7 @@ from conftest import ROOT
 from fmi_helpers import log_master_calls
 
 sys.path.insert(0, str(ROOT))
+from cosim import testing  # noqa: E402
 from cosim.core import exchange, ssp  # noqa: E402
 from cosim.core.exchange import RealOp, StepOp  # noqa: E402
 from cosim.core.manipulators import CALLBACK, Event, Fault  # noqa: E402
@@ -119,8 +120,8 @@ def run_loop(kind):
 
 @pytest.mark.parametrize("kind", ["compiled", "python"])
 def test_a_set_sends_only_the_inputs_whose_values_changed_to_the_bit(kind):
-    if kind == "compiled" and not exchange.available():
-        pytest.skip("cosim/core/libexoexchange.so is not built: run 'make fmus'")
+    if kind == "compiled":
+        testing.require_core(exchange.available(), "cosim/core/libexoexchange.so")
     log, skipped, record = run_loop(kind)
     gathered = {k: pairs for name, k, pairs in log if name == "gathered"}
     assert gathered == {k: sent(want) for k, (_, want) in enumerate(SCRIPT) if want}
@@ -135,7 +136,7 @@ def test_a_set_sends_only_the_inputs_whose_values_changed_to_the_bit(kind):
     np.testing.assert_array_equal(record[:, 0], np.arange(len(SCRIPT)) * H)
 
 
-@pytest.mark.skipif(not exchange.available(), reason="libexoexchange.so is not built")
+@testing.needs_core(exchange.available(), "cosim/core/libexoexchange.so")
 def test_both_loops_make_the_same_calls():
     compiled, python = run_loop("compiled"), run_loop("python")
     assert compiled[0] == python[0]
@@ -184,8 +185,8 @@ def case_setup(monkeypatch, default_system, algorithm, loop):
     sc, system = default_system
     if loop == "python":
         monkeypatch.setenv(exchange.ENV, "python")
-    elif not exchange.available():
-        pytest.skip("cosim/core/libexoexchange.so is not built: run 'make fmus'")
+    else:
+        testing.require_core(exchange.available(), "cosim/core/libexoexchange.so")
     return sc.with_options(algorithm=algorithm), system
 
 
