@@ -1,7 +1,7 @@
 """HumanMotion: FMI 2.0 co-simulation source of the wearer's joint motion (pythonfmu).
 
-The model is ``humanmotion_model`` (README Eqs. H1-H4): the paper's sinusoid (Eq. 9) with
-``amplitude`` and ``frequency``, or the replay of a recorded CSV named by ``recording``, faded
+The model is ``humanmotion_model`` (README Eqs. H1-H5): the paper's sinusoid (Eq. 9) with
+``amplitude`` and ``frequency``, the elbow turning over ``reversal`` seconds (Eq. H5), or the replay of a recorded CSV named by ``recording``, faded
 in from rest over ``onset`` seconds from the start time (Eq. H4). Outputs at a communication
 point ``t`` are the motion at ``t``.
 """
@@ -16,7 +16,7 @@ _INF = math.inf
 _sinusoid = model.sinusoid
 PARAMETER_INFO = model.PARAMETER_INFO
 #: registered after the outputs (value references of earlier variables unchanged)
-LATER_PARAMETERS = ("onset",)
+LATER_PARAMETERS = ("onset", "reversal")
 
 #: (name, unit, description) of the outputs (none depends directly on an input: there are none)
 OUTPUTS = (
@@ -32,8 +32,8 @@ class HumanMotion(base.SlaveBase):
     """The wearer: the paper's sinusoidal test motion or a recorded one, faded in from rest."""
 
     description = ("Wearer's shoulder and elbow motion: q_H1 = A sin(2 pi f t), "
-                   "q_H2 = A |sin(2 pi f t)| (paper Eq. 9), or a recorded CSV, faded in from "
-                   "rest over the onset")
+                   "q_H2 = A |sin(2 pi f t)| (paper Eq. 9) with the elbow's reversal rounded, or "
+                   "a recorded CSV, faded in from rest over the onset")
     refusals = (model.MotionError,)
 
     def __init__(self, **kwargs):
@@ -64,6 +64,7 @@ class HumanMotion(base.SlaveBase):
             raise model.MotionError(f"parameter frequency = {p['frequency']!r} Hz is not "
                                     "physical: it must be finite and >= 0")
         model.check_onset(p["onset"])
+        model.check_reversal(p["reversal"], p["frequency"])
         self._source = model.load_recording(self.recording) if self.recording else None
         self._wave, self._motion = self._motion_from(self._time)
         self._evaluate()
@@ -79,11 +80,16 @@ class HumanMotion(base.SlaveBase):
 
     def _motion_from(self, t0):
         """The source's motion and the motion through the onset from ``t0`` (Eq. H4), from the
-        current parameters; in initialization mode an unusable onset counts as 0 (it is
-        refused when initialization ends)."""
+        current parameters; in initialization mode an unusable onset or reversal counts as 0
+        (it is refused when initialization ends)."""
         p = self._parameter_values()
+        reversal = p["reversal"]
+        try:
+            model.check_reversal(reversal, p["frequency"])
+        except model.MotionError:
+            reversal = 0.0
         wave = (self._source.sample if self._source is not None else
-                functools.partial(_sinusoid, p["amplitude"], p["frequency"]))
+                functools.partial(_sinusoid, p["amplitude"], p["frequency"], reversal=reversal))
         onset = p["onset"]
         if not (math.isfinite(onset) and onset >= 0.0):
             onset = 0.0

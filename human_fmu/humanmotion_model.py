@@ -7,6 +7,13 @@ Two sources of the joint angles ``q_H`` and velocities ``dq_H``:
   the right-hand derivative is taken: the elbow starts every half period moving up. The kink
   is found from ``2 f t`` being whole (to 1e-9), not from the sign of a rounded ``sin``, whose
   ``sin(pi) = 1.2e-16`` would otherwise send the elbow the wrong way for a whole step;
+* the elbow's reversal (Eq. H5): with ``reversal = T_r > 0`` the kinks of ``|sin|`` at
+  ``t_k = k / (2 f)``, ``k = 1, 2, ...`` are rounded: within ``T_r / 2`` of each reversal the
+  elbow follows the even quartic that meets ``A |sin|`` with its angle, velocity and
+  acceleration at the window's ends, so that it turns with a bounded acceleration instead of a
+  velocity step of ``2 A w``; outside those windows it is Eq. H1 bit for bit. The kink at
+  ``t = 0`` is the motion's start, not a turn (the onset starts it from rest, at full extension
+  as in the paper); ``T_r = 0`` is the paper's ``|sin|``;
 * a recording (Eq. H3): a CSV with columns ``time``, ``shoulder.qH``, ``elbow.qH`` [s, rad],
   interpolated linearly; the velocity is the slope of the segment that starts at ``t``, so a
   plant that moves ``q_H`` linearly over a step that matches the samples lands exactly on the
@@ -28,8 +35,9 @@ try:                                    # as human_fmu.humanmotion_model (the ma
 except ImportError:                     # as the FMU's top-level module
     from humanmotion_model_common import check_series, read_series
 
-__all__ = ["MotionError", "sinusoid", "Recording", "load_recording", "CSV_COLUMNS",
-           "PARAMETER_INFO", "ONSET", "envelope", "Onset", "paper_motion"]
+__all__ = ["MotionError", "sinusoid", "acceleration", "kinematics", "Recording",
+           "load_recording", "CSV_COLUMNS", "PARAMETER_INFO", "ONSET", "REVERSAL", "envelope",
+           "Onset", "paper_motion", "check_reversal"]
 
 CSV_COLUMNS = ("time", "shoulder.qH", "elbow.qH")
 
@@ -37,6 +45,14 @@ CSV_COLUMNS = ("time", "shoulder.qH", "elbow.qH")
 #: wearer without the start's force peak (human_fmu/README.md, H4), short enough to end before
 #: the fault campaign's onset at 1 s
 ONSET = 0.5
+
+#: the default duration of the elbow's reversal (Eq. H5) [s]: the turn's acceleration rises from
+#: about 0 to its peak over the first half and falls back over the second, and so must the net
+#: torque of the wearer's elbow muscles; a muscle's tension takes ~100 ms to rise to its
+#: maximum (and no less to relax), so a turn takes at least ~2 x 100 ms (human_fmu/README.md,
+#: H5). It leaves the paper's |sin| unchanged on 80 % or more of every half period of the
+#: studied motions (1 s at 1/2 Hz)
+REVERSAL = 0.2
 
 #: the FMU's parameters: name -> default, unit, description, min (the one home of their defaults)
 PARAMETER_INFO = {
@@ -48,6 +64,11 @@ PARAMETER_INFO = {
     "onset": dict(default=ONSET, unit="s", min=0.0,
                   description="duration of the smooth onset from rest at the start (Eq. H4) [s]; "
                               "0 for the paper's motion from the first instant"),
+    "reversal": dict(default=REVERSAL, unit="s", min=0.0,
+                     description="duration of the elbow's reversal, its turn at A |sin| = 0 "
+                                 "with a bounded acceleration (Eq. H5) [s], at most half the "
+                                 "period 1/(2 frequency); 0 for the paper's |sin| with its "
+                                 "velocity step"),
 }
 
 
@@ -55,12 +76,19 @@ class MotionError(ValueError):
     """The motion's parameters or its recording are unusable."""
 
 
-def sinusoid(amplitude: float, frequency: float, t: float) -> Tuple[float, float, float, float]:
-    """Eqs. H1-H2: ``(q_H1, q_H2, dq_H1, dq_H2)`` of the paper's motion at time ``t``."""
+def sinusoid(amplitude: float, frequency: float, t: float,
+             reversal: float = 0.0) -> Tuple[float, float, float, float]:
+    """Eqs. H1-H2: ``(q_H1, q_H2, dq_H1, dq_H2)`` of the paper's motion at time ``t``; with
+    ``reversal > 0`` (checked by :func:`check_reversal`) the elbow turns by Eq. H5."""
     w = 2.0 * math.pi * frequency
     s, c = math.sin(w * t), math.cos(w * t)
     dq1 = amplitude * w * c
     u = 2.0 * frequency * t              # |sin| has a kink where u is a whole number
+    if reversal > 0.0 and frequency > 0.0 and round(u) >= 1:
+        d = t - round(u) / (2.0 * frequency)         # the time from the nearest reversal
+        if abs(d) < 0.5 * reversal:
+            q2, dq2, _ = _turn(amplitude, w, 0.5 * reversal, d)
+            return amplitude * s, q2, dq1, dq2
     if abs(u - round(u)) <= 1e-9 * max(1.0, abs(u)):
         dq2 = abs(dq1)                   # at a kink (decided on u, not on a rounded sin)
     elif s > 0.0:
@@ -68,6 +96,56 @@ def sinusoid(amplitude: float, frequency: float, t: float) -> Tuple[float, float
     else:
         dq2 = -dq1
     return amplitude * s, amplitude * abs(s), dq1, dq2
+
+
+def _turn(amplitude: float, w: float, half: float, d: float) -> Tuple[float, float, float]:
+    """Eq. H5: the elbow's ``(q, dq, ddq)`` at ``d`` seconds from a reversal, ``|d| < half``:
+    ``q = b0 + b2 v^2 + b4 v^4``, ``v = d / half``, the even quartic that meets ``A |sin w t|``
+    at ``|d| = half`` with its value, slope and curvature (``x = w half``)."""
+    x = w * half
+    sx, cx = math.sin(x), math.cos(x)
+    b4 = -amplitude * x * (x * sx + cx) / 8.0
+    b2 = amplitude * x * (3.0 * cx + x * sx) / 4.0
+    b0 = amplitude * (sx - x * (5.0 * cx + x * sx) / 8.0)
+    v = d / half
+    v2 = v * v
+    return (b0 + v2 * (b2 + v2 * b4), v * (2.0 * b2 + 4.0 * b4 * v2) / half,
+            (2.0 * b2 + 12.0 * b4 * v2) / (half * half))
+
+
+def acceleration(amplitude: float, frequency: float, t: float,
+                 reversal: float = 0.0) -> Tuple[float, float]:
+    """``(ddq_H1, ddq_H2)`` of :func:`sinusoid`'s motion at ``t``: ``-A w^2 sin wt``,
+    ``-A w^2 |sin wt|`` (Eq. H2's derivatives; for ``reversal = 0`` the impulse at the elbow's
+    kinks is left out), within a reversal's window Eq. H5's."""
+    w = 2.0 * math.pi * frequency
+    s = math.sin(w * t)
+    k = round(2.0 * frequency * t)
+    if reversal > 0.0 and frequency > 0.0 and k >= 1:
+        d = t - k / (2.0 * frequency)
+        if abs(d) < 0.5 * reversal:
+            return -amplitude * w * w * s, _turn(amplitude, w, 0.5 * reversal, d)[2]
+    return -amplitude * w * w * s, -amplitude * w * w * abs(s)
+
+
+def kinematics(amplitude: float, frequency: float, t: float, reversal: float = 0.0):
+    """``((q_H1, q_H2), (dq_H1, dq_H2), (ddq_H1, ddq_H2))`` of :func:`sinusoid`'s motion at
+    ``t`` (without the onset), for the models that need the wearer's acceleration."""
+    q1, q2, d1, d2 = sinusoid(amplitude, frequency, t, reversal)
+    return (q1, q2), (d1, d2), acceleration(amplitude, frequency, t, reversal)
+
+
+def check_reversal(reversal: float, frequency: float) -> float:
+    """``reversal`` if Eq. H5 can use it at ``frequency``, else :class:`MotionError`."""
+    if not (math.isfinite(reversal) and reversal >= 0.0):
+        raise MotionError(f"parameter reversal = {reversal!r} s is not usable: it must be "
+                          "finite and >= 0 (0 for the paper's |sin|)")
+    if frequency > 0.0 and reversal > 0.5 / frequency:
+        raise MotionError(f"parameter reversal = {reversal!r} s is longer than half the "
+                          f"period at frequency = {frequency!r} Hz ({0.5 / frequency:g} s): "
+                          "the elbow's turns would overlap; make it at most "
+                          f"{0.5 / frequency:g} s, or 0 for the paper's |sin|")
+    return reversal
 
 
 class Recording:
@@ -145,7 +223,10 @@ class Onset:
         return a1 + r * e1, a2 + r * e2, r * d1 + dr * e1, r * d2 + dr * e2
 
 
-def paper_motion(amplitude: float, frequency: float, onset: float = ONSET, t0: float = 0.0):
-    """The paper's motion (Eqs. H1-H2) through the onset (Eq. H4): a function of ``t``, as the
-    HumanMotion FMU computes it for a run that starts at ``t0``."""
-    return Onset(lambda t: sinusoid(amplitude, frequency, t), onset, t0)
+def paper_motion(amplitude: float, frequency: float, onset: float = ONSET, t0: float = 0.0,
+                 reversal: float = REVERSAL):
+    """The paper's motion (Eqs. H1-H2) with the elbow's reversal (Eq. H5) through the onset
+    (Eq. H4): a function of ``t``, as the HumanMotion FMU computes it for a run that starts at
+    ``t0``."""
+    check_reversal(reversal, frequency)
+    return Onset(lambda t: sinusoid(amplitude, frequency, t, reversal), onset, t0)

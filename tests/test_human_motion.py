@@ -51,7 +51,7 @@ def test_envelope_is_the_quintic_smoothstep():
 
 def test_onset_starts_at_rest_and_is_the_source_after_it():
     A, f, T = math.pi / 3, 1 / 3, 0.5
-    m = hm.paper_motion(A, f, T)
+    m = hm.paper_motion(A, f, T, reversal=0.0)
     assert m(0.0) == (0.0, 0.0, 0.0, 0.0), "the wearer starts at rest"
     for t in (T, 0.5 + 1e-9, 0.77, 1.5, 2.999):      # from the onset's end: Eq. 9 bit for bit
         assert m(t) == hm.sinusoid(A, f, t), t
@@ -66,13 +66,13 @@ def test_onset_starts_at_rest_and_is_the_source_after_it():
 def test_onset_fades_in_from_the_pose_at_the_start_time():
     A, f, t0 = 0.8, 0.5, 0.3
     m = hm.paper_motion(A, f, 0.25, t0)
-    q1, q2, _, _ = hm.sinusoid(A, f, t0)
+    q1, q2, _, _ = hm.sinusoid(A, f, t0, hm.REVERSAL)
     assert m(t0) == (q1, q2, 0.0, 0.0)
-    assert m(t0 + 0.25) == hm.sinusoid(A, f, t0 + 0.25)
+    assert m(t0 + 0.25) == hm.sinusoid(A, f, t0 + 0.25, hm.REVERSAL)
 
 
 def test_no_onset_is_the_paper_motion_from_the_first_instant():
-    m = hm.paper_motion(0.5, 0.5, 0.0)
+    m = hm.paper_motion(0.5, 0.5, 0.0, reversal=0.0)
     for t in (0.0, 1e-3, 0.25, 1.0):
         assert m(t) == hm.sinusoid(0.5, 0.5, t)
 
@@ -82,6 +82,112 @@ def test_an_unusable_onset_is_refused(onset):
     with pytest.raises(hm.MotionError, match=r"parameter onset = .* s is not usable: it must "
                                              r"be finite and >= 0"):
         hm.paper_motion(0.5, 0.5, onset)
+
+
+# ------------------------------------------------------------------ Eq. H5: the reversal
+def turn_numbers(A, f, T_r):
+    """Eq. H5's quartic ``b0 + b2 v^2 + b4 v^4`` from its matching conditions at ``v = 1``
+    (``x = w T_r / 2``: ``A sin x``, slope ``A x cos x``, curvature ``-A x^2 sin x``), solved
+    as a linear system rather than by the model's closed form."""
+    x = math.pi * f * T_r
+    s, c = math.sin(x), math.cos(x)
+    M = np.array([[1, 1, 1], [0, 2, 4], [0, 2, 12]], float)
+    rhs = np.array([A * s, A * x * c, -A * x * x * s])
+    return np.linalg.solve(M, rhs)            # b0, b2, b4: value, slope, curvature at v = 1
+
+
+@pytest.mark.parametrize("A, f, T_r", [(math.pi / 3, 1 / 3, 0.2), (math.pi / 3, 0.5, 0.2),
+                                        (0.8, 0.5, 1.0), (1.0, 2.0, 0.1)])
+def test_reversal_is_the_quartic_that_meets_the_sinusoid(A, f, T_r):
+    b0, b2, b4 = turn_numbers(A, f, T_r)
+    half = T_r / 2
+    for k in (1, 2, 5):                       # the reversals at t = k / (2 f)
+        tk = k / (2 * f)
+        q1, q2, d1, d2 = hm.sinusoid(A, f, tk, T_r)
+        assert q2 == pytest.approx(b0, rel=1e-12) and abs(d2) < 1e-12, k
+        assert q1 == pytest.approx(A * math.sin(2 * math.pi * f * tk), abs=1e-15)
+        assert hm.acceleration(A, f, tk, T_r)[1] == pytest.approx(2 * b2 / half ** 2, rel=1e-12)
+        for v in (-0.7, -0.2, 0.3, 0.9):
+            q = hm.sinusoid(A, f, tk + v * half, T_r)[1]
+            assert q == pytest.approx(b0 + b2 * v ** 2 + b4 * v ** 4, rel=1e-12), (k, v)
+    assert b0 > 0.0, "the elbow turns short of full extension"
+
+
+@pytest.mark.parametrize("A, f, T_r", [(math.pi / 3, 1 / 3, 0.2), (math.pi / 3, 0.5, 0.2),
+                                        (0.8, 0.5, 1.0)])
+def test_reversal_keeps_q_dq_and_ddq_continuous_and_the_peak(A, f, T_r):
+    for tk in (1 / (2 * f), 1 / f, 2 / f):
+        for edge in (tk - T_r / 2, tk + T_r / 2):       # inside and outside the window
+            inside = [hm.kinematics(A, f, edge + e, T_r) for e in (-1e-11, 1e-11)]
+            for (qa, da, aa), (qb, db, ab) in [inside]:
+                np.testing.assert_allclose(qa, qb, atol=1e-9, err_msg=f"q at {edge}")
+                np.testing.assert_allclose(da, db, atol=1e-8, err_msg=f"dq at {edge}")
+                np.testing.assert_allclose(aa, ab, atol=1e-6, err_msg=f"ddq at {edge}")
+    t = np.linspace(1 / (4 * f), 2 / f + 1 / (4 * f), 40001)    # peak to peak, 4 turns
+    k = np.array([hm.kinematics(A, f, x, T_r) for x in t])
+    q2, dq2, ddq2 = k[:, 0, 1], k[:, 1, 1], k[:, 2, 1]
+    assert q2.max() == pytest.approx(A, rel=1e-8), "the peak is still A"
+    assert q2.min() > 0.0, "the elbow stays on its side of full extension"
+    dt = t[1] - t[0]      # dq and ddq are the derivatives (central differences)
+    np.testing.assert_allclose(dq2[1:-1], (q2[2:] - q2[:-2]) / (2 * dt), atol=2e-4,
+                               err_msg="dq_H2 against the slope of q_H2")
+    # (the jerk steps at the windows' edges, C2 not C3: an O(dt) error of the differences)
+    np.testing.assert_allclose(ddq2[1:-1], (dq2[2:] - dq2[:-2]) / (2 * dt), atol=5e-2,
+                               err_msg="ddq_H2 against the slope of dq_H2")
+    w, x = 2 * math.pi * f, math.pi * f * T_r     # bounded: the quartic's at the turn, or
+    turn = A * w * w * (3 * math.cos(x) / x + math.sin(x)) / 2     # the sinusoid's A w^2
+    assert np.abs(ddq2).max() == pytest.approx(max(turn, A * w * w), rel=1e-9)
+
+
+def test_reversal_leaves_the_paper_motion_outside_its_windows_bit_for_bit():
+    A, f, T_r = math.pi / 3, 1 / 3, 0.2
+    for t in np.linspace(0, 3, 3001):
+        d = t - round(2 * f * t) / (2 * f)
+        if abs(d) >= T_r / 2:
+            assert hm.sinusoid(A, f, t, T_r) == hm.sinusoid(A, f, t), t
+            assert hm.acceleration(A, f, t, T_r) == hm.acceleration(A, f, t), t
+
+
+def test_no_reversal_is_the_paper_sin_bit_for_bit():
+    A, f = math.pi / 3, 0.5
+    for t in np.linspace(0, 3, 3001):
+        w = 2 * math.pi * f
+        q1, q2, d1, d2 = hm.sinusoid(A, f, t, 0.0)
+        assert (q1, q2, d1) == (A * math.sin(w * t), A * abs(math.sin(w * t)),
+                                A * w * math.cos(w * t)), t
+        assert hm.acceleration(A, f, t, 0.0) == (-A * w * w * math.sin(w * t),
+                                                 -A * w * w * abs(math.sin(w * t))), t
+    m = hm.paper_motion(A, f, 0.0, reversal=0.0)
+    assert m(1.0) == hm.sinusoid(A, f, 1.0), "the velocity step at the kink, as before"
+
+
+def test_the_start_is_not_a_turn():
+    """The kink at t = 0 is where the motion starts (from rest through the onset, at the
+    paper's full extension), not a reversal: the arm and the wearer start at the same pose."""
+    A, f, T_r = math.pi / 3, 0.5, 0.2
+    for t in np.linspace(-T_r, T_r, 41):
+        assert hm.kinematics(A, f, t, T_r) == hm.kinematics(A, f, t), t
+    assert hm.paper_motion(A, f, reversal=T_r)(0.0) == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_the_default_reversal_is_in_the_fmus_motion():
+    A, f = math.pi / 3, 1 / 3
+    m = hm.paper_motion(A, f)
+    assert hm.PARAMETER_INFO["reversal"]["default"] == hm.REVERSAL > 0.0
+    assert m(1.5) == hm.sinusoid(A, f, 1.5, hm.REVERSAL) and m(1.5)[3] == 0.0
+
+
+@pytest.mark.parametrize("reversal, f, match", [
+    (-0.1, 0.5, r"parameter reversal = -0.1 s is not usable: it must be finite and >= 0 "
+                r"\(0 for the paper's \|sin\|\)"),
+    (math.nan, 0.5, r"parameter reversal = nan s is not usable"),
+    (math.inf, 0.0, r"parameter reversal = inf s is not usable"),
+    (1.5, 0.5, r"parameter reversal = 1.5 s is longer than half the period at frequency = "
+               r"0.5 Hz \(1 s\): the elbow's turns would overlap; make it at most 1 s, or 0"),
+])
+def test_an_unusable_reversal_is_refused(reversal, f, match):
+    with pytest.raises(hm.MotionError, match=match):
+        hm.paper_motion(0.5, f, 0.0, reversal=reversal)
 
 
 def write_csv(path, rows, header="time,shoulder.qH,elbow.qH"):
@@ -151,7 +257,7 @@ def run(fmu, params=None, strings=None, steps=100, h=1e-3, log=None, t0=0.0):
 
 @pytest.mark.fmu
 def test_human_fmu_gives_eq9(human):
-    rows = run(human, dict(amplitude=0.5, frequency=0.5, onset=0.0), steps=300)
+    rows = run(human, dict(amplitude=0.5, frequency=0.5, onset=0.0, reversal=0.0), steps=300)
     expect = np.array([hm.sinusoid(0.5, 0.5, k * 1e-3) for k in range(301)])
     np.testing.assert_allclose(rows, expect, atol=1e-13)
 
@@ -193,6 +299,28 @@ def test_human_fmu_refuses_a_negative_onset(human):
     with pytest.raises(FMICallException, match=r"fmi2ExitInitializationMode failed"):
         run(human, dict(onset=-1.0), log=log)
     assert any("parameter onset = -1.0 s is not usable" in m for _, st, m in log.messages)
+
+
+@pytest.mark.fmu
+def test_human_fmu_turns_the_elbow_by_eq_h5(human):
+    rows = run(human, dict(amplitude=0.5, frequency=0.5, onset=0.0, reversal=0.3), steps=1200)
+    expect = np.array([hm.sinusoid(0.5, 0.5, k * 1e-3, 0.3) for k in range(1201)])
+    np.testing.assert_allclose(rows, expect, atol=1e-13)
+    assert rows[1000, 3] == 0.0 and rows[1000, 1] > 0.0, "at rest at the turn, short of 0"
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("params, message", [
+    (dict(reversal=-1.0), "parameter reversal = -1.0 s is not usable: it must be finite"),
+    (dict(reversal=2.0, frequency=0.5),
+     "parameter reversal = 2.0 s is longer than half the period at frequency = 0.5 Hz (1 s)"),
+])
+def test_human_fmu_refuses_an_unusable_reversal(human, params, message):
+    from fmpy.fmi1 import FMICallException
+    log = FmiLog()
+    with pytest.raises(FMICallException, match=r"fmi2ExitInitializationMode failed"):
+        run(human, params, log=log)
+    assert any(message in m for _, st, m in log.messages), log.messages
 
 
 @pytest.mark.fmu
