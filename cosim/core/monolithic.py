@@ -257,7 +257,8 @@ def simulate(system: SystemSpec, settings: Dict[str, object] | None = None,
         raise ConfigurationError("the monolithic run replays the sinusoid only")
     A, f = float(values["human"]["amplitude"]), float(values["human"]["frequency"])
     t0, h = experiment.start_time, experiment.step
-    wearer = humanmotion_model.paper_motion(A, f, float(values["human"].get("onset", 0.0)), t0)
+    wearer = humanmotion_model.paper_motion(A, f, float(values["human"].get("onset", 0.0)), t0,
+                                            float(values["human"].get("reversal", 0.0)))
     model = system.components["controller"].model_identifier
     law = controller_law(model, values["controller"])
     supervisor = (SupervisorModel(values["supervisor"]) if "supervisor" in system.components

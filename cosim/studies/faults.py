@@ -53,6 +53,7 @@ from cosim.core import ssp as _ssp
 from cosim.core.errors import CosimError
 from cosim.core.manipulators import Event, Fault
 from cosim.core.master import Experiment
+from human_fmu import humanmotion_model
 
 __all__ = ["COLUMNS", "FORCE_LIMIT_N", "SUPERVISOR", "CATALOGUE", "Timing", "FULL", "SHORT",
            "Case", "cases", "run_case", "run_campaign", "containment", "physics",
@@ -414,25 +415,23 @@ def following_force(qH: Tuple[float, float], dqH: Tuple[float, float],
     return result(sol.x, sol.success)
 
 
-def wearer(amp: float, freq: float, t: float):
-    """The wearer's ``(q_H, dq_H, ddq_H)`` at ``t`` (docs/MODEL.md section 3: ``q_H1 = A sin
-    wt``, ``q_H2 = A |sin wt|``; the elbow's kinks at ``sin wt = 0`` left out)."""
-    w = 2 * math.pi * freq
-    s, c = math.sin(w * t), math.cos(w * t)
-    sign = math.copysign(1.0, s)
-    return ((amp * s, amp * abs(s)), (amp * w * c, amp * w * c * sign),
-            (-amp * w * w * s, -amp * w * w * abs(s)))
+def wearer(amp: float, freq: float, t: float, reversal: float = humanmotion_model.REVERSAL):
+    """The wearer's ``(q_H, dq_H, ddq_H)`` at ``t``: the HumanMotion FMU's motion after its
+    onset (``human_fmu/README.md`` Eqs. H1, H2, H5)."""
+    return humanmotion_model.kinematics(amp, freq, t, reversal)
 
 
-def _motion(amp: float, freq: float, timing: Timing, every: float):
+def _motion(amp: float, freq: float, timing: Timing, every: float, reversal: float):
     samples = int(round((timing.stop_time - timing.onset) / every)) + 1
-    return [wearer(amp, freq, t) for t in np.linspace(timing.onset, timing.stop_time, samples)]
+    return [wearer(amp, freq, t, reversal)
+            for t in np.linspace(timing.onset, timing.stop_time, samples)]
 
 
 @functools.lru_cache(maxsize=None)
 def _safe_state_force(amp: float, freq: float, m_load: float, timing: Timing,
-                      every: float) -> float:
-    return max(following_force(*m, m_load, JOINTS) for m in _motion(amp, freq, timing, every))
+                      every: float, reversal: float) -> float:
+    return max(following_force(*m, m_load, JOINTS)
+               for m in _motion(amp, freq, timing, every, reversal))
 
 
 def physics(entry: Entry, joint: str, m_load: float, timing: Timing,
@@ -448,8 +447,9 @@ def physics(entry: Entry, joint: str, m_load: float, timing: Timing,
     params = scenarios.load("default").parameters
     amp = float(parse_value(params["human.amplitude"]))
     freq = float(parse_value(params["human.frequency"]))
-    motion = _motion(amp, freq, timing, every)
-    out = dict(safe_state_N=_safe_state_force(amp, freq, m_load, timing, every))
+    reversal = float(parse_value(params.get("human.reversal", humanmotion_model.REVERSAL)))
+    motion = _motion(amp, freq, timing, every, reversal)
+    out = dict(safe_state_N=_safe_state_force(amp, freq, m_load, timing, every, reversal))
     free = entry.torque_free(joint)
     if free:
         best = [following_force(*m, m_load, free, cuff_torque=True) for m in motion]
