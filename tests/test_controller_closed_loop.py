@@ -25,8 +25,9 @@ RMS_BOUND_FUZZY = 0.07
 #: the least scheduled-Kp span (max / min) over the default run the shipped design must keep
 #: (the adaptation study's target is 2 : 1; tuned_gains.toml [adaptation] says what it reached)
 MIN_SPAN_SHIPPED = 1.8
-SETTLED = 2.0           # |q_H - q_M| from 0.5 s after a direction change to the next, at most
-                        # this many times the joint's RMS: no transient left, no limit cycle
+SETTLED = 2.0           # |q_H - q_M| from 0.5 s after a direction change to the start of the
+                        # next (the elbow's turn, Eq. H5, begins reversal / 2 before it), at
+                        # most this many times the joint's RMS: no transient left, no limit cycle
 
 
 def pd_for(case):
@@ -44,14 +45,16 @@ def runs():
 
 
 def _check_stable_and_tracking(run, case, label, bound=RMS_BOUND):
-    """Position RMS bounded; 0.5 s after each direction change of the wearer (the elbow's
-    ``|sin|`` reverses every half period, at t = k / 2f) the error is small and U is off its
-    limit: the transient has died out, no limit cycle."""
+    """Position RMS bounded; from 0.5 s after each direction change of the wearer (the elbow's
+    ``|sin|`` reverses every half period, at t = k / 2f) to the start of the next turn (Eq. H5:
+    ``human.REVERSAL / 2`` before it) the error is small and U is off its limit: the transient
+    has died out, no limit cycle."""
     err = run.qH - run.qM
     rms = run.rms_position
     assert np.all(rms < bound), f"{label}: position RMS {rms} rad"
     half = 0.5 / case["frequency"]
-    settled = np.mod(run.time, half) >= 0.5
+    phase = np.mod(run.time, half)
+    settled = (phase >= 0.5) & (phase <= half - human.REVERSAL / 2)
     assert settled.sum() > 500
     worst = np.abs(err[settled]).max(axis=0)
     assert np.all(worst < SETTLED * rms), \
