@@ -142,7 +142,7 @@ def check_reversal(reversal: float, frequency: float) -> float:
                           "finite and >= 0 (0 for the paper's |sin|)")
     if frequency > 0.0 and reversal > 0.5 / frequency:
         raise MotionError(f"parameter reversal = {reversal!r} s is longer than half the "
-                          f"period at frequency = {frequency!r} Hz ({0.5 / frequency:g} s): "
+                          f"period at frequency = {frequency:g} Hz ({0.5 / frequency:g} s): "
                           "the elbow's turns would overlap; make it at most "
                           f"{0.5 / frequency:g} s, or 0 for the paper's |sin|")
     return reversal

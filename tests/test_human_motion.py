@@ -324,6 +324,15 @@ def test_human_fmu_refuses_an_unusable_reversal(human, params, message):
 
 
 @pytest.mark.fmu
+def test_run_refuses_an_unusable_reversal_with_one_line(ssp_path, tmp_path):
+    from cli_helpers import RUN, call, one_line
+    p = call(RUN, "default", "--set", "human.reversal=5", "--no-plots", "--out", tmp_path / "r")
+    one_line(p, 2, r"^run.py: error: instance 'human' failed at t = 0 s during initialization: "
+                   r".*parameter reversal = 5.0 s is longer than half the period at frequency "
+                   r"= 0.333333 Hz \(1.5 s\): the elbow's turns would overlap; make it at most "
+                   r"1.5 s, or 0 for the paper's \|sin\|$")
+
+@pytest.mark.fmu
 def test_human_fmu_refuses_a_bad_recording_when_initialization_ends(human, tmp_path):
     from fmpy.fmi1 import FMICallException
     path = tmp_path / "bad.csv"
