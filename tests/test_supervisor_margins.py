@@ -90,9 +90,7 @@ def test_the_elbows_reversal_keeps_the_fastest_map_runs_within_the_force_limit(s
 
 
 @pytest.mark.fmu
-@pytest.mark.parametrize("m_load", [8.0, pytest.param(10.0, marks=pytest.mark.xfail(
-    strict=True, reason="the onset (Eq. H4, 0.5 s) at 1/2 Hz presses 160.6 N at t = 0.206 s "
-                        "at 10 kg: the trip is in the onset, not at a reversal"))])
+@pytest.mark.parametrize("m_load", [8.0, 10.0])
 def test_no_trip_in_the_fastest_map_runs_of_the_shipped_controller(ssp_path, m_load):
     r = margins._task(map_cell(ssp_path, m_load))
     assert "error" not in r, r
