@@ -1,4 +1,4 @@
-"""closed_loop's per-joint STO and drive hooks (cosim/core/monolithic.py): the loop
+"""closed_loop's per-joint STO and drive hooks (cosim/exo/monolithic.py): the loop
 tools/sto_physics.py runs its tables in, instead of a second closed loop of its own.
 
 Pure tier: the plant's stepper and the fuzzy PD's law, no FMI.
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from controller_fmu import fuzzypd_model
-from cosim.core import monolithic
+from cosim.exo import monolithic
 from cosim.core.errors import ConfigurationError
 from human_fmu import humanmotion_model
 from plant_fmu import exoplant_model as em

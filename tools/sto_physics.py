@@ -3,7 +3,7 @@ acts only on the plant's inputs can hold below a force limit.
 
     .venv/bin/python tools/sto_physics.py [--out out/sto_physics]
 
-The monolithic loop of the pure models (``cosim.core.monolithic.closed_loop`` with its
+The monolithic loop of the pure models (``cosim.exo.monolithic.closed_loop`` with its
 per-joint STO and drive hooks: plant ``exoplant_model``, fuzzy PD ``fuzzypd_model``, the
 wearer's motion ``humanmotion_model``; A = pi/3, f = 1/3 Hz, 1 ms, as the default scenario),
 no FMI. Three tables (``OUT/sto_physics.md`` and printed):
@@ -30,7 +30,7 @@ from cosim import startup
 
 startup.guard(__name__, "sto_physics.py")   # a Ctrl-C while importing: one line, 130
 from controller_fmu import fuzzypd_model
-from cosim.core.monolithic import LOOP_COLUMNS, FuzzyPDLaw, closed_loop
+from cosim.exo.monolithic import LOOP_COLUMNS, FuzzyPDLaw, closed_loop
 from cosim.core.ssp import ROOT
 from human_fmu import humanmotion_model
 from plant_fmu import exoplant_model
@@ -60,7 +60,7 @@ def at_rest(m_load: float, pose, seconds: float = 1.0, R_brake: float = 0.0):
 
 
 def run(m_load: float, sto=None, drive=None, R_brake: float = 0.0):
-    """The closed loop (:func:`cosim.core.monolithic.closed_loop`, the fuzzy PD); ``sto(t)``
+    """The closed loop (:func:`cosim.exo.monolithic.closed_loop`, the fuzzy PD); ``sto(t)``
     the STO flags over the step from ``t``, ``drive(t, U)`` the voltages the drives apply.
     Returns the times and |F_HM| at every communication point."""
     em, hm, ctl = models()

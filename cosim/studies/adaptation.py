@@ -487,7 +487,7 @@ def write_tuned_gains(rec: dict, path: Optional[Path] = None) -> Path:
               f"{span[0]:.3g} : 1 (shoulder) and {span[1]:.3g} : 1 (elbow)",
               f"over the 0 kg run ({MIN_SPAN:g} : 1 asked); the best fixed PD tuned the same way "
               "in [adaptation]. The robust",
-              "check is over the reachable gains (cosim/studies/tuning.py reachable_box: the "
+              "check is over the reachable gains (cosim/studies/tuning/ reachable_box: the "
               "centroid's range,",
               "1/12 to 11/12 of each output universe).",
               "Delay margins of that design: " + ", ".join(
