@@ -18,7 +18,9 @@
    pythonfmu's per-call cost: ``fmi2GetReal`` of one variable through
    the FMU against the same slave method called in Python, and a ctypes call of a C no-op.
    The front-end's own cost per call: ``fmi2GetReal`` through ``binaries/linux64/<id>.so``
-   against the same call on pythonfmu's wrapper directly (target <= 0.5 us).
+   against the same call on pythonfmu's wrapper directly (target <= 0.5 us; negative when the
+   front-end's fast path serves it). ``EXO_FMU_FASTPATH=0`` measures everything without the
+   fast path (interop/fmu_fastpath.h), for the comparison.
 4. The whole process for 30 simulated seconds, start-up included
    (``python cosim/run.py long``, with and without the plots), median of 3; target >= 10x.
 """
@@ -366,8 +368,11 @@ def main(argv=None) -> int:
             res[f"process_30s_{'with' if plots else 'without'}_plots"] = dict(
                 wall_s=wall, real_time_factor=30.0 / wall, loop_s=loop)
     ratio = statistics.median(ratios)
+    res["front_end_fast_path"] = os.environ.get("EXO_FMU_FASTPATH") != "0"
     print(f"default (3 s at 1 ms, Gauss-Seidel), median of {repeats} rounds side by side, "
-          f"load average {min(load):.2f}..{max(load):.2f} (1 min; read the ratios):")
+          f"load average {min(load):.2f}..{max(load):.2f} (1 min; read the ratios), the "
+          f"front-end's fast path {'on' if res['front_end_fast_path'] else 'off'} "
+          f"(EXO_FMU_FASTPATH=0: off):")
     print(f"  stepping loop      {co_med:.3f} s   real-time factor {sim / co_med:6.1f}x   "
           f"(target >= 30x on a quiet machine: {'met' if sim / co_med >= 30 else 'NOT met'})")
     print(f"  monolithic loop    {mono_med:.3f} s   real-time factor {sim / mono_med:6.1f}x")
@@ -401,7 +406,8 @@ def main(argv=None) -> int:
     print(f"  front-end (interop/fmu_frontend.c): fmi2GetReal(1 value) "
           f"{fe['getReal_front_end_us']:.3f} us through it, {fe['getReal_wrapper_direct_us']:.3f} "
           f"us on pythonfmu's wrapper directly: {fe['front_end_overhead_per_call_us']:.3f} us per "
-          f"call (median of {fe['repeats']} x {fe['calls_per_block']} calls, range "
+          f"call{' (served by the fast path, no Python)' if res['front_end_fast_path'] else ''} "
+          f"(median of {fe['repeats']} x {fe['calls_per_block']} calls, range "
           f"{fe['front_end_overhead_range_us'][0]:.3f}..{fe['front_end_overhead_range_us'][1]:.3f}; "
           f"target <= 0.5: {'met' if fe['front_end_overhead_per_call_us'] <= 0.5 else 'NOT met'})")
     for plots in ("with", "without"):

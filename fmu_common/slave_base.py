@@ -41,9 +41,18 @@ What a slave gets by deriving from :class:`SlaveBase`:
   ``_start`` is a refusal too, naming the exception (one escaping ``do_step`` is turned into
   fmi2Error by the front-end, and the instance can then only be freed).
 
+* **Fast path.** When initialization ends the slave hands itself to the FMU's front-end
+  (``exo_frontend_attach``, interop/fmu_fastpath.h) with its Real inputs and outputs: from
+  then on the front-end serves ``fmi2GetReal``/``fmi2SetReal`` of those from ``self._v`` in
+  C, doing what :meth:`get_real`/:meth:`set_real` do (a slave that overrides either does not
+  attach).
+  Outside an FMU (tests instantiating the slave) there is nothing to attach to.
+
 FMI glue only: the models stay pure (``fmu_common/model_common.py`` is their shared part).
 """
+import ctypes
 import math
+import os
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.default_experiment import DefaultExperiment
@@ -216,6 +225,7 @@ class SlaveBase(Fmi2Slave):
             self._refuse(str(err))
         except Exception as err:          # a bug: refused all the same, never raised
             self._refuse(f"{type(err).__name__}: {err}")
+        _attach_fast_path(self)
 
     def _start(self):
         """When initialization ends: read the parameters, set the state up; raise
@@ -298,3 +308,35 @@ class SlaveBase(Fmi2Slave):
         self._initialized = bool(state["initialized"])
         self._params_changed = bool(state["params_changed"])
         self._stale = bool(state.get("stale", True))
+
+
+# ---------------------------------------------------------------- fast path
+_ATTACH = {}     # front-end library path -> its exo_frontend_attach (None: not ours)
+
+
+def _attach_fast_path(slave):
+    """Hand ``slave`` to its FMU's front-end (interop/fmu_fastpath.h): a mask per value
+    reference, 1 for a Real input, 2 for a Real output (:meth:`SlaveBase.get_real` and
+    :meth:`SlaveBase.set_real` keep every Real in ``slave._v[vr]``, whatever its getter).
+    Nothing happens outside an FMU, for a slave whose ``get_real``/``set_real`` are its
+    own, or with ``EXO_FMU_FASTPATH=0``."""
+    cls = type(slave)
+    if (slave.resources is None or cls.get_real is not SlaveBase.get_real
+            or cls.set_real is not SlaveBase.set_real):
+        return False
+    path = os.path.join(slave.resources, os.pardir, "binaries", "linux64", f"{cls.__name__}.so")
+    attach = _ATTACH.get(path, False)
+    if attach is False:
+        try:
+            attach = ctypes.PyDLL(path).exo_frontend_attach     # PyDLL: called with the GIL
+            attach.argtypes = (ctypes.py_object, ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int)
+            attach.restype = ctypes.c_int
+        except (OSError, AttributeError):       # no front-end, or one without a fast path
+            attach = None
+        _ATTACH[path] = attach
+    if attach is None:
+        return False
+    kinds = {INPUT: 1, OUTPUT: 2}
+    mask = bytes(kinds.get(slave.vars[vr].causality, 0) if isinstance(slave.vars.get(vr), Real)
+                 else 0 for vr in range(len(slave._v)))
+    return bool(attach(slave, mask, len(mask), int(bool(cls.feedthrough))))

@@ -44,6 +44,20 @@
  *    runs before the wrapper's static destructor and empties the pointer first (the wrapper's
  *    finalizePythonInterpreter), so both later steps find nothing to release. This library
  *    is linked -z nodelete: dlclose never unloads it (nor, therefore, the wrapper).
+ *
+ * 5. Fast path for the hot value calls.  When initialization ends, a slave on the project's
+ *    slave base (fmu_common/slave_base.py) calls exo_frontend_attach with itself and a mask of
+ *    the Real inputs and outputs whose value is the slave's ``_v[vr]`` (no getter or setter of
+ *    its own). From then on, after the checks of 3, fmi2GetReal of such variables reads
+ *    ``_v`` through the Python C API (no Python code runs, pythonfmu's wrapper is not
+ *    entered) unless the slave's ``_stale`` is set (its outputs need ``_update_outputs``),
+ *    and fmi2SetReal of such inputs in stepComplete writes ``_v`` and, for a ``feedthrough``
+ *    slave, sets ``_stale``: what SlaveBase.get_real/set_real do, to the bit. Anything else
+ *    (other variables, a stale slave, an unexpected value) goes through the wrapper as
+ *    before. The slave is a borrowed reference, valid while the wrapper holds it: detached
+ *    at fmi2Reset and fmi2FreeInstance, never used once the instance is broken. A slave that
+ *    does not attach (other FMUs, EXO_FMU_FASTPATH=0 in the environment) is served by the
+ *    wrapper only.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -53,6 +67,7 @@
 #include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -122,6 +137,9 @@ typedef struct Instance {
     char **categories;      /* NULL: every category */
     size_t n_categories;
     char exc[1024];         /* text of the exception that broke the instance */
+    void *slave;            /* fast path (5.): the attached slave (borrowed), NULL: none */
+    int feedthrough;        /* a fast fmi2SetReal sets the slave's _stale */
+    unsigned char fast[EXO_N_VR];   /* 1: a Real input, 2: a Real output served from _v */
 } Instance;
 
 /* ------------------------------------------------------------------ logging */
@@ -234,6 +252,8 @@ static int g_ready = 0;
 static char g_error[2048];
 static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;
 
+static void *g_python;     /* where the CPython API is (dlsym handle) */
+
 static void at_exit(void)
 {
     /* Empty pythonfmu's static shared_ptr<PyState> before the exit handlers destroy it. */
@@ -258,6 +278,18 @@ static int fail(const char *fmt, ...)
 static void *sym(void *handle, const char *name)
 {
     return dlsym(handle, name);
+}
+
+/* Function pointers to look up: where each goes, and its symbol. */
+typedef struct { void **slot; const char *name; } Symbol;
+#define SYMBOL(target, name) {(void **)&(target), name}
+
+/* Looks up every symbol of the table in handle; the name of the first one missing, or NULL. */
+static const char *lookup(void *handle, const Symbol *table, size_t n)
+{
+    for (size_t i = 0; i < n; i++)
+        if ((*table[i].slot = dlsym(handle, table[i].name)) == NULL) return table[i].name;
+    return NULL;
 }
 
 /* The folder of this library (binaries/linux64). */
@@ -324,6 +356,7 @@ static int start_python(void)
         return fail("this FMU was built for CPython " EXO_PYTHON_VERSION " but %s runs CPython "
                     "%.20s; run it with CPython " EXO_PYTHON_VERSION " (EXO_FMU_LIBPYTHON)",
                     source, version);
+    g_python = py;
     if (is_initialized()) return 0;
 
     /* Our own interpreter: home, environment ignored, no signal handlers, site-packages. */
@@ -375,22 +408,25 @@ static int load_wrapper(void)
     snprintf(path, sizeof path, "%s/" EXO_WRAPPER_FILE, dir);
     void *h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (h == NULL) return fail("cannot load pythonfmu's library: %s", dlerror());
-#define GET(field, name)                                                          \
-    if ((*(void **)&W.field = dlsym(h, name)) == NULL)                            \
-        return fail("pythonfmu's library %s does not export %s", path, name);
-    GET(instantiate, "fmi2Instantiate") GET(free_instance, "fmi2FreeInstance")
-    GET(setup, "fmi2SetupExperiment") GET(enter, "fmi2EnterInitializationMode")
-    GET(exit_init, "fmi2ExitInitializationMode") GET(terminate, "fmi2Terminate")
-    GET(reset, "fmi2Reset") GET(get_real, "fmi2GetReal") GET(get_integer, "fmi2GetInteger")
-    GET(get_boolean, "fmi2GetBoolean") GET(get_string, "fmi2GetString")
-    GET(set_real, "fmi2SetReal") GET(set_integer, "fmi2SetInteger")
-    GET(set_boolean, "fmi2SetBoolean") GET(set_string, "fmi2SetString")
-    GET(get_state, "fmi2GetFMUstate") GET(set_state, "fmi2SetFMUstate")
-    GET(free_state, "fmi2FreeFMUstate") GET(state_size, "fmi2SerializedFMUstateSize")
-    GET(serialize, "fmi2SerializeFMUstate") GET(deserialize, "fmi2DeSerializeFMUstate")
-    GET(do_step, "fmi2DoStep") GET(get_real_status, "fmi2GetRealStatus")
-    GET(finalize, "finalizePythonInterpreter")
+#define GET(field, name) SYMBOL(W.field, name)
+    const Symbol table[] = {
+        GET(instantiate, "fmi2Instantiate"), GET(free_instance, "fmi2FreeInstance"),
+        GET(setup, "fmi2SetupExperiment"), GET(enter, "fmi2EnterInitializationMode"),
+        GET(exit_init, "fmi2ExitInitializationMode"), GET(terminate, "fmi2Terminate"),
+        GET(reset, "fmi2Reset"), GET(get_real, "fmi2GetReal"),
+        GET(get_integer, "fmi2GetInteger"), GET(get_boolean, "fmi2GetBoolean"),
+        GET(get_string, "fmi2GetString"), GET(set_real, "fmi2SetReal"),
+        GET(set_integer, "fmi2SetInteger"), GET(set_boolean, "fmi2SetBoolean"),
+        GET(set_string, "fmi2SetString"), GET(get_state, "fmi2GetFMUstate"),
+        GET(set_state, "fmi2SetFMUstate"), GET(free_state, "fmi2FreeFMUstate"),
+        GET(state_size, "fmi2SerializedFMUstateSize"), GET(serialize, "fmi2SerializeFMUstate"),
+        GET(deserialize, "fmi2DeSerializeFMUstate"), GET(do_step, "fmi2DoStep"),
+        GET(get_real_status, "fmi2GetRealStatus"), GET(finalize, "finalizePythonInterpreter"),
+    };
 #undef GET
+    const char *missing = lookup(h, table, sizeof table / sizeof table[0]);
+    if (missing != NULL)
+        return fail("pythonfmu's library %s does not export %s", path, missing);
     atexit(at_exit);        /* after the wrapper's static constructors: runs before them */
     return 0;
 }
@@ -460,6 +496,9 @@ static int check_refs(Instance *in, const char *fn, int type, const fmi2ValueRef
     }
     return 0;
 }
+
+/* ------------------------------------------------------------------ fast path (5.) */
+#include "fmu_fastpath.h"
 
 /* ------------------------------------------------------------------ call discipline */
 static Instance *enter(fmi2Component c, const char *fn, int allowed)
@@ -604,6 +643,7 @@ void fmi2FreeInstance(fmi2Component c)
     Instance *in = c;
     if (in == NULL || in->magic != MAGIC_ALIVE) return;
     in->magic = MAGIC_DEAD;
+    fast_detach(in);
     if (!in->broken) W.free_instance(in->inner);
     in->inner = NULL;
     for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
@@ -677,7 +717,10 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     ENTER("fmi2ExitInitializationMode", S_INIT)
-    fmi2Status s = finish(in, "fmi2ExitInitializationMode", W.exit_init(in->inner));
+    t_calling = in;             /* the slave attaches its fast path (5.) during the call */
+    fmi2Status w = W.exit_init(in->inner);
+    t_calling = NULL;
+    fmi2Status s = finish(in, "fmi2ExitInitializationMode", w);
     if (s <= fmi2Warning) in->state = S_STEP_COMPLETE;
     return s;
 }
@@ -693,6 +736,7 @@ fmi2Status fmi2Terminate(fmi2Component c)
 fmi2Status fmi2Reset(fmi2Component c)
 {
     ENTER("fmi2Reset", S_ANY)
+    fast_detach(in);            /* pythonfmu makes a new slave: it attaches again */
     fmi2Status s = finish(in, "fmi2Reset", W.reset(in->inner));
     if (s <= fmi2Warning) {
         in->state = S_INSTANTIATED;
@@ -701,32 +745,34 @@ fmi2Status fmi2Reset(fmi2Component c)
     return s;
 }
 
-#define GETTER(NAME, TYPE, T, FIELD)                                                        \
+#define GETTER(NAME, TYPE, T, FIELD, FAST)                                                  \
     fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, TYPE value[]) \
     {                                                                                       \
         ENTER(#NAME, S_GET)                                                                 \
         if (check_refs(in, #NAME, T, vr, nvr, value, 0) != 0) return fmi2Error;             \
         if (nvr == 0) return fmi2OK;                                                        \
+        if (FAST) return fmi2OK;                                                            \
         return finish(in, #NAME, W.FIELD(in->inner, vr, nvr, value));                       \
     }
-GETTER(fmi2GetReal, fmi2Real, T_REAL, get_real)
-GETTER(fmi2GetInteger, fmi2Integer, T_INTEGER, get_integer)
-GETTER(fmi2GetBoolean, fmi2Boolean, T_BOOLEAN, get_boolean)
-GETTER(fmi2GetString, fmi2String, T_STRING, get_string)
+GETTER(fmi2GetReal, fmi2Real, T_REAL, get_real, fast_get(in, vr, nvr, value))
+GETTER(fmi2GetInteger, fmi2Integer, T_INTEGER, get_integer, 0)
+GETTER(fmi2GetBoolean, fmi2Boolean, T_BOOLEAN, get_boolean, 0)
+GETTER(fmi2GetString, fmi2String, T_STRING, get_string, 0)
 
-#define SETTER(NAME, TYPE, T, FIELD)                                                        \
+#define SETTER(NAME, TYPE, T, FIELD, FAST)                                                  \
     fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,            \
                     const TYPE value[])                                                     \
     {                                                                                       \
         ENTER(#NAME, S_SET)                                                                 \
         if (check_refs(in, #NAME, T, vr, nvr, value, 1) != 0) return fmi2Error;             \
         if (nvr == 0) return fmi2OK;                                                        \
+        if (FAST) return fmi2OK;                                                            \
         return finish(in, #NAME, W.FIELD(in->inner, vr, nvr, value));                       \
     }
-SETTER(fmi2SetReal, fmi2Real, T_REAL, set_real)
-SETTER(fmi2SetInteger, fmi2Integer, T_INTEGER, set_integer)
-SETTER(fmi2SetBoolean, fmi2Boolean, T_BOOLEAN, set_boolean)
-SETTER(fmi2SetString, fmi2String, T_STRING, set_string)
+SETTER(fmi2SetReal, fmi2Real, T_REAL, set_real, fast_set(in, vr, nvr, value))
+SETTER(fmi2SetInteger, fmi2Integer, T_INTEGER, set_integer, 0)
+SETTER(fmi2SetBoolean, fmi2Boolean, T_BOOLEAN, set_boolean, 0)
+SETTER(fmi2SetString, fmi2String, T_STRING, set_string, 0)
 
 /* The communication point must be the FMU's time, up to rounding: hosts compute it as
  * t0 + k*h, as integer nanoseconds / 1e9, or as a running sum, and each differs from

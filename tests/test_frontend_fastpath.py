@@ -1,0 +1,224 @@
+"""The front-end's fast path (interop/fmu_fastpath.h): fmi2GetReal/fmi2SetReal of a slave's
+Real inputs and outputs served in C from the slave's ``_v``, with the same results, to the bit,
+as through pythonfmu's wrapper (``EXO_FMU_FASTPATH=0``).
+
+Each FMU is driven through FMPy by a seeded random stream of calls (sets of inputs, gets of
+any Real, steps, a tunable parameter set during the run, a non-finite input, FMU states got,
+restored and serialized, a reset and a second run) once with the fast path and once without;
+every value read and every status must agree bit for bit. Whether a call entered Python is
+seen by counting the calls of the slave's own ``get_real``/``set_real``.
+"""
+import gc
+import os
+import random
+import struct
+import sys
+
+import pytest
+from fmpy.fmi1 import FMICallException
+
+from conftest import FMU_DIR
+from fmi_helpers import Fmu, FmiLog
+
+pytestmark = pytest.mark.fmu
+
+DRIVEN = ("ExoPlant", "FuzzyPDController", "SafetySupervisor", "HumanMotion")
+TUNABLE = {"ExoPlant": "m_load", "FuzzyPDController": "shoulder.Kp_star",
+           "SafetySupervisor": None, "HumanMotion": None}
+
+
+@pytest.fixture(scope="module")
+def fmus():
+    loaded = {}
+    for name in DRIVEN:
+        path = FMU_DIR / f"{name}.fmu"
+        if not path.exists():
+            pytest.skip(f"{path} not built (make fmus)")
+        loaded[name] = Fmu(path)
+    yield loaded
+    for f in loaded.values():
+        f.cleanup()
+
+
+@pytest.fixture
+def fast_path(monkeypatch):
+    """Set the fast path on or off for the instances initialized after the call."""
+    def switch(on: bool):
+        if on:
+            monkeypatch.delenv("EXO_FMU_FASTPATH", raising=False)
+        else:
+            monkeypatch.setenv("EXO_FMU_FASTPATH", "0")
+    return switch
+
+
+def the_slave(name):
+    """The Python slave of the one live instance of FMU ``name`` (pythonfmu loads it as the
+    module ``name`` into this interpreter)."""
+    cls = getattr(sys.modules[name], name)
+    gc.collect()                  # freed instances of earlier tests
+    live = [o for o in gc.get_objects() if isinstance(o, cls)]
+    assert len(live) == 1, live
+    return live[0]
+
+
+def bits(values):
+    return [struct.pack("<d", v).hex() for v in values]
+
+
+def call(record, what, fn, *args):
+    """fn(*args), its values (bit for bit) or its failing status appended to ``record``;
+    False if it failed."""
+    try:
+        out = fn(*args)
+    except FMICallException as err:
+        record.append((what, "status", int(err.status)))
+        return False
+    if what.startswith("get") and out is not None:
+        record.append((what, bits(out)))
+    return out if out is not None else True
+
+
+def drive(fmu, name, seed):
+    """One instance through a random call stream; the record of what it returned."""
+    rng = random.Random(seed)
+    reals = [v for v in fmu.md.modelVariables if v.type == "Real"]
+    inputs = [v.valueReference for v in reals if v.causality == "input"]
+    outputs = [v.valueReference for v in reals if v.causality == "output"]
+    anyreal = [v.valueReference for v in reals]
+    tunable = TUNABLE[name] and fmu.vr[TUNABLE[name]]
+    record = []
+    s = fmu.slave("fast", FmiLog())
+    h = 1e-3
+    for run in range(2):
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        n, saved = 0, None          # communication point n * h
+        for k in range(60):
+            if inputs and rng.random() < 0.8:
+                vrs = rng.sample(inputs, rng.randint(1, len(inputs)))
+                values = [rng.uniform(-0.6, 0.6) for _ in vrs]
+                if k == 45 and run == 1:
+                    values[0] = float("nan")          # the step that follows fails
+                call(record, "set", s.setReal, vrs, values)
+            if outputs:
+                call(record, "get outputs", s.getReal, outputs)
+            call(record, "get some", s.getReal, rng.sample(anyreal, min(len(anyreal), 5)))
+            if tunable is not None and k == 20:
+                call(record, "set tunable", s.setReal, [tunable, inputs[0]], [1.25, 0.1])
+            if k == 30:
+                saved, n_saved = call(record, "save state", s.getFMUstate), n
+            if k == 40 and saved:
+                call(record, "setFMUstate", s.setFMUstate, saved)
+                n = n_saved
+                call(record, "get restored", s.getReal, anyreal)
+            if not call(record, "doStep", s.doStep, n * h, h):
+                break
+            n += 1
+        call(record, "get end", s.getReal, anyreal)
+        if saved:
+            blob = s.serializeFMUstate(saved)
+            record.append(("serialized", bytes(blob)))
+            s.freeFMUstate(saved)
+            again = s.deSerializeFMUstate(blob)
+            call(record, "setFMUstate (deserialized)", s.setFMUstate, again)
+            call(record, "get deserialized", s.getReal, anyreal)
+            s.freeFMUstate(again)
+        s.reset()
+    s.freeInstance()
+    return record
+
+
+@pytest.mark.parametrize("name", DRIVEN)
+def test_results_are_bit_identical_with_the_fast_path_on_and_off(fmus, fast_path, name):
+    records = {}
+    for on in (True, False):
+        fast_path(on)
+        records[on] = [drive(fmus[name], name, seed) for seed in (1, 2)]
+    for seed, (a, b) in enumerate(zip(records[True], records[False]), start=1):
+        assert len(a) == len(b), f"{name} seed {seed}: {len(a)} calls vs {len(b)}"
+        for i, (x, y) in enumerate(zip(a, b)):
+            assert x == y, f"{name} seed {seed}, call {i}: fast {x} != wrapper {y}"
+
+
+class Counting:
+    """Counts the calls of a slave's own get_real/set_real (instance attributes shadow the
+    class's methods for pythonfmu's wrapper)."""
+
+    def __init__(self, slave):
+        self.gets = self.sets = 0
+        get, put = slave.get_real, slave.set_real
+
+        def get_real(vrs):
+            self.gets += 1
+            return get(vrs)
+
+        def set_real(vrs, values):
+            self.sets += 1
+            return put(vrs, values)
+        slave.get_real, slave.set_real = get_real, set_real
+
+
+@pytest.mark.parametrize("on", [True, False], ids=["fast path", "EXO_FMU_FASTPATH=0"])
+def test_gets_and_sets_of_inputs_and_outputs_do_not_enter_the_slave(fmus, fast_path, on):
+    fast_path(on)
+    fmu = fmus["FuzzyPDController"]
+    reals = [v for v in fmu.md.modelVariables if v.type == "Real"]
+    inputs = [v.valueReference for v in reals if v.causality == "input"]
+    outputs = [v.valueReference for v in reals if v.causality == "output"]
+    s = fmu.slave("counted", FmiLog())
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    count = Counting(the_slave("FuzzyPDController"))
+    s.getReal(outputs)                         # stale after initialization: the slave's
+    first = count.gets
+    for k in range(10):
+        s.setReal(inputs, [0.01 * k] * len(inputs))
+        s.doStep(k * 1e-3, 1e-3)
+        s.getReal(outputs)
+        s.getReal(inputs[:1])
+    s.freeInstance()
+    assert first == 1
+    if on:
+        assert (count.gets, count.sets) == (1, 0)
+    else:
+        assert (count.gets, count.sets) == (21, 10)
+
+
+def test_a_feedthrough_input_set_makes_the_next_get_update_the_outputs(fmus, fast_path):
+    """The plant's T_HM follows q_H at once: a fast set of q_H marks the outputs stale, and the
+    get after it goes to the slave (its _update_outputs), with the value of the new pose."""
+    fast_path(True)
+    fmu = fmus["ExoPlant"]
+    s = fmu.slave("feedthrough", FmiLog())
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    count = Counting(the_slave("ExoPlant"))
+    thm, qh = fmu.vr["shoulder.THM"], fmu.vr["shoulder.qH"]
+    before = s.getReal([thm])[0]
+    s.getReal([thm])                       # up to date now: served by the front-end
+    s.setReal([qh], [0.3])
+    after = s.getReal([thm])[0]
+    s.freeInstance()
+    assert (count.sets, count.gets) == (0, 2)
+    assert after != before
+
+
+def test_a_slave_with_its_own_get_real_is_not_attached():
+    sys.path.insert(0, str(FMU_DIR.parent / "fmu_common"))
+    try:
+        import slave_base
+    finally:
+        sys.path.pop(0)
+
+    class Own(slave_base.SlaveBase):
+        def get_real(self, vrs):
+            return super().get_real(vrs)
+
+        def do_step(self, current_time, step_size):
+            return True
+
+    slave = Own(instance_name="own", resources=os.getcwd())
+    assert slave_base._attach_fast_path(slave) is False
