@@ -116,6 +116,21 @@ class FuzzyPDController(base.SlaveBase):
         self._stale = False
         return self._fail(f"at t = {current_time:.6g} s: {why}; the step was rejected")
 
+    def _fast_step(self):
+        """The core's step for the front-end (interop/fmu_fastpath.h): ``do_step`` of a
+        compiled law, from the inputs (THM0, THM1, TL0, TL1 in value-reference order) to the
+        outputs, and the saturation counts; a step the core leaves to the twin or whose law
+        overflowed comes back to ``do_step``. None with the twin."""
+        law = self._law
+        c = law.compiled_step() if law.compiled else None
+        if c is None:
+            return None
+        s, o = self._in_slice, self._out_slice
+        counts = tuple((vr, c["counts_at"][k]) for vr, k in self._count_index.items())
+        return ("_law", law, c["fn"], c["ctx"], c["n_ctx"], tuple(range(s.start, s.stop)),
+                c["in_at"], c["h_at"], tuple(range(o.start, o.stop)), c["out_at"],
+                c["flag_at"], counts)
+
     def get_integer(self, vrs):
         counts, index = self._law.saturation_count, self._count_index
         try:                       # the counters, read every step: no per-variable getter

@@ -179,6 +179,20 @@ class CoreStepper:
         self._stepped = True
         return self._out.tolist()
 
+    def compiled_step(self):
+        """What the FMU's front-end needs to take :meth:`step` itself (interop/
+        fmu_fastpath.h): the core's step function and its array as addresses, the array's
+        length, where the samples (THM0, THM1, TL0, TL1), the step size, the six outputs, the
+        overflow flag and the saturation counts are; None before the first step (the
+        evaluation of a stepper that never stepped is None, which the front-end would not
+        keep)."""
+        import ctypes
+        if not self._stepped:
+            return None
+        return dict(fn=ctypes.cast(self._fn, ctypes.c_void_p).value,
+                    ctx=ctypes.addressof(self._buf), n_ctx=N_BUF, in_at=I_THM, h_at=I_H,
+                    out_at=O_OUT, flag_at=O_OVERFLOW, counts_at=(S_COUNT, S_COUNT + 1))
+
     def _twin_step(self, THM0, THM1, TL0, TL1, h) -> List[float]:
         """A step the core left to the twin: the twin takes it (or raises) from this state."""
         twin = TwinStepper(self.law, self.state)

@@ -258,6 +258,12 @@ class SlaveBase(Fmi2Slave):
         """A tunable parameter was set: apply it before the step (raise one of
         ``refusals`` to refuse it)."""
 
+    def _fast_step(self):
+        """The compiled step the FMU's front-end may take in place of ``do_step``
+        (interop/fmu_fastpath.h says what the tuple holds), asked once after a step that
+        succeeded; None (here): every step runs ``do_step``."""
+        return None
+
     # ---------------------------------------------------------------- failures
     def _refuse(self, message):
         """Refuse to run: logged now at fmi2Error, and every doStep fails with it."""

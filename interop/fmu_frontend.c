@@ -54,10 +54,18 @@
  *    and fmi2SetReal of such inputs in stepComplete writes ``_v`` and, for a ``feedthrough``
  *    slave, sets ``_stale``: what SlaveBase.get_real/set_real do, to the bit. Anything else
  *    (other variables, a stale slave, an unexpected value) goes through the wrapper as
- *    before. The slave is a borrowed reference, valid while the wrapper holds it: detached
- *    at fmi2Reset and fmi2FreeInstance, never used once the instance is broken. A slave that
- *    does not attach (other FMUs, EXO_FMU_FASTPATH=0 in the environment) is served by the
- *    wrapper only.
+ *    before. fmi2DoStep: after a step through the wrapper that succeeded, the front-end asks
+ *    the slave once for its compiled step (``slave._fast_step()``: the core's C function, its
+ *    array, where inputs, step size, outputs and a give-up flag go; the controller has one)
+ *    and from then on takes the step itself, inputs from ``_v`` into the array, the core's
+ *    function, outputs back into ``_v``, while the slave still holds that core and has
+ *    nothing pending (``_failed`` None, no ``_params_changed``); a step the core gives up
+ *    (fmu_fastpath.h: the array is restored first) goes through the wrapper, where Python
+ *    takes it as before. fmi2GetInteger of the Integer outputs the step names (the
+ *    controller's saturation counts) is read from the array. The slave is a borrowed
+ *    reference, valid while the wrapper holds it: detached at fmi2Reset and
+ *    fmi2FreeInstance, never used once the instance is broken. A slave that does not attach
+ *    (other FMUs, EXO_FMU_FASTPATH=0 in the environment) is served by the wrapper only.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -120,6 +128,19 @@ static const char *hint(const char *fn, int state)
 }
 
 #define MAGIC_ALIVE 0x45584f46u /* "EXOF" */
+
+/* The slave's compiled step (5., interop/fmu_fastpath.h). */
+#define MAX_FAST 32
+typedef struct {
+    void *contract;         /* slave._fast_step()'s tuple (a strong reference), NULL: none */
+    void *attr, *owner;     /* borrowed from contract */
+    int (*fn)(double *);
+    double *ctx, *snapshot;
+    size_t n_ctx, in_at, h_at, out_at, flag_at;
+    int n_in, n_out, n_int, declined;
+    fmi2ValueReference in_vr[MAX_FAST], out_vr[MAX_FAST], int_vr[MAX_FAST];
+    size_t int_at[MAX_FAST];
+} Step;
 #define MAGIC_DEAD 0x44454144u  /* "DEAD" */
 
 typedef struct Instance {
@@ -138,6 +159,7 @@ typedef struct Instance {
     size_t n_categories;
     char exc[1024];         /* text of the exception that broke the instance */
     void *slave;            /* fast path (5.): the attached slave (borrowed), NULL: none */
+    Step step;              /* and its compiled step (fmu_fastpath.h) */
     int feedthrough;        /* a fast fmi2SetReal sets the slave's _stale */
     unsigned char fast[EXO_N_VR];   /* 1: a Real input, 2: a Real output served from _v */
 } Instance;
@@ -755,7 +777,8 @@ fmi2Status fmi2Reset(fmi2Component c)
         return finish(in, #NAME, W.FIELD(in->inner, vr, nvr, value));                       \
     }
 GETTER(fmi2GetReal, fmi2Real, T_REAL, get_real, fast_get(in, vr, nvr, value))
-GETTER(fmi2GetInteger, fmi2Integer, T_INTEGER, get_integer, 0)
+GETTER(fmi2GetInteger, fmi2Integer, T_INTEGER, get_integer,
+       fast_get_integer(in, vr, nvr, value))
 GETTER(fmi2GetBoolean, fmi2Boolean, T_BOOLEAN, get_boolean, 0)
 GETTER(fmi2GetString, fmi2String, T_STRING, get_string, 0)
 
@@ -800,10 +823,16 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                "skipped or repeated", t, in->time);
         return fmi2Error;
     }
+    if (fast_step(in, h)) {         /* the slave's compiled step (5.) */
+        in->time = t + h;
+        return fmi2OK;
+    }
     fmi2Status s = finish(in, "fmi2DoStep",
                           W.do_step(in->inner, t, h, noSetFMUStatePriorToCurrentPoint));
-    if (s <= fmi2Warning) in->time = t + h;
-    else if (s == fmi2Discard) in->state = S_STEP_FAILED;
+    if (s <= fmi2Warning) {
+        in->time = t + h;
+        if (s == fmi2OK) fast_pull(in);
+    } else if (s == fmi2Discard) in->state = S_STEP_FAILED;
     return s;
 }
 

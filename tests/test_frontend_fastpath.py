@@ -1,12 +1,14 @@
 """The front-end's fast path (interop/fmu_fastpath.h): fmi2GetReal/fmi2SetReal of a slave's
-Real inputs and outputs served in C from the slave's ``_v``, with the same results, to the bit,
-as through pythonfmu's wrapper (``EXO_FMU_FASTPATH=0``).
+Real inputs and outputs served in C from the slave's ``_v``, and the controller's fmi2DoStep
+and fmi2GetInteger served by its compiled core, with the same results, to the bit, as through
+pythonfmu's wrapper (``EXO_FMU_FASTPATH=0``).
 
 Each FMU is driven through FMPy by a seeded random stream of calls (sets of inputs, gets of
-any Real, steps, a tunable parameter set during the run, a non-finite input, FMU states got,
-restored and serialized, a reset and a second run) once with the fast path and once without;
-every value read and every status must agree bit for bit. Whether a call entered Python is
-seen by counting the calls of the slave's own ``get_real``/``set_real``.
+any Real and Integer, steps, a tunable parameter set during the run, inputs that overflow the
+law, a non-finite input, FMU states got, restored and serialized, a reset and a second run)
+once with the fast path and once without; every value read, every status and every logged
+message must agree bit for bit. Whether a call entered Python is seen by counting the calls
+of the slave's own methods.
 """
 import gc
 import os
@@ -85,9 +87,12 @@ def drive(fmu, name, seed):
     inputs = [v.valueReference for v in reals if v.causality == "input"]
     outputs = [v.valueReference for v in reals if v.causality == "output"]
     anyreal = [v.valueReference for v in reals]
+    ints = [v.valueReference for v in fmu.md.modelVariables
+            if v.type in ("Integer", "Enumeration") and v.causality == "output"]
     tunable = TUNABLE[name] and fmu.vr[TUNABLE[name]]
     record = []
-    s = fmu.slave("fast", FmiLog())
+    log = FmiLog()
+    s = fmu.slave("fast", log)
     h = 1e-3
     for run in range(2):
         s.setupExperiment(startTime=0.0)
@@ -100,10 +105,14 @@ def drive(fmu, name, seed):
                 values = [rng.uniform(-0.6, 0.6) for _ in vrs]
                 if k == 45 and run == 1:
                     values[0] = float("nan")          # the step that follows fails
+                if k == 50 and run == 0:
+                    values = [1e306] * len(vrs)       # the controller's law overflows
                 call(record, "set", s.setReal, vrs, values)
             if outputs:
                 call(record, "get outputs", s.getReal, outputs)
             call(record, "get some", s.getReal, rng.sample(anyreal, min(len(anyreal), 5)))
+            if ints:
+                call(record, "get integers", s.getInteger, ints)
             if tunable is not None and k == 20:
                 call(record, "set tunable", s.setReal, [tunable, inputs[0]], [1.25, 0.1])
             if k == 30:
@@ -126,7 +135,7 @@ def drive(fmu, name, seed):
             s.freeFMUstate(again)
         s.reset()
     s.freeInstance()
-    return record
+    return record + [("log", m) for m in log.messages]
 
 
 @pytest.mark.parametrize("name", DRIVEN)
@@ -147,7 +156,9 @@ class Counting:
 
     def __init__(self, slave):
         self.gets = self.sets = 0
-        get, put = slave.get_real, slave.set_real
+        self.steps = self.integers = 0
+        get, put, step = slave.get_real, slave.set_real, slave.do_step
+        get_integer = slave.get_integer
 
         def get_real(vrs):
             self.gets += 1
@@ -156,34 +167,52 @@ class Counting:
         def set_real(vrs, values):
             self.sets += 1
             return put(vrs, values)
-        slave.get_real, slave.set_real = get_real, set_real
+        def do_step(current_time, step_size):
+            self.steps += 1
+            return step(current_time, step_size)
+
+        def integers(vrs):
+            self.integers += 1
+            return get_integer(vrs)
+        slave.get_real, slave.set_real, slave.do_step = get_real, set_real, do_step
+        slave.get_integer = integers
 
 
 @pytest.mark.parametrize("on", [True, False], ids=["fast path", "EXO_FMU_FASTPATH=0"])
-def test_gets_and_sets_of_inputs_and_outputs_do_not_enter_the_slave(fmus, fast_path, on):
+def test_the_controllers_steps_and_values_do_not_enter_the_slave(fmus, fast_path, on):
+    """The controller's sets, gets and steps are the front-end's but for the first get
+    (outputs stale after initialization), the first step (after it the front-end asks for
+    the compiled step), and the first step after an FMU state is restored (a new law)."""
     fast_path(on)
     fmu = fmus["FuzzyPDController"]
     reals = [v for v in fmu.md.modelVariables if v.type == "Real"]
     inputs = [v.valueReference for v in reals if v.causality == "input"]
     outputs = [v.valueReference for v in reals if v.causality == "output"]
+    counts = [fmu.vr[f"{j}.saturation_count"] for j in ("shoulder", "elbow")]
     s = fmu.slave("counted", FmiLog())
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     s.exitInitializationMode()
     count = Counting(the_slave("FuzzyPDController"))
-    s.getReal(outputs)                         # stale after initialization: the slave's
+    s.getReal(outputs)
     first = count.gets
+    saved = None
     for k in range(10):
+        if k == 5:
+            saved = s.getFMUstate()
+        if k == 8:
+            s.setFMUstate(saved)
+        t = (k if k < 8 else k - 3) * 1e-3
         s.setReal(inputs, [0.01 * k] * len(inputs))
-        s.doStep(k * 1e-3, 1e-3)
+        s.doStep(t, 1e-3)
         s.getReal(outputs)
         s.getReal(inputs[:1])
+        s.getInteger(counts)
+    s.freeFMUstate(saved)
     s.freeInstance()
     assert first == 1
-    if on:
-        assert (count.gets, count.sets) == (1, 0)
-    else:
-        assert (count.gets, count.sets) == (21, 10)
+    calls = (count.gets, count.sets, count.steps, count.integers)
+    assert calls == ((1, 0, 2, 0) if on else (21, 10, 10, 10))
 
 
 def test_a_feedthrough_input_set_makes_the_next_get_update_the_outputs(fmus, fast_path):
