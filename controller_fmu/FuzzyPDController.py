@@ -126,10 +126,12 @@ class FuzzyPDController(base.SlaveBase):
         if c is None:
             return None
         s, o = self._in_slice, self._out_slice
+        owner = (("_law", law),)
+        step = (c["fn"], owner + (("_failed", None), ("_params_changed", False)),
+                tuple(range(s.start, s.stop)), c["in_at"], tuple(range(o.start, o.stop)),
+                c["out_at"], c["h_at"], c["flag_at"], (("_stale", False),), None)
         counts = tuple((vr, c["counts_at"][k]) for vr, k in self._count_index.items())
-        return ("_law", law, c["fn"], c["ctx"], c["n_ctx"], tuple(range(s.start, s.stop)),
-                c["in_at"], c["h_at"], tuple(range(o.start, o.stop)), c["out_at"],
-                c["flag_at"], counts)
+        return (c["ctx"], c["n_ctx"], step, None, (owner, counts))
 
     def get_integer(self, vrs):
         counts, index = self._law.saturation_count, self._count_index

@@ -7,27 +7,33 @@
  *
  * What a fast call does is what SlaveBase.get_real / set_real (fmu_common/slave_base.py) do
  * for these variables, so the two paths give the same values to the bit:
- *   get:  if slave._stale: the wrapper (SlaveBase.get_real updates the outputs first)
- *         else value[i] = float(slave._v[vr[i]])
+ *   get:  if slave._stale: the outputs part below if the slave has one, else the wrapper
+ *         (SlaveBase.get_real updates the outputs first); value[i] = float(slave._v[vr[i]])
  *   set:  slave._v[vr[i]] = float(value[i]); if feedthrough: slave._stale = True
  *         (stepComplete only: the slave is initialized, the inputs are not parameters)
  * A fast call that meets anything unexpected (no list, a value that is not a number) leaves
  * the work to the wrapper, which behaves as it always did.
  *
  * The compiled step.  After a doStep through the wrapper that succeeded, the front-end asks
- * the slave once for its step, ``slave._fast_step()`` (SlaveBase: None, "no"; the
- * controller: its core, controller_fmu/FuzzyPDController.py), a tuple
- *   (attr, owner, fn, ctx, n_ctx, ins, in_at, h_at, outs, out_at, flag_at, ints)
- * meaning: while ``getattr(slave, attr) is owner`` (the object that holds the core's buffer
- * ctx of n_ctx doubles; the tuple is kept, so owner stays alive), one step is
- *   ctx[in_at + i] = slave._v[ins[i]]; ctx[h_at] = h; int fn(double *ctx)
- * and, when fn returns 0 and ctx[flag_at] == 0, slave._v[outs[j]] = ctx[out_at + j] and
- * slave._stale = False; ``ints`` are (value reference, index) pairs of Integer outputs that
- * are int(ctx[index]). The front-end takes it when slave._failed is None and
- * slave._params_changed is false (SlaveBase's guard: otherwise Python has work to do);
- * when fn returns non-zero or sets the flag, ctx is restored from a copy taken before the
- * call and the step goes through the wrapper, where the slave takes it (and fails it, or
- * leaves it to the Python twin) as it always did.
+ * the slave once for its compiled parts, ``slave._fast_step()`` (SlaveBase: None, "none";
+ * the controller and the plant: their cores), a tuple (ctx, n_ctx, step, outputs, ints):
+ * ctx the address of the core's array of n_ctx doubles, and each part None or
+ *   step     (fn, requires, ins, in_at, outs, out_at, h_at, flag_at, sets, time_attr)
+ *   outputs  (fn, requires, ins, in_at, outs, out_at, -1, -1, sets, None)
+ *   ints     (requires, ((value reference, index), ...))
+ * A part applies while ``getattr(slave, name) is value`` for each (name, value) of its
+ * ``requires``: first the object that holds ctx (the contract is kept, so it stays alive;
+ * when the slave holds another one, the contract is dropped and asked for again after the
+ * next step), then for a step ``_failed`` None and ``_params_changed`` False (SlaveBase's
+ * guard) and what else the slave needs. Then
+ *   ctx[in_at + i] = slave._v[ins[i]]; ctx[h_at] = h; rc = fn(ctx)
+ * and when rc == 0 and ctx[flag_at] == 0: slave._v[outs[j]] = ctx[out_at + j], then
+ * setattr(slave, name, value) for each of ``sets`` and slave.<time_attr> = t + h. The step
+ * runs in fmi2DoStep; the outputs when fmi2GetReal finds the slave stale (in place of its
+ * _update_outputs); ints are the Integer outputs int(ctx[index]). When fn returns non-zero
+ * or sets the flag, ctx is restored from a copy taken before the call and the call goes
+ * through the wrapper, where the slave does what it always did (fails, or leaves the step
+ * to its Python twin). A part that does not apply is left to the wrapper as well.
  *
  * No Python headers: the few functions used are looked up with dlsym where the front-end found
  * CPython (g_python), as the rest of the front-end does; PyObject is opaque here.
@@ -103,6 +109,7 @@ static int fast_api(void)
 }
 
 static void drop_step(Instance *in);
+static int fast_refresh(Instance *in, Py *v);
 
 /* The instance whose wrapper call is running in this thread (the slave attaches during it). */
 static __thread Instance *t_calling;
@@ -160,9 +167,13 @@ static int fast_get(Instance *in, const fmi2ValueReference vr[], size_t nvr, fmi
     int gil = P.gil_ensure();
     size_t i = 0;
     Py *stale = P.get_attr(in->slave, P.s_stale);
-    int fresh = stale != NULL && P.is_true(stale) == 0;
+    int is_stale = stale == NULL || P.is_true(stale) != 0;
     if (stale != NULL) P.decref(stale);
-    Py *v = fresh ? P.get_attr(in->slave, P.s_v) : NULL;
+    Py *v = P.get_attr(in->slave, P.s_v);
+    if (v != NULL && is_stale && !fast_refresh(in, v)) {    /* _update_outputs' work */
+        P.decref(v);
+        v = NULL;
+    }
     for (; v != NULL && i < nvr; i++) {
         Py *item = P.list_get(v, (PySize)vr[i]);
         if (item == NULL) break;
@@ -214,10 +225,10 @@ static int size_at(Py *tuple, PySize i, size_t *out)
 }
 
 /* A tuple of value references whose fast[] kind is `kind`; their number, -1 if not. */
-static int vr_list(Instance *in, Py *tuple, int kind, fmi2ValueReference *out, int max)
+static int vr_list(Instance *in, Py *tuple, int kind, fmi2ValueReference *out)
 {
     PySize n = tuple != NULL ? P.tuple_size(tuple) : -1;
-    if (n < 0 || n > max) return -1;
+    if (n < 0 || n > MAX_FAST) return -1;
     for (PySize i = 0; i < n; i++) {
         size_t vr;
         if (size_at(tuple, i, &vr) != 0 || vr >= EXO_N_VR || in->fast[vr] != kind) return -1;
@@ -226,44 +237,85 @@ static int vr_list(Instance *in, Py *tuple, int kind, fmi2ValueReference *out, i
     return (int)n;
 }
 
-/* Reads slave._fast_step()'s tuple (see the header comment) into in->step; 0: taken. */
-static int read_step(Instance *in, Py *c)
+/* A tuple of (name, value) pairs (a part's requires or sets); 0 if it is one. */
+static int pairs(Py *tuple)
 {
-    Step *st = &in->step;
-    if (c == NULL || P.tuple_size(c) != 12) return -1;
-    st->attr = P.tuple_get(c, 0);
-    st->owner = P.tuple_get(c, 1);
-    Py *fn = P.tuple_get(c, 2), *ctx = P.tuple_get(c, 3), *ints = P.tuple_get(c, 11);
-    st->fn = fn != NULL ? (int (*)(double *))P.as_pointer(fn) : NULL;
-    st->ctx = ctx != NULL ? P.as_pointer(ctx) : NULL;
-    if (st->attr == NULL || st->owner == NULL || st->fn == NULL || st->ctx == NULL
-        || size_at(c, 4, &st->n_ctx) || size_at(c, 6, &st->in_at) || size_at(c, 7, &st->h_at)
-        || size_at(c, 9, &st->out_at) || size_at(c, 10, &st->flag_at)
-        || (st->n_in = vr_list(in, P.tuple_get(c, 5), 1, st->in_vr, MAX_FAST)) < 0
-        || (st->n_out = vr_list(in, P.tuple_get(c, 8), 2, st->out_vr, MAX_FAST)) < 0
-        || st->in_at + st->n_in > st->n_ctx || st->out_at + st->n_out > st->n_ctx
-        || st->h_at >= st->n_ctx || st->flag_at >= st->n_ctx)
-        return -1;
-    PySize n_int = ints != NULL ? P.tuple_size(ints) : -1;
-    if (n_int < 0 || n_int > MAX_FAST) return -1;
-    for (PySize i = 0; i < n_int; i++) {
-        Py *pair = P.tuple_get(ints, i);
-        size_t vr, at;
-        if (pair == NULL || P.tuple_size(pair) != 2 || size_at(pair, 0, &vr)
-            || size_at(pair, 1, &at) || variable((fmi2ValueReference)vr) == NULL
-            || VARS[vr].type != T_INTEGER || VARS[vr].causality != C_OUTPUT || at >= st->n_ctx)
-            return -1;
-        st->int_vr[i] = (fmi2ValueReference)vr;
-        st->int_at[i] = at;
+    PySize n = tuple != NULL ? P.tuple_size(tuple) : -1;
+    for (PySize i = 0; i < n; i++) {
+        Py *pair = P.tuple_get(tuple, i);
+        if (pair == NULL || P.tuple_size(pair) != 2) return -1;
     }
-    st->n_int = (int)n_int;
-    if ((st->snapshot = malloc(st->n_ctx * sizeof(double))) == NULL) return -1;
-    st->contract = c;               /* kept: owner and ctx stay alive with it */
+    return n < 0 ? -1 : 0;
+}
+
+/* A signed index into ctx (-1: none); 0 if it is one. */
+static int index_at(Py *tuple, PySize i, size_t n_ctx, long *out)
+{
+    Py *item = P.tuple_get(tuple, i);
+    PySize v = item != NULL ? P.as_size(item) : -2;
+    if (v < -1 || (v >= 0 && (size_t)v >= n_ctx)) return -1;
+    *out = (long)v;
     return 0;
 }
 
-/* After a doStep through the wrapper that succeeded: ask the slave for its compiled step,
- * once per attachment unless it has one that stopped applying (its owner replaced). */
+/* One part (see the header comment); 0: read (or None: no such part). */
+static int read_part(Instance *in, Py *t, size_t n_ctx, Part *part)
+{
+    memset(part, 0, sizeof *part);
+    if (t == P.py_none) return 0;
+    if (t == NULL || P.tuple_size(t) != 10) return -1;
+    Py *fn = P.tuple_get(t, 0);
+    part->requires = P.tuple_get(t, 1);
+    part->sets = P.tuple_get(t, 8);
+    part->time_attr = P.tuple_get(t, 9);
+    if (fn == NULL || pairs(part->requires) || pairs(part->sets) || part->time_attr == NULL
+        || (part->n_in = vr_list(in, P.tuple_get(t, 2), 1, part->in_vr)) < 0
+        || size_at(t, 3, &part->in_at)
+        || (part->n_out = vr_list(in, P.tuple_get(t, 4), 2, part->out_vr)) < 0
+        || size_at(t, 5, &part->out_at) || index_at(t, 6, n_ctx, &part->h_at)
+        || index_at(t, 7, n_ctx, &part->flag_at)
+        || part->in_at + part->n_in > n_ctx || part->out_at + part->n_out > n_ctx)
+        return -1;
+    part->fn = (int (*)(double *))P.as_pointer(fn);
+    return part->fn != NULL ? 0 : -1;
+}
+
+/* Reads slave._fast_step()'s tuple into in->step; 0: taken. */
+static int read_step(Instance *in, Py *c)
+{
+    Step *st = &in->step;
+    if (c == NULL || P.tuple_size(c) != 5) return -1;
+    Py *ctx = P.tuple_get(c, 0), *ints = P.tuple_get(c, 4);
+    st->ctx = ctx != NULL ? P.as_pointer(ctx) : NULL;
+    if (st->ctx == NULL || size_at(c, 1, &st->n_ctx)
+        || read_part(in, P.tuple_get(c, 2), st->n_ctx, &st->step)
+        || read_part(in, P.tuple_get(c, 3), st->n_ctx, &st->outputs))
+        return -1;
+    if (ints != NULL && ints != P.py_none) {
+        Py *list = P.tuple_size(ints) == 2 ? P.tuple_get(ints, 1) : NULL;
+        PySize n = list != NULL ? P.tuple_size(list) : -1;
+        st->int_requires = P.tuple_get(ints, 0);
+        if (pairs(st->int_requires) || n < 0 || n > MAX_FAST) return -1;
+        for (PySize i = 0; i < n; i++) {
+            Py *pair = P.tuple_get(list, i);
+            size_t vr, at;
+            if (pair == NULL || P.tuple_size(pair) != 2 || size_at(pair, 0, &vr)
+                || size_at(pair, 1, &at) || variable((fmi2ValueReference)vr) == NULL
+                || VARS[vr].type != T_INTEGER || VARS[vr].causality != C_OUTPUT
+                || at >= st->n_ctx)
+                return -1;
+            st->int_vr[i] = (fmi2ValueReference)vr;
+            st->int_at[i] = at;
+        }
+        st->n_int = (int)n;
+    }
+    if ((st->snapshot = malloc(st->n_ctx * sizeof(double))) == NULL) return -1;
+    st->contract = c;               /* kept: what ctx belongs to stays alive with it */
+    return 0;
+}
+
+/* After a doStep through the wrapper that succeeded: ask the slave for its compiled parts,
+ * once per attachment unless they stopped applying (their owner replaced). */
 static void fast_pull(Instance *in)
 {
     if (in->slave == NULL || in->step.contract != NULL || in->step.declined) return;
@@ -275,88 +327,112 @@ static void fast_pull(Instance *in)
         if (c != NULL) P.decref(c);
         free(in->step.snapshot);
         memset(&in->step, 0, sizeof in->step);
-        in->step.declined = 1;      /* None, or a tuple that does not fit: never again */
+        in->step.declined = c == P.py_none;     /* None: never again for this attachment */
     }
     if (P.err_occurred() != NULL) P.err_clear();
     P.gil_release(gil);
 }
 
-/* Whether the step applies now: its owner still the slave's, and nothing for Python to do.
- * With the GIL. A replaced owner drops the step (asked for again after the next step). */
-static int step_applies(Instance *in)
+/* Whether getattr(slave, name) is value for each pair (the first `most`). With the GIL. */
+static int holds_first(Instance *in, Py *requires, PySize most)
+{
+    PySize n = P.tuple_size(requires);
+    if (n > most) n = most;
+    for (PySize i = 0; i < n; i++) {
+        Py *pair = P.tuple_get(requires, i);
+        Py *now = P.get_attr(in->slave, P.tuple_get(pair, 0));
+        int same = now != NULL && now == P.tuple_get(pair, 1);
+        if (now != NULL) P.decref(now);
+        if (!same) return 0;
+    }
+    return 1;
+}
+
+static int holds(Instance *in, Py *requires)
+{
+    return holds_first(in, requires, MAX_FAST);
+}
+
+/* Runs a part on the slave's _v (see the header comment); 1: done, 0: left to the wrapper
+ * (ctx as before). With the GIL. */
+static int run_part(Instance *in, const Part *part, Py *v, double t, double h)
 {
     Step *st = &in->step;
-    Py *owner = P.get_attr(in->slave, st->attr);
-    int same = owner == st->owner;
-    if (owner != NULL) P.decref(owner);
-    if (!same) {
-        drop_step(in);
-        return 0;
+    double x[MAX_FAST];
+    for (int i = 0; i < part->n_in; i++) {
+        Py *item = P.list_get(v, (PySize)part->in_vr[i]);
+        if (item == NULL || ((x[i] = P.as_double(item)) == -1.0 && P.err_occurred() != NULL))
+            return 0;
     }
-    Py *failed = P.get_attr(in->slave, P.s_failed);
-    Py *changed = P.get_attr(in->slave, P.s_params_changed);
-    int ok = failed == P.py_none && changed != NULL && P.is_true(changed) == 0;
-    if (failed != NULL) P.decref(failed);
-    if (changed != NULL) P.decref(changed);
-    return ok;
+    memcpy(st->snapshot, st->ctx, st->n_ctx * sizeof(double));
+    memcpy(st->ctx + part->in_at, x, (size_t)part->n_in * sizeof(double));
+    if (part->h_at >= 0) st->ctx[part->h_at] = h;
+    int done = part->fn(st->ctx) == 0 && (part->flag_at < 0 || st->ctx[part->flag_at] == 0.0);
+    for (int k = 0; done && k < part->n_out; k++) {
+        Py *y = P.from_double(st->ctx[part->out_at + k]);
+        done = y != NULL && P.list_set(v, (PySize)part->out_vr[k], y) == 0;
+    }
+    PySize n = P.tuple_size(part->sets);
+    for (PySize i = 0; done && i < n; i++) {
+        Py *pair = P.tuple_get(part->sets, i);
+        done = P.set_attr(in->slave, P.tuple_get(pair, 0), P.tuple_get(pair, 1)) == 0;
+    }
+    if (done && part->time_attr != P.py_none) {
+        Py *end = P.from_double(t + h);
+        done = end != NULL && P.set_attr(in->slave, part->time_attr, end) == 0;
+        if (end != NULL) P.decref(end);
+    }
+    if (!done)          /* as before the call: the slave takes it from there */
+        memcpy(st->ctx, st->snapshot, st->n_ctx * sizeof(double));
+    return done;
 }
 
 /* fmi2DoStep by the slave's compiled step; 0: not taken (the caller goes to the wrapper). */
-static int fast_step(Instance *in, double h)
+static int fast_step(Instance *in, double t, double h)
 {
     Step *st = &in->step;
-    if (in->slave == NULL || st->contract == NULL) return 0;
+    if (in->slave == NULL || st->contract == NULL || st->step.fn == NULL) return 0;
     int gil = P.gil_ensure();
     int done = 0;
-    Py *v = step_applies(in) ? P.get_attr(in->slave, P.s_v) : NULL;
-    double x[MAX_FAST];
-    int i = 0;
-    for (; v != NULL && i < st->n_in; i++) {
-        Py *item = P.list_get(v, (PySize)st->in_vr[i]);
-        if (item == NULL || ((x[i] = P.as_double(item)) == -1.0 && P.err_occurred() != NULL))
-            break;
+    if (holds(in, st->step.requires)) {
+        Py *v = P.get_attr(in->slave, P.s_v);
+        done = v != NULL && run_part(in, &st->step, v, t, h);
+        if (v != NULL) P.decref(v);
+    } else if (!holds_first(in, st->step.requires, 1)) {
+        drop_step(in);      /* a new core (an FMU state restored): asked again after the step */
     }
-    if (v != NULL && i == st->n_in) {
-        memcpy(st->snapshot, st->ctx, st->n_ctx * sizeof(double));
-        memcpy(st->ctx + st->in_at, x, (size_t)st->n_in * sizeof(double));
-        st->ctx[st->h_at] = h;
-        int k = 0;
-        if (st->fn(st->ctx) == 0 && st->ctx[st->flag_at] == 0.0) {
-            for (; k < st->n_out; k++) {
-                Py *y = P.from_double(st->ctx[st->out_at + k]);
-                if (y == NULL || P.list_set(v, (PySize)st->out_vr[k], y) != 0) break;
-            }
-            done = k == st->n_out && P.set_attr(in->slave, P.s_stale, P.py_false) == 0;
-        }
-        if (!done)      /* as before the call: the slave takes the step from there */
-            memcpy(st->ctx, st->snapshot, st->n_ctx * sizeof(double));
-    }
-    if (v != NULL) P.decref(v);
     if (P.err_occurred() != NULL) P.err_clear();
     P.gil_release(gil);
     return done;
 }
 
-/* fmi2GetInteger of the step's Integer outputs; 0: not served. */
+/* The slave's outputs brought up to date by its compiled outputs part, in place of
+ * _update_outputs; 1: done. With the GIL. */
+static int fast_refresh(Instance *in, Py *v)
+{
+    Step *st = &in->step;
+    return st->contract != NULL && st->outputs.fn != NULL && holds(in, st->outputs.requires)
+           && run_part(in, &st->outputs, v, 0.0, 0.0);
+}
+
+/* fmi2GetInteger of the Integer outputs named by ints; 0: not served. */
 static int fast_get_integer(Instance *in, const fmi2ValueReference vr[], size_t nvr,
                             fmi2Integer value[])
 {
     Step *st = &in->step;
-    if (in->slave == NULL || st->contract == NULL || st->n_int == 0) return 0;
+    if (in->slave == NULL || st->contract == NULL || st->n_int == 0 || nvr > MAX_FAST) return 0;
     size_t at[MAX_FAST];
     for (size_t i = 0; i < nvr; i++) {
         int k = 0;
         while (k < st->n_int && st->int_vr[k] != vr[i]) k++;
-        if (k == st->n_int || i >= MAX_FAST) return 0;
+        if (k == st->n_int) return 0;
         at[i] = st->int_at[k];
     }
     int gil = P.gil_ensure();
-    Py *owner = P.get_attr(in->slave, st->attr);
-    int same = owner == st->owner;
-    if (owner != NULL) P.decref(owner);
+    int ok = holds(in, st->int_requires);
     if (P.err_occurred() != NULL) P.err_clear();
     P.gil_release(gil);
-    if (!same) return 0;        /* dropped at the next doStep */
+    if (!ok) return 0;
     for (size_t i = 0; i < nvr; i++) value[i] = (fmi2Integer)st->ctx[at[i]];
     return 1;
 }

@@ -50,22 +50,25 @@
  *    the Real inputs and outputs whose value is the slave's ``_v[vr]`` (no getter or setter of
  *    its own). From then on, after the checks of 3, fmi2GetReal of such variables reads
  *    ``_v`` through the Python C API (no Python code runs, pythonfmu's wrapper is not
- *    entered) unless the slave's ``_stale`` is set (its outputs need ``_update_outputs``),
+ *    entered) unless the slave's ``_stale`` is set (its outputs need ``_update_outputs``:
+ *    then the wrapper, or the slave's compiled outputs below),
  *    and fmi2SetReal of such inputs in stepComplete writes ``_v`` and, for a ``feedthrough``
  *    slave, sets ``_stale``: what SlaveBase.get_real/set_real do, to the bit. Anything else
  *    (other variables, a stale slave, an unexpected value) goes through the wrapper as
  *    before. fmi2DoStep: after a step through the wrapper that succeeded, the front-end asks
- *    the slave once for its compiled step (``slave._fast_step()``: the core's C function, its
- *    array, where inputs, step size, outputs and a give-up flag go; the controller has one)
- *    and from then on takes the step itself, inputs from ``_v`` into the array, the core's
- *    function, outputs back into ``_v``, while the slave still holds that core and has
- *    nothing pending (``_failed`` None, no ``_params_changed``); a step the core gives up
- *    (fmu_fastpath.h: the array is restored first) goes through the wrapper, where Python
- *    takes it as before. fmi2GetInteger of the Integer outputs the step names (the
- *    controller's saturation counts) is read from the array. The slave is a borrowed
- *    reference, valid while the wrapper holds it: detached at fmi2Reset and
- *    fmi2FreeInstance, never used once the instance is broken. A slave that does not attach
- *    (other FMUs, EXO_FMU_FASTPATH=0 in the environment) is served by the wrapper only.
+ *    the slave once for its compiled parts (``slave._fast_step()``: the core's C functions,
+ *    its array, where inputs, step size, outputs and a give-up flag go; the controller and
+ *    the plant have them) and from then on takes the step itself, inputs from ``_v`` into
+ *    the array, the core's function, outputs back into ``_v``, while the slave still holds
+ *    that core and has nothing pending (``_failed`` None, no ``_params_changed``); a step the
+ *    core gives up (fmu_fastpath.h: the array is restored first) goes through the wrapper,
+ *    where Python takes it as before. A stale slave's outputs are computed by its core's
+ *    outputs function (the plant's) in place of ``_update_outputs``; fmi2GetInteger of the
+ *    Integer outputs the slave names (the controller's saturation counts) is read from the
+ *    array. The slave is a borrowed reference, valid while the wrapper holds it: detached at
+ *    fmi2Reset and fmi2FreeInstance, never used once the instance is broken. A slave that
+ *    does not attach (other FMUs, EXO_FMU_FASTPATH=0 in the environment) is served by the
+ *    wrapper only.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -129,16 +132,24 @@ static const char *hint(const char *fn, int state)
 
 #define MAGIC_ALIVE 0x45584f46u /* "EXOF" */
 
-/* The slave's compiled step (5., interop/fmu_fastpath.h). */
+/* The slave's compiled step and outputs (5., interop/fmu_fastpath.h). */
 #define MAX_FAST 32
 typedef struct {
+    int (*fn)(double *);    /* NULL: no such part */
+    void *requires, *sets, *time_attr;      /* borrowed from the contract */
+    size_t in_at, out_at;
+    long h_at, flag_at;     /* -1: none */
+    int n_in, n_out;
+    fmi2ValueReference in_vr[MAX_FAST], out_vr[MAX_FAST];
+} Part;
+typedef struct {
     void *contract;         /* slave._fast_step()'s tuple (a strong reference), NULL: none */
-    void *attr, *owner;     /* borrowed from contract */
-    int (*fn)(double *);
     double *ctx, *snapshot;
-    size_t n_ctx, in_at, h_at, out_at, flag_at;
-    int n_in, n_out, n_int, declined;
-    fmi2ValueReference in_vr[MAX_FAST], out_vr[MAX_FAST], int_vr[MAX_FAST];
+    size_t n_ctx;
+    Part step, outputs;
+    void *int_requires;
+    int n_int, declined;
+    fmi2ValueReference int_vr[MAX_FAST];
     size_t int_at[MAX_FAST];
 } Step;
 #define MAGIC_DEAD 0x44454144u  /* "DEAD" */
@@ -823,7 +834,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                "skipped or repeated", t, in->time);
         return fmi2Error;
     }
-    if (fast_step(in, h)) {         /* the slave's compiled step (5.) */
+    if (fast_step(in, t, h)) {      /* the slave's compiled step (5.) */
         in->time = t + h;
         return fmi2OK;
     }

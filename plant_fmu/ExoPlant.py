@@ -124,6 +124,7 @@ class ExoPlant(base.SlaveBase):
 
     def _retune(self):
         self._params = self._read_parameters()
+        self._x = self._state()         # the new stepper starts from the old one's state
         self._stepper = model.Stepper(self._params, folder=self.resources)
 
     def do_step(self, current_time, step_size):
@@ -141,9 +142,10 @@ class ExoPlant(base.SlaveBase):
             if inputs is None:
                 return False
         try:
-            self._x = self._stepper.step(self._x, inputs, step_size)
+            x = self._stepper.step(self._x, inputs, step_size)
         except model.DivergenceError as err:
             return self._fail(f"at t = {current_time:.6g} s: {err}")
+        self._x = None if self._stepper.compiled else x     # None: the core holds it
         self._time = current_time + step_size
         self._stale = True
         return True
@@ -163,7 +165,7 @@ class ExoPlant(base.SlaveBase):
 
     # ---------------------------------------------------------------- FMU state
     def _get_fmu_state(self):
-        return dict(super()._get_fmu_state(), x=list(self._x))
+        return dict(super()._get_fmu_state(), x=list(self._state()))
 
     def _set_fmu_state(self, state):
         super()._set_fmu_state(state)
@@ -173,7 +175,32 @@ class ExoPlant(base.SlaveBase):
             self._stepper = model.Stepper(self._params, folder=self.resources)
         self._stale = True
 
+    # ---------------------------------------------------------------- fast path
+    def _fast_step(self):
+        """The compiled core's step and outputs for the front-end (interop/fmu_fastpath.h):
+        ``do_step`` while the core holds the state (``_x`` None) and no selector is set (the
+        core gives anything else back to ``do_step``), ``_update_outputs`` once initialized.
+        None with the Python twin."""
+        st = self._stepper
+        c = st.compiled_step() if st is not None and self._x is None else None
+        if c is None:
+            return None
+        sto, fb = self._drive
+        span = lambda s: tuple(range(s.start, s.stop))       # noqa: E731
+        owner = (("_stepper", st), ("_x", None))
+        step = (c["step"], owner + (("_failed", None), ("_params_changed", False)),
+                span(self._in_slice) + span(sto) + span(fb), c["in_at"], (), c["out_at"],
+                c["h_at"], -1, (("_stale", True),), "_time")
+        j = self._in_slice.start + 2    # shoulder.qH, elbow.qH
+        outputs = (c["outputs"], owner + (("_initialized", True),), (j, j + 1), c["qh_at"],
+                   span(self._out_slice), c["out_at"], -1, -1, (("_stale", False),), None)
+        return (c["ctx"], c["n_ctx"], step, outputs, None)
+
     # ---------------------------------------------------------------- helpers
+    def _state(self):
+        """The state as a tuple: ``_x``, or the compiled core's when it holds it."""
+        return self._x if self._x is not None else self._stepper.state()
+
     def _read_parameters(self):
         p = model.PlantParameters(**self._parameter_values())
         p.validate()

@@ -15,6 +15,13 @@
  * returns 1 when |x_j| exceeds limits[j] (exoplant_model.Stepper.LIMITS). exoplant_outputs
  * is the compiled twin of exoplant_model.outputs: the plant's 13 outputs (Eqs. P3, P6, P8)
  * from the state and the wearer's pose.
+ *
+ * exoplant_fmu_step and exoplant_fmu_outputs are the same on one array laid out as enum F_*
+ * (exoplant_model.Stepper keeps its arrays there): the FMU's front-end calls them in place of
+ * ExoPlant.do_step and _update_outputs (interop/fmu_fastpath.h). exoplant_fmu_step returns 1,
+ * leaving the step to ExoPlant.do_step, where that does more than the core's step: an input
+ * whose sum is not finite (do_step names it), a command selector set (Eq. P12), a step size
+ * whose sub-step count F_N is not known yet, a diverged state.
  */
 #include <math.h>
 
@@ -129,4 +136,29 @@ void exoplant_outputs(const double *p, const double *x, const double *qh, double
     out[0] = q1; out[1] = q2; out[2] = x[2]; out[3] = x[3]; out[4] = i1; out[5] = i2;
     out[6] = p[KT] * i1; out[7] = p[KT] * i2;
     out[8] = T1; out[9] = T2; out[10] = Fx; out[11] = Fy; out[12] = Tz;
+}
+
+/* One array: the constants, the state, the inputs held over the step (u1, u2, qh1, qh2,
+ * dqh1, dqh2, sto1, sto2), the selectors and fallback voltages (fb1, fb2, U_fb1, U_fb2), the
+ * step size, the step size F_HC whose sub-step count is F_N, the limits, the wearer's pose for
+ * the outputs and the 13 outputs. */
+enum { F_X = NPAR, F_IN = F_X + 6, F_FB = F_IN + 8, F_H = F_FB + 4, F_HC, F_N, F_LIMITS,
+       F_QH = F_LIMITS + 6, F_OUT = F_QH + 2, F_LEN = F_OUT + 13 };
+
+int exoplant_fmu_len(void) { return F_LEN; }
+
+int exoplant_fmu_step(double *b)
+{
+    const double *in = b + F_IN;
+    double sum = 0.0;               /* Python's sum(inputs): one test in the common case */
+    for (int j = 0; j < 8; ++j) sum += in[j];
+    if (!isfinite(sum) || b[F_FB] != 0.0 || b[F_FB + 1] != 0.0 || b[F_H] != b[F_HC])
+        return 1;
+    return exoplant_advance(b, b + F_X, in, b[F_H], (int)b[F_N], b + F_LIMITS);
+}
+
+int exoplant_fmu_outputs(double *b)
+{
+    exoplant_outputs(b, b + F_X, b + F_QH, b + F_OUT);
+    return 0;
 }

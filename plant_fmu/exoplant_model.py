@@ -397,6 +397,19 @@ class Core(NamedTuple):
     step: object            # exoplant_step(par, x, in, h, n)
     advance: object         # exoplant_advance(par, x, in, h, n, limits): step, limits checked
     outputs: object         # exoplant_outputs(par, x, qh, out)
+    fmu_step: int           # exoplant_fmu_step(array), its address (the FMU's front-end)
+    fmu_outputs: int        # exoplant_fmu_outputs(array), its address
+
+
+#: the layout of the core's one array (exoplant_core.c, enum F_*): the constants, then
+F_X = len(CORE_CONSTANTS)           # the state (6)
+F_IN = F_X + 6                      # u1, u2, qh1, qh2, dqh1, dqh2, sto1, sto2
+F_FB = F_IN + 8                     # fb1, fb2, U_fb1, U_fb2
+F_H, F_HC, F_N = F_FB + 4, F_FB + 5, F_FB + 6    # h; the h whose sub-step count is F_N
+F_LIMITS = F_N + 1                  # Stepper.LIMITS (6)
+F_QH = F_LIMITS + 6                 # qh1, qh2 for the outputs
+F_OUT = F_QH + 2                    # the 13 outputs
+F_LEN = F_OUT + 13
 
 
 def load_core(folder: str | None = None):
@@ -413,7 +426,11 @@ def load_core(folder: str | None = None):
         return None
     try:
         lib = ctypes.CDLL(path)
-        core = Core(lib.exoplant_step, lib.exoplant_advance, lib.exoplant_outputs)
+        address = lambda fn: ctypes.cast(fn, ctypes.c_void_p).value     # noqa: E731
+        core = Core(lib.exoplant_step, lib.exoplant_advance, lib.exoplant_outputs,
+                    address(lib.exoplant_fmu_step), address(lib.exoplant_fmu_outputs))
+        if lib.exoplant_fmu_len() != F_LEN:
+            return None
     except (OSError, AttributeError):   # not loadable, or built from an older source
         return None
     dptr = ctypes.POINTER(ctypes.c_double)
@@ -452,25 +469,33 @@ class Stepper:
         self._h = self._n = self._h_n = None   # the last step size, its sub-steps (and as C)
         #: the state tuple the compiled core's ``_x`` holds (the last one returned)
         self._last = None
-        if core is not None:
+        if core is not None:     # one array (F_*), each part a view of it
             array = ctypes.c_double
-            self._c = (array * len(self.constants))(*self.constants)
-            self._x = (array * 6)()
-            self._in = (array * 8)()
-            self._qh = (array * 2)()
-            self._out = (array * len(OUTPUT_NAMES))()
-            self._limits = (array * 6)(*self.LIMITS)
+            self._buf = (array * F_LEN)()
+            view = lambda at, n: (array * n).from_buffer(self._buf, at * 8)   # noqa: E731
+            self._c = view(0, len(self.constants))
+            self._c[:] = self.constants
+            self._x = view(F_X, 6)
+            self._in = view(F_IN, 8)
+            self._qh = view(F_QH, 2)
+            self._out = view(F_OUT, len(OUTPUT_NAMES))
+            self._limits = view(F_LIMITS, 6)
+            self._limits[:] = self.LIMITS
 
     def step(self, x, inputs, h: float):
+        """The state after the step from ``x`` (None: the state the compiled core holds,
+        :meth:`state`) with ``inputs`` held, as a tuple."""
         if h != self._h:
             import ctypes
             self._h, self._n = h, substeps(h)
             self._h_n = (ctypes.c_double(h), ctypes.c_int(self._n))
+            if self._core is not None:
+                self._buf[F_HC], self._buf[F_N] = h, self._n
         n = self._n
         if len(inputs) == 6:
             inputs = (*inputs, 0.0, 0.0)
         if self._core is not None:
-            if x is not self._last:        # the state the core holds is x already
+            if x is not self._last and x is not None:    # else the core holds x already
                 self._x[:] = x
             self._last = None
             self._in[:] = inputs
@@ -495,7 +520,7 @@ class Stepper:
         same values to the bit)."""
         if self._core is None:
             return list(outputs(self.params, x, (qh1, qh2)))
-        if x is not self._last:
+        if x is not self._last and x is not None:
             self._x[:] = x
             self._last = x if type(x) is tuple else None
         qh = self._qh
@@ -503,3 +528,17 @@ class Stepper:
         qh[1] = qh2
         self._core.outputs(self._c, self._x, qh, self._out)
         return self._out[:]
+
+    def state(self) -> tuple:
+        """The state the compiled core holds (the last one it computed or was given)."""
+        return tuple(self._x)
+
+    def compiled_step(self):
+        """The compiled core's array and its FMU functions (exoplant_core.c, enum F_*) for
+        the FMU's front-end; None for the Python twin."""
+        import ctypes
+        if self._core is None:
+            return None
+        return dict(ctx=ctypes.addressof(self._buf), n_ctx=F_LEN, step=self._core.fmu_step,
+                    outputs=self._core.fmu_outputs, in_at=F_IN, h_at=F_H, qh_at=F_QH,
+                    out_at=F_OUT)

@@ -87,6 +87,7 @@ def drive(fmu, name, seed):
     inputs = [v.valueReference for v in reals if v.causality == "input"]
     outputs = [v.valueReference for v in reals if v.causality == "output"]
     anyreal = [v.valueReference for v in reals]
+    selectors = {fmu.vr[n] for n in ("shoulder.fallback", "elbow.fallback") if n in fmu.vr}
     ints = [v.valueReference for v in fmu.md.modelVariables
             if v.type in ("Integer", "Enumeration") and v.causality == "output"]
     tunable = TUNABLE[name] and fmu.vr[TUNABLE[name]]
@@ -102,11 +103,14 @@ def drive(fmu, name, seed):
         for k in range(60):
             if inputs and rng.random() < 0.8:
                 vrs = rng.sample(inputs, rng.randint(1, len(inputs)))
-                values = [rng.uniform(-0.6, 0.6) for _ in vrs]
+                values = [rng.uniform(-0.6, 0.6) if vr not in selectors or k in (10, 11)
+                          else 0.0 for vr in vrs]        # the plant's selectors mostly off
                 if k == 45 and run == 1:
                     values[0] = float("nan")          # the step that follows fails
                 if k == 50 and run == 0:
                     values = [1e306] * len(vrs)       # the controller's law overflows
+                if k == 55 and run == 0 and "shoulder.U" in fmu.vr:
+                    vrs, values = [fmu.vr["shoulder.U"]], [1e9]     # the plant diverges
                 call(record, "set", s.setReal, vrs, values)
             if outputs:
                 call(record, "get outputs", s.getReal, outputs)
@@ -215,24 +219,32 @@ def test_the_controllers_steps_and_values_do_not_enter_the_slave(fmus, fast_path
     assert calls == ((1, 0, 2, 0) if on else (21, 10, 10, 10))
 
 
-def test_a_feedthrough_input_set_makes_the_next_get_update_the_outputs(fmus, fast_path):
-    """The plant's T_HM follows q_H at once: a fast set of q_H marks the outputs stale, and the
-    get after it goes to the slave (its _update_outputs), with the value of the new pose."""
-    fast_path(True)
+@pytest.mark.parametrize("on", [True, False], ids=["fast path", "EXO_FMU_FASTPATH=0"])
+def test_the_plants_steps_and_outputs_do_not_enter_the_slave(fmus, fast_path, on):
+    """The plant's steps and its outputs (feedthrough: stale after every step and every set
+    of q_H) are the core's but for the first step and a step with a selector set (Eq. P12:
+    the slave selects the voltage), and the outputs follow q_H at once."""
+    fast_path(on)
     fmu = fmus["ExoPlant"]
-    s = fmu.slave("feedthrough", FmiLog())
+    outputs = [v.valueReference for v in fmu.md.modelVariables if v.causality == "output"]
+    U, qh, fb = fmu.vr["shoulder.U"], fmu.vr["shoulder.qH"], fmu.vr["shoulder.fallback"]
+    thm = fmu.vr["shoulder.THM"]
+    s = fmu.slave("counted", FmiLog())
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     s.exitInitializationMode()
     count = Counting(the_slave("ExoPlant"))
-    thm, qh = fmu.vr["shoulder.THM"], fmu.vr["shoulder.qH"]
-    before = s.getReal([thm])[0]
-    s.getReal([thm])                       # up to date now: served by the front-end
-    s.setReal([qh], [0.3])
-    after = s.getReal([thm])[0]
+    moved = []
+    for k in range(10):
+        s.setReal([U, fb], [0.5, 1.0 if k == 6 else 0.0])
+        s.doStep(k * 1e-3, 1e-3)
+        before = s.getReal(outputs)[thm - outputs[0]]
+        s.setReal([qh], [0.01 * k + 0.2])
+        moved.append(s.getReal([thm])[0] != before)
     s.freeInstance()
-    assert (count.sets, count.gets) == (0, 2)
-    assert after != before
+    assert all(moved)
+    calls = (count.gets, count.sets, count.steps)
+    assert calls == ((0, 0, 2) if on else (20, 20, 10))
 
 
 def test_a_slave_with_its_own_get_real_is_not_attached():
