@@ -4,7 +4,7 @@ PY      ?= python3
 VENV    := .venv
 PYTHON  := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed-requirements
-FRONTEND := interop/fmu_frontend.c interop/fmu_fastpath.h interop/fmu_frontend.py
+FRONTEND := fmu_common/fmu_frontend.c fmu_common/fmu_fastpath.h fmu_common/fmu_frontend.py
 # what every FMU ships under its own name (the slave base, what the models share)
 SHARED  := $(wildcard fmu_common/*.py)
 PYTEST_ARGS ?=

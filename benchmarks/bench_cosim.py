@@ -20,7 +20,7 @@
    The front-end's own cost per call: ``fmi2GetReal`` through ``binaries/linux64/<id>.so``
    against the same call on pythonfmu's wrapper directly (target <= 0.5 us; negative when the
    front-end's fast path serves it). ``EXO_FMU_FASTPATH=0`` measures everything without the
-   fast path (interop/fmu_fastpath.h), for the comparison.
+   fast path (fmu_common/fmu_fastpath.h), for the comparison.
 4. The whole process for 30 simulated seconds, start-up included
    (``python cosim/run.py long``, with and without the plots), median of 3; target >= 10x.
 """
@@ -228,7 +228,7 @@ def pythonfmu_call_cost(system_path, n=20000):
 
 
 def frontend_call_cost(system_path, n=5000, repeats=15):
-    """The front-end's own cost per FMI call (interop/fmu_frontend.c): ``fmi2GetReal`` of one
+    """The front-end's own cost per FMI call (fmu_common/fmu_frontend.c): ``fmi2GetReal`` of one
     value through ``binaries/linux64/<id>.so`` (front-end, then pythonfmu's wrapper) against
     the same call on an instance made directly with the wrapper
     (``binaries/linux64/pythonfmu-export.so``), both through ctypes, in alternating blocks of
@@ -403,7 +403,7 @@ def main(argv=None) -> int:
           f"{p['ctypes_c_noop_us']:.2f} us for a ctypes call of a C no-op (timer "
           f"{p['timer_us']:.2f} us)")
     fe = res["front_end"]
-    print(f"  front-end (interop/fmu_frontend.c): fmi2GetReal(1 value) "
+    print(f"  front-end (fmu_common/fmu_frontend.c): fmi2GetReal(1 value) "
           f"{fe['getReal_front_end_us']:.3f} us through it, {fe['getReal_wrapper_direct_us']:.3f} "
           f"us on pythonfmu's wrapper directly: {fe['front_end_overhead_per_call_us']:.3f} us per "
           f"call{' (served by the fast path, no Python)' if res['front_end_fast_path'] else ''} "

@@ -25,7 +25,7 @@ the four inputs. An inadmissible tunable parameter fails the next
 front-end before it gets here). An inadmissible parameter is refused when initialization
 ends, as the plant does: logged at fmi2Error status, naming it and its bound, and every
 ``doStep`` then fails. Nothing is raised (pythonfmu 0.7 would return fmi2Fatal). The
-front-end (interop/fmu_frontend.c) returns fmi2Error from the call that logged the error.
+front-end (fmu_common/fmu_frontend.c) returns fmi2Error from the call that logged the error.
 """
 import math
 
@@ -117,7 +117,7 @@ class FuzzyPDController(base.SlaveBase):
         return self._fail(f"at t = {current_time:.6g} s: {why}; the step was rejected")
 
     def _fast_step(self):
-        """The core's step for the front-end (interop/fmu_fastpath.h): ``do_step`` of a
+        """The core's step for the front-end (fmu_common/fmu_fastpath.h): ``do_step`` of a
         compiled law, from the inputs (THM0, THM1, TL0, TL1 in value-reference order) to the
         outputs, and the saturation counts; a step the core leaves to the twin or whose law
         overflowed comes back to ``do_step``. None with the twin."""

@@ -36,13 +36,13 @@ What a slave gets by deriving from :class:`SlaveBase`:
   twice on fmi2FreeInstance. So a refusal when initialization ends (``_start`` raising
   :class:`Refused` or one of the slave's ``refusals``) is logged at fmi2Error and every
   ``doStep`` then fails with it; a failed step (``_fail``) logs at fmi2Error, returns False
-  and the instance stays failed. The FMU's front-end (interop/fmu_frontend.c) returns
+  and the instance stays failed. The FMU's front-end (fmu_common/fmu_frontend.c) returns
   fmi2Error from the call during which an error was logged. An unexpected exception in
   ``_start`` is a refusal too, naming the exception (one escaping ``do_step`` is turned into
   fmi2Error by the front-end, and the instance can then only be freed).
 
 * **Fast path.** When initialization ends the slave hands itself to the FMU's front-end
-  (``exo_frontend_attach``, interop/fmu_fastpath.h) with its Real inputs and outputs: from
+  (``exo_frontend_attach``, fmu_common/fmu_fastpath.h) with its Real inputs and outputs: from
   then on the front-end serves ``fmi2GetReal``/``fmi2SetReal`` of those from ``self._v`` in
   C, doing what :meth:`get_real`/:meth:`set_real` do (a slave that overrides either does not
   attach).
@@ -260,7 +260,7 @@ class SlaveBase(Fmi2Slave):
 
     def _fast_step(self):
         """The compiled step the FMU's front-end may take in place of ``do_step``
-        (interop/fmu_fastpath.h says what the tuple holds), asked once after a step that
+        (fmu_common/fmu_fastpath.h says what the tuple holds), asked once after a step that
         succeeded; None (here): every step runs ``do_step``."""
         return None
 
@@ -321,7 +321,7 @@ _ATTACH = {}     # front-end library path -> its exo_frontend_attach (None: not 
 
 
 def _attach_fast_path(slave):
-    """Hand ``slave`` to its FMU's front-end (interop/fmu_fastpath.h): a mask per value
+    """Hand ``slave`` to its FMU's front-end (fmu_common/fmu_fastpath.h): a mask per value
     reference, 1 for a Real input, 2 for a Real output (:meth:`SlaveBase.get_real` and
     :meth:`SlaveBase.set_real` keep every Real in ``slave._v[vr]``, whatever its getter).
     Nothing happens outside an FMU, for a slave whose ``get_real``/``set_real`` are its

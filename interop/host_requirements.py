@@ -2,7 +2,7 @@
 
     .venv/bin/python interop/host_requirements.py [FMU ...]      (default: fmus/*.fmu)
 
-Our FMUs' ``binaries/linux64/<id>.so`` is our front-end (interop/fmu_frontend.c, README
+Our FMUs' ``binaries/linux64/<id>.so`` is our front-end (fmu_common/fmu_frontend.c, README
 section 4), which loads libpython and starts the interpreter itself: a host sets nothing on
 the build machine. It records, from this Python:
 

@@ -11,7 +11,7 @@ tunable parameter makes ``doStep`` fail (returns False) with a message at fmi2Er
 naming the variable; the instance then stays failed. A non-physical parameter is refused when
 initialization ends: logged at fmi2Error status, naming the parameter and its bound, and every
 ``doStep`` then fails. Nothing is raised (pythonfmu 0.7 would return fmi2Fatal). The FMU's
-front-end (interop/fmu_frontend.c) returns fmi2Error from the call during which an error was
+front-end (fmu_common/fmu_frontend.c) returns fmi2Error from the call during which an error was
 logged: from ``fmi2DoStep`` or ``fmi2ExitInitializationMode``.
 """
 import math
@@ -177,7 +177,7 @@ class ExoPlant(base.SlaveBase):
 
     # ---------------------------------------------------------------- fast path
     def _fast_step(self):
-        """The compiled core's step and outputs for the front-end (interop/fmu_fastpath.h):
+        """The compiled core's step and outputs for the front-end (fmu_common/fmu_fastpath.h):
         ``do_step`` while the core holds the state (``_x`` None) and no selector is set (the
         core gives anything else back to ``do_step``), ``_update_outputs`` once initialized.
         None with the Python twin."""

@@ -18,7 +18,7 @@
  *
  * exoplant_fmu_step and exoplant_fmu_outputs are the same on one array laid out as enum F_*
  * (exoplant_model.Stepper keeps its arrays there): the FMU's front-end calls them in place of
- * ExoPlant.do_step and _update_outputs (interop/fmu_fastpath.h). exoplant_fmu_step returns 1,
+ * ExoPlant.do_step and _update_outputs (fmu_common/fmu_fastpath.h). exoplant_fmu_step returns 1,
  * leaving the step to ExoPlant.do_step, where that does more than the core's step: an input
  * whose sum is not finite (do_step names it), a command selector set (Eq. P12), a step size
  * whose sub-step count F_N is not known yet, a diverged state.

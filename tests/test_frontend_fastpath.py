@@ -1,4 +1,4 @@
-"""The front-end's fast path (interop/fmu_fastpath.h): fmi2GetReal/fmi2SetReal of a slave's
+"""The front-end's fast path (fmu_common/fmu_fastpath.h): fmi2GetReal/fmi2SetReal of a slave's
 Real inputs and outputs served in C from the slave's ``_v``, and the controller's fmi2DoStep
 and fmi2GetInteger served by its compiled core, with the same results, to the bit, as through
 pythonfmu's wrapper (``EXO_FMU_FASTPATH=0``).

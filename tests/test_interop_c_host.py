@@ -1,7 +1,7 @@
 """A host that is not Python loads our FMUs: interop/c_host/host.c and loop_host.c (plain C).
 
 Every run here is in a clean environment, ``env -i PATH=/usr/bin:/bin``: no LD_PRELOAD, no
-PYTHONHOME, no PYTHONPATH. The FMUs' front-end (interop/fmu_frontend.c) finds libpython and
+PYTHONHOME, no PYTHONPATH. The FMUs' front-end (fmu_common/fmu_frontend.c) finds libpython and
 the build's site-packages by itself (interop/README.md section 4). The FMUs are unzipped with
 zipfile, the hosts compiled with the system's C compiler, and the results compared with FMPy
 (a fresh interpreter) and with our master.

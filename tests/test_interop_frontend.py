@@ -1,4 +1,4 @@
-"""The FMUs' front-end (interop/fmu_frontend.c) as a careless FMPy host meets it.
+"""The FMUs' front-end (fmu_common/fmu_frontend.c) as a careless FMPy host meets it.
 
 Every case runs in a fresh interpreter that loads the FMU with FMPy, misuses it, frees it and
 ends normally: the calls return fmi2Error with a logged message naming the call and the reason,

@@ -42,7 +42,7 @@ if str(ROOT) not in sys.path:
 from cosim import startup
 
 startup.guard(__name__, "build_fmus.py")   # a Ctrl-C while importing: one line, 130
-from interop import fmu_frontend  # noqa: E402
+from fmu_common import fmu_frontend  # noqa: E402
 
 #: name -> script, helper files, the shared modules it ships (``shared``: modules of
 #: fmu_common/, each as ``<prefix>_<module>.py``), optional C core (source, library), FMU

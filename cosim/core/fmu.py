@@ -229,7 +229,7 @@ class Slave:
     # ------------------------------------------------------------------ logging
     def _log(self, status, category, message):
         # The message is a printf format with no arguments: our FMUs' front-end doubles a
-        # "%" in the text (interop/fmu_frontend.c), which is undone here.
+        # "%" in the text (fmu_common/fmu_frontend.c), which is undone here.
         text = message.decode("utf-8", "replace").replace("%%", "%") if message else ""
         cat = category.decode("utf-8", "replace") if category else ""
         self.messages.append((int(status), cat, text))

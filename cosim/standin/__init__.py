@@ -16,7 +16,7 @@ def build(dest) -> Path:
     """Build ``dest/CosimStandInController.fmu`` with pythonfmu and return its path."""
     from pythonfmu.builder import FmuBuilder
 
-    from interop import fmu_frontend
+    from fmu_common import fmu_frontend
 
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)

@@ -1,5 +1,5 @@
 /*
- * fmu_fastpath.h - part 5 of interop/fmu_frontend.c (its header comment says what and why):
+ * fmu_fastpath.h - part 5 of fmu_common/fmu_frontend.c (its header comment says what and why):
  * fmi2GetReal / fmi2SetReal of a slave's plain Real inputs and outputs served from the slave's
  * value list ``_v`` through the CPython C API, and fmi2DoStep / fmi2GetInteger served by the
  * slave's compiled core, without pythonfmu's wrapper and without running Python code.

@@ -2,7 +2,7 @@
  * fmu_frontend.c - the FMI 2.0 co-simulation library of our pythonfmu FMUs
  * (binaries/linux64/<modelIdentifier>.so), in front of pythonfmu 0.7's own wrapper.
  *
- * Built per FMU by interop/fmu_frontend.py (make fmus) with a generated fmu_frontend_config.h:
+ * Built per FMU by fmu_common/fmu_frontend.py (make fmus) with a generated fmu_frontend_config.h:
  * the FMU's GUID, its variables (value reference, type, causality, variability, initial) from
  * the modelDescription.xml it ships, its log categories, and where the build machine's Python
  * is. pythonfmu's wrapper is shipped next to this library as binaries/linux64/pythonfmu-export.so.
@@ -132,7 +132,7 @@ static const char *hint(const char *fn, int state)
 
 #define MAGIC_ALIVE 0x45584f46u /* "EXOF" */
 
-/* The slave's compiled step and outputs (5., interop/fmu_fastpath.h). */
+/* The slave's compiled step and outputs (5., fmu_common/fmu_fastpath.h). */
 #define MAX_FAST 32
 typedef struct {
     int (*fn)(double *);    /* NULL: no such part */
