@@ -141,9 +141,11 @@ class ExoPlant(base.SlaveBase):
             inputs = self._select(inputs, fb, current_time)
             if inputs is None:
                 return False
+        x0 = self._state()
         try:
-            x = self._stepper.step(self._x, inputs, step_size)
+            x = self._stepper.step(x0, inputs, step_size)
         except model.DivergenceError as err:
+            self._x = x0                # a rejected step leaves the state as it was
             return self._fail(f"at t = {current_time:.6g} s: {err}")
         self._x = None if self._stepper.compiled else x     # None: the core holds it
         self._time = current_time + step_size

@@ -397,8 +397,8 @@ class Core(NamedTuple):
     step: object            # exoplant_step(par, x, in, h, n)
     advance: object         # exoplant_advance(par, x, in, h, n, limits): step, limits checked
     outputs: object         # exoplant_outputs(par, x, qh, out)
-    fmu_step: int           # exoplant_fmu_step(array), its address (the FMU's front-end)
-    fmu_outputs: int        # exoplant_fmu_outputs(array), its address
+    fmu_step: object        # exoplant_fmu_step(array)'s address, for the FMU's front-end
+    fmu_outputs: object     # exoplant_fmu_outputs(array)'s address (both None: an older core)
 
 
 #: the layout of the core's one array (exoplant_core.c, enum F_*): the constants, then
@@ -426,13 +426,16 @@ def load_core(folder: str | None = None):
         return None
     try:
         lib = ctypes.CDLL(path)
-        address = lambda fn: ctypes.cast(fn, ctypes.c_void_p).value     # noqa: E731
-        core = Core(lib.exoplant_step, lib.exoplant_advance, lib.exoplant_outputs,
-                    address(lib.exoplant_fmu_step), address(lib.exoplant_fmu_outputs))
-        if lib.exoplant_fmu_len() != F_LEN:
-            return None
+        core = Core(lib.exoplant_step, lib.exoplant_advance, lib.exoplant_outputs, None, None)
     except (OSError, AttributeError):   # not loadable, or built from an older source
         return None
+    try:                # the FMU functions on one array (a core built before them: none)
+        if lib.exoplant_fmu_len() == F_LEN:
+            address = lambda fn: ctypes.cast(fn, ctypes.c_void_p).value     # noqa: E731
+            core = core._replace(fmu_step=address(lib.exoplant_fmu_step),
+                                 fmu_outputs=address(lib.exoplant_fmu_outputs))
+    except AttributeError:
+        pass
     dptr = ctypes.POINTER(ctypes.c_double)
     core.step.argtypes = [dptr, dptr, dptr, ctypes.c_double, ctypes.c_int]
     # advance and outputs are called by the Stepper with ctypes objects only (arrays,
@@ -537,7 +540,7 @@ class Stepper:
         """The compiled core's array and its FMU functions (exoplant_core.c, enum F_*) for
         the FMU's front-end; None for the Python twin."""
         import ctypes
-        if self._core is None:
+        if self._core is None or self._core.fmu_step is None:
             return None
         return dict(ctx=ctypes.addressof(self._buf), n_ctx=F_LEN, step=self._core.fmu_step,
                     outputs=self._core.fmu_outputs, in_at=F_IN, h_at=F_H, qh_at=F_QH,

@@ -11,6 +11,7 @@ message must agree bit for bit. Whether a call entered Python is seen by countin
 of the slave's own methods.
 """
 import gc
+import json
 import os
 import random
 import struct
@@ -245,6 +246,32 @@ def test_the_plants_steps_and_outputs_do_not_enter_the_slave(fmus, fast_path, on
     assert all(moved)
     calls = (count.gets, count.sets, count.steps)
     assert calls == ((0, 0, 2) if on else (20, 20, 10))
+
+
+@pytest.mark.parametrize("on", [True, False], ids=["fast path", "EXO_FMU_FASTPATH=0"])
+def test_a_diverging_plant_step_is_rejected_and_leaves_the_state(fmus, fast_path, on):
+    """The core gives a diverging step back to do_step, which fails it: the state saved after
+    it is the one the step started from (the first six outputs before it), as before the fast
+    path."""
+    fast_path(on)
+    fmu = fmus["ExoPlant"]
+    outputs = [v.valueReference for v in fmu.md.modelVariables if v.causality == "output"]
+    s = fmu.slave("diverging", FmiLog())
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    for k in range(5):
+        s.setReal([fmu.vr["shoulder.U"]], [0.5])
+        s.doStep(k * 1e-3, 1e-3)
+    s.setReal([fmu.vr["shoulder.U"]], [1e12])
+    before = s.getReal(outputs)
+    with pytest.raises(FMICallException, match="fmi2DoStep failed with status 3"):
+        s.doStep(5e-3, 1e-3)
+    saved = s.getFMUstate()
+    state = json.loads(bytes(s.serializeFMUstate(saved)))["slave"]["x"]
+    s.freeFMUstate(saved)
+    s.freeInstance()
+    assert bits(state) == bits(before[:6])          # q1, q2, dq1, dq2, i1, i2: the outputs
 
 
 def test_a_slave_with_its_own_get_real_is_not_attached():
