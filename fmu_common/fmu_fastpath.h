@@ -27,13 +27,16 @@
  * next step), then for a step ``_failed`` None and ``_params_changed`` False (SlaveBase's
  * guard) and what else the slave needs. Then
  *   ctx[in_at + i] = slave._v[ins[i]]; ctx[h_at] = h; rc = fn(ctx)
- * and when rc == 0 and ctx[flag_at] == 0: slave._v[outs[j]] = ctx[out_at + j], then
+ * (h_at -1: no step size; flag_at -1: no flag) and when rc == 0 and ctx[flag_at] == 0:
+ * slave._v[outs[j]] = ctx[out_at + j], then
  * setattr(slave, name, value) for each of ``sets`` and slave.<time_attr> = t + h. The step
  * runs in fmi2DoStep; the outputs when fmi2GetReal finds the slave stale (in place of its
  * _update_outputs); ints are the Integer outputs int(ctx[index]). When fn returns non-zero
  * or sets the flag, ctx is restored from a copy taken before the call and the call goes
  * through the wrapper, where the slave does what it always did (fails, or leaves the step
- * to its Python twin). A part that does not apply is left to the wrapper as well.
+ * to its Python twin). A part that does not apply is left to the wrapper as well. A tuple
+ * that does not fit this (or a value reference that is not a plain Real input or output of
+ * the mask) is not taken; None is not asked for again until the slave attaches again.
  *
  * No Python headers: the few functions used are looked up with dlsym where the front-end found
  * CPython (g_python), as the rest of the front-end does; PyObject is opaque here.
