@@ -45,7 +45,8 @@ What a slave gets by deriving from :class:`SlaveBase`:
   (``exo_frontend_attach``, fmu_common/fmu_fastpath.h) with its Real inputs and outputs: from
   then on the front-end serves ``fmi2GetReal``/``fmi2SetReal`` of those from ``self._v`` in
   C, doing what :meth:`get_real`/:meth:`set_real` do (a slave that overrides either does not
-  attach).
+  attach), and after a step that succeeded asks :meth:`_fast_step` once for a compiled step
+  it may take in place of ``do_step`` (None here; the plant and the controller have one).
   Outside an FMU (tests instantiating the slave) there is nothing to attach to.
 
 FMI glue only: the models stay pure (``fmu_common/model_common.py`` is their shared part).
@@ -317,9 +318,6 @@ class SlaveBase(Fmi2Slave):
 
 
 # ---------------------------------------------------------------- fast path
-_ATTACH = {}     # front-end library path -> its exo_frontend_attach (None: not ours)
-
-
 def _attach_fast_path(slave):
     """Hand ``slave`` to its FMU's front-end (fmu_common/fmu_fastpath.h): a mask per value
     reference, 1 for a Real input, 2 for a Real output (:meth:`SlaveBase.get_real` and
@@ -331,16 +329,13 @@ def _attach_fast_path(slave):
             or cls.set_real is not SlaveBase.set_real):
         return False
     path = os.path.join(slave.resources, os.pardir, "binaries", "linux64", f"{cls.__name__}.so")
-    attach = _ATTACH.get(path, False)
-    if attach is False:
-        try:
-            attach = ctypes.PyDLL(path).exo_frontend_attach     # PyDLL: called with the GIL
-            attach.argtypes = (ctypes.py_object, ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int)
-            attach.restype = ctypes.c_int
-        except (OSError, AttributeError):       # no front-end, or one without a fast path
-            attach = None
-        _ATTACH[path] = attach
-    if attach is None:
+    # the library running this call, already loaded (dlopen finds it); not cached: the same
+    # path may hold another FMU's library later
+    try:
+        attach = ctypes.PyDLL(path).exo_frontend_attach     # PyDLL: called with the GIL
+        attach.argtypes = (ctypes.py_object, ctypes.c_char_p, ctypes.c_size_t, ctypes.c_int)
+        attach.restype = ctypes.c_int
+    except (OSError, AttributeError):       # no front-end, or one without a fast path
         return False
     kinds = {INPUT: 1, OUTPUT: 2}
     mask = bytes(kinds.get(slave.vars[vr].causality, 0) if isinstance(slave.vars.get(vr), Real)
