@@ -25,7 +25,7 @@ the four inputs. An inadmissible tunable parameter fails the next
 front-end before it gets here). An inadmissible parameter is refused when initialization
 ends, as the plant does: logged at fmi2Error status, naming it and its bound, and every
 ``doStep`` then fails. Nothing is raised (pythonfmu 0.7 would return fmi2Fatal). The
-front-end (interop/fmu_frontend.c) returns fmi2Error from the call that logged the error.
+front-end (fmu_common/fmu_frontend.c) returns fmi2Error from the call that logged the error.
 """
 import math
 
@@ -115,6 +115,23 @@ class FuzzyPDController(base.SlaveBase):
         self._v[self._out_slice] = _NO_LAW
         self._stale = False
         return self._fail(f"at t = {current_time:.6g} s: {why}; the step was rejected")
+
+    def _fast_step(self):
+        """The core's step for the front-end (fmu_common/fmu_fastpath.h): ``do_step`` of a
+        compiled law, from the inputs (THM0, THM1, TL0, TL1 in value-reference order) to the
+        outputs, and the saturation counts; a step the core leaves to the twin or whose law
+        overflowed comes back to ``do_step``. None with the twin."""
+        law = self._law
+        c = law.compiled_step() if law.compiled else None
+        if c is None:
+            return None
+        s, o = self._in_slice, self._out_slice
+        owner = (("_law", law),)
+        step = (c["fn"], owner + (("_failed", None), ("_params_changed", False)),
+                tuple(range(s.start, s.stop)), c["in_at"], tuple(range(o.start, o.stop)),
+                c["out_at"], c["h_at"], c["flag_at"], (("_stale", False),), None)
+        counts = tuple((vr, c["counts_at"][k]) for vr, k in self._count_index.items())
+        return (c["ctx"], c["n_ctx"], step, None, (owner, counts))
 
     def get_integer(self, vrs):
         counts, index = self._law.saturation_count, self._count_index
