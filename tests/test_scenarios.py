@@ -19,6 +19,18 @@ def test_every_shipped_scenario_loads():
         assert callable(getattr(scenarios, name)), f"scenario {name} has no function"
 
 
+
+def test_each_scenario_function_runs_its_file(monkeypatch):
+    calls = []
+    monkeypatch.setattr(scenarios, "run", lambda *a, **kw: calls.append((a, kw)) or "result")
+    for name in scenarios.names():
+        fn = getattr(scenarios, name)
+        assert fn.__name__ == name and fn.__doc__, name
+        assert fn("out", stop_time=1.0) == "result"
+    assert calls == [((name, "out", False), {"stop_time": 1.0}) for name in scenarios.names()]
+    assert scenarios.default.__doc__ == ("Fuzzy-PD, no load, f = 1/3 Hz, A = pi/3, 3 s at 1 ms "
+                                         "(docs/MODEL.md section 4).")
+
 def test_default_scenario_is_the_one_of_model_md():
     s = scenarios.load("default")
     assert s.experiment == Experiment(0.0, 3.0, 1e-3, "gauss-seidel")

@@ -222,31 +222,22 @@ def run(scenario, out_dir=None, plot: bool = False, progress: bool | None = Fals
     return result
 
 
-def default(out_dir=None, plot: bool = False, **options) -> RunResult:
-    """Fuzzy-PD, no load, f = 1/3 Hz, A = pi/3, 3 s at 1 ms (docs/MODEL.md section 4)."""
-    return run("default", out_dir, plot, **options)
+def _scenario_function(name: str, doc: str):
+    """The function of the scenario file ``name``: ``fn(out_dir=None, plot=False, **options)``
+    is :func:`run` of that file."""
+    def fn(out_dir=None, plot: bool = False, **options) -> RunResult:
+        return run(name, out_dir, plot, **options)
+    fn.__name__ = fn.__qualname__ = name
+    fn.__doc__ = doc
+    return fn
 
 
-def jacobi(out_dir=None, plot: bool = False, **options) -> RunResult:
-    """The default scenario in Jacobi order."""
-    return run("jacobi", out_dir, plot, **options)
-
-
-def load10(out_dir=None, plot: bool = False, **options) -> RunResult:
-    """Fuzzy-PD with 10 kg."""
-    return run("load10", out_dir, plot, **options)
-
-
-def pd(out_dir=None, plot: bool = False, **options) -> RunResult:
-    """Conventional PD with the initial gains."""
-    return run("pd", out_dir, plot, **options)
-
-
-def long(out_dir=None, plot: bool = False, **options) -> RunResult:
-    """The default case for 30 s."""
-    return run("long", out_dir, plot, **options)
-
-
-def pickup(out_dir=None, plot: bool = False, **options) -> RunResult:
-    """The default case with the load picked up: m_load 0 -> 5 kg at 1.5 s (a timed event)."""
-    return run("pickup", out_dir, plot, **options)
+default = _scenario_function(
+    "default", "Fuzzy-PD, no load, f = 1/3 Hz, A = pi/3, 3 s at 1 ms (docs/MODEL.md section 4).")
+jacobi = _scenario_function("jacobi", "The default scenario in Jacobi order.")
+load10 = _scenario_function("load10", "Fuzzy-PD with 10 kg.")
+pd = _scenario_function("pd", "Conventional PD with the initial gains.")
+long = _scenario_function("long", "The default case for 30 s.")
+pickup = _scenario_function(
+    "pickup", "The default case with the load picked up: m_load 0 -> 5 kg at 1.5 s (a timed "
+    "event).")
