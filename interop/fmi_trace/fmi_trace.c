@@ -134,60 +134,40 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol
     return s;
 }
 
-#define SIMPLE(NAME)                                                  \
-    fmi2Status NAME(fmi2Component c)                                  \
+/* A function whose trace line is its name: forwarded with ARGS, logged, its status after it. */
+#define FORWARD(NAME, PARAMS, ARGS)                                   \
+    fmi2Status NAME PARAMS                                            \
     {                                                                 \
         FWD(NAME##TYPE, NAME);                                        \
-        fmi2Status s = p_##NAME(T(c)->real);                          \
+        fmi2Status s = p_##NAME ARGS;                                 \
         LOG(c, #NAME); END(c, s);                                     \
         return s;                                                     \
     }
+#define SIMPLE(NAME) FORWARD(NAME, (fmi2Component c), (T(c)->real))
 SIMPLE(fmi2EnterInitializationMode)
 SIMPLE(fmi2ExitInitializationMode)
 SIMPLE(fmi2Terminate)
 SIMPLE(fmi2Reset)
 SIMPLE(fmi2CancelStep)
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
-{
-    FWD(fmi2GetRealTYPE, fmi2GetReal);
-    fmi2Status s = p_fmi2GetReal(T(c)->real, vr, n, v);
-    if (T(c)->f) {
-        fprintf(T(c)->f, "fmi2GetReal ");
-        vrs_out(T(c)->f, vr, n);
-        fprintf(T(c)->f, " = ");
-        for (size_t i = 0; i < n; i++) fprintf(T(c)->f, i ? ",%.17g" : "%.17g", v[i]);
-    }
-    END(c, s);
-    return s;
-}
-
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                       const fmi2Real v[])
-{
-    FWD(fmi2SetRealTYPE, fmi2SetReal);
-    if (T(c)->f) {
-        fprintf(T(c)->f, "fmi2SetReal ");
-        vrs_out(T(c)->f, vr, n);
-        fprintf(T(c)->f, " = ");
-        for (size_t i = 0; i < n; i++) fprintf(T(c)->f, i ? ",%.17g" : "%.17g", v[i]);
-    }
-    fmi2Status s = p_fmi2SetReal(T(c)->real, vr, n, v);
-    END(c, s);
-    return s;
-}
-
-#define INTLIKE(GET, SET, CTYPE)                                                          \
+/* "NAME vr,vr = v,v": the values FMT-formatted, each as VALUE(v[i]) (a getter's after the call,
+ * a setter's before it) */
+#define VALUES_OUT(c, NAME, FMT, VALUE)                                                   \
+    do {                                                                                  \
+        if (T(c)->f) {                                                                    \
+            fprintf(T(c)->f, #NAME " ");                                                  \
+            vrs_out(T(c)->f, vr, n);                                                      \
+            fprintf(T(c)->f, " = ");                                                      \
+            for (size_t i = 0; i < n; i++)                                                \
+                fprintf(T(c)->f, i ? "," FMT : FMT, VALUE(v[i]));                          \
+        }                                                                                 \
+    } while (0)
+#define GETSET(GET, SET, CTYPE, FMT, VALUE)                                               \
     fmi2Status GET(fmi2Component c, const fmi2ValueReference vr[], size_t n, CTYPE v[])   \
     {                                                                                     \
         FWD(GET##TYPE, GET);                                                              \
         fmi2Status s = p_##GET(T(c)->real, vr, n, v);                                     \
-        if (T(c)->f) {                                                                    \
-            fprintf(T(c)->f, #GET " ");                                                   \
-            vrs_out(T(c)->f, vr, n);                                                      \
-            fprintf(T(c)->f, " = ");                                                      \
-            for (size_t i = 0; i < n; i++) fprintf(T(c)->f, i ? ",%d" : "%d", (int)v[i]); \
-        }                                                                                 \
+        VALUES_OUT(c, GET, FMT, VALUE);                                                   \
         END(c, s);                                                                        \
         return s;                                                                         \
     }                                                                                     \
@@ -195,126 +175,53 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
                    const CTYPE v[])                                                       \
     {                                                                                     \
         FWD(SET##TYPE, SET);                                                              \
-        if (T(c)->f) {                                                                    \
-            fprintf(T(c)->f, #SET " ");                                                   \
-            vrs_out(T(c)->f, vr, n);                                                      \
-            fprintf(T(c)->f, " = ");                                                      \
-            for (size_t i = 0; i < n; i++) fprintf(T(c)->f, i ? ",%d" : "%d", (int)v[i]); \
-        }                                                                                 \
+        VALUES_OUT(c, SET, FMT, VALUE);                                                   \
         fmi2Status s = p_##SET(T(c)->real, vr, n, v);                                     \
         END(c, s);                                                                        \
         return s;                                                                         \
     }
-INTLIKE(fmi2GetInteger, fmi2SetInteger, fmi2Integer)
-INTLIKE(fmi2GetBoolean, fmi2SetBoolean, fmi2Boolean)
+#define AS_IS(x) (x)
+#define AS_INT(x) ((int)(x))
+GETSET(fmi2GetReal, fmi2SetReal, fmi2Real, "%.17g", AS_IS)
+GETSET(fmi2GetInteger, fmi2SetInteger, fmi2Integer, "%d", AS_INT)
+GETSET(fmi2GetBoolean, fmi2SetBoolean, fmi2Boolean, "%d", AS_INT)
+GETSET(fmi2GetString, fmi2SetString, fmi2String, "\"%s\"", AS_IS)
 
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[])
-{
-    FWD(fmi2GetStringTYPE, fmi2GetString);
-    fmi2Status s = p_fmi2GetString(T(c)->real, vr, n, v);
-    if (T(c)->f) {
-        fprintf(T(c)->f, "fmi2GetString ");
-        vrs_out(T(c)->f, vr, n);
-        fprintf(T(c)->f, " = ");
-        for (size_t i = 0; i < n; i++) fprintf(T(c)->f, i ? ",\"%s\"" : "\"%s\"", v[i]);
-    }
-    END(c, s);
-    return s;
-}
+FORWARD(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *state),
+        (T(c)->real, state))
 
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                         const fmi2String v[])
-{
-    FWD(fmi2SetStringTYPE, fmi2SetString);
-    if (T(c)->f) {
-        fprintf(T(c)->f, "fmi2SetString ");
-        vrs_out(T(c)->f, vr, n);
-        fprintf(T(c)->f, " = ");
-        for (size_t i = 0; i < n; i++) fprintf(T(c)->f, i ? ",\"%s\"" : "\"%s\"", v[i]);
-    }
-    fmi2Status s = p_fmi2SetString(T(c)->real, vr, n, v);
-    END(c, s);
-    return s;
-}
+FORWARD(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate state),
+        (T(c)->real, state))
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
-{
-    FWD(fmi2GetFMUstateTYPE, fmi2GetFMUstate);
-    fmi2Status s = p_fmi2GetFMUstate(T(c)->real, state);
-    LOG(c, "fmi2GetFMUstate"); END(c, s);
-    return s;
-}
+FORWARD(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *state),
+        (T(c)->real, state))
 
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
-{
-    FWD(fmi2SetFMUstateTYPE, fmi2SetFMUstate);
-    fmi2Status s = p_fmi2SetFMUstate(T(c)->real, state);
-    LOG(c, "fmi2SetFMUstate"); END(c, s);
-    return s;
-}
+FORWARD(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate state, size_t *size),
+        (T(c)->real, state, size))
 
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
-{
-    FWD(fmi2FreeFMUstateTYPE, fmi2FreeFMUstate);
-    fmi2Status s = p_fmi2FreeFMUstate(T(c)->real, state);
-    LOG(c, "fmi2FreeFMUstate"); END(c, s);
-    return s;
-}
+FORWARD(fmi2SerializeFMUstate,
+        (fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size),
+        (T(c)->real, state, bytes, size))
 
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
-{
-    FWD(fmi2SerializedFMUstateSizeTYPE, fmi2SerializedFMUstateSize);
-    fmi2Status s = p_fmi2SerializedFMUstateSize(T(c)->real, state, size);
-    LOG(c, "fmi2SerializedFMUstateSize"); END(c, s);
-    return s;
-}
+FORWARD(fmi2DeSerializeFMUstate,
+        (fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state),
+        (T(c)->real, bytes, size, state))
 
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[],
-                                 size_t size)
-{
-    FWD(fmi2SerializeFMUstateTYPE, fmi2SerializeFMUstate);
-    fmi2Status s = p_fmi2SerializeFMUstate(T(c)->real, state, bytes, size);
-    LOG(c, "fmi2SerializeFMUstate"); END(c, s);
-    return s;
-}
-
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size,
-                                   fmi2FMUstate *state)
-{
-    FWD(fmi2DeSerializeFMUstateTYPE, fmi2DeSerializeFMUstate);
-    fmi2Status s = p_fmi2DeSerializeFMUstate(T(c)->real, bytes, size, state);
-    LOG(c, "fmi2DeSerializeFMUstate"); END(c, s);
-    return s;
-}
-
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
-                                        const fmi2ValueReference z[], size_t nz,
-                                        const fmi2Real dz[], fmi2Real dv[])
-{
-    FWD(fmi2GetDirectionalDerivativeTYPE, fmi2GetDirectionalDerivative);
-    fmi2Status s = p_fmi2GetDirectionalDerivative(T(c)->real, u, nu, z, nz, dz, dv);
-    LOG(c, "fmi2GetDirectionalDerivative"); END(c, s);
-    return s;
-}
+FORWARD(fmi2GetDirectionalDerivative,
+        (fmi2Component c, const fmi2ValueReference u[], size_t nu,
+         const fmi2ValueReference z[], size_t nz, const fmi2Real dz[], fmi2Real dv[]),
+        (T(c)->real, u, nu, z, nz, dz, dv))
 
 /* ------------------------------------------------------------------ co-simulation functions */
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                                       const fmi2Integer order[], const fmi2Real v[])
-{
-    FWD(fmi2SetRealInputDerivativesTYPE, fmi2SetRealInputDerivatives);
-    fmi2Status s = p_fmi2SetRealInputDerivatives(T(c)->real, vr, n, order, v);
-    LOG(c, "fmi2SetRealInputDerivatives"); END(c, s);
-    return s;
-}
+FORWARD(fmi2SetRealInputDerivatives,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[],
+         const fmi2Real v[]),
+        (T(c)->real, vr, n, order, v))
 
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                        size_t n, const fmi2Integer order[], fmi2Real v[])
-{
-    FWD(fmi2GetRealOutputDerivativesTYPE, fmi2GetRealOutputDerivatives);
-    fmi2Status s = p_fmi2GetRealOutputDerivatives(T(c)->real, vr, n, order, v);
-    LOG(c, "fmi2GetRealOutputDerivatives"); END(c, s);
-    return s;
-}
+FORWARD(fmi2GetRealOutputDerivatives,
+        (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer order[],
+         fmi2Real v[]),
+        (T(c)->real, vr, n, order, v))
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
 {
@@ -324,42 +231,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     return s;
 }
 
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v)
-{
-    FWD(fmi2GetStatusTYPE, fmi2GetStatus);
-    fmi2Status s = p_fmi2GetStatus(T(c)->real, k, v);
-    LOG(c, "fmi2GetStatus"); END(c, s);
-    return s;
-}
-
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
-{
-    FWD(fmi2GetRealStatusTYPE, fmi2GetRealStatus);
-    fmi2Status s = p_fmi2GetRealStatus(T(c)->real, k, v);
-    LOG(c, "fmi2GetRealStatus"); END(c, s);
-    return s;
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v)
-{
-    FWD(fmi2GetIntegerStatusTYPE, fmi2GetIntegerStatus);
-    fmi2Status s = p_fmi2GetIntegerStatus(T(c)->real, k, v);
-    LOG(c, "fmi2GetIntegerStatus"); END(c, s);
-    return s;
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v)
-{
-    FWD(fmi2GetBooleanStatusTYPE, fmi2GetBooleanStatus);
-    fmi2Status s = p_fmi2GetBooleanStatus(T(c)->real, k, v);
-    LOG(c, "fmi2GetBooleanStatus"); END(c, s);
-    return s;
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v)
-{
-    FWD(fmi2GetStringStatusTYPE, fmi2GetStringStatus);
-    fmi2Status s = p_fmi2GetStringStatus(T(c)->real, k, v);
-    LOG(c, "fmi2GetStringStatus"); END(c, s);
-    return s;
-}
+#define STATUS(NAME, VTYPE) \
+    FORWARD(NAME, (fmi2Component c, const fmi2StatusKind k, VTYPE *v), (T(c)->real, k, v))
+STATUS(fmi2GetStatus, fmi2Status)
+STATUS(fmi2GetRealStatus, fmi2Real)
+STATUS(fmi2GetIntegerStatus, fmi2Integer)
+STATUS(fmi2GetBooleanStatus, fmi2Boolean)
+STATUS(fmi2GetStringStatus, fmi2String)
