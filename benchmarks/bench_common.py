@@ -1,7 +1,14 @@
-"""What the benchmarks share: the timing loop of a slave's ``do_step`` called in Python."""
+"""What the benchmarks share: the timing loops of a slave's ``do_step`` called in Python and of
+an FMU's communication point through FMPy, and their medians in microseconds."""
 from __future__ import annotations
 
+import statistics
 import time
+
+
+def median_us(ns) -> float:
+    """The median of times in ns, in us."""
+    return statistics.median(ns) / 1e3
 
 
 def slave_step_ns(slave, vin, rows, h: float) -> list:
@@ -18,3 +25,29 @@ def slave_step_ns(slave, vin, rows, h: float) -> list:
         ts.append(clock() - a)
         assert ok, f"do_step failed at step {k}"
     return ts
+
+
+def fmpy_point_us(s, vin, rows, get, h: float, inputs: str, outputs: str) -> dict:
+    """A master's communication points through FMPy on the initialized slave ``s``: per row
+    ``fmi2SetReal`` of the row into ``vin``, ``get()`` (the outputs' getters) and
+    ``fmi2DoStep(k h, h)``, each timed on its own and the three together; their medians [us],
+    labelled ``FMPy fmi2SetReal (<inputs>)``, ``FMPy <outputs>``, ``FMPy fmi2DoStep`` and
+    ``FMPy set + get + doStep``."""
+    t_set, t_get, t_step, t_all = [], [], [], []
+    clock = time.perf_counter_ns
+    for k, row in enumerate(rows):
+        a = clock()
+        s.setReal(vin, row)
+        b = clock()
+        get()
+        c = clock()
+        s.doStep(k * h, h)
+        d = clock()
+        t_set.append(b - a)
+        t_get.append(c - b)
+        t_step.append(d - c)
+        t_all.append(d - a)
+    return {f"FMPy fmi2SetReal ({inputs})": median_us(t_set),
+            f"FMPy {outputs}": median_us(t_get),
+            "FMPy fmi2DoStep": median_us(t_step),
+            "FMPy set + get + doStep": median_us(t_all)}

@@ -24,6 +24,7 @@ and the end (the machine is shared). The target: the compiled FMU's ``fmi2DoStep
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import statistics
@@ -31,7 +32,7 @@ import sys
 import time
 from pathlib import Path
 
-from bench_common import slave_step_ns
+from bench_common import fmpy_point_us, median_us, slave_step_ns
 from controller_fmu import fuzzypd_core as core
 from controller_fmu import fuzzypd_model as ctl
 from controller_fmu import fuzzypd_rules as rules
@@ -54,10 +55,6 @@ def recorded_inputs(steps: int):
     return [rows[k % len(rows)] for k in range(steps)]
 
 
-def median_us(ns):
-    return statistics.median(ns) / 1e3
-
-
 def open_fmu(path: Path, impl: str):
     """The built FMU extracted; for the twin without its compiled core."""
     from fmi_helpers import Fmu
@@ -76,26 +73,11 @@ def bench_fmu(fmu, rows, fuzzy: bool):
     s.enterInitializationMode()
     s.setBoolean([fmu.vr["fuzzy"]], [fuzzy])
     s.exitInitializationMode()
-    t_set, t_get, t_step, t_all = [], [], [], []
-    clock = time.perf_counter_ns
-    for k, row in enumerate(rows):
-        a = clock()
-        s.setReal(vin, row)
-        b = clock()
-        s.getReal(vout)
-        c = clock()
-        s.doStep(k * H, H)
-        d = clock()
-        t_set.append(b - a)
-        t_get.append(c - b)
-        t_step.append(d - c)
-        t_all.append(d - a)
+    times = fmpy_point_us(s, vin, rows, functools.partial(s.getReal, vout), H, "4 inputs",
+                          "fmi2GetReal (6 outputs)")
     s.terminate()
     s.freeInstance()
-    return {"FMPy fmi2SetReal (4 inputs)": median_us(t_set),
-            "FMPy fmi2GetReal (6 outputs)": median_us(t_get),
-            "FMPy fmi2DoStep": median_us(t_step),
-            "FMPy set + get + doStep": median_us(t_all)}
+    return times
 
 
 def bench_slave(rows, fuzzy: bool, resources: str):

@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from bench_common import slave_step_ns
+from bench_common import fmpy_point_us, median_us, slave_step_ns
 from cosim.testing import use_test_helpers
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,10 +54,6 @@ def recorded_inputs(steps: int):
     return [[float(c[k]) for c in cols] for k in range(steps)]
 
 
-def median_us(ns):
-    return statistics.median(ns) / 1e3
-
-
 def bench_fmu(path: Path, rows):
     from fmi_helpers import Fmu
     fmu = Fmu(path)
@@ -68,30 +64,19 @@ def bench_fmu(path: Path, rows):
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     s.exitInitializationMode()
-    t_set, t_get, t_step, t_all = [], [], [], []
-    clock = time.perf_counter_ns
-    for k, row in enumerate(rows):
-        a = clock()
-        s.setReal(vin, row)
-        b = clock()
+
+    def get():
         s.getReal(vout)
         s.getInteger(vint)
-        c = clock()
-        s.doStep(k * H, H)
-        d = clock()
-        t_set.append(b - a)
-        t_get.append(c - b)
-        t_step.append(d - c)
-        t_all.append(d - a)
+
+    times = fmpy_point_us(s, vin, rows, get, H, "13 inputs",
+                          f"fmi2GetReal ({len(REALS)}) + fmi2GetInteger ({len(INTEGERS)})")
     tripped = s.getReal([fmu.vr["tripped"]])[0]
     s.terminate()
     s.freeInstance()
     fmu.cleanup()
     assert tripped == 0.0, "the supervisor tripped on the recorded run"
-    return {"FMPy fmi2SetReal (13 inputs)": median_us(t_set),
-            f"FMPy fmi2GetReal ({len(REALS)}) + fmi2GetInteger ({len(INTEGERS)})": median_us(t_get),
-            "FMPy fmi2DoStep": median_us(t_step),
-            "FMPy set + get + doStep": median_us(t_all)}
+    return times
 
 
 def bench_slave(rows):
