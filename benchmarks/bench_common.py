@@ -1,9 +1,28 @@
-"""What the benchmarks share: the timing loops of a slave's ``do_step`` called in Python and of
-an FMU's communication point through FMPy, and their medians in microseconds."""
+"""What the benchmarks share: the step-time benchmarks' command line, the timing loops of a
+slave's ``do_step`` called in Python and of an FMU's communication point through FMPy, and
+their medians in microseconds."""
 from __future__ import annotations
 
+import argparse
 import statistics
 import time
+
+
+def step_time_parser(doc: str, repeats: int, fmu, json) -> argparse.ArgumentParser:
+    """The command line of a step-time benchmark: ``--steps``, ``--repeats``, ``--fmu`` and
+    ``--json`` with these defaults (:func:`check_step_time_args` checks them)."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=5000, help="steps per run (>= 1000)")
+    parser.add_argument("--repeats", type=int, default=repeats, help="runs (>= 1)")
+    parser.add_argument("--fmu", default=str(fmu))
+    parser.add_argument("--json", default=str(json))
+    return parser
+
+
+def check_step_time_args(parser: argparse.ArgumentParser, args) -> None:
+    """Exit 2 with the parser's one line when ``--steps`` or ``--repeats`` is too small."""
+    if args.steps < 1000 or args.repeats < 1:
+        parser.error("--steps must be >= 1000 and --repeats >= 1")
 
 
 def median_us(ns) -> float:

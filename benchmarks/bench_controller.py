@@ -23,7 +23,6 @@ and the end (the machine is shared). The target: the compiled FMU's ``fmi2DoStep
 """
 from __future__ import annotations
 
-import argparse
 import functools
 import json
 import os
@@ -32,7 +31,8 @@ import sys
 import time
 from pathlib import Path
 
-from bench_common import fmpy_point_us, median_us, slave_step_ns
+from bench_common import (check_step_time_args, fmpy_point_us, median_us, slave_step_ns,
+                          step_time_parser)
 from controller_fmu import fuzzypd_core as core
 from controller_fmu import fuzzypd_model as ctl
 from controller_fmu import fuzzypd_rules as rules
@@ -168,19 +168,15 @@ def load_average() -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=5000, help="steps per run (>= 1000)")
-    parser.add_argument("--repeats", type=int, default=3, help="runs (>= 1)")
-    parser.add_argument("--fmu", default=str(ROOT / "fmus" / "FuzzyPDController.fmu"))
-    parser.add_argument("--json", default=str(ROOT / "out" / "bench" / "controller.json"))
+    parser = step_time_parser(__doc__, 3, ROOT / "fmus" / "FuzzyPDController.fmu",
+                              ROOT / "out" / "bench" / "controller.json")
     parser.add_argument("--fast-path-error", action="store_true",
                         help="only measure the fast path's error against skfuzzy")
     args = parser.parse_args(argv)
     if args.fast_path_error:
         fast_path_error()
         return 0
-    if args.steps < 1000 or args.repeats < 1:
-        parser.error("--steps must be >= 1000 and --repeats >= 1")
+    check_step_time_args(parser, args)
     if core.load_core() is None:
         print(f"bench_controller: {core.CORE_LIBRARY} is not built; run 'make fmus'",
               file=sys.stderr)

@@ -16,14 +16,14 @@ of 5 us for ``fmi2DoStep``.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import sys
 import time
 from pathlib import Path
 
-from bench_common import fmpy_point_us, median_us, slave_step_ns
+from bench_common import (check_step_time_args, fmpy_point_us, median_us, slave_step_ns,
+                          step_time_parser)
 from cosim.testing import use_test_helpers
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -109,14 +109,10 @@ def bench_model(rows):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=5000, help="steps per run (>= 1000)")
-    parser.add_argument("--repeats", type=int, default=5, help="runs (>= 1)")
-    parser.add_argument("--fmu", default=str(ROOT / "fmus" / "SafetySupervisor.fmu"))
-    parser.add_argument("--json", default=str(ROOT / "out" / "bench" / "supervisor.json"))
+    parser = step_time_parser(__doc__, 5, ROOT / "fmus" / "SafetySupervisor.fmu",
+                              ROOT / "out" / "bench" / "supervisor.json")
     args = parser.parse_args(argv)
-    if args.steps < 1000 or args.repeats < 1:
-        parser.error("--steps must be >= 1000 and --repeats >= 1")
+    check_step_time_args(parser, args)
     rows = recorded_inputs(args.steps)
     fmu_path = Path(args.fmu)
     runs = []

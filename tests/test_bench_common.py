@@ -79,3 +79,18 @@ def test_slave_step_ns_times_do_step_alone_and_refuses_a_failed_step(monkeypatch
     assert bench_common.median_us([2000, 3000, 9000]) == 3.0
     with pytest.raises(AssertionError, match=r"do_step failed at step 1"):
         bench_common.slave_step_ns(FakePythonSlave(clock, fail_at=1.0), [7], [(1.0,)] * 3, 1.0)
+
+
+def test_the_step_time_command_line_has_its_defaults_and_refuses_short_runs(capsys):
+    parser = bench_common.step_time_parser("Step time of X.\n\nmore", 3, Path("f/X.fmu"),
+                                           Path("out/x.json"))
+    args = parser.parse_args([])
+    assert (args.steps, args.repeats, args.fmu, args.json) == (5000, 3, "f/X.fmu", "out/x.json")
+    assert parser.description == "Step time of X."
+    bench_common.check_step_time_args(parser, args)            # accepted: nothing happens
+    for argv in (["--steps", "999"], ["--repeats", "0"]):
+        with pytest.raises(SystemExit) as exit_:
+            bench_common.check_step_time_args(parser, parser.parse_args(argv))
+        assert exit_.value.code == 2
+        assert capsys.readouterr().err.splitlines()[-1].endswith(
+            "error: --steps must be >= 1000 and --repeats >= 1")
