@@ -23,7 +23,7 @@ pytestmark = pytest.mark.fmu
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_the_master_stops_a_run_over_its_time_limit_and_keeps_the_rows():
+def test_the_master_stops_a_run_over_its_time_limit_and_keeps_the_rows(monkeypatch):
     sc = scenarios.load("default").with_options(stop_time=30.0)
     system = ssp.read(sc.system)
     r = Master(system, sc.parameters, sc.experiment, progress=False, time_limit=1e-6).run()
@@ -36,8 +36,14 @@ def test_the_master_stops_a_run_over_its_time_limit_and_keeps_the_rows():
                               f"stopped after the row at t = {(rows - 1) * 1e-3:.6g} s "
                               f"({rows - 1} of 30000 steps recorded); give a larger limit, or "
                               "look for the FMU that is slow")
-    ok = Master(system, sc.parameters, sc.experiment.__class__(stop_time=0.5),
-                progress=False, time_limit=60.0).run()
+    # a limit the run does not reach: on a fake clock (1 us a reading), however slow the
+    # machine, a 0.5 s run's few readings come nowhere near 60 s
+    from cosim.core import master as master_module
+    from fake_clock import FakeClock
+    with monkeypatch.context() as m:
+        m.setattr(master_module, "_time", FakeClock())
+        ok = Master(system, sc.parameters, sc.experiment.__class__(stop_time=0.5),
+                    progress=False, time_limit=60.0).run()
     assert ok.failure is None and len(ok.data) == 501
     # a run whose last doStep is done is not stopped before its last row (500 = one chunk)
     last = Master(system, sc.parameters, sc.experiment.__class__(stop_time=0.5),
@@ -132,7 +138,11 @@ def test_sweep_run_timeout_records_slow_runs_and_refuses_bad_values(tmp_path):
                     '[grid]\n"plant.m_load" = [0.0, 5.0]\n')
     sweep = [sys.executable, str(ROOT / "cosim" / "sweep.py"), str(spec), "--no-plots"]
     env = dict(os.environ, CI="true")
-    p = subprocess.run(sweep + ["--run-timeout", "0.01", "--out", str(tmp_path / "o")],
+    # in this process (--workers 0): only the master's limit, checked between chunks of
+    # steps, applies; in a pool the watchdog (the limit + 2 s from the task's start) could
+    # end a worker still starting on a loaded machine before the first check
+    p = subprocess.run(sweep + ["--workers", "0", "--run-timeout", "0.01",
+                                "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, timeout=120, env=env)
     assert p.returncode == 0, p.stderr
     assert "0 ok, 2 failed" in p.stdout

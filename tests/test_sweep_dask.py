@@ -75,9 +75,8 @@ def test_a_dask_worker_killed_mid_sweep_is_retried_by_the_scheduler(tmp_path, ss
         pids = client.run(os.getpid)
         thread = threading.Thread(target=go)
         thread.start()
-        deadline = time.monotonic() + 60
         killed = None
-        while time.monotonic() < deadline and thread.is_alive():
+        while thread.is_alive():         # until 2 runs are done, or the sweep ended first
             p = out / "runs.csv"
             if p.exists() and p.read_text().count("\n") >= 3:
                 killed = next(iter(pids.values()))

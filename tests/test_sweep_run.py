@@ -136,9 +136,8 @@ def test_a_worker_killed_mid_sweep_has_its_runs_retried(tmp_path, ssp_path):
                                      "--no-plots"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
     try:
-        deadline = time.monotonic() + 60
         killed = None
-        while time.monotonic() < deadline and proc.poll() is None:
+        while proc.poll() is None:       # until 2 runs are done, or the sweep ended first
             csv_path = out / "runs.csv"
             if csv_path.exists() and csv_path.read_text().count("\n") >= 3:   # 2 runs done
                 workers = _workers_of(proc.pid)
