@@ -3,6 +3,8 @@ import select
 import socket
 import time
 
+_real_monotonic = time.monotonic        # the real clock, for the hang guard of patient()
+
 
 class FakeClock:
     """perf_counter advances by ``tick`` per reading (a spin iteration); sleep(d) by d plus
@@ -91,3 +93,14 @@ def patch_time(monkeypatch, clock: FakeClock, ready=None) -> FakeClock:
     monkeypatch.setattr(socket.socket, "recv", recv)
     monkeypatch.setattr(select, "select", fake_select)
     return clock
+
+
+def patient(monkeypatch, guard: float = 300.0) -> FakeClock:
+    """:func:`patch_time` for a run against a peer in another process (``hil/peer.py``), when
+    the test is about what is exchanged, not about when: a wait for the peer's answer does
+    not time out while the peer is alive, however loaded the machine (so no deadline is
+    missed because the peer was not scheduled in time); only after ``guard`` seconds of
+    real time (a hang guard: a peer that never answers) do the waits time out again."""
+    start = _real_monotonic()
+    return patch_time(monkeypatch, FakeClock(),
+                      ready=lambda: _real_monotonic() - start > guard)

@@ -13,7 +13,7 @@ import pytest
 
 from conftest import ROOT, built_fmu
 import fmi_helpers
-from fake_clock import FakeClock, patch_time
+from fake_clock import FakeClock, patch_time, patient
 from fmi_helpers import FmiLog, Fmu, free_port
 
 from controller_fmu import fuzzypd_model as law
@@ -227,9 +227,14 @@ class BridgeRun:
 
 
 @pytest.mark.fmu
-def test_bridge_against_the_peer_equals_the_in_process_law(bridge, peer):
+@pytest.mark.parametrize("deadline", [0.5, 1e-5])
+def test_bridge_against_the_peer_equals_the_in_process_law(bridge, peer, monkeypatch, deadline):
+    """On the patient clock no answer misses its deadline, however loaded the machine: not
+    even one of 10 us (what the tests with ``patient`` rely on: every wait of the bridge is on
+    the clock it patches; on the real clock most 10 us deadlines are missed)."""
     port, _ = peer
-    run = BridgeRun(bridge, port, deadline=0.5)
+    patient(monkeypatch)
+    run = BridgeRun(bridge, port, deadline=deadline)
     params, state = law.ControllerParameters(), law.initial_state()
     try:
         for THM1, THM2, TL1, TL2 in torque_sequence(400):
@@ -432,8 +437,9 @@ def test_a_silent_peer_ends_the_run_after_max_consecutive_misses(bridge, monkeyp
 
 
 @pytest.mark.fmu
-def test_non_finite_input_is_not_sent_and_fails_the_step(bridge, peer):
+def test_non_finite_input_is_not_sent_and_fails_the_step(bridge, peer, monkeypatch):
     port, _ = peer
+    patient(monkeypatch)                  # no answer misses its deadline under load
     log = FmiLog()
     run = BridgeRun(bridge, port, log=log, deadline=0.5)
     try:
@@ -446,10 +452,11 @@ def test_non_finite_input_is_not_sent_and_fails_the_step(bridge, peer):
 
 
 @pytest.mark.fmu
-def test_a_peer_answering_a_fault_fails_the_step_naming_the_inputs(bridge, peer):
+def test_a_peer_answering_a_fault_fails_the_step_naming_the_inputs(bridge, peer, monkeypatch):
     """Inputs the peer's law overflows on (finite, so the bridge sends them): the peer
     answers controller fault, and the bridge fails the step saying so, the drive off."""
     port, _ = peer
+    patient(monkeypatch)                  # no answer misses its deadline under load
     log = FmiLog()
     run = BridgeRun(bridge, port, log=log, deadline=0.5)
     try:

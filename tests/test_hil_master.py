@@ -15,6 +15,7 @@ import pytest
 import fmi_helpers
 import unprivileged
 from conftest import ROOT, built_fmu
+from fake_clock import patient
 
 sys.path.insert(0, str(ROOT))
 from cosim.core import rtsched  # noqa: E402
@@ -109,8 +110,9 @@ def test_wrong_causality_type_and_unit_are_each_named(tmp_path):
     assert "elbow.U" not in run.stderr.split("A controller needs")[0].split("shoulder.U:")[1]
 
 
-def test_the_bridge_against_the_peer_gives_the_in_process_trajectory(peer):
+def test_the_bridge_against_the_peer_gives_the_in_process_trajectory(peer, monkeypatch):
     port, _ = peer
+    patient(monkeypatch)                  # no answer misses its deadline under load
     bridged = scenarios.run("default", controller=built_fmu("UdpBridge"), stop_time=1.0,
                             settings={"controller.port": port, "controller.deadline": 0.5})
     inproc = scenarios.run("default", stop_time=1.0)
