@@ -34,6 +34,19 @@ def built_fmu(name: str) -> Path:
     return path
 
 
+def extracted_fmu(name: str):
+    """A module-scoped fixture: ``fmus/<name>.fmu`` extracted (``fmi_helpers.Fmu``), removed
+    after the module; skipped with the fix when it is not built. In a test module:
+    ``plant = extracted_fmu("ExoPlant")``."""
+    @pytest.fixture(scope="module")
+    def fixture():
+        from fmi_helpers import Fmu
+        fmu = Fmu(built_fmu(name))
+        yield fmu
+        fmu.cleanup()
+    return fixture
+
+
 @pytest.fixture(scope="session")
 def ssp_path() -> Path:
     """The system of the four FMUs of ``fmus/`` (``cosim.testing.fmus_ssp``); skip with the

@@ -6,6 +6,7 @@ from ctypes import byref
 from pathlib import Path
 
 from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, calloc, free, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
     fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
 from fmpy.logging import addLoggerProxy
@@ -73,5 +74,27 @@ class Fmu:
 
     def cleanup(self):
         shutil.rmtree(self.dir, ignore_errors=True)
+
+
+class SlaveRun:
+    """One instance of an extracted :class:`Fmu` driven step by step as a master would:
+    ``s`` (FMPy's slave, logging to ``log``), the value references ``vin`` and ``vout`` of
+    ``inputs`` and ``outputs``, the step counter ``k``; :meth:`close` ends it."""
+
+    def __init__(self, fmu: Fmu, name: str, log: FmiLog | None = None, inputs=(), outputs=()):
+        self.fmu, self.log = fmu, log or FmiLog()
+        self.s = fmu.slave(name, self.log)
+        self.vin = [fmu.vr[n] for n in inputs]
+        self.vout = [fmu.vr[n] for n in outputs]
+        self.k = 0
+
+    def close(self):
+        """fmi2Terminate and fmi2FreeInstance; after an fmi2Error FMI 2.0 allows only freeing
+        (or a reset), so a refused terminate is passed over."""
+        try:
+            self.s.terminate()
+        except FMICallException:
+            pass
+        self.s.freeInstance()
 
 

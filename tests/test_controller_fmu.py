@@ -7,8 +7,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 import fuzzypd_model as m
-from conftest import built_fmu
-from fmi_helpers import FmiLog, Fmu
+from conftest import built_fmu, extracted_fmu
+from fmi_helpers import FmiLog, Fmu, SlaveRun
 
 H = 1e-3
 INPUTS = ("shoulder.THM", "elbow.THM", "shoulder.TL", "elbow.TL")
@@ -18,23 +18,15 @@ COUNTS = ("shoulder.saturation_count", "elbow.saturation_count")
 pytestmark = pytest.mark.fmu
 
 
-@pytest.fixture(scope="module")
-def controller():
-    fmu = Fmu(built_fmu("FuzzyPDController"))
-    yield fmu
-    fmu.cleanup()
+controller = extracted_fmu("FuzzyPDController")
 
 
-class ControllerRun:
+class ControllerRun(SlaveRun):
     """One controller instance: set inputs and read outputs at t_k, then doStep(t_k, h)."""
 
     def __init__(self, fmu, name="controller", params=None, log=None):
-        self.fmu, self.log = fmu, log or FmiLog()
-        self.s = fmu.slave(name, self.log)
-        self.vin = [fmu.vr[n] for n in INPUTS]
-        self.vout = [fmu.vr[n] for n in OUTPUTS]
+        super().__init__(fmu, name, log, INPUTS, OUTPUTS)
         self.vcount = [fmu.vr[n] for n in COUNTS]
-        self.k = 0
         self.init(params)
 
     def init(self, params=None):
@@ -58,13 +50,6 @@ class ControllerRun:
 
     def counts(self):
         return self.s.getInteger(self.vcount)
-
-    def close(self):
-        try:
-            self.s.terminate()
-        except FMICallException:    # after fmi2Error FMI 2.0 allows only freeing (or reset)
-            pass
-        self.s.freeInstance()
 
 
 def inputs(n, seed=0):

@@ -11,10 +11,10 @@ import threading
 
 import pytest
 
-from conftest import ROOT, built_fmu
+from conftest import ROOT, extracted_fmu
 import fmi_helpers
 from fake_clock import FakeClock, patch_time, patient
-from fmi_helpers import FmiLog, Fmu, free_port
+from fmi_helpers import FmiLog, SlaveRun, free_port
 
 from controller_fmu import fuzzypd_model as law
 from fmpy.fmi1 import FMICallException
@@ -177,18 +177,12 @@ def test_the_peer_program_survives_a_non_finite_datagram_and_counts_it():
     assert out.splitlines()[-1] == "peer: requests 1, duplicates 0, malformed 1, faults 0, pings 1"
 
 # ------------------------------------------------------------------ the bridge FMU
-@pytest.fixture(scope="module")
-def bridge():
-    fmu = Fmu(built_fmu("UdpBridge"))
-    yield fmu
-    fmu.cleanup()
+bridge = extracted_fmu("UdpBridge")
 
 
-class BridgeRun:
+class BridgeRun(SlaveRun):
     def __init__(self, fmu, port, log=None, **params):
-        self.fmu, self.log = fmu, log or FmiLog()
-        self.s = fmu.slave("controller", self.log)
-        self.k = 0
+        super().__init__(fmu, "controller", log, INPUTS)
         self.s.setupExperiment(startTime=0.0)
         self.s.enterInitializationMode()
         self.s.setInteger([fmu.vr["port"]], [port])
@@ -200,7 +194,6 @@ class BridgeRun:
             else:
                 self.s.setReal([fmu.vr[name]], [value])
         self.s.exitInitializationMode()
-        self.vin = [fmu.vr[n] for n in INPUTS]
         self.vU = [fmu.vr["shoulder.U"], fmu.vr["elbow.U"]]
         self.U = self.s.getReal(self.vU)
         assert self.U == [0.0, 0.0], "the bridge outputs 0 V before its first answer"
@@ -217,13 +210,6 @@ class BridgeRun:
     def counters(self):
         names = ("missed_deadlines", "stale_packets", "malformed_packets")
         return dict(zip(names, self.s.getInteger([self.fmu.vr[n] for n in names])))
-
-    def close(self):
-        try:
-            self.s.terminate()
-        except FMICallException:
-            pass
-        self.s.freeInstance()
 
 
 @pytest.mark.fmu

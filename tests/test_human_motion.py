@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import humanmotion_model as hm
-from conftest import built_fmu
-from fmi_helpers import FmiLog, Fmu
+from conftest import extracted_fmu
+from fmi_helpers import FmiLog
 
 
 def test_sinusoid_is_eq9_with_exact_derivatives():
@@ -118,11 +118,7 @@ def test_missing_recording_names_the_path():
 
 
 # ------------------------------------------------------------------ through FMPy
-@pytest.fixture(scope="module")
-def human():
-    fmu = Fmu(built_fmu("HumanMotion"))
-    yield fmu
-    fmu.cleanup()
+human = extracted_fmu("HumanMotion")
 
 
 OUT = ("shoulder.qH", "elbow.qH", "shoulder.dqH", "elbow.dqH")

@@ -12,8 +12,8 @@ from fmpy.validation import validate_fmu
 
 import exoplant_model as em
 import plant_reference as ref
-from conftest import ROOT, built_fmu
-from fmi_helpers import FmiLog, Fmu
+from conftest import ROOT, built_fmu, extracted_fmu
+from fmi_helpers import FmiLog, Fmu, SlaveRun
 from test_plant_model import load_reference
 
 H = 1e-3
@@ -24,22 +24,14 @@ OUTPUTS = ("shoulder.qM", "elbow.qM", "shoulder.dqM", "elbow.dqM", "shoulder.iA"
 pytestmark = pytest.mark.fmu
 
 
-@pytest.fixture(scope="module")
-def plant():
-    fmu = Fmu(built_fmu("ExoPlant"))
-    yield fmu
-    fmu.cleanup()
+plant = extracted_fmu("ExoPlant")
 
 
-class PlantRun:
+class PlantRun(SlaveRun):
     """One ExoPlant instance driven step by step, as a master would."""
 
     def __init__(self, fmu, name="plant", params=None, q0=(0.0, 0.0), log=None):
-        self.fmu, self.log = fmu, log or FmiLog()
-        self.s = fmu.slave(name, self.log)
-        self.vin = [fmu.vr[n] for n in INPUTS]
-        self.vout = [fmu.vr[n] for n in OUTPUTS]
-        self.k = 0
+        super().__init__(fmu, name, log, INPUTS, OUTPUTS)
         self.s.setupExperiment(startTime=0.0)
         self.s.enterInitializationMode()
         for name_, value in (params or {}).items():
@@ -55,13 +47,6 @@ class PlantRun:
 
     def outputs(self):
         return self.s.getReal(self.vout)
-
-    def close(self):
-        try:
-            self.s.terminate()
-        except FMICallException:    # after fmi2Error FMI 2.0 allows only freeing (or reset)
-            pass
-        self.s.freeInstance()
 
 
 # ------------------------------------------------------------------ model description

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-from conftest import built_fmu
-from fmi_helpers import FmiLog, Fmu
+from conftest import built_fmu, extracted_fmu
+from fmi_helpers import FmiLog
 
 from supervisor_fmu import safetysupervisor_model as sm
 
@@ -20,11 +20,7 @@ INPUTS = [n for n, *_ in sm.INPUTS]
 REALS = ["shoulder.STO", "elbow.STO", "tripped", "trip_time"]
 
 
-@pytest.fixture(scope="module")
-def fmu():
-    f = Fmu(built_fmu("SafetySupervisor"))
-    yield f
-    f.cleanup()
+fmu = extracted_fmu("SafetySupervisor")
 
 
 #: the tests' inputs are constant: no frozen-signal or output-age checks for them; the
