@@ -48,7 +48,8 @@ def test_reset_and_rerun_is_bit_identical_to_a_fresh_run(system, fresh):
         same(r1, fresh["A"], "first run on new instances")
         same(r2, fresh["B"], "run after a reset, other parameters")
         same(r3, fresh["A"], "run after two resets")
-        assert r3.init_time_s < r1.init_time_s, "a reset must be cheaper than instantiation"
+        # that a reset costs less than instantiating is a timing, which benchmarks/bench_sweep.py
+        # measures; the counts above say the instances were reused
     finally:
         warm.close()
 
