@@ -58,6 +58,16 @@ def ssp_path() -> Path:
     return path
 
 
+@pytest.fixture(scope="session")
+def standin_ssp() -> Path:
+    """The system with the controller stand-in (``cosim.testing.standin_ssp``); skip with the
+    fix when its FMUs are not built."""
+    path = testing.standin_ssp()
+    if path is None:
+        pytest.skip("fmus/HumanMotion.fmu and fmus/ExoPlant.fmu are not built: run 'make fmus'")
+    return path
+
+
 def start_peer(*args):
     """hil/peer.py (the board stand-in) serving on a free loopback port: ``(port, process)``."""
     from fmi_helpers import free_port

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cosim.core import ssp
-from cosim import testing
+
 RUN = [sys.executable, str(ssp.ROOT / "cosim" / "run.py")]
 ENV = {**os.environ, "CI": "true"}
 
@@ -27,14 +27,6 @@ def assert_one_line_error(p, status, match):
     assert lines[0].startswith("run.py: error: "), lines[0]
     import re
     assert re.search(match, lines[0]), f"{match!r} not in {lines[0]!r}"
-
-
-@pytest.fixture(scope="module")
-def standin_ssp():
-    path = testing.standin_ssp()
-    if path is None:
-        pytest.skip("fmus/HumanMotion.fmu and fmus/ExoPlant.fmu are not built: run 'make fmus'")
-    return path
 
 
 @pytest.fixture()

@@ -10,14 +10,6 @@ from cosim.core.errors import FMUFileError, SystemStructureError
 pytestmark = pytest.mark.fmu
 
 
-@pytest.fixture(scope="module")
-def standin_ssp():
-    path = testing.standin_ssp()
-    if path is None:
-        pytest.skip("fmus/HumanMotion.fmu and fmus/ExoPlant.fmu are not built: run 'make fmus'")
-    return path
-
-
 def test_the_archive_holds_the_ssd_and_the_four_fmus(standin_ssp):
     with zipfile.ZipFile(standin_ssp) as zf:
         names = sorted(zf.namelist())
