@@ -29,6 +29,9 @@ ALL_FMUS = sorted(p.name for p in FMU_DIR.glob("*.fmu"))
 
 
 def _fmu(name: str) -> Path:
+    """``fmus/<name>``; skip with the fix when there is none (``"(none)"``: fmus/ is empty)."""
+    if name == "(none)":
+        pytest.skip("no FMU in fmus/: run 'make fmus'")
     path = FMU_DIR / name
     if not path.exists():
         pytest.skip(f"fmus/{name} is no longer there (rebuilt or removed): run 'make fmus'")
@@ -52,18 +55,15 @@ def test_contract_fmus_are_built(name):
 @pytest.mark.fmu
 @pytest.mark.parametrize("name", ALL_FMUS or ["(none)"])
 def test_fmpy_validate_finds_no_problem(name):
-    if name == "(none)":
-        pytest.skip("no FMU in fmus/: run 'make fmus'")
+    path = _fmu(name)
     from fmpy.validation import validate_fmu
-    problems = validate_fmu(str(_fmu(name)))
+    problems = validate_fmu(str(path))
     assert problems == [], f"fmpy validate fmus/{name}:\n" + "\n".join(problems)
 
 
 @pytest.mark.fmu
 @pytest.mark.parametrize("name", ALL_FMUS or ["(none)"])
 def test_xsd_rules_and_policy(name):
-    if name == "(none)":
-        pytest.skip("no FMU in fmus/: run 'make fmus'")
     problems = check_file(_fmu(name), policy=True)
     assert problems == [], f"interop/mdcheck.py --policy fmus/{name}:\n" + "\n".join(problems)
 
@@ -71,13 +71,12 @@ def test_xsd_rules_and_policy(name):
 @pytest.mark.fmu
 @pytest.mark.parametrize("name", ALL_FMUS or ["(none)"])
 def test_fmu_manipulation_toolbox_check(name):
-    if name == "(none)":
-        pytest.skip("no FMU in fmus/: run 'make fmus'")
+    path = _fmu(name)
     fmutool = shutil.which("fmutool", path=str(Path(sys.executable).parent))
     if fmutool is None:
         pytest.skip("fmutool not installed: pip install fmu-manipulation-toolbox==2.0 "
                     "(interop/README.md)")
-    run = subprocess.run([fmutool, "-input", str(_fmu(name)), "-check"], capture_output=True,
+    run = subprocess.run([fmutool, "-input", str(path), "-check"], capture_output=True,
                          text=True, timeout=60)
     log = run.stdout + run.stderr
     assert run.returncode == 0, f"fmutool -input fmus/{name} -check failed:\n{log}"
@@ -283,8 +282,6 @@ def test_start_value_in_the_xml_is_the_fmus_own(name, variable):
     """A tool that applies the start values of modelDescription.xml (many do, before
     initialization) must get exactly the value the FMU uses when nobody sets it (FMPy, libcosim
     and our master do not set defaults): otherwise two tools run two different models."""
-    if name == "(none)":
-        pytest.skip("no FMU in fmus/: run 'make fmus'")
     with zipfile.ZipFile(_fmu(name)) as zf:
         root = ET.fromstring(zf.read("modelDescription.xml"))
     xml = next(float(sv.find("Real").get("start")) for sv in root.iter("ScalarVariable")
