@@ -51,6 +51,14 @@ class ControllerRun(SlaveRun):
     def counts(self):
         return self.s.getInteger(self.vcount)
 
+    def outputs_over(self, rows):
+        """For each row: its inputs set, the outputs read, one step; the outputs."""
+        out = []
+        for row in rows:
+            out.append(self.output(row))
+            self.step()
+        return out
+
 
 def inputs(n, seed=0):
     rng = np.random.default_rng(seed)
@@ -107,10 +115,7 @@ def test_fmu_outputs_the_pure_law_one_step_later(controller, fuzzy):
     ref, state = law_trajectory(m.ControllerParameters.from_flat({"fuzzy": fuzzy}), rows)
     run = ControllerRun(controller, params={"fuzzy": fuzzy})
     try:
-        got = []
-        for row in rows:
-            got.append(run.output(row))
-            run.step()
+        got = run.outputs_over(rows)
         counts = run.counts()
     finally:
         run.close()
@@ -144,15 +149,10 @@ def test_get_set_and_serialized_state_replay_the_same_steps(controller):
     rows = inputs(300, seed=2)
     run = ControllerRun(controller)
     try:
-        for row in rows[:150]:
-            run.output(row)
-            run.step()
+        run.outputs_over(rows[:150])
         state = run.s.getFMUstate()
         blob = run.s.serializeFMUstate(state)
-        first = []
-        for row in rows[150:]:
-            first.append(run.output(row))
-            run.step()
+        first = run.outputs_over(rows[150:])
         counts = run.counts()
         for restore in ("memory", "bytes"):
             if restore == "memory":
@@ -160,10 +160,7 @@ def test_get_set_and_serialized_state_replay_the_same_steps(controller):
             else:
                 run.s.setFMUstate(run.s.deSerializeFMUstate(blob))
             run.k = 150
-            again = []
-            for row in rows[150:]:
-                again.append(run.output(row))
-                run.step()
+            again = run.outputs_over(rows[150:])
             assert again == first, restore
             assert run.counts() == counts, restore
         run.s.freeFMUstate(state)
@@ -175,17 +172,11 @@ def test_reset_returns_to_the_initial_state(controller):
     rows = inputs(200, seed=4)
     run = ControllerRun(controller)
     try:
-        first = []
-        for row in rows:
-            first.append(run.output(row))
-            run.step()
+        first = run.outputs_over(rows)
         run.s.reset()
         run.init()
         assert run.counts() == [0, 0]
-        again = []
-        for row in rows:
-            again.append(run.output(row))
-            run.step()
+        again = run.outputs_over(rows)
         assert again == first
     finally:
         run.close()
