@@ -32,60 +32,56 @@ def fresh(system):
     return {name: Master(system, s, EXP).run() for name, s in (("A", A), ("B", B))}
 
 
+@pytest.fixture
+def warm(system):
+    """A WarmSystem of the system, closed after the test."""
+    w = WarmSystem(system)
+    yield w
+    w.close()
+
+
 def same(a, b, what):
     assert a.columns == b.columns
     assert a.data.shape == b.data.shape, what
     np.testing.assert_array_equal(a.data, b.data, err_msg=f"{what}: not bit-identical")
 
 
-def test_reset_and_rerun_is_bit_identical_to_a_fresh_run(system, fresh):
-    warm = WarmSystem(system)
+def test_reset_and_rerun_is_bit_identical_to_a_fresh_run(warm, fresh):
+    r1 = warm.run(A, EXP)          # instantiates
+    r2 = warm.run(B, EXP)          # fmi2Reset, other parameters
+    r3 = warm.run(A, EXP)          # fmi2Reset, back to A
+    assert warm.instantiations == 1 and warm.runs_on_instances == 3
+    same(r1, fresh["A"], "first run on new instances")
+    same(r2, fresh["B"], "run after a reset, other parameters")
+    same(r3, fresh["A"], "run after two resets")
+    # that a reset costs less than instantiating is a timing, which benchmarks/bench_sweep.py
+    # measures; the counts above say the instances were reused
+
+
+def test_a_refused_setting_keeps_the_instances(warm, fresh):
+    warm.run(A, EXP)
+    with pytest.raises(ConfigurationError, match=r"plant.m_load = -1 kg is out of range"):
+        warm.run({**A, "plant.m_load": -1.0}, EXP)
+    assert warm.instantiations == 1 and warm.slaves
+    same(warm.run(B, EXP), fresh["B"], "run after a refused setting")
+
+
+def test_an_fmu_failure_frees_the_instances_and_the_next_run_is_fresh(warm, fresh):
+    warm.run(A, EXP)
+    # the controller refuses U_max = 0 when initialization ends (raised) or at the first
+    # doStep (a failed run): either way the instances are freed
     try:
-        r1 = warm.run(A, EXP)          # instantiates
-        r2 = warm.run(B, EXP)          # fmi2Reset, other parameters
-        r3 = warm.run(A, EXP)          # fmi2Reset, back to A
-        assert warm.instantiations == 1 and warm.runs_on_instances == 3
-        same(r1, fresh["A"], "first run on new instances")
-        same(r2, fresh["B"], "run after a reset, other parameters")
-        same(r3, fresh["A"], "run after two resets")
-        # that a reset costs less than instantiating is a timing, which benchmarks/bench_sweep.py
-        # measures; the counts above say the instances were reused
-    finally:
-        warm.close()
-
-
-def test_a_refused_setting_keeps_the_instances(system, fresh):
-    warm = WarmSystem(system)
-    try:
-        warm.run(A, EXP)
-        with pytest.raises(ConfigurationError, match=r"plant.m_load = -1 kg is out of range"):
-            warm.run({**A, "plant.m_load": -1.0}, EXP)
-        assert warm.instantiations == 1 and warm.slaves
-        same(warm.run(B, EXP), fresh["B"], "run after a refused setting")
-    finally:
-        warm.close()
-
-
-def test_an_fmu_failure_frees_the_instances_and_the_next_run_is_fresh(system, fresh):
-    warm = WarmSystem(system)
-    try:
-        warm.run(A, EXP)
-        # the controller refuses U_max = 0 when initialization ends (raised) or at the first
-        # doStep (a failed run): either way the instances are freed
-        try:
-            err = warm.run({**A, "controller.U_max": 0.0}, EXP).failure
-        except FMUCallError as raised:
-            err = raised
-        assert err is not None and "U_max = 0.0 V is not admissible" in str(err)
-        assert warm.slaves == {}, "instances are freed after an FMU error"
-        r = warm.run(DIVERGES, EXP)
-        assert isinstance(r.failure, FMUFailure) and "diverged" in str(r.failure)
-        assert 0 < r.steps < EXP.steps()
-        assert warm.slaves == {}, "instances are freed after a failed doStep"
-        same(warm.run(A, EXP), fresh["A"], "run after failures")
-        assert warm.instantiations == 3
-    finally:
-        warm.close()
+        err = warm.run({**A, "controller.U_max": 0.0}, EXP).failure
+    except FMUCallError as raised:
+        err = raised
+    assert err is not None and "U_max = 0.0 V is not admissible" in str(err)
+    assert warm.slaves == {}, "instances are freed after an FMU error"
+    r = warm.run(DIVERGES, EXP)
+    assert isinstance(r.failure, FMUFailure) and "diverged" in str(r.failure)
+    assert 0 < r.steps < EXP.steps()
+    assert warm.slaves == {}, "instances are freed after a failed doStep"
+    same(warm.run(A, EXP), fresh["A"], "run after failures")
+    assert warm.instantiations == 3
 
 
 def test_run_task_gives_the_runs_eq16_metrics(ssp_path, fresh):
