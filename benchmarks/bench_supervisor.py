@@ -16,14 +16,14 @@ of 5 us for ``fmi2DoStep``.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import sys
 import time
 from pathlib import Path
 
-from bench_common import slave_step_ns
+from bench_common import (check_step_time_args, fmpy_point_us, median_us, slave_step_ns,
+                          step_time_parser)
 from cosim.testing import use_test_helpers
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,10 +54,6 @@ def recorded_inputs(steps: int):
     return [[float(c[k]) for c in cols] for k in range(steps)]
 
 
-def median_us(ns):
-    return statistics.median(ns) / 1e3
-
-
 def bench_fmu(path: Path, rows):
     from fmi_helpers import Fmu
     fmu = Fmu(path)
@@ -68,30 +64,19 @@ def bench_fmu(path: Path, rows):
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     s.exitInitializationMode()
-    t_set, t_get, t_step, t_all = [], [], [], []
-    clock = time.perf_counter_ns
-    for k, row in enumerate(rows):
-        a = clock()
-        s.setReal(vin, row)
-        b = clock()
+
+    def get():
         s.getReal(vout)
         s.getInteger(vint)
-        c = clock()
-        s.doStep(k * H, H)
-        d = clock()
-        t_set.append(b - a)
-        t_get.append(c - b)
-        t_step.append(d - c)
-        t_all.append(d - a)
+
+    times = fmpy_point_us(s, vin, rows, get, H, "13 inputs",
+                          f"fmi2GetReal ({len(REALS)}) + fmi2GetInteger ({len(INTEGERS)})")
     tripped = s.getReal([fmu.vr["tripped"]])[0]
     s.terminate()
     s.freeInstance()
     fmu.cleanup()
     assert tripped == 0.0, "the supervisor tripped on the recorded run"
-    return {"FMPy fmi2SetReal (13 inputs)": median_us(t_set),
-            f"FMPy fmi2GetReal ({len(REALS)}) + fmi2GetInteger ({len(INTEGERS)})": median_us(t_get),
-            "FMPy fmi2DoStep": median_us(t_step),
-            "FMPy set + get + doStep": median_us(t_all)}
+    return times
 
 
 def bench_slave(rows):
@@ -124,14 +109,10 @@ def bench_model(rows):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=5000, help="steps per run (>= 1000)")
-    parser.add_argument("--repeats", type=int, default=5, help="runs (>= 1)")
-    parser.add_argument("--fmu", default=str(ROOT / "fmus" / "SafetySupervisor.fmu"))
-    parser.add_argument("--json", default=str(ROOT / "out" / "bench" / "supervisor.json"))
+    parser = step_time_parser(__doc__, 5, ROOT / "fmus" / "SafetySupervisor.fmu",
+                              ROOT / "out" / "bench" / "supervisor.json")
     args = parser.parse_args(argv)
-    if args.steps < 1000 or args.repeats < 1:
-        parser.error("--steps must be >= 1000 and --repeats >= 1")
+    check_step_time_args(parser, args)
     rows = recorded_inputs(args.steps)
     fmu_path = Path(args.fmu)
     runs = []

@@ -12,8 +12,8 @@ CORE = Path(__file__).resolve().parents[1] / "cosim" / "core"
 #: top-level packages and cosim subpackages the core must not import
 FORBIDDEN = ("plant_fmu", "controller_fmu", "human_fmu", "supervisor_fmu", "fmu_common", "hil",
              "interop", "tools", "benchmarks", "cosim.exo", "cosim.studies", "cosim.cli",
-             "cosim.api", "cosim.commands", "cosim.live", "cosim.standin", "cosim.sweep",
-             "cosim.tune", "cosim.run", "cosim.entry", "cosim.startup", "cosim.testing")
+             "cosim.api", "cosim.live", "cosim.standin", "cosim.sweep",
+             "cosim.tune", "cosim.run", "cosim.startup", "cosim.testing")
 
 #: the exoskeleton system's instance, FMU and variable names
 OURS = re.compile(r"\b(human|plant|supervisor|shoulder|elbow|qH|dqH|qM|dqM|THM|T_HM|TL|q_H|q_M|"

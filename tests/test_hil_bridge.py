@@ -11,10 +11,10 @@ import threading
 
 import pytest
 
-from conftest import ROOT, built_fmu
+from conftest import ROOT, extracted_fmu
 import fmi_helpers
-from fake_clock import FakeClock, patch_time
-from fmi_helpers import FmiLog, Fmu, free_port
+from fake_clock import FakeClock, patch_time, patient
+from fmi_helpers import FmiLog, SlaveRun, free_port
 
 from controller_fmu import fuzzypd_model as law
 from fmpy.fmi1 import FMICallException
@@ -177,18 +177,12 @@ def test_the_peer_program_survives_a_non_finite_datagram_and_counts_it():
     assert out.splitlines()[-1] == "peer: requests 1, duplicates 0, malformed 1, faults 0, pings 1"
 
 # ------------------------------------------------------------------ the bridge FMU
-@pytest.fixture(scope="module")
-def bridge():
-    fmu = Fmu(built_fmu("UdpBridge"))
-    yield fmu
-    fmu.cleanup()
+bridge = extracted_fmu("UdpBridge")
 
 
-class BridgeRun:
+class BridgeRun(SlaveRun):
     def __init__(self, fmu, port, log=None, **params):
-        self.fmu, self.log = fmu, log or FmiLog()
-        self.s = fmu.slave("controller", self.log)
-        self.k = 0
+        super().__init__(fmu, "controller", log, INPUTS)
         self.s.setupExperiment(startTime=0.0)
         self.s.enterInitializationMode()
         self.s.setInteger([fmu.vr["port"]], [port])
@@ -200,7 +194,6 @@ class BridgeRun:
             else:
                 self.s.setReal([fmu.vr[name]], [value])
         self.s.exitInitializationMode()
-        self.vin = [fmu.vr[n] for n in INPUTS]
         self.vU = [fmu.vr["shoulder.U"], fmu.vr["elbow.U"]]
         self.U = self.s.getReal(self.vU)
         assert self.U == [0.0, 0.0], "the bridge outputs 0 V before its first answer"
@@ -218,18 +211,16 @@ class BridgeRun:
         names = ("missed_deadlines", "stale_packets", "malformed_packets")
         return dict(zip(names, self.s.getInteger([self.fmu.vr[n] for n in names])))
 
-    def close(self):
-        try:
-            self.s.terminate()
-        except FMICallException:
-            pass
-        self.s.freeInstance()
-
 
 @pytest.mark.fmu
-def test_bridge_against_the_peer_equals_the_in_process_law(bridge, peer):
+@pytest.mark.parametrize("deadline", [0.5, 1e-5])
+def test_bridge_against_the_peer_equals_the_in_process_law(bridge, peer, monkeypatch, deadline):
+    """On the patient clock no answer misses its deadline, however loaded the machine: not
+    even one of 10 us (what the tests with ``patient`` rely on: every wait of the bridge is on
+    the clock it patches; on the real clock most 10 us deadlines are missed)."""
     port, _ = peer
-    run = BridgeRun(bridge, port, deadline=0.5)
+    patient(monkeypatch)
+    run = BridgeRun(bridge, port, deadline=deadline)
     params, state = law.ControllerParameters(), law.initial_state()
     try:
         for THM1, THM2, TL1, TL2 in torque_sequence(400):
@@ -432,8 +423,9 @@ def test_a_silent_peer_ends_the_run_after_max_consecutive_misses(bridge, monkeyp
 
 
 @pytest.mark.fmu
-def test_non_finite_input_is_not_sent_and_fails_the_step(bridge, peer):
+def test_non_finite_input_is_not_sent_and_fails_the_step(bridge, peer, monkeypatch):
     port, _ = peer
+    patient(monkeypatch)                  # no answer misses its deadline under load
     log = FmiLog()
     run = BridgeRun(bridge, port, log=log, deadline=0.5)
     try:
@@ -446,10 +438,11 @@ def test_non_finite_input_is_not_sent_and_fails_the_step(bridge, peer):
 
 
 @pytest.mark.fmu
-def test_a_peer_answering_a_fault_fails_the_step_naming_the_inputs(bridge, peer):
+def test_a_peer_answering_a_fault_fails_the_step_naming_the_inputs(bridge, peer, monkeypatch):
     """Inputs the peer's law overflows on (finite, so the bridge sends them): the peer
     answers controller fault, and the bridge fails the step saying so, the drive off."""
     port, _ = peer
+    patient(monkeypatch)                  # no answer misses its deadline under load
     log = FmiLog()
     run = BridgeRun(bridge, port, log=log, deadline=0.5)
     try:
