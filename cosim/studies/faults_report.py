@@ -15,7 +15,7 @@ from typing import Dict, List
 
 import numpy as np
 
-from cosim.studies.faults import _ENTRIES, COLUMNS, SHORT, Timing
+from cosim.studies.faults_catalogue import _ENTRIES, COLUMNS, SHORT, Timing
 from cosim.studies.faults_physics import FORCE_LIMIT_N, braking
 
 __all__ = ["headline", "write_csv", "README_BEGIN", "README_END", "update_readme",
