@@ -12,8 +12,8 @@ import math
 from pathlib import Path
 
 from cosim.studies import report
-from cosim.studies.adaptation import (BOUNDS, F_LIMIT, ISO_F_MAX, MIN_SPAN, SHORT,
-                                      SUPERVISOR_MARGIN)
+from cosim.studies.adaptation_spec import (BOUNDS, F_LIMIT, ISO_F_MAX, MIN_SPAN, SHORT,
+                                           SUPERVISOR_MARGIN)
 
 __all__ = ["write_csv", "verdict", "span_sentence", "write_summary", "README_BEGIN",
            "README_END", "readme_paragraph", "update_readme"]
