@@ -3,7 +3,7 @@ words, from the rows of ``verdicts.csv``; its sections on the ablation, the Zieg
 reading and the safety of the runs; and the README's verdict paragraph (written between
 markers by ``tools/run_main.py``, never typed).
 
-Every sentence here is computed from the verdict rows (:data:`cosim.studies.paper.
+Every sentence here is computed from the verdict rows (:data:`cosim.studies.paper_verdicts.
 VERDICT_COLUMNS`, a row a cell) so that the report and the README say the same thing:
 
 1. what the adaptation adds: the shipped fuzzy PD against its own scheduler frozen at the
@@ -18,20 +18,21 @@ the four tables hold 20 distinct cells (10 position, 10 torque), not 24.
 """
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
-from typing import Dict, Iterable, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
 from cosim.core.ssp import ROOT
 from cosim.exo.system import read
 from cosim.studies import report
-from cosim.studies.paper import (AMPLITUDES, BASELINES, CASES, CONTROLLER_LABELS, EVENT_WINDOW,
-                                 FIGURES, JOINTS, PAPER_TABLES, TABLES, VERDICT_COLUMNS,
-                                 _controller_module, case_label, delay_margin_lines,
-                                 tuned_file_status, tuned_pd, verdict_rows, zn_lines)
+from cosim.studies.paper_cases import (AMPLITUDES, BASELINES, CASES, CONTROLLER_LABELS,
+                                       EVENT_WINDOW, FIGURES, JOINTS, PAPER_TABLES, TABLES,
+                                       _controller_module, case_label, delay_margin_lines,
+                                       tuned_file_status, tuned_pd, zn_lines)
+from cosim.studies.paper_verdicts import (VERDICT_COLUMNS, as_dicts, read_verdicts,
+                                          verdict_rows)
 
 README_BEGIN = "<!-- paper verdicts: written by make readme (tools/update_readme.py) from out/paper/verdicts.csv -->"
 README_END = "<!-- end of the paper verdicts -->"
@@ -50,25 +51,6 @@ CASE_LABEL = {"0kg": "0 kg", "5kg": "5 kg", "10kg": "10 kg", "f1/2": "0 kg at 1/
 _f = report.fmt
 
 # ================================================================================ rows
-def as_dicts(rows: Iterable) -> List[dict]:
-    """Verdict rows (tuples of :func:`cosim.studies.paper.verdict_rows`, or dicts read from
-    verdicts.csv) as dicts with numbers and booleans."""
-    out = []
-    for r in rows:
-        d = dict(zip(VERDICT_COLUMNS, r)) if not isinstance(r, dict) else dict(r)
-        for k in ("pd", "fuzzy", "ratio", "difference"):
-            d[k] = report.to_float(d[k])
-        for k in ("pd_unsafe", "fuzzy_unsafe"):
-            d[k] = d[k] if isinstance(d[k], bool) else str(d[k]).lower() == "true"
-        out.append(d)
-    return out
-
-
-def read_verdicts(path) -> List[dict]:
-    with open(path, newline="") as fh:
-        return as_dicts(csv.DictReader(fh))
-
-
 def distinct(rows: Sequence[dict], baseline: str, design: str, amplitude: str,
              metric: str) -> List[dict]:
     """The rows of one comparison and metric, each (case, joint) once."""
