@@ -7,6 +7,8 @@ import ast
 import sys
 from pathlib import Path
 
+import pytest
+
 from conftest import ROOT
 
 
@@ -124,3 +126,21 @@ def test_a_package_that_re_exports_its_modules_is_no_circle(tmp_path):
     graph = import_graph(tmp_path)
     assert graph["cosim.tuning.gains"] == {"cosim.tuning.design"}
     assert circles(graph) == []
+
+
+
+#: what a study and its report both need, in a module of its own (data, no run, no report):
+#: both import it, it imports neither, and the report needs nothing of the study
+SHARED = {"cosim.studies.paper_cases": ("paper", "paper_report"),
+          "cosim.studies.paper_verdicts": ("paper", "paper_report"),
+          "cosim.studies.faults_catalogue": ("faults", "faults_report"),
+          "cosim.studies.adaptation_spec": ("adaptation", "adaptation_report")}
+
+
+@pytest.mark.parametrize("shared", sorted(SHARED))
+def test_a_study_and_its_report_share_a_module_that_imports_neither(shared):
+    graph = import_graph(ROOT)
+    study, report = (f"cosim.studies.{u}" for u in SHARED[shared])
+    assert not graph[shared] & {study, report}, f"{shared} imports {sorted(graph[shared])}"
+    assert shared in graph[study] and shared in graph[report]
+    assert study not in graph[report], f"{report} imports {study}"
