@@ -212,3 +212,37 @@ def test_make_readme_copies_a_studys_table_between_its_markers(tmp_path):
     other.write_text("no markers\n")
     assert not report.replace_block(other, "<!-- begin -->", "<!-- end -->", "new")
     assert other.read_text() == "no markers\n"
+
+
+def test_update_readme_writes_every_block_from_the_outputs(tmp_path):
+    """make readme with each study's output present: the paper's verdicts, the short
+    campaign's table and the adaptation study's paragraph land between their markers (each
+    block through the module that owns it now: paper_report, faults_report, adaptation_report)."""
+    import json as _json
+
+    from test_adaptation_report import _study_record
+    from cosim.studies import adaptation_report, faults_report, paper_report
+    from cosim.studies.faults_catalogue import COLUMNS
+    from cosim.studies.paper_verdicts import VERDICT_COLUMNS
+    out = tmp_path / "out"
+    (out / "paper").mkdir(parents=True)
+    (out / "faults").mkdir()
+    (out / "adaptation").mkdir()
+    (out / "paper" / "verdicts.csv").write_text(",".join(VERDICT_COLUMNS) + "\n")
+    (out / "paper" / "paper_metrics.json").write_text('{"analysis": {"f_max": 150.0}}')
+    (out / "faults" / "faults.csv").write_text(",".join(COLUMNS) + "\n")
+    (out / "adaptation" / "adaptation.json").write_text(_json.dumps(_study_record()))
+    (out / "adaptation" / "adaptation.md").write_text("no table\n")
+    doc = tmp_path / "RESULTS.md"
+    doc.write_text("\n".join([paper_report.README_BEGIN, "old", paper_report.README_END,
+                              faults_report.README_BEGIN, "old", faults_report.README_END,
+                              adaptation_report.README_BEGIN, "old",
+                              adaptation_report.README_END, ""]))
+    p = subprocess.run([sys.executable, str(ROOT / "tools" / "update_readme.py"), "--out",
+                        str(out), "--docs", str(doc)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert "Traceback" not in p.stderr
+    for what in ("the paper's verdicts", "the short fault campaign's table",
+                 "the adaptation study's paragraph"):
+        assert f"wrote {what} into {doc}" in p.stdout, p.stdout
+    assert "old" not in doc.read_text()

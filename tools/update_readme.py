@@ -90,10 +90,10 @@ def main(argv=None) -> int:
                   f"of {what}", file=sys.stderr)
     study = out / "adaptation" / "adaptation.json"
     if study.is_file():          # the adaptation study's paragraph (not part of make run)
-        from cosim.studies import adaptation
+        from cosim.studies import adaptation_report
         rec = json.loads(study.read_text())
         for path in docs + [ROOT / "controller_fmu" / "README.md"]:
-            if path.is_file() and adaptation.update_readme(path, rec):
+            if path.is_file() and adaptation_report.update_readme(path, rec):
                 print(f"{PROG}: wrote the adaptation study's paragraph into {path}")
         copy_table(docs, out / "adaptation" / "adaptation.md", "| cell | adaptive",
                    ADAPTATION_TABLE, "the adaptation study's table")
