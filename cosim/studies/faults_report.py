@@ -199,7 +199,7 @@ def report_text(rows, csv_path: Path, figures, physics_of, off_at_onset, verdict
         lines += [f"| {f} | {j} | {m:g} | {v['best_N']:.0f} | {v['best_Tz_Nm']:.0f} |"
                   for (f, j, m), v in dead]
     lines += ["", "## Faults this supervisor cannot contain", "",
-              "A fault is `uncontainable` (`containment` in `cosim/studies/faults.py`) when "
+              "A fault is `uncontainable` (`containment` in `cosim/studies/faults_physics.py`) when "
               "nothing tried here keeps the force within the limit: left running, the drives exceed it (the run without the supervisor); "
               "switched off at the very onset they exceed it too (the table above); and the "
               "supervisor made to trip at the very onset (its force limit set to ~0 there: its "
