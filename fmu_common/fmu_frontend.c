@@ -778,31 +778,25 @@ fmi2Status fmi2Reset(fmi2Component c)
     return s;
 }
 
-#define GETTER(NAME, TYPE, T, FIELD, FAST)                                                  \
-    fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, TYPE value[]) \
+/* fmi2Get/fmi2Set for each type: one body (SET 0 or 1, QUAL empty or const), the fast path
+ * first where the type has one. */
+#define ACCESSOR(NAME, QUAL, TYPE, MASK, SET, T, FIELD, FAST)                               \
+    fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,            \
+                    QUAL TYPE value[])                                                      \
     {                                                                                       \
-        ENTER(#NAME, S_GET)                                                                 \
-        if (check_refs(in, #NAME, T, vr, nvr, value, 0) != 0) return fmi2Error;             \
+        ENTER(#NAME, MASK)                                                                  \
+        if (check_refs(in, #NAME, T, vr, nvr, value, SET) != 0) return fmi2Error;           \
         if (nvr == 0) return fmi2OK;                                                        \
         if (FAST) return fmi2OK;                                                            \
         return finish(in, #NAME, W.FIELD(in->inner, vr, nvr, value));                       \
     }
+#define GETTER(NAME, TYPE, T, FIELD, FAST) ACCESSOR(NAME, , TYPE, S_GET, 0, T, FIELD, FAST)
+#define SETTER(NAME, TYPE, T, FIELD, FAST) ACCESSOR(NAME, const, TYPE, S_SET, 1, T, FIELD, FAST)
 GETTER(fmi2GetReal, fmi2Real, T_REAL, get_real, fast_get(in, vr, nvr, value))
 GETTER(fmi2GetInteger, fmi2Integer, T_INTEGER, get_integer,
        fast_get_integer(in, vr, nvr, value))
 GETTER(fmi2GetBoolean, fmi2Boolean, T_BOOLEAN, get_boolean, 0)
 GETTER(fmi2GetString, fmi2String, T_STRING, get_string, 0)
-
-#define SETTER(NAME, TYPE, T, FIELD, FAST)                                                  \
-    fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,            \
-                    const TYPE value[])                                                     \
-    {                                                                                       \
-        ENTER(#NAME, S_SET)                                                                 \
-        if (check_refs(in, #NAME, T, vr, nvr, value, 1) != 0) return fmi2Error;             \
-        if (nvr == 0) return fmi2OK;                                                        \
-        if (FAST) return fmi2OK;                                                            \
-        return finish(in, #NAME, W.FIELD(in->inner, vr, nvr, value));                       \
-    }
 SETTER(fmi2SetReal, fmi2Real, T_REAL, set_real, fast_set(in, vr, nvr, value))
 SETTER(fmi2SetInteger, fmi2Integer, T_INTEGER, set_integer, 0)
 SETTER(fmi2SetBoolean, fmi2Boolean, T_BOOLEAN, set_boolean, 0)
@@ -855,87 +849,59 @@ fmi2Status fmi2CancelStep(fmi2Component c)
     return fmi2Error;
 }
 
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
-{
-    ENTER("fmi2GetStatus", S_STATUS)
-    (void)value;
-    fe_log(in, fmi2Error, "fmi2GetStatus: status kind %d is not provided (no asynchronous "
-           "steps)", (int)s);
-    return fmi2Error;
-}
-
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
-{
-    ENTER("fmi2GetRealStatus", S_STATUS)
-    if (s == fmi2LastSuccessfulTime && value != NULL) {
-        *value = in->time;
-        return fmi2OK;
+/* The status functions: one kind provided each by GetReal/GetBooleanStatus, none by the rest
+ * (the slave steps synchronously); the same body, the macros below. */
+#define NO_STATUS(NAME, VTYPE, WHY)                                                         \
+    fmi2Status NAME(fmi2Component c, const fmi2StatusKind s, VTYPE *value)                \
+    {                                                                                       \
+        ENTER(#NAME, S_STATUS)                                                              \
+        (void)value;                                                                        \
+        fe_log(in, fmi2Error, #NAME ": status kind %d is not provided" WHY, (int)s);        \
+        return fmi2Error;                                                                   \
     }
-    fe_log(in, fmi2Error, "fmi2GetRealStatus: only fmi2LastSuccessfulTime is provided, into a "
-           "non-NULL value");
-    return fmi2Error;
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
-{
-    ENTER("fmi2GetIntegerStatus", S_STATUS)
-    (void)value;
-    fe_log(in, fmi2Error, "fmi2GetIntegerStatus: status kind %d is not provided", (int)s);
-    return fmi2Error;
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
-{
-    ENTER("fmi2GetBooleanStatus", S_STATUS)
-    if (s == fmi2Terminated && value != NULL) {
-        *value = fmi2False;         /* the slave never asks to end the simulation */
-        return fmi2OK;
+#define ONE_STATUS(NAME, VTYPE, KIND, VALUE)                                                \
+    fmi2Status NAME(fmi2Component c, const fmi2StatusKind s, VTYPE *value)                \
+    {                                                                                       \
+        ENTER(#NAME, S_STATUS)                                                              \
+        if (s == KIND && value != NULL) {                                                   \
+            *value = (VALUE);                                                               \
+            return fmi2OK;                                                                  \
+        }                                                                                   \
+        fe_log(in, fmi2Error, #NAME ": only " #KIND " is provided, into a non-NULL value"); \
+        return fmi2Error;                                                                   \
     }
-    fe_log(in, fmi2Error, "fmi2GetBooleanStatus: only fmi2Terminated is provided, into a "
-           "non-NULL value");
-    return fmi2Error;
-}
+NO_STATUS(fmi2GetStatus, fmi2Status, " (no asynchronous steps)")
+ONE_STATUS(fmi2GetRealStatus, fmi2Real, fmi2LastSuccessfulTime, in->time)
+NO_STATUS(fmi2GetIntegerStatus, fmi2Integer, "")
+ONE_STATUS(fmi2GetBooleanStatus, fmi2Boolean, fmi2Terminated,
+           fmi2False)           /* the slave never asks to end the simulation */
+NO_STATUS(fmi2GetStringStatus, fmi2String, "")
+#undef NO_STATUS
+#undef ONE_STATUS
 
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
-{
-    ENTER("fmi2GetStringStatus", S_STATUS)
-    (void)value;
-    fe_log(in, fmi2Error, "fmi2GetStringStatus: status kind %d is not provided", (int)s);
-    return fmi2Error;
-}
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                       size_t nvr, const fmi2Integer order[],
-                                       const fmi2Real value[])
-{
-    ENTER("fmi2SetRealInputDerivatives", S_ANY)
-    (void)vr; (void)nvr; (void)order; (void)value;
-    fe_log(in, fmi2Error, "fmi2SetRealInputDerivatives: not supported (canInterpolateInputs "
-           "= false)");
-    return fmi2Error;
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                        size_t nvr, const fmi2Integer order[],
-                                        fmi2Real value[])
-{
-    ENTER("fmi2GetRealOutputDerivatives", S_ANY)
-    (void)vr; (void)nvr; (void)order; (void)value;
-    fe_log(in, fmi2Error, "fmi2GetRealOutputDerivatives: not supported "
-           "(maxOutputDerivativeOrder = 0)");
-    return fmi2Error;
-}
-
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[],
-                                        size_t nu, const fmi2ValueReference z[], size_t nz,
-                                        const fmi2Real dz[], fmi2Real du[])
-{
-    ENTER("fmi2GetDirectionalDerivative", S_ANY)
-    (void)u; (void)nu; (void)z; (void)nz; (void)dz; (void)du;
-    fe_log(in, fmi2Error, "fmi2GetDirectionalDerivative: not supported "
-           "(providesDirectionalDerivative = false)");
-    return fmi2Error;
-}
+/* What the model description says this FMU does not do: an error naming the capability. */
+#define UNSUPPORTED(NAME, PARAMS, UNUSED, WHY)                                              \
+    fmi2Status NAME PARAMS                                                                  \
+    {                                                                                       \
+        ENTER(#NAME, S_ANY)                                                                 \
+        UNUSED;                                                                             \
+        fe_log(in, fmi2Error, #NAME ": not supported (" WHY ")");                           \
+        return fmi2Error;                                                                   \
+    }
+UNSUPPORTED(fmi2SetRealInputDerivatives,
+            (fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+             const fmi2Integer order[], const fmi2Real value[]),
+            ((void)vr, (void)nvr, (void)order, (void)value), "canInterpolateInputs = false")
+UNSUPPORTED(fmi2GetRealOutputDerivatives,
+            (fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+             const fmi2Integer order[], fmi2Real value[]),
+            ((void)vr, (void)nvr, (void)order, (void)value), "maxOutputDerivativeOrder = 0")
+UNSUPPORTED(fmi2GetDirectionalDerivative,
+            (fmi2Component c, const fmi2ValueReference u[], size_t nu,
+             const fmi2ValueReference z[], size_t nz, const fmi2Real dz[], fmi2Real du[]),
+            ((void)u, (void)nu, (void)z, (void)nz, (void)dz, (void)du),
+            "providesDirectionalDerivative = false")
+#undef UNSUPPORTED
 
 /* ------------------------------------------------------------------ FMU state */
 #define STATE_MAGIC 0x5354415445584f46ull   /* "FOXETATS" */

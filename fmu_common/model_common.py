@@ -1,4 +1,5 @@
-"""What the FMUs' pure models share (no FMI in here): parameter bounds and recorded series.
+"""What the FMUs' pure models share (no FMI in here): parameter bounds, recorded series and the
+wearer's motion signals.
 
 Shipped into each FMU whose model uses it under a name unique to that FMU, as
 ``slave_base.py`` is (``plant_fmu/exoplant_model_common.py`` is a symbolic link to this file;
@@ -10,7 +11,9 @@ Shipped into each FMU whose model uses it under a name unique to that FMU, as
   row, UTF-8 with or without a byte-order mark), read row by row into ``array('d')`` with
   each refusal naming the file and the line;
 * :func:`check_series`: the same rules for columns given directly (equal lengths, enough
-  samples, finite values, strictly increasing time).
+  samples, finite values, strictly increasing time);
+* :data:`WEARER_MOTION`: the wearer's joint motion, HumanMotion's outputs and the plant's
+  inputs they are connected to, described once.
 """
 from __future__ import annotations
 
@@ -21,6 +24,15 @@ from itertools import islice
 from operator import lt
 
 _isfinite = math.isfinite
+
+#: (name, unit, description) of the wearer's joint motion, in value-reference order: the
+#: outputs of HumanMotion and the inputs of the plant they drive
+WEARER_MOTION = (
+    ("shoulder.qH", "rad", "wearer's shoulder angle, from the downward vertical"),
+    ("elbow.qH", "rad", "wearer's elbow angle, relative to the upper arm"),
+    ("shoulder.dqH", "rad/s", "wearer's shoulder angular velocity"),
+    ("elbow.dqH", "rad/s", "wearer's elbow angular velocity"),
+)
 
 
 def check_bounds(name, value, info, error, word="physical"):

@@ -10,6 +10,7 @@ import math
 
 import humanmotion_model as model
 import humanmotion_slave_base as base
+from humanmotion_model_common import WEARER_MOTION
 from pythonfmu import String
 
 _INF = math.inf
@@ -19,12 +20,7 @@ PARAMETER_INFO = model.PARAMETER_INFO
 LATER_PARAMETERS = ("onset", "reversal")
 
 #: (name, unit, description) of the outputs (none depends directly on an input: there are none)
-OUTPUTS = (
-    ("shoulder.qH", "rad", "wearer's shoulder angle, from the downward vertical"),
-    ("elbow.qH", "rad", "wearer's elbow angle, relative to the upper arm"),
-    ("shoulder.dqH", "rad/s", "wearer's shoulder angular velocity"),
-    ("elbow.dqH", "rad/s", "wearer's elbow angular velocity"),
-)
+OUTPUTS = WEARER_MOTION
 
 
 

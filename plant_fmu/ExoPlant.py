@@ -18,6 +18,7 @@ import math
 
 import exoplant_model as model
 import exoplant_slave_base as base
+from exoplant_model_common import WEARER_MOTION
 from pythonfmu.enums import Fmi2Status
 
 _INF = math.inf
@@ -31,10 +32,7 @@ JOINTS = ("shoulder", "elbow")
 INPUTS = (
     ("shoulder.U", "V", "armature voltage of the shoulder motor (held over the step)"),
     ("elbow.U", "V", "armature voltage of the elbow motor (held over the step)"),
-    ("shoulder.qH", "rad", "wearer's shoulder angle, from the downward vertical"),
-    ("elbow.qH", "rad", "wearer's elbow angle, relative to the upper arm"),
-    ("shoulder.dqH", "rad/s", "wearer's shoulder angular velocity"),
-    ("elbow.dqH", "rad/s", "wearer's elbow angular velocity"),
+    *WEARER_MOTION,            # from HumanMotion
     ("shoulder.STO", "1", "safe torque off, shoulder: 0 drive enabled, >= 0.5 power stage off "
      "and armature closed through R_brake (dynamic braking); held over the step"),
     ("elbow.STO", "1", "safe torque off, elbow: 0 drive enabled, >= 0.5 power stage off and "

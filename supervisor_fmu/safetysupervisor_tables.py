@@ -30,6 +30,13 @@ class ParameterError(ValueError):
     """A supervisor parameter is not admissible."""
 
 
+def _per_joint(name: str, unit: str, description: str, with_joint: bool = True) -> tuple:
+    """The shoulder's and the elbow's row of one signal: ``{j}`` in name and description is
+    the joint; with ``with_joint`` the row ends with the joint's number (1, 2)."""
+    return tuple((f"{j}.{name}", unit, description.format(j=j)) + ((k,) if with_joint else ())
+                 for k, j in enumerate(JOINTS, start=1))
+
+
 #: (name, unit, description, joint: 0 none, 1 shoulder, 2 elbow) of the inputs, in value-
 #: reference order; each is named as the output of the producer it is connected to
 #: (plant.X -> supervisor.X, controller.X -> supervisor.X).
@@ -37,16 +44,11 @@ INPUTS = (
     ("Fx", "N", "cuff load cell, interaction force along x (plant.Fx)", 0),
     ("Fy", "N", "cuff load cell, interaction force along y (plant.Fy)", 0),
     ("Tz", "N.m", "cuff load cell, interaction torque about z (plant.Tz)", 0),
-    ("shoulder.THM", "N.m", "shoulder joint torque sensor, T_HM (plant.shoulder.THM)", 1),
-    ("elbow.THM", "N.m", "elbow joint torque sensor, T_HM (plant.elbow.THM)", 2),
-    ("shoulder.qM", "rad", "shoulder encoder, q_M (plant.shoulder.qM)", 1),
-    ("elbow.qM", "rad", "elbow encoder, q_M (plant.elbow.qM)", 2),
-    ("shoulder.dqM", "rad/s", "shoulder joint speed (plant.shoulder.dqM)", 1),
-    ("elbow.dqM", "rad/s", "elbow joint speed (plant.elbow.dqM)", 2),
-    ("shoulder.iA", "A", "shoulder armature current (plant.shoulder.iA)", 1),
-    ("elbow.iA", "A", "elbow armature current (plant.elbow.iA)", 2),
-    ("shoulder.U", "V", "shoulder voltage command of the controller (controller.shoulder.U)", 1),
-    ("elbow.U", "V", "elbow voltage command of the controller (controller.elbow.U)", 2),
+    *_per_joint("THM", "N.m", "{j} joint torque sensor, T_HM (plant.{j}.THM)"),
+    *_per_joint("qM", "rad", "{j} encoder, q_M (plant.{j}.qM)"),
+    *_per_joint("dqM", "rad/s", "{j} joint speed (plant.{j}.dqM)"),
+    *_per_joint("iA", "A", "{j} armature current (plant.{j}.iA)"),
+    *_per_joint("U", "V", "{j} voltage command of the controller (controller.{j}.U)"),
 )
 #: positions in a sample (the order of INPUTS), and their names (those of the C core's enum)
 POSITION_NAMES = ("FX", "FY", "TZ", "THM1", "THM2", "Q1", "Q2", "DQ1", "DQ2", "I1", "I2", "U1",
@@ -57,19 +59,15 @@ SENSORS = tuple(range(U1))
 
 #: (name, unit, description) of the Real outputs; ``reason`` and ``reason_joint`` are Integer
 OUTPUTS = (
-    ("shoulder.STO", "1", "safe torque off to the shoulder drive: 1 when the reaction to the "
-     "trip is torque off, else 0"),
-    ("elbow.STO", "1", "safe torque off to the elbow drive: 1 when the reaction to the trip is "
-     "torque off, else 0"),
+    *_per_joint("STO", "1", "safe torque off to the {j} drive: 1 when the reaction to the trip "
+                "is torque off, else 0", with_joint=False),
     ("tripped", "1", "1 while the safe state is latched (also with enforce = false), else 0"),
     ("trip_time", "s", "sample time t_k at which the latched violation was seen; -1 before a "
      "trip"),
-    ("shoulder.fallback", "1", "to the plant: 1 while the shoulder drive follows "
-     "shoulder.U_fallback instead of the controller's command, else 0"),
-    ("elbow.fallback", "1", "to the plant: 1 while the elbow drive follows elbow.U_fallback "
-     "instead of the controller's command, else 0"),
-    ("shoulder.U_fallback", "V", "the fallback law's shoulder voltage (0 while not in use)"),
-    ("elbow.U_fallback", "V", "the fallback law's elbow voltage (0 while not in use)"),
+    *_per_joint("fallback", "1", "to the plant: 1 while the {j} drive follows {j}.U_fallback "
+                "instead of the controller's command, else 0", with_joint=False),
+    *_per_joint("U_fallback", "V", "the fallback law's {j} voltage (0 while not in use)",
+                with_joint=False),
 )
 
 #: reason code -> (name, what was violated); the first violation is latched, and of several at
