@@ -68,9 +68,9 @@ from cosim.core import outdir, rtsched
 from cosim.core.errors import ConfigurationError, CosimError
 from cosim.core.ssp import ROOT
 
+from . import run_results
 from .common import Parser
-
-PROG = "run.py"
+from .run_results import PROG
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -133,22 +133,20 @@ def _parser() -> argparse.ArgumentParser:
                    help="progress bar (default: on long runs in a terminal, off when CI=true)")
     p.add_argument("--jobs", type=int, default=2, help="paper, faults: worker processes "
                    "(default 2; faults: 0 runs them in this process)")
-    p.add_argument("--short", action="store_true",
-                   help="faults: 1 s runs with the fault at 0.5 s (make run's variant) instead "
-                        "of 3 s runs with the fault at 1 s")
-    p.add_argument("--sensitivity", action="store_true",
-                   help="paper: the verdict on plants with joint friction and rotor inertia, "
-                        "both baselines re-tuned on each (cosim/studies/sensitivity.py; ~5 min)")
-    p.add_argument("--adaptation", action="store_true",
-                   help="paper: the best adaptive (fuzzy) design against the best fixed PD, "
-                        "both robust over 0-10 kg and the load pick-up, tuned by the same DE "
-                        "(cosim/studies/adaptation.py; ~15 min on 2 cores)")
-    p.add_argument("--write-tuned", action="store_true",
-                   help="paper --adaptation: write the adaptive design into "
-                        "controller_fmu/tuned_gains.toml")
-    p.add_argument("--map-corner", action="store_true",
-                   help="paper --adaptation: the robustness map's 1/2 Hz runs at 8 and 10 kg in "
-                        "both designs' force constraint, at the supervisor's limit")
+    for flag, text in (   # the studies' switches
+            ("--short", "faults: 1 s runs with the fault at 0.5 s (make run's variant) instead "
+                        "of 3 s runs with the fault at 1 s"),
+            ("--sensitivity", "paper: the verdict on plants with joint friction and rotor "
+                              "inertia, both baselines re-tuned on each "
+                              "(cosim/studies/sensitivity.py; ~5 min)"),
+            ("--adaptation", "paper: the best adaptive (fuzzy) design against the best fixed "
+                             "PD, both robust over 0-10 kg and the load pick-up, tuned by the "
+                             "same DE (cosim/studies/adaptation.py; ~15 min on 2 cores)"),
+            ("--write-tuned", "paper --adaptation: write the adaptive design into "
+                              "controller_fmu/tuned_gains.toml"),
+            ("--map-corner", "paper --adaptation: the robustness map's 1/2 Hz runs at 8 and 10 "
+                             "kg in both designs' force constraint, at the supervisor's limit")):
+        p.add_argument(flag, action="store_true", help=text)
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="paper --sensitivity: run the tasks on this Dask scheduler")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
@@ -430,52 +428,6 @@ def _live(master, scenario, args):
     return live
 
 
-def _summary(m: dict, path: Path):
-    """Write metrics.json; on a full disk (where even the running marker's space is not
-    enough), remove the marker, say so in one line and return the exit status 1."""
-    from cosim.core.output import write_metrics
-    try:
-        write_metrics(m, path)
-    except OSError as err:
-        path.unlink(missing_ok=True)
-        print(f"{PROG}: error: {path} could not be written ({err.strerror or err}); "
-              f"{m['results_file']} holds the run's {m['rows_written']} rows; free space or "
-              "give another --out", file=sys.stderr)
-        return 1
-    return None
-
-
-def _disk_full(writer, results_path: Path, m: dict) -> int:
-    """The one line of a results file that filled the disk: the whole rows it keeps."""
-    from cosim.core.errors import OutputWriteError
-    from cosim.core.output import write_metrics
-    err, n = writer.failure, writer.rows_written
-    rows = f"{n} {'row' if n == 1 else 'rows'}"
-    if n:
-        rows += f" (t = {m['start_time']:g} to {writer.written_until:.6g} s)"
-    if writer.footer_error is not None:
-        kept = (f"its footer did not fit either ({writer.footer_error.strerror}): no row is "
-                "readable")
-    elif writer.format == "parquet":
-        kept = f"it holds {rows}, in whole row groups of {writer.GROUP_ROWS} rows"
-    else:
-        kept = f"it holds {rows}, the last one whole"
-    text = f"writing {results_path} failed ({err.strerror or err}); {kept}"
-    failure = OutputWriteError(text)
-    m.update(status="failed", ended="failed",
-             failure=dict(instance=None, function=None, status=None, time=None,
-                          message=err.strerror or str(err), text=text))
-    try:
-        write_metrics(m, results_path.parent / "metrics.json")
-        said = "metrics.json says so"
-    except OSError as merr:
-        (results_path.parent / "metrics.json").unlink(missing_ok=True)
-        said = f"metrics.json could not be written either ({merr.strerror or merr})"
-    print(f"{PROG}: error: {failure}; {said}; free space or give another --out",
-          file=sys.stderr)
-    return failure.exit_status
-
-
 def _run(master, scenario, args, results_path: Path, every: int, stale: str, signals,
          live=None) -> int:
     from cosim.core.errors import Interrupted, TimeLimitExceeded
@@ -540,8 +492,8 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
     if live is not None:
         live.end(m)
     if writer.failure is not None:             # a full disk: the whole rows are kept
-        return _disk_full(writer, results_path, m)
-    written = _summary(m, out / "metrics.json")
+        return run_results.disk_full(writer, results_path, m)
+    written = run_results.write_summary(m, out / "metrics.json")
     if written is not None:
         return written
     files = {"results": results_path, "metrics": out / "metrics.json"}
@@ -565,48 +517,7 @@ def _run(master, scenario, args, results_path: Path, every: int, stale: str, sig
                   f"({err.strerror or err}); {results_path} and metrics.json are complete; "
                   "free space, or give --no-plots", file=sys.stderr)
             return 1
-    n_rows = writer.stats.count
-    plural = "row" if n_rows == 1 else "rows"
-    where = (f"{n_rows} {plural}" if every == 1 else
-             f"{n_rows} {plural} computed ({writer.rows_written} written, every {every}th)")
-    if m["ended"] == "interrupted":
-        f = result.failure
-        at = (f"at t = {writer.last_time:.6g} s" if n_rows else "before the first step")
-        verb = "interrupted" if f.signal == "SIGINT" else f"terminated ({f.signal})"
-        print(f"{PROG}: {verb} {at}; {where} {'written to' if every == 1 else 'in'} "
-              f"{results_path}", file=sys.stderr)
-        return f.exit_status
-    if result.failure is not None and n_rows == 0:
-        print(f"{PROG}: error: {result.failure}; no row was computed ({results_path} holds "
-              "no row)", file=sys.stderr)
-        return result.failure.exit_status
-    if result.failure is not None:
-        are = "is" if n_rows == 1 and every == 1 else "are"
-        print(f"{PROG}: error: {result.failure}; the {where} computed before it {are} in "
-              f"{results_path}" if every == 1 else
-              f"{PROG}: error: {result.failure}; {where} before it, in {results_path}",
-              file=sys.stderr)
-        return result.failure.exit_status
-    if args.realtime:
-        late = m["lateness_ms"]
-        print(f"{PROG}: real time x{args.realtime:g} ({rtsched.describe(m['scheduling'])}): "
-              f"lateness median {late['median']:.3f} ms, "
-              f"p99 {late['p99']:.3f} ms, max {late['max']:.3f} ms; {m['overruns']} of "
-              f"{m['steps']} steps overran their frame", file=sys.stderr)
-    if stale:
-        print(f"{PROG}: warning: {scenario.system.name} is older than {stale}; rebuild it "
-              "with 'python -m cosim.exo.system build'", file=sys.stderr)
-    listed = ", ".join(str(p) for p in files.values())
-    parts = [f"{m['steps']} steps ({scenario.experiment.algorithm}) in {m['wall_time_s']:.3f} s, "
-             f"{m['real_time_factor']:.1f}x real time"]
-    from cosim.exo.system import is_exo_system
-    if not is_exo_system(master.columns):     # any other system: what was recorded
-        n_out, n_inst = len(master.columns) - 1, len(master.system.components)
-        parts.append(f"{n_out} output{'s' if n_out != 1 else ''} of {n_inst} "
-                     f"instance{'s' if n_inst != 1 else ''} recorded, {where}")
-    parts += story.summary_parts(m)
-    print(f"{scenario.name}: {'; '.join(parts)}; wrote {listed}")
-    return 0
+    return run_results.report(master, result, writer, m, scenario, args, files, every, stale)
 
 
 def _single_run_folder(option, name: str):
