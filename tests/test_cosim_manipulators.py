@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from cosim.core import exchange, manipulators, ssp
+from cosim.core import exchange, manipulator_runtime, ssp
 from cosim.core.errors import ConfigurationError, FMUFailure, ScenarioError
 from cosim.core.manipulators import Event, Fault
 from cosim.core.master import Experiment, Master
@@ -310,13 +310,13 @@ def test_streamed_rows_equal_the_kept_ones_with_manipulators(system):
 def test_a_failing_manipulator_stops_the_run_with_its_name(system, monkeypatch):
     """An exception never crosses the C frame: the callback returns fmi2Error, and the run
     stops there as for a failed FMI call, with the rows before it."""
-    works = manipulators._Stage.__call__
+    works = manipulator_runtime._Stage.__call__
 
     def broken(self, k, x):
         if k >= 100:
             raise ZeroDivisionError("boom")
         return works(self, k, x)
-    monkeypatch.setattr(manipulators._Stage, "__call__", broken)
+    monkeypatch.setattr(manipulator_runtime._Stage, "__call__", broken)
     for python in (False, True):
         r = run(system, faults=[Fault("bias", "plant.elbow.THM", 0.1, bias=1.0)],
                 python=python, monkeypatch=monkeypatch)

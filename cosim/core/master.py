@@ -64,6 +64,7 @@ from .exchange import RealOp, StepOp
 from .errors import (ConfigurationError, CosimError, FMUCallError, FMUFailure, Interrupted,
                      SystemStructureError, TimeLimitExceeded)
 from .fmu import Slave
+from .manipulator_runtime import Held, Runtime
 from .result import RunResult
 from .settings import Experiment, check_realtime, check_time_limit, resolve_settings
 from .ssp import SystemSpec
@@ -264,7 +265,7 @@ class Master:
                            parameters=self.parameters, sources=dict(self.system.sources),
                            recorded=list(self.recorded))
         #: this run's manipulators (fresh state: held values, draws)
-        self._manip = self.plan.runtime(exp)
+        self._manip = Runtime(self.plan, exp)
         record[0, 0] = exp.start_time          # manipulators read the time from column 0
         t_init = _time.perf_counter()
         try:
@@ -394,7 +395,7 @@ class Master:
         held = self.fail_safe[dead.name]
         names = [c for c in self.columns if c.startswith(f"{dead.name}.") and
                  (dead.name, c.split(".", 1)[1]) in self._col]
-        writers = [manipulators.Held(f"{name} (fail-safe)", self.columns.index(name),
+        writers = [Held(f"{name} (fail-safe)", self.columns.index(name),
                                      held.get(name.split(".", 1)[1], math.nan))
                    for name in names]
         self._keep.append(writers)
@@ -404,7 +405,7 @@ class Master:
                 new_ops.append(o)
             elif o.function == "fmi2GetReal" and o.column == self._first_col[dead.name]:
                 new_ops += [RealOp(w.callback, 0, 0, 0, 0, w, w.function) for w in writers]
-        if not any(isinstance(o.slave, manipulators.Held) for o in new_ops):
+        if not any(isinstance(o.slave, Held) for o in new_ops):
             new_ops = [RealOp(w.callback, 0, 0, 0, 0, w, w.function) for w in writers] + new_ops
         result.continued.append(dict(instance=dead.name, time=t, step=k,
                                      message=" ".join(str(err).split()), logged=err.logged,
