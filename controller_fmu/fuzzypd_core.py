@@ -29,26 +29,37 @@ except ImportError:                     # as the FMU's top-level module, beside 
     import fuzzypd_model as model
     import fuzzypd_rules as rules
 
-__all__ = ["CORE_LIBRARY", "load_core", "core_parameters", "TwinStepper", "CoreStepper",
-           "stepper"]
+__all__ = ["CORE_LIBRARY", "load_core", "core_parameters", "core_layout", "TwinStepper",
+           "CoreStepper", "stepper"]
 
 #: File name of the compiled core next to this module (built by ``make fmus``).
 CORE_LIBRARY = "libfuzzypd_core.so"
 
-#: layout of the core's one array (fuzzypd_core.c, enums P_*, J_*, S_*, I_*, O_*)
+#: layout of the core's one array (fuzzypd_core.c, enums P_*, J_*, X_*, S_*, I_*, O_*;
+#: checked field by field against the C source by tools/build_fmus.py, :func:`core_layout`)
 P_FUZZY, P_U_MAX, P_T_F, P_KP_RULES = 0, 1, 2, 3
 P_KD_RULES = P_KP_RULES + 25
 P_JOINT = P_KD_RULES + 25
-N_JOINT = 17                    # gains and scalings (8), universes (8), resolution (1)
+#: a joint's numbers (enum J_*, from P_JOINT + k * N_JOINT) in order: gains and scalings (8),
+#: the universes (lo, hi) of T_e, dT_e, dKp, dKd (8), their resolution (:func:`_joint`)
+JOINT_FIELDS = ("KP_STAR", "KD_STAR", "KP2", "KI2", "TE_SCALE", "DTE_SCALE", "DKP_SCALE",
+                "DKD_SCALE", "E_LO", "E_HI", "D_LO", "D_HI", "KP_LO", "KP_HI", "KD_LO", "KD_HI",
+                "POINTS")
+N_JOINT = len(JOINT_FIELDS)
 N_PAR = P_JOINT + 2 * N_JOINT
-N_DERIVED = 6                   # per joint, written by the core's fuzzypd_prepare (X_*)
+#: per joint, written by the core's fuzzypd_prepare (enum X_*) as the twin derives them once
+#: (rules.make_fast_inference): 4 / (hi - lo) of T_e and dT_e, (hi - lo) / 4 of dKp and dKd,
+#: M = (points - 1) // 4 and 1 / M
+DERIVED_FIELDS = ("INV_E", "INV_D", "S_KP", "S_KD", "M", "INV_M")
+N_DERIVED = len(DERIVED_FIELDS)
 S_STEPS = N_PAR + 2 * N_DERIVED
 S_H_PREV, S_Z = S_STEPS + 1, S_STEPS + 2
 S_THM_PREV = S_Z + 2
 S_D_PREV = S_THM_PREV + 2
 S_COUNT = S_D_PREV + 2
 I_THM = S_COUNT + 2             # THM0, THM1, TL0, TL1, h: the slave's inputs, then the step
-I_H = I_THM + 4
+I_TL = I_THM + 2
+I_H = I_TL + 2
 O_OUT = I_H + 1                 # U0, U1, Kp1_0, Kd1_0, Kp1_1, Kd1_1: the FMU's output order
 O_D = O_OUT + 6
 O_TU, O_TI, O_V, O_SAT = O_D + 2, O_D + 4, O_D + 6, O_D + 8
@@ -57,6 +68,28 @@ N_BUF = O_OVERFLOW + 1
 #: the samples and the step size, packed into the array at I_THM in one call
 _PACK_STEP = struct.Struct("5d").pack_into
 _CORES: Dict[str, object] = {}
+
+
+def core_layout() -> Dict[str, tuple]:
+    """Every enumerator and layout macro of ``fuzzypd_core.c`` -> (its value as these tables
+    make it, the Python name it stands for): ``tools/build_fmus.py`` checks the C source
+    against this, field by field, before it builds the core. A joint's ``J_*`` are
+    :data:`JOINT_FIELDS`, the derived ``X_*`` :data:`DERIVED_FIELDS`, both counted from the
+    joint's start; the rest are this module's offsets of the same name (``NPAR`` is
+    :data:`N_PAR`, ``NBUF`` :data:`N_BUF`)."""
+    g = globals()
+    layout = {name: (g[name], name) for name in ("P_FUZZY", "P_U_MAX", "P_T_F", "P_KP_RULES",
+                                                 "P_KD_RULES", "P_JOINT")}
+    layout.update({f"J_{n}": (k, f"JOINT_FIELDS[{k}]") for k, n in enumerate(JOINT_FIELDS)})
+    layout["NJ"] = (N_JOINT, "N_JOINT")
+    layout["NPAR"] = (N_PAR, "N_PAR")
+    layout.update({f"X_{n}": (k, f"DERIVED_FIELDS[{k}]") for k, n in enumerate(DERIVED_FIELDS)})
+    layout["NX"] = (N_DERIVED, "N_DERIVED")
+    layout["P_DERIVED"] = (N_PAR, "N_PAR (the derived constants after the parameters)")
+    layout.update({name: (value, name) for name, value in g.items()
+                   if name[:2] in ("S_", "I_", "O_") and isinstance(value, int)})
+    layout["NBUF"] = (N_BUF, "N_BUF")
+    return layout
 
 
 def load_core(folder: str | None = None):
@@ -92,11 +125,22 @@ def core_parameters(law: "model.Law") -> List[float]:
     for table in (rules.DELTA_KP_RULES, rules.DELTA_KD_RULES):
         out += [float(t) for row in table for t in row]
     for g, spec in zip(law.gains, law.specs):
-        out += [float(g.Kp_star), float(g.Kd_star), float(g.Kp2), float(g.Ki2),
-                float(g.Te_scale), float(g.dTe_scale), float(g.dKp_scale), float(g.dKd_scale),
-                *map(float, (*spec.T_e, *spec.dT_e, *spec.dKp, *spec.dKd)), float(law.points)]
+        joint = _joint(law, g, spec)
+        out += [float(joint[name]) for name in JOINT_FIELDS]
     assert len(out) == N_PAR
     return out
+
+
+def _joint(law, g, spec) -> Dict[str, float]:
+    """One joint's numbers by their names in :data:`JOINT_FIELDS` (the C enum's J_*)."""
+    (e_lo, e_hi), (d_lo, d_hi), (kp_lo, kp_hi), (kd_lo, kd_hi) = (spec.T_e, spec.dT_e,
+                                                                  spec.dKp, spec.dKd)
+    joint = dict(KP_STAR=g.Kp_star, KD_STAR=g.Kd_star, KP2=g.Kp2, KI2=g.Ki2,
+                 TE_SCALE=g.Te_scale, DTE_SCALE=g.dTe_scale, DKP_SCALE=g.dKp_scale,
+                 DKD_SCALE=g.dKd_scale, E_LO=e_lo, E_HI=e_hi, D_LO=d_lo, D_HI=d_hi,
+                 KP_LO=kp_lo, KP_HI=kp_hi, KD_LO=kd_lo, KD_HI=kd_hi, POINTS=law.points)
+    assert tuple(joint) == JOINT_FIELDS
+    return joint
 
 
 def _outputs(ev) -> List[float]:

@@ -17,11 +17,13 @@ from conftest import ROOT
 sys.path.insert(0, str(ROOT / "tools"))
 import build_fmus  # noqa: E402
 
+from controller_fmu import fuzzypd_core as fc  # noqa: E402
 from plant_fmu import exoplant_model as em  # noqa: E402
 from supervisor_fmu import safetysupervisor_model as sm  # noqa: E402
 
 PLANT_C = ROOT / "plant_fmu" / "exoplant_core.c"
 SUPERVISOR_C = ROOT / "supervisor_fmu" / "safetysupervisor_core.c"
+CONTROLLER_C = ROOT / "controller_fmu" / "fuzzypd_core.c"
 
 needs_cc = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
                               reason="no C compiler (cc or gcc) on PATH: apt-get install gcc")
@@ -43,15 +45,17 @@ def test_the_tables_name_each_position_and_code_once():
 
 @needs_cc
 @pytest.mark.parametrize("source, layout", [(PLANT_C, em.core_layout),
-                                            (SUPERVISOR_C, sm.core_layout)],
-                         ids=["plant", "supervisor"])
+                                            (SUPERVISOR_C, sm.core_layout),
+                                            (CONTROLLER_C, fc.core_layout)],
+                         ids=["plant", "supervisor", "controller"])
 def test_the_sources_match_their_tables(source, layout):
     build_fmus.compare_layout(source, layout())
 
 
 def test_each_enum_of_the_sources_is_checked():
-    """Every enumerator of both cores is named by its model's table (none left unchecked)."""
-    for source, layout in ((PLANT_C, em.core_layout()), (SUPERVISOR_C, sm.core_layout())):
+    """Every enumerator of the three cores is named by its model's table (none left unchecked)."""
+    for source, layout in ((PLANT_C, em.core_layout()), (SUPERVISOR_C, sm.core_layout()),
+                           (CONTROLLER_C, fc.core_layout())):
         names = {n for block in build_fmus.enumerators(source.read_text()) for n in block}
         assert names <= set(layout), names - set(layout)
 
@@ -74,6 +78,14 @@ REFUSED = [
      r"has EXTRA, which no Python table gives"),
     ("constants out of order", PLANT_C, r"GA, GC", "GC, GA", em.core_layout,
      r"GA = 12 in C but CORE_CONSTANTS\[11\] Ga = 11 in Python"),
+    ("controller joint fields swapped", CONTROLLER_C, r"J_E_LO, J_E_HI", "J_E_HI, J_E_LO",
+     fc.core_layout, r"^build_fmus: fuzzypd_core.c: J_E_LO = 9 in C but JOINT_FIELDS\[8\] = 8 "
+     r"in Python; the layouts differ"),
+    ("controller state field moved", CONTROLLER_C, r"S_D_PREV = S_THM_PREV \+ 2",
+     "S_D_PREV = S_THM_PREV + 3", fc.core_layout,
+     rf"S_D_PREV = {fc.S_D_PREV + 1} in C but S_D_PREV = {fc.S_D_PREV} in Python"),
+    ("controller derived constant only in C", CONTROLLER_C, r"X_INV_M, NX", "X_INV_M, X_EXTRA, NX",
+     fc.core_layout, r"has X_EXTRA, which no Python table gives"),
     ("source not compiling", PLANT_C, r"RBLA, NPAR", "RBLA, NPAR,,", em.core_layout,
      r"^build_fmus: exoplant_core.c does not compile: .*error"),
 ]
@@ -118,3 +130,12 @@ def test_the_built_supervisor_ships_every_module_under_its_prefix():
         shipped = {n.rsplit("/", 1)[1] for n in z.namelist() if n.startswith("resources/")}
     for p in (ROOT / "supervisor_fmu").glob("safetysupervisor_*.py"):
         assert p.name in shipped, f"fmus/SafetySupervisor.fmu lacks {p.name}: run 'make fmus'"
+
+
+def test_every_compiled_core_is_checked_at_build_time():
+    """Each FMU with a C core names the module whose core_layout() its enums must match."""
+    specs = build_fmus.fmu_specs()
+    cores = {name for name, spec in specs.items() if "core" in spec}
+    assert cores == {"ExoPlant", "SafetySupervisor", "FuzzyPDController"}
+    assert all("layout" in specs[name] for name in cores), \
+        [name for name in cores if "layout" not in specs[name]]
