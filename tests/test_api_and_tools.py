@@ -238,8 +238,12 @@ def test_update_readme_writes_every_block_from_the_outputs(tmp_path):
                               faults_report.README_BEGIN, "old", faults_report.README_END,
                               adaptation_report.README_BEGIN, "old",
                               adaptation_report.README_END, ""]))
+    tracked = {path: path.read_bytes() for path in (ROOT / "README.md",
+                                                    ROOT / "controller_fmu" / "README.md")}
     p = subprocess.run([sys.executable, str(ROOT / "tools" / "update_readme.py"), "--out",
                         str(out), "--docs", str(doc)], capture_output=True, text=True)
+    for path, before in tracked.items():      # only the --docs given are written
+        assert path.read_bytes() == before, f"{path} was rewritten from made-up outputs"
     assert p.returncode == 0, p.stderr
     assert "Traceback" not in p.stderr
     for what in ("the paper's verdicts", "the short fault campaign's table",

@@ -1,10 +1,10 @@
 """Write the computed blocks of the docs from what ``make run`` left under ``out/``:
 ``make readme``.
 
-    .venv/bin/python tools/update_readme.py [--out out] [--docs README.md docs/RESULTS.md]
+    .venv/bin/python tools/update_readme.py [--out out] [--docs FILE ...]
 
-Each block goes into whichever of the ``--docs`` files holds its markers (today
-docs/RESULTS.md):
+Each block goes into whichever of the ``--docs`` files (default README.md, docs/RESULTS.md,
+controller_fmu/README.md) holds its markers (today docs/RESULTS.md), and into no other file:
 
 * the paper's verdict sentences, between the markers of
   ``cosim.studies.paper_report.README_BEGIN`` / ``README_END``, from
@@ -13,7 +13,7 @@ docs/RESULTS.md):
   ``cosim.studies.faults_report.README_BEGIN`` / ``README_END``, from ``OUT/faults/faults.csv``;
 * when ``OUT/adaptation/adaptation.json`` is there (``cosim/run.py paper --adaptation``, not
   part of ``make run``): the adaptation study's paragraph, in README.md and
-  controller_fmu/README.md (``python -m cosim.studies.adaptation --readme``), and its per-cell
+  controller_fmu/README.md of the default docs (``python -m cosim.studies.adaptation --readme``), and its per-cell
   table with its verdict (from ``adaptation.md``) between :data:`ADAPTATION_TABLE` markers;
 * when ``OUT/paper_sensitivity/sensitivity.md`` is there (``cosim/run.py paper
   --sensitivity``, not part of ``make run``): its table between :data:`SENSITIVITY_TABLE`
@@ -66,7 +66,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=str(ROOT / "out"), help="what make run wrote")
     parser.add_argument("--docs", nargs="+", default=[str(ROOT / "README.md"),
-                                                      str(ROOT / "docs" / "RESULTS.md")],
+                                                      str(ROOT / "docs" / "RESULTS.md"),
+                                                      str(ROOT / "controller_fmu" / "README.md")],
                         help="the files whose marked blocks are rewritten")
     args = parser.parse_args(argv)
     from cosim.studies import faults_report, paper_report
@@ -92,7 +93,7 @@ def main(argv=None) -> int:
     if study.is_file():          # the adaptation study's paragraph (not part of make run)
         from cosim.studies import adaptation_report
         rec = json.loads(study.read_text())
-        for path in docs + [ROOT / "controller_fmu" / "README.md"]:
+        for path in docs:
             if path.is_file() and adaptation_report.update_readme(path, rec):
                 print(f"{PROG}: wrote the adaptation study's paragraph into {path}")
         copy_table(docs, out / "adaptation" / "adaptation.md", "| cell | adaptive",
