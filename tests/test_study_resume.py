@@ -188,6 +188,22 @@ def test_the_local_pool_ends_its_workers_when_the_batch_stops():
     assert len(workers) == 2 and not alive
 
 
+def test_a_stopped_pool_is_not_woken_at_exit():
+    """A pool ended by a stop leaves no exit-time wake-up behind: CPython 3.11's
+    concurrent.futures writes to each pool's wake-up pipe at exit without the pool's lock, and
+    one whose manager is still closing it (a loaded machine) printed an EBADF traceback after
+    the study's last line (a fresh-clone CI run, Ctrl-C of paper --sensitivity)."""
+    from concurrent.futures import process
+    with pytest.raises(KeyboardInterrupt):
+        with LocalExecutor(2) as ex:
+            ex.warm_up()
+            manager = ex._pool._executor_manager_thread
+            assert manager in process._threads_wakeups
+            for _ in ex.map(_forever, [0, 1, 1]):
+                raise KeyboardInterrupt
+    assert manager not in process._threads_wakeups
+
+
 def test_a_run_in_this_process_is_not_interrupted_by_a_signal(tmp_path):
     done = []
 

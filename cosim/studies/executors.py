@@ -58,6 +58,16 @@ SCHEDULER_RE = re.compile(r"^(tcp|tls)://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):(\d
 ErrorFn = Callable[[object, str], dict]
 
 
+def forget_wakeup(manager) -> None:
+    """Take a stopped pool's manager thread out of the exit-time wake-ups of
+    ``concurrent.futures``: CPython 3.11 wakes every pool's manager when the interpreter exits
+    without the pool's lock, and a manager still closing its wake-up pipe then (a pool
+    terminated under load) makes that write fail with EBADF: a traceback after the command's
+    last line. The thread itself is still joined at exit, as every non-daemon thread is; its
+    workers are already gone, so it ends without the wake-up."""
+    from concurrent.futures import process
+    process._threads_wakeups.pop(manager, None)
+
 class ExecutorError(CosimError, ConnectionError):
     """The executor cannot be used: a bad or unreachable scheduler, no workers, no dask."""
 
@@ -327,6 +337,8 @@ class LocalExecutor(Executor):
     def _terminate(self) -> None:
         pool = self._pool
         procs = list((getattr(pool, "_processes", None) or {}).values())
+        # (taken before shutdown, which drops the pool's reference to it)
+        manager = getattr(pool, "_executor_manager_thread", None)
         pool.shutdown(wait=False, cancel_futures=True)
         for p in procs:
             if p.is_alive():
@@ -337,9 +349,9 @@ class LocalExecutor(Executor):
             if p.is_alive():
                 p.kill()
                 p.join()
-        manager = getattr(pool, "_executor_manager_thread", None)
         if manager is not None:
             manager.join(self.grace)
+            forget_wakeup(manager)
 
     @staticmethod
     def _tag(res, lost: int):
