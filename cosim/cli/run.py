@@ -69,7 +69,7 @@ from cosim.core.errors import ConfigurationError, CosimError
 from cosim.core.ssp import ROOT
 
 from . import run_results
-from .common import Parser
+from .common import Parser, step_warning
 from .run_results import PROG
 
 
@@ -380,12 +380,9 @@ def _main(args, t_start) -> int:
                                        time_limit_since=t_start, should_stop=signals,
                                        scheduling=scheduling, on_scheduling_refused=_warn,
                                        reads=_live_reads(args))
-            from cosim.exo.system import DESIGN_STEP, is_exo_system
-            if exp.step > 10 * DESIGN_STEP and is_exo_system(master.columns):
-                print(f"{PROG}: warning: the step {exp.step:g} s is {exp.step / DESIGN_STEP:g}x "
-                      f"the design's {DESIGN_STEP * 1e3:g} ms; the controller and the stiff "
-                      "interaction spring are tuned for 1 ms: expect poor tracking",
-                      file=sys.stderr)
+            from cosim.exo.system import is_exo_system
+            if is_exo_system(master.columns):        # the design's step is our system's
+                step_warning(PROG, exp)
             stale = _stale(scenario.system)
             live = _live(master, scenario, args)
             try:

@@ -17,8 +17,7 @@ from cosim.exo.system import JOINTS
 __all__ = ["plot_runs", "plot_run", "plot_results_file", "write_all", "COLUMNS"]
 
 #: the columns the figure draws
-COLUMNS = ["time"] + [f"{i}.{j}.{v}" for j in JOINTS
-                      for i, v in (("human", "qH"), ("plant", "qM"), ("plant", "THM"))]
+COLUMNS = ["time", *tracking.SUMMARY_COLUMNS]
 
 
 def plot_runs(runs: Dict[str, RunResult], path: Path, title: str = "", marks=()) -> Path:
